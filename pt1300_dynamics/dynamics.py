@@ -1,0 +1,411 @@
+"""Closed-chain inverse dynamics of the PT1300 by Kane's method, paper eq (6)-(7).
+
+Generalized speeds are the actuated joint rates ``u = qd = [q1', q2', q3', q4']``. The
+parallelograms (forearm drive, levelling linkage) make every body's motion an explicit function of
+``q`` (paper section 2.1: theta_3' = theta_2 - theta_2', theta_4' = theta_3 = theta_2' - theta_2), so
+each body has partial velocities ``v_kj = d v_k / d u_j`` and partial angular velocities
+``w_kj = d omega_k / d u_j`` without any cut joint or constraint force. Kane's equations
+
+    tau_j = sum_k  m_k v_kj . (a_k - g)  +  w_kj . (I_k alpha_k + omega_k x I_k omega_k)      (6)
+
+give the joint torques, split as eq (7) into inertial (M qdd), velocity (centrifugal + Coriolis)
+and gravity parts.
+
+In turret-frame components a body COM is ``p_k = C_k f(q)`` (see :mod:`pt1300_dynamics.model`),
+so ``v_k = L_k H(q)`` with ``L_k = [S C_k, C_k]`` (``S = e_z x``) and ``H`` built from ``f`` and its
+derivatives. The body sums of eq (6) are then linear in per-body constants and are summed once, at
+load time (``_lumped``): the per-state cost does not grow with the number of bodies. The literal
+body-by-body sum is kept as ``method='bodies'`` and the tests hold the two equal.
+"""
+from __future__ import annotations
+
+import weakref
+from typing import NamedTuple
+
+import numpy as np
+
+from .kinematics import as_joint_array
+from .model import ORIENTATIONS
+
+__all__ = [
+    'Effort', 'Energy', 'PartialVelocities', 'inverse_dynamics', 'mass_matrix', 'gravity_torque',
+    'energy', 'forward_dynamics', 'partial_velocities', 'body_com_positions',
+]
+
+_S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # e_z x (turret frame)
+_EZ = np.array([0.0, 0.0, 1.0])
+_GROUP = {name: i for i, name in enumerate(ORIENTATIONS)}  # main_arm, forearm, level, tool
+
+
+class Effort(NamedTuple):
+    """Joint torques (N*m), each (..., 4): ``total = inertial + velocity + gravity`` (eq 7)."""
+
+    total: np.ndarray
+    inertial: np.ndarray
+    velocity: np.ndarray
+    gravity: np.ndarray
+
+
+class Energy(NamedTuple):
+    """Kinetic and potential (gravity, zero at z = 0) energy in J, each of shape (...)."""
+
+    kinetic: np.ndarray
+    potential: np.ndarray
+
+
+class PartialVelocities(NamedTuple):
+    """Per-body Kane partials in the base frame.
+
+    ``linear[..., k, :, j]`` is the partial velocity of body k's COM for generalized speed j,
+    ``angular[..., k, :, j]`` its partial angular velocity; ``names[k]`` names the body.
+    """
+
+    names: tuple
+    linear: np.ndarray
+    angular: np.ndarray
+
+
+# --------------------------------------------------------------------------------------------
+# Kinematic features: f = [1, c2, s2, c3, s3, c4, s4]
+def _features(q):
+    c = np.cos(q[..., 1:])
+    s = np.sin(q[..., 1:])
+    one = np.ones(q.shape[:-1])
+    zero = np.zeros(q.shape[:-1])
+    f = np.stack([one, c[..., 0], s[..., 0], c[..., 1], s[..., 1], c[..., 2], s[..., 2]], -1)
+    # df[..., i, j] = d f_i / d q_j (f depends on q2, q3, q4 only)
+    df = np.stack([
+        np.stack([zero, zero, zero, zero], -1),
+        np.stack([zero, -s[..., 0], zero, zero], -1),
+        np.stack([zero, c[..., 0], zero, zero], -1),
+        np.stack([zero, zero, -s[..., 1], zero], -1),
+        np.stack([zero, zero, c[..., 1], zero], -1),
+        np.stack([zero, zero, zero, -s[..., 2]], -1),
+        np.stack([zero, zero, zero, c[..., 2]], -1),
+    ], -2)
+    return f, df, c, s
+
+
+def _velocity_features(f, qd):
+    """``f_vv = sum_j d2f/dq_j2 qd_j^2`` (each feature depends on one joint only)."""
+    w2 = qd[..., 1:] ** 2
+    return -f * np.concatenate([np.zeros(f.shape[:-1] + (1,)), w2[..., [0]], w2[..., [0]],
+                                w2[..., [1]], w2[..., [1]], w2[..., [2]], w2[..., [2]]], -1)
+
+
+def _h_matrix(f, df):
+    """``H`` (..., 14, 4): partial velocities are ``v_k = L_k H`` with ``L_k = [S C_k, C_k]``."""
+    H = np.zeros(f.shape[:-1] + (14, 4))
+    H[..., :7, 0] = f          # j = 1: e_z x p, the waist turns the whole turret frame
+    H[..., 7:, :] = df         # j = 2..4: d p / d q_j
+    return H
+
+
+def _rot_terms(c, s, qd):
+    """Body-frame partial angular velocities ``Wb`` (..., 4 groups, 3, 4) and velocity-part
+    angular accelerations ``alpha_v`` (..., 4, 3) for the groups main_arm, forearm, level, tool.
+
+    A pitching frame R(theta) has omega = q1' e_z - theta' e_t; in its own axes e_z = (s, 0, c),
+    e_t = (0, 1, 0), and alpha picks up q1' theta' e_r = q1' theta' (c, 0, -s) from the turning
+    turret frame. Level and tool frames turn about e_z only: no velocity-part alpha.
+    """
+    shape = c.shape[:-1]
+    Wb = np.zeros(shape + (4, 3, 4))
+    alpha = np.zeros(shape + (4, 3))
+    for g, (jo, idx) in enumerate(((1, 0), (2, 1))):  # (joint column, feature index)
+        Wb[..., g, 0, 0] = s[..., idx]
+        Wb[..., g, 2, 0] = c[..., idx]
+        Wb[..., g, 1, jo] = -1.0
+        w = qd[..., 0] * qd[..., jo]
+        alpha[..., g, 0] = w * c[..., idx]
+        alpha[..., g, 2] = -w * s[..., idx]
+    Wb[..., 2, 2, 0] = 1.0
+    Wb[..., 3, 2, 0] = 1.0
+    Wb[..., 3, 2, 3] = 1.0
+    return Wb, alpha
+
+
+def _group_rotations(c, s):
+    """Body -> turret rotation of each group, (..., 4, 3, 3)."""
+    shape = c.shape[:-1]
+    R = np.zeros(shape + (4, 3, 3))
+    for g, idx in ((0, 0), (1, 1)):  # pitch: x = u, y = e_t, z = w
+        R[..., g, 0, 0] = c[..., idx]
+        R[..., g, 0, 2] = -s[..., idx]
+        R[..., g, 2, 0] = s[..., idx]
+        R[..., g, 2, 2] = c[..., idx]
+        R[..., g, 1, 1] = 1.0
+    R[..., 2, :, :] = np.eye(3)
+    R[..., 3, 0, 0] = c[..., 2]
+    R[..., 3, 0, 1] = -s[..., 2]
+    R[..., 3, 1, 0] = s[..., 2]
+    R[..., 3, 1, 1] = c[..., 2]
+    R[..., 3, 2, 2] = 1.0
+    return R
+
+
+# --------------------------------------------------------------------------------------------
+class _Lump(NamedTuple):
+    A: np.ndarray       # (14, 14)  sum m L^T L
+    B: np.ndarray       # (14, 21)  sum m L^T N,   N = [C, 2 S C, S S C]
+    bg: np.ndarray      # (14,)     g sum m L^T e_z
+    inertia: np.ndarray  # (4, 3, 3) summed body-frame inertia per orientation group
+
+
+class _Compiled(NamedTuple):
+    names: tuple
+    mass: np.ndarray     # (B,)
+    C: np.ndarray        # (B, 3, 7)
+    group: np.ndarray    # (B,) int
+    inertia: np.ndarray  # (B, 3, 3)
+    bodies: _Lump        # the body set without the payload
+    payload_unit: _Lump  # the payload's translational terms per kg (inertia: its own, unscaled)
+    payload_mass: float
+
+
+def _lump(mass, C, group, inertia, gravity):
+    L = np.concatenate([_S @ C, C], axis=-1)                       # (B, 3, 14)
+    N = np.concatenate([C, 2.0 * (_S @ C), _S @ _S @ C], axis=-1)  # (B, 3, 21)
+    A = np.einsum('b,bia,bic->ac', mass, L, L)
+    Bm = np.einsum('b,bia,bic->ac', mass, L, N)
+    bg = gravity * np.einsum('b,bia,i->a', mass, L, _EZ)
+    inert = np.zeros((4, 3, 3))
+    np.add.at(inert, group, inertia)
+    return _Lump(A, Bm, bg, inert)
+
+
+_CACHE = weakref.WeakKeyDictionary()
+
+
+def _compiled(robot):
+    comp = _CACHE.get(robot)
+    if comp is None:
+        bodies = robot.bodies
+        pay = robot.payload
+        mass = np.array([b.mass for b in bodies])
+        C = np.array([b.com_coefficients() for b in bodies]).reshape(len(bodies), 3, 7)
+        group = np.array([_GROUP[b.orientation] for b in bodies], dtype=int)
+        inertia = np.array([b.inertia for b in bodies]).reshape(len(bodies), 3, 3)
+        pC = pay.com_coefficients()[None]
+        pg = np.array([_GROUP[pay.orientation]])
+        comp = _Compiled(
+            tuple(b.name for b in bodies) + (pay.name,),
+            np.append(mass, pay.mass), np.concatenate([C, pC]), np.append(group, pg),
+            np.concatenate([inertia, pay.inertia[None]]),
+            _lump(mass, C, group, inertia, robot.gravity),
+            _lump(np.ones(1), pC, pg, pay.inertia[None], robot.gravity),
+            pay.mass)
+        _CACHE[robot] = comp
+    return comp
+
+
+def _lumps(robot, payload_mass):
+    comp = _compiled(robot)
+    m = comp.payload_mass if payload_mass is None else _check_mass(payload_mass)
+    b, p = comp.bodies, comp.payload_unit
+    return comp, b.A + m * p.A, b.B + m * p.B, b.bg + m * p.bg, b.inertia + p.inertia
+
+
+def _check_mass(m):
+    m = float(m)
+    if not np.isfinite(m) or m < 0.0:
+        raise ValueError(f'payload_mass must be finite and >= 0 kg, got {m!r}')
+    return m
+
+
+def _broadcast(q, qd=None, qdd=None):
+    arrs = [as_joint_array(q, 'q')]
+    if qd is not None:
+        arrs.append(as_joint_array(qd, 'qd'))
+    if qdd is not None:
+        arrs.append(as_joint_array(qdd, 'qdd'))
+    try:
+        return np.broadcast_arrays(*arrs)
+    except ValueError:
+        raise ValueError('Expected `q`, `qd`, `qdd` to broadcast together, got shapes '
+                         + ', '.join(str(a.shape) for a in arrs)) from None
+
+
+# --------------------------------------------------------------------------------------------
+def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='lumped'):
+    """Joint torques of the closed chain by Kane's method, eq (6)-(7).
+
+    Parameters
+    ----------
+    robot : Robot
+    q, qd, qdd : array_like, shape (..., 4)
+        Joint positions (rad), velocities (rad/s), accelerations (rad/s^2); broadcast together.
+    payload_mass : float, optional
+        Overrides the configured payload mass (kg); COM offset and inertia stay as configured.
+    method : {'lumped', 'bodies'}
+        ``lumped`` uses the body sums formed once at load time; ``bodies`` evaluates eq (6) body
+        by body. Both give the same numbers.
+
+    Returns
+    -------
+    Effort
+        ``total, inertial, velocity, gravity``, N*m, each (..., 4). No limit checks.
+    """
+    q, qd, qdd = _broadcast(q, qd, qdd)
+    if method == 'bodies':
+        return _inverse_dynamics_bodies(robot, q, qd, qdd, payload_mass)
+    if method != 'lumped':
+        raise ValueError(f"unknown method {method!r}; expected 'lumped' or 'bodies'")
+    _, A, B, bg, Ig = _lumps(robot, payload_mass)
+    f, df, c, s = _features(q)
+    H = _h_matrix(f, df)
+    HT = np.swapaxes(H, -1, -2)
+    fd = np.einsum('...ij,...j->...i', df, qd)
+    w1 = qd[..., :1]
+    z = np.concatenate([_velocity_features(f, qd), w1 * fd, w1 * w1 * f], -1)
+    M_t = HT @ A @ H
+    vel_t = np.einsum('...ai,...i->...a', HT, z @ B.T)
+    grav = np.einsum('...ai,i->...a', HT, bg)
+    M_r, vel_r = _rotational(c, s, qd, Ig)
+    M = M_t + M_r
+    inertial = np.einsum('...ij,...j->...i', M, qdd)
+    velocity = vel_t + vel_r
+    return Effort(inertial + velocity + grav, inertial, velocity, grav)
+
+
+def _rotational(c, s, qd, Ig):
+    """Rotational part of eq (6) per orientation group: mass matrix and velocity torques."""
+    Wb, alpha = _rot_terms(c, s, qd)
+    IW = np.einsum('gij,...gjb->...gib', Ig, Wb)
+    M = np.einsum('...gia,...gib->...ab', Wb, IW)
+    omega = np.einsum('...gia,...a->...gi', Wb, qd)
+    h = np.einsum('gij,...gj->...gi', Ig, alpha) + np.cross(
+        omega, np.einsum('gij,...gj->...gi', Ig, omega))
+    return M, np.einsum('...gia,...gi->...a', Wb, h)
+
+
+def mass_matrix(robot, q, payload_mass=None):
+    """Generalized inertia matrix ``M(q)`` (kg*m^2), shape (..., 4, 4): ``M qdd`` is the inertial
+    part of :func:`inverse_dynamics`."""
+    q = as_joint_array(q)
+    _, A, _, _, Ig = _lumps(robot, payload_mass)
+    f, df, c, s = _features(q)
+    H = _h_matrix(f, df)
+    M_r, _ = _rotational(c, s, np.zeros_like(q), Ig)
+    return np.swapaxes(H, -1, -2) @ A @ H + M_r
+
+
+def gravity_torque(robot, q, payload_mass=None):
+    """Gravity torques (N*m), shape (..., 4); equivalent to ``inverse_dynamics(q, 0, 0).total``."""
+    q = as_joint_array(q)
+    _, _, _, bg, _ = _lumps(robot, payload_mass)
+    f, df, _, _ = _features(q)
+    return np.einsum('...ia,i->...a', _h_matrix(f, df), bg)
+
+
+def forward_dynamics(robot, q, qd, tau, payload_mass=None):
+    """Joint accelerations from torques: ``qdd = M^-1 (tau - velocity - gravity)``.
+
+    Raises
+    ------
+    ValueError
+        When a joint has no inertia in the body set (e.g. joint 4 in the ``paper`` set, which
+        ignores the wrist), so that its acceleration is undetermined.
+    """
+    q, qd, tau = _broadcast(q, qd, tau)
+    M = mass_matrix(robot, q, payload_mass)
+    bias = inverse_dynamics(robot, q, qd, np.zeros_like(q), payload_mass).total
+    diag = np.diagonal(M, axis1=-2, axis2=-1)
+    dead = np.all(diag.reshape(-1, 4) <= 1e-12 * max(1.0, float(np.max(np.abs(M)))), axis=0)
+    if np.any(dead):
+        names = ', '.join(n for n, d in zip(robot.joint_names, dead) if d)
+        raise ValueError(f'mass matrix is singular: {names} carries no inertia in body set '
+                         f'{robot.model!r}, its acceleration is undetermined')
+    return np.linalg.solve(M, (tau - bias)[..., None])[..., 0]
+
+
+# --------------------------------------------------------------------------------------------
+# Body by body: eq (6) as written, and what the lumped sums are checked against.
+def _body_terms(robot, q, qd, payload_mass):
+    comp = _compiled(robot)
+    mass = comp.mass.copy()
+    if payload_mass is not None:
+        mass[-1] = _check_mass(payload_mass)
+    f, df, c, s = _features(q)
+    H = _h_matrix(f, df)
+    L = np.concatenate([_S @ comp.C, comp.C], axis=-1)                 # (B, 3, 14)
+    v = np.einsum('bix,...xa->...bia', L, H)                           # turret components
+    Wb, alpha_b = _rot_terms(c, s, qd)
+    R = _group_rotations(c, s)
+    Rk = R[..., comp.group, :, :]                                       # (..., B, 3, 3)
+    W = (R @ Wb)[..., comp.group, :, :]                                # turret components
+    alpha_v = np.einsum('...bij,...bj->...bi', Rk, alpha_b[..., comp.group, :])
+    I_t = Rk @ comp.inertia @ np.swapaxes(Rk, -1, -2)
+    return comp, mass, f, df, v, W, alpha_v, I_t
+
+
+def _inverse_dynamics_bodies(robot, q, qd, qdd, payload_mass):
+    comp, mass, f, df, v, W, alpha_v, I_t = _body_terms(robot, q, qd, payload_mass)
+    fd = np.einsum('...ij,...j->...i', df, qd)
+    p = np.einsum('bix,...x->...bi', comp.C, f)
+    pd = np.einsum('bix,...x->...bi', comp.C, fd)
+    w1 = qd[..., None, :1]
+    # a = v qdd + C f_vv + 2 q1' e_z x p' + q1'^2 e_z x (e_z x p)
+    a_v = (np.einsum('bix,...x->...bi', comp.C, _velocity_features(f, qd))
+           + 2.0 * w1 * (pd @ _S.T) + w1 * w1 * (p @ (_S @ _S).T))
+    a_q = np.einsum('...bia,...a->...bi', v, qdd)
+    omega = np.einsum('...bia,...a->...bi', W, qd)
+    alpha_q = np.einsum('...bia,...a->...bi', W, qdd)
+    g_vec = np.array([0.0, 0.0, -robot.gravity])
+
+    def generalized(lin, ang):  # sum_k m v_kj . lin_k + w_kj . ang_k
+        return (np.einsum('b,...bia,...bi->...a', mass, v, lin)
+                + np.einsum('...bia,...bi->...a', W, ang))
+
+    Iw = np.einsum('...bij,...bj->...bi', I_t, omega)
+    inertial = generalized(a_q, np.einsum('...bij,...bj->...bi', I_t, alpha_q))
+    velocity = generalized(a_v, np.einsum('...bij,...bj->...bi', I_t, alpha_v)
+                           + np.cross(omega, Iw))
+    gravity = generalized(np.broadcast_to(-g_vec, a_v.shape), np.zeros_like(omega))
+    return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
+
+
+def _to_base(q, vec):
+    """Rotate turret-frame components (..., B, 3, n) to the base frame."""
+    c1, s1 = np.cos(q[..., 0]), np.sin(q[..., 0])
+    Rz = np.zeros(q.shape[:-1] + (1, 3, 3))
+    Rz[..., 0, 0, 0], Rz[..., 0, 0, 1] = c1, -s1
+    Rz[..., 0, 1, 0], Rz[..., 0, 1, 1] = s1, c1
+    Rz[..., 0, 2, 2] = 1.0
+    return Rz @ vec
+
+
+def partial_velocities(robot, q, payload_mass=None):
+    """Kane's partial velocities and partial angular velocities of every body, base frame.
+
+    The last body is the payload. See :class:`PartialVelocities`.
+    """
+    q = as_joint_array(q)
+    comp, _, _, _, v, W, _, _ = _body_terms(robot, q, np.zeros_like(q), payload_mass)
+    return PartialVelocities(comp.names, _to_base(q, v), _to_base(q, W))
+
+
+def body_com_positions(robot, q):
+    """COM of every body (the payload last) in the base frame, shape (..., B, 3), m."""
+    q = as_joint_array(q)
+    comp = _compiled(robot)
+    f, _, _, _ = _features(q)
+    p = np.einsum('bix,...x->...bi', comp.C, f)[..., None]
+    return _to_base(q, p)[..., 0]
+
+
+def energy(robot, q, qd, payload_mass=None):
+    """Kinetic and potential energy, summed body by body from COM and angular velocities.
+
+    ``T = sum 1/2 m |v|^2 + 1/2 omega . I omega``, ``V = sum m g z_com`` (J). Computed without the
+    mass matrix, so that it can check :func:`inverse_dynamics` (power balance, Lagrange).
+    """
+    q, qd = _broadcast(q, qd)
+    comp, mass, f, _, v, W, _, I_t = _body_terms(robot, q, qd, payload_mass)
+    vel = np.einsum('...bia,...a->...bi', v, qd)
+    omega = np.einsum('...bia,...a->...bi', W, qd)
+    kinetic = 0.5 * (np.einsum('b,...bi,...bi->...', mass, vel, vel)
+                     + np.einsum('...bi,...bij,...bj->...', omega, I_t, omega))
+    z = np.einsum('bx,...x->...b', comp.C[:, 2, :], f)
+    potential = robot.gravity * np.einsum('b,...b->...', mass, z)
+    return Energy(kinetic, potential)
