@@ -7,15 +7,42 @@ The core is numpy (and pyyaml) only; the ROS 2 node lives in :mod:`pt1300_dynami
 >>> ik = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0])
 >>> effort = pt.inverse_dynamics(robot, ik.q, [0, 0, 0, 0], [0, 0, 0, 0])
 """
-from .dynamics import (Effort, Energy, PartialVelocities, body_com_positions, energy,
-                       forward_dynamics, gravity_torque, inverse_dynamics, mass_matrix,
-                       partial_velocities)
-from .kinematics import (BRANCHES, IKResult, check_joint_limits, forward_kinematics,
-                         inverse_kinematics, jacobian, jacobian_dot, joint_acceleration,
-                         joint_velocity)
+from .dynamics import (
+                       Effort,
+                       Energy,
+                       PartialVelocities,
+                       body_com_positions,
+                       energy,
+                       forward_dynamics,
+                       gravity_torque,
+                       inverse_dynamics,
+                       mass_matrix,
+                       partial_velocities,
+)
+from .kinematics import (
+                       BRANCHES,
+                       IKResult,
+                       check_joint_limits,
+                       forward_kinematics,
+                       inverse_kinematics,
+                       jacobian,
+                       jacobian_dot,
+                       joint_acceleration,
+                       joint_velocity,
+)
 from .model import Body, ConfigError, Geometry, JointLimits, Robot, default_config_path, load_robot
-from .motion import (CA, CJ, CV, MotionLaw, PlanningError, Trajectory, modified_trapezoid,
-                     plan_joint_path, plan_linear_move, sample_times)
+from .motion import (
+                       CA,
+                       CJ,
+                       CV,
+                       MotionLaw,
+                       PlanningError,
+                       Trajectory,
+                       modified_trapezoid,
+                       plan_joint_path,
+                       plan_linear_move,
+                       sample_times,
+)
 
 __version__ = '0.1.0'
 

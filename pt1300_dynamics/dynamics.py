@@ -3,8 +3,8 @@
 Generalized speeds are the actuated joint rates ``u = qd = [q1', q2', q3', q4']``. The
 parallelograms (forearm drive, levelling linkage) make every body's motion an explicit function of
 ``q`` (paper section 2.1: theta_3' = theta_2 - theta_2', theta_4' = theta_3 = theta_2' - theta_2), so
-each body has partial velocities ``v_kj = d v_k / d u_j`` and partial angular velocities
-``w_kj = d omega_k / d u_j`` without any cut joint or constraint force. Kane's equations
+each body has partial velocities ``v_kj = d v_k / d u_j`` and partial angular
+velocities ``w_kj = d omega_k / d u_j`` without any cut joint or constraint force. Kane's equations
 
     tau_j = sum_k  m_k v_kj . (a_k - g)  +  w_kj . (I_k alpha_k + omega_k x I_k omega_k)      (6)
 
@@ -102,8 +102,10 @@ def _h_matrix(f, df):
 
 
 def _rot_terms(c, s, qd):
-    """Body-frame partial angular velocities ``Wb`` (..., 4 groups, 3, 4) and velocity-part
-    angular accelerations ``alpha_v`` (..., 4, 3) for the groups main_arm, forearm, level, tool.
+    """Partial angular velocities and velocity-part angular accelerations per group, body axes.
+
+    Returns ``Wb`` (..., 4 groups, 3, 4) and ``alpha_v`` (..., 4, 3) for the groups main_arm,
+    forearm, level, tool.
 
     A pitching frame R(theta) has omega = q1' e_z - theta' e_t; in its own axes e_z = (s, 0, c),
     e_t = (0, 1, 0), and alpha picks up q1' theta' e_r = q1' theta' (c, 0, -s) from the turning
@@ -280,8 +282,10 @@ def _rotational(c, s, qd, Ig):
 
 
 def mass_matrix(robot, q, payload_mass=None):
-    """Generalized inertia matrix ``M(q)`` (kg*m^2), shape (..., 4, 4): ``M qdd`` is the inertial
-    part of :func:`inverse_dynamics`."""
+    """Generalized inertia matrix ``M(q)`` (kg*m^2), shape (..., 4, 4).
+
+    ``M qdd`` is the inertial part of :func:`inverse_dynamics`.
+    """
     q = as_joint_array(q)
     _, A, _, _, Ig = _lumps(robot, payload_mass)
     f, df, c, s = _features(q)

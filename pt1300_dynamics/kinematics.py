@@ -1,4 +1,4 @@
-"""Forward and inverse kinematics of the PT1300, paper eq (2)-(5), and the velocity/acceleration maps.
+"""Forward and inverse kinematics of the PT1300, paper eq (2)-(5), velocity and acceleration maps.
 
 Joint space ``q = [q1, q2, q3, q4]`` (rad): waist, main arm above horizontal, forearm above
 horizontal (the drive crank angle, paper's theta_2'), wrist yaw. The paper's D-H angle is
@@ -22,7 +22,7 @@ _FK_TOL = 1e-9  # m: an IK solution whose FK misses the target by more is a nume
 
 
 def as_joint_array(value, name='q', n=4):
-    """Return ``value`` as a float array of shape (..., n), or raise a ValueError naming the shape."""
+    """Return ``value`` as a float array of shape (..., n); a ValueError names a wrong shape."""
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != n:
         raise ValueError(f'Expected `{name}` to have shape (..., {n}), got {arr.shape}')
@@ -101,8 +101,8 @@ def check_joint_limits(robot, q):
 def inverse_kinematics(robot, pose, branch='elbow_up', check_limits=True):
     """Closed-form inverse kinematics, paper eq (5).
 
-    With ``a = sqrt(x^2 + y^2) - l0 - l3`` and ``b = z - d0 + d3 + d4`` the wrist centre must satisfy
-    ``l1 u(q2) + l2 u(q3) = (a, b)``. Squaring ``|(a, b) - l1 u(q2)| = l2`` gives
+    With ``a = sqrt(x^2 + y^2) - l0 - l3`` and ``b = z - d0 + d3 + d4`` the wrist centre must
+    satisfy ``l1 u(q2) + l2 u(q3) = (a, b)``. Squaring ``|(a, b) - l1 u(q2)| = l2`` gives
     ``c cos q2 + d sin q2 = -g`` with ``c = 2 a l1``, ``d = 2 b l1`` and
 
         g = l2^2 - l1^2 - a^2 - b^2

@@ -14,9 +14,9 @@ from __future__ import annotations
 import ast
 import math
 import operator
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-import sys
 
 import numpy as np
 import yaml

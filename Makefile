@@ -1,0 +1,47 @@
+# pt1300_dynamics: `make run` starts the node, `make test` runs every test. Both set up .venv from
+# nothing first (idempotent: stamps under .venv/.stamps skip what is already installed).
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip install --quiet -c requirements/constraints.txt
+STAMPS := $(VENV)/.stamps
+# mk/*.mk add their own set-up stamps to SETUP
+SETUP := $(STAMPS)/core $(STAMPS)/validate
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMPS)/core: requirements/core.txt requirements/constraints.txt setup.py | $(PY)
+	$(PIP) -r requirements/core.txt
+	$(PIP) --no-deps -e .
+	@mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/validate: requirements/validate.txt requirements/constraints.txt | $(PY)
+	$(PIP) -r requirements/validate.txt
+	@mkdir -p $(STAMPS) && touch $@
+
+include $(wildcard mk/*.mk)
+
+.PHONY: help setup test lint demo bench clean
+help:
+	@echo "make run      start the ROS 2 node (sets up .venv on first use)"
+	@echo "make test     set up and run the whole test suite"
+	@echo "make demo     the paper's move: table, CSV and Fig-7 plot under out/"
+	@echo "make bench    core speed benchmark"
+
+setup: $(SETUP)
+
+test: setup
+	$(PY) -m pytest -q test
+
+lint: $(STAMPS)/core
+	$(PY) -m ruff check .
+
+bench: setup
+	$(PY) bench/core_speed.py
+
+clean:
+	rm -rf $(VENV) build install log out .pytest_cache .ruff_cache
