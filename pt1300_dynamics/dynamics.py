@@ -1,9 +1,9 @@
 """Closed-chain inverse dynamics of the PT1300 by Kane's method, paper eq (6)-(7).
 
 Generalized speeds are the actuated joint rates ``u = qd = [q1', q2', q3', q4']``. The
-parallelograms (forearm drive, levelling linkage) make every body's motion an explicit function of
-``q`` (paper section 2.1: theta_3' = theta_2 - theta_2', theta_4' = theta_3 = theta_2' - theta_2), so
-each body has partial velocities ``v_kj = d v_k / d u_j`` and partial angular
+parallelograms (forearm drive, levelling linkage) make every body's motion an explicit function
+of ``q`` (paper section 2.1: theta_3' = theta_2 - theta_2', theta_4' = theta_3 = theta_2' -
+theta_2), so each body has partial velocities ``v_kj = d v_k / d u_j`` and partial angular
 velocities ``w_kj = d omega_k / d u_j`` without any cut joint or constraint force. Kane's equations
 
     tau_j = sum_k  m_k v_kj . (a_k - g)  +  w_kj . (I_k alpha_k + omega_k x I_k omega_k)      (6)

@@ -77,6 +77,7 @@ def check_joint_limits(robot, q):
     -------
     ok : bool ndarray, shape (...)
     reason : str ndarray, shape (...), empty where ``ok``
+        For a single ``q`` of shape (4,), a plain bool and str.
     """
     q = as_joint_array(q)
     lim = robot.limits
@@ -95,6 +96,8 @@ def check_joint_limits(robot, q):
             f'[{deg(lim.position_lower[j]):.3f}, {deg(lim.position_upper[j]):.3f}] deg'
             for v in qj[bad]]
     ok = reason == ''
+    if q.ndim == 1:
+        return bool(ok), str(reason.item())
     return ok, reason
 
 
@@ -169,8 +172,8 @@ def inverse_kinematics(robot, pose, branch='elbow_up', check_limits=True):
     ]
     if check_limits:
         ok_lim, why = check_joint_limits(robot, np.where(np.isfinite(q), q, 0.0))
-        why_flat = why.ravel()
-        causes.append((finite & ~ok_lim, lambda i: why_flat[i]))
+        why_flat = np.ravel(why)
+        causes.append((finite & ~np.asarray(ok_lim), lambda i: why_flat[i]))
     reason_flat = reason.reshape(-1)
     for mask, message in reversed(causes):
         for i in np.flatnonzero(mask):
