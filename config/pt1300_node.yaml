@@ -1,0 +1,23 @@
+# Parameters of dynamics_node (pt1300_dynamics/node.py); start it with
+#   ros2 run pt1300_dynamics dynamics_node --ros-args --params-file config/pt1300_node.yaml
+# The top key must match the node name (or be /**), else ROS silently ignores the file.
+dynamics_node:
+  ros__parameters:
+    robot_config: ''            # empty: the packaged config/pt1300.yaml
+    model: full                 # full | paper
+    payload_mass: 300.0         # kg; settable at run time (0 .. payload_mass_max)
+    payload_mass_max: 5000.0    # kg
+    joint_names: [joint_1, joint_2, joint_3, joint_4]
+    frame_id: base_link
+    publish_rate: 500.0         # Hz, playback of multi-point trajectories
+    max_points: 100000
+    ik_branch: elbow_up         # elbow_up | elbow_down
+    executor: events            # events | single_threaded (see bench/node_latency.py)
+    diagnostics_period: 1.0     # s
+    joint_trajectory_topic: joint_trajectory
+    cartesian_trajectory_topic: cartesian_trajectory
+    joint_states_topic: feedforward/joint_states
+    pose_topic: feedforward/pose
+    effort_components_topic: feedforward/effort_components
+    trajectory_topic: feedforward/trajectory
+    diagnostics_topic: diagnostics

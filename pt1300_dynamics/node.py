@@ -1,0 +1,521 @@
+"""``dynamics_node``: PT1300 feedforward torques and TCP pose over ROS 2 (Jazzy).
+
+Thin callbacks: message -> :mod:`pt1300_dynamics` core call -> message. The numpy side of input
+checking, spline derivatives and playback sampling is in :mod:`pt1300_dynamics.ros.trajectory`.
+
+Topics (names are parameters; relative, so ``__ns`` remapping works)::
+
+    in   joint_trajectory              trajectory_msgs/JointTrajectory
+    in   cartesian_trajectory          trajectory_msgs/MultiDOFJointTrajectory (the TCP)
+    out  feedforward/joint_states      sensor_msgs/JointState (position, velocity, effort)
+    out  feedforward/pose              geometry_msgs/PoseStamped (FK of the TCP)
+    out  feedforward/effort_components pt1300_msgs/EffortComponents (eq (7) split)
+    out  feedforward/trajectory        trajectory_msgs/JointTrajectory (effort in every point)
+    out  diagnostics                   diagnostic_msgs/DiagnosticArray (~1 Hz)
+
+A one-point message is a setpoint of a stream and is answered at once on the three
+``feedforward/*`` state topics with the input's stamp. A multi-point message is answered at once
+with the whole feedforward trajectory, then played back on the state topics at ``publish_rate``
+from its ``header.stamp`` (zero: now); a new message replaces the running playback.
+
+QoS: reliable, keep-last 10 everywhere (a dropped setpoint or trajectory is a silent fault; 10
+absorbs a burst at 1 kHz). Best-effort publishers will not match: say so in the publisher's QoS.
+"""
+from __future__ import annotations
+
+import math
+import statistics
+import sys
+import time
+from collections import deque
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pt1300_msgs.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
+
+import pt1300_dynamics as pt
+from pt1300_dynamics import analysis
+from pt1300_dynamics.ros import convert
+from pt1300_dynamics.ros.trajectory import (
+    InputError,
+    StreamDifferentiator,
+    check_positions,
+    fill_derivatives,
+    joint_order,
+    parse_cartesian_trajectory,
+    parse_joint_trajectory,
+    sample_quintic,
+)
+
+__all__ = ['DynamicsNode', 'main', 'EXECUTORS']
+
+NODE_NAME = 'dynamics_node'
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                 reliability=ReliabilityPolicy.RELIABLE)
+EXECUTORS = ('events', 'single_threaded')
+_LOG_PERIOD = 1.0  # s between two log lines of the same rejection kind
+
+TOPIC_DEFAULTS = {
+    'joint_trajectory_topic': 'joint_trajectory',
+    'cartesian_trajectory_topic': 'cartesian_trajectory',
+    'joint_states_topic': 'feedforward/joint_states',
+    'pose_topic': 'feedforward/pose',
+    'effort_components_topic': 'feedforward/effort_components',
+    'trajectory_topic': 'feedforward/trajectory',
+    'diagnostics_topic': 'diagnostics',
+}
+
+
+def _descriptor(description, read_only=True, type_=None, **ranges):
+    d = ParameterDescriptor(description=description, read_only=read_only, **ranges)
+    if type_ is not None:
+        d.type = type_
+    return d
+
+
+def _is_zero(stamp):
+    return stamp.sec == 0 and stamp.nanosec == 0
+
+
+class _Playback:
+    """The trajectory being played back: knots in node joint order and the start time (ns)."""
+
+    def __init__(self, header, points, start_ns):
+        self.header = header
+        self.points = points
+        self.start_ns = start_ns
+        self.done = False
+
+
+class DynamicsNode(Node):
+    """Feedforward torques (Kane closed chain) and FK pose for trajectories and setpoints."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        p = self._declare_parameters()
+        self._robot = pt.load_robot(p['robot_config'] or None, model=p['model'])
+        self._declare_robot_parameters()
+        self._names = list(self.get_parameter('joint_names').value)
+        problem = self._check_payload(self.get_parameter('payload_mass').value) or \
+            self._check_names(self._names)
+        if problem:
+            raise ValueError(problem)
+        self._robot = self._robot.with_payload(mass=self.get_parameter('payload_mass').value)
+        self._frame_id = p['frame_id']
+        self._max_points = p['max_points']
+        self._branch = p['ik_branch']
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        topics = {k: self.get_parameter(k).value for k in TOPIC_DEFAULTS}
+        self._pub_state = self.create_publisher(
+            convert.JointState, topics['joint_states_topic'], QOS)
+        self._pub_pose = self.create_publisher(convert.PoseStamped, topics['pose_topic'], QOS)
+        self._pub_effort = self.create_publisher(
+            convert.EffortComponents, topics['effort_components_topic'], QOS)
+        self._pub_traj = self.create_publisher(JointTrajectory, topics['trajectory_topic'], QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics['diagnostics_topic'], QOS)
+        self.create_subscription(JointTrajectory, topics['joint_trajectory_topic'],
+                                 self._on_joint_trajectory, QOS)
+        self.create_subscription(MultiDOFJointTrajectory, topics['cartesian_trajectory_topic'],
+                                 self._on_cartesian_trajectory, QOS)
+        self.create_service(ComputeFK, '~/compute_fk', self._srv_fk)
+        self.create_service(ComputeIK, '~/compute_ik', self._srv_ik)
+        self.create_service(InverseDynamics, '~/inverse_dynamics', self._srv_inverse_dynamics)
+        self.create_service(PlanMove, '~/plan_move', self._srv_plan_move)
+
+        self._stream = StreamDifferentiator()
+        self._playback = None
+        self._playback_timer = self.create_timer(1.0 / p['publish_rate'], self._on_playback_tick)
+        self._playback_timer.cancel()  # runs only while a trajectory plays
+        self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
+
+        self._n_in = self._n_out = self._n_rejected = 0
+        self._rejected_by_kind = {}
+        self._last_rejection = ''
+        self._rejected_since_report = 0
+        self._last_log = {}
+        self._suppressed = {}
+        self._compute = deque(maxlen=1000)  # s per accepted input message
+
+        self.get_logger().info(
+            f'loaded {self._robot.source} (model {self._robot.model}, '
+            f'payload {self._robot.payload_mass:g} kg, joints {",".join(self._names)}); '
+            f'in: {topics["joint_trajectory_topic"]}, {topics["cartesian_trajectory_topic"]}; '
+            f'out: {topics["joint_states_topic"]}, {topics["pose_topic"]}, '
+            f'{topics["effort_components_topic"]}, {topics["trajectory_topic"]}; '
+            f'playback {p["publish_rate"]:g} Hz, frame {self._frame_id}, '
+            f'executor {p["executor"]}')
+
+    # ---------------------------------------------------------------------------- parameters
+    def _declare_parameters(self):
+        s, d, i = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE, \
+            ParameterType.PARAMETER_INTEGER
+        specs = {
+            'robot_config': ('', _descriptor(
+                'Robot YAML (geometry, bodies, limits); empty: the packaged config/pt1300.yaml',
+                type_=s)),
+            'model': ('full', _descriptor('Body set of the robot YAML: full | paper', type_=s)),
+            'frame_id': ('base_link', _descriptor(
+                'frame_id of feedforward/pose (the robot base frame)', read_only=False,
+                type_=s)),
+            'publish_rate': (500.0, _descriptor(
+                'Playback rate of a multi-point trajectory on the state topics, Hz', type_=d,
+                floating_point_range=[FloatingPointRange(from_value=1.0, to_value=10000.0)])),
+            'max_points': (100000, _descriptor(
+                'Largest trajectory accepted, points; longer ones are rejected whole',
+                read_only=False, type_=i,
+                integer_range=[IntegerRange(from_value=1, to_value=10_000_000)])),
+            'ik_branch': ('elbow_up', _descriptor(
+                'IK branch for cartesian_trajectory and services: elbow_up | elbow_down',
+                read_only=False, type_=s)),
+            'executor': ('events', _descriptor(
+                'rclpy executor driving the node: events (EventsExecutor, spin_once loop) | '
+                'single_threaded', type_=s)),
+            'diagnostics_period': (1.0, _descriptor(
+                'Period of the diagnostics message, s', type_=d,
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)])),
+            'payload_mass_max': (5000.0, _descriptor(
+                'Largest payload_mass accepted, kg (above it a set is refused)', type_=d)),
+        }
+        for name, default in TOPIC_DEFAULTS.items():
+            specs[name] = (default, _descriptor(f'Topic name ({default} by default)', type_=s))
+        out = {}
+        for name, (default, desc) in specs.items():
+            out[name] = self.declare_parameter(name, default, desc).value
+        if out['model'] not in ('full', 'paper'):
+            raise ValueError(f"parameter model: expected 'full' or 'paper', got {out['model']!r}")
+        if out['executor'] not in EXECUTORS:
+            raise ValueError(f'parameter executor: expected one of {EXECUTORS}, '
+                             f'got {out["executor"]!r}')
+        if out['ik_branch'] not in pt.BRANCHES:
+            raise ValueError(f'parameter ik_branch: expected one of {pt.BRANCHES}, '
+                             f'got {out["ik_branch"]!r}')
+        return out
+
+    def _declare_robot_parameters(self):
+        """Parameters whose defaults come from the robot YAML."""
+        self.declare_parameter('payload_mass', float(self._robot.payload_mass), _descriptor(
+            'Payload at the TCP, kg (default: the robot YAML); settable at run time, '
+            '0 <= payload_mass <= payload_mass_max', read_only=False,
+            type_=ParameterType.PARAMETER_DOUBLE))
+        self.declare_parameter('joint_names', list(self._robot.joint_names), _descriptor(
+            'Joint names in messages, waist, main arm, forearm, wrist (default: the robot YAML)',
+            type_=ParameterType.PARAMETER_STRING_ARRAY))
+
+    def _check_payload(self, mass):
+        limit = self.get_parameter('payload_mass_max').value
+        if not isinstance(mass, float) or not math.isfinite(mass) or not 0.0 <= mass <= limit:
+            return f'payload_mass must be a finite number of kg in [0, {limit:g}], got {mass!r}'
+        return ''
+
+    @staticmethod
+    def _check_names(names):
+        if len(names) != 4 or len(set(names)) != 4 or not all(names):
+            return f'joint_names: expected 4 distinct non-empty names, got {names!r}'
+        return ''
+
+    def _on_set_parameters(self, params):
+        for param in params:
+            reason = ''
+            if param.name == 'payload_mass':
+                reason = self._check_payload(param.value)
+            elif param.name == 'ik_branch' and param.value not in pt.BRANCHES:
+                reason = f'ik_branch must be one of {pt.BRANCHES}, got {param.value!r}'
+            if reason:
+                self.get_logger().warning(f'refused {param.name} = {param.value!r}: {reason}')
+                return SetParametersResult(successful=False, reason=reason)
+        for param in params:
+            if param.name == 'payload_mass':
+                self._robot = self._robot.with_payload(mass=param.value)
+                self.get_logger().info(f'payload_mass = {param.value:g} kg')
+            elif param.name == 'frame_id':
+                self._frame_id = param.value
+            elif param.name == 'max_points':
+                self._max_points = param.value
+            elif param.name == 'ik_branch':
+                self._branch = param.value
+        return SetParametersResult(successful=True)
+
+    # ---------------------------------------------------------------------------- inputs
+    def _on_joint_trajectory(self, msg):
+        self._handle(msg, lambda: parse_joint_trajectory(msg, self._names, self._max_points))
+
+    def _on_cartesian_trajectory(self, msg):
+        self._handle(msg, lambda: parse_cartesian_trajectory(
+            self._robot, msg, self._max_points, self._branch))
+
+    def _handle(self, msg, parse):
+        start = time.perf_counter()
+        self._n_in += 1
+        try:
+            points = parse()
+            check_positions(self._robot, points.q)
+        except InputError as exc:
+            self._reject(exc.kind, str(exc))
+            return
+        if len(points.t) == 1:
+            self._answer_setpoint(msg, points)
+        else:
+            self._answer_trajectory(msg, points)
+        self._compute.append(time.perf_counter() - start)
+
+    def _answer_setpoint(self, msg, points):
+        self._stop_playback()
+        q, qd, qdd = points.q[0], points.qd, points.qdd
+        if qd is None or qdd is None:
+            stamp = msg.header.stamp
+            t = (self.get_clock().now().nanoseconds * 1e-9 if _is_zero(stamp)
+                 else stamp.sec + stamp.nanosec * 1e-9) + float(points.t[0])
+            qd_s, qdd_s = self._stream.update(t, q)
+            qd = qd_s if qd is None else qd[0]
+            qdd = qdd_s if qdd is None else qdd[0]
+        else:
+            qd, qdd = qd[0], qdd[0]
+        self._publish_state(msg.header, q, qd, qdd)
+
+    def _publish_state(self, header, q, qd, qdd):
+        effort = pt.inverse_dynamics(self._robot, q, qd, qdd)
+        pose = pt.forward_kinematics(self._robot, q)
+        self._pub_state.publish(convert.joint_state(header, self._names, q, qd, effort.total))
+        self._pub_pose.publish(convert.pose_stamped(header, self._frame_id, pose))
+        self._pub_effort.publish(convert.effort_components(header, self._names, effort))
+        self._n_out += 3
+
+    def _answer_trajectory(self, msg, points):
+        self._stream.reset()
+        points = fill_derivatives(points)
+        effort = pt.inverse_dynamics(self._robot, points.q, points.qd, points.qdd)
+        tfs = [p.time_from_start for p in msg.points]
+        self._pub_traj.publish(convert.joint_trajectory(
+            msg.header, self._names, points.t, points.q, points.qd, points.qdd, effort.total,
+            time_from_start=tfs))
+        self._n_out += 1
+        stamp = msg.header.stamp
+        start_ns = (self.get_clock().now().nanoseconds if _is_zero(stamp)
+                    else Time.from_msg(stamp).nanoseconds)
+        self._playback = _Playback(msg.header, points, start_ns)
+        self._playback_timer.reset()
+
+    def _stop_playback(self):
+        if self._playback is not None:
+            self._playback = None
+            self._playback_timer.cancel()
+
+    def _on_playback_tick(self):
+        play = self._playback
+        if play is None:
+            self._playback_timer.cancel()
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        elapsed = (now_ns - play.start_ns) * 1e-9
+        if elapsed < 0.0:
+            return  # the trajectory starts later
+        t = play.points.t
+        if elapsed >= t[-1]:
+            elapsed = float(t[-1])
+            self._stop_playback()  # the last sample is published once, then playback stops
+        q, qd, qdd = sample_quintic(t, play.points.q, play.points.qd, play.points.qdd, elapsed)
+        header = Header(frame_id=play.header.frame_id)
+        header.stamp = Time(nanoseconds=play.start_ns + int(round(elapsed * 1e9))).to_msg()
+        self._publish_state(header, q, qd, qdd)
+
+    # ---------------------------------------------------------------------------- rejections
+    def _reject(self, kind, reason):
+        self._n_rejected += 1
+        self._rejected_since_report += 1
+        self._rejected_by_kind[kind] = self._rejected_by_kind.get(kind, 0) + 1
+        self._last_rejection = f'{kind}: {reason}'
+        now = time.monotonic()
+        if now - self._last_log.get(kind, -math.inf) >= _LOG_PERIOD:
+            extra = self._suppressed.pop(kind, 0)
+            more = f' ({extra} more {kind} rejections not logged)' if extra else ''
+            self.get_logger().warning(f'rejected message ({kind}): {reason}; nothing published'
+                                      + more)
+            self._last_log[kind] = now
+        else:
+            self._suppressed[kind] = self._suppressed.get(kind, 0) + 1
+
+    def _publish_diagnostics(self):
+        status = DiagnosticStatus(name=f'{self.get_name()}: feedforward', hardware_id='PT1300')
+        if self._rejected_since_report:
+            status.level = DiagnosticStatus.WARN
+            status.message = f'rejected {self._rejected_since_report}: {self._last_rejection}'
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = 'ok'
+        self._rejected_since_report = 0
+        times = list(self._compute)
+        values = {
+            'messages_in': self._n_in, 'messages_out': self._n_out,
+            'rejected': self._n_rejected, 'last_rejection': self._last_rejection,
+            'compute_ms_median': f'{1e3 * statistics.median(times):.4f}' if times else '',
+            'compute_ms_max': f'{1e3 * max(times):.4f}' if times else '',
+            'payload_mass': f'{self._robot.payload_mass:g}', 'model': self._robot.model,
+        }
+        values.update({f'rejected_{k}': v for k, v in sorted(self._rejected_by_kind.items())})
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(msg)
+
+    # ---------------------------------------------------------------------------- services
+    def _joint_vector(self, names, values, what):
+        """Values in node joint order from a (names, values) pair; empty names: node order."""
+        values = np.asarray(values, dtype=float)
+        if len(names) == 0:
+            if values.shape != (4,):
+                raise InputError('array_length', f'{what}: expected 4 values in the order '
+                                                 f'{self._names}, got {values.size}')
+            out = values
+        else:
+            idx = joint_order(names, self._names)
+            if values.shape != (len(names),):
+                raise InputError('array_length', f'{what}: {values.size} values for '
+                                                 f'{len(names)} names')
+            out = values[idx]
+        if not np.all(np.isfinite(out)):
+            raise InputError('not_finite', f'{what} has NaN or inf')
+        return out
+
+    def _payload(self, override, mass):
+        if not override:
+            return None
+        reason = self._check_payload(float(mass))
+        if reason:
+            raise InputError('payload', reason)
+        return float(mass)
+
+    def _branch_of(self, branch):
+        branch = branch or self._branch
+        if branch not in pt.BRANCHES:
+            raise InputError('branch', f'branch must be one of {pt.BRANCHES}, got {branch!r}')
+        return branch
+
+    def _srv_fk(self, request, response):
+        try:
+            q = self._joint_vector(request.name, request.position, 'position')
+        except InputError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        pose = pt.forward_kinematics(self._robot, q)
+        response.pose = convert.pose_msg(pose)
+        response.yaw = float(pose[3])
+        ok, why = pt.check_joint_limits(self._robot, q)
+        response.success = True
+        response.message = '' if ok else f'warning: {why}'
+        return response
+
+    def _srv_ik(self, request, response):
+        p = request.position
+        try:
+            branch = self._branch_of(request.branch)
+        except InputError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        ik = pt.inverse_kinematics(self._robot, [p.x, p.y, p.z, request.yaw], branch=branch)
+        response.name = self._names
+        response.success, response.message = bool(ik.success), str(ik.reason)
+        if ik.success:
+            response.position = convert.f64(ik.q)
+        return response
+
+    def _srv_inverse_dynamics(self, request, response):
+        state = request.state
+        try:
+            q = self._joint_vector(state.name, state.position, 'state.position')
+            qd = (np.zeros(4) if len(state.velocity) == 0 else
+                  self._joint_vector(state.name, state.velocity, 'state.velocity'))
+            qdd = (np.zeros(4) if len(request.acceleration) == 0 else
+                   self._joint_vector(state.name, request.acceleration, 'acceleration'))
+            mass = self._payload(request.override_payload, request.payload_mass)
+        except InputError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        effort = pt.inverse_dynamics(self._robot, q, qd, qdd, payload_mass=mass)
+        response.effort = convert.effort_components(state.header, self._names, effort)
+        ok, why = pt.check_joint_limits(self._robot, q)
+        response.success = True
+        response.message = '' if ok else f'warning: {why}'
+        return response
+
+    def _srv_plan_move(self, request, response):
+        s, g = request.start, request.goal
+        try:
+            branch = self._branch_of(request.branch)
+            mass = self._payload(request.override_payload, request.payload_mass)
+            dt = request.sample_period or 0.001
+            move = analysis.plan_move(self._robot, [s.x, s.y, s.z, request.start_yaw],
+                                      [g.x, g.y, g.z, request.goal_yaw], request.duration,
+                                      dt=dt, payload_mass=mass, branch=branch)
+        except (InputError, ValueError) as exc:  # PlanningError is a ValueError
+            response.success, response.message = False, str(exc)
+            return response
+        traj, summary = move.trajectory, move.summary
+        header = Header(frame_id=self._frame_id)
+        header.stamp = self.get_clock().now().to_msg()
+        response.trajectory = convert.joint_trajectory(
+            header, self._names, traj.t, traj.q, traj.qd, traj.qdd, move.effort.total)
+        response.peak_effort = convert.f64(summary.peak_torque)
+        response.peak_effort_time = convert.f64(summary.peak_time)
+        response.rms_effort = convert.f64(summary.rms_torque)
+        response.peak_velocity = convert.f64(summary.peak_speed)
+        response.peak_power = convert.f64(summary.peak_power)
+        response.success, response.message = True, ''
+        return response
+
+
+def _spin(node, executor_name):
+    """Drive ``node`` until shutdown.
+
+    ``events`` (default): rclpy's EventsExecutor, driven by a spin_once loop because its
+    ``spin()`` hangs in this rclpy (ROS2_ON_PYPI.md); it halves the per-message overhead of the
+    wait-set executor (bench/node_latency.py). ``single_threaded``: the classic executor.
+    """
+    if executor_name == 'events':
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor(context=node.context)
+    else:
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = DynamicsNode()
+        _spin(node, node.get_parameter('executor').value)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, FileNotFoundError) as exc:  # ConfigError is a ValueError
+        print(f'{NODE_NAME}: cannot start: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

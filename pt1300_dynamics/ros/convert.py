@@ -1,0 +1,92 @@
+"""numpy -> ROS message builders for the node (needs the ROS message packages, not rclpy).
+
+Float arrays go into messages as ``array.array('d')``: the generated setters take that without
+checking every element, which is most of the cost of a 2000-point trajectory.
+"""
+from __future__ import annotations
+
+import array
+import math
+
+import numpy as np
+from geometry_msgs.msg import Pose, PoseStamped
+from pt1300_msgs.msg import EffortComponents
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+__all__ = ['f64', 'pose_msg', 'pose_stamped', 'joint_state', 'effort_components',
+           'joint_trajectory', 'duration_from_sec']
+
+
+def f64(values):
+    """A float64[] message field from an array-like."""
+    return array.array('d', np.ascontiguousarray(values, dtype=float).tobytes())
+
+
+def pose_msg(x):
+    """``geometry_msgs/Pose`` from ``[x, y, z, yaw]`` (the yaw as a rotation about z)."""
+    p = Pose()
+    p.position.x, p.position.y, p.position.z = float(x[0]), float(x[1]), float(x[2])
+    half = 0.5 * float(x[3])
+    p.orientation.z, p.orientation.w = math.sin(half), math.cos(half)
+    return p
+
+
+def pose_stamped(header, frame_id, x):
+    msg = PoseStamped()
+    msg.header.stamp = header.stamp
+    msg.header.frame_id = frame_id
+    msg.pose = pose_msg(x)
+    return msg
+
+
+def joint_state(header, names, q, qd, effort):
+    msg = JointState()
+    msg.header = header
+    msg.name = names
+    msg.position = f64(q)
+    msg.velocity = f64(qd)
+    msg.effort = f64(effort)
+    return msg
+
+
+def effort_components(header, names, effort, index=None):
+    """``EffortComponents`` from a core ``Effort`` (optionally one row ``index`` of it)."""
+    msg = EffortComponents()
+    msg.header = header
+    msg.name = names
+    parts = effort if index is None else [e[index] for e in effort]
+    msg.total, msg.inertial, msg.velocity, msg.gravity = (f64(p) for p in parts)
+    return msg
+
+
+def duration_from_sec(t, out):
+    """Write ``t`` seconds into the Duration ``out`` (ns resolution) and return it."""
+    ns = int(round(t * 1e9))
+    out.sec, out.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    return out
+
+
+def joint_trajectory(header, names, t, q, qd, qdd, tau, time_from_start=None):
+    """A feedforward ``JointTrajectory`` with positions, velocities, accelerations and effort.
+
+    ``time_from_start`` (the input's Duration objects) is reused as is when given.
+    """
+    msg = JointTrajectory()
+    msg.header = header
+    msg.joint_names = names
+    q_b, qd_b, qdd_b, tau_b = (np.ascontiguousarray(a, dtype=float) for a in (q, qd, qdd, tau))
+    points = []
+    for i in range(len(t)):
+        p = JointTrajectoryPoint()
+        p.positions = array.array('d', q_b[i].tobytes())
+        p.velocities = array.array('d', qd_b[i].tobytes())
+        p.accelerations = array.array('d', qdd_b[i].tobytes())
+        p.effort = array.array('d', tau_b[i].tobytes())
+        if time_from_start is not None:
+            p.time_from_start = time_from_start[i]
+        else:
+            duration_from_sec(float(t[i]), p.time_from_start)
+        points.append(p)
+    msg.points = points
+    return msg

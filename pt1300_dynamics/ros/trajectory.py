@@ -1,0 +1,337 @@
+"""Trajectory input checks, spline derivatives and playback sampling for the node (numpy only).
+
+Nothing here imports rclpy: the functions read messages by attribute (duck typing), so they are
+unit-tested with plain objects. Every bad input raises :class:`InputError` whose ``kind`` names
+the class of fault (the node counts and rate-limits its log lines by kind).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+import pt1300_dynamics as pt
+
+__all__ = ['InputError', 'JointPoints', 'joint_order', 'parse_joint_trajectory',
+           'parse_cartesian_trajectory', 'spline_derivatives', 'fill_derivatives',
+           'check_positions', 'sample_quintic', 'StreamDifferentiator', 'yaw_from_quaternion',
+           'duration_to_sec']
+
+# Input fault classes, as counted in the node's diagnostics.
+KINDS = ('empty', 'too_many_points', 'joint_names', 'array_length', 'not_finite', 'time',
+         'unreachable', 'limits')
+
+
+class InputError(ValueError):
+    """A message the node refuses as a whole; ``kind`` is one of :data:`KINDS`."""
+
+    def __init__(self, kind, message):
+        super().__init__(message)
+        self.kind = kind
+
+
+class JointPoints(NamedTuple):
+    """Trajectory samples in the node's joint order; rows are points. ``qd``/``qdd`` may be None."""
+
+    t: np.ndarray            # (n,) time_from_start, s
+    q: np.ndarray            # (n, 4) rad
+    qd: np.ndarray | None    # (n, 4) rad/s
+    qdd: np.ndarray | None   # (n, 4) rad/s^2
+
+
+def duration_to_sec(d):
+    """``builtin_interfaces/Duration`` (or Time) as float seconds."""
+    return d.sec + d.nanosec * 1e-9
+
+
+def joint_order(names, expected):
+    """Column index of each expected joint in a message's ``names``.
+
+    Returns ``idx`` with ``q_node = q_msg[..., idx]``. Raises :class:`InputError` for duplicate,
+    unknown or missing names.
+    """
+    names = list(names)
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise InputError('joint_names', f'duplicate joint name(s) {dup}')
+    unknown = [n for n in names if n not in expected]
+    if unknown:
+        raise InputError('joint_names',
+                         f'unknown joint name(s) {unknown}; expected {list(expected)}')
+    missing = [n for n in expected if n not in names]
+    if missing:
+        raise InputError('joint_names', f'missing joint(s) {missing}; got {names}')
+    return np.array([names.index(n) for n in expected])
+
+
+def _check_count(points, max_points):
+    n = len(points)
+    if n == 0:
+        raise InputError('empty', 'trajectory has no points')
+    if n > max_points:
+        raise InputError('too_many_points',
+                         f'trajectory has {n} points, max_points is {max_points}')
+    return n
+
+
+def _times(points):
+    t = np.fromiter((duration_to_sec(p.time_from_start) for p in points), float, len(points))
+    if len(t) > 1:
+        steps = np.diff(t)
+        if not np.all(steps > 0.0):
+            i = int(np.flatnonzero(~(steps > 0.0))[0])
+            raise InputError('time', f'time_from_start not strictly increasing at point {i + 1}: '
+                                     f'{t[i + 1]:.9f} s after {t[i]:.9f} s')
+    return t
+
+
+def _field(points, attr, width, optional):
+    """Stack ``points[i].<attr>`` into (n, width); None if every one is empty and ``optional``."""
+    lengths = {len(getattr(p, attr)) for p in points}
+    if optional and lengths == {0}:
+        return None
+    if lengths != {width}:
+        i = next(i for i, p in enumerate(points) if len(getattr(p, attr)) != width)
+        raise InputError('array_length', f'point {i}: {attr} has {len(getattr(points[i], attr))} '
+                                         f'values, expected {width} (one per joint name)'
+                         + (' or none in every point' if optional else ''))
+    out = np.array([getattr(p, attr) for p in points], dtype=float)
+    if not np.all(np.isfinite(out)):
+        i = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
+        raise InputError('not_finite', f'point {i}: {attr} has NaN or inf')
+    return out
+
+
+def parse_joint_trajectory(msg, expected_names, max_points):
+    """Validate a ``trajectory_msgs/JointTrajectory`` and return :class:`JointPoints`.
+
+    Joints are matched by name; velocities and accelerations must be given in every point or in
+    none. Positions are not limit-checked here (see :func:`check_positions`).
+    """
+    points = msg.points
+    _check_count(points, max_points)
+    idx = joint_order(msg.joint_names, expected_names)
+    width = len(msg.joint_names)
+    q = _field(points, 'positions', width, optional=False)[:, idx]
+    qd = _field(points, 'velocities', width, optional=True)
+    qdd = _field(points, 'accelerations', width, optional=True)
+    t = _times(points)
+    return JointPoints(t, q, None if qd is None else qd[:, idx],
+                       None if qdd is None else qdd[:, idx])
+
+
+def yaw_from_quaternion(x, y, z, w, tilt_tol=1e-6):
+    """Yaw (rad) of a rotation about z; raise :class:`InputError` if it tilts the tool.
+
+    The PT1300 keeps its flange level (4 axes): a roll or pitch is not reachable.
+    """
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(norm) or norm < 1e-9:
+        raise InputError('not_finite', f'rotation is not a quaternion: {[x, y, z, w]}')
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    if math.hypot(x, y) > tilt_tol:
+        raise InputError('unreachable', 'rotation tilts the tool (roll/pitch); the PT1300 TCP '
+                                        'only yaws about z')
+    return 2.0 * math.atan2(z, w)
+
+
+def parse_cartesian_trajectory(robot, msg, max_points, branch):
+    """``trajectory_msgs/MultiDOFJointTrajectory`` of the TCP -> :class:`JointPoints` via IK.
+
+    One transform per point (``joint_names`` has one entry, the TCP, any name). Translation and
+    yaw go through closed-form IK; twists (linear xyz, angular z) and accelerations, when every
+    point has them, through ``qd = J^-1 xd`` and ``qdd = J^-1 (xdd - Jdot qd)``.
+    """
+    points = msg.points
+    n = _check_count(points, max_points)
+    if len(msg.joint_names) != 1:
+        raise InputError('joint_names', f'expected one joint name (the TCP), got '
+                                        f'{list(msg.joint_names)}')
+    for i, p in enumerate(points):
+        if len(p.transforms) != 1:
+            raise InputError('array_length', f'point {i}: {len(p.transforms)} transforms, '
+                                             'expected 1')
+    pose = np.empty((n, 4))
+    for i, p in enumerate(points):
+        tr = p.transforms[0].translation
+        r = p.transforms[0].rotation
+        pose[i, :3] = tr.x, tr.y, tr.z
+        if not np.all(np.isfinite(pose[i, :3])):
+            raise InputError('not_finite', f'point {i}: translation has NaN or inf')
+        try:
+            pose[i, 3] = yaw_from_quaternion(r.x, r.y, r.z, r.w)
+        except InputError as exc:
+            raise InputError(exc.kind, f'point {i}: {exc}') from None
+    xd = _twists(points, 'velocities')
+    xdd = _twists(points, 'accelerations')
+    t = _times(points)
+    ik = pt.inverse_kinematics(robot, pose, branch=branch)
+    if not np.all(ik.success):
+        i = int(np.flatnonzero(~ik.success)[0])
+        raise InputError('unreachable', f'point {i} {np.round(pose[i], 6).tolist()}: '
+                                        f'{ik.reason[i]}')
+    q = ik.q
+    q[:, 3] = np.unwrap(q[:, 3])  # the wrist stays continuous across the yaw wrap
+    qd = qdd = None
+    if xd is not None:
+        qd, singular = pt.joint_velocity(robot, q, xd)
+        if xdd is not None:
+            qdd, sing_a = pt.joint_acceleration(robot, q, np.nan_to_num(qd), xdd)
+            singular = singular | sing_a
+        if np.any(singular):
+            i = int(np.flatnonzero(singular)[0])
+            raise InputError('unreachable', f'point {i}: at a kinematic singularity')
+    return JointPoints(t, q, qd, qdd)
+
+
+def _twists(points, attr):
+    lengths = {len(getattr(p, attr)) for p in points}
+    if lengths == {0}:
+        return None
+    if lengths != {1}:
+        i = next(i for i, p in enumerate(points) if len(getattr(p, attr)) != 1)
+        raise InputError('array_length', f'point {i}: {len(getattr(points[i], attr))} {attr}, '
+                                         'expected 1 in every point or none')
+    out = np.array([[tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z]
+                    for tw in (getattr(p, attr)[0] for p in points)], dtype=float)
+    if not np.all(np.isfinite(out)):
+        i = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
+        raise InputError('not_finite', f'point {i}: {attr} has NaN or inf')
+    return out
+
+
+def check_positions(robot, q):
+    """Raise :class:`InputError` (``limits``) at the first point outside the joint limits."""
+    ok, reason = pt.check_joint_limits(robot, q)
+    if not np.all(ok):
+        i = int(np.flatnonzero(~np.atleast_1d(ok))[0])
+        raise InputError('limits', f'point {i}: {np.atleast_1d(reason)[i]}')
+
+
+# --------------------------------------------------------------------------------------------
+def spline_derivatives(t, y):
+    """First and second derivatives at the knots of the natural cubic spline through ``y(t)``.
+
+    Parameters
+    ----------
+    t : ndarray (n,), strictly increasing
+    y : ndarray (n, m)
+
+    Returns
+    -------
+    dy, ddy : ndarray (n, m)
+        Two points: the straight line (constant slope, zero curvature).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = len(t)
+    if n < 2:
+        return np.zeros_like(y), np.zeros_like(y)
+    h = np.diff(t)
+    slope = np.diff(y, axis=0) / h[:, None]
+    M = np.zeros_like(y)  # second derivatives; natural ends M[0] = M[-1] = 0
+    if n > 2:
+        # Tridiagonal: h[i-1] M[i-1] + 2 (h[i-1] + h[i]) M[i] + h[i] M[i+1] = 6 (s[i] - s[i-1]),
+        # solved by the Thomas algorithm (the matrix is the same for every column).
+        diag = 2.0 * (h[:-1] + h[1:])
+        rhs = 6.0 * (slope[1:] - slope[:-1])
+        m = n - 2
+        cp = np.empty(m)
+        dp = np.empty_like(rhs)
+        cp[0] = h[1] / diag[0]
+        dp[0] = rhs[0] / diag[0]
+        for i in range(1, m):
+            denom = diag[i] - h[i] * cp[i - 1]
+            cp[i] = h[i + 1] / denom
+            dp[i] = (rhs[i] - h[i] * dp[i - 1]) / denom
+        x = np.empty_like(rhs)
+        x[-1] = dp[-1]
+        for i in range(m - 2, -1, -1):
+            x[i] = dp[i] - cp[i] * x[i + 1]
+        M[1:-1] = x
+    dy = np.empty_like(y)
+    dy[:-1] = slope - h[:, None] * (2.0 * M[:-1] + M[1:]) / 6.0
+    dy[-1] = slope[-1] + h[-1] * (M[-2] + 2.0 * M[-1]) / 6.0
+    return dy, M
+
+
+def fill_derivatives(points):
+    """Return ``points`` with missing velocities/accelerations from natural cubic splines.
+
+    No velocities: spline through the positions (its first and second derivatives). Velocities
+    but no accelerations: the derivative of the spline through the velocities. A single point
+    gets zeros (the node's streaming path estimates rates from the stream instead).
+    """
+    t, q, qd, qdd = points
+    if len(t) < 2:
+        qd = np.zeros_like(q) if qd is None else qd
+        qdd = np.zeros_like(q) if qdd is None else qdd
+        return JointPoints(t, q, qd, qdd)
+    if qd is None:
+        qd, curvature = spline_derivatives(t, q)
+        qdd = curvature if qdd is None else qdd
+    elif qdd is None:
+        qdd, _ = spline_derivatives(t, qd)
+    return JointPoints(t, q, qd, qdd)
+
+
+def sample_quintic(t, q, qd, qdd, at):
+    """Positions, velocities and accelerations at time ``at`` between the knots.
+
+    Quintic Hermite per segment (matches position, velocity and acceleration at both knots, as
+    ros2_control's JTC does when accelerations are given); clamped to the first/last knot.
+    """
+    if at <= t[0]:
+        return q[0], qd[0], qdd[0]
+    if at >= t[-1]:
+        return q[-1], qd[-1], qdd[-1]
+    i = int(np.searchsorted(t, at, side='right')) - 1
+    h = t[i + 1] - t[i]
+    s = (at - t[i]) / h
+    p0, v0, a0 = q[i], qd[i] * h, qdd[i] * h * h
+    p1, v1, a1 = q[i + 1], qd[i + 1] * h, qdd[i + 1] * h * h
+    # Coefficients of p(s) = c0 + c1 s + ... + c5 s^5 on s in [0, 1].
+    c3 = 10 * (p1 - p0) - 6 * v0 - 4 * v1 - 1.5 * a0 + 0.5 * a1
+    c4 = -15 * (p1 - p0) + 8 * v0 + 7 * v1 + 1.5 * a0 - a1
+    c5 = 6 * (p1 - p0) - 3 * v0 - 3 * v1 - 0.5 * a0 + 0.5 * a1
+    pos = p0 + s * (v0 + s * (0.5 * a0 + s * (c3 + s * (c4 + s * c5))))
+    vel = v0 + s * (a0 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))
+    acc = a0 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))
+    return pos, vel / h, acc / (h * h)
+
+
+class StreamDifferentiator:
+    """Velocity and acceleration of a setpoint stream that carries positions only.
+
+    The parabola through the last three setpoints (by their time), differentiated at the newest:
+    a smooth estimate, not zero. Two setpoints give a backward difference; a gap longer than
+    ``max_gap`` s or a time going backwards restarts the estimate.
+    """
+
+    def __init__(self, max_gap=0.1):
+        self.max_gap = max_gap
+        self._t = []
+        self._q = []
+
+    def reset(self):
+        self._t.clear()
+        self._q.clear()
+
+    def update(self, t, q):
+        """Add the setpoint ``q`` at time ``t`` (s); return ``(qd, qdd)`` at ``t``."""
+        if self._t and not (0.0 < t - self._t[-1] <= self.max_gap):
+            self.reset()
+        self._t.append(t)
+        self._q.append(np.asarray(q, dtype=float))
+        if len(self._t) > 3:
+            del self._t[0], self._q[0]
+        if len(self._t) == 1:
+            return np.zeros(4), np.zeros(4)
+        if len(self._t) == 2:
+            return (self._q[1] - self._q[0]) / (self._t[1] - self._t[0]), np.zeros(4)
+        (t0, t1, t2), (q0, q1, q2) = self._t, self._q
+        h1, h2 = t1 - t0, t2 - t1
+        s1, s2 = (q1 - q0) / h1, (q2 - q1) / h2
+        qdd = 2.0 * (s2 - s1) / (h1 + h2)
+        return s2 + 0.5 * h2 * qdd, qdd
