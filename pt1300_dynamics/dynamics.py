@@ -14,8 +14,11 @@ and gravity parts.
 In turret-frame components a body COM is ``p_k = C_k f(q)`` (see :mod:`pt1300_dynamics.model`),
 so ``v_k = L_k H(q)`` with ``L_k = [S C_k, C_k]`` (``S = e_z x``) and ``H`` built from ``f`` and its
 derivatives. The body sums of eq (6) are then linear in per-body constants and are summed once, at
-load time (``_lumped``): the per-state cost does not grow with the number of bodies. The literal
-body-by-body sum is kept as ``method='bodies'`` and the tests hold the two equal.
+load time (``_lump``): the per-state cost does not grow with the number of bodies. Every term is
+then a polynomial of degree <= 2 in ``f`` (times qdd, or qd qd), so the lumped sums are expanded
+once more, exactly, into the few nonzero monomials (``_polarize``); the default
+``method='compiled'`` evaluates those in one gather-multiply-matmul. ``method='lumped'`` and the
+literal body-by-body sum ``method='bodies'`` are kept, and the tests hold all three equal.
 """
 from __future__ import annotations
 
@@ -68,22 +71,26 @@ class PartialVelocities(NamedTuple):
 # --------------------------------------------------------------------------------------------
 # Kinematic features: f = [1, c2, s2, c3, s3, c4, s4]
 def _features(q):
+    """``f(q)`` (..., 7) and the derived terms of :func:`_derivatives`."""
     c = np.cos(q[..., 1:])
     s = np.sin(q[..., 1:])
-    one = np.ones(q.shape[:-1])
-    zero = np.zeros(q.shape[:-1])
-    f = np.stack([one, c[..., 0], s[..., 0], c[..., 1], s[..., 1], c[..., 2], s[..., 2]], -1)
-    # df[..., i, j] = d f_i / d q_j (f depends on q2, q3, q4 only)
-    df = np.stack([
-        np.stack([zero, zero, zero, zero], -1),
-        np.stack([zero, -s[..., 0], zero, zero], -1),
-        np.stack([zero, c[..., 0], zero, zero], -1),
-        np.stack([zero, zero, -s[..., 1], zero], -1),
-        np.stack([zero, zero, c[..., 1], zero], -1),
-        np.stack([zero, zero, zero, -s[..., 2]], -1),
-        np.stack([zero, zero, zero, c[..., 2]], -1),
-    ], -2)
-    return f, df, c, s
+    f = np.stack([np.ones(q.shape[:-1]), c[..., 0], s[..., 0], c[..., 1], s[..., 1], c[..., 2],
+                  s[..., 2]], -1)
+    return (f,) + _derivatives(f)
+
+
+def _derivatives(f):
+    """``df[..., i, j] = d f_i / d q_j`` (f depends on q2, q3, q4 only), cosines and sines.
+
+    Written in terms of ``f`` alone so that the dynamics below are polynomials in ``f``.
+    """
+    c = f[..., 1::2]
+    s = f[..., 2::2]
+    df = np.zeros(f.shape + (4,))
+    for k in range(3):
+        df[..., 1 + 2 * k, k + 1] = -s[..., k]
+        df[..., 2 + 2 * k, k + 1] = c[..., k]
+    return df, c, s
 
 
 def _velocity_features(f, qd):
@@ -154,15 +161,47 @@ class _Lump(NamedTuple):
     inertia: np.ndarray  # (4, 3, 3) summed body-frame inertia per orientation group
 
 
+class _Poly(NamedTuple):
+    """Eq (6) as polynomials: ``tau = K_M (phi x qdd) + K_V (phi x psi) + K_G phi``.
+
+    ``phi`` are the 28 monomials ``f_i f_j`` (i <= j) of degree <= 2 in the features and ``psi``
+    the 10 products ``qd_b qd_c`` (b <= c). Every term of eq (6) is such a polynomial: partial
+    velocities are linear in f, the rotational ones too, and the gyroscopic triple products of
+    degree 3 vanish identically (e . (e x I e) = 0).
+    """
+
+    KM: np.ndarray   # (28 * 4, 4)   inertial: (phi x qdd) -> tau
+    KV: np.ndarray   # (28 * 10, 4)  velocity: (phi x psi) -> tau
+    KG: np.ndarray   # (28, 4)       gravity:  phi -> tau
+    MM: np.ndarray   # (28, 16)      mass matrix: phi -> M (row-major 4 x 4)
+
+
+class _Terms(NamedTuple):
+    """The nonzero monomials of a :class:`_Poly`, as one gather-and-multiply.
+
+    With ``v = [f, qd, qdd]`` (15 entries, ``f_0 = 1``), term ``t`` is ``v[i_t] v[j_t] v[k_t]
+    v[l_t]`` and ``[inertial, velocity, gravity] = terms @ K`` (K: nterms x 12).
+    """
+
+    index: tuple         # four (nterms,) int arrays
+    K: np.ndarray        # (nterms, 12)
+    MM: np.ndarray       # (28, 16) mass matrix from the monomials
+    KG: np.ndarray       # (28, 4) gravity from the monomials
+
+
 class _Compiled(NamedTuple):
     names: tuple
     mass: np.ndarray     # (B,)
     C: np.ndarray        # (B, 3, 7)
     group: np.ndarray    # (B,) int
     inertia: np.ndarray  # (B, 3, 3)
-    bodies: _Lump        # the body set without the payload
-    payload_unit: _Lump  # the payload's translational terms per kg (inertia: its own, unscaled)
+    bodies: _Lump        # the body set, plus the payload's own (unscaled) inertia
+    payload_unit: _Lump  # the payload's translational terms per kg
     payload_mass: float
+    poly_bodies: _Poly
+    poly_payload_unit: _Poly
+    structure: tuple     # (index, rows): the monomials nonzero for any payload mass
+    poly_by_mass: dict   # payload mass -> _Terms, a small bounded cache
 
 
 def _lump(mass, C, group, inertia, gravity):
@@ -174,6 +213,59 @@ def _lump(mass, C, group, inertia, gravity):
     inert = np.zeros((4, 3, 3))
     np.add.at(inert, group, inertia)
     return _Lump(A, Bm, bg, inert)
+
+
+# Monomials phi_k = f_i f_j (i <= j) and speed products psi_k = qd_b qd_c (b <= c).
+_PHI_I, _PHI_J = np.triu_indices(7)
+_PSI_I, _PSI_J = np.triu_indices(4)
+
+
+def _polarize(lump):
+    """Exact coefficients of the lumped eq (6) in the monomials, by polarization.
+
+    The lumped terms are evaluated with the features ``f`` as free variables at the 28 points
+    0, +-e_i, e_i + e_j (i < j) of the six trigonometric features, which determine a polynomial
+    of degree <= 2 exactly; speeds and accelerations are probed at e_b and e_b + e_c likewise.
+    """
+    pts = [np.zeros(6)]
+    for i in range(6):
+        pts += [np.eye(6)[i], -np.eye(6)[i]]
+    pair = {}
+    for i in range(6):
+        for j in range(i + 1, 6):
+            pair[i, j] = len(pts)
+            pts.append(np.eye(6)[i] + np.eye(6)[j])
+    f = np.column_stack([np.ones(len(pts)), np.array(pts)])     # (28, 7)
+
+    def coeffs(values):  # values (28, ...) at the points -> (28 monomials, ...)
+        out = np.zeros_like(values)
+        p0 = values[0]
+        for k, (i, j) in enumerate(zip(_PHI_I, _PHI_J)):
+            if i == 0 and j == 0:
+                out[k] = p0
+            elif i == 0:
+                out[k] = 0.5 * (values[2 * j - 1] - values[2 * j])
+            elif i == j:
+                out[k] = 0.5 * (values[2 * i - 1] + values[2 * i]) - p0
+            else:
+                out[k] = values[pair[i - 1, j - 1]] - values[2 * i - 1] - values[2 * j - 1] + p0
+        return out
+
+    zero = np.zeros((len(pts), 4))
+    eye = np.eye(4)
+    KM = np.zeros((28, 4, 4))
+    for a in range(4):  # column a of M: the inertial torques for qdd = e_a
+        KM[:, a, :] = coeffs(_eval_lumped(f, zero, zero + eye[a], lump)[0])
+    KV = np.zeros((28, 10, 4))
+    for k, (b, c) in enumerate(zip(_PSI_I, _PSI_J)):
+        vel = _eval_lumped(f, zero + eye[b] + (eye[c] if c != b else 0.0), zero, lump)[1]
+        if b != c:
+            vel = (vel - _eval_lumped(f, zero + eye[b], zero, lump)[1]
+                   - _eval_lumped(f, zero + eye[c], zero, lump)[1])
+        KV[:, k, :] = coeffs(vel)
+    KG = coeffs(_eval_lumped(f, zero, zero, lump)[2])
+    MM = np.swapaxes(KM, 1, 2).reshape(28, 16)   # M[i, a] = tau_i for qdd = e_a
+    return _Poly(KM.reshape(28 * 4, 4), KV.reshape(28 * 10, 4), KG, MM)
 
 
 _CACHE = weakref.WeakKeyDictionary()
@@ -190,22 +282,75 @@ def _compiled(robot):
         inertia = np.array([b.inertia for b in bodies]).reshape(len(bodies), 3, 3)
         pC = pay.com_coefficients()[None]
         pg = np.array([_GROUP[pay.orientation]])
+        # the payload's inertia does not scale with a payload_mass override: keep it with the
+        # bodies, and only its translational terms per kg apart
+        lump_b = _lump(np.append(mass, 0.0), np.concatenate([C, pC]), np.append(group, pg),
+                       np.concatenate([inertia, pay.inertia[None]]), robot.gravity)
+        lump_p = _lump(np.ones(1), pC, pg, np.zeros((1, 3, 3)), robot.gravity)
+        poly_b, poly_p = _polarize(lump_b), _polarize(lump_p)
         comp = _Compiled(
             tuple(b.name for b in bodies) + (pay.name,),
             np.append(mass, pay.mass), np.concatenate([C, pC]), np.append(group, pg),
-            np.concatenate([inertia, pay.inertia[None]]),
-            _lump(mass, C, group, inertia, robot.gravity),
-            _lump(np.ones(1), pC, pg, pay.inertia[None], robot.gravity),
-            pay.mass)
+            np.concatenate([inertia, pay.inertia[None]]), lump_b, lump_p, pay.mass,
+            poly_b, poly_p, _structure(poly_b, poly_p), {})
         _CACHE[robot] = comp
     return comp
 
 
+def _payload(comp, payload_mass):
+    return comp.payload_mass if payload_mass is None else _check_mass(payload_mass)
+
+
 def _lumps(robot, payload_mass):
     comp = _compiled(robot)
-    m = comp.payload_mass if payload_mass is None else _check_mass(payload_mass)
+    m = _payload(comp, payload_mass)
     b, p = comp.bodies, comp.payload_unit
-    return comp, b.A + m * p.A, b.B + m * p.B, b.bg + m * p.bg, b.inertia + p.inertia
+    return _Lump(b.A + m * p.A, b.B + m * p.B, b.bg + m * p.bg, b.inertia)
+
+
+def _stacked(poly):
+    """All coefficients of a _Poly as rows (term) x 12 columns [inertial, velocity, gravity]."""
+    K = np.zeros((112 + 280 + 28, 12))
+    K[:112, 0:4] = poly.KM
+    K[112:392, 4:8] = poly.KV
+    K[392:, 8:12] = poly.KG
+    return K
+
+
+# v = [f (0..6), qd (7..10), qdd (11..14)]; f_0 = 1 pads lower-degree terms
+_TERM_INDEX = (
+    np.concatenate([np.repeat(_PHI_I, 4), np.repeat(_PHI_I, 10), _PHI_I]),
+    np.concatenate([np.repeat(_PHI_J, 4), np.repeat(_PHI_J, 10), _PHI_J]),
+    np.concatenate([np.tile(11 + np.arange(4), 28), np.tile(7 + _PSI_I, 28), np.zeros(28, int)]),
+    np.concatenate([np.zeros(112, int), np.tile(7 + _PSI_J, 28), np.zeros(28, int)]),
+)
+
+
+def _structure(poly_b, poly_p):
+    """Keep the monomials that are nonzero for the bodies or the payload.
+
+    Polarization leaves round-off of ~1e-16 relative where a coefficient is exactly zero.
+    """
+    Kb, Kp = _stacked(poly_b), _stacked(poly_p)
+    scale = np.maximum(np.max(np.abs(Kb), axis=0), np.max(np.abs(Kp), axis=0))
+    tol = 1e-12 * np.maximum(scale, 1e-300)
+    rows = np.flatnonzero(np.any((np.abs(Kb) > tol) | (np.abs(Kp) > tol), axis=1))
+    return tuple(ix[rows] for ix in _TERM_INDEX), rows
+
+
+def _poly(robot, payload_mass):
+    comp = _compiled(robot)
+    m = _payload(comp, payload_mass)
+    terms = comp.poly_by_mass.get(m)
+    if terms is None:
+        b, p = comp.poly_bodies, comp.poly_payload_unit
+        index, rows = comp.structure
+        terms = _Terms(index, (_stacked(b) + m * _stacked(p))[rows], b.MM + m * p.MM,
+                       b.KG + m * p.KG)
+        if len(comp.poly_by_mass) >= 64:  # a node may see many payload changes: stay bounded
+            comp.poly_by_mass.pop(next(iter(comp.poly_by_mass)))
+        comp.poly_by_mass[m] = terms
+    return terms
 
 
 def _check_mass(m):
@@ -215,21 +360,19 @@ def _check_mass(m):
     return m
 
 
-def _broadcast(q, qd=None, qdd=None):
-    arrs = [as_joint_array(q, 'q')]
-    if qd is not None:
-        arrs.append(as_joint_array(qd, 'qd'))
-    if qdd is not None:
-        arrs.append(as_joint_array(qdd, 'qdd'))
+def _broadcast(*arrays, names=('q', 'qd', 'qdd')):
+    arrs = [as_joint_array(a, n) for a, n in zip(arrays, names)]
+    if all(a.shape == arrs[0].shape for a in arrs):
+        return arrs
     try:
         return np.broadcast_arrays(*arrs)
     except ValueError:
-        raise ValueError('Expected `q`, `qd`, `qdd` to broadcast together, got shapes '
-                         + ', '.join(str(a.shape) for a in arrs)) from None
+        raise ValueError(f'Expected `{"`, `".join(names[:len(arrs)])}` to broadcast together, '
+                         'got shapes ' + ', '.join(str(a.shape) for a in arrs)) from None
 
 
 # --------------------------------------------------------------------------------------------
-def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='lumped'):
+def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     """Joint torques of the closed chain by Kane's method, eq (6)-(7).
 
     Parameters
@@ -239,9 +382,10 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='lumped'):
         Joint positions (rad), velocities (rad/s), accelerations (rad/s^2); broadcast together.
     payload_mass : float, optional
         Overrides the configured payload mass (kg); COM offset and inertia stay as configured.
-    method : {'lumped', 'bodies'}
-        ``lumped`` uses the body sums formed once at load time; ``bodies`` evaluates eq (6) body
-        by body. Both give the same numbers.
+    method : {'compiled', 'lumped', 'bodies'}
+        ``bodies`` evaluates eq (6) body by body; ``lumped`` uses the same body sums formed once
+        at load time; ``compiled`` (default, fastest) the lumped sums expanded once into
+        monomials of the kinematic features. All three give the same numbers.
 
     Returns
     -------
@@ -249,25 +393,51 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='lumped'):
         ``total, inertial, velocity, gravity``, N*m, each (..., 4). No limit checks.
     """
     q, qd, qdd = _broadcast(q, qd, qdd)
+    if method == 'compiled':
+        terms = _poly(robot, payload_mass)
+        i, j, k, l_ = terms.index
+        v = np.concatenate([_cos_sin(q), qd, qdd], -1)
+        parts = (v[..., i] * v[..., j] * v[..., k] * v[..., l_]) @ terms.K
+        inertial, velocity, gravity = parts[..., 0:4], parts[..., 4:8], parts[..., 8:12]
+        return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
     if method == 'bodies':
         return _inverse_dynamics_bodies(robot, q, qd, qdd, payload_mass)
     if method != 'lumped':
-        raise ValueError(f"unknown method {method!r}; expected 'lumped' or 'bodies'")
-    _, A, B, bg, Ig = _lumps(robot, payload_mass)
-    f, df, c, s = _features(q)
+        raise ValueError(f"unknown method {method!r}; expected 'compiled', 'lumped' or 'bodies'")
+    f = _features(q)[0]
+    inertial, velocity, gravity = _eval_lumped(f, qd, qdd, _lumps(robot, payload_mass))
+    return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
+
+
+_F_JOINT = np.array([0, 1, 1, 2, 2, 3, 3])
+_F_GAIN = np.array([0.0, 1, 1, 1, 1, 1, 1])
+_F_PHASE = np.array([0.0, 0, np.pi / 2, 0, np.pi / 2, 0, np.pi / 2])
+
+
+def _cos_sin(q):
+    """``f(q) = [1, c2, s2, c3, s3, c4, s4]`` in one ufunc call (sin x = cos(x - pi/2))."""
+    return np.cos(q[..., _F_JOINT] * _F_GAIN - _F_PHASE)
+
+
+def _monomials(q):
+    f = _cos_sin(q)
+    return f[..., _PHI_I] * f[..., _PHI_J]
+
+
+def _eval_lumped(f, qd, qdd, lump):
+    """Inertial, velocity and gravity torques from the lumped sums; a polynomial in ``f``."""
+    df, c, s = _derivatives(f)
     H = _h_matrix(f, df)
     HT = np.swapaxes(H, -1, -2)
     fd = np.einsum('...ij,...j->...i', df, qd)
     w1 = qd[..., :1]
     z = np.concatenate([_velocity_features(f, qd), w1 * fd, w1 * w1 * f], -1)
-    M_t = HT @ A @ H
-    vel_t = np.einsum('...ai,...i->...a', HT, z @ B.T)
-    grav = np.einsum('...ai,i->...a', HT, bg)
-    M_r, vel_r = _rotational(c, s, qd, Ig)
-    M = M_t + M_r
+    M_r, vel_r = _rotational(c, s, qd, lump.inertia)
+    M = HT @ lump.A @ H + M_r
     inertial = np.einsum('...ij,...j->...i', M, qdd)
-    velocity = vel_t + vel_r
-    return Effort(inertial + velocity + grav, inertial, velocity, grav)
+    velocity = np.einsum('...ai,...i->...a', HT, z @ lump.B.T) + vel_r
+    gravity = np.einsum('...ai,i->...a', HT, lump.bg)
+    return inertial, velocity, gravity
 
 
 def _rotational(c, s, qd, Ig):
@@ -287,19 +457,13 @@ def mass_matrix(robot, q, payload_mass=None):
     ``M qdd`` is the inertial part of :func:`inverse_dynamics`.
     """
     q = as_joint_array(q)
-    _, A, _, _, Ig = _lumps(robot, payload_mass)
-    f, df, c, s = _features(q)
-    H = _h_matrix(f, df)
-    M_r, _ = _rotational(c, s, np.zeros_like(q), Ig)
-    return np.swapaxes(H, -1, -2) @ A @ H + M_r
+    return (_monomials(q) @ _poly(robot, payload_mass).MM).reshape(q.shape[:-1] + (4, 4))
 
 
 def gravity_torque(robot, q, payload_mass=None):
     """Gravity torques (N*m), shape (..., 4); equivalent to ``inverse_dynamics(q, 0, 0).total``."""
     q = as_joint_array(q)
-    _, _, _, bg, _ = _lumps(robot, payload_mass)
-    f, df, _, _ = _features(q)
-    return np.einsum('...ia,i->...a', _h_matrix(f, df), bg)
+    return _monomials(q) @ _poly(robot, payload_mass).KG
 
 
 def forward_dynamics(robot, q, qd, tau, payload_mass=None):
@@ -311,7 +475,7 @@ def forward_dynamics(robot, q, qd, tau, payload_mass=None):
         When a joint has no inertia in the body set (e.g. joint 4 in the ``paper`` set, which
         ignores the wrist), so that its acceleration is undetermined.
     """
-    q, qd, tau = _broadcast(q, qd, tau)
+    q, qd, tau = _broadcast(q, qd, tau, names=('q', 'qd', 'tau'))
     M = mass_matrix(robot, q, payload_mass)
     bias = inverse_dynamics(robot, q, qd, np.zeros_like(q), payload_mass).total
     diag = np.diagonal(M, axis1=-2, axis2=-1)

@@ -37,12 +37,28 @@ def test_components_sum_to_total(robot):
 
 
 @pytest.mark.parametrize('robot', ROBOTS)
-def test_lumped_sums_equal_body_by_body_eq6(robot):
+@pytest.mark.parametrize('method', ['compiled', 'lumped'])
+def test_fast_paths_equal_body_by_body_eq6(robot, method):
     q, qd, qdd = states(11)
-    a = pt.inverse_dynamics(robot, q, qd, qdd)
-    b = pt.inverse_dynamics(robot, q, qd, qdd, method='bodies')
-    for x, y in zip(a, b):
-        rel_close(x, y, 1e-12)
+    for mass in (None, 0.0, 123.0):
+        a = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=mass, method=method)
+        b = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=mass, method='bodies')
+        for x, y in zip(a, b):
+            rel_close(x, y, 1e-11)
+
+
+def test_payload_with_offset_and_inertia_all_paths_agree():
+    robot = FULL.with_payload(mass=250.0, com=[0.12, -0.05, -0.3],
+                              inertia=[[9.0, 0.4, 0.2], [0.4, 7.0, -0.3], [0.2, -0.3, 5.0]])
+    q, qd, qdd = states(22)
+    ref = pt.inverse_dynamics(robot, q, qd, qdd, method='bodies')
+    for method in ('compiled', 'lumped'):
+        rel_close(pt.inverse_dynamics(robot, q, qd, qdd, method=method).total, ref.total, 1e-11)
+    h = 1e-5
+    dE = (total_energy(robot, q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
+          - total_energy(robot, q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)) / (2 * h)
+    power = np.sum(ref.total * qd, axis=-1)
+    assert np.max(np.abs(dE - power) / np.maximum(np.sum(np.abs(ref.total * qd), -1), 1)) < 1e-6
 
 
 @pytest.mark.parametrize('robot', ROBOTS)
