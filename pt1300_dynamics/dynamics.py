@@ -177,14 +177,17 @@ class _Poly(NamedTuple):
 
 
 class _Terms(NamedTuple):
-    """The nonzero monomials of a :class:`_Poly`, as one gather-and-multiply.
+    """The nonzero monomials of a :class:`_Poly`, factored for a few gathers and multiplies.
 
-    With ``v = [f, qd, qdd]`` (15 entries, ``f_0 = 1``), term ``t`` is ``v[i_t] v[j_t] v[k_t]
-    v[l_t]`` and ``[inertial, velocity, gravity] = terms @ K`` (K: nterms x 12).
+    With ``f`` (7) and ``w = [1, qd, qdd]`` (9), the products ``F = f[fi] f[fj]`` and
+    ``W = w[wk] w[wl]`` are formed once each; term ``t`` is ``F[ta_t] W[tb_t]`` and
+    ``[inertial, velocity, gravity] = KT @ terms`` (12 rows).
     """
 
-    index: tuple         # four (nterms,) int arrays
-    K: np.ndarray        # (nterms, 12)
+    fpair: tuple         # (fi, fj) int arrays
+    wpair: tuple         # (wk, wl) int arrays
+    term: tuple          # (ta, tb) int arrays, one entry per nonzero monomial
+    KT: np.ndarray       # (12, nterms)
     MM: np.ndarray       # (28, 16) mass matrix from the monomials
     KG: np.ndarray       # (28, 4) gravity from the monomials
 
@@ -317,13 +320,12 @@ def _stacked(poly):
     return K
 
 
-# v = [f (0..6), qd (7..10), qdd (11..14)]; f_0 = 1 pads lower-degree terms
-_TERM_INDEX = (
-    np.concatenate([np.repeat(_PHI_I, 4), np.repeat(_PHI_I, 10), _PHI_I]),
-    np.concatenate([np.repeat(_PHI_J, 4), np.repeat(_PHI_J, 10), _PHI_J]),
-    np.concatenate([np.tile(11 + np.arange(4), 28), np.tile(7 + _PSI_I, 28), np.zeros(28, int)]),
-    np.concatenate([np.zeros(112, int), np.tile(7 + _PSI_J, 28), np.zeros(28, int)]),
-)
+# Rows of _stacked as (f pair, w pair): w = [1 (0), qd (1..4), qdd (5..8)]
+_TERM_F = np.column_stack([np.concatenate([np.repeat(_PHI_I, 4), np.repeat(_PHI_I, 10), _PHI_I]),
+                           np.concatenate([np.repeat(_PHI_J, 4), np.repeat(_PHI_J, 10), _PHI_J])])
+_TERM_W = np.column_stack([
+    np.concatenate([np.tile(5 + np.arange(4), 28), np.tile(1 + _PSI_I, 28), np.zeros(28, int)]),
+    np.concatenate([np.zeros(112, int), np.tile(1 + _PSI_J, 28), np.zeros(28, int)])])
 
 
 def _structure(poly_b, poly_p):
@@ -335,7 +337,9 @@ def _structure(poly_b, poly_p):
     scale = np.maximum(np.max(np.abs(Kb), axis=0), np.max(np.abs(Kp), axis=0))
     tol = 1e-12 * np.maximum(scale, 1e-300)
     rows = np.flatnonzero(np.any((np.abs(Kb) > tol) | (np.abs(Kp) > tol), axis=1))
-    return tuple(ix[rows] for ix in _TERM_INDEX), rows
+    fpairs, ta = np.unique(_TERM_F[rows], axis=0, return_inverse=True)
+    wpairs, tb = np.unique(_TERM_W[rows], axis=0, return_inverse=True)
+    return (tuple(fpairs.T), tuple(wpairs.T), (ta.ravel(), tb.ravel())), rows
 
 
 def _poly(robot, payload_mass):
@@ -344,9 +348,9 @@ def _poly(robot, payload_mass):
     terms = comp.poly_by_mass.get(m)
     if terms is None:
         b, p = comp.poly_bodies, comp.poly_payload_unit
-        index, rows = comp.structure
-        terms = _Terms(index, (_stacked(b) + m * _stacked(p))[rows], b.MM + m * p.MM,
-                       b.KG + m * p.KG)
+        (fpair, wpair, term), rows = comp.structure
+        KT = np.ascontiguousarray((_stacked(b) + m * _stacked(p))[rows].T)
+        terms = _Terms(fpair, wpair, term, KT, b.MM + m * p.MM, b.KG + m * p.KG)
         if len(comp.poly_by_mass) >= 64:  # a node may see many payload changes: stay bounded
             comp.poly_by_mass.pop(next(iter(comp.poly_by_mass)))
         comp.poly_by_mass[m] = terms
@@ -394,10 +398,7 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     """
     q, qd, qdd = _broadcast(q, qd, qdd)
     if method == 'compiled':
-        terms = _poly(robot, payload_mass)
-        i, j, k, l_ = terms.index
-        v = np.concatenate([_cos_sin(q), qd, qdd], -1)
-        parts = (v[..., i] * v[..., j] * v[..., k] * v[..., l_]) @ terms.K
+        parts = _evaluate_terms(_poly(robot, payload_mass), q, qd, qdd)
         inertial, velocity, gravity = parts[..., 0:4], parts[..., 4:8], parts[..., 8:12]
         return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
     if method == 'bodies':
@@ -407,6 +408,23 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     f = _features(q)[0]
     inertial, velocity, gravity = _eval_lumped(f, qd, qdd, _lumps(robot, payload_mass))
     return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
+
+
+def _evaluate_terms(terms, q, qd, qdd):
+    """``[inertial, velocity, gravity]`` (..., 12); feature-major so that gathers copy rows."""
+    n = q.size // 4
+    qT = q.reshape(n, 4).T
+    f = np.empty((7, n))
+    f[0] = 1.0
+    f[1::2] = np.cos(qT[1:])
+    f[2::2] = np.sin(qT[1:])
+    w = np.empty((9, n))
+    w[0] = 1.0
+    w[1:5] = qd.reshape(n, 4).T
+    w[5:] = qdd.reshape(n, 4).T
+    (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
+    prod = (f[fi] * f[fj])[ta] * (w[wk] * w[wl])[tb]
+    return (terms.KT @ prod).T.reshape(q.shape[:-1] + (12,))
 
 
 _F_JOINT = np.array([0, 1, 1, 2, 2, 3, 3])
