@@ -43,5 +43,15 @@ lint: $(STAMPS)/core
 bench: setup
 	$(PY) bench/core_speed.py
 
+# The paper's section 3 move: [1.8, 0, 0.8] -> [1.8, 0, 1.5] m, modified trapezoid, 300 kg.
+DEMO_MOVE := --start 1.8 0 0.8 --goal 1.8 0 1.5 --duration 1.0 --payload 300
+demo: $(STAMPS)/core
+	@mkdir -p out
+	$(VENV)/bin/pt1300 move $(DEMO_MOVE) --model full --csv out/paper_move_full.csv \
+		--plot out/paper_move_full.png
+	$(VENV)/bin/pt1300 move $(DEMO_MOVE) --model paper --csv out/paper_move_paper.csv \
+		--plot out/paper_move_paper.png
+	@echo "wrote out/paper_move_{full,paper}.{csv,png}"
+
 clean:
 	rm -rf $(VENV) build install log out .pytest_cache .ruff_cache
