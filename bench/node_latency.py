@@ -1,0 +1,299 @@
+"""dynamics_node latency against a bare rclpy echo node, one run, per executor.
+
+    make bench-node        (or: . install/setup.sh; python bench/node_latency.py)
+
+Process layout, the same for both: this process publishes one-point JointTrajectory setpoints on
+``joint_trajectory`` at --rate and listens on ``feedforward/joint_states``; the node under test
+(dynamics_node, or the echo node that copies the header and positions into a JointState) runs in
+its own process. Same message types, QoS (reliable, keep-last 10), domain and client. The
+round trip is (receive time - header.stamp), the stamp being the send time; ``added`` is the
+node's median/p99 minus the echo's, measured in this run (ratios, not absolute goals, are what
+carries between machines).
+
+Then the time from receiving a 2000-point trajectory to publishing its feedforward: the node's
+own diagnostics (callback entry -> publish returned), and the round trip against the echo of
+the same message.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+QOS_DEPTH = 10
+
+
+def _qos():
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _make_executor(name, context):
+    if name == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=context)
+
+
+# ------------------------------------------------------------------------------ echo node
+def run_echo(executor_name):
+    """The anchor: JointTrajectory in -> JointState (header + positions) / JointTrajectory out."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+    rclpy.init()
+    node = rclpy.create_node('echo_node')
+    pub_state = node.create_publisher(JointState, 'feedforward/joint_states', _qos())
+    pub_traj = node.create_publisher(JointTrajectory, 'feedforward/trajectory', _qos())
+
+    def on_msg(msg):
+        if len(msg.points) == 1:
+            out = JointState()
+            out.header = msg.header
+            out.name = msg.joint_names
+            out.position = msg.points[0].positions
+            pub_state.publish(out)
+        else:
+            pub_traj.publish(msg)
+
+    node.create_subscription(JointTrajectory, 'joint_trajectory', on_msg, _qos())
+    executor = _make_executor(executor_name, node.context)
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+# ------------------------------------------------------------------------------ client
+class Bench:
+    def __init__(self, client_executor):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory
+        rclpy.init()
+        self.node = rclpy.create_node('bench_client')
+        self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
+        self.received = {}
+        self.traj_received = {}
+        self.diag = []
+        self.node.create_subscription(JointState, 'feedforward/joint_states', self._on_state,
+                                      _qos())
+        self.node.create_subscription(JointTrajectory, 'feedforward/trajectory', self._on_traj,
+                                      _qos())
+        self.node.create_subscription(DiagnosticArray, 'diagnostics', self.diag.append, _qos())
+        self.executor = _make_executor(client_executor, self.node.context)
+        self.executor.add_node(self.node)
+
+    @staticmethod
+    def _key(stamp):
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+    def _on_state(self, msg):
+        self.received.setdefault(self._key(msg.header.stamp), time.time_ns())
+
+    def _on_traj(self, msg):
+        self.traj_received.setdefault(self._key(msg.header.stamp), time.time_ns())
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def wait_matched(self, timeout=20.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.pub.get_subscription_count() > 0 and all(
+                    s.get_publisher_count() > 0 for s in list(self.node.subscriptions)[:2]):
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return False
+
+    def setpoint(self, q, stamp_ns):
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+        msg = JointTrajectory()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg.joint_names = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
+        p = JointTrajectoryPoint()
+        p.positions, p.velocities, p.accelerations = list(q), [0.1] * 4, [0.5] * 4
+        msg.points = [p]
+        return msg
+
+    def stream(self, q, rate, seconds, warmup=1.0):
+        """Publish setpoints at ``rate`` for warmup + seconds; return latencies (s) and drops."""
+        self.received.clear()
+        period = 1.0 / rate
+        sent = []
+        t0 = time.monotonic()
+        next_send = t0
+        end = t0 + warmup + seconds
+        late = 0
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                break
+            if now >= next_send:
+                stamp = time.time_ns()
+                self.pub.publish(self.setpoint(q, stamp))
+                if now - t0 >= warmup:
+                    sent.append(stamp)
+                next_send += period
+                if now - next_send > 10 * period:  # the client itself fell behind
+                    late += 1
+                    next_send = now + period
+            self.executor.spin_once(timeout_sec=max(0.0, next_send - time.monotonic()))
+        self.spin_for(0.5)
+        lat = np.array([(self.received[s] - s) * 1e-9 for s in sent if s in self.received])
+        return lat, len(sent) - len(lat), late
+
+    def trajectories(self, q, n_points, reps, with_rates=True):
+        """Send ``reps`` trajectories of ``n_points``; return round trips (s)."""
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+        out = []
+        t = np.arange(n_points) * 1e-3
+        s = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])
+        rows = (q + s[:, None] * np.array([0.2, 0.1, 0.05, 0.3])).tolist()
+        for k in range(reps):
+            msg = JointTrajectory()
+            stamp = 1_000_000_000 * (1000 + 100 * k)  # in the past: no playback delay
+            msg.header.stamp.sec = stamp // 1_000_000_000
+            msg.joint_names = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
+            pts = []
+            for i, row in enumerate(rows):
+                p = JointTrajectoryPoint(positions=row)
+                if with_rates:
+                    p.velocities, p.accelerations = [0.1] * 4, [0.5] * 4
+                p.time_from_start.sec, p.time_from_start.nanosec = 0, i * 1_000_000
+                pts.append(p)
+            msg.points = pts
+            self.traj_received.pop(stamp, None)
+            sent = time.time_ns()
+            self.pub.publish(msg)
+            end = time.monotonic() + 5.0
+            while stamp not in self.traj_received and time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.005)
+            if stamp in self.traj_received:
+                out.append((self.traj_received[stamp] - sent) * 1e-9)
+            self.spin_for(0.1)
+        return np.array(out)
+
+    def compute_ms(self):
+        """Latest (median, max) compute time from the node's diagnostics, ms."""
+        self.diag.clear()
+        self.spin_for(1.3)
+        if not self.diag:
+            return float('nan'), float('nan')
+        values = {kv.key: kv.value for kv in self.diag[-1].status[0].values}
+        return float(values['compute_ms_median']), float(values['compute_ms_max'])
+
+    def close(self):
+        import rclpy
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _start(kind, executor, params_file, env):
+    if kind == 'echo':
+        cmd = [sys.executable, os.path.abspath(__file__), '--echo', executor]
+    else:
+        cmd = [sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args', '--params-file',
+               params_file, '-p', f'executor:={executor}', '--log-level', 'warn']
+    return subprocess.Popen(cmd, env=env)
+
+
+def _stop(proc):
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        proc.wait(5)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--params-file', default='config/pt1300_node.yaml')
+    ap.add_argument('--seconds', type=float, default=10.0)
+    ap.add_argument('--rate', type=float, default=1000.0)
+    ap.add_argument('--executors', default='events,single_threaded')
+    ap.add_argument('--points', type=int, default=2000)
+    ap.add_argument('--echo', metavar='EXECUTOR', help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.echo:
+        return run_echo(args.echo)
+
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
+                      ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
+    import pt1300_dynamics as pt
+    q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
+    bench = Bench('events')
+    rows = {}
+    traj = {}
+    try:
+        for executor in args.executors.split(','):
+            for kind in ('echo', 'node'):
+                proc = _start(kind, executor, args.params_file, env)
+                try:
+                    if not bench.wait_matched():
+                        raise RuntimeError(f'{kind} ({executor}) not discovered')
+                    bench.spin_for(0.5)
+                    rt_full = bench.trajectories(q, args.points, 5)
+                    rt_pos = bench.trajectories(q, args.points, 3, with_rates=False)
+                    inside = bench.compute_ms() if kind == 'node' else (float('nan'),) * 2
+                    traj[kind, executor] = (rt_full, rt_pos, inside)
+                    lat, drops, late = bench.stream(q, args.rate, args.seconds)
+                    rows[kind, executor] = (lat, drops, late)
+                finally:
+                    _stop(proc)
+    finally:
+        bench.close()
+
+    def ms(x, p):
+        return 1e3 * float(np.percentile(x, p)) if len(x) else float('nan')
+
+    print(f'\none-point round trip at {args.rate:g} Hz for {args.seconds:g} s '
+          '(client: EventsExecutor; reliable, keep-last 10)')
+    print(f'{"process":24s} {"n":>6s} {"median ms":>10s} {"p99 ms":>8s} {"max ms":>8s} '
+          f'{"drops":>6s}')
+    for (kind, executor), (lat, drops, late) in rows.items():
+        print(f'{kind + " (" + executor + ")":24s} {len(lat):6d} {ms(lat, 50):10.3f} '
+              f'{ms(lat, 99):8.3f} {ms(lat, 100):8.3f} {drops:6d}'
+              + (f'  client late {late}x' if late else ''))
+    print('\nadded latency of dynamics_node over the echo with the same executor')
+    for executor in args.executors.split(','):
+        if ('node', executor) in rows and ('echo', executor) in rows:
+            node, echo = rows['node', executor][0], rows['echo', executor][0]
+            print(f'  {executor:16s} median {ms(node, 50) - ms(echo, 50):+.3f} ms '
+                  f'(x{ms(node, 50) / ms(echo, 50):.2f} the echo), p99 '
+                  f'{ms(node, 99) - ms(echo, 99):+.3f} ms, goal <= +0.300 ms median, 0 drops')
+    print(f'\n{args.points}-point trajectory -> feedforward/trajectory (median of reps)')
+    for (kind, executor), (full, pos, inside) in traj.items():
+        line = (f'  {kind + " (" + executor + ")":24s} round trip: with rates '
+                f'{1e3 * statistics.median(full):7.2f} ms, positions only '
+                f'{1e3 * statistics.median(pos):7.2f} ms')
+        if kind == 'node':
+            line += f'; in the node (callback -> published): median {inside[0]:.2f} ms, ' \
+                    f'max {inside[1]:.2f} ms (goal <= 20 ms)'
+        print(line)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
