@@ -299,10 +299,9 @@ class DynamicsNode(Node):
         self._stream.reset()
         points = fill_derivatives(points)
         effort = pt.inverse_dynamics(self._robot, points.q, points.qd, points.qdd)
-        tfs = [p.time_from_start for p in msg.points]
         self._pub_traj.publish(convert.joint_trajectory(
             msg.header, self._names, points.t, points.q, points.qd, points.qdd, effort.total,
-            time_from_start=tfs))
+            reuse_points=msg.points if isinstance(msg, JointTrajectory) else None))
         self._n_out += 1
         stamp = msg.header.stamp
         start_ns = (self.get_clock().now().nanoseconds if _is_zero(stamp)

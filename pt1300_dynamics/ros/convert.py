@@ -67,10 +67,11 @@ def duration_from_sec(t, out):
     return out
 
 
-def joint_trajectory(header, names, t, q, qd, qdd, tau, time_from_start=None):
+def joint_trajectory(header, names, t, q, qd, qdd, tau, reuse_points=None):
     """A feedforward ``JointTrajectory`` with positions, velocities, accelerations and effort.
 
-    ``time_from_start`` (the input's Duration objects) is reused as is when given.
+    ``reuse_points``: the input message's points, overwritten in place (their time_from_start
+    kept): constructing 2000 point objects costs more than all the dynamics.
     """
     msg = JointTrajectory()
     msg.header = header
@@ -78,14 +79,12 @@ def joint_trajectory(header, names, t, q, qd, qdd, tau, time_from_start=None):
     q_b, qd_b, qdd_b, tau_b = (np.ascontiguousarray(a, dtype=float) for a in (q, qd, qdd, tau))
     points = []
     for i in range(len(t)):
-        p = JointTrajectoryPoint()
+        p = JointTrajectoryPoint() if reuse_points is None else reuse_points[i]
         p.positions = array.array('d', q_b[i].tobytes())
         p.velocities = array.array('d', qd_b[i].tobytes())
         p.accelerations = array.array('d', qdd_b[i].tobytes())
         p.effort = array.array('d', tau_b[i].tobytes())
-        if time_from_start is not None:
-            p.time_from_start = time_from_start[i]
-        else:
+        if reuse_points is None:
             duration_from_sec(float(t[i]), p.time_from_start)
         points.append(p)
     msg.points = points

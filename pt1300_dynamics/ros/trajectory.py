@@ -88,15 +88,19 @@ def _times(points):
 
 def _field(points, attr, width, optional):
     """Stack ``points[i].<attr>`` into (n, width); None if every one is empty and ``optional``."""
-    lengths = {len(getattr(p, attr)) for p in points}
+    seqs = [getattr(p, attr) for p in points]
+    lengths = set(map(len, seqs))
     if optional and lengths == {0}:
         return None
     if lengths != {width}:
-        i = next(i for i, p in enumerate(points) if len(getattr(p, attr)) != width)
-        raise InputError('array_length', f'point {i}: {attr} has {len(getattr(points[i], attr))} '
+        i = next(i for i, v in enumerate(seqs) if len(v) != width)
+        raise InputError('array_length', f'point {i}: {attr} has {len(seqs[i])} '
                                          f'values, expected {width} (one per joint name)'
                          + (' or none in every point' if optional else ''))
-    out = np.array([getattr(p, attr) for p in points], dtype=float)
+    try:  # messages hold array.array('d'): one buffer copy instead of a float per element
+        out = np.frombuffer(b''.join(seqs), dtype=float).reshape(len(seqs), width)
+    except (TypeError, ValueError):
+        out = np.array(seqs, dtype=float)
     if not np.all(np.isfinite(out)):
         i = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
         raise InputError('not_finite', f'point {i}: {attr} has NaN or inf')
