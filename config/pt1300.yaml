@@ -133,3 +133,18 @@ bodies:
     origin: {point: [l0 + l3, d0 - d3 - d4], main_arm: l1, forearm: l2}
     com: [0.0, 0.0, 0.0]
     inertia: [0.0, 0.0, 0.0]
+
+# Drive train, per joint (issue 6). ASSUMED reference values. Used only by the drive-aware
+# functions (motor sizing, `drive=True` in max payload / fastest move / torque): the rigid-body
+# inverse dynamics above stay the paper's. Joint angle = motor angle / gear_ratio.
+drive:
+  gear_ratio: [220.0, 250.0, 250.0, 100.0]
+  rotor_inertia: [0.006, 0.006, 0.006, 0.002]   # rotor + brake + gearbox input, motor side, kg*m^2
+  viscous: [50.0, 80.0, 80.0, 10.0]             # joint side, N*m*s/rad
+  coulomb: [100.0, 150.0, 150.0, 20.0]          # joint side, N*m
+  # Coulomb friction uses the smooth sign tanh(qd / friction_band): within +-band (rad/s) it
+  # ramps through zero, so torques stay continuous when a joint reverses.
+  friction_band: 0.01
+  motor_peak_torque: [40.0, 60.0, 60.0, 16.0]   # N*m, motor side
+  motor_rated_torque: [20.0, 30.0, 30.0, 8.0]   # N*m, continuous (compared with RMS)
+  motor_max_speed: [5000*rpm, 5500*rpm, 5500*rpm, 5000*rpm]   # rad/s

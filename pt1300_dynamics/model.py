@@ -22,8 +22,8 @@ import numpy as np
 import yaml
 
 __all__ = [
-    'Body', 'Geometry', 'JointLimits', 'Robot', 'ConfigError', 'load_robot', 'default_config_path',
-    'ORIENTATIONS', 'N_FEATURES',
+    'Body', 'Drive', 'Geometry', 'JointLimits', 'Robot', 'ConfigError', 'load_robot',
+    'default_config_path', 'ORIENTATIONS', 'N_FEATURES',
 ]
 
 ORIENTATIONS = ('main_arm', 'forearm', 'level', 'tool')
@@ -145,6 +145,26 @@ class JointLimits:
 
 
 @dataclass(frozen=True, eq=False)
+class Drive:
+    """Per-joint drive train, each field an array of 4 (one per joint).
+
+    Gear ratio N (joint angle = motor angle / N), rotor inertia (motor side, kg*m^2), viscous
+    (N*m*s/rad) and Coulomb (N*m) friction on the joint side with a smooth sign
+    ``tanh(qd / friction_band)``, and the motor limits (motor side: peak and rated torque in N*m,
+    maximum speed in rad/s).
+    """
+
+    gear_ratio: np.ndarray
+    rotor_inertia: np.ndarray
+    viscous: np.ndarray
+    coulomb: np.ndarray
+    friction_band: float
+    motor_peak_torque: np.ndarray
+    motor_rated_torque: np.ndarray
+    motor_max_speed: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
 class Body:
     """One rigid body. ``com`` and ``inertia`` are in the body frame (see the YAML header)."""
 
@@ -210,6 +230,7 @@ class Robot:
     source: str
     available_models: tuple = field(default=())
     _raw: dict = field(default=None, repr=False)
+    drive: Drive = None  # None when the YAML has no `drive:` section
 
     @property
     def payload_mass(self):
@@ -229,7 +250,8 @@ class Robot:
         new = Body(pay.name, mass, pay.orientation, pay.point, pay.main_arm, pay.forearm,
                    com.copy(), inertia.copy())
         return Robot(self.name, self.gravity, self.geometry, self.joint_names, self.limits,
-                     self.model, self.bodies, new, self.source, self.available_models, self._raw)
+                     self.model, self.bodies, new, self.source, self.available_models, self._raw,
+                     self.drive)
 
     def all_bodies(self, payload_mass=None):
         """The body set plus the payload (with ``payload_mass`` if given), as a tuple."""
@@ -304,7 +326,7 @@ def _build(raw, model, source):
     for key in ('geometry', 'joints', 'bodies', 'body_sets', 'payload'):
         if key not in raw:
             raise ConfigError(f'{source}: missing section {key!r}')
-    const = {'pi': math.pi, 'deg': math.pi / 180.0}
+    const = {'pi': math.pi, 'deg': math.pi / 180.0, 'rpm': math.pi / 30.0}
     geo_raw = _mapping(raw['geometry'], 'geometry')
     missing = [k for k in _GEOMETRY_KEYS if k not in geo_raw]
     if missing:
@@ -370,8 +392,29 @@ def _build(raw, model, source):
         geometry.l1, geometry.l2,
         _vector(pay_raw.get('com', [0, 0, 0]), 3, symbols, 'payload.com'),
         _inertia(pay_raw.get('inertia', [0, 0, 0]), symbols, 'payload.inertia'))
+    drive = _drive(raw['drive'], symbols) if raw.get('drive') is not None else None
     return Robot(str(raw.get('name', 'robot')), gravity, geometry, tuple(names), limits, model,
-                 tuple(bodies), payload, source, tuple(sets), raw)
+                 tuple(bodies), payload, source, tuple(sets), raw, drive)
+
+
+def _drive(data, symbols):
+    data = _mapping(data, 'drive')
+    vectors = {}
+    for key in ('gear_ratio', 'rotor_inertia', 'viscous', 'coulomb', 'motor_peak_torque',
+                'motor_rated_torque', 'motor_max_speed'):
+        if key not in data:
+            raise ConfigError(f'drive: missing {key!r}')
+        vectors[key] = _vector(data[key], 4, symbols, f'drive.{key}')
+    for key in ('gear_ratio', 'motor_peak_torque', 'motor_rated_torque', 'motor_max_speed'):
+        if np.any(vectors[key] <= 0.0):
+            raise ConfigError(f'drive.{key}: must be > 0 for every joint')
+    for key in ('rotor_inertia', 'viscous', 'coulomb'):
+        if np.any(vectors[key] < 0.0):
+            raise ConfigError(f'drive.{key}: must be >= 0 for every joint')
+    band = _evaluate(data.get('friction_band', 0.01), symbols, 'drive.friction_band')
+    if band <= 0.0:
+        raise ConfigError(f'drive.friction_band: must be > 0 rad/s, got {band}')
+    return Drive(friction_band=band, **vectors)
 
 
 def _body(name, data, symbols, where):

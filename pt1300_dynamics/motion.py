@@ -15,7 +15,7 @@ import numpy as np
 from .kinematics import inverse_kinematics, joint_acceleration, joint_velocity
 
 __all__ = ['CA', 'CV', 'CJ', 'modified_trapezoid', 'MotionLaw', 'Trajectory', 'PlanningError',
-           'plan_linear_move', 'plan_joint_path', 'sample_times']
+           'plan_linear_move', 'plan_joint_path', 'sample_times', 'linear_move_at']
 
 CA = 8.0 * math.pi / (math.pi + 2.0)  # peak normalised acceleration, ~4.888
 CV = 2.0                              # peak normalised velocity
@@ -127,9 +127,22 @@ def plan_linear_move(robot, start, goal, duration, dt=0.001, branch='elbow_up',
     PlanningError
         A sample is unreachable, singular or outside the limits.
     """
+    return linear_move_at(robot, start, goal, duration, sample_times(duration, dt), branch,
+                          check_limits)
+
+
+def linear_move_at(robot, start, goal, duration, t, branch='elbow_up', check_limits=True):
+    """The move of :func:`plan_linear_move` evaluated at given times ``t`` (s, increasing).
+
+    Used where a reference is needed between samples (integrator stages).
+    """
     start, goal = _pose(start, 'start'), _pose(goal, 'goal')
-    t = sample_times(duration, dt)
     T = float(duration)
+    if not (math.isfinite(T) and T > 0.0):
+        raise ValueError(f'duration must be > 0 s, got {duration}')
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)):
+        raise ValueError(f'Expected `t` to be a non-empty 1-D array of finite times, got {t.shape}')
     law = modified_trapezoid(t / T)
     delta = goal - start
     pose = start + law.s[:, None] * delta
