@@ -69,14 +69,18 @@ def cmd_torque(args):
     q = _angles_in(args.q, args.deg)
     qd = _angles_in(args.qd, args.deg)
     qdd = _angles_in(args.qdd, args.deg)
-    eff = inverse_dynamics(robot, q, qd, qdd, payload_mass=args.payload)
+    if args.drive:
+        eff = engineering.drive_torques(robot, q, qd, qdd, payload_mass=args.payload)
+        cols = ('total', 'inertial', 'velocity', 'gravity', 'friction', 'motor')
+    else:
+        eff = inverse_dynamics(robot, q, qd, qdd, payload_mass=args.payload)
+        cols = ('total', 'inertial', 'velocity', 'gravity')
     if args.json:
-        print(json.dumps({k: v.tolist() for k, v in eff._asdict().items()}))
+        print(json.dumps({k: np.asarray(getattr(eff, k)).tolist() for k in cols}))
         return 0
-    print(f'{"joint":<10}{"total":>14}{"inertial":>14}{"velocity":>14}{"gravity":>14}   [N m]')
+    print(f'{"joint":<10}' + ''.join(f'{c:>14}' for c in cols) + '   [N m]')
     for j, name in enumerate(robot.joint_names):
-        print(f'{name:<10}' + ''.join(f'{getattr(eff, k)[j]:14.3f}'
-                                      for k in ('total', 'inertial', 'velocity', 'gravity')))
+        print(f'{name:<10}' + ''.join(f'{getattr(eff, k)[j]:14.3f}' for k in cols))
     return 0
 
 
@@ -264,6 +268,8 @@ def build_parser():
     tq.add_argument('--qdd', type=float, nargs=4, default=[0.0] * 4)
     tq.add_argument('--payload', type=float, default=None, help='payload mass, kg')
     tq.add_argument('--deg', action='store_true', help='q, qd, qdd in degrees (per s, per s^2)')
+    tq.add_argument('--drive', action='store_true',
+                    help='add the drive train: rotor inertia, friction, motor-side torque')
     tq.set_defaults(func=cmd_torque)
 
     mv = sub.add_parser('move', parents=[common],

@@ -210,3 +210,8 @@ def test_cli_engineering_subcommands(capsys, tmp_path):
                  str(tmp_path / 'sim.png')]) == 0
     assert 'PD only' in capsys.readouterr().out
     assert main(['size']) == 2
+    assert main(['torque', '--q', '0', '1.3', '-0.8', '0', '--qd', '0', '0.5', '0', '0',
+                 '--drive', '--json']) == 0
+    out = json.loads(capsys.readouterr().out)
+    expect = eng.drive_torques(ROBOT, [0, 1.3, -0.8, 0], [0, 0.5, 0, 0], np.zeros(4))
+    np.testing.assert_allclose(out['motor'], expect.motor)

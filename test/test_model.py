@@ -74,6 +74,9 @@ def test_added_body_needs_no_code(tmp_path):
     ({'joints__velocity': [1, 2, 3]}, 'joints.velocity'),
     ({'payload__mass': -1}, 'payload.mass'),
     ({'model': 'nope'}, 'unknown body set'),
+    ({'drive__gear_ratio': [0, 250, 250, 100]}, 'drive.gear_ratio'),
+    ({'drive__viscous': [50, -1, 80, 10]}, 'drive.viscous'),
+    ({'drive__friction_band': 0.0}, 'drive.friction_band'),
 ])
 def test_invalid_configs_name_the_field(tmp_path, changes, field):
     with pytest.raises(pt.ConfigError, match=field):
