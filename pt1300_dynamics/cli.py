@@ -241,6 +241,17 @@ def cmd_validate(args):
     return report.main(args.validate_args)
 
 
+def _validate_argv(argv):
+    """Arguments after ``pt1300 validate``, for the report's own parser (else None).
+
+    argparse's REMAINDER does not pass options such as ``--states`` through a subparser.
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ['validate']:
+        return argv[1:]
+    return None
+
+
 def build_parser():
     """The argparse parser of ``pt1300``."""
     p = argparse.ArgumentParser(prog='pt1300', description=__doc__.splitlines()[0])
@@ -346,7 +357,10 @@ def build_parser():
 def main(argv=None):
     """Run ``pt1300``; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    rest = _validate_argv(argv)
+    args = parser.parse_args(['validate'] if rest is not None else argv)
+    if rest is not None:
+        args.validate_args = rest
     if args.command == 'ik' and len(args.pose) not in (3, 4):
         parser.error(f'ik takes x y z [yaw], got {len(args.pose)} numbers')
     try:

@@ -76,6 +76,13 @@ def test_move_infeasible_and_bad_config(capsys, tmp_path):
     assert code == 2 and 'not found' in err
 
 
+def test_validate_subcommand_passes_its_options(tmp_path):
+    code = main(['validate', '--states', '20', '--out', str(tmp_path)])
+    assert code == 0
+    text = (tmp_path / 'VALIDATION.md').read_text()
+    assert 'MuJoCo' in text and 'Pinocchio' in text and (tmp_path / 'validation_fig7.png').exists()
+
+
 def test_console_script_installed():
     exe = shutil.which('pt1300', path=str(Path(sys.executable).parent))
     if exe is None:
