@@ -36,6 +36,9 @@ joints:
   position_upper: [pi, 140*deg, 45*deg, 2*pi]
   elbow_lower: -175*deg   # limits on q3 - q2 (the parallelogram's interior angle)
   elbow_upper: -10*deg
+  # A pose the robot must reach inside its limits (the paper's start point): a geometry or a set
+  # of limits that cannot reach it is refused at load time, naming this field.
+  home_pose: [1.8, 0.0, 0.8, 0.0]            # [x, y, z, yaw], m and rad
   velocity: [2.27, 2.27, 2.27, 5.2]          # rad/s, joint side
   effort: [8000.0, 14000.0, 14000.0, 1500.0]  # N*m, joint side
 

@@ -393,8 +393,17 @@ def _build(raw, model, source):
         _vector(pay_raw.get('com', [0, 0, 0]), 3, symbols, 'payload.com'),
         _inertia(pay_raw.get('inertia', [0, 0, 0]), symbols, 'payload.inertia'))
     drive = _drive(raw['drive'], symbols) if raw.get('drive') is not None else None
-    return Robot(str(raw.get('name', 'robot')), gravity, geometry, tuple(names), limits, model,
-                 tuple(bodies), payload, source, tuple(sets), raw, drive)
+    robot = Robot(str(raw.get('name', 'robot')), gravity, geometry, tuple(names), limits, model,
+                  tuple(bodies), payload, source, tuple(sets), raw, drive)
+    if 'home_pose' in joints:
+        from .kinematics import inverse_kinematics  # kinematics needs a Robot: import late
+
+        home = _vector(joints['home_pose'], 4, symbols, 'joints.home_pose')
+        ik = inverse_kinematics(robot, home)
+        if not ik.success:
+            raise ConfigError(f'joints.home_pose {home.tolist()}: the geometry and limits cannot '
+                              f'reach it ({ik.reason})')
+    return robot
 
 
 def _drive(data, symbols):

@@ -77,6 +77,8 @@ def test_added_body_needs_no_code(tmp_path):
     ({'drive__gear_ratio': [0, 250, 250, 100]}, 'drive.gear_ratio'),
     ({'drive__viscous': [50, -1, 80, 10]}, 'drive.viscous'),
     ({'drive__friction_band': 0.0}, 'drive.friction_band'),
+    ({'geometry__l1': 0.3, 'geometry__l2': 0.3}, 'joints.home_pose.*out of reach'),
+    ({'joints__position_upper': ['pi', '40*deg', '45*deg', '2*pi']}, 'joints.home_pose.*joint_2'),
 ])
 def test_invalid_configs_name_the_field(tmp_path, changes, field):
     with pytest.raises(pt.ConfigError, match=field):
