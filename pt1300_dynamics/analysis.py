@@ -87,10 +87,7 @@ def write_move_csv(path, move, joint_names):
 
 def plot_move(path, move, title=None, paper_peaks=(0.12, 0.36)):
     """Fig-7-style plot: tau2 (main arm) and tau3 (forearm) and their eq (7) parts vs time."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     t, eff, summ = move.trajectory.t, move.effort, move.summary
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     for ax, j, label, t_paper in zip(axes, (1, 2), ('main arm $\\tau_2$', 'forearm $\\tau_3$'),
@@ -106,8 +103,21 @@ def plot_move(path, move, title=None, paper_peaks=(0.12, 0.36)):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc='best')
     axes[-1].set_xlabel('t [s]')
+    save_figure(fig, path, title)
+
+
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend (files only, no display needed)."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def save_figure(fig, path, title=None, dpi=120):
+    """Title, lay out, write ``path`` and free the figure."""
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .analysis import pyplot, save_figure
 from .dynamics import Effort, forward_dynamics, inverse_dynamics
 from .kinematics import as_joint_array
 from .motion import PlanningError, linear_move_at
@@ -450,9 +451,7 @@ def write_sizing_csv(path, robot, sizing):
 
 def plot_sizing(path, robot, sizing, title=None):
     """Motor torque/speed operating points over each motor's limit envelope (PNG)."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     d = _drive(robot)
     fig, axes = plt.subplots(2, 2, figsize=(10, 8))
@@ -471,18 +470,12 @@ def plot_sizing(path, robot, sizing, title=None):
         ax.set_ylim(0, tp * 1.15)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc='upper right')
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, title, dpi=110)
 
 
 def plot_tracking(path, robot, with_ff, without_ff, title=None):
     """Tracking error of joints 2 and 3 with and without the feedforward (PNG)."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for ax, j in zip(axes, (1, 2)):
@@ -492,9 +485,5 @@ def plot_tracking(path, robot, with_ff, without_ff, title=None):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     axes[-1].set_xlabel('t [s]')
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, title, dpi=110)
 
