@@ -22,7 +22,6 @@ literal body-by-body sum ``method='bodies'`` are kept, and the tests hold all th
 """
 from __future__ import annotations
 
-import weakref
 from typing import NamedTuple
 
 import numpy as np
@@ -200,7 +199,6 @@ class _Compiled(NamedTuple):
     inertia: np.ndarray  # (B, 3, 3)
     bodies: _Lump        # the body set, plus the payload's own (unscaled) inertia
     payload_unit: _Lump  # the payload's translational terms per kg
-    payload_mass: float
     poly_bodies: _Poly
     poly_payload_unit: _Poly
     structure: tuple     # (index, rows): the monomials nonzero for any payload mass
@@ -271,11 +269,13 @@ def _polarize(lump):
     return _Poly(KM.reshape(28 * 4, 4), KV.reshape(28 * 10, 4), KG, MM)
 
 
-_CACHE = weakref.WeakKeyDictionary()
-
-
 def _compiled(robot):
-    comp = _CACHE.get(robot)
+    """The robot's compiled sums, built on first use (~20 ms) and kept in ``robot.shared``.
+
+    Nothing here depends on the payload *mass* (it enters linearly at evaluation), so robots
+    made by ``with_payload(mass=...)`` share one compilation: a payload change costs nothing.
+    """
+    comp = robot.shared.get('dynamics')
     if comp is None:
         bodies = robot.bodies
         pay = robot.payload
@@ -294,19 +294,19 @@ def _compiled(robot):
         comp = _Compiled(
             tuple(b.name for b in bodies) + (pay.name,),
             np.append(mass, pay.mass), np.concatenate([C, pC]), np.append(group, pg),
-            np.concatenate([inertia, pay.inertia[None]]), lump_b, lump_p, pay.mass,
+            np.concatenate([inertia, pay.inertia[None]]), lump_b, lump_p,
             poly_b, poly_p, _structure(poly_b, poly_p), {})
-        _CACHE[robot] = comp
+        robot.shared['dynamics'] = comp
     return comp
 
 
-def _payload(comp, payload_mass):
-    return comp.payload_mass if payload_mass is None else _check_mass(payload_mass)
+def _payload(robot, payload_mass):
+    return robot.payload_mass if payload_mass is None else _check_mass(payload_mass)
 
 
 def _lumps(robot, payload_mass):
     comp = _compiled(robot)
-    m = _payload(comp, payload_mass)
+    m = _payload(robot, payload_mass)
     b, p = comp.bodies, comp.payload_unit
     return _Lump(b.A + m * p.A, b.B + m * p.B, b.bg + m * p.bg, b.inertia)
 
@@ -344,7 +344,7 @@ def _structure(poly_b, poly_p):
 
 def _poly(robot, payload_mass):
     comp = _compiled(robot)
-    m = _payload(comp, payload_mass)
+    m = _payload(robot, payload_mass)
     terms = comp.poly_by_mass.get(m)
     if terms is None:
         b, p = comp.poly_bodies, comp.poly_payload_unit
@@ -510,8 +510,7 @@ def forward_dynamics(robot, q, qd, tau, payload_mass=None):
 def _body_terms(robot, q, qd, payload_mass):
     comp = _compiled(robot)
     mass = comp.mass.copy()
-    if payload_mass is not None:
-        mass[-1] = _check_mass(payload_mass)
+    mass[-1] = _payload(robot, payload_mass)
     f, df, c, s = _features(q)
     H = _h_matrix(f, df)
     L = np.concatenate([_S @ comp.C, comp.C], axis=-1)                 # (B, 3, 14)

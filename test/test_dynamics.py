@@ -238,3 +238,16 @@ def test_dynamic_part_scales_as_one_over_T_squared_on_a_fixed_path():
     np.testing.assert_allclose(b.q, a.q, atol=1e-12)
     rel_close(eb.inertial + eb.velocity, (ea.inertial + ea.velocity) / 4.0, 1e-9)
     rel_close(eb.gravity, ea.gravity, 1e-12)
+
+
+def test_payload_mass_change_reuses_the_compilation_and_stays_exact():
+    q, qd, qdd = states(23, n=20)
+    base = FULL.with_payload(mass=300.0)
+    pt.inverse_dynamics(base, q, qd, qdd)
+    light = base.with_payload(mass=75.0)
+    assert light.shared is base.shared            # same bodies: no recompilation
+    moved = base.with_payload(com=[0.1, 0.0, -0.2])
+    assert moved.shared is not base.shared        # payload geometry changed: its own sums
+    for robot in (light, moved):
+        ref = pt.inverse_dynamics(robot, q, qd, qdd, method='bodies')
+        rel_close(pt.inverse_dynamics(robot, q, qd, qdd).total, ref.total, 1e-11)
