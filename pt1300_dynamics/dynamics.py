@@ -71,10 +71,7 @@ class PartialVelocities(NamedTuple):
 # Kinematic features: f = [1, c2, s2, c3, s3, c4, s4]
 def _features(q):
     """``f(q)`` (..., 7) and the derived terms of :func:`_derivatives`."""
-    c = np.cos(q[..., 1:])
-    s = np.sin(q[..., 1:])
-    f = np.stack([np.ones(q.shape[:-1]), c[..., 0], s[..., 0], c[..., 1], s[..., 1], c[..., 2],
-                  s[..., 2]], -1)
+    f = _cos_sin(q)
     return (f,) + _derivatives(f)
 
 
