@@ -13,10 +13,16 @@ carries between machines).
 Then the time from receiving a 2000-point trajectory to publishing its feedforward: the node's
 own diagnostics (callback entry -> publish returned), and the round trip against the echo of
 the same message.
+
+Garbage collection: the node freezes its start-up heap (``gc_freeze``, default true); the echo
+and this client do the same, so the anchor differs from the node by the node's work only. The
+extra ``node (events, no gc_freeze)`` row measures the node with the collector as Python leaves
+it; the node's diagnostics give its GC pause maxima per generation.
 """
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import statistics
@@ -68,6 +74,8 @@ def run_echo(executor_name):
     node.create_subscription(JointTrajectory, 'joint_trajectory', on_msg, _qos())
     executor = _make_executor(executor_name, node.context)
     executor.add_node(node)
+    gc.collect()
+    gc.freeze()  # the same heap policy as dynamics_node
     try:
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
@@ -191,13 +199,17 @@ class Bench:
             self.spin_for(0.1)
         return np.array(out)
 
-    def compute_ms(self):
-        """Latest (median, max) compute time from the node's diagnostics, ms."""
+    def diagnostics(self):
+        """The node's latest diagnostics values (key -> str); empty if none arrived."""
         self.diag.clear()
         self.spin_for(1.3)
-        if not self.diag:
+        return {kv.key: kv.value for kv in self.diag[-1].status[0].values} if self.diag else {}
+
+    def compute_ms(self):
+        """Latest (median, max) compute time from the node's diagnostics, ms."""
+        values = self.diagnostics()
+        if not values:
             return float('nan'), float('nan')
-        values = {kv.key: kv.value for kv in self.diag[-1].status[0].values}
         return float(values['compute_ms_median']), float(values['compute_ms_max'])
 
     def close(self):
@@ -206,12 +218,13 @@ class Bench:
         rclpy.try_shutdown()
 
 
-def _start(kind, executor, params_file, env):
+def _start(kind, executor, params_file, env, gc_freeze=True):
     if kind == 'echo':
         cmd = [sys.executable, os.path.abspath(__file__), '--echo', executor]
     else:
         cmd = [sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args', '--params-file',
-               params_file, '-p', f'executor:={executor}', '--log-level', 'warn']
+               params_file, '-p', f'executor:={executor}', '-p',
+               f'gc_freeze:={str(gc_freeze).lower()}', '--log-level', 'warn']
     return subprocess.Popen(cmd, env=env)
 
 
@@ -231,6 +244,8 @@ def main():
     ap.add_argument('--rate', type=float, default=1000.0)
     ap.add_argument('--executors', default='events,single_threaded')
     ap.add_argument('--points', type=int, default=2000)
+    ap.add_argument('--no-gc-row', action='store_true',
+                    help='skip the node (events, no gc_freeze) comparison row')
     ap.add_argument('--echo', metavar='EXECUTOR', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.echo:
@@ -244,24 +259,33 @@ def main():
     import pt1300_dynamics as pt
     q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
     bench = Bench('events')
+    gc.collect()
+    gc.freeze()
+    runs = [(kind, executor, True) for executor in args.executors.split(',')
+            for kind in ('echo', 'node')]
+    if not args.no_gc_row:
+        runs.append(('node', 'events', False))
     rows = {}
     traj = {}
+    diag = {}
     try:
-        for executor in args.executors.split(','):
-            for kind in ('echo', 'node'):
-                proc = _start(kind, executor, args.params_file, env)
-                try:
-                    if not bench.wait_matched():
-                        raise RuntimeError(f'{kind} ({executor}) not discovered')
-                    bench.spin_for(0.5)
-                    rt_full = bench.trajectories(q, args.points, 5)
-                    rt_pos = bench.trajectories(q, args.points, 3, with_rates=False)
-                    inside = bench.compute_ms() if kind == 'node' else (float('nan'),) * 2
-                    traj[kind, executor] = (rt_full, rt_pos, inside)
-                    lat, drops, late = bench.stream(q, args.rate, args.seconds)
-                    rows[kind, executor] = (lat, drops, late)
-                finally:
-                    _stop(proc)
+        for kind, executor, freeze in runs:
+            label = f'{kind} ({executor}{"" if freeze else ", no gc_freeze"})'
+            proc = _start(kind, executor, args.params_file, env, gc_freeze=freeze)
+            try:
+                if not bench.wait_matched():
+                    raise RuntimeError(f'{label} not discovered')
+                bench.spin_for(0.5)
+                rt_full = bench.trajectories(q, args.points, 5)
+                rt_pos = bench.trajectories(q, args.points, 3, with_rates=False)
+                inside = bench.compute_ms() if kind == 'node' else (float('nan'),) * 2
+                traj[label] = (kind, rt_full, rt_pos, inside)
+                lat, drops, late = bench.stream(q, args.rate, args.seconds)
+                rows[label] = (kind, executor, freeze, lat, drops, late)
+                if kind == 'node':
+                    diag[label] = bench.diagnostics()
+            finally:
+                _stop(proc)
     finally:
         bench.close()
 
@@ -269,23 +293,31 @@ def main():
         return 1e3 * float(np.percentile(x, p)) if len(x) else float('nan')
 
     print(f'\none-point round trip at {args.rate:g} Hz for {args.seconds:g} s '
-          '(client: EventsExecutor; reliable, keep-last 10)')
-    print(f'{"process":24s} {"n":>6s} {"median ms":>10s} {"p99 ms":>8s} {"max ms":>8s} '
-          f'{"drops":>6s}')
-    for (kind, executor), (lat, drops, late) in rows.items():
-        print(f'{kind + " (" + executor + ")":24s} {len(lat):6d} {ms(lat, 50):10.3f} '
-              f'{ms(lat, 99):8.3f} {ms(lat, 100):8.3f} {drops:6d}'
+          f'(client: EventsExecutor; reliable, keep-last {QOS_DEPTH}; stalls: > 5 ms)')
+    print(f'{"process":34s} {"n":>6s} {"median ms":>10s} {"p99 ms":>8s} {"max ms":>8s} '
+          f'{"drops":>6s} {"stalls":>6s}')
+    for label, (*_, lat, drops, late) in rows.items():
+        print(f'{label:34s} {len(lat):6d} {ms(lat, 50):10.3f} '
+              f'{ms(lat, 99):8.3f} {ms(lat, 100):8.3f} {drops:6d} {int(np.sum(lat > 5e-3)):6d}'
               + (f'  client late {late}x' if late else ''))
     print('\nadded latency of dynamics_node over the echo with the same executor')
-    for executor in args.executors.split(','):
-        if ('node', executor) in rows and ('echo', executor) in rows:
-            node, echo = rows['node', executor][0], rows['echo', executor][0]
-            print(f'  {executor:16s} median {ms(node, 50) - ms(echo, 50):+.3f} ms '
-                  f'(x{ms(node, 50) / ms(echo, 50):.2f} the echo), p99 '
-                  f'{ms(node, 99) - ms(echo, 99):+.3f} ms, goal <= +0.300 ms median, 0 drops')
+    for label, (kind, executor, _, lat, drops, _) in rows.items():
+        echo = rows.get(f'echo ({executor})')
+        if kind != 'node' or echo is None:
+            continue
+        e = echo[3]
+        print(f'  {label:34s} median {ms(lat, 50) - ms(e, 50):+.3f} ms '
+              f'(x{ms(lat, 50) / ms(e, 50):.2f} the echo), p99 {ms(lat, 99) - ms(e, 99):+.3f} ms, '
+              f'drops {drops} (goal <= +0.300 ms median, 0 drops)')
+    print('\nnode diagnostics after the stream: compute per message, GC pauses (gen 0/1/2)')
+    for label, values in diag.items():
+        print(f'  {label:34s} compute median {values.get("compute_ms_median", "?")} ms, '
+              f'max {values.get("compute_ms_max", "?")} ms; gc collections '
+              f'{values.get("gc_collections", "?")}, max pause '
+              f'{values.get("gc_pause_ms_max", "?")} ms')
     print(f'\n{args.points}-point trajectory -> feedforward/trajectory (median of reps)')
-    for (kind, executor), (full, pos, inside) in traj.items():
-        line = (f'  {kind + " (" + executor + ")":24s} round trip: with rates '
+    for label, (kind, full, pos, inside) in traj.items():
+        line = (f'  {label:34s} round trip: with rates '
                 f'{1e3 * statistics.median(full):7.2f} ms, positions only '
                 f'{1e3 * statistics.median(pos):7.2f} ms')
         if kind == 'node':

@@ -11,9 +11,11 @@ dynamics_node:
     frame_id: base_link
     publish_rate: 500.0         # Hz, playback of multi-point trajectories
     max_points: 100000
+    max_plan_samples: 100000    # largest plan_move answer (duration / sample_period + 1)
     ik_branch: elbow_up         # elbow_up | elbow_down
     executor: events            # events | single_threaded (see bench/node_latency.py)
     diagnostics_period: 1.0     # s
+    gc_freeze: true             # freeze the start-up heap (short GC pauses); see docs/NODE.md
     joint_trajectory_topic: joint_trajectory
     cartesian_trajectory_topic: cartesian_trajectory
     joint_states_topic: feedforward/joint_states

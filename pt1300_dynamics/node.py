@@ -23,8 +23,8 @@ absorbs a burst at 1 kHz). Best-effort publishers will not match: say so in the 
 """
 from __future__ import annotations
 
+import gc
 import math
-import statistics
 import sys
 import time
 from collections import deque
@@ -91,6 +91,15 @@ def _is_zero(stamp):
     return stamp.sec == 0 and stamp.nanosec == 0
 
 
+def _check_effort(tau):
+    """Refuse a torque that is not finite (finite but huge rates overflow the dynamics)."""
+    finite = np.isfinite(tau)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite.reshape(-1, 4).all(axis=1))[0])
+        raise InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
+                                       'accelerations too large)')
+
+
 class _Playback:
     """The trajectory being played back: knots in node joint order and the start time (ns)."""
 
@@ -99,6 +108,38 @@ class _Playback:
         self.points = points
         self.start_ns = start_ns
         self.done = False
+
+
+class _GcPauses:
+    """Pauses of Python's cyclic garbage collector, per generation (``gc.callbacks``).
+
+    A full (generation-2) collection walks every tracked object of the process: ~7-10 ms for
+    the ~40 000 objects rclpy, numpy and the core leave after start-up, long enough to overflow
+    the subscription queue of a 1 kHz stream. :func:`main` therefore freezes the start-up heap
+    (``gc.freeze``); these counters show in the diagnostics that the pauses stay short.
+    """
+
+    def __init__(self):
+        self.count = [0, 0, 0]
+        self.max_s = [0.0, 0.0, 0.0]
+        self._start = 0.0
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase, info):
+        if phase == 'start':
+            self._start = time.perf_counter()
+            return
+        gen = info['generation']
+        self.count[gen] += 1
+        self.max_s[gen] = max(self.max_s[gen], time.perf_counter() - self._start)
+
+    def reset(self):
+        self.count = [0, 0, 0]
+        self.max_s = [0.0, 0.0, 0.0]
+
+    def close(self):
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
 
 
 class DynamicsNode(Node):
@@ -117,6 +158,7 @@ class DynamicsNode(Node):
         self._robot = self._robot.with_payload(mass=self.get_parameter('payload_mass').value)
         self._frame_id = p['frame_id']
         self._max_points = p['max_points']
+        self._max_plan_samples = p['max_plan_samples']
         self._branch = p['ik_branch']
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -138,6 +180,9 @@ class DynamicsNode(Node):
         self.create_service(PlanMove, '~/plan_move', self._srv_plan_move)
 
         self._stream = StreamDifferentiator()
+        self._out = convert.StateMessages(self._names)
+        self._gc = _GcPauses()
+        self._warm_up()
         self._playback = None
         self._playback_timer = self.create_timer(1.0 / p['publish_rate'], self._on_playback_tick)
         self._playback_timer.cancel()  # runs only while a trajectory plays
@@ -160,6 +205,20 @@ class DynamicsNode(Node):
             f'playback {p["publish_rate"]:g} Hz, frame {self._frame_id}, '
             f'executor {p["executor"]}')
 
+    def _warm_up(self):
+        """Run the per-message core calls once, so the first message is not the slow one.
+
+        The core compiles the robot's dynamics on first use (~20-30 ms): without this the first
+        setpoint after start-up (or after a restart) would be answered that much later.
+        """
+        lim = self._robot.limits
+        q = 0.5 * (lim.position_lower + lim.position_upper)
+        zeros = np.zeros(4)
+        pt.inverse_dynamics(self._robot, q, zeros, zeros)
+        pt.inverse_dynamics(self._robot, np.stack([q, q]), np.zeros((2, 4)), np.zeros((2, 4)))
+        pt.forward_kinematics(self._robot, q)
+        pt.check_joint_limits(self._robot, q)
+
     # ---------------------------------------------------------------------------- parameters
     def _declare_parameters(self):
         s, d, i = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE, \
@@ -179,6 +238,10 @@ class DynamicsNode(Node):
                 'Largest trajectory accepted, points; longer ones are rejected whole',
                 read_only=False, type_=i,
                 integer_range=[IntegerRange(from_value=1, to_value=10_000_000)])),
+            'max_plan_samples': (100000, _descriptor(
+                'Largest plan_move answer, samples (duration / sample_period + 1); larger '
+                'requests are refused before anything is allocated', type_=i,
+                integer_range=[IntegerRange(from_value=2, to_value=10_000_000)])),
             'ik_branch': ('elbow_up', _descriptor(
                 'IK branch for cartesian_trajectory and services: elbow_up | elbow_down',
                 read_only=False, type_=s)),
@@ -188,6 +251,10 @@ class DynamicsNode(Node):
             'diagnostics_period': (1.0, _descriptor(
                 'Period of the diagnostics message, s', type_=d,
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)])),
+            'gc_freeze': (True, _descriptor(
+                'Freeze the start-up heap for the garbage collector (gc.freeze) before spinning: '
+                'keeps full collections short; false only to measure the difference',
+                type_=ParameterType.PARAMETER_BOOL)),
             'payload_mass_max': (5000.0, _descriptor(
                 'Largest payload_mass accepted, kg (above it a set is refused)', type_=d)),
         }
@@ -262,19 +329,20 @@ class DynamicsNode(Node):
         start = time.perf_counter()
         self._n_in += 1
         try:
+            if msg.header.stamp.sec < 0:
+                raise InputError('time', f'header.stamp is negative: {msg.header.stamp.sec} s')
             points = parse()
             check_positions(self._robot, points.q)
+            if len(points.t) == 1:
+                self._answer_setpoint(msg, points)
+            else:
+                self._answer_trajectory(msg, points)
         except InputError as exc:
             self._reject(exc.kind, str(exc))
             return
-        if len(points.t) == 1:
-            self._answer_setpoint(msg, points)
-        else:
-            self._answer_trajectory(msg, points)
         self._compute.append(time.perf_counter() - start)
 
     def _answer_setpoint(self, msg, points):
-        self._stop_playback()
         q, qd, qdd = points.q[0], points.qd, points.qdd
         if qd is None or qdd is None:
             stamp = msg.header.stamp
@@ -285,20 +353,25 @@ class DynamicsNode(Node):
             qdd = qdd_s if qdd is None else qdd[0]
         else:
             qd, qdd = qd[0], qdd[0]
-        self._publish_state(msg.header, q, qd, qdd)
-
-    def _publish_state(self, header, q, qd, qdd):
         effort = pt.inverse_dynamics(self._robot, q, qd, qdd)
+        _check_effort(effort.total)  # before anything changes: a refusal leaves all as it was
+        self._stop_playback()
+        self._publish_state(msg.header, q, qd, effort)
+
+    def _publish_state(self, header, q, qd, effort):
+        # The torque a controller waits for goes out first; the pose (FK) after it.
+        out, stamp, frame = self._out, header.stamp, header.frame_id
+        self._pub_state.publish(out.joint_state(stamp, frame, q, qd, effort.total))
+        self._pub_effort.publish(out.effort_components(stamp, frame, effort))
         pose = pt.forward_kinematics(self._robot, q)
-        self._pub_state.publish(convert.joint_state(header, self._names, q, qd, effort.total))
-        self._pub_pose.publish(convert.pose_stamped(header, self._frame_id, pose))
-        self._pub_effort.publish(convert.effort_components(header, self._names, effort))
+        self._pub_pose.publish(out.pose_stamped(stamp, self._frame_id, pose))
         self._n_out += 3
 
     def _answer_trajectory(self, msg, points):
-        self._stream.reset()
         points = fill_derivatives(points)
         effort = pt.inverse_dynamics(self._robot, points.q, points.qd, points.qdd)
+        _check_effort(effort.total)
+        self._stream.reset()
         self._pub_traj.publish(convert.joint_trajectory(
             msg.header, self._names, points.t, points.q, points.qd, points.qdd, effort.total,
             reuse_points=msg.points if isinstance(msg, JointTrajectory) else None))
@@ -328,9 +401,10 @@ class DynamicsNode(Node):
             elapsed = float(t[-1])
             self._stop_playback()  # the last sample is published once, then playback stops
         q, qd, qdd = sample_quintic(t, play.points.q, play.points.qd, play.points.qdd, elapsed)
+        effort = pt.inverse_dynamics(self._robot, q, qd, qdd)
         header = Header(frame_id=play.header.frame_id)
         header.stamp = Time(nanoseconds=play.start_ns + int(round(elapsed * 1e9))).to_msg()
-        self._publish_state(header, q, qd, qdd)
+        self._publish_state(header, q, qd, effort)
 
     # ---------------------------------------------------------------------------- rejections
     def _reject(self, kind, reason):
@@ -357,13 +431,15 @@ class DynamicsNode(Node):
             status.level = DiagnosticStatus.OK
             status.message = 'ok'
         self._rejected_since_report = 0
-        times = list(self._compute)
+        times = np.fromiter(self._compute, float, len(self._compute))
         values = {
             'messages_in': self._n_in, 'messages_out': self._n_out,
             'rejected': self._n_rejected, 'last_rejection': self._last_rejection,
-            'compute_ms_median': f'{1e3 * statistics.median(times):.4f}' if times else '',
-            'compute_ms_max': f'{1e3 * max(times):.4f}' if times else '',
+            'compute_ms_median': f'{1e3 * np.median(times):.4f}' if times.size else '',
+            'compute_ms_max': f'{1e3 * times.max():.4f}' if times.size else '',
             'payload_mass': f'{self._robot.payload_mass:g}', 'model': self._robot.model,
+            'gc_collections': '/'.join(map(str, self._gc.count)),
+            'gc_pause_ms_max': '/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s),
         }
         values.update({f'rejected_{k}': v for k, v in sorted(self._rejected_by_kind.items())})
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
@@ -404,6 +480,16 @@ class DynamicsNode(Node):
             raise InputError('branch', f'branch must be one of {pt.BRANCHES}, got {branch!r}')
         return branch
 
+    def _check_plan_size(self, duration, dt):
+        """Refuse a plan of more than ``max_plan_samples`` before the core allocates it."""
+        if math.isfinite(duration) and math.isfinite(dt) and duration > 0.0 and dt > 0.0:
+            n = duration / dt + 1.0
+            if n > self._max_plan_samples:
+                raise InputError('too_many_points', f'duration {duration:g} s at sample_period '
+                                                    f'{dt:g} s gives ~{n:.3g} samples, more '
+                                                    f'than max_plan_samples '
+                                                    f'{self._max_plan_samples}')
+
     def _srv_fk(self, request, response):
         try:
             q = self._joint_vector(request.name, request.position, 'position')
@@ -441,10 +527,11 @@ class DynamicsNode(Node):
             qdd = (np.zeros(4) if len(request.acceleration) == 0 else
                    self._joint_vector(state.name, request.acceleration, 'acceleration'))
             mass = self._payload(request.override_payload, request.payload_mass)
+            effort = pt.inverse_dynamics(self._robot, q, qd, qdd, payload_mass=mass)
+            _check_effort(effort.total)
         except InputError as exc:
             response.success, response.message = False, str(exc)
             return response
-        effort = pt.inverse_dynamics(self._robot, q, qd, qdd, payload_mass=mass)
         response.effort = convert.effort_components(state.header, self._names, effort)
         ok, why = pt.check_joint_limits(self._robot, q)
         response.success = True
@@ -457,6 +544,7 @@ class DynamicsNode(Node):
             branch = self._branch_of(request.branch)
             mass = self._payload(request.override_payload, request.payload_mass)
             dt = request.sample_period or 0.001
+            self._check_plan_size(request.duration, dt)
             move = analysis.plan_move(self._robot, [s.x, s.y, s.z, request.start_yaw],
                                       [g.x, g.y, g.z, request.goal_yaw], request.duration,
                                       dt=dt, payload_mass=mass, branch=branch)
@@ -475,6 +563,23 @@ class DynamicsNode(Node):
         response.peak_power = convert.f64(summary.peak_power)
         response.success, response.message = True, ''
         return response
+
+
+    def destroy_node(self):
+        self._gc.close()
+        return super().destroy_node()
+
+
+def _settle_heap():
+    """Collect once and freeze what start-up left, so later collections skip it.
+
+    After ``gc.freeze`` the generation-2 collections (triggered by the message objects every
+    callback allocates) only walk objects created since: a few hundred, tens of microseconds,
+    instead of ~40 000 and 7-10 ms (bench/node_latency.py, docs/NODE.md). The collector stays
+    enabled, so reference cycles created later are still freed.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def _spin(node, executor_name):
@@ -503,6 +608,9 @@ def main(args=None):
     node = None
     try:
         node = DynamicsNode()
+        if node.get_parameter('gc_freeze').value:
+            _settle_heap()
+        node._gc.reset()  # count what happens while serving, not the start-up collection
         _spin(node, node.get_parameter('executor').value)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

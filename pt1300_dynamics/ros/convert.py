@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 __all__ = ['f64', 'pose_msg', 'pose_stamped', 'joint_state', 'effort_components',
-           'joint_trajectory', 'duration_from_sec']
+           'joint_trajectory', 'duration_from_sec', 'StateMessages']
 
 
 def f64(values):
@@ -76,16 +76,65 @@ def joint_trajectory(header, names, t, q, qd, qdd, tau, reuse_points=None):
     msg = JointTrajectory()
     msg.header = header
     msg.joint_names = names
-    q_b, qd_b, qdd_b, tau_b = (np.ascontiguousarray(a, dtype=float) for a in (q, qd, qdd, tau))
+    # One array.array per field, sliced per point: a slice is a C-level copy, cheaper than
+    # building each point's arrays from numpy rows.
+    width = len(names)
+    q_b, qd_b, qdd_b, tau_b = (array.array('d', np.ascontiguousarray(a, dtype=float).tobytes())
+                               for a in (q, qd, qdd, tau))
     points = []
     for i in range(len(t)):
         p = JointTrajectoryPoint() if reuse_points is None else reuse_points[i]
-        p.positions = array.array('d', q_b[i].tobytes())
-        p.velocities = array.array('d', qd_b[i].tobytes())
-        p.accelerations = array.array('d', qdd_b[i].tobytes())
-        p.effort = array.array('d', tau_b[i].tobytes())
+        lo, hi = width * i, width * (i + 1)
+        p.positions = q_b[lo:hi]
+        p.velocities = qd_b[lo:hi]
+        p.accelerations = qdd_b[lo:hi]
+        p.effort = tau_b[lo:hi]
         if reuse_points is None:
             duration_from_sec(float(t[i]), p.time_from_start)
         points.append(p)
     msg.points = points
     return msg
+
+
+class StateMessages:
+    """The three streaming outputs, allocated once and refilled for every setpoint.
+
+    ``publish`` serialises the message before it returns, so refilling the same objects is safe;
+    it saves the construction and the per-element checks of the name lists at 1 kHz.
+    """
+
+    def __init__(self, names):
+        self._state = JointState()
+        self._state.name = list(names)
+        self._pose = PoseStamped()
+        self._effort = EffortComponents()
+        self._effort.name = list(names)
+
+    def joint_state(self, stamp, frame_id, q, qd, tau):
+        """``sensor_msgs/JointState``: position, velocity, effort (the total torque)."""
+        msg = self._state
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        msg.position = f64(q)
+        msg.velocity = f64(qd)
+        msg.effort = f64(tau)
+        return msg
+
+    def effort_components(self, stamp, frame_id, effort):
+        """``EffortComponents`` from a core ``Effort`` of one state."""
+        msg = self._effort
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        msg.total, msg.inertial, msg.velocity, msg.gravity = (f64(p) for p in effort)
+        return msg
+
+    def pose_stamped(self, stamp, frame_id, x):
+        """``geometry_msgs/PoseStamped`` from ``[x, y, z, yaw]`` in ``frame_id``."""
+        msg = self._pose
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        p = msg.pose
+        p.position.x, p.position.y, p.position.z = float(x[0]), float(x[1]), float(x[2])
+        half = 0.5 * float(x[3])
+        p.orientation.z, p.orientation.w = math.sin(half), math.cos(half)
+        return msg

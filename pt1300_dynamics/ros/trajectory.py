@@ -48,10 +48,26 @@ def duration_to_sec(d):
 def joint_order(names, expected):
     """Column index of each expected joint in a message's ``names``.
 
-    Returns ``idx`` with ``q_node = q_msg[..., idx]``. Raises :class:`InputError` for duplicate,
-    unknown or missing names.
+    Returns ``idx`` (read-only) with ``q_node = q_msg[..., idx]``. Raises :class:`InputError` for
+    duplicate, unknown or missing names. A stream repeats the same names in every message: the
+    answer for a valid ordering is cached (at most the 24 orders of 4 names per expected set;
+    refusals are not cached, so hostile names cannot grow it).
     """
-    names = list(names)
+    key = (tuple(names), tuple(expected))
+    idx = _ORDER_CACHE.get(key)
+    if idx is None:
+        idx = _joint_order(list(key[0]), key[1])
+        idx.setflags(write=False)
+        if len(_ORDER_CACHE) >= 256:
+            _ORDER_CACHE.clear()
+        _ORDER_CACHE[key] = idx
+    return idx
+
+
+_ORDER_CACHE = {}
+
+
+def _joint_order(names, expected):
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise InputError('joint_names', f'duplicate joint name(s) {dup}')
@@ -77,6 +93,8 @@ def _check_count(points, max_points):
 
 def _times(points):
     t = np.fromiter((duration_to_sec(p.time_from_start) for p in points), float, len(points))
+    if t[0] < 0.0:
+        raise InputError('time', f'time_from_start of point 0 is negative: {t[0]:.9f} s')
     if len(t) > 1:
         steps = np.diff(t)
         if not np.all(steps > 0.0):
@@ -206,7 +224,18 @@ def _twists(points, attr):
 
 
 def check_positions(robot, q):
-    """Raise :class:`InputError` (``limits``) at the first point outside the joint limits."""
+    """Raise :class:`InputError` (``limits``) at the first point outside the joint limits.
+
+    The core's :func:`pt1300_dynamics.check_joint_limits` decides and words the reason; in front
+    of it, a vectorised comparison with the same limits passes the common case (every point
+    inside) without building the core's per-point reason strings (~25 us for one setpoint).
+    """
+    lim = robot.limits
+    elbow = q[..., 2] - q[..., 1]
+    inside = ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1) \
+        & (elbow >= lim.elbow_lower) & (elbow <= lim.elbow_upper)
+    if inside.all():
+        return
     ok, reason = pt.check_joint_limits(robot, q)
     if not np.all(ok):
         i = int(np.flatnonzero(~np.atleast_1d(ok))[0])
@@ -236,28 +265,45 @@ def spline_derivatives(t, y):
     slope = np.diff(y, axis=0) / h[:, None]
     M = np.zeros_like(y)  # second derivatives; natural ends M[0] = M[-1] = 0
     if n > 2:
-        # Tridiagonal: h[i-1] M[i-1] + 2 (h[i-1] + h[i]) M[i] + h[i] M[i+1] = 6 (s[i] - s[i-1]),
-        # solved by the Thomas algorithm (the matrix is the same for every column).
-        diag = 2.0 * (h[:-1] + h[1:])
-        rhs = 6.0 * (slope[1:] - slope[:-1])
-        m = n - 2
-        cp = np.empty(m)
-        dp = np.empty_like(rhs)
-        cp[0] = h[1] / diag[0]
-        dp[0] = rhs[0] / diag[0]
-        for i in range(1, m):
-            denom = diag[i] - h[i] * cp[i - 1]
-            cp[i] = h[i + 1] / denom
-            dp[i] = (rhs[i] - h[i] * dp[i - 1]) / denom
-        x = np.empty_like(rhs)
-        x[-1] = dp[-1]
-        for i in range(m - 2, -1, -1):
-            x[i] = dp[i] - cp[i] * x[i + 1]
-        M[1:-1] = x
+        M[1:-1] = _solve_spline_system(h, 6.0 * (slope[1:] - slope[:-1]))
     dy = np.empty_like(y)
     dy[:-1] = slope - h[:, None] * (2.0 * M[:-1] + M[1:]) / 6.0
     dy[-1] = slope[-1] + h[-1] * (M[-2] + 2.0 * M[-1]) / 6.0
     return dy, M
+
+
+def _solve_spline_system(h, rhs):
+    """Interior knot curvatures ``M`` of the natural cubic spline: a tridiagonal solve.
+
+    Row ``i`` (knot ``i + 1``): ``h[i] M[i-1] + 2 (h[i] + h[i+1]) M[i] + h[i+1] M[i+1] = rhs[i]``.
+    The Thomas algorithm (the matrix is diagonally dominant, so no pivoting), on Python floats:
+    the recurrences are sequential, and a float loop is ~10x faster than indexing numpy rows
+    (2000 knots: ~2 ms instead of ~12 ms). The factorisation depends on ``h`` only and is shared
+    by every column.
+    """
+    hl = h.tolist()
+    m = len(hl) - 1
+    inv = [0.0] * m   # 1 / pivot
+    low = [0.0] * m   # h[i] / pivot[i-1]: the multiplier of the forward sweep
+    up = [0.0] * m    # h[i+1] / pivot[i]: the super-diagonal after elimination
+    pivot = 2.0 * (hl[0] + hl[1])
+    inv[0] = 1.0 / pivot
+    up[0] = hl[1] * inv[0]
+    for i in range(1, m):
+        pivot = 2.0 * (hl[i] + hl[i + 1]) - hl[i] * up[i - 1]
+        inv[i] = 1.0 / pivot
+        low[i] = hl[i]
+        up[i] = hl[i + 1] * inv[i]
+    out = np.empty_like(rhs)
+    for col in range(rhs.shape[1]):
+        d = rhs[:, col].tolist()
+        d[0] *= inv[0]
+        for i in range(1, m):
+            d[i] = (d[i] - low[i] * d[i - 1]) * inv[i]
+        for i in range(m - 2, -1, -1):
+            d[i] -= up[i] * d[i + 1]
+        out[:, col] = d
+    return out
 
 
 def fill_derivatives(points):
