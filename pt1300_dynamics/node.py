@@ -348,13 +348,16 @@ class DynamicsNode(Node):
             stamp = msg.header.stamp
             t = (self.get_clock().now().nanoseconds * 1e-9 if _is_zero(stamp)
                  else stamp.sec + stamp.nanosec * 1e-9) + float(points.t[0])
-            qd_s, qdd_s = self._stream.update(t, q)
+            qd_s, qdd_s = self._stream.estimate(t, q)
             qd = qd_s if qd is None else qd[0]
             qdd = qdd_s if qdd is None else qdd[0]
         else:
+            t = None
             qd, qdd = qd[0], qdd[0]
         effort = pt.inverse_dynamics(self._robot, q, qd, qdd)
         _check_effort(effort.total)  # before anything changes: a refusal leaves all as it was
+        if t is not None:
+            self._stream.update(t, q)
         self._stop_playback()
         self._publish_state(msg.header, q, qd, effort)
 

@@ -192,3 +192,55 @@ class Client:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+class InProcessNode:
+    """``DynamicsNode`` constructed in this process (own context) with its publishes captured.
+
+    For tests that drive the callbacks and service handlers directly (fuzzing, faults): no
+    executor, no discovery. Every publish goes through the real publisher (so a message that
+    cannot be serialised fails the test) and a deserialised copy lands in ``outbox[key]``
+    (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``); the node refills its
+    streaming messages in place, so references would not do.
+    """
+
+    PUBLISHERS = {'state': '_pub_state', 'pose': '_pub_pose', 'effort': '_pub_effort',
+                  'trajectory': '_pub_traj', 'diagnostics': '_pub_diag'}
+
+    def __init__(self, params=None, name='pt1300_in_process'):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.parameter import Parameter
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        from pt1300_dynamics.node import DynamicsNode
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        overrides = [Parameter(k, value=v) for k, v in (params or {}).items()]
+        try:
+            self.node = DynamicsNode(context=self.context, parameter_overrides=overrides)
+        except BaseException:
+            rclpy.try_shutdown(context=self.context)
+            raise
+        self.outbox = {key: [] for key in self.PUBLISHERS}
+        for key, attr in self.PUBLISHERS.items():
+            pub = getattr(self.node, attr)
+            box, publish, msg_type = self.outbox[key], pub.publish, pub.msg_type
+
+            def capture(msg, box=box, publish=publish, msg_type=msg_type):
+                publish(msg)
+                box.append(deserialize_message(serialize_message(msg), msg_type))
+            pub.publish = capture
+
+    def clear(self):
+        for box in self.outbox.values():
+            box.clear()
+
+    def published(self):
+        """Number of messages captured so far, all topics but diagnostics."""
+        return sum(len(v) for k, v in self.outbox.items() if k != 'diagnostics')
+
+    def close(self):
+        import rclpy
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)

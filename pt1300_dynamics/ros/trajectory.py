@@ -370,17 +370,32 @@ class StreamDifferentiator:
 
     def update(self, t, q):
         """Add the setpoint ``q`` at time ``t`` (s); return ``(qd, qdd)`` at ``t``."""
+        ts, qs = self._window(t, q)
+        self._t, self._q = ts, qs
+        return self._estimate(ts, qs)
+
+    def estimate(self, t, q):
+        """``(qd, qdd)`` that :meth:`update` would return, without adding the setpoint.
+
+        The node estimates first and commits with :meth:`update` only once the message is
+        accepted, so a refused setpoint leaves no trace in the stream.
+        """
+        return self._estimate(*self._window(t, q))
+
+    def _window(self, t, q):
         if self._t and not (0.0 < t - self._t[-1] <= self.max_gap):
-            self.reset()
-        self._t.append(t)
-        self._q.append(np.asarray(q, dtype=float))
-        if len(self._t) > 3:
-            del self._t[0], self._q[0]
-        if len(self._t) == 1:
+            ts, qs = [], []
+        else:
+            ts, qs = self._t[-2:], self._q[-2:]
+        return ts + [t], qs + [np.asarray(q, dtype=float)]
+
+    @staticmethod
+    def _estimate(ts, qs):
+        if len(ts) == 1:
             return np.zeros(4), np.zeros(4)
-        if len(self._t) == 2:
-            return (self._q[1] - self._q[0]) / (self._t[1] - self._t[0]), np.zeros(4)
-        (t0, t1, t2), (q0, q1, q2) = self._t, self._q
+        if len(ts) == 2:
+            return (qs[1] - qs[0]) / (ts[1] - ts[0]), np.zeros(4)
+        (t0, t1, t2), (q0, q1, q2) = ts, qs
         h1, h2 = t1 - t0, t2 - t1
         s1, s2 = (q1 - q0) / h1, (q2 - q1) / h2
         qdd = 2.0 * (s2 - s1) / (h1 + h2)
