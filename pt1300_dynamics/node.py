@@ -101,13 +101,17 @@ def _check_effort(tau):
 
 
 class _Playback:
-    """The trajectory being played back: knots in node joint order and the start time (ns)."""
+    """The trajectory being played back: knots in node joint order, start time (ns), robot.
 
-    def __init__(self, header, points, start_ns):
+    The robot (with its payload) is the one the feedforward trajectory was computed with: a
+    payload_mass change applies from the next message on, never half-way through a trajectory.
+    """
+
+    def __init__(self, header, points, start_ns, robot):
         self.header = header
         self.points = points
         self.start_ns = start_ns
-        self.done = False
+        self.robot = robot
 
 
 class _GcPauses:
@@ -362,7 +366,8 @@ class DynamicsNode(Node):
         self._publish_state(msg.header, q, qd, effort)
 
     def _publish_state(self, header, q, qd, effort):
-        # The torque a controller waits for goes out first; the pose (FK) after it.
+        # The torque a controller waits for goes out first; the pose (FK) after it (geometry
+        # only: the same for every payload).
         out, stamp, frame = self._out, header.stamp, header.frame_id
         self._pub_state.publish(out.joint_state(stamp, frame, q, qd, effort.total))
         self._pub_effort.publish(out.effort_components(stamp, frame, effort))
@@ -371,8 +376,9 @@ class DynamicsNode(Node):
         self._n_out += 3
 
     def _answer_trajectory(self, msg, points):
+        robot = self._robot
         points = fill_derivatives(points)
-        effort = pt.inverse_dynamics(self._robot, points.q, points.qd, points.qdd)
+        effort = pt.inverse_dynamics(robot, points.q, points.qd, points.qdd)
         _check_effort(effort.total)
         self._stream.reset()
         self._pub_traj.publish(convert.joint_trajectory(
@@ -382,7 +388,7 @@ class DynamicsNode(Node):
         stamp = msg.header.stamp
         start_ns = (self.get_clock().now().nanoseconds if _is_zero(stamp)
                     else Time.from_msg(stamp).nanoseconds)
-        self._playback = _Playback(msg.header, points, start_ns)
+        self._playback = _Playback(msg.header, points, start_ns, robot)
         self._playback_timer.reset()
 
     def _stop_playback(self):
@@ -404,7 +410,7 @@ class DynamicsNode(Node):
             elapsed = float(t[-1])
             self._stop_playback()  # the last sample is published once, then playback stops
         q, qd, qdd = sample_quintic(t, play.points.q, play.points.qd, play.points.qdd, elapsed)
-        effort = pt.inverse_dynamics(self._robot, q, qd, qdd)
+        effort = pt.inverse_dynamics(play.robot, q, qd, qdd)
         header = Header(frame_id=play.header.frame_id)
         header.stamp = Time(nanoseconds=play.start_ns + int(round(elapsed * 1e9))).to_msg()
         self._publish_state(header, q, qd, effort)

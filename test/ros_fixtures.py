@@ -244,3 +244,43 @@ class InProcessNode:
         import rclpy
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+def shm_entries():
+    """Names in /dev/shm now (Fast DDS keeps its shared-memory segments and locks there)."""
+    try:
+        return set(os.listdir('/dev/shm'))
+    except FileNotFoundError:
+        return set()
+
+
+def _open_by_someone(path):
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            if any(os.readlink(fd) == path for fd in (proc / 'fd').iterdir()):
+                return True
+            if path in (proc / 'maps').read_text():
+                return True
+        except OSError:
+            continue
+    return False
+
+
+def clean_shm(before):
+    """Remove Fast DDS entries created since ``before`` that no live process still uses.
+
+    A SIGKILLed node cannot unlink its segments; call this after a test that kills one.
+    Returns the names removed.
+    """
+    removed = []
+    for name in sorted(shm_entries() - before):
+        path = f'/dev/shm/{name}'
+        if 'fastrtps' in name and not _open_by_someone(path):
+            try:
+                os.unlink(path)
+                removed.append(name)
+            except OSError:
+                pass
+    return removed

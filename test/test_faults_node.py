@@ -1,0 +1,178 @@
+"""Faults at start-up and at run time: bad robot configs, payload changes while streaming.
+
+Start-up refusals run the node the way ``ros2 run`` does (the colcon-built executable) and check
+the exit status and the message; run-time behaviour is driven in process (see test_fuzz_node).
+Longer faults (kill and restart, a subscriber that disappears, streaming under load) are in
+bench/reliability.py (``make reliability``).
+"""
+import subprocess
+
+import numpy as np
+import pytest
+from ros_fixtures import (  # noqa: F401
+    REPO,
+    InProcessNode,
+    node_executable,
+    requires_ros,
+    ros_workspace,
+)
+
+import pt1300_dynamics as pt
+
+pytestmark = requires_ros
+
+NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
+ROBOT_YAML = (REPO / 'config' / 'pt1300.yaml').read_text()
+
+
+def _edit(old, new):
+    assert old in ROBOT_YAML, f'{old!r} not in config/pt1300.yaml any more: update the test'
+    return ROBOT_YAML.replace(old, new, 1)
+
+
+# name -> (file text or None for a missing file, words the refusal must contain)
+BAD_CONFIGS = {
+    'missing': (None, ['not found', 'nowhere.yaml']),
+    'malformed': (ROBOT_YAML + '\n  : [unclosed\n', ['not valid YAML']),
+    'not_a_mapping': ('- just\n- a list\n', ['expected a mapping']),
+    'negative_mass': (_edit('    mass: 700.0', '    mass: -700.0'), ['turret', 'mass']),
+    'not_positive_definite': (_edit('    inertia: [60.0, 60.0, 90.0]',
+                                    '    inertia: [60.0, 60.0, -90.0]'),
+                              ['turret', 'inertia']),
+    'unreachable_geometry': (_edit('  l1: 1.28', '  l1: 0.20').replace('  l2: 1.35', '  l2: 0.20'),
+                             ['joints.home_pose']),
+    'bad_expression': (_edit('  l0: 0.30', '  l0: __import__("os")'), ['geometry.l0']),
+    'python_object_tag': (_edit('  l0: 0.30', '  l0: !!python/object/apply:os.getcwd []'),
+                          ['not valid YAML']),
+}
+
+
+@pytest.fixture(scope='module')
+def refusals(ros_workspace, tmp_path_factory):  # noqa: F811
+    """Start the node once per bad config, all in parallel; collect (exit status, output)."""
+    tmp = tmp_path_factory.mktemp('bad_configs')
+    exe = str(node_executable(ros_workspace['env']))
+    procs = {}
+    for name, (text, _) in BAD_CONFIGS.items():
+        path = tmp / ('nowhere.yaml' if text is None else f'{name}.yaml')
+        if text is not None:
+            path.write_text(text)
+        procs[name] = subprocess.Popen(
+            [exe, '--ros-args', '-p', f'robot_config:={path}'], env=ros_workspace['env'],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out = {}
+    for name, proc in procs.items():
+        try:
+            text, _ = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            text, _ = proc.communicate()
+            text = 'TIMEOUT (the node kept running)\n' + text
+        out[name] = (proc.returncode, text)
+    return out
+
+
+@pytest.mark.parametrize('name', sorted(BAD_CONFIGS))
+def test_bad_robot_config_stops_start_up_naming_the_field(refusals, name):
+    code, text = refusals[name]
+    assert code not in (0, None), f'{name}: exit status {code}\n{text}'
+    assert 'cannot start' in text, text
+    for word in BAD_CONFIGS[name][1]:
+        assert word in text, f'{name}: {word!r} not in the refusal:\n{text}'
+    assert 'Traceback' not in text, f'{name}: a traceback instead of a message:\n{text}'
+
+
+def test_python_object_yaml_runs_nothing(refusals, tmp_path):
+    """The !!python/object config is refused by the safe loader before anything runs."""
+    marker = tmp_path / 'pwned'
+    text = _edit('  l0: 0.30', f'  l0: !!python/object/apply:os.system ["touch {marker}"]')
+    with pytest.raises(pt.ConfigError, match='not valid YAML'):
+        pt.load_robot(_write(tmp_path / 'evil.yaml', text))
+    assert not marker.exists()
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+# ------------------------------------------------------------------------------ payload
+@pytest.fixture()
+def inproc(ros_workspace):  # noqa: F811
+    node = InProcessNode({'payload_mass': 300.0}, name='pt1300_faults')
+    yield node
+    node.close()
+
+
+def _setpoint(q, qd, qdd, sec):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    msg = JointTrajectory(joint_names=NAMES)
+    msg.header.stamp.sec = sec
+    msg.points = [JointTrajectoryPoint(positions=list(q), velocities=list(qd),
+                                       accelerations=list(qdd))]
+    return msg
+
+
+def _trajectory(q0, n, sec):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    msg = JointTrajectory(joint_names=NAMES)
+    msg.header.stamp.sec = sec
+    for i in range(n):
+        p = JointTrajectoryPoint(positions=list(q0 + 0.001 * i))
+        p.time_from_start.nanosec = 10_000_000 * i
+        msg.points.append(p)
+    return msg
+
+
+def test_payload_change_applies_from_the_next_message_whole(inproc):
+    """A payload change applies whole, from the next message on.
+
+    Payload sets interleaved with setpoints and a trajectory: each answer uses one payload, the
+    one in force when its message arrived; a running playback keeps the trajectory's.
+    """
+    from rclpy.parameter import Parameter
+
+    from pt1300_dynamics.ros.trajectory import fill_derivatives, parse_joint_trajectory
+    node = inproc.node
+    robot = pt.load_robot()
+    q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
+    rng = np.random.default_rng(5)
+    masses = [300.0, 0.0, 1234.5, 50.0, 300.0]
+    for k, mass in enumerate(masses):
+        assert node.set_parameters([Parameter('payload_mass', value=mass)])[0].successful
+        qd, qdd = rng.uniform(-1, 1, 4), rng.uniform(-2, 2, 4)
+        node._on_joint_trajectory(_setpoint(q, qd, qdd, 100 + k))
+        want = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=mass).total
+        np.testing.assert_allclose(inproc.outbox['state'][-1].effort, want, atol=1e-9)
+    # A trajectory computed at 80 kg, then the payload changes before its playback runs.
+    assert node.set_parameters([Parameter('payload_mass', value=80.0)])[0].successful
+    msg = _trajectory(q, 20, 200)
+    node._on_joint_trajectory(msg)
+    assert node.set_parameters([Parameter('payload_mass', value=900.0)])[0].successful
+    pts = fill_derivatives(parse_joint_trajectory(msg, NAMES, 100))
+    np.testing.assert_allclose(
+        [p.effort for p in inproc.outbox['trajectory'][-1].points],
+        pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd, payload_mass=80.0).total, atol=1e-9)
+    node._on_playback_tick()  # stamp far in the past: the last point, at the trajectory's mass
+    last = inproc.outbox['state'][-1]
+    np.testing.assert_allclose(last.effort, pt.inverse_dynamics(
+        robot, pts.q[-1], pts.qd[-1], pts.qdd[-1], payload_mass=80.0).total, atol=1e-9)
+    # The next message uses the new mass.
+    node._on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
+    np.testing.assert_allclose(inproc.outbox['state'][-1].effort, pt.inverse_dynamics(
+        robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total, atol=1e-9)
+
+
+def test_refused_payload_changes_nothing(inproc):
+    from rclpy.parameter import Parameter
+    node = inproc.node
+    for bad in (-1.0, float('inf'), 1e7):
+        res = node.set_parameters([Parameter('payload_mass', value=bad)])[0]
+        assert not res.successful and 'payload_mass' in res.reason
+        assert node._robot.payload_mass == 300.0
+    # Two parameters in one call, one of them bad: neither is applied.
+    res = node.set_parameters_atomically([Parameter('payload_mass', value=10.0),
+                                          Parameter('ik_branch', value='sideways')])
+    assert not res.successful
+    assert node._robot.payload_mass == 300.0 and node._branch == 'elbow_up'
+
