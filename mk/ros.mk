@@ -1,6 +1,6 @@
 # ROS 2 Jazzy from PyPI (requirements/ros.txt) and the pt1300_msgs interfaces (msg_defs/), built
 # with colcon into install/ (gitignored). Adds its stamps to SETUP; defines run, demo-ros,
-# bench-node. See docs/NODE.md.
+# bench-node, reliability. See docs/NODE.md and docs/RELIABILITY.md.
 ROS_VENV := $(abspath $(VENV))
 ROS_MSG_SOURCES := $(shell find msg_defs -type f 2>/dev/null)
 # The wheels' export files name a non-existent /opt/python include dir: see the .cmake file.
@@ -27,7 +27,7 @@ $(STAMPS)/ros: $(STAMPS)/ros-deps $(ROS_MSG_SOURCES) cmake/drop_missing_include_
 
 SETUP += $(STAMPS)/ros-deps $(STAMPS)/ros
 
-.PHONY: run demo-ros bench-node
+.PHONY: run demo-ros bench-node reliability
 run: $(STAMPS)/core $(STAMPS)/ros
 	$(ROS_ENV) && exec $(PY) -m pt1300_dynamics.node --ros-args --params-file $(NODE_PARAMS)
 
@@ -36,3 +36,7 @@ demo-ros: $(STAMPS)/core $(STAMPS)/ros
 
 bench-node: $(STAMPS)/core $(STAMPS)/ros
 	$(ROS_ENV) && $(PY) bench/node_latency.py --params-file $(NODE_PARAMS)
+
+# Load, bursts and faults (~2.5 min, not part of make test); writes docs/RELIABILITY.md.
+reliability: $(STAMPS)/core $(STAMPS)/ros
+	$(ROS_ENV) && $(PY) bench/reliability.py --params-file $(NODE_PARAMS)

@@ -1,0 +1,613 @@
+"""dynamics_node under load and faults: measured, then written to docs/RELIABILITY.md.
+
+    make reliability       (~2.5 min; loopback only)
+
+The node runs in its own process, as ``make run`` starts it (``--params-file``, default config);
+this process is the controller side: it streams one-point setpoints on ``joint_trajectory`` and
+listens on ``feedforward/joint_states`` (a setpoint is answered when a JointState with its stamp
+arrives). A second process sends the multi-point trajectories while the stream runs, so that
+building a ``max_points`` message does not pause the stream.
+
+Phases (one run): 60 s at 1 kHz with trajectories of 10, 1000 and ``max_points`` points at 15,
+30 and 45 s; 5 s at 10 kHz; 2 s at 1 kHz (recovery); then the long faults: a subscriber that is
+SIGKILLed while the stream runs, ``payload_mass`` changed every 50 ms while streaming (each
+answer must use exactly one payload, and the new one once the set is answered), and the node
+SIGKILLed mid-trajectory and restarted (time to the first answer).
+
+QoS as the node's: reliable, keep-last 10 (bounded: at most 10 setpoints wait per reader; when
+the node falls behind, the oldest are overwritten, i.e. latest-wins, and counted here as drops).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
+DEPTH = 10
+GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
+
+
+def _qos():
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _key(stamp):
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def _trajectory_msg(q, n, stamp_sec):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    msg = JointTrajectory(joint_names=NAMES)
+    msg.header.stamp.sec = stamp_sec
+    t = np.arange(n) * 1e-3
+    s = 0.5 - 0.5 * np.cos(np.pi * t / max(t[-1], 1e-3))
+    rows = (q + s[:, None] * np.array([0.2, 0.1, 0.05, 0.3])).tolist()
+    pts = []
+    for i, row in enumerate(rows):
+        p = JointTrajectoryPoint(positions=row)
+        p.time_from_start.sec, p.time_from_start.nanosec = divmod(i * 1_000_000, 1_000_000_000)
+        pts.append(p)
+    msg.points = pts
+    return msg
+
+
+# ------------------------------------------------------------------------------ helpers
+def run_sender(plan):
+    """Child process: publish the multi-point trajectories at the planned times (s from start)."""
+    import rclpy
+    from trajectory_msgs.msg import JointTrajectory
+
+    import pt1300_dynamics as pt
+    rclpy.init()
+    node = rclpy.create_node('reliability_trajectories')
+    pub = node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
+    q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
+    items = []
+    for part in plan.split(','):
+        at, n, sec = part.split(':')
+        items.append((float(at), _trajectory_msg(q, int(n), int(sec))))
+    end = time.monotonic() + 20.0
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        time.sleep(0.05)
+    t0 = float(os.environ['RELIABILITY_T0'])
+    for at, msg in items:
+        time.sleep(max(0.0, t0 + at - time.time()))
+        pub.publish(msg)
+        print(f'sent {len(msg.points)} points at {time.time() - t0:.3f} s', flush=True)
+    time.sleep(1.0)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def run_listener():
+    """Child process: a second subscriber of the node's outputs (killed by the fault test)."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import JointState
+    rclpy.init()
+    node = rclpy.create_node('reliability_listener')
+    count = [0]
+    node.create_subscription(JointState, 'feedforward/joint_states',
+                             lambda m: count.__setitem__(0, count[0] + 1), _qos())
+    node.create_subscription(PoseStamped, 'feedforward/pose', lambda m: None, _qos())
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, Exception):
+        pass
+
+
+def _rss_mb(pid):
+    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024.0
+    return float('nan')
+
+
+def _cpu_s(pid):
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _shm():
+    try:
+        return set(os.listdir('/dev/shm'))
+    except FileNotFoundError:
+        return set()
+
+
+def _clean_shm(before):
+    """Unlink Fast DDS entries created since ``before`` that no process has open (after a kill)."""
+    live = set()
+    for proc in Path('/proc').iterdir():
+        if proc.name.isdigit():
+            try:
+                live.update(os.readlink(fd) for fd in (proc / 'fd').iterdir())
+                live.update(line.split()[-1] for line in (proc / 'maps').read_text().splitlines()
+                            if '/dev/shm/' in line)
+            except OSError:
+                continue
+    removed = 0
+    for name in _shm() - before:
+        path = f'/dev/shm/{name}'
+        if 'fastrtps' in name and path not in live:
+            try:
+                os.unlink(path)
+                removed += 1
+            except OSError:
+                pass
+    return removed
+
+
+class Client:
+    """The controller side: setpoint stream out, answers in, parameter calls."""
+
+    def __init__(self):
+        import rclpy
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.experimental import EventsExecutor
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+        rclpy.init()
+        self.node = rclpy.create_node('reliability_client')
+        self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
+        self.answers = {}   # stamp ns -> (receive ns, effort)
+        self.traj = {}      # stamp sec -> receive ns
+        self.node.create_subscription(JointState, 'feedforward/joint_states', self._on_state,
+                                      _qos())
+        self.node.create_subscription(JointTrajectory, 'feedforward/trajectory', self._on_traj,
+                                      _qos())
+        self.set_cli = self.node.create_client(SetParameters, '/dynamics_node/set_parameters')
+        self.executor = EventsExecutor(context=self.node.context)
+        self.executor.add_node(self.node)
+        self._msg = JointTrajectory(joint_names=NAMES)
+        self._point = JointTrajectoryPoint()
+        self._msg.points = [self._point]
+
+    def _on_state(self, msg):
+        key = _key(msg.header.stamp)
+        if key not in self.answers:
+            self.answers[key] = (time.time_ns(), tuple(msg.effort))
+
+    def _on_traj(self, msg):
+        self.traj.setdefault(msg.header.stamp.sec, time.time_ns())
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def matched(self, timeout=30.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.pub.get_subscription_count() > 0 and all(
+                    s.get_publisher_count() > 0 for s in list(self.node.subscriptions)[:2]):
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return False
+
+    def send(self, q, qd, qdd):
+        stamp = time.time_ns()
+        m = self._msg
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        self._point.positions, self._point.velocities, self._point.accelerations = q, qd, qdd
+        self.pub.publish(m)
+        return stamp
+
+    def stream(self, q, rate, seconds, qd=(0.1,) * 4, qdd=(0.5,) * 4, every=None):
+        """Setpoints at ``rate`` for ``seconds``; ``every(now)`` is called between sends."""
+        period = 1.0 / rate
+        sent = []
+        t0 = time.monotonic()
+        next_send = t0
+        q, qd, qdd = list(q), list(qd), list(qdd)
+        while True:
+            now = time.monotonic()
+            if now - t0 >= seconds:
+                break
+            if now >= next_send:
+                sent.append(self.send(q, qd, qdd))
+                next_send += period
+                if now - next_send > 0.05:  # this process fell behind: do not burst to catch up
+                    next_send = now + period
+            if every is not None:
+                every(now)
+            self.executor.spin_once(timeout_sec=max(0.0, next_send - time.monotonic()))
+        return sent
+
+    def set_payload(self, mass):
+        """Send a payload_mass set request; returns the future."""
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        p = Parameter(name='payload_mass', value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=float(mass)))
+        return self.set_cli.call_async(SetParameters.Request(parameters=[p]))
+
+    def first_answer(self, q, timeout, period=0.005):
+        """Send setpoints every ``period`` until one is answered; return its receive time (ns)."""
+        end = time.monotonic() + timeout
+        sent = set()
+        while time.monotonic() < end:
+            sent.add(self.send(list(q), [0.0] * 4, [0.0] * 4))
+            t_next = time.monotonic() + period
+            while time.monotonic() < t_next:
+                self.executor.spin_once(timeout_sec=0.001)
+                hit = sent & self.answers.keys()
+                if hit:
+                    return min(self.answers[k][0] for k in hit)
+        return None
+
+    def close(self):
+        import rclpy
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _latency(client, sent):
+    lat = np.array([(client.answers[s][0] - s) * 1e-6 for s in sent if s in client.answers])
+    return lat, len(sent) - len(lat)
+
+
+def _ms(x, p):
+    return float(np.percentile(x, p)) if len(x) else float('nan')
+
+
+def _start_node(params, env, extra=()):
+    cmd = [sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args', '--params-file',
+           str(params), '--log-level', 'warn', *extra]
+    return subprocess.Popen(cmd, env=env)
+
+
+def _stop(proc):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            proc.wait(5)
+
+
+# ------------------------------------------------------------------------------ phases
+def load_phase(client, node_proc, q, args, env):
+    out = {}
+    t0 = time.time() + 0.5
+    plan = ','.join(f'{at}:{n}:{sec}' for at, n, sec in
+                    ((15.0, 10, 11), (30.0, 1000, 12), (45.0, args.max_points, 13)))
+    sender = subprocess.Popen([sys.executable, __file__, '--sender', plan],
+                              env=dict(env, RELIABILITY_T0=repr(t0)))
+    client.spin_for(max(0.0, t0 - time.time()))
+    pid = node_proc.pid
+    rss0, cpu0, wall0 = _rss_mb(pid), _cpu_s(pid), time.monotonic()
+    rss_t = []  # (s since t0, MB) once a second: a leak grows steadily, a high-water mark once
+
+    next_sample = [0.0]
+
+    def sample(now):
+        if now >= next_sample[0]:
+            rss_t.append((time.time() - t0, _rss_mb(pid)))
+            next_sample[0] = now + 1.0
+
+    sent = client.stream(q, 1000.0, args.seconds, every=sample)
+    rss1, cpu1, wall1 = _rss_mb(pid), _cpu_s(pid), time.monotonic()
+    lat, drops = _latency(client, sent)
+    rss_t = np.array(rss_t)
+    steady = rss_t[(rss_t[:, 0] >= 1.0) & (rss_t[:, 0] < 14.5)]
+    tail = rss_t[rss_t[:, 0] >= 50.0]
+    out['stream'] = dict(sent=len(sent), answered=len(lat), dropped=drops, median=_ms(lat, 50),
+                         p99=_ms(lat, 99), max=_ms(lat, 100), rss0=rss0, rss1=rss1,
+                         rss_steady=(steady[-1, 1] - steady[0, 1]) if len(steady) > 1 else None,
+                         rss_tail=(tail[-1, 1] - tail[0, 1]) if len(tail) > 1 else None,
+                         rss_peak=float(rss_t[:, 1].max()),
+                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0))
+    # The same stream without the 1 s around each trajectory (what a trajectory costs the stream).
+    t_sent = (np.array(sent) * 1e-9 - t0)
+    quiet = np.ones(len(sent), bool)
+    for at in (15.0, 30.0, 45.0):
+        quiet &= ~((t_sent > at - 0.1) & (t_sent < at + 2.0))
+    lat_q, drops_q = _latency(client, [s for s, ok in zip(sent, quiet) if ok])
+    out['stream_quiet'] = dict(sent=int(quiet.sum()), dropped=drops_q, median=_ms(lat_q, 50),
+                               p99=_ms(lat_q, 99), max=_ms(lat_q, 100))
+    sender.wait(30)
+    out['trajectories'] = {n: (client.traj[sec] - int((t0 + at) * 1e9)) * 1e-6
+                           if sec in client.traj else None
+                           for at, n, sec in ((15.0, 10, 11), (30.0, 1000, 12),
+                                              (45.0, args.max_points, 13))}
+    # 10 kHz burst, then 1 kHz again.
+    cpu0, wall0 = _cpu_s(pid), time.monotonic()
+    burst = client.stream(q, 10000.0, args.burst_seconds)
+    cpu1, wall1 = _cpu_s(pid), time.monotonic()
+    burst_end = time.time_ns()
+    after = client.stream(q, 1000.0, 2.0)
+    client.spin_for(0.5)
+    lat_b, drops_b = _latency(client, burst)
+    out['burst'] = dict(sent=len(burst), answered=len(lat_b), dropped=drops_b,
+                        rate=len(burst) / args.burst_seconds, median=_ms(lat_b, 50),
+                        p99=_ms(lat_b, 99), max=_ms(lat_b, 100),
+                        cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0))
+    lat_a, drops_a = _latency(client, after)
+    # Recovery: from the end of the burst to the first setpoint after which every answer of the
+    # next 100 is within the 1 kHz p99 goal.
+    ok = np.array([s in client.answers and (client.answers[s][0] - s) * 1e-6 <= GOALS['p99_ms']
+                   for s in after])
+    recovery = None
+    for i in range(len(after) - 100):
+        if ok[i:i + 100].all():
+            recovery = (after[i] - burst_end) * 1e-6
+            break
+    out['after'] = dict(sent=len(after), dropped=drops_a, median=_ms(lat_a, 50),
+                        p99=_ms(lat_a, 99), max=_ms(lat_a, 100), recovery_ms=recovery,
+                        rss=_rss_mb(pid))
+    return out
+
+
+def subscriber_fault(client, q, env):
+    listener = subprocess.Popen([sys.executable, __file__, '--listener'], env=env)
+    shm = _shm()
+    end = time.monotonic() + 20.0
+    while client.node.count_subscribers('feedforward/joint_states') < 2 and \
+            time.monotonic() < end:
+        client.spin_for(0.05)
+    before = client.stream(q, 1000.0, 2.0)
+    listener.send_signal(signal.SIGKILL)
+    listener.wait(5)
+    kill_ns = time.time_ns()
+    after = client.stream(q, 1000.0, 3.0)
+    client.spin_for(0.5)
+    lat_b, drops_b = _latency(client, before)
+    lat_a, drops_a = _latency(client, after)
+    first_s = [s for s in after if s - kill_ns < 500_000_000]
+    lat_f, drops_f = _latency(client, first_s)
+    return dict(before_dropped=drops_b, before_p99=_ms(lat_b, 99), after_sent=len(after),
+                after_dropped=drops_a, after_p99=_ms(lat_a, 99), after_max=_ms(lat_a, 100),
+                first_500ms_max=_ms(lat_f, 100), shm_cleaned=_clean_shm(shm))
+
+
+def payload_fault(client, q, robot):
+    import pt1300_dynamics as pt
+    masses = [300.0, 50.0, 800.0, 0.0, 1200.0]
+    qd, qdd = (0.1,) * 4, (0.5,) * 4
+    want = {m: np.array(pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total)
+            for m in masses}
+    changes = []  # (time the set was sent, time its response arrived, mass)
+    state = {'next': time.monotonic() + 0.05, 'i': 0, 'future': None, 'sent': 0}
+
+    def every(now):
+        fut = state['future']
+        if fut is not None and fut.done():
+            changes[-1][1] = time.time_ns()
+            state['future'] = None
+        if fut is None and now >= state['next']:
+            state['i'] += 1
+            m = masses[state['i'] % len(masses)]
+            changes.append([time.time_ns(), None, m])
+            state['future'] = client.set_payload(m)
+            state['next'] = now + 0.05
+
+    sent = client.stream(q, 1000.0, 5.0, qd=qd, qdd=qdd, every=every)
+    client.spin_for(0.5)
+    mixed = wrong_after_set = answered = 0
+    for s in sent:
+        if s not in client.answers:
+            continue
+        answered += 1
+        effort = np.array(client.answers[s][1])
+        match = [m for m in masses if np.allclose(effort, want[m], rtol=0, atol=1e-6)]
+        if len(match) != 1:
+            mixed += 1
+            continue
+        # The last set whose response arrived before this setpoint was sent must be in force.
+        done = [c for c in changes if c[1] is not None and c[1] < s]
+        if done and match[0] != done[-1][2]:
+            later = [c for c in changes if c[0] < s and (c[1] is None or c[1] >= s)]
+            if not later:
+                wrong_after_set += 1
+    return dict(sets=len(changes), answered=answered, dropped=len(sent) - answered,
+                not_one_payload=mixed, stale_after_set=wrong_after_set)
+
+
+def restart_phase(client, node_proc, q, params, env):
+    """SIGKILL the node while it plays a trajectory, restart it, time the first answer."""
+    client.pub.publish(_trajectory_msg(q, 5000, 0))  # stamp zero: 5 s of playback from now
+    client.spin_for(1.0)
+    shm = _shm()
+    node_proc.send_signal(signal.SIGKILL)
+    node_proc.wait(5)
+    cleaned = _clean_shm(shm)
+    t_start = time.time_ns()
+    proc = _start_node(params, env)
+    first = client.first_answer(q, timeout=60.0)
+    return proc, dict(first_answer_ms=(first - t_start) * 1e-6 if first else None,
+                      shm_cleaned=cleaned)
+
+
+# ------------------------------------------------------------------------------ report
+def _machine():
+    cpu = 'unknown'
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    from importlib.metadata import version
+    try:
+        rclpy_v = version('ros-jazzy-rclpy')
+    except Exception:
+        rclpy_v = '?'
+    return (f'{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} '
+            f'{platform.release()}, Python {platform.python_version()}, rclpy wheel {rclpy_v}, '
+            f'{os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")}')
+
+
+def _mb(x):
+    return 'n/a' if x is None else f'{x:+.1f} MB'
+
+
+def _verdict(ok):
+    return 'met' if ok else '**not met**'
+
+
+def report(r, args, elapsed):
+    s, sq, b, a = r['stream'], r['stream_quiet'], r['burst'], r['after']
+    sub, pay, rst = r['subscriber'], r['payload'], r['restart']
+    growth = s['rss1'] - s['rss0']
+    traj = r['trajectories']
+    lines = [
+        '# dynamics_node reliability: load, bursts, faults',
+        '',
+        f'Produced by `make reliability` (bench/reliability.py) on {r["date"]}, in '
+        f'{elapsed:.0f} s. Machine: {r["machine"]}. Loopback only '
+        '(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), node as `make run` starts it '
+        f'(`{args.params_file}`, EventsExecutor, gc_freeze), client in a second process, '
+        'trajectories from a third.',
+        '',
+        '**QoS**: reliable, keep-last 10 on every topic (the node\'s). Reliable, because a lost '
+        'trajectory or setpoint would be a silent fault; keep-last 10, because the queue must be '
+        'bounded: a node that falls behind keeps the 10 newest setpoints per reader and the '
+        'older ones are overwritten (latest-wins). Nothing queues without bound; what is '
+        'overwritten is counted below as dropped (sent, never answered).',
+        '',
+        '## Goals of issue 5',
+        '',
+        '| goal | measured | |',
+        '|---|---|---|',
+        f'| nothing lost or crashed at 1 kHz ({args.seconds:g} s, with trajectories) | '
+        f'{s["dropped"]} of {s["sent"]} setpoints dropped; {sq["dropped"]} outside the 2 s '
+        f'after each trajectory; node alive: {r["alive"]} | '
+        f'{_verdict(s["dropped"] == 0 and r["alive"])} |',
+        f'| p99 latency at 1 kHz <= {GOALS["p99_ms"]:g} ms | {s["p99"]:.3f} ms (median '
+        f'{s["median"]:.3f}, max {s["max"]:.2f}); without the 2 s after each trajectory '
+        f'{sq["p99"]:.3f} ms | {_verdict(s["p99"] <= GOALS["p99_ms"])} |',
+        f'| 10 kHz bursts degrade gracefully (bounded, latest-wins, counted) | '
+        f'{b["sent"]} sent ({b["rate"]:.0f}/s achieved), {b["answered"]} answered, '
+        f'{b["dropped"]} dropped (keep-last {DEPTH}); node CPU {b["cpu"]:.0f} % | '
+        f'{_verdict(r["alive"])} |',
+        f'| answering normally <= {GOALS["recovery_ms"]:g} ms after the burst | '
+        + (f'{a["recovery_ms"]:.1f} ms' if a['recovery_ms'] is not None else 'never')
+        + f' (then 2 s at 1 kHz: p99 {a["p99"]:.3f} ms, {a["dropped"]} dropped) | '
+        f'{_verdict(a["recovery_ms"] is not None and a["recovery_ms"] <= GOALS["recovery_ms"])} |',
+        f'| RSS growth <= {GOALS["rss_mb"]:g} MB over {args.seconds:g} s | '
+        f'{s["rss0"]:.1f} -> {s["rss1"]:.1f} MB ({growth:+.1f} MB, peak {s["rss_peak"]:.1f}), '
+        f'after the burst {a["rss"]:.1f} MB. Stream only (1-14 s, before the first '
+        f'trajectory): {_mb(s["rss_steady"])}; 50-60 s (after the {args.max_points}-point '
+        f'one): {_mb(s["rss_tail"])} | {_verdict(growth <= GOALS["rss_mb"])} |',
+        '',
+        '## Load',
+        '',
+        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | node CPU |',
+        '|---|---|---|---|---|---|---|---|',
+        f'| 1 kHz, {args.seconds:g} s | {s["sent"]} | {s["answered"]} | {s["dropped"]} | '
+        f'{s["median"]:.3f} | {s["p99"]:.3f} | {s["max"]:.2f} | {s["cpu"]:.0f} % |',
+        f'| same, without 2 s after each trajectory | {sq["sent"]} | '
+        f'{sq["sent"] - sq["dropped"]} | {sq["dropped"]} | {sq["median"]:.3f} | '
+        f'{sq["p99"]:.3f} | {sq["max"]:.2f} | |',
+        f'| 10 kHz burst, {args.burst_seconds:g} s | {b["sent"]} | {b["answered"]} | '
+        f'{b["dropped"]} | {b["median"]:.3f} | {b["p99"]:.3f} | {b["max"]:.2f} | '
+        f'{b["cpu"]:.0f} % |',
+        f'| 1 kHz after the burst, 2 s | {a["sent"]} | {a["sent"] - a["dropped"]} | '
+        f'{a["dropped"]} | {a["median"]:.3f} | {a["p99"]:.3f} | {a["max"]:.2f} | |',
+        '',
+        'Multi-point trajectories sent during the 1 kHz stream (send -> feedforward/trajectory '
+        'received): ' + ', '.join(
+            f'{n} points ' + (f'{v:.1f} ms' if v is not None else 'NOT ANSWERED')
+            for n, v in traj.items()) + '.',
+        '',
+        '## Faults',
+        '',
+        f'* **Subscriber SIGKILLed** while the stream runs: before {sub["before_dropped"]} '
+        f'dropped (p99 {sub["before_p99"]:.3f} ms); after the kill {sub["after_dropped"]} of '
+        f'{sub["after_sent"]} dropped, p99 {sub["after_p99"]:.3f} ms, max '
+        f'{sub["after_max"]:.2f} ms (first 500 ms: max {sub["first_500ms_max"]:.2f} ms); '
+        f'{sub["shm_cleaned"]} stale shared-memory entries removed.',
+        f'* **payload_mass set every 50 ms while streaming at 1 kHz** ({pay["sets"]} sets, '
+        f'{pay["answered"]} answers, {pay["dropped"]} dropped): answers whose torque matches '
+        f'no single payload {pay["not_one_payload"]}; answers to setpoints sent after a set was '
+        f'acknowledged that still used the old payload {pay["stale_after_set"]} '
+        f'({_verdict(pay["not_one_payload"] == 0 and pay["stale_after_set"] == 0)}).',
+        '* **Node SIGKILLed mid-trajectory and restarted**: first answer '
+        + (f'{rst["first_answer_ms"]:.0f} ms' if rst['first_answer_ms'] is not None
+           else 'NEVER') + ' after the new process started (Python start-up, imports, robot '
+        f'load and warm-up, discovery); {rst["shm_cleaned"]} shared-memory entries of the '
+        'killed process removed.',
+        '* Bad robot configs (missing, malformed, negative mass, non-positive-definite inertia, '
+        'unreachable geometry, `!!python/object`) are refused at start-up with the field named '
+        'and a non-zero exit: test/test_faults_node.py (in `make test`).',
+        '',
+    ]
+    return '\n'.join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--params-file', default='config/pt1300_node.yaml')
+    ap.add_argument('--seconds', type=float, default=60.0)
+    ap.add_argument('--burst-seconds', type=float, default=5.0)
+    ap.add_argument('--max-points', type=int, default=None,
+                    help='largest trajectory sent (default: max_points of the params file)')
+    ap.add_argument('--out', default=str(REPO / 'docs' / 'RELIABILITY.md'))
+    ap.add_argument('--sender', help=argparse.SUPPRESS)
+    ap.add_argument('--listener', action='store_true', help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.sender:
+        return run_sender(args.sender)
+    if args.listener:
+        return run_listener()
+    import yaml
+    params = yaml.safe_load(Path(args.params_file).read_text())
+    if args.max_points is None:
+        args.max_points = int(params['dynamics_node']['ros__parameters'].get('max_points',
+                                                                              100000))
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
+                      ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
+    import pt1300_dynamics as pt
+    robot = pt.load_robot().with_payload(
+        mass=params['dynamics_node']['ros__parameters'].get('payload_mass', 300.0))
+    q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
+    started = time.monotonic()
+    node = _start_node(args.params_file, env)
+    client = Client()
+    results = {'date': datetime.datetime.now().astimezone().isoformat(timespec='seconds'),
+               'machine': _machine()}
+    try:
+        if not client.matched():
+            raise RuntimeError('dynamics_node not discovered')
+        client.spin_for(1.0)
+        print('load: 1 kHz stream with trajectories, 10 kHz burst ...', flush=True)
+        results.update(load_phase(client, node, q, args, env))
+        results['alive'] = node.poll() is None
+        print('fault: subscriber killed ...', flush=True)
+        results['subscriber'] = subscriber_fault(client, q, env)
+        print('fault: payload_mass changes while streaming ...', flush=True)
+        results['payload'] = payload_fault(client, q, robot)
+        results['alive'] = results['alive'] and node.poll() is None
+        print('fault: node killed mid-trajectory, restarted ...', flush=True)
+        node, results['restart'] = restart_phase(client, node, q, args.params_file, env)
+    finally:
+        client.close()
+        _stop(node)
+    text = report(results, args, time.monotonic() - started)
+    Path(args.out).write_text(text)
+    print(text)
+    print(f'wrote {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
