@@ -542,7 +542,8 @@ def report(r, args, elapsed):
         + (f'{rst["first_answer_ms"]:.0f} ms' if rst['first_answer_ms'] is not None
            else 'NEVER') + ' after the new process started (Python start-up, imports, robot '
         f'load and warm-up, discovery); {rst["shm_cleaned"]} shared-memory entries of the '
-        'killed process removed.',
+        f'killed process removed at once, {r["shm_cleaned_at_end"]} stale entries of this run '
+        'at the end.',
         '* Bad robot configs (missing, malformed, negative mass, non-positive-definite inertia, '
         'unreachable geometry, `!!python/object`) are refused at start-up with the field named '
         'and a non-zero exit: test/test_faults_node.py (in `make test`).',
@@ -581,6 +582,7 @@ def main():
         mass=params['dynamics_node']['ros__parameters'].get('payload_mass', 300.0))
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
     started = time.monotonic()
+    shm_at_start = _shm()
     node = _start_node(args.params_file, env)
     client = Client()
     results = {'date': datetime.datetime.now().astimezone().isoformat(timespec='seconds'),
@@ -602,6 +604,8 @@ def main():
     finally:
         client.close()
         _stop(node)
+        # The killed processes' port segments predate the per-fault snapshots: clean them here.
+        results['shm_cleaned_at_end'] = _clean_shm(shm_at_start)
     text = report(results, args, time.monotonic() - started)
     Path(args.out).write_text(text)
     print(text)
