@@ -49,7 +49,7 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import pt1300_dynamics as pt
 from pt1300_dynamics import analysis
-from pt1300_dynamics.ros import convert
+from pt1300_dynamics.ros import convert, engineering_services
 from pt1300_dynamics.ros.trajectory import (
     InputError,
     StreamDifferentiator,
@@ -182,6 +182,7 @@ class DynamicsNode(Node):
         self.create_service(ComputeIK, '~/compute_ik', self._srv_ik)
         self.create_service(InverseDynamics, '~/inverse_dynamics', self._srv_inverse_dynamics)
         self.create_service(PlanMove, '~/plan_move', self._srv_plan_move)
+        engineering_services.register(self)  # ~/max_payload, ~/fastest_move
 
         self._stream = StreamDifferentiator()
         self._out = convert.StateMessages(self._names)

@@ -14,6 +14,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/ComputeIK.srv"
   "srv/InverseDynamics.srv"
   "srv/PlanMove.srv"
+  "srv/MaxPayload.srv"
+  "srv/FastestMove.srv"
   DEPENDENCIES std_msgs geometry_msgs sensor_msgs trajectory_msgs
 )
 
