@@ -528,14 +528,22 @@ class DynamicsNode(Node):
             response.position = convert.f64(ik.q)
         return response
 
+    def _request_state(self, state, acceleration):
+        """``q, qd, qdd`` in node order from a request's JointState and accelerations.
+
+        Empty velocity or acceleration arrays mean zero (a static request).
+        """
+        q = self._joint_vector(state.name, state.position, 'state.position')
+        qd = (np.zeros(4) if len(state.velocity) == 0 else
+              self._joint_vector(state.name, state.velocity, 'state.velocity'))
+        qdd = (np.zeros(4) if len(acceleration) == 0 else
+               self._joint_vector(state.name, acceleration, 'acceleration'))
+        return q, qd, qdd
+
     def _srv_inverse_dynamics(self, request, response):
         state = request.state
         try:
-            q = self._joint_vector(state.name, state.position, 'state.position')
-            qd = (np.zeros(4) if len(state.velocity) == 0 else
-                  self._joint_vector(state.name, state.velocity, 'state.velocity'))
-            qdd = (np.zeros(4) if len(request.acceleration) == 0 else
-                   self._joint_vector(state.name, request.acceleration, 'acceleration'))
+            q, qd, qdd = self._request_state(state, request.acceleration)
             mass = self._payload(request.override_payload, request.payload_mass)
             effort = pt.inverse_dynamics(self._robot, q, qd, qdd, payload_mass=mass)
             _check_effort(effort.total)

@@ -7,7 +7,6 @@ functions as ``pt1300 max-payload`` / ``pt1300 fastest`` -> response; bad reques
 """
 from __future__ import annotations
 
-import numpy as np
 from pt1300_msgs.srv import FastestMove, MaxPayload
 
 from pt1300_dynamics import engineering
@@ -24,13 +23,8 @@ def register(node):
 
 
 def _max_payload(node, request, response):
-    state = request.state
     try:
-        q = node._joint_vector(state.name, state.position, 'state.position')
-        qd = (np.zeros(4) if len(state.velocity) == 0 else
-              node._joint_vector(state.name, state.velocity, 'state.velocity'))
-        qdd = (np.zeros(4) if len(request.acceleration) == 0 else
-               node._joint_vector(state.name, request.acceleration, 'acceleration'))
+        q, qd, qdd = node._request_state(request.state, request.acceleration)
         res = engineering.max_payload(node._robot, q, qd, qdd, drive=request.include_drive)
     except (InputError, ValueError) as exc:
         response.success, response.message = False, str(exc)
