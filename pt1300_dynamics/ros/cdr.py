@@ -1,0 +1,389 @@
+"""CDR codec for ``trajectory_msgs/JointTrajectory`` with numpy (no rclpy, no message objects).
+
+rclpy turns a serialized trajectory into one Python object per point and per array, and back
+again on ``publish``: ~30 us per point, 3.3 s for a 100 000-point message, during which a
+single-threaded node answers nothing (docs/RELIABILITY.md). Here the bytes are read and written
+with numpy: the node subscribes with ``raw=True`` and publishes the ``bytes`` it builds.
+
+Wire format (XCDR1, little endian, as rmw_fastrtps writes it): a 4-byte encapsulation header
+(``00 01 00 00``), then the payload, aligned relative to the payload start: int32/uint32 on 4,
+float64 on 8; a sequence is a uint32 count then its elements (an empty float64 sequence has no
+alignment padding); a string is a uint32 length that counts the terminating NUL, the bytes, the
+NUL. ``JointTrajectory`` is::
+
+    header      {stamp {int32 sec, uint32 nanosec}, string frame_id}
+    joint_names sequence<string>
+    points      sequence<{positions, velocities, accelerations, effort: sequence<float64>;
+                          time_from_start {int32 sec, uint32 nanosec}}>
+
+A point starts on a 4-byte boundary, so its layout depends only on its start modulo 8 and its
+four counts: when every point has the same counts (the common case), the start of every point
+follows from the first two, and each field is one gather over the whole buffer. Otherwise the
+points are walked one by one. Truncated or inconsistent bytes raise :class:`CdrError`.
+"""
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ['CdrError', 'TooManyPointsError', 'JointTrajectoryCdr', 'parse_joint_trajectory',
+           'build_joint_trajectory', 'FIELDS', 'ENCAPSULATION']
+
+ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR_LE, options 0
+FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
+_HEAD = 4  # payload offsets below are relative to the end of the encapsulation header
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+# Up to this many points, reading them one by one with struct is cheaper than the numpy set-up
+# of the uniform layout (a setpoint: ~20 us instead of ~150 us; see test_cdr.py's benchmark).
+_WALK_BELOW = 16
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed serialized message (truncated, bad counts, bad text)."""
+
+
+class JointTrajectoryCdr(NamedTuple):
+    """A parsed ``JointTrajectory``: header and names as Python values, points as arrays.
+
+    ``counts[i, k]`` is the number of values of field ``FIELDS[k]`` in point ``i``;
+    ``starts[i, k]`` the payload offset of its first value (a multiple of 8 when non-empty);
+    ``widths[k]`` the count every point has, or None if they differ. Use :meth:`field` for the
+    values.
+    """
+
+    stamp_sec: int
+    stamp_nanosec: int
+    frame_id: str
+    joint_names: list
+    counts: np.ndarray        # (n, 4) int64
+    starts: np.ndarray        # (n, 4) int64, payload offsets
+    tfs_sec: np.ndarray       # (n,) int64, time_from_start.sec
+    tfs_nanosec: np.ndarray   # (n,) int64, time_from_start.nanosec
+    widths: tuple             # 4 x (int | None)
+    data: bytes
+
+    def __len__(self):
+        return len(self.counts)
+
+    def field(self, k):
+        """Values of field ``k`` (index into :data:`FIELDS` or its name).
+
+        Returns an (n, width) float array when every point has the same count, else a list of
+        (count,) arrays, one per point. Fresh arrays: they do not hold on to ``data``.
+        """
+        if isinstance(k, str):
+            k = FIELDS.index(k)
+        n, width = len(self.counts), self.widths[k]
+        if width == 0:
+            return np.empty((n, 0))
+        if width is not None and n == 1:  # a setpoint: one contiguous run
+            return np.frombuffer(self.data, dtype='<f8', count=width,
+                                 offset=_HEAD + int(self.starts[0, k])).reshape(1, width)
+        values = _doubles(self.data)
+        if width is not None:
+            return values[(self.starts[:, k] // 8)[:, None] + np.arange(width)]
+        return [values[s // 8:s // 8 + c].copy()
+                for s, c in zip(self.starts[:, k].tolist(), self.counts[:, k].tolist())]
+
+
+def _doubles(data):
+    """The payload as float64 words: payload offset ``8 j`` is element ``j``."""
+    return np.frombuffer(data, dtype='<f8', offset=_HEAD, count=(len(data) - _HEAD) // 8)
+
+
+def _words(data):
+    """The payload as uint32 words: payload offset ``4 j`` is element ``j``."""
+    return np.frombuffer(data, dtype='<u4', offset=_HEAD, count=(len(data) - _HEAD) // 4)
+
+
+class _Reader:
+    """Sequential reads of payload-relative, aligned primitives, bounds-checked."""
+
+    def __init__(self, data):
+        self.data = data
+        self.end = len(data) - _HEAD
+        self.pos = 0
+
+    def need(self, size, what):
+        if self.pos + size > self.end:
+            raise CdrError(f'CDR: truncated in {what} (needs {size} bytes at payload offset '
+                           f'{self.pos}, {self.end - self.pos} left)')
+
+    def align(self, size):
+        self.pos += -self.pos % size
+
+    def u32(self, what):
+        self.align(4)
+        self.need(4, what)
+        (value,) = _U32.unpack_from(self.data, _HEAD + self.pos)
+        self.pos += 4
+        return value
+
+    def string(self, what):
+        n = self.u32(what)
+        self.need(n, what)
+        raw = self.data[_HEAD + self.pos:_HEAD + self.pos + n]
+        self.pos += n
+        if n and raw[-1] != 0:
+            raise CdrError(f'CDR: {what} is not NUL-terminated')
+        try:  # a C string, as rclpy reads it: up to the first NUL
+            return raw[:raw.index(0)].decode('utf-8') if n else ''
+        except UnicodeDecodeError as exc:
+            raise CdrError(f'CDR: {what} is not UTF-8 ({exc.reason})') from None
+
+
+def _point_layout(phase, counts):
+    """Offsets inside one point starting at ``phase`` (its payload offset modulo 8).
+
+    Returns ``(count_offsets, data_offsets, time_offset, size)``, all relative to the point's
+    start; ``counts`` are the four sequence lengths.
+    """
+    pos = phase
+    count_offs, data_offs = [], []
+    for c in counts:
+        pos += -pos % 4
+        count_offs.append(pos - phase)
+        pos += 4
+        if c:
+            pos += -pos % 8
+        data_offs.append(pos - phase)
+        pos += 8 * c
+    pos += -pos % 4
+    return count_offs, data_offs, pos - phase, pos + 8 - phase
+
+
+def _uniform_points(data, first, n, counts):
+    """Point layout if all ``n`` points have ``counts``; None if the bytes say otherwise.
+
+    The start of a point modulo 8 (0 or 4) follows from the previous one, so the sequence of
+    phases is constant, alternating, or constant after the first point.
+    """
+    end = len(data) - _HEAD
+    layouts = {s: _point_layout(s, counts) for s in (0, 4)}
+    s0 = first % 8
+    s1 = (s0 + layouts[s0][3]) % 8
+    s2 = (s1 + layouts[s1][3]) % 8
+    phase = np.full(n, s0, dtype=np.int64)
+    if s1 != s0:
+        if s2 == s0:
+            phase[1::2] = s1
+        else:
+            phase[1:] = s1
+    size = np.where(phase == 0, layouts[0][3], layouts[4][3])
+    point = np.empty(n, dtype=np.int64)
+    point[0] = first
+    np.cumsum(size[:-1], out=point[1:])
+    point[1:] += first
+    if int(point[-1] + size[-1]) > end:
+        return None
+    is0 = (phase == 0)[:, None]
+    count_at = point[:, None] + np.where(is0, layouts[0][0], layouts[4][0])
+    words = _words(data)
+    if not np.array_equal(words[count_at // 4], np.broadcast_to(counts, (n, 4))):
+        return None
+    starts = point[:, None] + np.where(is0, layouts[0][1], layouts[4][1])
+    t_at = (point + np.where(phase == 0, layouts[0][2], layouts[4][2])) // 4
+    sec = words[t_at].astype(np.int32).astype(np.int64)
+    return np.broadcast_to(np.asarray(counts, dtype=np.int64), (n, 4)).copy(), starts, sec, \
+        words[t_at + 1].astype(np.int64), tuple(counts)
+
+
+def _walk_points(reader, n):
+    """Point layout read point by point (any counts); plain Python, fast for a few points."""
+    data, end, pos = reader.data, reader.end, reader.pos
+    unpack = _STAMP.unpack_from
+    counts, starts, times = [], [], []
+    for i in range(n):
+        row, at = [], []
+        for name in FIELDS:
+            pos += -pos % 4
+            if pos + 4 > end:
+                reader.pos = pos
+                reader.need(4, f'points[{i}].{name}')
+            (c,) = _U32.unpack_from(data, _HEAD + pos)
+            pos += 4
+            if c:
+                pos += -pos % 8
+                if pos + 8 * c > end:
+                    reader.pos = pos
+                    reader.need(8 * c, f'points[{i}].{name}')
+            row.append(c)
+            at.append(pos)
+            pos += 8 * c
+        pos += -pos % 4
+        if pos + 8 > end:
+            reader.pos = pos
+            reader.need(8, f'points[{i}].time_from_start')
+        times.append(unpack(data, _HEAD + pos))
+        pos += 8
+        counts.append(row)
+        starts.append(at)
+    reader.pos = pos
+    widths = tuple(col[0] if col.count(col[0]) == n else None for col in zip(*counts)) \
+        if n else (0, 0, 0, 0)
+    shape = (n, 4)
+    times = np.array(times, dtype=np.int64).reshape(n, 2)
+    return (np.array(counts, dtype=np.int64).reshape(shape),
+            np.array(starts, dtype=np.int64).reshape(shape), times[:, 0], times[:, 1], widths)
+
+
+def parse_joint_trajectory(data, max_points=None):
+    """Parse serialized ``trajectory_msgs/JointTrajectory`` bytes.
+
+    Parameters
+    ----------
+    data : bytes
+        What ``rclpy.serialization.serialize_message`` returns, or a ``raw=True`` subscription
+        delivers. Bytes after the message are ignored (as the deserializer does).
+    max_points : int, optional
+        Raise :class:`TooManyPointsError` as soon as the point count is read and exceeds it, so a
+        huge message is refused without walking its points.
+
+    Returns
+    -------
+    JointTrajectoryCdr
+
+    Raises
+    ------
+    CdrError
+        Truncated bytes, a wrong encapsulation header, counts larger than the bytes, strings
+        that are not NUL-terminated UTF-8.
+    TooManyPointsError
+        More than ``max_points`` points (a :class:`CdrError` is raised first if the bytes
+        before the points are malformed).
+    """
+    data = bytes(data)
+    if len(data) < _HEAD or data[:2] != ENCAPSULATION[:2]:
+        raise CdrError(f'CDR: not a little-endian CDR message (header {data[:4].hex()!r})')
+    r = _Reader(data)
+    r.need(8, 'header.stamp')
+    sec, nsec = _STAMP.unpack_from(data, _HEAD)
+    r.pos = 8
+    frame_id = r.string('header.frame_id')
+    n_names = r.u32('joint_names')
+    r.need(4 * n_names, 'joint_names')  # each name takes at least its length word
+    names = [r.string(f'joint_names[{i}]') for i in range(n_names)]
+    n = r.u32('points')
+    if max_points is not None and n > max_points:
+        raise TooManyPointsError(n, (sec, nsec, frame_id))
+    r.need(24 * n, 'points')  # each point takes at least four counts and its time
+    if n <= _WALK_BELOW:
+        return JointTrajectoryCdr(sec, nsec, frame_id, names, *_walk_points(r, n), data)
+    first = r.pos
+    probe = _Reader(data)
+    probe.pos = first
+    try:
+        counts0 = [_probe_count(probe) for _ in FIELDS]
+    except CdrError:
+        counts0 = None  # the walk below says where the bytes end
+    layout = None if counts0 is None else _uniform_points(data, first, n, counts0)
+    if layout is None:
+        layout = _walk_points(r, n)
+    return JointTrajectoryCdr(sec, nsec, frame_id, names, *layout, data)
+
+
+def _probe_count(reader):
+    """Read one count of the first point and skip its values (bounds-checked)."""
+    c = reader.u32('points[0]')
+    if c:
+        reader.align(8)
+    reader.need(8 * c, 'points[0]')
+    reader.pos += 8 * c
+    return c
+
+
+class TooManyPointsError(CdrError):
+    """More points than the caller's ``max_points``.
+
+    ``count`` is the message's point count, ``header`` its ``(stamp_sec, stamp_nanosec,
+    frame_id)`` (well-formed: everything before the points was read).
+    """
+
+    def __init__(self, count, header):
+        super().__init__(f'{count} points')
+        self.count = count
+        self.header = header
+
+
+# --------------------------------------------------------------------------------- building
+def _string(text):
+    raw = text.encode('utf-8') + b'\x00'
+    return _U32.pack(len(raw)) + raw
+
+
+def build_joint_trajectory(stamp_sec, stamp_nanosec, frame_id, joint_names, tfs_sec,
+                           tfs_nanosec, positions, velocities, accelerations, effort):
+    """Serialized ``trajectory_msgs/JointTrajectory`` bytes, every point with the same widths.
+
+    Parameters
+    ----------
+    stamp_sec, stamp_nanosec : int
+        ``header.stamp``.
+    frame_id : str
+    joint_names : sequence of str
+    tfs_sec, tfs_nanosec : array-like (n,)
+        ``time_from_start`` of each point.
+    positions, velocities, accelerations, effort : array-like (n, m_k)
+        One row per point; a field may have width 0 (empty in every point).
+
+    Returns
+    -------
+    bytes
+        What ``publisher.publish(bytes)`` sends as is. Padding bytes are zero
+        (``serialize_message`` leaves them uninitialised); the values are bit for bit.
+    """
+    head = bytearray(ENCAPSULATION)
+    head += _STAMP.pack(int(stamp_sec), int(stamp_nanosec))
+    head += _string(frame_id)
+    head += b'\x00' * (-(len(head) - _HEAD) % 4)
+    head += _U32.pack(len(joint_names))
+    for name in joint_names:
+        head += b'\x00' * (-(len(head) - _HEAD) % 4)
+        head += _string(name)
+    head += b'\x00' * (-(len(head) - _HEAD) % 4)
+    tfs_sec = np.asarray(tfs_sec, dtype=np.int64)
+    n = len(tfs_sec)
+    head += _U32.pack(n)
+    if n == 0:
+        return bytes(head)
+    fields = []
+    for values in (positions, velocities, accelerations, effort):
+        v = np.asarray(values, dtype=float)
+        fields.append(v.reshape(n, -1) if v.size else np.empty((n, 0)))
+    counts = [f.shape[1] for f in fields]
+    first = len(head) - _HEAD
+    layouts = {s: _point_layout(s, counts) for s in (0, 4)}
+    s0 = first % 8
+    s1 = (s0 + layouts[s0][3]) % 8
+    phase = np.full(n, s0, dtype=np.int64)
+    if s1 != s0:
+        s2 = (s1 + layouts[s1][3]) % 8
+        if s2 == s0:
+            phase[1::2] = s1
+        else:
+            phase[1:] = s1
+    size = np.where(phase == 0, layouts[0][3], layouts[4][3])
+    point = np.empty(n, dtype=np.int64)
+    point[0] = first
+    np.cumsum(size[:-1], out=point[1:])
+    point[1:] += first
+    total = int(point[-1] + size[-1])
+    total += -total % 8  # room for whole words; trimmed below
+    buf = np.zeros(_HEAD + total, dtype=np.uint8)
+    buf[:len(head)] = np.frombuffer(bytes(head), dtype=np.uint8)
+    words = buf[_HEAD:].view('<u4')
+    doubles = buf[_HEAD:].view('<f8')
+    is0 = phase == 0
+    for k, f in enumerate(fields):
+        count_at = point + np.where(is0, layouts[0][0][k], layouts[4][0][k])
+        words[count_at // 4] = counts[k]
+        if counts[k]:
+            start = point + np.where(is0, layouts[0][1][k], layouts[4][1][k])
+            doubles[(start // 8)[:, None] + np.arange(counts[k])] = f
+    t_at = (point + np.where(is0, layouts[0][2], layouts[4][2])) // 4
+    words[t_at] = tfs_sec.astype(np.int32).view(np.uint32)
+    words[t_at + 1] = np.asarray(tfs_nanosec, dtype=np.int64).astype(np.uint32)
+    return buf[:_HEAD + int(point[-1] + size[-1])].tobytes()
