@@ -31,6 +31,7 @@ from collections import deque
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pt1300_msgs.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
 from rcl_interfaces.msg import (
@@ -49,7 +50,7 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import pt1300_dynamics as pt
 from pt1300_dynamics import analysis
-from pt1300_dynamics.ros import convert, engineering_services
+from pt1300_dynamics.ros import cdr, convert, engineering_services
 from pt1300_dynamics.ros.trajectory import (
     InputError,
     StreamDifferentiator,
@@ -58,6 +59,7 @@ from pt1300_dynamics.ros.trajectory import (
     joint_order,
     parse_cartesian_trajectory,
     parse_joint_trajectory,
+    parse_joint_trajectory_cdr,
     sample_quintic,
 )
 
@@ -66,6 +68,7 @@ __all__ = ['DynamicsNode', 'main', 'EXECUTORS']
 NODE_NAME = 'dynamics_node'
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                  reliability=ReliabilityPolicy.RELIABLE)
+QOS_INPUT = QOS
 EXECUTORS = ('events', 'single_threaded')
 _LOG_PERIOD = 1.0  # s between two log lines of the same rejection kind
 
@@ -98,6 +101,26 @@ def _check_effort(tau):
         i = int(np.flatnonzero(~finite.reshape(-1, 4).all(axis=1))[0])
         raise InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
                                        'accelerations too large)')
+
+
+class _CdrMessage:
+    """A parsed serialized JointTrajectory where the node reads a message: ``header``, ``cdr``.
+
+    The header is a real ``std_msgs/Header`` (the streaming outputs and playback carry it over);
+    ``cdr`` is the :class:`~pt1300_dynamics.ros.cdr.JointTrajectoryCdr` (None when refused
+    before the points were read).
+    """
+
+    __slots__ = ('header', 'cdr')
+
+    def __init__(self, sec, nanosec, frame_id, traj):
+        self.header = Header(stamp=TimeMsg(sec=sec, nanosec=nanosec), frame_id=frame_id)
+        self.cdr = traj
+
+
+def _too_many(count, max_points):
+    raise InputError('too_many_points', f'trajectory has {count} points, max_points is '
+                                        f'{max_points}')
 
 
 class _Playback:
@@ -174,8 +197,10 @@ class DynamicsNode(Node):
             convert.EffortComponents, topics['effort_components_topic'], QOS)
         self._pub_traj = self.create_publisher(JointTrajectory, topics['trajectory_topic'], QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics['diagnostics_topic'], QOS)
+        # raw=True: the callback gets the serialized bytes, parsed with numpy (ros/cdr.py)
+        # instead of one Python object per point (a 100 000-point message: ~40 ms, not ~1 s).
         self.create_subscription(JointTrajectory, topics['joint_trajectory_topic'],
-                                 self._on_joint_trajectory, QOS)
+                                 self._on_joint_trajectory, QOS_INPUT, raw=True)
         self.create_subscription(MultiDOFJointTrajectory, topics['cartesian_trajectory_topic'],
                                  self._on_cartesian_trajectory, QOS)
         self.create_service(ComputeFK, '~/compute_fk', self._srv_fk)
@@ -324,7 +349,26 @@ class DynamicsNode(Node):
 
     # ---------------------------------------------------------------------------- inputs
     def _on_joint_trajectory(self, msg):
+        if isinstance(msg, bytes):
+            self._on_joint_trajectory_cdr(msg)
+            return
         self._handle(msg, lambda: parse_joint_trajectory(msg, self._names, self._max_points))
+
+    def _on_joint_trajectory_cdr(self, data):
+        """A serialized JointTrajectory: the checks and answers of the message path, on arrays."""
+        try:
+            traj = cdr.parse_joint_trajectory(data, self._max_points)
+        except cdr.TooManyPointsError as exc:  # refused as the message path does, header first
+            (sec, nsec, frame_id), count = exc.header, exc.count
+            self._handle(_CdrMessage(sec, nsec, frame_id, None),
+                         lambda: _too_many(count, self._max_points))
+            return
+        except cdr.CdrError as exc:
+            self._n_in += 1
+            self._reject('malformed', str(exc))
+            return
+        msg = _CdrMessage(traj.stamp_sec, traj.stamp_nanosec, traj.frame_id, traj)
+        self._handle(msg, lambda: parse_joint_trajectory_cdr(traj, self._names, self._max_points))
 
     def _on_cartesian_trajectory(self, msg):
         self._handle(msg, lambda: parse_cartesian_trajectory(
@@ -382,9 +426,16 @@ class DynamicsNode(Node):
         effort = pt.inverse_dynamics(robot, points.q, points.qd, points.qdd)
         _check_effort(effort.total)
         self._stream.reset()
-        self._pub_traj.publish(convert.joint_trajectory(
-            msg.header, self._names, points.t, points.q, points.qd, points.qdd, effort.total,
-            reuse_points=msg.points if isinstance(msg, JointTrajectory) else None))
+        if isinstance(msg, _CdrMessage):  # bytes in, bytes out: publish sends them as they are
+            h, traj = msg.header, msg.cdr
+            self._pub_traj.publish(cdr.build_joint_trajectory(
+                h.stamp.sec, h.stamp.nanosec, h.frame_id, self._names, traj.tfs_sec,
+                traj.tfs_nanosec, points.q, points.qd, points.qdd, effort.total))
+        else:
+            self._pub_traj.publish(convert.joint_trajectory(
+                msg.header, self._names, points.t, points.q, points.qd, points.qdd,
+                effort.total,
+                reuse_points=msg.points if isinstance(msg, JointTrajectory) else None))
         self._n_out += 1
         stamp = msg.header.stamp
         start_ns = (self.get_clock().now().nanoseconds if _is_zero(stamp)

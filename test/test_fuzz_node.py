@@ -13,7 +13,9 @@ accepted one must be answered with what the core computes. Any exception fails t
 Values are drawn by hypothesis as discrete choices (how many points, which names, which fault)
 plus a seed for numpy, so that 10^4 messages take seconds; derandomized, so CI is reproducible.
 """
+import functools
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -22,6 +24,7 @@ from hypothesis import strategies as st
 from ros_fixtures import InProcessNode, requires_ros, ros_workspace  # noqa: F401
 
 import pt1300_dynamics as pt
+from pt1300_dynamics.ros import cdr
 
 pytestmark = requires_ros
 
@@ -712,3 +715,143 @@ def test_fuzz_payload_parameter(fuzz, robot):
         run()
     finally:
         node.set_parameters([Parameter('payload_mass', value=PAYLOAD)])
+
+
+# ------------------------------------------------------------------------------ raw CDR input
+# The node subscribes joint_trajectory with raw=True (ros/cdr.py). Two in-process nodes get the
+# same generated sequence: one the message objects (the path the tests above drive), one their
+# serialized bytes (what the subscription delivers). Every refusal must have the same kind and
+# reason, every answer the same published messages (the feedforward trajectory: bytes built by
+# ros/cdr.py, read back by rclpy), with both the point walk and the computed uniform layout.
+# Here rather than in a module of its own: it reuses this module's colcon workspace.
+
+CDR_PARAMS = {'max_points': MAX_POINTS, 'max_plan_samples': MAX_PLAN, 'payload_mass': PAYLOAD,
+          'frame_id': 'fuzz_base'}
+
+
+def _capture_bytes(node):
+    """Let ``node``'s trajectory publisher take bytes: publish them, keep rclpy's reading."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import JointTrajectory
+    pub = node.node._pub_traj
+    publish = type(pub).publish.__get__(pub)
+    box = node.outbox['trajectory']
+
+    def capture(msg):
+        publish(msg)
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        box.append(deserialize_message(data, JointTrajectory))
+    pub.publish = capture
+
+
+@pytest.fixture(scope='module')
+def pair(ros_workspace):  # noqa: F811
+    by_msg, by_cdr = InProcessNode(CDR_PARAMS, name='by_msg'), InProcessNode(CDR_PARAMS,
+                                                                           name='by_cdr')
+    _capture_bytes(by_cdr)
+    yield by_msg, by_cdr
+    by_msg.close()
+    by_cdr.close()
+
+
+def _state(node):
+    n = node.node
+    return (n._n_in, n._n_out, n._n_rejected, n._last_rejection, dict(n._rejected_by_kind),
+            {k: len(v) for k, v in node.outbox.items() if k != 'diagnostics'})
+
+
+@pytest.mark.parametrize('walk_below', [cdr._WALK_BELOW, 0], ids=['walked', 'uniform_layout'])
+def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monkeypatch):
+    from rclpy.serialization import serialize_message
+    monkeypatch.setattr(cdr, '_WALK_BELOW', walk_below)
+    by_msg, by_cdr = pair
+    robot = pt.load_robot(model='full').with_payload(mass=PAYLOAD)
+    q_home, lim = _q_home(robot), robot.limits
+    clock = [1_000_000, 5_000.0]
+    seen = {'accepted': 0, 'refused': 0, 'trajectories': 0}
+
+    @settings(FUZZ, max_examples=300)
+    @given(st.lists(joint_message_specs(), min_size=10, max_size=10))
+    def run(specs):
+        for node in (by_msg, by_cdr):
+            node.node._stop_playback()
+            node.node._stream.reset()
+            node.clear()
+        for spec in specs:
+            try:
+                msg = build_joint_message(spec, q_home, lim, clock)
+                data = serialize_message(msg)
+            except (AssertionError, ValueError, OverflowError):
+                continue  # not representable as a message (e.g. sec beyond int32)
+            rejected = by_msg.node._n_rejected
+            by_msg.node._on_joint_trajectory(msg)
+            by_cdr.node._on_joint_trajectory(data)
+            assert _state(by_msg)[2:] == _state(by_cdr)[2:], spec
+            if by_msg.node._n_rejected > rejected:
+                seen['refused'] += 1
+                continue
+            seen['accepted'] += 1
+            for key in ('state', 'pose', 'effort', 'trajectory'):
+                assert by_msg.outbox[key][-1:] == by_cdr.outbox[key][-1:], (key, spec)
+            if len(msg.points) > 1:
+                seen['trajectories'] += 1
+                a, b = by_msg.node._playback, by_cdr.node._playback
+                assert a.start_ns == b.start_ns and a.header == b.header
+                for x, y in zip(a.points, b.points):
+                    assert np.array_equal(x, y)
+    run()
+    assert min(seen.values()) > 50, seen
+
+
+@functools.cache
+def _good_bytes(n=3):
+    from rclpy.serialization import serialize_message
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    robot = pt.load_robot(model='full')
+    q = _q_home(robot)
+    msg = JointTrajectory(joint_names=['joint_1', 'joint_2', 'joint_3', 'joint_4'])
+    msg.header.stamp.sec = 1
+    for i in range(n):
+        p = JointTrajectoryPoint(positions=(q + 0.01 * i).tolist())
+        p.time_from_start.nanosec = 1_000_000 * (i + 1)
+        msg.points.append(p)
+    return serialize_message(msg)
+
+
+@given(st.data())
+@settings(FUZZ, max_examples=300)
+def test_garbage_bytes_refused_as_malformed_then_a_good_message_answered(pair, data):
+    _, node = pair
+    raw = bytearray(_good_bytes())
+    how = data.draw(st.sampled_from(['cut', 'count', 'random']))
+    if how == 'cut':
+        raw = raw[:data.draw(st.integers(0, 80))]
+    elif how == 'count':  # a point count or array length far beyond the bytes
+        at = data.draw(st.sampled_from([48, 72, 76]))  # a name, the points, positions
+        raw[at:at + 4] = struct.pack('<I', data.draw(st.sampled_from([5, 2**20, 2**32 - 1])))
+    else:
+        raw = bytearray(data.draw(st.binary(max_size=120)))
+    before = node.node._n_rejected, node.published()
+    node.node._on_joint_trajectory(bytes(raw))
+    n = node.node
+    if n._n_rejected == before[0] + 1:
+        kind, _, reason = n._last_rejection.partition(': ')
+        assert kind in pt1300_kinds() and reason.strip()
+        assert node.published() == before[1]
+    else:  # a mutation can still be a valid message: then it was answered
+        assert node.published() > before[1]
+    published = node.published()
+    node.node._on_joint_trajectory(_good_bytes())
+    assert node.published() == published + 1
+
+
+def pt1300_kinds():
+    from pt1300_dynamics.ros.trajectory import KINDS
+    return KINDS
+
+
+def test_truncated_bytes_name_the_fault(pair):
+    _, node = pair
+    node.node._on_joint_trajectory(_good_bytes()[:40])
+    assert node.node._last_rejection.startswith('malformed: CDR: truncated in ')
+    assert node.node._rejected_by_kind['malformed'] >= 1

@@ -12,15 +12,16 @@ from typing import NamedTuple
 import numpy as np
 
 import pt1300_dynamics as pt
+from pt1300_dynamics.ros import cdr
 
 __all__ = ['InputError', 'JointPoints', 'joint_order', 'parse_joint_trajectory',
-           'parse_cartesian_trajectory', 'spline_derivatives', 'fill_derivatives',
-           'check_positions', 'sample_quintic', 'StreamDifferentiator', 'yaw_from_quaternion',
-           'duration_to_sec']
+           'parse_joint_trajectory_cdr', 'parse_cartesian_trajectory', 'spline_derivatives',
+           'fill_derivatives', 'check_positions', 'sample_quintic', 'StreamDifferentiator',
+           'yaw_from_quaternion', 'duration_to_sec']
 
 # Input fault classes, as counted in the node's diagnostics.
 KINDS = ('empty', 'too_many_points', 'joint_names', 'array_length', 'not_finite', 'time',
-         'unreachable', 'limits')
+         'unreachable', 'limits', 'malformed')
 
 
 class InputError(ValueError):
@@ -92,7 +93,11 @@ def _check_count(points, max_points):
 
 
 def _times(points):
-    t = np.fromiter((duration_to_sec(p.time_from_start) for p in points), float, len(points))
+    return _check_times(np.fromiter((duration_to_sec(p.time_from_start) for p in points), float,
+                                    len(points)))
+
+
+def _check_times(t):
     if t[0] < 0.0:
         raise InputError('time', f'time_from_start of point 0 is negative: {t[0]:.9f} s')
     if len(t) > 1:
@@ -112,13 +117,21 @@ def _field(points, attr, width, optional):
         return None
     if lengths != {width}:
         i = next(i for i, v in enumerate(seqs) if len(v) != width)
-        raise InputError('array_length', f'point {i}: {attr} has {len(seqs[i])} '
-                                         f'values, expected {width} (one per joint name)'
-                         + (' or none in every point' if optional else ''))
+        _length_error(i, attr, len(seqs[i]), width, optional)
     try:  # messages hold array.array('d'): one buffer copy instead of a float per element
         out = np.frombuffer(b''.join(seqs), dtype=float).reshape(len(seqs), width)
     except (TypeError, ValueError):
         out = np.array(seqs, dtype=float)
+    return _check_finite(out, attr)
+
+
+def _length_error(i, attr, got, width, optional):
+    raise InputError('array_length', f'point {i}: {attr} has {got} '
+                                     f'values, expected {width} (one per joint name)'
+                     + (' or none in every point' if optional else ''))
+
+
+def _check_finite(out, attr):
     if not np.all(np.isfinite(out)):
         i = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
         raise InputError('not_finite', f'point {i}: {attr} has NaN or inf')
@@ -139,6 +152,35 @@ def parse_joint_trajectory(msg, expected_names, max_points):
     qd = _field(points, 'velocities', width, optional=True)
     qdd = _field(points, 'accelerations', width, optional=True)
     t = _times(points)
+    return JointPoints(t, q, None if qd is None else qd[:, idx],
+                       None if qdd is None else qdd[:, idx])
+
+
+def _cdr_field(traj, k, width, optional):
+    """:func:`_field` on a parsed CDR message: the same checks, the same reasons."""
+    have = traj.widths[k]
+    if optional and have == 0:
+        return None
+    if have != width:
+        counts = traj.counts[:, k]
+        i = int(np.flatnonzero(counts != width)[0])
+        _length_error(i, cdr.FIELDS[k], int(counts[i]), width, optional)
+    return _check_finite(traj.field(k), cdr.FIELDS[k])
+
+
+def parse_joint_trajectory_cdr(traj, expected_names, max_points):
+    """:func:`parse_joint_trajectory` on a :class:`~pt1300_dynamics.ros.cdr.JointTrajectoryCdr`.
+
+    The node's ``raw=True`` path: the same checks in the same order with the same reasons as
+    for the deserialized message, on arrays read straight from the bytes.
+    """
+    _check_count(traj, max_points)
+    idx = joint_order(traj.joint_names, expected_names)
+    width = len(traj.joint_names)
+    q = _cdr_field(traj, 0, width, optional=False)[:, idx]
+    qd = _cdr_field(traj, 1, width, optional=True)
+    qdd = _cdr_field(traj, 2, width, optional=True)
+    t = _check_times(traj.tfs_sec + traj.tfs_nanosec * 1e-9)
     return JointPoints(t, q, None if qd is None else qd[:, idx],
                        None if qdd is None else qdd[:, idx])
 
