@@ -68,7 +68,14 @@ __all__ = ['DynamicsNode', 'main', 'EXECUTORS']
 NODE_NAME = 'dynamics_node'
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                  reliability=ReliabilityPolicy.RELIABLE)
-QOS_INPUT = QOS
+# joint_trajectory: keep-last 200. The longest block of the node (a max_points = 100 000-point
+# trajectory: ~0.1 s, docs/NODE.md) is 100 setpoints of a 1 kHz stream: 200 holds them twice
+# over, so none is overwritten; after a 10 kHz burst a full queue drains in ~200 / 3 kHz
+# (~70 ms, the node answers ~4 kHz). Still bounded and latest-wins beyond 200. A queued
+# message holds its bytes: 200 setpoints are ~40 kB; queued max_points trajectories ~7 MB each.
+INPUT_DEPTH = 200
+QOS_INPUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
+                       reliability=ReliabilityPolicy.RELIABLE)
 EXECUTORS = ('events', 'single_threaded')
 _LOG_PERIOD = 1.0  # s between two log lines of the same rejection kind
 

@@ -63,6 +63,20 @@ def test_spline_exact_on_a_line_and_smooth_on_a_sine():
     np.testing.assert_allclose(ddy[20:-20, 0], -np.sin(t[20:-20]), atol=1e-3)
 
 
+@pytest.mark.parametrize('n', [3, 4, 5, 6, 7, 8, 9, 16, 17, 33, 100, 513])
+def test_spline_system_solve_equals_a_dense_solve(n):
+    """The cyclic reduction equals numpy's dense solve of the same tridiagonal system."""
+    from pt1300_dynamics.ros.trajectory import _solve_spline_system
+    rng = np.random.default_rng(n)
+    h = rng.uniform(1e-4, 0.05, n - 1) * rng.choice([1.0, 100.0], n - 1)  # uneven steps
+    rhs = rng.normal(size=(n - 2, 3))
+    m = n - 2
+    a = np.diag(2.0 * (h[:-1] + h[1:])) + np.diag(h[1:-1], 1) + np.diag(h[1:-1], -1)
+    np.testing.assert_allclose(_solve_spline_system(h, rhs), np.linalg.solve(a, rhs),
+                               rtol=1e-12, atol=1e-12 * np.abs(rhs).max() / h.min())
+    assert a.shape == (m, m)
+
+
 def test_fill_derivatives_keeps_given_values():
     t = np.linspace(0.0, 1.0, 5)
     q = np.tile(t[:, None] ** 2, (1, 4))

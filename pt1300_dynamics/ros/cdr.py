@@ -355,35 +355,57 @@ def build_joint_trajectory(stamp_sec, stamp_nanosec, frame_id, joint_names, tfs_
         fields.append(v.reshape(n, -1) if v.size else np.empty((n, 0)))
     counts = [f.shape[1] for f in fields]
     first = len(head) - _HEAD
+    runs, end = _runs(first, n, counts)
+    # The payload start 8-byte aligned in memory, so that the float64 views are aligned
+    # (unaligned strided copies are ~3x slower).
+    raw = np.zeros(_HEAD + end + 8, dtype=np.uint8)
+    skip = (-(raw.ctypes.data + _HEAD)) % 8
+    buf = raw[skip:skip + _HEAD + end]
+    buf[:len(head)] = np.frombuffer(bytes(head), dtype=np.uint8)
+    for rows, start, stride, layout in runs:
+        count_offs, data_offs, time_off, _ = layout
+        m = len(range(n)[rows])
+        for k, f in enumerate(fields):
+            _view(buf, '<u4', start + count_offs[k], m, stride, 1)[:, 0] = counts[k]
+            if counts[k]:
+                _view(buf, '<f8', start + data_offs[k], m, stride, counts[k])[...] = \
+                    f[rows]
+        times = _view(buf, '<u4', start + time_off, m, stride, 2)
+        times[:, 0] = tfs_sec[rows].astype(np.int32).view(np.uint32)
+        times[:, 1] = np.asarray(tfs_nanosec, dtype=np.int64)[rows].astype(np.uint32)
+    return buf.tobytes()
+
+
+def _runs(first, n, counts):
+    """Points as at most two arithmetic runs, and the payload offset after the last point.
+
+    Returns ``([(rows, start, stride, layout), ...], end)``: the points ``rows`` (a slice)
+    start at ``start + j * stride``, ``j = 0, 1, ...``. A point's layout depends on its start
+    modulo 8 (the phase); the phase of the next point follows, so the phases are constant,
+    alternating, or constant after the first point.
+    """
     layouts = {s: _point_layout(s, counts) for s in (0, 4)}
     s0 = first % 8
-    s1 = (s0 + layouts[s0][3]) % 8
-    phase = np.full(n, s0, dtype=np.int64)
-    if s1 != s0:
-        s2 = (s1 + layouts[s1][3]) % 8
-        if s2 == s0:
-            phase[1::2] = s1
-        else:
-            phase[1:] = s1
-    size = np.where(phase == 0, layouts[0][3], layouts[4][3])
-    point = np.empty(n, dtype=np.int64)
-    point[0] = first
-    np.cumsum(size[:-1], out=point[1:])
-    point[1:] += first
-    total = int(point[-1] + size[-1])
-    total += -total % 8  # room for whole words; trimmed below
-    buf = np.zeros(_HEAD + total, dtype=np.uint8)
-    buf[:len(head)] = np.frombuffer(bytes(head), dtype=np.uint8)
-    words = buf[_HEAD:].view('<u4')
-    doubles = buf[_HEAD:].view('<f8')
-    is0 = phase == 0
-    for k, f in enumerate(fields):
-        count_at = point + np.where(is0, layouts[0][0][k], layouts[4][0][k])
-        words[count_at // 4] = counts[k]
-        if counts[k]:
-            start = point + np.where(is0, layouts[0][1][k], layouts[4][1][k])
-            doubles[(start // 8)[:, None] + np.arange(counts[k])] = f
-    t_at = (point + np.where(is0, layouts[0][2], layouts[4][2])) // 4
-    words[t_at] = tfs_sec.astype(np.int32).view(np.uint32)
-    words[t_at + 1] = np.asarray(tfs_nanosec, dtype=np.int64).astype(np.uint32)
-    return buf[:_HEAD + int(point[-1] + size[-1])].tobytes()
+    size0 = layouts[s0][3]
+    s1 = (s0 + size0) % 8
+    if s1 == s0:
+        return [(slice(0, n), first, size0, layouts[s0])], first + n * size0
+    size1 = layouts[s1][3]
+    if (s1 + size1) % 8 == s0:
+        pair = size0 + size1
+        runs = [(slice(0, n, 2), first, pair, layouts[s0])]
+        if n > 1:
+            runs.append((slice(1, n, 2), first + size0, pair, layouts[s1]))
+        return runs, first + (n // 2) * pair + (n % 2) * size0
+    runs = [(slice(0, 1), first, size0, layouts[s0])]
+    if n > 1:
+        runs.append((slice(1, n), first + size0, size1, layouts[s1]))
+    return runs, first + size0 + (n - 1) * size1
+
+
+def _view(buf, dtype, offset, count, stride, width):
+    """``count`` rows of ``width`` values at payload ``offset``, rows ``stride`` bytes apart."""
+    dtype = np.dtype(dtype)
+    return np.ndarray((count, width), dtype=dtype, buffer=buf, offset=_HEAD + offset,
+                      strides=(stride, dtype.itemsize))
+

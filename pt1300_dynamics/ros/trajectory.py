@@ -318,34 +318,43 @@ def _solve_spline_system(h, rhs):
     """Interior knot curvatures ``M`` of the natural cubic spline: a tridiagonal solve.
 
     Row ``i`` (knot ``i + 1``): ``h[i] M[i-1] + 2 (h[i] + h[i+1]) M[i] + h[i+1] M[i+1] = rhs[i]``.
-    The Thomas algorithm (the matrix is diagonally dominant, so no pivoting), on Python floats:
-    the recurrences are sequential, and a float loop is ~10x faster than indexing numpy rows
-    (2000 knots: ~2 ms instead of ~12 ms). The factorisation depends on ``h`` only and is shared
-    by every column.
+    The matrix is symmetric and strictly diagonally dominant, so cyclic reduction is stable
+    without pivoting; it is vectorised (log2(n) levels of whole-array operations, O(n) work),
+    where the Thomas algorithm is a sequential loop: 100 000 knots take ~5 ms instead of ~100 ms
+    on Python floats (the node's longest block, docs/NODE.md).
     """
-    hl = h.tolist()
-    m = len(hl) - 1
-    inv = [0.0] * m   # 1 / pivot
-    low = [0.0] * m   # h[i] / pivot[i-1]: the multiplier of the forward sweep
-    up = [0.0] * m    # h[i+1] / pivot[i]: the super-diagonal after elimination
-    pivot = 2.0 * (hl[0] + hl[1])
-    inv[0] = 1.0 / pivot
-    up[0] = hl[1] * inv[0]
-    for i in range(1, m):
-        pivot = 2.0 * (hl[i] + hl[i + 1]) - hl[i] * up[i - 1]
-        inv[i] = 1.0 / pivot
-        low[i] = hl[i]
-        up[i] = hl[i + 1] * inv[i]
-    out = np.empty_like(rhs)
-    for col in range(rhs.shape[1]):
-        d = rhs[:, col].tolist()
-        d[0] *= inv[0]
-        for i in range(1, m):
-            d[i] = (d[i] - low[i] * d[i - 1]) * inv[i]
-        for i in range(m - 2, -1, -1):
-            d[i] -= up[i] * d[i + 1]
-        out[:, col] = d
-    return out
+    h = np.asarray(h, dtype=float)
+    off = h[1:-1]
+    return _cyclic_reduction(np.concatenate(([0.0], off)), 2.0 * (h[:-1] + h[1:]),
+                             np.concatenate((off, [0.0])), np.asarray(rhs, dtype=float))
+
+
+def _cyclic_reduction(a, d, c, r):
+    """Solve the tridiagonal system ``a[i] x[i-1] + d[i] x[i] + c[i] x[i+1] = r[i]``.
+
+    ``a``, ``d``, ``c`` have ``m`` entries (``a[0] = c[m-1] = 0``), ``r`` is (m, k). The odd rows,
+    with their neighbours eliminated, form a half-size tridiagonal system, solved the same way;
+    the even rows then follow from their neighbours. Strided slices only (no index arrays).
+    Needs diagonal dominance (no pivoting).
+    """
+    m = len(d)
+    if m == 1:
+        return r / d[0]
+    if m % 2 == 0:  # one decoupled row (1 * x = 0) makes the count odd: every odd row has both
+        a, d, c = np.append(a, 0.0), np.append(d, 1.0), np.append(c, 0.0)
+        r = np.concatenate((r, np.zeros((1, r.shape[1]))))
+    n = len(d)
+    o, p, q = slice(1, n, 2), slice(0, n - 1, 2), slice(2, n, 2)  # odd rows, before, after
+    alpha = -a[o] / d[p]
+    gamma = -c[o] / d[q]
+    x = np.empty_like(r)
+    x[o] = _cyclic_reduction(alpha * a[p], d[o] + alpha * c[p] + gamma * a[q], gamma * c[q],
+                             r[o] + alpha[:, None] * r[p] + gamma[:, None] * r[q])
+    acc = r[0::2].copy()
+    acc[1:] -= a[2::2, None] * x[1::2]
+    acc[:-1] -= c[0:n - 1:2, None] * x[1::2]
+    x[0::2] = acc / d[0::2, None]
+    return x[:m]
 
 
 def fill_derivatives(points):
