@@ -5,7 +5,9 @@
 Process layout, the same for both: this process publishes one-point JointTrajectory setpoints on
 ``joint_trajectory`` at --rate and listens on ``feedforward/joint_states``; the node under test
 (dynamics_node, or the echo node that copies the header and positions into a JointState) runs in
-its own process. Same message types, QoS (reliable, keep-last 10), domain and client. The
+its own process. Same message types, QoS (reliable; keep-last 10, the ``joint_trajectory``
+subscription ``INPUT_DEPTH`` of the executor), domain and client. The node reads
+``joint_trajectory`` as raw CDR (ros/cdr.py); the echo, the bare rclpy anchor, as messages. The
 round trip is (receive time - header.stamp), the stamp being the send time; ``added`` is the
 node's median/p99 minus the echo's, measured in this run (ratios, not absolute goals, are what
 carries between machines).
@@ -33,11 +35,15 @@ import time
 import numpy as np
 
 QOS_DEPTH = 10
+# joint_trajectory depth of the node and the echo, per executor (the node's input_depth): the
+# events executor drains a 200-deep backlog at ~3.5 kHz net; single_threaded answers barely
+# 1 kHz here, so a backlog would never drain and a shallow queue is the right choice for it.
+INPUT_DEPTH = {'events': 200, 'single_threaded': 10}
 
 
-def _qos():
+def _qos(depth=QOS_DEPTH):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS_DEPTH,
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -71,7 +77,8 @@ def run_echo(executor_name):
         else:
             pub_traj.publish(msg)
 
-    node.create_subscription(JointTrajectory, 'joint_trajectory', on_msg, _qos())
+    node.create_subscription(JointTrajectory, 'joint_trajectory', on_msg,
+                             _qos(INPUT_DEPTH[executor_name]))
     executor = _make_executor(executor_name, node.context)
     executor.add_node(node)
     gc.collect()
@@ -224,7 +231,8 @@ def _start(kind, executor, params_file, env, gc_freeze=True):
     else:
         cmd = [sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args', '--params-file',
                params_file, '-p', f'executor:={executor}', '-p',
-               f'gc_freeze:={str(gc_freeze).lower()}', '--log-level', 'warn']
+               f'gc_freeze:={str(gc_freeze).lower()}', '-p',
+               f'input_depth:={INPUT_DEPTH[executor]}', '--log-level', 'warn']
     return subprocess.Popen(cmd, env=env)
 
 

@@ -14,8 +14,10 @@ SIGKILLed while the stream runs, ``payload_mass`` changed every 50 ms while stre
 answer must use exactly one payload, and the new one once the set is answered), and the node
 SIGKILLed mid-trajectory and restarted (time to the first answer).
 
-QoS as the node's: reliable, keep-last 10 (bounded: at most 10 setpoints wait per reader; when
-the node falls behind, the oldest are overwritten, i.e. latest-wins, and counted here as drops).
+QoS as the node's input: reliable, keep-last ``DEPTH`` = 200 (bounded: at most 200 setpoints
+wait per reader; when the node falls behind further, the oldest are overwritten, i.e.
+latest-wins, and counted here as drops). The client reads feedforward/trajectory as raw bytes
+(only the stamp is decoded), so that a 100 000-point answer does not stall its own stream.
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-DEPTH = 10
+DEPTH = 200  # = the node's joint_trajectory depth (pt1300_dynamics.node.INPUT_DEPTH)
 GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
 
 
@@ -167,7 +169,7 @@ class Client:
         self.node.create_subscription(JointState, 'feedforward/joint_states', self._on_state,
                                       _qos())
         self.node.create_subscription(JointTrajectory, 'feedforward/trajectory', self._on_traj,
-                                      _qos())
+                                      _qos(), raw=True)
         self.set_cli = self.node.create_client(SetParameters, '/dynamics_node/set_parameters')
         self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
@@ -180,8 +182,9 @@ class Client:
         if key not in self.answers:
             self.answers[key] = (time.time_ns(), tuple(msg.effort))
 
-    def _on_traj(self, msg):
-        self.traj.setdefault(msg.header.stamp.sec, time.time_ns())
+    def _on_traj(self, data):
+        # Raw bytes: header.stamp.sec is the first int32 after the 4-byte CDR header.
+        self.traj.setdefault(int.from_bytes(data[4:8], 'little', signed=True), time.time_ns())
 
     def spin_for(self, seconds):
         end = time.monotonic() + seconds
@@ -475,11 +478,16 @@ def report(r, args, elapsed):
         f'(`{args.params_file}`, EventsExecutor, gc_freeze), client in a second process, '
         'trajectories from a third.',
         '',
-        '**QoS**: reliable, keep-last 10 on every topic (the node\'s). Reliable, because a lost '
-        'trajectory or setpoint would be a silent fault; keep-last 10, because the queue must be '
-        'bounded: a node that falls behind keeps the 10 newest setpoints per reader and the '
-        'older ones are overwritten (latest-wins). Nothing queues without bound; what is '
-        'overwritten is counted below as dropped (sent, never answered).',
+        f'**QoS**: reliable everywhere; the node\'s input `joint_trajectory` keep-last {DEPTH} '
+        '(its outputs keep-last 10). Reliable, because a lost trajectory or setpoint would be a '
+        f'silent fault; keep-last {DEPTH}, because the queue must be bounded yet hold the '
+        'setpoints that arrive while the node computes its longest message (a max_points '
+        'trajectory, ~0.1 s = ~100 setpoints at 1 kHz); beyond that the oldest are overwritten '
+        '(latest-wins). Nothing queues without bound; what is overwritten is counted below as '
+        'dropped (sent, never answered). The node reads `joint_trajectory` as raw CDR bytes and '
+        'publishes `feedforward/trajectory` as bytes (pt1300_dynamics/ros/cdr.py); this client '
+        'reads the trajectory answers raw too (only their stamp), so a 100 000-point answer '
+        'does not stall its own stream.',
         '',
         '## Goals of issue 5',
         '',

@@ -68,14 +68,19 @@ __all__ = ['DynamicsNode', 'main', 'EXECUTORS']
 NODE_NAME = 'dynamics_node'
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                  reliability=ReliabilityPolicy.RELIABLE)
-# joint_trajectory: keep-last 200. The longest block of the node (a max_points = 100 000-point
-# trajectory: ~0.1 s, docs/NODE.md) is 100 setpoints of a 1 kHz stream: 200 holds them twice
-# over, so none is overwritten; after a 10 kHz burst a full queue drains in ~200 / 3 kHz
-# (~70 ms, the node answers ~4 kHz). Still bounded and latest-wins beyond 200. A queued
-# message holds its bytes: 200 setpoints are ~40 kB; queued max_points trajectories ~7 MB each.
+# joint_trajectory: keep-last ``input_depth`` (default 200). The longest block of the node (a
+# max_points = 100 000-point trajectory: 0.1-0.17 s, docs/NODE.md) is 100-170 setpoints of a
+# 1 kHz stream: 200 holds them, so none is overwritten; after a 10 kHz burst a full queue
+# drains in ~200 / 3.5 kHz (~55 ms; the node answers ~4.5 kHz with the events executor).
+# Bounded and latest-wins beyond 200. A queued message holds its bytes: 200 setpoints ~40 kB,
+# a queued max_points trajectory ~7 MB. The single_threaded executor answers barely 1 kHz
+# here: a backlog never drains, so with it a shallow queue (10) is the better choice.
 INPUT_DEPTH = 200
-QOS_INPUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
-                       reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _input_qos(depth):
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE)
 EXECUTORS = ('events', 'single_threaded')
 _LOG_PERIOD = 1.0  # s between two log lines of the same rejection kind
 
@@ -207,7 +212,8 @@ class DynamicsNode(Node):
         # raw=True: the callback gets the serialized bytes, parsed with numpy (ros/cdr.py)
         # instead of one Python object per point (a 100 000-point message: ~40 ms, not ~1 s).
         self.create_subscription(JointTrajectory, topics['joint_trajectory_topic'],
-                                 self._on_joint_trajectory, QOS_INPUT, raw=True)
+                                 self._on_joint_trajectory, _input_qos(p['input_depth']),
+                                 raw=True)
         self.create_subscription(MultiDOFJointTrajectory, topics['cartesian_trajectory_topic'],
                                  self._on_cartesian_trajectory, QOS)
         self.create_service(ComputeFK, '~/compute_fk', self._srv_fk)
@@ -285,6 +291,11 @@ class DynamicsNode(Node):
             'executor': ('events', _descriptor(
                 'rclpy executor driving the node: events (EventsExecutor, spin_once loop) | '
                 'single_threaded', type_=s)),
+            'input_depth': (INPUT_DEPTH, _descriptor(
+                'Keep-last depth of the joint_trajectory subscription (reliable): setpoints '
+                'that may wait while the node computes its longest message; beyond it the '
+                'oldest are overwritten', type_=i,
+                integer_range=[IntegerRange(from_value=1, to_value=10_000)])),
             'diagnostics_period': (1.0, _descriptor(
                 'Period of the diagnostics message, s', type_=d,
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)])),
@@ -658,6 +669,23 @@ def _settle_heap():
     gc.freeze()
 
 
+def _return_large_buffers(threshold=256 * 1024):
+    """Let glibc give large buffers back to the OS when they are freed (``mallopt``).
+
+    glibc serves allocations above ``M_MMAP_THRESHOLD`` with their own mmap, returned on free,
+    but raises the threshold to the size of every such block freed (up to 32 MB): after one
+    max_points trajectory (arrays of 3 MB, bytes of 7 MB) later ones come from the heap, which
+    stays at its high-water mark (+75 MB measured, docs/RELIABILITY.md). A fixed threshold
+    keeps the dynamic adjustment off. No-op where the C library is not glibc.
+    """
+    import ctypes
+    try:
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(-3, threshold))  # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):
+        return False
+
+
 def _spin(node, executor_name):
     """Drive ``node`` until shutdown.
 
@@ -686,6 +714,7 @@ def main(args=None):
         node = DynamicsNode()
         if node.get_parameter('gc_freeze').value:
             _settle_heap()
+        _return_large_buffers()
         node._gc.reset()  # count what happens while serving, not the start-up collection
         _spin(node, node.get_parameter('executor').value)
     except (KeyboardInterrupt, ExternalShutdownException):
