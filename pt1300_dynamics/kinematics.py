@@ -134,6 +134,12 @@ def inverse_kinematics(robot, pose, branch='elbow_up', check_limits=True):
     if branch not in BRANCHES:
         raise ValueError(f'unknown IK branch {branch!r}; expected one of {", ".join(BRANCHES)}')
     pose = as_joint_array(pose, 'pose')
+    # NaN, inf and far-away targets are expected input here: each is reported with a reason
+    with np.errstate(invalid='ignore', over='ignore'):
+        return _inverse_kinematics(robot, pose, branch, check_limits)
+
+
+def _inverse_kinematics(robot, pose, branch, check_limits):
     g_ = robot.geometry
     x, y, z, yaw = np.moveaxis(pose, -1, 0)
     rho = np.hypot(x, y)
@@ -157,14 +163,13 @@ def inverse_kinematics(robot, pose, branch='elbow_up', check_limits=True):
 
     reason = np.full(pose.shape[:-1], '', dtype=object)
     finite = np.all(np.isfinite(pose), axis=-1)
-    with np.errstate(invalid='ignore'):
-        miss = np.max(np.abs(forward_kinematics(robot, q)[..., :3] - pose[..., :3]), axis=-1)
+    miss = np.max(np.abs(forward_kinematics(robot, q)[..., :3] - pose[..., :3]), axis=-1)
     reach = np.hypot(a, b).ravel()
     miss_flat = miss.ravel()
     causes = [  # (mask, message for flat index i); the first matching cause wins
         (~finite, lambda i: 'pose has NaN or inf'),
         (finite & (rho < 1e-9), lambda i: 'target on the waist axis: q1 undefined'),
-        (finite & (disc < 0.0), lambda i: (
+        (finite & ~(disc >= 0.0), lambda i: (  # also NaN: overflow far out of reach
             f'target out of reach: wrist at {reach[i]:.4f} m from the shoulder, reachable '
             f'[{abs(g_.l1 - g_.l2):.4f}, {g_.l1 + g_.l2:.4f}] m')),
         (finite & (disc >= 0.0) & ~(miss <= _FK_TOL), lambda i: (
@@ -258,6 +263,11 @@ def _solve(robot, q, rhs, singular_tol):
     return np.where(singular[..., None], np.nan, out), singular
 
 
+def _solve_quiet(robot, q, rhs, singular_tol):
+    with np.errstate(invalid='ignore', over='ignore', divide='ignore'):  # reported as singular
+        return _solve(robot, q, rhs, singular_tol)
+
+
 def joint_velocity(robot, q, xd, singular_tol=1e-6):
     """Joint velocities from a TCP twist: ``qd = J^-1 xd``.
 
@@ -270,7 +280,7 @@ def joint_velocity(robot, q, xd, singular_tol=1e-6):
     """
     q = as_joint_array(q)
     xd = as_joint_array(xd, 'xd')
-    return _solve(robot, q, xd, singular_tol)
+    return _solve_quiet(robot, q, xd, singular_tol)
 
 
 def joint_acceleration(robot, q, qd, xdd, singular_tol=1e-6):
@@ -282,4 +292,4 @@ def joint_acceleration(robot, q, qd, xdd, singular_tol=1e-6):
     qd = as_joint_array(qd, 'qd')
     xdd = as_joint_array(xdd, 'xdd')
     bias = np.einsum('...ij,...j->...i', jacobian_dot(robot, q, qd), qd)
-    return _solve(robot, q, xdd - bias, singular_tol)
+    return _solve_quiet(robot, q, xdd - bias, singular_tol)

@@ -121,6 +121,16 @@ def test_ik_nan_pose_and_waist_axis_fail_with_reason():
     assert 'NaN' in res.reason[0] and 'waist axis' in res.reason[1]
 
 
+def test_ik_huge_and_infinite_targets_fail_quietly_with_the_right_reason():
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # bad input is reported, not warned about
+        res = pt.inverse_kinematics(ROBOT, [[1e200, 0, 1, 0], [np.inf, 0, 0, 0], [0, -1e155, 0, 0]])
+    assert not np.any(res.success)
+    assert 'out of reach' in res.reason[0] and 'NaN or inf' in res.reason[1]
+    assert 'out of reach' in res.reason[2]
+
+
 def test_ik_unknown_branch_raises():
     with pytest.raises(ValueError, match='branch'):
         pt.inverse_kinematics(ROBOT, [1.8, 0, 0.8, 0], branch='sideways')
