@@ -158,37 +158,27 @@ def _point_layout(phase, counts):
 def _uniform_points(data, first, n, counts):
     """Point layout if all ``n`` points have ``counts``; None if the bytes say otherwise.
 
-    The start of a point modulo 8 (0 or 4) follows from the previous one, so the sequence of
-    phases is constant, alternating, or constant after the first point.
+    The points form at most two arithmetic runs (:func:`_runs`); every count and time is read
+    through a strided view per run, so the check that the bytes agree costs a few array passes.
     """
-    end = len(data) - _HEAD
-    layouts = {s: _point_layout(s, counts) for s in (0, 4)}
-    s0 = first % 8
-    s1 = (s0 + layouts[s0][3]) % 8
-    s2 = (s1 + layouts[s1][3]) % 8
-    phase = np.full(n, s0, dtype=np.int64)
-    if s1 != s0:
-        if s2 == s0:
-            phase[1::2] = s1
-        else:
-            phase[1:] = s1
-    size = np.where(phase == 0, layouts[0][3], layouts[4][3])
-    point = np.empty(n, dtype=np.int64)
-    point[0] = first
-    np.cumsum(size[:-1], out=point[1:])
-    point[1:] += first
-    if int(point[-1] + size[-1]) > end:
+    runs, end = _runs(first, n, counts)
+    if end > len(data) - _HEAD:
         return None
-    is0 = (phase == 0)[:, None]
-    count_at = point[:, None] + np.where(is0, layouts[0][0], layouts[4][0])
-    words = _words(data)
-    if not np.array_equal(words[count_at // 4], np.broadcast_to(counts, (n, 4))):
-        return None
-    starts = point[:, None] + np.where(is0, layouts[0][1], layouts[4][1])
-    t_at = (point + np.where(phase == 0, layouts[0][2], layouts[4][2])) // 4
-    sec = words[t_at].astype(np.int32).astype(np.int64)
+    starts = np.empty((n, 4), dtype=np.int64)
+    sec = np.empty(n, dtype=np.int64)
+    nsec = np.empty(n, dtype=np.int64)
+    for rows, start, stride, (count_offs, data_offs, time_off, _) in runs:
+        m = len(range(n)[rows])
+        for k in range(4):
+            if not (_view(data, '<u4', start + count_offs[k], m, stride, 1) == counts[k]).all():
+                return None
+        offsets = start + stride * np.arange(m, dtype=np.int64)
+        starts[rows] = offsets[:, None] + np.asarray(data_offs, dtype=np.int64)
+        times = _view(data, '<u4', start + time_off, m, stride, 2)
+        sec[rows] = times[:, 0].view(np.int32)
+        nsec[rows] = times[:, 1]
     return np.broadcast_to(np.asarray(counts, dtype=np.int64), (n, 4)).copy(), starts, sec, \
-        words[t_at + 1].astype(np.int64), tuple(counts)
+        nsec, tuple(counts)
 
 
 def _walk_points(reader, n):
