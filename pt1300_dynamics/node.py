@@ -675,8 +675,11 @@ def _return_large_buffers(threshold=256 * 1024):
     glibc serves allocations above ``M_MMAP_THRESHOLD`` with their own mmap, returned on free,
     but raises the threshold to the size of every such block freed (up to 32 MB): after one
     max_points trajectory (arrays of 3 MB, bytes of 7 MB) later ones come from the heap, which
-    stays at its high-water mark (+75 MB measured, docs/RELIABILITY.md). A fixed threshold
-    keeps the dynamic adjustment off. No-op where the C library is not glibc.
+    stays at its high-water mark. Measured after one max_points trajectory (node in its own
+    process, docs/RELIABILITY.md): +110 MB without this, +26 MB with it (the rest is DDS's
+    copies of the input and output); a ``malloc_trim`` after large messages instead left
+    +40 MB. The price: every large temporary faults in fresh pages, the 100 000-point block
+    takes ~180 ms instead of ~135 ms (absorbed by ``input_depth``). No-op without glibc.
     """
     import ctypes
     try:
