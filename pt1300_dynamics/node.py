@@ -387,6 +387,9 @@ class DynamicsNode(Node):
             return
         msg = _CdrMessage(traj.stamp_sec, traj.stamp_nanosec, traj.frame_id, traj)
         self._handle(msg, lambda: parse_joint_trajectory_cdr(traj, self._names, self._max_points))
+        if len(traj) >= _TRIM_POINTS:
+            del msg, traj
+            _trim_heap()
 
     def _on_cartesian_trajectory(self, msg):
         self._handle(msg, lambda: parse_cartesian_trajectory(
@@ -669,24 +672,34 @@ def _settle_heap():
     gc.freeze()
 
 
-def _return_large_buffers(threshold=256 * 1024):
-    """Let glibc give large buffers back to the OS when they are freed (``mallopt``).
+def _trim_heap():
+    """Give the C heap's free memory back to the OS (glibc ``malloc_trim``); ~2 ms.
 
-    glibc serves allocations above ``M_MMAP_THRESHOLD`` with their own mmap, returned on free,
-    but raises the threshold to the size of every such block freed (up to 32 MB): after one
-    max_points trajectory (arrays of 3 MB, bytes of 7 MB) later ones come from the heap, which
-    stays at its high-water mark. Measured after one max_points trajectory (node in its own
-    process, docs/RELIABILITY.md): +110 MB without this, +26 MB with it (the rest is DDS's
-    copies of the input and output); a ``malloc_trim`` after large messages instead left
-    +40 MB. The price: every large temporary faults in fresh pages, the 100 000-point block
-    takes ~180 ms instead of ~135 ms (absorbed by ``input_depth``). No-op without glibc.
+    The arrays of a large trajectory (3 MB each for 100 000 points) come from the heap once
+    glibc has raised its mmap threshold (it does on every large free), and the heap stays at
+    its high-water mark. Measured after one max_points trajectory, node in its own process:
+    +110 MB without a trim, +40 MB with one (the rest is DDS's copies of the input and
+    output). A fixed low mmap threshold (``mallopt``) left +26 MB but faults fresh pages for
+    every large temporary: the 100 000-point block took ~180 ms instead of ~150 ms, too close
+    to what ``input_depth`` absorbs at 1 kHz (a setpoint was lost in one run). No-op without
+    glibc.
     """
+    try:
+        _LIBC[0].malloc_trim(0)
+    except (IndexError, OSError, AttributeError):
+        return
+
+
+def _load_libc():
     import ctypes
     try:
-        libc = ctypes.CDLL(None)
-        return bool(libc.mallopt(-3, threshold))  # M_MMAP_THRESHOLD
-    except (OSError, AttributeError):
-        return False
+        return [ctypes.CDLL(None)]
+    except OSError:
+        return []
+
+
+_LIBC = _load_libc()
+_TRIM_POINTS = 10_000  # trim after trajectories at least this long (~1 MB of arrays and more)
 
 
 def _spin(node, executor_name):
@@ -717,7 +730,6 @@ def main(args=None):
         node = DynamicsNode()
         if node.get_parameter('gc_freeze').value:
             _settle_heap()
-        _return_large_buffers()
         node._gc.reset()  # count what happens while serving, not the start-up collection
         _spin(node, node.get_parameter('executor').value)
     except (KeyboardInterrupt, ExternalShutdownException):
