@@ -202,11 +202,16 @@ class DynamicsNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         topics = {k: self.get_parameter(k).value for k in TOPIC_DEFAULTS}
+        # The streaming answers as deep as the input: after a long block the node answers the
+        # queued setpoints in a burst, and a reliable keep-last writer overwrites what a reader
+        # has not acknowledged yet (keep-last 10 lost ~20 answers per max_points trajectory).
+        state_qos = _input_qos(p['input_depth'])
         self._pub_state = self.create_publisher(
-            convert.JointState, topics['joint_states_topic'], QOS)
-        self._pub_pose = self.create_publisher(convert.PoseStamped, topics['pose_topic'], QOS)
+            convert.JointState, topics['joint_states_topic'], state_qos)
+        self._pub_pose = self.create_publisher(convert.PoseStamped, topics['pose_topic'],
+                                               state_qos)
         self._pub_effort = self.create_publisher(
-            convert.EffortComponents, topics['effort_components_topic'], QOS)
+            convert.EffortComponents, topics['effort_components_topic'], state_qos)
         self._pub_traj = self.create_publisher(JointTrajectory, topics['trajectory_topic'], QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics['diagnostics_topic'], QOS)
         # raw=True: the callback gets the serialized bytes, parsed with numpy (ros/cdr.py)
@@ -277,7 +282,7 @@ class DynamicsNode(Node):
             'publish_rate': (500.0, _descriptor(
                 'Playback rate of a multi-point trajectory on the state topics, Hz', type_=d,
                 floating_point_range=[FloatingPointRange(from_value=1.0, to_value=10000.0)])),
-            'max_points': (100000, _descriptor(
+            'max_points': (50000, _descriptor(
                 'Largest trajectory accepted, points; longer ones are rejected whole',
                 read_only=False, type_=i,
                 integer_range=[IntegerRange(from_value=1, to_value=10_000_000)])),
