@@ -69,12 +69,12 @@ NODE_NAME = 'dynamics_node'
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                  reliability=ReliabilityPolicy.RELIABLE)
 # joint_trajectory: keep-last ``input_depth`` (default 200). The longest block of the node (a
-# max_points = 100 000-point trajectory: 0.1-0.17 s, docs/NODE.md) is 100-170 setpoints of a
-# 1 kHz stream: 200 holds them, so none is overwritten; after a 10 kHz burst a full queue
-# drains in ~200 / 3.5 kHz (~55 ms; the node answers ~4.5 kHz with the events executor).
-# Bounded and latest-wins beyond 200. A queued message holds its bytes: 200 setpoints ~40 kB,
-# a queued max_points trajectory ~7 MB. The single_threaded executor answers barely 1 kHz
-# here: a backlog never drains, so with it a shallow queue (10) is the better choice.
+# max_points = 50 000-point trajectory: ~0.1 s at 1.5-2 us/point, docs/NODE.md) is ~100
+# setpoints of a 1 kHz stream: 200 holds them twice over, so none is overwritten. After a
+# 10 kHz burst a full queue drains at the node's spare rate, 200 / 2-3.5 kHz = 55-100 ms
+# (measured 47-106 ms). Bounded and latest-wins beyond 200. A queued message holds its bytes:
+# 200 setpoints ~40 kB, a queued max_points trajectory ~3.6 MB. The single_threaded executor
+# answers barely 1 kHz here: a backlog never drains, so with it a shallow queue (10) is better.
 INPUT_DEPTH = 200
 
 
