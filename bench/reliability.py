@@ -37,6 +37,12 @@ REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
 DEPTH = 200  # = the node's joint_trajectory depth (pt1300_dynamics.node.INPUT_DEPTH)
 GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
+# The run before the raw CDR path (commit e2bb227, same VM), for comparison in the report.
+BEFORE = ('Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
+          'VM, max_points 100 000, keep-last 10): 1785 of 58478 setpoints lost, p99 1.396 ms, '
+          'max 1190.8 ms, burst recovery 2.1 ms, RSS +86.1 MB, the 100 000-point trajectory '
+          'answered in 3279 ms. With max_points 100 000 on the new path: docs/NODE.md (0-19 '
+          'lost in six runs: the block, 0.15-0.2 s, is at the limit of the 200-deep queue).')
 
 
 def _qos():
@@ -513,6 +519,8 @@ def report(r, args, elapsed):
         f'after the burst {a["rss"]:.1f} MB. Stream only (1-14 s, before the first '
         f'trajectory): {_mb(s["rss_steady"])}; 50-60 s (after the {args.max_points}-point '
         f'one): {_mb(s["rss_tail"])} | {_verdict(growth <= GOALS["rss_mb"])} |',
+        '',
+        BEFORE,
         '',
         '## Load',
         '',
