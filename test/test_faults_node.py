@@ -14,7 +14,6 @@ from ros_fixtures import (  # noqa: F401
     InProcessNode,
     node_executable,
     requires_ros,
-    ros_workspace,
 )
 
 import pt1300_dynamics as pt
@@ -48,7 +47,7 @@ BAD_CONFIGS = {
 
 
 @pytest.fixture(scope='module')
-def refusals(ros_workspace, tmp_path_factory):  # noqa: F811
+def refusals(ros_workspace, tmp_path_factory):
     """Start the node once per bad config, all in parallel; collect (exit status, output)."""
     tmp = tmp_path_factory.mktemp('bad_configs')
     exe = str(node_executable(ros_workspace['env']))
@@ -98,7 +97,7 @@ def _write(path, text):
 
 # ------------------------------------------------------------------------------ payload
 @pytest.fixture()
-def inproc(ros_workspace):  # noqa: F811
+def inproc(ros_workspace):
     node = InProcessNode({'payload_mass': 300.0}, name='pt1300_faults')
     yield node
     node.close()

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from ros_fixtures import InProcessNode, requires_ros, ros_workspace  # noqa: F401
+from ros_fixtures import InProcessNode, requires_ros
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.ros import cdr
@@ -43,7 +43,7 @@ NASTY = (math.nan, math.inf, -math.inf, 1e300, -1e300, 1e-320, 1e16)
 
 
 @pytest.fixture(scope='module')
-def fuzz(ros_workspace):  # noqa: F811
+def fuzz(ros_workspace):
     node = InProcessNode({'max_points': MAX_POINTS, 'max_plan_samples': MAX_PLAN,
                           'payload_mass': PAYLOAD, 'frame_id': 'fuzz_base'})
     yield node
@@ -745,7 +745,7 @@ def _capture_bytes(node):
 
 
 @pytest.fixture(scope='module')
-def pair(ros_workspace):  # noqa: F811
+def pair(ros_workspace):
     by_msg, by_cdr = InProcessNode(CDR_PARAMS, name='by_msg'), InProcessNode(CDR_PARAMS,
                                                                            name='by_cdr')
     _capture_bytes(by_cdr)

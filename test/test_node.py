@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from ros_fixtures import Client, NodeProcess, requires_ros, ros_workspace  # noqa: F401
+from ros_fixtures import Client, NodeProcess, requires_ros
 
 import pt1300_dynamics as pt
 from pt1300_dynamics import analysis
@@ -42,7 +42,7 @@ def q_home(robot):
 
 
 @pytest.fixture(scope='module')
-def session(ros_workspace, tmp_path_factory):  # noqa: F811
+def session(ros_workspace, tmp_path_factory):
     """One node process and one client for the module."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped

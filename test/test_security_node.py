@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
-from ros_fixtures import REPO, InProcessNode, requires_ros, ros_workspace  # noqa: F401
+from ros_fixtures import REPO, InProcessNode, requires_ros
 
 import pt1300_dynamics as pt
 
@@ -46,7 +46,7 @@ class _WatchOpens:
         _Opens.active = False
 
 
-def test_start_up_loads_the_config_through_the_core_safe_loader(ros_workspace, tmp_path,  # noqa: F811
+def test_start_up_loads_the_config_through_the_core_safe_loader(ros_workspace, tmp_path,
                                                                 monkeypatch):
     config = tmp_path / 'robot.yaml'
     config.write_text((REPO / 'config' / 'pt1300.yaml').read_text())
@@ -97,7 +97,7 @@ def test_python_object_tag_is_refused_by_the_loader(tmp_path):
 
 
 @pytest.fixture(scope='module')
-def secure(ros_workspace):  # noqa: F811
+def secure(ros_workspace):
     node = InProcessNode({'max_points': 20}, name='pt1300_security')
     yield node
     node.close()

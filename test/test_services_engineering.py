@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from ros_fixtures import Client, NodeProcess, requires_ros, ros_workspace  # noqa: F401
+from ros_fixtures import Client, NodeProcess, requires_ros
 
 import pt1300_dynamics as pt
 from pt1300_dynamics import engineering
@@ -23,7 +23,7 @@ def robot():
 
 
 @pytest.fixture(scope='module')
-def session(ros_workspace, tmp_path_factory):  # noqa: F811
+def session(ros_workspace, tmp_path_factory):
     from pt1300_msgs.srv import FastestMove, MaxPayload
     tmp = tmp_path_factory.mktemp('eng')
     params = tmp / 'params.yaml'
