@@ -633,16 +633,20 @@ class DynamicsNode(Node):
         response.message = '' if ok else f'warning: {why}'
         return response
 
-    def _srv_plan_move(self, request, response):
+    def _line_request(self, request):
+        """Start and goal poses, IK branch and payload of a PlanMove or FastestMove request."""
         s, g = request.start, request.goal
+        return ([s.x, s.y, s.z, request.start_yaw], [g.x, g.y, g.z, request.goal_yaw],
+                self._branch_of(request.branch),
+                self._payload(request.override_payload, request.payload_mass))
+
+    def _srv_plan_move(self, request, response):
         try:
-            branch = self._branch_of(request.branch)
-            mass = self._payload(request.override_payload, request.payload_mass)
+            start, goal, branch, mass = self._line_request(request)
             dt = request.sample_period or 0.001
             self._check_plan_size(request.duration, dt)
-            move = analysis.plan_move(self._robot, [s.x, s.y, s.z, request.start_yaw],
-                                      [g.x, g.y, g.z, request.goal_yaw], request.duration,
-                                      dt=dt, payload_mass=mass, branch=branch)
+            move = analysis.plan_move(self._robot, start, goal, request.duration, dt=dt,
+                                      payload_mass=mass, branch=branch)
         except (InputError, ValueError) as exc:  # PlanningError is a ValueError
             response.success, response.message = False, str(exc)
             return response

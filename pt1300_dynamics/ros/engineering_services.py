@@ -40,13 +40,10 @@ def _max_payload(node, request, response):
 
 
 def _fastest_move(node, request, response):
-    s, g = request.start, request.goal
     try:
-        branch = node._branch_of(request.branch)
-        mass = node._payload(request.override_payload, request.payload_mass)
-        res = engineering.fastest_duration(
-            node._robot, [s.x, s.y, s.z, request.start_yaw], [g.x, g.y, g.z, request.goal_yaw],
-            payload_mass=mass, drive=request.include_drive, branch=branch)
+        start, goal, branch, mass = node._line_request(request)
+        res = engineering.fastest_duration(node._robot, start, goal, payload_mass=mass,
+                                           drive=request.include_drive, branch=branch)
     except (InputError, ValueError) as exc:  # PlanningError is a ValueError
         response.success, response.message = False, str(exc)
         return response
