@@ -155,6 +155,13 @@ def linear_move_at(robot, start, goal, duration, t, branch='elbow_up', check_lim
                             f': {ik.reason[i]}')
     q = ik.q.copy()
     q[:, 3] = np.unwrap(q[:, 3])  # keep the wrist continuous across the yaw wrap
+    lim = robot.limits
+    outside = (q[:, 3] < lim.position_lower[3]) | (q[:, 3] > lim.position_upper[3])
+    if check_limits and np.any(outside):  # continuity may carry q4 past a limit IK respected
+        i = int(np.flatnonzero(outside)[0])
+        raise PlanningError(f'sample {i} at t = {t[i]:.4f} s: {robot.joint_names[3]} = '
+                            f'{np.degrees(q[i, 3]):.3f} deg outside its limits when kept '
+                            'continuous along the move')
     return plan_joint_path(robot, t, q, xd, xdd, pose, check_limits)
 
 

@@ -86,6 +86,16 @@ def test_linear_move_too_fast_raises_speed_limit():
         pt.plan_linear_move(ROBOT, [1.8, 0, 0.8], [1.8, 0, 1.5], 0.1)
 
 
+def test_linear_move_keeps_the_wrist_continuous_and_within_limits():
+    # yaw from 0 to 3 turns: every sample's IK is fine alone (yaw is an angle), but a continuous
+    # wrist would have to turn past +-2 pi
+    with pytest.raises(pt.PlanningError, match='joint_4 .* continuous'):
+        pt.plan_linear_move(ROBOT, [1.8, 0, 0.8, 0.0], [1.8, 0, 0.9, 6 * np.pi], 5.0)
+    traj = pt.plan_linear_move(ROBOT, [1.8, 0, 0.8, 0.0], [1.8, 0, 0.9, 1.5 * np.pi], 3.0)
+    assert np.max(np.abs(np.diff(traj.q[:, 3]))) < 0.01
+    np.testing.assert_allclose(traj.q[-1, 3], 1.5 * np.pi, atol=1e-9)
+
+
 def test_linear_move_bad_arguments():
     with pytest.raises(ValueError, match='duration'):
         pt.plan_linear_move(ROBOT, [1.8, 0, 0.8], [1.8, 0, 1.5], 0.0)
