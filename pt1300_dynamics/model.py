@@ -240,8 +240,10 @@ class Robot:
         return self.payload.mass
 
     def with_model(self, model):
-        """Return the same robot with another body set (``'paper'`` or ``'full'``)."""
-        return _build(self._raw, model=model, source=self.source)
+        """Return the same robot, payload included, with another body set (paper or full)."""
+        pay = self.payload
+        return _build(self._raw, model=model, source=self.source).with_payload(
+            mass=pay.mass, com=pay.com, inertia=pay.inertia)
 
     def with_payload(self, mass=None, com=None, inertia=None):
         """Return the same robot with another payload (SI units, tool frame at the TCP)."""

@@ -98,6 +98,13 @@ def test_missing_and_malformed_files(tmp_path):
         pt.load_robot(unsafe)
 
 
+def test_with_model_keeps_the_payload():
+    robot = pt.load_robot().with_payload(mass=120.0, com=[0.1, 0.0, -0.2])
+    paper = robot.with_model('paper')
+    assert paper.model == 'paper' and paper.payload_mass == 120.0
+    np.testing.assert_array_equal(paper.payload.com, [0.1, 0.0, -0.2])
+
+
 def test_robot_is_not_modified_by_with_payload():
     robot = pt.load_robot()
     other = robot.with_payload(mass=120.0)
