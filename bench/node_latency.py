@@ -33,6 +33,7 @@ import sys
 import time
 
 import numpy as np
+from spin_client import SpinOnceClient
 
 QOS_DEPTH = 10
 # joint_trajectory depth of the node and the echo, per executor (the node's input_depth): the
@@ -94,7 +95,7 @@ def run_echo(executor_name):
 
 
 # ------------------------------------------------------------------------------ client
-class Bench:
+class Bench(SpinOnceClient):
     def __init__(self, client_executor):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
@@ -123,20 +124,6 @@ class Bench:
 
     def _on_traj(self, msg):
         self.traj_received.setdefault(self._key(msg.header.stamp), time.time_ns())
-
-    def spin_for(self, seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.005)
-
-    def wait_matched(self, timeout=20.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if self.pub.get_subscription_count() > 0 and all(
-                    s.get_publisher_count() > 0 for s in list(self.node.subscriptions)[:2]):
-                return True
-            self.executor.spin_once(timeout_sec=0.05)
-        return False
 
     def setpoint(self, q, stamp_ns):
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint

@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from spin_client import SpinOnceClient
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
@@ -158,7 +159,7 @@ def _clean_shm(before):
     return removed
 
 
-class Client:
+class Client(SpinOnceClient):
     """The controller side: setpoint stream out, answers in, parameter calls."""
 
     def __init__(self):
@@ -191,20 +192,6 @@ class Client:
     def _on_traj(self, data):
         # Raw bytes: header.stamp.sec is the first int32 after the 4-byte CDR header.
         self.traj.setdefault(int.from_bytes(data[4:8], 'little', signed=True), time.time_ns())
-
-    def spin_for(self, seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.005)
-
-    def matched(self, timeout=30.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if self.pub.get_subscription_count() > 0 and all(
-                    s.get_publisher_count() > 0 for s in list(self.node.subscriptions)[:2]):
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return False
 
     def send(self, q, qd, qdd):
         stamp = time.time_ns()
@@ -604,7 +591,7 @@ def main():
     results = {'date': datetime.datetime.now().astimezone().isoformat(timespec='seconds'),
                'machine': _machine()}
     try:
-        if not client.matched():
+        if not client.wait_matched(timeout=30.0, poll=0.02):
             raise RuntimeError('dynamics_node not discovered')
         client.spin_for(1.0)
         print('load: 1 kHz stream with trajectories, 10 kHz burst ...', flush=True)
