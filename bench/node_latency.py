@@ -26,14 +26,13 @@ from __future__ import annotations
 import argparse
 import gc
 import os
-import signal
 import statistics
 import subprocess
 import sys
 import time
 
 import numpy as np
-from spin_client import SpinOnceClient
+from spin_client import SpinOnceClient, stop_process
 
 QOS_DEPTH = 10
 # joint_trajectory depth of the node and the echo, per executor (the node's input_depth): the
@@ -223,15 +222,6 @@ def _start(kind, executor, params_file, env, gc_freeze=True):
     return subprocess.Popen(cmd, env=env)
 
 
-def _stop(proc):
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(10)
-    except subprocess.TimeoutExpired:
-        proc.terminate()
-        proc.wait(5)
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--params-file', default='config/pt1300_node.yaml')
@@ -280,7 +270,7 @@ def main():
                 if kind == 'node':
                     diag[label] = bench.diagnostics()
             finally:
-                _stop(proc)
+                stop_process(proc)
     finally:
         bench.close()
 

@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from spin_client import SpinOnceClient
+from spin_client import SpinOnceClient, stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
@@ -264,16 +264,6 @@ def _start_node(params, env, extra=()):
     cmd = [sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args', '--params-file',
            str(params), '--log-level', 'warn', *extra]
     return subprocess.Popen(cmd, env=env)
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            proc.wait(5)
 
 
 # ------------------------------------------------------------------------------ phases
@@ -606,7 +596,7 @@ def main():
         node, results['restart'] = restart_phase(client, node, q, args.params_file, env)
     finally:
         client.close()
-        _stop(node)
+        stop_process(node)
         # The killed processes' port segments predate the per-fault snapshots: clean them here.
         results['shm_cleaned_at_end'] = _clean_shm(shm_at_start)
     text = report(results, args, time.monotonic() - started)

@@ -1,9 +1,22 @@
-"""Spin helpers shared by the ROS benchmarks' client nodes.
+"""Helpers shared by the ROS benchmarks: client spinning and stopping node processes.
 
 The benchmark clients drive their executor with ``spin_once`` loops (``spin`` and
 ``spin_until_future_complete`` misbehave in this rclpy, see shared/ROS2_ON_PYPI.md).
 """
+import signal
+import subprocess
 import time
+
+
+def stop_process(proc):
+    """Stop a node process with SIGINT (a clean exit frees its Fast DDS segments), then harder."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            proc.wait(5)
 
 
 class SpinOnceClient:
