@@ -407,21 +407,41 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
 
 
+# Points per block of the compiled evaluation. Its temporaries are ~100 rows x points: in
+# blocks of 2048 they stay in cache (~1.6 MB) and are reused by the allocator, instead of
+# ~40 MB of fresh pages for 50 000 points (2-3x slower, page faults, and a heap high-water
+# mark that stays; bench/core_speed.py).
+_BLOCK = 2048
+
+
 def _evaluate_terms(terms, q, qd, qdd):
-    """``[inertial, velocity, gravity]`` (..., 12); feature-major so that gathers copy rows."""
+    """``[inertial, velocity, gravity]`` (..., 12), in blocks of :data:`_BLOCK` points."""
     n = q.size // 4
-    qT = q.reshape(n, 4).T
+    q, qd, qdd, shape = q.reshape(n, 4), qd.reshape(n, 4), qdd.reshape(n, 4), q.shape[:-1]
+    if n <= _BLOCK:
+        return _evaluate_block(terms, q, qd, qdd).reshape(shape + (12,))
+    out = np.empty((n, 12))
+    for i in range(0, n, _BLOCK):
+        j = i + _BLOCK
+        out[i:j] = _evaluate_block(terms, q[i:j], qd[i:j], qdd[i:j])
+    return out.reshape(shape + (12,))
+
+
+def _evaluate_block(terms, q, qd, qdd):
+    """(n, 12) for (n, 4) inputs; feature-major so that gathers copy rows."""
+    n = len(q)
+    qT = q.T
     f = np.empty((7, n))
     f[0] = 1.0
     f[1::2] = np.cos(qT[1:])
     f[2::2] = np.sin(qT[1:])
     w = np.empty((9, n))
     w[0] = 1.0
-    w[1:5] = qd.reshape(n, 4).T
-    w[5:] = qdd.reshape(n, 4).T
+    w[1:5] = qd.T
+    w[5:] = qdd.T
     (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
     prod = (f[fi] * f[fj])[ta] * (w[wk] * w[wl])[tb]
-    return (terms.KT @ prod).T.reshape(q.shape[:-1] + (12,))
+    return (terms.KT @ prod).T
 
 
 _F_JOINT = np.array([0, 1, 1, 2, 2, 3, 3])

@@ -47,6 +47,25 @@ def test_fast_paths_equal_body_by_body_eq6(robot, method):
             rel_close(x, y, 1e-11)
 
 
+def test_long_batches_are_evaluated_in_blocks_with_the_same_numbers():
+    """Past one block (pt.dynamics._BLOCK points) the compiled path works block by block: every
+    point as in the lumped path, the (..., 4) shape kept, block edges included."""
+    block = pt.dynamics._BLOCK
+    n = 2 * block + 3
+    q, qd, qdd = states(12, n)
+    a = pt.inverse_dynamics(FULL, q, qd, qdd)
+    b = pt.inverse_dynamics(FULL, q, qd, qdd, method='lumped')
+    for x, y in zip(a, b):
+        rel_close(x, y, 1e-11)
+    edge = slice(block - 2, block + 2)
+    np.testing.assert_allclose(a.total[edge], pt.inverse_dynamics(FULL, q[edge], qd[edge],
+                                                                  qdd[edge]).total, rtol=1e-13)
+    shaped = pt.inverse_dynamics(FULL, q.reshape(n, 1, 4), qd.reshape(n, 1, 4),
+                                 qdd.reshape(n, 1, 4))
+    assert shaped.total.shape == (n, 1, 4)
+    np.testing.assert_array_equal(shaped.total[:, 0], a.total)
+
+
 def test_payload_with_offset_and_inertia_all_paths_agree():
     robot = FULL.with_payload(mass=250.0, com=[0.12, -0.05, -0.3],
                               inertia=[[9.0, 0.4, 0.2], [0.4, 7.0, -0.3], [0.2, -0.3, 5.0]])
