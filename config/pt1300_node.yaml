@@ -10,12 +10,12 @@ dynamics_node:
     joint_names: [joint_1, joint_2, joint_3, joint_4]
     frame_id: base_link
     publish_rate: 500.0         # Hz, playback of multi-point trajectories
-    max_points: 50000           # ~1.5-2 us/point: a 50 000-point block ~0.1 s < input_depth
+    max_points: 50000           # ~1.5-2 us/point on the worker thread; waiting ones bounded too
     max_plan_samples: 100000    # largest plan_move answer (duration / sample_period + 1)
     ik_branch: elbow_up         # elbow_up | elbow_down
     executor: events            # events | single_threaded (see bench/node_latency.py)
     diagnostics_period: 1.0     # s
-    input_depth: 200            # keep-last of joint_trajectory; 10 with single_threaded (docs/NODE.md)
+    input_depth: 50             # keep-last of joint_trajectory; 10 with single_threaded (docs/NODE.md)
     gc_freeze: true             # freeze the start-up heap (short GC pauses); see docs/NODE.md
     joint_trajectory_topic: joint_trajectory
     cartesian_trajectory_topic: cartesian_trajectory

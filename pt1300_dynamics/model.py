@@ -281,16 +281,21 @@ def _payload_mass(mass):
 # --------------------------------------------------------------------------------------------
 def default_config_path():
     """Locate the packaged ``config/pt1300.yaml`` (source tree, pip/colcon install or ament)."""
+    return packaged_config('pt1300.yaml')
+
+
+def packaged_config(name):
+    """Locate the packaged ``config/<name>`` (source tree, pip/colcon install or ament)."""
     here = Path(__file__).resolve().parent
-    candidates = [here.parent / 'config' / 'pt1300.yaml']
+    candidates = [here.parent / 'config' / name]
     # <prefix>/lib/pythonX.Y/site-packages/pt1300_dynamics -> <prefix>/share/pt1300_dynamics
     for prefix in (here.parents[3] if len(here.parents) > 3 else None, Path(sys.prefix)):
         if prefix is not None:
-            candidates.append(prefix / 'share' / 'pt1300_dynamics' / 'config' / 'pt1300.yaml')
+            candidates.append(prefix / 'share' / 'pt1300_dynamics' / 'config' / name)
     for path in candidates:
         if path.is_file():
             return path
-    raise FileNotFoundError('packaged config/pt1300.yaml not found; looked in '
+    raise FileNotFoundError(f'packaged config/{name} not found; looked in '
                             + ', '.join(str(p) for p in candidates))
 
 

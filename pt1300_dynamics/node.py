@@ -14,17 +14,25 @@ Topics (names are parameters; relative, so ``__ns`` remapping works)::
     out  diagnostics                   diagnostic_msgs/DiagnosticArray (~1 Hz)
 
 A one-point message is a setpoint of a stream and is answered at once on the three
-``feedforward/*`` state topics with the input's stamp. A multi-point message is answered at once
-with the whole feedforward trajectory, then played back on the state topics at ``publish_rate``
-from its ``header.stamp`` (zero: now); a new message replaces the running playback.
+``feedforward/*`` state topics with the input's stamp. A multi-point message is answered with
+the whole feedforward trajectory, then played back on the state topics at ``publish_rate`` from
+its ``header.stamp`` (zero: now); a newer message replaces the running playback.
 
-QoS: reliable, keep-last 10 everywhere (a dropped setpoint or trajectory is a silent fault; 10
-absorbs a burst at 1 kHz). Best-effort publishers will not match: say so in the publisher's QoS.
+Multi-point messages are computed on a worker thread (:mod:`pt1300_dynamics.ros.worker`), one at
+a time in arrival order, so that a ``max_points`` trajectory does not hold up the setpoint
+stream; a trajectory's playback starts only if no newer message has taken effect meanwhile
+(latest-wins in arrival order). At most ``max_points`` points wait behind the running one; older
+waiting trajectories are superseded (refused, counted, with a reason).
+
+QoS: reliable (a dropped setpoint or trajectory is a silent fault); joint_trajectory keep-last
+``input_depth``, the rest keep-last 10. Best-effort publishers will not match: say so in the
+publisher's QoS.
 """
 from __future__ import annotations
 
 import gc
 import math
+import os
 import sys
 import time
 from collections import deque
@@ -49,7 +57,7 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import analysis
+from pt1300_dynamics import analysis, model
 from pt1300_dynamics.ros import cdr, convert, engineering_services
 from pt1300_dynamics.ros.trajectory import (
     InputError,
@@ -62,20 +70,24 @@ from pt1300_dynamics.ros.trajectory import (
     parse_joint_trajectory_cdr,
     sample_quintic,
 )
+from pt1300_dynamics.ros.worker import Failed, TrajectoryWorker
 
 __all__ = ['DynamicsNode', 'main', 'EXECUTORS']
 
 NODE_NAME = 'dynamics_node'
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                  reliability=ReliabilityPolicy.RELIABLE)
-# joint_trajectory: keep-last ``input_depth`` (default 200). The longest block of the node (a
-# max_points = 50 000-point trajectory: ~0.1 s at 1.5-2 us/point, docs/NODE.md) is ~100
-# setpoints of a 1 kHz stream: 200 holds them twice over, so none is overwritten. After a
-# 10 kHz burst a full queue drains at the node's spare rate, 200 / 2-3.5 kHz = 55-100 ms
-# (measured 47-106 ms). Bounded and latest-wins beyond 200. A queued message holds its bytes:
-# 200 setpoints ~40 kB, a queued max_points trajectory ~3.6 MB. The single_threaded executor
-# answers barely 1 kHz here: a backlog never drains, so with it a shallow queue (10) is better.
-INPUT_DEPTH = 200
+# joint_trajectory: keep-last ``input_depth`` (default 50). With trajectories on the worker
+# thread the executor's longest block is publishing a max_points answer (~8 MB, ~7 ms with the
+# GIL held) plus the GIL hand-overs while the worker runs: ~10 setpoints of a 1 kHz stream, so
+# 50 holds them five times over. After a 10 kHz burst a full queue drains at the node's spare
+# rate, 50 / 2-3.5 kHz = 15-25 ms. Bounded and latest-wins beyond 50. A queued message holds
+# its bytes: 50 setpoints ~10 kB, a queued max_points trajectory ~3.6 MB. The single_threaded
+# executor answers barely 1 kHz here: a backlog never drains, so with it use 10.
+INPUT_DEPTH = 50
+# Python switches threads every 5 ms by default: while the worker runs Python code, a message
+# would wait up to that long for the GIL. 0.5 ms bounds it (main() sets it).
+SWITCH_INTERVAL = 5e-4
 
 
 def _input_qos(depth):
@@ -135,6 +147,39 @@ def _too_many(count, max_points):
                                         f'{max_points}')
 
 
+def _cdr_input(data, names, max_points, traj=None):
+    """``(msg, parse)`` for serialized JointTrajectory bytes, as :func:`_checked_points` takes.
+
+    Refused as the message path refuses: a header-level fault first, then too many points.
+    ``traj``: the bytes already parsed.
+    """
+    if traj is None:
+        try:
+            traj = cdr.parse_joint_trajectory(data, max_points)
+        except cdr.TooManyPointsError as exc:
+            (sec, nsec, frame_id), count = exc.header, exc.count
+            return (_CdrMessage(sec, nsec, frame_id, None),
+                    lambda: _too_many(count, max_points))
+        except cdr.CdrError as exc:
+            raise InputError('malformed', str(exc)) from None
+    return (_CdrMessage(traj.stamp_sec, traj.stamp_nanosec, traj.frame_id, traj),
+            lambda: parse_joint_trajectory_cdr(traj, names, max_points))
+
+
+def _checked_points(prepare, robot):
+    """The checks every input message passes; returns ``(msg, points)``.
+
+    ``prepare() -> (msg, parse)``, ``parse() -> points``; refused (InputError) for a negative
+    stamp, by ``parse``, or outside the joint limits.
+    """
+    msg, parse = prepare()
+    if msg.header.stamp.sec < 0:
+        raise InputError('time', f'header.stamp is negative: {msg.header.stamp.sec} s')
+    points = parse()
+    check_positions(robot, points.q)
+    return msg, points
+
+
 class _Playback:
     """The trajectory being played back: knots in node joint order, start time (ns), robot.
 
@@ -147,6 +192,16 @@ class _Playback:
         self.points = points
         self.start_ns = start_ns
         self.robot = robot
+
+
+class _Answer:
+    """A computed multi-point answer: input header, points with rates, robot, the message."""
+
+    __slots__ = ('msg', 'points', 'robot', 'out', 'seconds')
+
+    def __init__(self, msg, points, robot, out, seconds=0.0):
+        self.msg, self.points, self.robot, self.out, self.seconds = \
+            msg, points, robot, out, seconds
 
 
 class _GcPauses:
@@ -235,6 +290,11 @@ class DynamicsNode(Node):
         self._playback_timer = self.create_timer(1.0 / p['publish_rate'], self._on_playback_tick)
         self._playback_timer.cancel()  # runs only while a trajectory plays
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
+        self._seq = 0            # arrival number of the latest input message
+        self._effective_seq = 0  # arrival number of the latest one that took effect
+        self._worker = self._wake_timer = None
+        if p['trajectory_worker']:
+            self._worker = self._start_worker(p['executor'])
 
         self._n_in = self._n_out = self._n_rejected = 0
         self._rejected_by_kind = {}
@@ -252,13 +312,35 @@ class DynamicsNode(Node):
             f'{topics["effort_components_topic"]}, {topics["trajectory_topic"]}; '
             f'playback {p["publish_rate"]:g} Hz, frame {self._frame_id}, '
             f'executor {p["executor"]}')
+        # The first report at once: its first-use costs (~15 ms: message type support, the
+        # first publish on the topic) land in start-up instead of a 1 kHz stream.
+        self._publish_diagnostics()
+
+    def _start_worker(self, executor):
+        """The worker thread for multi-point trajectories, and how it wakes the executor.
+
+        The EventsExecutor has no guard conditions; a timer reset is its thread-safe wake-up
+        (the reset callback enqueues the timer check). The wait-set executor wakes on a guard
+        condition.
+        """
+        if executor == 'events':
+            self._wake_timer = self.create_timer(0.0, self._on_trajectories_done)
+            self._wake_timer.cancel()
+            wake = self._wake_timer.reset
+        else:
+            wake = self.create_guard_condition(self._on_trajectories_done).trigger
+        return TrajectoryWorker(self._compute_trajectory, wake, max_waiting=self._max_points,
+                                refusals=(InputError,), after=_after_trajectory,
+                                name='pt1300-trajectories')
 
     def _warm_up(self):
         """Run the per-message core calls once, so the first message is not the slow one.
 
         The core compiles the robot's dynamics on first use (~20-30 ms): without this the first
-        setpoint after start-up (or after a restart) would be answered that much later.
+        setpoint after start-up (or after a restart) would be answered that much later. The
+        same for numpy's median (~15 ms on its first call, in the first diagnostics).
         """
+        np.median(np.ones(3))
         lim = self._robot.limits
         q = 0.5 * (lim.position_lower + lim.position_upper)
         zeros = np.zeros(4)
@@ -301,6 +383,10 @@ class DynamicsNode(Node):
                 'that may wait while the node computes its longest message; beyond it the '
                 'oldest are overwritten', type_=i,
                 integer_range=[IntegerRange(from_value=1, to_value=10_000)])),
+            'trajectory_worker': (True, _descriptor(
+                'Compute multi-point trajectories on a worker thread, so that a long one does '
+                'not hold up the setpoint stream; false: in the executor thread',
+                type_=ParameterType.PARAMETER_BOOL)),
             'diagnostics_period': (1.0, _descriptor(
                 'Period of the diagnostics message, s', type_=d,
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)])),
@@ -366,58 +452,73 @@ class DynamicsNode(Node):
                 self._frame_id = param.value
             elif param.name == 'max_points':
                 self._max_points = param.value
+                if self._worker is not None:
+                    self._worker.max_waiting = param.value
             elif param.name == 'ik_branch':
                 self._branch = param.value
         return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------------------- inputs
+    # Each input callback reads what it needs now (names, max_points, branch, the robot with
+    # its payload) and hands _handle a ``prepare`` closure and the message's point count.
     def _on_joint_trajectory(self, msg):
         if isinstance(msg, bytes):
             self._on_joint_trajectory_cdr(msg)
             return
-        self._handle(msg, lambda: parse_joint_trajectory(msg, self._names, self._max_points))
+        names, max_points = self._names, self._max_points
+        self._handle(lambda: (msg, lambda: parse_joint_trajectory(msg, names, max_points)),
+                     len(msg.points))
 
     def _on_joint_trajectory_cdr(self, data):
-        """A serialized JointTrajectory: the checks and answers of the message path, on arrays."""
+        """A serialized JointTrajectory: the checks and answers of the message path, on arrays.
+
+        Parsed here up to its point count (a setpoint whole); a longer one is parsed where it is
+        computed (on the worker thread).
+        """
+        names, max_points = self._names, self._max_points
         try:
-            traj = cdr.parse_joint_trajectory(data, self._max_points)
-        except cdr.TooManyPointsError as exc:  # refused as the message path does, header first
-            (sec, nsec, frame_id), count = exc.header, exc.count
-            self._handle(_CdrMessage(sec, nsec, frame_id, None),
-                         lambda: _too_many(count, self._max_points))
+            small = cdr.parse_joint_trajectory(data, max_points=1)
+        except cdr.TooManyPointsError as exc:
+            count = exc.count if exc.count <= max_points else 1  # too many: refused here
+            self._handle(lambda: _cdr_input(data, names, max_points), count)
             return
         except cdr.CdrError as exc:
             self._n_in += 1
             self._reject('malformed', str(exc))
             return
-        msg = _CdrMessage(traj.stamp_sec, traj.stamp_nanosec, traj.frame_id, traj)
-        self._handle(msg, lambda: parse_joint_trajectory_cdr(traj, self._names, self._max_points))
-        if len(traj) >= _TRIM_POINTS:
-            del msg, traj
-            _trim_heap()
+        self._handle(lambda: _cdr_input(data, names, max_points, small), len(small))
 
     def _on_cartesian_trajectory(self, msg):
-        self._handle(msg, lambda: parse_cartesian_trajectory(
-            self._robot, msg, self._max_points, self._branch))
+        robot, max_points, branch = self._robot, self._max_points, self._branch
+        self._handle(lambda: (msg, lambda: parse_cartesian_trajectory(robot, msg, max_points,
+                                                                      branch)),
+                     len(msg.points))
 
-    def _handle(self, msg, parse):
+    def _handle(self, prepare, count):
+        """Answer an input message: a setpoint here, a multi-point one on the worker."""
         start = time.perf_counter()
         self._n_in += 1
+        self._seq += 1
+        robot = self._robot  # the payload in force when the message arrived
+        if count >= 2 and self._worker is not None:
+            for _ in self._worker.submit(self._seq, count, (prepare, robot)):
+                self._reject('superseded', 'a newer trajectory arrived while this one waited '
+                                           'for the worker (at most max_points points wait)')
+            return
         try:
-            if msg.header.stamp.sec < 0:
-                raise InputError('time', f'header.stamp is negative: {msg.header.stamp.sec} s')
-            points = parse()
-            check_positions(self._robot, points.q)
+            msg, points = _checked_points(prepare, robot)
             if len(points.t) == 1:
-                self._answer_setpoint(msg, points)
+                self._answer_setpoint(msg, points, robot)
             else:
-                self._answer_trajectory(msg, points)
+                answer = self._trajectory_answer(msg, points, robot)
+                self._pub_traj.publish(answer.out)
+                self._trajectory_published(self._seq, answer)
         except InputError as exc:
             self._reject(exc.kind, str(exc))
             return
         self._compute.append(time.perf_counter() - start)
 
-    def _answer_setpoint(self, msg, points):
+    def _answer_setpoint(self, msg, points, robot):
         q, qd, qdd = points.q[0], points.qd, points.qdd
         if qd is None or qdd is None:
             stamp = msg.header.stamp
@@ -429,11 +530,12 @@ class DynamicsNode(Node):
         else:
             t = None
             qd, qdd = qd[0], qdd[0]
-        effort = pt.inverse_dynamics(self._robot, q, qd, qdd)
+        effort = pt.inverse_dynamics(robot, q, qd, qdd)
         _check_effort(effort.total)  # before anything changes: a refusal leaves all as it was
         if t is not None:
             self._stream.update(t, q)
         self._stop_playback()
+        self._effective_seq = self._seq
         self._publish_state(msg.header, q, qd, effort)
 
     def _publish_state(self, header, q, qd, effort):
@@ -446,28 +548,76 @@ class DynamicsNode(Node):
         self._pub_pose.publish(out.pose_stamped(stamp, self._frame_id, pose))
         self._n_out += 3
 
-    def _answer_trajectory(self, msg, points):
-        robot = self._robot
+    def _trajectory_answer(self, msg, points, robot):
+        """The feedforward trajectory of checked ``points``.
+
+        Any thread: reads no node state that changes while serving.
+        """
         points = fill_derivatives(points)
         effort = pt.inverse_dynamics(robot, points.q, points.qd, points.qdd)
         _check_effort(effort.total)
-        self._stream.reset()
         if isinstance(msg, _CdrMessage):  # bytes in, bytes out: publish sends them as they are
             h, traj = msg.header, msg.cdr
-            self._pub_traj.publish(cdr.build_joint_trajectory(
+            out = cdr.build_joint_trajectory(
                 h.stamp.sec, h.stamp.nanosec, h.frame_id, self._names, traj.tfs_sec,
-                traj.tfs_nanosec, points.q, points.qd, points.qdd, effort.total))
+                traj.tfs_nanosec, points.q, points.qd, points.qdd, effort.total)
+            msg = _CdrMessage(h.stamp.sec, h.stamp.nanosec, h.frame_id, None)  # drop the bytes
         else:
-            self._pub_traj.publish(convert.joint_trajectory(
+            out = convert.joint_trajectory(
                 msg.header, self._names, points.t, points.q, points.qd, points.qdd,
                 effort.total,
-                reuse_points=msg.points if isinstance(msg, JointTrajectory) else None))
+                reuse_points=msg.points if isinstance(msg, JointTrajectory) else None)
+        return _Answer(msg, points, robot, out)
+
+    def _compute_trajectory(self, job):
+        """Worker thread: check, compute and publish one multi-point message."""
+        prepare, robot = job
+        start = time.perf_counter()
+        msg, points = _checked_points(prepare, robot)
+        answer = self._trajectory_answer(msg, points, robot)
+        self._pub_traj.publish(answer.out)
+        answer.out = None
+        answer.seconds = time.perf_counter() - start
+        return answer
+
+    def _on_trajectories_done(self):
+        """Executor thread: count the worker's results, start the latest one's playback."""
+        if self._wake_timer is not None:
+            self._wake_timer.cancel()  # before collecting: a result after this wakes us again
+        for result in self._worker.results():
+            if isinstance(result, Failed):
+                self.get_logger().error(f'trajectory computation failed (a bug: please report '
+                                        f'it); nothing published:\n{result.traceback}')
+                self._reject('internal', result.traceback.strip().splitlines()[-1])
+            elif result.error is not None:
+                self._reject(result.error.kind, str(result.error))
+            else:
+                self._trajectory_published(result.seq, result.value)
+                self._compute.append(result.value.seconds)
+
+    def _trajectory_published(self, seq, answer):
+        """Count a published answer; play it back unless a newer message took effect."""
         self._n_out += 1
-        stamp = msg.header.stamp
+        if seq <= self._effective_seq:
+            return
+        self._effective_seq = seq
+        self._stream.reset()
+        stamp = answer.msg.header.stamp
         start_ns = (self.get_clock().now().nanoseconds if _is_zero(stamp)
                     else Time.from_msg(stamp).nanoseconds)
-        self._playback = _Playback(msg.header, points, start_ns, robot)
+        self._playback = _Playback(answer.msg.header, answer.points, start_ns, answer.robot)
         self._playback_timer.reset()
+
+    def _finish_trajectories(self, timeout=30.0):
+        """Wait for the worker, then collect its results here; False on timeout.
+
+        For callers without an executor, e.g. tests driving the callbacks.
+        """
+        if self._worker is None:
+            return True
+        idle = self._worker.wait_idle(timeout)
+        self._on_trajectories_done()
+        return idle
 
     def _stop_playback(self):
         if self._playback is not None:
@@ -525,6 +675,7 @@ class DynamicsNode(Node):
             'compute_ms_median': f'{1e3 * np.median(times):.4f}' if times.size else '',
             'compute_ms_max': f'{1e3 * times.max():.4f}' if times.size else '',
             'payload_mass': f'{self._robot.payload_mass:g}', 'model': self._robot.model,
+            'trajectories_waiting': self._worker.waiting if self._worker else 0,
             'gc_collections': '/'.join(map(str, self._gc.count)),
             'gc_pause_ms_max': '/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s),
         }
@@ -666,6 +817,8 @@ class DynamicsNode(Node):
 
     def destroy_node(self):
         self._gc.close()
+        if self._worker is not None:
+            self._worker.close()
         return super().destroy_node()
 
 
@@ -711,6 +864,12 @@ _LIBC = _load_libc()
 _TRIM_POINTS = 10_000  # trim after trajectories at least this long (~1 MB of arrays and more)
 
 
+def _after_trajectory(points):
+    """Worker thread, after a job: trim the heap after a long one (ctypes drops the GIL)."""
+    if points >= _TRIM_POINTS:
+        _trim_heap()
+
+
 def _spin(node, executor_name):
     """Drive ``node`` until shutdown.
 
@@ -732,14 +891,45 @@ def _spin(node, executor_name):
         executor.shutdown()
 
 
+# Set, any of these means the user configures Fast DDS: the node's profile is then not used.
+FASTDDS_ENV = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+               'RMW_FASTRTPS_USE_QOS_FROM_XML')
+
+
+def use_fastdds_profile(environ=None):
+    """Point rmw_fastrtps at the packaged ``config/fastdds_node.xml``; return its path or None.
+
+    Only where nothing else is configured: another RMW (``RMW_IMPLEMENTATION``), or any of
+    :data:`FASTDDS_ENV` set, leaves the environment alone. Must run before ``rclpy.init`` (the
+    participant reads the profile when it is created). The profile frees large samples when
+    they leave the DDS histories (see the file).
+    """
+    environ = os.environ if environ is None else environ
+    if environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp' or \
+            any(name in environ for name in FASTDDS_ENV):
+        return None
+    try:
+        path = str(model.packaged_config('fastdds_node.xml'))
+    except FileNotFoundError:
+        return None
+    environ.update(FASTRTPS_DEFAULT_PROFILES_FILE=path, FASTDDS_DEFAULT_PROFILES_FILE=path,
+                   RMW_FASTRTPS_USE_QOS_FROM_XML='1')
+    return path
+
+
 def main(args=None):
+    profile = use_fastdds_profile()
     rclpy.init(args=args)
     node = None
     try:
         node = DynamicsNode()
+        if profile:
+            node.get_logger().info(f'Fast DDS profile {profile} (set '
+                                   'FASTRTPS_DEFAULT_PROFILES_FILE to use your own)')
         if node.get_parameter('gc_freeze').value:
             _settle_heap()
         node._gc.reset()  # count what happens while serving, not the start-up collection
+        sys.setswitchinterval(SWITCH_INTERVAL)
         _spin(node, node.get_parameter('executor').value)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

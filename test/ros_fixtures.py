@@ -121,8 +121,8 @@ def node_executable(env):
 class NodeProcess:
     """``dynamics_node`` in its own process; ``stop()`` ends it with SIGINT and returns the log."""
 
-    def __init__(self, env, params_file=None, params=(), log_path=None):
-        args = [str(node_executable(env)), '--ros-args']
+    def __init__(self, env, params_file=None, params=(), log_path=None, ros_args=()):
+        args = [str(node_executable(env)), '--ros-args', *ros_args]
         if params_file is not None:
             args += ['--params-file', str(params_file)]
         for key, value in params:
@@ -202,12 +202,16 @@ class InProcessNode:
     cannot be serialised fails the test) and a deserialised copy lands in ``outbox[key]``
     (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``); the node refills its
     streaming messages in place, so references would not do.
+
+    The node computes multi-point messages on its worker thread; with ``settle`` (default) each
+    call of an input callback here waits for the worker and collects its results, as the
+    executor would, so a test sees the answer (or refusal) right after the call.
     """
 
     PUBLISHERS = {'state': '_pub_state', 'pose': '_pub_pose', 'effort': '_pub_effort',
                   'trajectory': '_pub_traj', 'diagnostics': '_pub_diag'}
 
-    def __init__(self, params=None, name='pt1300_in_process'):
+    def __init__(self, params=None, name='pt1300_in_process', settle=True):
         import rclpy
         from rclpy.context import Context
         from rclpy.parameter import Parameter
@@ -231,6 +235,15 @@ class InProcessNode:
                 publish(msg)
                 box.append(deserialize_message(serialize_message(msg), msg_type))
             pub.publish = capture
+        if settle:
+            for attr in ('_on_joint_trajectory', '_on_cartesian_trajectory'):
+                setattr(self.node, attr, self._settled(getattr(self.node, attr)))
+
+    def _settled(self, callback):
+        def call(msg):
+            callback(msg)
+            assert self.node._finish_trajectories(timeout=60.0), 'trajectory worker stuck'
+        return call
 
     def clear(self):
         for box in self.outbox.values():

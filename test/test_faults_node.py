@@ -175,3 +175,109 @@ def test_refused_payload_changes_nothing(inproc):
     assert not res.successful
     assert node._robot.payload_mass == 300.0 and node._branch == 'elbow_up'
 
+
+
+# ------------------------------------------------------------------- trajectories on the worker
+@pytest.fixture()
+def held(ros_workspace, monkeypatch):
+    """An in-process node, not settled, whose worker stops in fill_derivatives until ``gate``.
+
+    Yields ``(node, gate, started)``: ``started`` is set when a trajectory reaches the gate.
+    """
+    import threading
+
+    import pt1300_dynamics.node as node_module
+    gate, started = threading.Event(), threading.Event()
+    real = node_module.fill_derivatives
+
+    def gated(points):
+        started.set()
+        assert gate.wait(30.0), 'test gate never opened'
+        return real(points)
+
+    monkeypatch.setattr(node_module, 'fill_derivatives', gated)
+    node = InProcessNode({'payload_mass': 300.0, 'max_points': 30}, name='pt1300_worker',
+                         settle=False)
+    yield node, gate, started
+    gate.set()
+    node.close()
+
+
+def _q_home():
+    robot = pt.load_robot()
+    return robot, pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
+
+
+def test_setpoints_are_answered_while_a_trajectory_is_computed(held):
+    """The stream does not wait for a trajectory; the later setpoint wins the playback."""
+    from rclpy.parameter import Parameter
+
+    from pt1300_dynamics.ros.trajectory import fill_derivatives, parse_joint_trajectory
+    inproc, gate, started = held
+    node, box = inproc.node, inproc.outbox
+    robot, q = _q_home()
+    traj = _trajectory(q, 20, 200)
+    node._on_joint_trajectory(traj)
+    assert started.wait(10.0)
+    # The payload changes while the trajectory is computed: it keeps the one it arrived with.
+    assert node.set_parameters([Parameter('payload_mass', value=900.0)])[0].successful
+    node._on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
+    assert len(box['state']) == 1 and box['trajectory'] == []  # answered before the trajectory
+    np.testing.assert_allclose(box['state'][0].effort, pt.inverse_dynamics(
+        robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total, atol=1e-9)
+    gate.set()
+    assert node._finish_trajectories(30.0)
+    assert len(box['trajectory']) == 1 and box['trajectory'][0].header.stamp.sec == 200
+    pts = fill_derivatives(parse_joint_trajectory(traj, NAMES, 100))
+    np.testing.assert_allclose([p.effort for p in box['trajectory'][0].points],
+                               pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd,
+                                                   payload_mass=300.0).total, atol=1e-9)
+    assert node._playback is None  # the setpoint came later: no playback of the older message
+    # With nothing after it, a trajectory plays back.
+    node._on_joint_trajectory(_trajectory(q, 20, 400))
+    assert node._finish_trajectories(30.0)
+    assert node._playback is not None and node._playback.header.stamp.sec == 400
+    assert node._n_rejected == 0
+
+
+def test_waiting_trajectories_are_bounded_and_the_older_superseded(held):
+    """max_points 30: one 20-point trajectory runs, one waits; a third supersedes the waiting."""
+    inproc, gate, started = held
+    node, box = inproc.node, inproc.outbox
+    _, q = _q_home()
+    node._on_joint_trajectory(_trajectory(q, 20, 1))
+    assert started.wait(10.0)
+    node._on_joint_trajectory(_trajectory(q, 20, 2))
+    node._on_joint_trajectory(_trajectory(q, 20, 3))
+    assert node._rejected_by_kind == {'superseded': 1}
+    assert 'newer trajectory' in node._last_rejection
+    gate.set()
+    assert node._finish_trajectories(30.0)
+    assert [m.header.stamp.sec for m in box['trajectory']] == [1, 3]
+    assert node._playback.header.stamp.sec == 3
+    assert node._n_in == 3 and node._n_rejected == 1
+
+
+def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, monkeypatch):
+    import pt1300_dynamics.node as node_module
+    inproc, gate, _ = held
+    gate.set()
+    node, box = inproc.node, inproc.outbox
+    _, q = _q_home()
+    real = node_module.fill_derivatives
+    calls = []
+
+    def broken_once(points):
+        calls.append(1)
+        if len(calls) == 1:
+            raise ZeroDivisionError('injected')
+        return real(points)
+
+    monkeypatch.setattr(node_module, 'fill_derivatives', broken_once)
+    node._on_joint_trajectory(_trajectory(q, 10, 1))
+    assert node._finish_trajectories(30.0)
+    assert node._rejected_by_kind == {'internal': 1} and box['trajectory'] == []
+    assert 'ZeroDivisionError: injected' in node._last_rejection
+    node._on_joint_trajectory(_trajectory(q, 10, 2))
+    assert node._finish_trajectories(30.0)
+    assert [m.header.stamp.sec for m in box['trajectory']] == [2]

@@ -414,3 +414,48 @@ def test_diagnostics_count_rejections(session):
     assert values['last_rejection']
     assert float(values['compute_ms_median']) > 0.0
     assert float(values['compute_ms_max']) >= float(values['compute_ms_median'])
+
+
+def test_node_uses_the_packaged_fastdds_profile(session, ros_workspace, tmp_path):
+    """Started as ros2 run starts it, the node points Fast DDS at config/fastdds_node.xml.
+
+    A profile Fast DDS could not parse would be logged as an XML parser error (the log is read
+    once the process has ended: its stderr is not flushed to the file before).
+    """
+    from pt1300_msgs.srv import ComputeFK
+    client = session['client']
+    node = NodeProcess(ros_workspace['env'], log_path=tmp_path / 'node.log',
+                       ros_args=['-r', '__ns:=/profile_check'])
+    fk = client.node.create_client(ComputeFK, '/profile_check/dynamics_node/compute_fk')
+    try:  # answered: the node is serving (a SIGINT during start-up would be another test)
+        served = fk.wait_for_service(timeout_sec=20.0) and \
+            client.call(fk, ComputeFK.Request(position=[0.0, 1.2, -0.3, 0.0])).success
+    finally:
+        client.node.destroy_client(fk)
+        log = node.stop()
+    assert served and node.proc.returncode == 0, log
+    assert 'Fast DDS profile' in log and 'fastdds_node.xml' in log, log
+    assert 'XMLPARSER' not in log and 'XML' not in log.replace('fastdds_node.xml', ''), log
+
+
+def test_fastdds_profile_only_where_nothing_else_configures_fast_dds():
+    import xml.etree.ElementTree as ET
+
+    from pt1300_dynamics.node import FASTDDS_ENV, use_fastdds_profile
+    env = {}
+    path = use_fastdds_profile(env)
+    assert path and path.endswith('fastdds_node.xml')
+    assert env == {'FASTRTPS_DEFAULT_PROFILES_FILE': path, 'FASTDDS_DEFAULT_PROFILES_FILE': path,
+                   'RMW_FASTRTPS_USE_QOS_FROM_XML': '1'}
+    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ET.parse(path).getroot()
+    for kind in ('data_writer', 'data_reader'):
+        (profile,) = root.findall(f'p:{kind}', ns)
+        assert profile.get('is_default_profile') == 'true'
+        assert profile.find('p:historyMemoryPolicy', ns).text == 'DYNAMIC'
+    assert root.find('p:data_writer/p:qos/p:publishMode/p:kind', ns).text == 'SYNCHRONOUS'
+    for name in FASTDDS_ENV:  # the user's own Fast DDS configuration is left alone
+        env = {name: 'x'}
+        assert use_fastdds_profile(env) is None and env == {name: 'x'}
+    env = {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}
+    assert use_fastdds_profile(env) is None and len(env) == 1
