@@ -330,8 +330,7 @@ class DynamicsNode(Node):
         else:
             wake = self.create_guard_condition(self._on_trajectories_done).trigger
         return TrajectoryWorker(self._compute_trajectory, wake, max_waiting=self._max_points,
-                                refusals=(InputError,), after=_after_trajectory,
-                                name='pt1300-trajectories')
+                                refusals=(InputError,), name='pt1300-trajectories')
 
     def _warm_up(self):
         """Run the per-message core calls once, so the first message is not the slow one.
@@ -513,6 +512,9 @@ class DynamicsNode(Node):
                 answer = self._trajectory_answer(msg, points, robot)
                 self._pub_traj.publish(answer.out)
                 self._trajectory_published(self._seq, answer)
+                if len(points.t) >= _TRIM_POINTS:
+                    del answer, points
+                    self._trim_soon()
         except InputError as exc:
             self._reject(exc.kind, str(exc))
             return
@@ -584,7 +586,9 @@ class DynamicsNode(Node):
         """Executor thread: count the worker's results, start the latest one's playback."""
         if self._wake_timer is not None:
             self._wake_timer.cancel()  # before collecting: a result after this wakes us again
-        for result in self._worker.results():
+        results = self._worker.results()
+        large = False
+        for result in results:
             if isinstance(result, Failed):
                 self.get_logger().error(f'trajectory computation failed (a bug: please report '
                                         f'it); nothing published:\n{result.traceback}')
@@ -594,6 +598,10 @@ class DynamicsNode(Node):
             else:
                 self._trajectory_published(result.seq, result.value)
                 self._compute.append(result.value.seconds)
+                large = large or len(result.value.points.t) >= _TRIM_POINTS
+        if large:  # its temporaries (and its arrays, unless it plays back) are free now
+            del results, result
+            self._trim_soon()
 
     def _trajectory_published(self, seq, answer):
         """Count a published answer; play it back unless a newer message took effect."""
@@ -605,8 +613,22 @@ class DynamicsNode(Node):
         stamp = answer.msg.header.stamp
         start_ns = (self.get_clock().now().nanoseconds if _is_zero(stamp)
                     else Time.from_msg(stamp).nanoseconds)
-        self._playback = _Playback(answer.msg.header, answer.points, start_ns, answer.robot)
+        self._set_playback(_Playback(answer.msg.header, answer.points, start_ns, answer.robot))
         self._playback_timer.reset()
+
+    def _set_playback(self, play):
+        """Replace the playback; after a long one, give the freed heap back (on the worker)."""
+        old, self._playback = self._playback, play
+        if old is not None and len(old.points.t) >= _TRIM_POINTS:
+            del old
+            self._trim_soon()
+
+    def _trim_soon(self):
+        """``malloc_trim`` on the worker thread (the executor's time is the stream's), or here."""
+        if self._worker is not None:
+            self._worker.call_soon(_trim_heap)
+        else:
+            _trim_heap()
 
     def _finish_trajectories(self, timeout=30.0):
         """Wait for the worker, then collect its results here; False on timeout.
@@ -617,11 +639,11 @@ class DynamicsNode(Node):
             return True
         idle = self._worker.wait_idle(timeout)
         self._on_trajectories_done()
-        return idle
+        return idle and self._worker.wait_idle(timeout)  # and the housekeeping it queued
 
     def _stop_playback(self):
         if self._playback is not None:
-            self._playback = None
+            self._set_playback(None)
             self._playback_timer.cancel()
 
     def _on_playback_tick(self):
@@ -837,14 +859,14 @@ def _settle_heap():
 def _trim_heap():
     """Give the C heap's free memory back to the OS (glibc ``malloc_trim``); ~2 ms.
 
-    The arrays of a large trajectory (3 MB each for 100 000 points) come from the heap once
+    The arrays of a large trajectory (1.6 MB each for 50 000 points) come from the heap once
     glibc has raised its mmap threshold (it does on every large free), and the heap stays at
-    its high-water mark. Measured after one max_points trajectory, node in its own process:
-    +110 MB without a trim, +40 MB with one (the rest is DDS's copies of the input and
-    output). A fixed low mmap threshold (``mallopt``) left +26 MB but faults fresh pages for
-    every large temporary: the 100 000-point block took ~180 ms instead of ~150 ms, too close
-    to what ``input_depth`` absorbs at 1 kHz (a setpoint was lost in one run). No-op without
-    glibc.
+    its high-water mark. So the node trims once a long trajectory's arrays are free: after its
+    answer is collected (temporaries; the arrays too unless it plays back) and when its
+    playback is replaced or stopped, on the worker thread (ctypes releases the GIL). Measured
+    after one 100 000-point trajectory before the worker: +110 MB without a trim, +40 MB
+    with one. A fixed low mmap threshold (``mallopt``) faults fresh pages for every large
+    temporary (~30 % slower): not used. No-op without glibc.
     """
     try:
         _LIBC[0].malloc_trim(0)
@@ -862,12 +884,6 @@ def _load_libc():
 
 _LIBC = _load_libc()
 _TRIM_POINTS = 10_000  # trim after trajectories at least this long (~1 MB of arrays and more)
-
-
-def _after_trajectory(points):
-    """Worker thread, after a job: trim the heap after a long one (ctypes drops the GIL)."""
-    if points >= _TRIM_POINTS:
-        _trim_heap()
 
 
 def _spin(node, executor_name):

@@ -281,3 +281,31 @@ def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, mon
     node._on_joint_trajectory(_trajectory(q, 10, 2))
     assert node._finish_trajectories(30.0)
     assert [m.header.stamp.sec for m in box['trajectory']] == [2]
+
+
+def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monkeypatch):
+    """malloc_trim runs (on the worker) once a long answer is collected and when its playback
+    is replaced; short ones cost no trim."""
+    import pt1300_dynamics.node as node_module
+    trims = []
+    monkeypatch.setattr(node_module, '_trim_heap', lambda: trims.append(1))
+    inproc = InProcessNode({'max_points': 20000}, name='pt1300_trim')
+    try:
+        node = inproc.node
+        _, q = _q_home()
+        node._on_joint_trajectory(_trajectory(q, 50, 1))
+        assert trims == []
+        from trajectory_msgs.msg import JointTrajectoryPoint
+        long = _trajectory(q, 0, 2)
+        for i in range(node_module._TRIM_POINTS):  # 1 ms apart, at rest
+            p = JointTrajectoryPoint(positions=list(q))
+            p.time_from_start.sec, p.time_from_start.nanosec = divmod(i * 1_000_000, 10 ** 9)
+            long.points.append(p)
+        node._on_joint_trajectory(long)
+        assert node._n_rejected == 0, node._last_rejection
+        assert len(trims) == 1 and node._playback.header.stamp.sec == 2
+        node._on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 3))  # stops playback
+        assert node._worker.wait_idle(10.0)
+        assert len(trims) == 2 and node._playback is None
+    finally:
+        inproc.close()

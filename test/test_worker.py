@@ -19,9 +19,8 @@ class Harness:
         self.started = threading.Event()
         self.ran = []
         self.woken = 0
-        self.after = []
         self.worker = TrajectoryWorker(self.compute, self.wake, max_waiting,
-                                       refusals=(RefusedError,), after=self.after.append)
+                                       refusals=(RefusedError,))
 
     def compute(self, payload):
         self.started.set()
@@ -67,8 +66,7 @@ def test_jobs_run_in_arrival_order_and_their_results_are_collected_once(h):
     assert [(r.seq, r.value, r.error) for r in results] == \
         [(0, 'HELD', None), (1, 'A', None), (2, 'B', None), (3, 'C', None)]
     assert h.worker.results() == [] and not h.worker.busy
-    assert h.woken == 4                  # one wake-up per result
-    assert h.after == [1, 2, 2, 2]       # after(cost) per job, on the worker thread
+    assert h.woken == 4  # one wake-up per result
 
 
 def test_waiting_jobs_are_bounded_by_points_and_the_oldest_superseded(h):
@@ -128,3 +126,18 @@ def test_a_failing_wake_does_not_stop_the_worker():
         assert [r.value for r in worker.results()] == ['A', 'B'] and len(calls) == 2
     finally:
         worker.close()
+
+
+def test_call_soon_runs_on_the_worker_thread_between_jobs(h):
+    threads = []
+    h.hold()
+    h.worker.submit(1, 1, 'a')
+    h.worker.call_soon(lambda: threads.append(threading.get_ident()))
+    h.worker.call_soon(lambda: 1 / 0)  # ignored
+    h.release()
+    assert h.ran == ['held', 'a']
+    assert len(threads) == 1 and threads[0] != threading.get_ident()
+    h.worker.call_soon(lambda: threads.append(0))  # idle: runs at once
+    assert h.worker.wait_idle(10.0)                 # waits for calls too
+    assert threads[-1] == 0
+    assert len(h.worker.results()) == 2 and not h.worker.busy

@@ -64,24 +64,21 @@ class TrajectoryWorker:
     max_waiting : int
         Largest total ``cost`` (points) of the jobs waiting behind the running one.
     refusals : tuple of exception types
-    after : callable, optional
-        ``after(cost)``, called on the worker thread after each job once the worker has let go
-        of its payload (e.g. to give freed memory back to the OS after a large one).
     name : str
         The thread's name.
     """
 
     def __init__(self, compute: Callable[[Any], Any], wake: Callable[[], None], max_waiting: int,
-                 refusals=(ValueError,), after=None, name='trajectory-worker'):
+                 refusals=(ValueError,), name='trajectory-worker'):
         self._compute = compute
         self._wake = wake
-        self._after = after
         self.max_waiting = int(max_waiting)
         self._refusals = tuple(refusals)
         self._waiting = deque()
         self._waiting_cost = 0
         self._running = None
         self._results = deque()
+        self._calls = deque()
         self._cond = threading.Condition()
         self._closed = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -108,6 +105,17 @@ class TrajectoryWorker:
             self._cond.notify()
         return dropped
 
+    def call_soon(self, fn):
+        """Run ``fn()`` on the worker thread before its next job (now, if it is idle).
+
+        For housekeeping that should not hold up the caller (e.g. trimming the heap after the
+        caller freed a large playback). Exceptions of ``fn`` are ignored.
+        """
+        with self._cond:
+            if not self._closed:
+                self._calls.append(fn)
+                self._cond.notify()
+
     def results(self):
         """The results that arrived since the last call, in completion (= arrival) order."""
         out = []
@@ -124,14 +132,14 @@ class TrajectoryWorker:
 
     @property
     def busy(self):
-        """True while a job runs or waits, or a result has not been collected."""
-        return bool(self._running is not None or self._waiting or self._results)
+        """True while a job or call runs or waits, or a result has not been collected."""
+        return bool(self._running is not None or self._waiting or self._calls or self._results)
 
     def wait_idle(self, timeout=None):
-        """Block until no job runs or waits; return False on timeout (results may be pending)."""
+        """Block until no job or call runs or waits; False on timeout (results may be pending)."""
         with self._cond:
-            return self._cond.wait_for(lambda: self._running is None and not self._waiting,
-                                       timeout)
+            return self._cond.wait_for(
+                lambda: self._running is None and not self._waiting and not self._calls, timeout)
 
     def close(self, timeout=5.0):
         """Stop taking jobs, drop the waiting ones, let the running one finish, join."""
@@ -146,12 +154,26 @@ class TrajectoryWorker:
     def _run(self):
         while True:
             with self._cond:
-                self._cond.wait_for(lambda: self._waiting or self._closed)
+                self._cond.wait_for(lambda: self._waiting or self._calls or self._closed)
                 if self._closed:
                     return
-                job = self._waiting.popleft()
-                self._running = job.seq
-                self._waiting_cost -= job.cost
+                call = self._calls.popleft() if self._calls else None
+                if call is None:
+                    job = self._waiting.popleft()
+                    self._running = job.seq
+                    self._waiting_cost -= job.cost
+                else:
+                    self._running = 'call'
+            if call is not None:
+                try:
+                    call()
+                except Exception:  # housekeeping: never stops the worker
+                    pass
+                del call
+                with self._cond:
+                    self._running = None
+                    self._cond.notify_all()
+                continue
             try:
                 result = Done(job.seq, self._compute(job.payload), None)
             except self._refusals as exc:
@@ -159,14 +181,11 @@ class TrajectoryWorker:
             except Exception:  # a bug in compute: report it, keep serving
                 result = Failed(job.seq, traceback.format_exc())
             self._results.append(result)
-            cost = job.cost
             del job, result
             try:
                 self._wake()
             except Exception:  # the executor is gone (shutdown): nothing to wake
                 pass
-            if self._after is not None:
-                self._after(cost)
             with self._cond:
                 self._running = None
                 self._cond.notify_all()
