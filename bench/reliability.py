@@ -5,24 +5,26 @@
 The node runs in its own process, as ``make run`` starts it (``--params-file``, default config);
 this process is the controller side: it streams one-point setpoints on ``joint_trajectory`` and
 listens on ``feedforward/joint_states`` (a setpoint is answered when a JointState with its stamp
-arrives). A second process sends the multi-point trajectories while the stream runs, so that
-building a ``max_points`` message does not pause the stream.
+arrives). A planner process sends the multi-point trajectories while the stream runs.
 
-Phases (one run): 60 s at 1 kHz with trajectories of 10, 1000 and ``max_points`` points at 15,
-30 and 45 s; 5 s at 10 kHz; 2 s at 1 kHz (recovery); then the long faults: a subscriber that is
-SIGKILLed while the stream runs, ``payload_mass`` changed every 50 ms while streaming (each
-answer must use exactly one payload, and the new one once the set is answered), and the node
-SIGKILLed mid-trajectory and restarted (time to the first answer).
+Phases (one run): 60 s at 1 kHz with trajectories of 10, 1000 and ``max_points`` points at 1/4,
+1/2 and 3/4 of it (15, 30, 45 s; the planner process is started, has built its messages and is
+matched before the stream begins); 5 s at 10 kHz; 2 s at 1 kHz (recovery); then the long
+faults: a subscriber that is SIGKILLed while the stream runs, ``payload_mass`` changed every
+50 ms while streaming (each answer must use exactly one payload, and the new one once the set
+is answered), and the node SIGKILLed mid-trajectory and restarted (time to the first answer).
 
-QoS as the node's input: reliable, keep-last ``DEPTH`` = 200 (bounded: at most 200 setpoints
-wait per reader; when the node falls behind further, the oldest are overwritten, i.e.
-latest-wins, and counted here as drops). The client reads feedforward/trajectory as raw bytes
-(only the stamp is decoded), so that a 100 000-point answer does not stall its own stream.
+QoS as the node's input: reliable, keep-last ``input_depth`` of the params file (default 50;
+bounded: at most that many setpoints wait per reader; when the node falls behind further, the
+oldest are overwritten, i.e. latest-wins, and counted here as drops). The trajectories'
+feedforward answers (8 MB for max_points) go to the planner process that sent them, read raw
+(only the stamp is decoded); the controller process only streams and measures.
 """
 from __future__ import annotations
 
 import argparse
 import datetime
+import gc
 import os
 import platform
 import signal
@@ -36,19 +38,23 @@ from spin_client import SpinOnceClient, stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-DEPTH = 200  # = the node's joint_trajectory depth (pt1300_dynamics.node.INPUT_DEPTH)
+DEPTH = 50  # the node's joint_trajectory depth, set from the params file in main()
 GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
-# The run before the raw CDR path (commit e2bb227, same VM), for comparison in the report.
+# Earlier runs (same VM), for comparison in the report.
 BEFORE = ('Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
           'VM, max_points 100 000, keep-last 10): 1785 of 58478 setpoints lost, p99 1.396 ms, '
           'max 1190.8 ms, burst recovery 2.1 ms, RSS +86.1 MB, the 100 000-point trajectory '
-          'answered in 3279 ms. With max_points 100 000 on the new path: docs/NODE.md (0-19 '
-          'lost in six runs: the block, 0.15-0.2 s, is at the limit of the 200-deep queue).')
+          'answered in 3279 ms. Before the trajectory worker thread (commit 1f4c1f0, '
+          '2026-12-13T05:15, trajectories computed in the executor thread, keep-last 200, '
+          'rmw_fastrtps\' default memory policy): 0 lost, p99 2.100 ms (the 50 000-point '
+          'trajectory alone made ~240 setpoints late), max 115.5 ms, burst recovery 106 ms '
+          '(a 200-deep queue to drain), RSS +20.9 MB.')
 
 
 def _qos():
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+    depth = int(os.environ.get('RELIABILITY_DEPTH', DEPTH))
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -74,28 +80,61 @@ def _trajectory_msg(q, n, stamp_sec):
 
 # ------------------------------------------------------------------------------ helpers
 def run_sender(plan):
-    """Child process: publish the multi-point trajectories at the planned times (s from start)."""
+    """Child process: publish the multi-point trajectories at the planned times (s from t0).
+
+    The planner's side: it sends the trajectories and receives their feedforward answers (raw;
+    only the stamp is read), while the controller process streams setpoints; so the 8 MB answer
+    of a max_points trajectory lands here, not in the stream's measuring loop. Builds its
+    messages and waits for the node first, then prints ``ready`` and reads t0 (a
+    ``time.time()``) from stdin: its start-up (imports, 10^5 message objects, discovery) is
+    over before the measured stream begins. Prints ``answer <stamp sec> <send ns> <receive ns>``
+    per trajectory at the end.
+    """
     import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory
 
     import pt1300_dynamics as pt
     rclpy.init()
     node = rclpy.create_node('reliability_trajectories')
     pub = node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
+    answers = {}  # stamp sec -> receive ns
+
+    def on_answer(data):
+        # Raw bytes: header.stamp.sec is the first int32 after the 4-byte CDR header.
+        answers.setdefault(int.from_bytes(data[4:8], 'little', signed=True), time.time_ns())
+
+    node.create_subscription(JointTrajectory, 'feedforward/trajectory', on_answer, _qos(),
+                             raw=True)
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
     q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
     items = []
     for part in plan.split(','):
         at, n, sec = part.split(':')
-        items.append((float(at), _trajectory_msg(q, int(n), int(sec))))
+        # Serialized now: publishing bytes costs this process only the copy into DDS, so
+        # that its CPU (~0.1 s to serialize 50 000 points) does not land in the measured window
+        # of a 2-core machine; the node receives the same bytes either way.
+        items.append((float(at), serialize_message(_trajectory_msg(q, int(n), int(sec)))))
     end = time.monotonic() + 20.0
-    while pub.get_subscription_count() == 0 and time.monotonic() < end:
-        time.sleep(0.05)
-    t0 = float(os.environ['RELIABILITY_T0'])
+    while (pub.get_subscription_count() == 0 or node.count_publishers('feedforward/trajectory')
+           == 0) and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    print('ready', flush=True)
+    t0 = float(sys.stdin.readline())
+    sent = {}
     for at, msg in items:
-        time.sleep(max(0.0, t0 + at - time.time()))
+        while time.time() < t0 + at:
+            executor.spin_once(timeout_sec=max(0.0, min(0.05, t0 + at - time.time())))
+        sent[int.from_bytes(msg[4:8], 'little', signed=True)] = time.time_ns()
         pub.publish(msg)
-        print(f'sent {len(msg.points)} points at {time.time() - t0:.3f} s', flush=True)
-    time.sleep(1.0)
+    end = time.monotonic() + 10.0
+    while len(answers) < len(sent) and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    for sec, ns in sent.items():
+        print(f'answer {sec} {ns} {answers.get(sec, -1)}', flush=True)
+    executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
 
@@ -172,11 +211,8 @@ class Client(SpinOnceClient):
         self.node = rclpy.create_node('reliability_client')
         self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
         self.answers = {}   # stamp ns -> (receive ns, effort)
-        self.traj = {}      # stamp sec -> receive ns
         self.node.create_subscription(JointState, 'feedforward/joint_states', self._on_state,
                                       _qos())
-        self.node.create_subscription(JointTrajectory, 'feedforward/trajectory', self._on_traj,
-                                      _qos(), raw=True)
         self.set_cli = self.node.create_client(SetParameters, '/dynamics_node/set_parameters')
         self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
@@ -189,10 +225,6 @@ class Client(SpinOnceClient):
         if key not in self.answers:
             self.answers[key] = (time.time_ns(), tuple(msg.effort))
 
-    def _on_traj(self, data):
-        # Raw bytes: header.stamp.sec is the first int32 after the 4-byte CDR header.
-        self.traj.setdefault(int.from_bytes(data[4:8], 'little', signed=True), time.time_ns())
-
     def send(self, q, qd, qdd):
         stamp = time.time_ns()
         m = self._msg
@@ -202,7 +234,19 @@ class Client(SpinOnceClient):
         return stamp
 
     def stream(self, q, rate, seconds, qd=(0.1,) * 4, qdd=(0.5,) * 4, every=None):
-        """Setpoints at ``rate`` for ``seconds``; ``every(now)`` is called between sends."""
+        """Setpoints at ``rate`` for ``seconds``; ``every(now)`` is called between sends.
+
+        The collector is off meanwhile: a full collection of this process (its answers grow by
+        10^5 objects a minute) would pause the measuring side for 10-25 ms; the loop makes no
+        reference cycles.
+        """
+        gc.disable()
+        try:
+            return self._stream(q, rate, seconds, qd, qdd, every)
+        finally:
+            gc.enable()
+
+    def _stream(self, q, rate, seconds, qd, qdd, every):
         period = 1.0 / rate
         sent = []
         t0 = time.monotonic()
@@ -267,13 +311,31 @@ def _start_node(params, env, extra=()):
 
 
 # ------------------------------------------------------------------------------ phases
+def _schedule(args):
+    """(send time s, points, stamp sec) of the trajectories: at 1/4, 1/2, 3/4 of the stream."""
+    return [(args.seconds * f, n, sec) for f, n, sec in
+            ((0.25, 10, 11), (0.5, 1000, 12), (0.75, args.max_points, 13))]
+
+
+def start_sender(args, env):
+    """The trajectory sender, started and ready (messages built, node matched)."""
+    plan = ','.join(f'{at}:{n}:{sec}' for at, n, sec in _schedule(args))
+    sender = subprocess.Popen([sys.executable, __file__, '--sender', plan], env=env,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    line = sender.stdout.readline()
+    if line.strip() != 'ready':
+        raise RuntimeError(f'trajectory sender did not start: {line!r}')
+    return sender
+
+
 def load_phase(client, node_proc, q, args, env):
     out = {}
-    t0 = time.time() + 0.5
-    plan = ','.join(f'{at}:{n}:{sec}' for at, n, sec in
-                    ((15.0, 10, 11), (30.0, 1000, 12), (45.0, args.max_points, 13)))
-    sender = subprocess.Popen([sys.executable, __file__, '--sender', plan],
-                              env=dict(env, RELIABILITY_T0=repr(t0)))
+    schedule = _schedule(args)
+    sender = start_sender(args, env)
+    client.spin_for(1.0)  # let the discovery of the sender settle
+    t0 = time.time() + 0.2
+    sender.stdin.write(f'{t0!r}\n')
+    sender.stdin.flush()
     client.spin_for(max(0.0, t0 - time.time()))
     pid = node_proc.pid
     rss0, cpu0, wall0 = _rss_mb(pid), _cpu_s(pid), time.monotonic()
@@ -288,10 +350,12 @@ def load_phase(client, node_proc, q, args, env):
 
     sent = client.stream(q, 1000.0, args.seconds, every=sample)
     rss1, cpu1, wall1 = _rss_mb(pid), _cpu_s(pid), time.monotonic()
+    out['raw_stream'] = sent
     lat, drops = _latency(client, sent)
     rss_t = np.array(rss_t)
-    steady = rss_t[(rss_t[:, 0] >= 1.0) & (rss_t[:, 0] < 14.5)]
-    tail = rss_t[rss_t[:, 0] >= 50.0]
+    first, last = schedule[0][0], schedule[-1][0]
+    steady = rss_t[(rss_t[:, 0] >= 1.0) & (rss_t[:, 0] < first - 0.5)]
+    tail = rss_t[rss_t[:, 0] >= last + 5.0]
     out['stream'] = dict(sent=len(sent), answered=len(lat), dropped=drops, median=_ms(lat, 50),
                          p99=_ms(lat, 99), max=_ms(lat, 100), rss0=rss0, rss1=rss1,
                          rss_steady=(steady[-1, 1] - steady[0, 1]) if len(steady) > 1 else None,
@@ -301,16 +365,18 @@ def load_phase(client, node_proc, q, args, env):
     # The same stream without the 1 s around each trajectory (what a trajectory costs the stream).
     t_sent = (np.array(sent) * 1e-9 - t0)
     quiet = np.ones(len(sent), bool)
-    for at in (15.0, 30.0, 45.0):
+    for at, _, _ in schedule:
         quiet &= ~((t_sent > at - 0.1) & (t_sent < at + 2.0))
     lat_q, drops_q = _latency(client, [s for s, ok in zip(sent, quiet) if ok])
     out['stream_quiet'] = dict(sent=int(quiet.sum()), dropped=drops_q, median=_ms(lat_q, 50),
                                p99=_ms(lat_q, 99), max=_ms(lat_q, 100))
+    answers = {}
+    for line in sender.stdout.read().splitlines():
+        if line.startswith('answer '):
+            sec, sent_ns, got_ns = map(int, line.split()[1:])
+            answers[sec] = (got_ns - sent_ns) * 1e-6 if got_ns >= 0 else None
     sender.wait(30)
-    out['trajectories'] = {n: (client.traj[sec] - int((t0 + at) * 1e9)) * 1e-6
-                           if sec in client.traj else None
-                           for at, n, sec in ((15.0, 10, 11), (30.0, 1000, 12),
-                                              (45.0, args.max_points, 13))}
+    out['trajectories'] = {n: answers.get(sec) for _, n, sec in schedule}
     # 10 kHz burst, then 1 kHz again.
     cpu0, wall0 = _cpu_s(pid), time.monotonic()
     burst = client.stream(q, 10000.0, args.burst_seconds)
@@ -324,6 +390,8 @@ def load_phase(client, node_proc, q, args, env):
                         p99=_ms(lat_b, 99), max=_ms(lat_b, 100),
                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0))
     lat_a, drops_a = _latency(client, after)
+    out['raw_burst'], out['raw_after'], out['raw_t0'], out['raw_burst_end'] = \
+        burst, after, t0, burst_end
     # Recovery: from the end of the burst to the first setpoint after which every answer of the
     # next 100 is within the 1 kHz p99 goal.
     ok = np.array([s in client.answers and (client.answers[s][0] - s) * 1e-6 <= GOALS['p99_ms']
@@ -419,6 +487,15 @@ def restart_phase(client, node_proc, q, params, env):
                       shm_cleaned=cleaned)
 
 
+def _dump(path, r, client):
+    def answered(sent):
+        return np.array([client.answers.get(s, (-1,))[0] for s in sent], np.int64)
+    np.savez(path, t0=r['raw_t0'], burst_end=r['raw_burst_end'],
+             **{f'{k}_sent': np.array(r[f'raw_{k}'], np.int64) for k in
+                ('stream', 'burst', 'after')},
+             **{f'{k}_answered': answered(r[f'raw_{k}']) for k in ('stream', 'burst', 'after')})
+
+
 # ------------------------------------------------------------------------------ report
 def _machine():
     cpu = 'unknown'
@@ -461,16 +538,19 @@ def report(r, args, elapsed):
         f'(`{args.params_file}`, EventsExecutor, gc_freeze), client in a second process, '
         'trajectories from a third.',
         '',
-        f'**QoS**: reliable everywhere; the node\'s input `joint_trajectory` keep-last {DEPTH} '
-        '(its outputs keep-last 10). Reliable, because a lost trajectory or setpoint would be a '
-        f'silent fault; keep-last {DEPTH}, because the queue must be bounded yet hold the '
-        'setpoints that arrive while the node computes its longest message (a max_points '
-        'trajectory, ~0.1 s = ~100 setpoints at 1 kHz); beyond that the oldest are overwritten '
-        '(latest-wins). Nothing queues without bound; what is overwritten is counted below as '
-        'dropped (sent, never answered). The node reads `joint_trajectory` as raw CDR bytes and '
-        'publishes `feedforward/trajectory` as bytes (pt1300_dynamics/ros/cdr.py); this client '
-        'reads the trajectory answers raw too (only their stamp), so a 100 000-point answer '
-        'does not stall its own stream.',
+        f'**QoS**: reliable everywhere; the node\'s input `joint_trajectory` keep-last '
+        f'{args.depth} (its state outputs as deep, the others keep-last 10). Reliable, because a '
+        f'lost trajectory or setpoint would be a silent fault; keep-last {args.depth}, because '
+        'the queue must be bounded yet hold the setpoints that arrive while the executor '
+        'thread is held up: multi-point trajectories are computed on the node\'s worker thread, '
+        'so its longest block is publishing a max_points answer (~8 MB, ~7 ms with the GIL '
+        'held); beyond that the oldest are overwritten (latest-wins). Nothing queues without '
+        'bound (waiting trajectories: at most max_points points, older ones superseded); what '
+        'is overwritten is counted below as dropped (sent, never answered). The node reads '
+        '`joint_trajectory` as raw CDR bytes and publishes `feedforward/trajectory` as bytes '
+        '(pt1300_dynamics/ros/cdr.py). The trajectories come from a planner process (sent as '
+        'pre-serialized bytes) that also receives their answers, raw: the stream\'s process '
+        'only streams and measures.',
         '',
         '## Goals of issue 5',
         '',
@@ -485,7 +565,7 @@ def report(r, args, elapsed):
         f'{sq["p99"]:.3f} ms | {_verdict(s["p99"] <= GOALS["p99_ms"])} |',
         f'| 10 kHz bursts degrade gracefully (bounded, latest-wins, counted) | '
         f'{b["sent"]} sent ({b["rate"]:.0f}/s achieved), {b["answered"]} answered, '
-        f'{b["dropped"]} dropped (keep-last {DEPTH}); node CPU {b["cpu"]:.0f} % | '
+        f'{b["dropped"]} dropped (keep-last {args.depth}); node CPU {b["cpu"]:.0f} % | '
         f'{_verdict(r["alive"])} |',
         f'| answering normally <= {GOALS["recovery_ms"]:g} ms after the burst | '
         + (f'{a["recovery_ms"]:.1f} ms' if a['recovery_ms'] is not None else 'never')
@@ -493,9 +573,9 @@ def report(r, args, elapsed):
         f'{_verdict(a["recovery_ms"] is not None and a["recovery_ms"] <= GOALS["recovery_ms"])} |',
         f'| RSS growth <= {GOALS["rss_mb"]:g} MB over {args.seconds:g} s | '
         f'{s["rss0"]:.1f} -> {s["rss1"]:.1f} MB ({growth:+.1f} MB, peak {s["rss_peak"]:.1f}), '
-        f'after the burst {a["rss"]:.1f} MB. Stream only (1-14 s, before the first '
-        f'trajectory): {_mb(s["rss_steady"])}; 50-60 s (after the {args.max_points}-point '
-        f'one): {_mb(s["rss_tail"])} | {_verdict(growth <= GOALS["rss_mb"])} |',
+        f'after the burst {a["rss"]:.1f} MB. Stream only (before the first trajectory): '
+        f'{_mb(s["rss_steady"])}; from 5 s after the {args.max_points}-point one to the end: '
+        f'{_mb(s["rss_tail"])} | {_verdict(growth <= GOALS["rss_mb"])} |',
         '',
         BEFORE,
         '',
@@ -515,7 +595,7 @@ def report(r, args, elapsed):
         f'{a["dropped"]} | {a["median"]:.3f} | {a["p99"]:.3f} | {a["max"]:.2f} | |',
         '',
         'Multi-point trajectories sent during the 1 kHz stream (send -> feedforward/trajectory '
-        'received): ' + ', '.join(
+        'received, in the planner process): ' + ', '.join(
             f'{n} points ' + (f'{v:.1f} ms' if v is not None else 'NOT ANSWERED')
             for n, v in traj.items()) + '.',
         '',
@@ -553,6 +633,9 @@ def main():
     ap.add_argument('--max-points', type=int, default=None,
                     help='largest trajectory sent (default: max_points of the params file)')
     ap.add_argument('--out', default=str(REPO / 'docs' / 'RELIABILITY.md'))
+    ap.add_argument('--dump', metavar='NPZ',
+                    help='also save every setpoint of the load phase: sent and answered '
+                         'times, ns (to look at where the latency goes)')
     ap.add_argument('--sender', help=argparse.SUPPRESS)
     ap.add_argument('--listener', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -561,23 +644,27 @@ def main():
     if args.listener:
         return run_listener()
     import yaml
+
+    from pt1300_dynamics.node import INPUT_DEPTH
     params = yaml.safe_load(Path(args.params_file).read_text())
+    node_params = params['dynamics_node']['ros__parameters']
     if args.max_points is None:
-        args.max_points = int(params['dynamics_node']['ros__parameters'].get('max_points',
-                                                                              100000))
-    env = dict(os.environ)
+        args.max_points = int(node_params.get('max_points', 50000))
+    args.depth = int(node_params.get('input_depth', INPUT_DEPTH))
+    env = dict(os.environ, RELIABILITY_DEPTH=str(args.depth))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
-                      ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
+                      ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'], RELIABILITY_DEPTH=str(args.depth))
     import pt1300_dynamics as pt
-    robot = pt.load_robot().with_payload(
-        mass=params['dynamics_node']['ros__parameters'].get('payload_mass', 300.0))
+    robot = pt.load_robot().with_payload(mass=node_params.get('payload_mass', 300.0))
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
     started = time.monotonic()
     shm_at_start = _shm()
     node = _start_node(args.params_file, env)
     client = Client()
+    gc.collect()
+    gc.freeze()  # the same heap policy as dynamics_node: start-up objects are never walked again
     results = {'date': datetime.datetime.now().astimezone().isoformat(timespec='seconds'),
                'machine': _machine()}
     try:
@@ -599,6 +686,8 @@ def main():
         stop_process(node)
         # The killed processes' port segments predate the per-fault snapshots: clean them here.
         results['shm_cleaned_at_end'] = _clean_shm(shm_at_start)
+    if args.dump:
+        _dump(args.dump, results, client)
     text = report(results, args, time.monotonic() - started)
     Path(args.out).write_text(text)
     print(text)
