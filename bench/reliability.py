@@ -14,7 +14,7 @@ faults: a subscriber that is SIGKILLed while the stream runs, ``payload_mass`` c
 50 ms while streaming (each answer must use exactly one payload, and the new one once the set
 is answered), and the node SIGKILLed mid-trajectory and restarted (time to the first answer).
 
-QoS as the node's input: reliable, keep-last ``input_depth`` of the params file (default 50;
+QoS as the node's input: reliable, keep-last ``input_depth`` of the params file (default 200;
 bounded: at most that many setpoints wait per reader; when the node falls behind further, the
 oldest are overwritten, i.e. latest-wins, and counted here as drops). The trajectories'
 feedforward answers (8 MB for max_points) go to the planner process that sent them, read raw
@@ -38,7 +38,7 @@ from spin_client import SpinOnceClient, stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-DEPTH = 50  # the node's joint_trajectory depth, set from the params file in main()
+DEPTH = 200  # the node's joint_trajectory depth, set from the params file in main()
 GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
 # Earlier runs (same VM), for comparison in the report.
 BEFORE = ('Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
@@ -541,10 +541,13 @@ def report(r, args, elapsed):
         f'**QoS**: reliable everywhere; the node\'s input `joint_trajectory` keep-last '
         f'{args.depth} (its state outputs as deep, the others keep-last 10). Reliable, because a '
         f'lost trajectory or setpoint would be a silent fault; keep-last {args.depth}, because '
-        'the queue must be bounded yet hold the setpoints that arrive while the executor '
-        'thread is held up: multi-point trajectories are computed on the node\'s worker thread, '
-        'so its longest block is publishing a max_points answer (~8 MB, ~7 ms with the GIL '
-        'held); beyond that the oldest are overwritten (latest-wins). Nothing queues without '
+        'the queue must be bounded yet hold the setpoints that arrive while the node is held '
+        'up: multi-point trajectories are computed on its worker thread, so the executor\'s '
+        'longest block is publishing a max_points answer (~8 MB, ~7 ms with the GIL held), but '
+        'after a subscriber is SIGKILLed DDS keeps its reader matched until its lease expires '
+        'and the node falls ~100 setpoints behind for seconds (at depth 50 or 100, ~20 were '
+        'lost in the following payload phase; see the faults below); beyond the depth the '
+        'oldest are overwritten (latest-wins). Nothing queues without '
         'bound (waiting trajectories: at most max_points points, older ones superseded); what '
         'is overwritten is counted below as dropped (sent, never answered). The node reads '
         '`joint_trajectory` as raw CDR bytes and publishes `feedforward/trajectory` as bytes '

@@ -15,7 +15,7 @@ dynamics_node:
     ik_branch: elbow_up         # elbow_up | elbow_down
     executor: events            # events | single_threaded (see bench/node_latency.py)
     diagnostics_period: 1.0     # s
-    input_depth: 50             # keep-last of joint_trajectory; 10 with single_threaded (docs/NODE.md)
+    input_depth: 200            # keep-last of joint_trajectory; 10 with single_threaded (docs/NODE.md)
     gc_freeze: true             # freeze the start-up heap (short GC pauses); see docs/NODE.md
     joint_trajectory_topic: joint_trajectory
     cartesian_trajectory_topic: cartesian_trajectory

@@ -77,14 +77,17 @@ __all__ = ['DynamicsNode', 'main', 'EXECUTORS']
 NODE_NAME = 'dynamics_node'
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                  reliability=ReliabilityPolicy.RELIABLE)
-# joint_trajectory: keep-last ``input_depth`` (default 50). With trajectories on the worker
-# thread the executor's longest block is publishing a max_points answer (~8 MB, ~7 ms with the
-# GIL held) plus the GIL hand-overs while the worker runs: ~10 setpoints of a 1 kHz stream, so
-# 50 holds them five times over. After a 10 kHz burst a full queue drains at the node's spare
-# rate, 50 / 2-3.5 kHz = 15-25 ms. Bounded and latest-wins beyond 50. A queued message holds
-# its bytes: 50 setpoints ~10 kB, a queued max_points trajectory ~3.6 MB. The single_threaded
-# executor answers barely 1 kHz here: a backlog never drains, so with it use 10.
-INPUT_DEPTH = 50
+# joint_trajectory: keep-last ``input_depth`` (default 200). With trajectories on the worker
+# thread the executor's longest block is publishing a max_points answer (~7 ms with the GIL
+# held), but the node also slows down for seconds: after a subscriber is SIGKILLed, DDS keeps
+# its reader matched until its lease expires and every publish costs more; the stream backs
+# up by ~100 setpoints at 1 kHz (docs/RELIABILITY.md). At depth 50 and 100, 19-20 setpoints
+# of 5000 were lost in the next seconds; at 200 none. After a 10 kHz burst a full queue
+# drains at the node's spare rate: 200 / 2.5-3.5 kHz = 55-80 ms. Bounded and latest-wins
+# beyond 200. A queued message holds its bytes: 200 setpoints ~40 kB, a queued max_points
+# trajectory ~3.6 MB. The single_threaded executor answers barely 1 kHz here: a backlog never
+# drains, so with it use 10.
+INPUT_DEPTH = 200
 # Python switches threads every 5 ms by default: while the worker runs Python code, a message
 # would wait up to that long for the GIL. 0.5 ms bounds it (main() sets it).
 SWITCH_INTERVAL = 5e-4
