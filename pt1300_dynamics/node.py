@@ -121,6 +121,18 @@ def _is_zero(stamp):
     return stamp.sec == 0 and stamp.nanosec == 0
 
 
+def _checked_torques(robot, q, qd, qdd, payload_mass=None):
+    """The core's inverse dynamics, refused (``not_finite``) unless every torque is finite.
+
+    Finite but huge rates overflow the dynamics: the refusal says so, so numpy's overflow
+    warnings are silenced here (``np.errstate`` is per thread) instead of reaching stderr.
+    """
+    with np.errstate(over='ignore', invalid='ignore'):
+        effort = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
+    _check_effort(effort.total)
+    return effort
+
+
 def _check_effort(tau):
     """Refuse a torque that is not finite (finite but huge rates overflow the dynamics)."""
     finite = np.isfinite(tau)
@@ -535,8 +547,7 @@ class DynamicsNode(Node):
         else:
             t = None
             qd, qdd = qd[0], qdd[0]
-        effort = pt.inverse_dynamics(robot, q, qd, qdd)
-        _check_effort(effort.total)  # before anything changes: a refusal leaves all as it was
+        effort = _checked_torques(robot, q, qd, qdd)  # a refusal here leaves all as it was
         if t is not None:
             self._stream.update(t, q)
         self._stop_playback()
@@ -559,8 +570,7 @@ class DynamicsNode(Node):
         Any thread: reads no node state that changes while serving.
         """
         points = fill_derivatives(points)
-        effort = pt.inverse_dynamics(robot, points.q, points.qd, points.qdd)
-        _check_effort(effort.total)
+        effort = _checked_torques(robot, points.q, points.qd, points.qdd)
         if isinstance(msg, _CdrMessage):  # bytes in, bytes out: publish sends them as they are
             h, traj = msg.header, msg.cdr
             out = cdr.build_joint_trajectory(
@@ -798,8 +808,7 @@ class DynamicsNode(Node):
         try:
             q, qd, qdd = self._request_state(state, request.acceleration)
             mass = self._payload(request.override_payload, request.payload_mass)
-            effort = pt.inverse_dynamics(self._robot, q, qd, qdd, payload_mass=mass)
-            _check_effort(effort.total)
+            effort = _checked_torques(self._robot, q, qd, qdd, payload_mass=mass)
         except InputError as exc:
             response.success, response.message = False, str(exc)
             return response

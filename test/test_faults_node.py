@@ -309,3 +309,20 @@ def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monk
         assert len(trims) == 2 and node._playback is None
     finally:
         inproc.close()
+
+
+def test_huge_rates_are_refused_without_numpy_warnings(inproc):
+    """Finite rates so large that the torques overflow: refused as not_finite, stderr clean."""
+    import warnings
+    node = inproc.node
+    _, q = _q_home()
+    huge = np.full(4, 1e200)
+    traj = _trajectory(q, 3, 7)
+    for p in traj.points:
+        p.velocities, p.accelerations = list(huge), list(huge)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        node._on_joint_trajectory(_setpoint(q, huge, huge, 6))
+        node._on_joint_trajectory(traj)  # on the worker thread
+    assert node._rejected_by_kind == {'not_finite': 2}, node._rejected_by_kind
+    assert [w for w in caught if issubclass(w.category, RuntimeWarning)] == []

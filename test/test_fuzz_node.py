@@ -490,7 +490,10 @@ def test_fuzz_cartesian_trajectory(fuzz, robot):
 
     run()
     assert counts['messages'] >= 10_000
-    assert counts['accepted'] > 1000 and counts['refused'] > 1000, counts
+    # Both classes in volume. ~10 % of the specs are valid; the exact count moves with the
+    # examples hypothesis draws, which also depend on the constants it collects from the
+    # project's loaded modules (959 alone, over 1000 in the whole suite, same code), hence 500.
+    assert counts['accepted'] > 500 and counts['refused'] > 5000, counts
 
 
 def _qdd_from(fuzz, robot, q):
