@@ -1,10 +1,10 @@
 """A background thread for the node's multi-point trajectories (no rclpy).
 
-A ``max_points`` trajectory takes the node ~40-80 ms to parse, differentiate, feed through the
-dynamics and serialise; computed in the executor's thread it holds a 1 kHz setpoint stream for
-that long (~100 setpoints late per trajectory, docs/RELIABILITY.md). Here it is computed on one
-worker thread while the executor keeps answering setpoints: numpy releases the GIL in its array
-loops, so the two threads share the interpreter at a fine grain.
+A ``max_points`` trajectory takes the node ~40-100 ms to parse, differentiate, feed through the
+dynamics, serialise and publish; computed in the executor's thread it held a 1 kHz setpoint
+stream for that long (~240 setpoints late per 50 000-point trajectory, docs/NODE.md). Here it is
+computed on one worker thread while the executor keeps answering setpoints: numpy releases the
+GIL in its array loops, so the two threads share the interpreter at a fine grain.
 
 Order and bounds:
 
