@@ -81,7 +81,7 @@ def test_waiting_jobs_are_bounded_by_points_and_the_oldest_superseded(h):
     assert [r.seq for r in h.worker.results()] == [0, 4]
 
 
-def test_a_job_larger_than_the_bound_waits_alone_without_evicting_nothing(h):
+def test_a_job_over_the_bound_is_clipped_to_it_and_superseded_by_the_next(h):
     h.hold()
     assert h.worker.submit(1, 10 ** 9, 'huge') == []   # cost clipped to the bound
     assert h.worker.submit(2, 1, 'small') == [1]

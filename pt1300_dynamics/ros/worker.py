@@ -88,8 +88,9 @@ class TrajectoryWorker:
     def submit(self, seq, cost, payload):
         """Queue a job; return the ``seq`` of the waiting jobs it superseded (oldest first).
 
-        ``cost`` is clipped to ``[1, max_waiting]``: a job larger than the bound (it will be
-        refused by ``compute``) still waits alone rather than evicting nothing.
+        ``cost`` is clipped to ``[1, max_waiting]``: a job over the bound (``compute`` will
+        refuse it) supersedes every waiting job and waits alone, and the next job supersedes
+        it in turn.
         """
         cost = max(1, min(int(cost), self.max_waiting))
         dropped = []
