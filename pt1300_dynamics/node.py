@@ -129,17 +129,12 @@ def _checked_torques(robot, q, qd, qdd, payload_mass=None):
     """
     with np.errstate(over='ignore', invalid='ignore'):
         effort = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
-    _check_effort(effort.total)
-    return effort
-
-
-def _check_effort(tau):
-    """Refuse a torque that is not finite (finite but huge rates overflow the dynamics)."""
-    finite = np.isfinite(tau)
+    finite = np.isfinite(effort.total)
     if not finite.all():
         i = int(np.flatnonzero(~finite.reshape(-1, 4).all(axis=1))[0])
         raise InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
                                        'accelerations too large)')
+    return effort
 
 
 class _CdrMessage:
@@ -394,7 +389,7 @@ class DynamicsNode(Node):
                 'single_threaded', type_=s)),
             'input_depth': (INPUT_DEPTH, _descriptor(
                 'Keep-last depth of the joint_trajectory subscription (reliable): setpoints '
-                'that may wait while the node computes its longest message; beyond it the '
+                'that may wait while the node is held up or slowed down; beyond it the '
                 'oldest are overwritten', type_=i,
                 integer_range=[IntegerRange(from_value=1, to_value=10_000)])),
             'trajectory_worker': (True, _descriptor(
