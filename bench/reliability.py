@@ -38,7 +38,6 @@ from spin_client import SpinOnceClient, stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-DEPTH = 200  # the node's joint_trajectory depth, set from the params file in main()
 GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
 # Earlier runs (same VM), for comparison in the report.
 BEFORE = ('Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
@@ -53,7 +52,7 @@ BEFORE = ('Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-
 
 def _qos():
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    depth = int(os.environ.get('RELIABILITY_DEPTH', DEPTH))
+    depth = int(os.environ['RELIABILITY_DEPTH'])  # the node's input_depth, set by main()
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE)
 
