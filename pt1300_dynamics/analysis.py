@@ -75,7 +75,7 @@ def write_move_csv(path, move, joint_names):
     blocks = [traj.t[:, None], traj.pose]
     for label, arr in (('q', traj.q), ('qd', traj.qd), ('qdd', traj.qdd),
                        ('tau', eff.total), ('tau_inertial', eff.inertial),
-                       ('tau_velocity', eff.velocity), ('tau_gravity', eff.gravity)):
+                       ('tau_coriolis', eff.coriolis), ('tau_gravity', eff.gravity)):
         cols += [f'{label}_{name}' for name in joint_names]
         blocks.append(arr)
     data = np.hstack(blocks)
@@ -94,7 +94,7 @@ def plot_move(path, move, title=None, paper_peaks=(0.12, 0.36)):
                                      paper_peaks):
         ax.plot(t, eff.total[:, j], 'k', lw=2, label='total')
         ax.plot(t, eff.inertial[:, j], '--', label='inertial')
-        ax.plot(t, eff.velocity[:, j], ':', label='velocity (centrifugal + Coriolis)')
+        ax.plot(t, eff.coriolis[:, j], ':', label='Coriolis + centrifugal')
         ax.plot(t, eff.gravity[:, j], '-.', label='gravity')
         ax.axvline(summ.peak_time[j], color='k', lw=0.8)
         ax.axvline(t_paper, color='r', lw=0.8, ls='--', label=f'paper peak {t_paper:.2f} s')

@@ -71,10 +71,10 @@ def cmd_torque(args):
     qdd = _angles_in(args.qdd, args.deg)
     if args.drive:
         eff = engineering.drive_torques(robot, q, qd, qdd, payload_mass=args.payload)
-        cols = ('total', 'inertial', 'velocity', 'gravity', 'friction', 'motor')
+        cols = ('total', 'inertial', 'coriolis', 'gravity', 'friction', 'motor')
     else:
         eff = inverse_dynamics(robot, q, qd, qdd, payload_mass=args.payload)
-        cols = ('total', 'inertial', 'velocity', 'gravity')
+        cols = ('total', 'inertial', 'coriolis', 'gravity')
     if args.json:
         print(json.dumps({k: np.asarray(getattr(eff, k)).tolist() for k in cols}))
         return 0

@@ -8,7 +8,7 @@ velocities ``w_kj = d omega_k / d u_j`` without any cut joint or constraint forc
 
     tau_j = sum_k  m_k v_kj . (a_k - g)  +  w_kj . (I_k alpha_k + omega_k x I_k omega_k)      (6)
 
-give the joint torques, split as eq (7) into inertial (M qdd), velocity (centrifugal + Coriolis)
+give the joint torques, split as eq (7) into inertial (M qdd), coriolis (centrifugal + Coriolis)
 and gravity parts.
 
 In turret-frame components a body COM is ``p_k = C_k f(q)`` (see :mod:`pt1300_dynamics.model`),
@@ -40,11 +40,14 @@ _GROUP = {name: i for i, name in enumerate(ORIENTATIONS)}  # main_arm, forearm, 
 
 
 class Effort(NamedTuple):
-    """Joint torques (N*m), each (..., 4): ``total = inertial + velocity + gravity`` (eq 7)."""
+    """Joint torques (N*m), each (..., 4): ``total = inertial + coriolis + gravity`` (eq 7).
+
+    ``coriolis`` is the velocity product part (centrifugal + Coriolis, quadratic in qd).
+    """
 
     total: np.ndarray
     inertial: np.ndarray
-    velocity: np.ndarray
+    coriolis: np.ndarray
     gravity: np.ndarray
 
 
@@ -391,7 +394,7 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     Returns
     -------
     Effort
-        ``total, inertial, velocity, gravity``, N*m, each (..., 4). No limit checks.
+        ``total, inertial, coriolis, gravity``, N*m, each (..., 4). No limit checks.
     """
     q, qd, qdd = _broadcast(q, qd, qdd)
     if method == 'compiled':
@@ -502,7 +505,7 @@ def gravity_torque(robot, q, payload_mass=None):
 
 
 def forward_dynamics(robot, q, qd, tau, payload_mass=None):
-    """Joint accelerations from torques: ``qdd = M^-1 (tau - velocity - gravity)``.
+    """Joint accelerations from torques: ``qdd = M^-1 (tau - coriolis - gravity)``.
 
     Raises
     ------

@@ -43,14 +43,14 @@ def _drive(robot):
 class DriveEffort(NamedTuple):
     """Torques with the drive train, each (..., 4).
 
-    Joint side: ``total = inertial + velocity + gravity + friction``, where ``inertial``
+    Joint side: ``total = inertial + coriolis + gravity + friction``, where ``inertial``
     includes the reflected rotor inertia ``N^2 J_m qdd``. Motor side: ``motor = total / N``
     (equivalently ``(rigid + friction) / N + J_m N qdd``) at ``motor_speed = N qd``.
     """
 
     total: np.ndarray
     inertial: np.ndarray
-    velocity: np.ndarray
+    coriolis: np.ndarray
     gravity: np.ndarray
     friction: np.ndarray
     rigid: Effort
@@ -71,8 +71,8 @@ def drive_torques(robot, q, qd, qdd, payload_mass=None):
     N = drive.gear_ratio
     inertial = rigid.inertial + N ** 2 * drive.rotor_inertia * qdd
     friction = drive.viscous * qd + drive.coulomb * np.tanh(qd / drive.friction_band)
-    total = inertial + rigid.velocity + rigid.gravity + friction
-    return DriveEffort(total, inertial, rigid.velocity, rigid.gravity, friction, rigid,
+    total = inertial + rigid.coriolis + rigid.gravity + friction
+    return DriveEffort(total, inertial, rigid.coriolis, rigid.gravity, friction, rigid,
                        total / N, np.broadcast_to(N * qd, total.shape))
 
 
@@ -288,7 +288,7 @@ def fastest_duration(robot, start, goal, payload_mass=None, drive=False, samples
     lim = robot.limits.effort
     rigid = inverse_dynamics(robot, path.q, path.qd, path.qdd, payload_mass=m)
     g = rigid.gravity
-    d = rigid.inertial + rigid.velocity            # at T = 1
+    d = rigid.inertial + rigid.coriolis            # at T = 1
     b = np.zeros_like(g)                           # coefficient of 1/T
     vmax = robot.limits.velocity
     if drive:

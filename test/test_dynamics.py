@@ -33,7 +33,7 @@ def total_energy(robot, q, qd):
 @pytest.mark.parametrize('robot', ROBOTS)
 def test_components_sum_to_total(robot):
     eff = pt.inverse_dynamics(robot, *states(10))
-    np.testing.assert_array_equal(eff.total, eff.inertial + eff.velocity + eff.gravity)
+    np.testing.assert_array_equal(eff.total, eff.inertial + eff.coriolis + eff.gravity)
 
 
 @pytest.mark.parametrize('robot', ROBOTS)
@@ -86,7 +86,7 @@ def test_gravity_is_dynamics_at_rest(robot):
     zero = np.zeros_like(q)
     eff = pt.inverse_dynamics(robot, q, zero, zero)
     np.testing.assert_array_equal(eff.inertial, 0.0)
-    np.testing.assert_array_equal(eff.velocity, 0.0)
+    np.testing.assert_array_equal(eff.coriolis, 0.0)
     rel_close(eff.total, pt.gravity_torque(robot, q), 1e-12)
     rel_close(eff.gravity, pt.inverse_dynamics(robot, *states(12)).gravity, 1e-12)
 
@@ -204,8 +204,8 @@ def test_waist_spin_by_hand_single_point_mass():
     assert eff.total[0] - base.total[0] == pytest.approx(50.0 * rho ** 2, rel=1e-12)
     # spinning at w: the mass needs centripetal force m w^2 rho inward, tau2 = -J_rho^T m w^2 rho
     w = 0.8
-    spin = pt.inverse_dynamics(robot, q, [w, 0, 0, 0], zero).velocity
-    spin0 = pt.inverse_dynamics(robot.with_payload(mass=0.0), q, [w, 0, 0, 0], zero).velocity
+    spin = pt.inverse_dynamics(robot, q, [w, 0, 0, 0], zero).coriolis
+    spin0 = pt.inverse_dynamics(robot.with_payload(mass=0.0), q, [w, 0, 0, 0], zero).coriolis
     drho = np.array([-1.28 * np.sin(q[1]), -1.35 * np.sin(q[2])])
     np.testing.assert_allclose((spin - spin0)[1:3], -50.0 * w ** 2 * rho * drho, rtol=1e-12)
 
@@ -213,8 +213,8 @@ def test_waist_spin_by_hand_single_point_mass():
 @pytest.mark.parametrize('robot', ROBOTS)
 def test_velocity_torques_are_quadratic_in_speed(robot):
     q, qd, _ = states(19)
-    v1 = pt.inverse_dynamics(robot, q, qd, 0.0 * qd).velocity
-    v3 = pt.inverse_dynamics(robot, q, 3.0 * qd, 0.0 * qd).velocity
+    v1 = pt.inverse_dynamics(robot, q, qd, 0.0 * qd).coriolis
+    v3 = pt.inverse_dynamics(robot, q, 3.0 * qd, 0.0 * qd).coriolis
     rel_close(v3, 9.0 * v1, 1e-12)
 
 
@@ -255,7 +255,7 @@ def test_dynamic_part_scales_as_one_over_T_squared_on_a_fixed_path():
     ea = pt.inverse_dynamics(FULL, a.q, a.qd, a.qdd)
     eb = pt.inverse_dynamics(FULL, b.q, b.qd, b.qdd)
     np.testing.assert_allclose(b.q, a.q, atol=1e-12)
-    rel_close(eb.inertial + eb.velocity, (ea.inertial + ea.velocity) / 4.0, 1e-9)
+    rel_close(eb.inertial + eb.coriolis, (ea.inertial + ea.coriolis) / 4.0, 1e-9)
     rel_close(eb.gravity, ea.gravity, 1e-12)
 
 

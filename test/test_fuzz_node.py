@@ -267,7 +267,7 @@ def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
         _close(state.position, q, 'position')
         _close(state.velocity, qd, 'velocity')
         _close(state.effort, want.total, 'effort')
-        for part in ('inertial', 'velocity', 'gravity'):
+        for part in ('inertial', 'coriolis', 'gravity'):
             _close(getattr(effort, part), getattr(want, part), part)
         x = pt.forward_kinematics(robot, q)
         p = pose.pose
@@ -627,7 +627,7 @@ def _check_service(fuzz, robot, spec, q_home):
             valid = bool(np.all(np.isfinite(want.total)))
         assert res.success == valid, (spec, res.message)
         if valid:
-            for part in ('total', 'inertial', 'velocity', 'gravity'):
+            for part in ('total', 'inertial', 'coriolis', 'gravity'):
                 _close(getattr(res.effort, part), getattr(want, part), f'ID service {part}')
         return res
     # plan_move

@@ -136,7 +136,7 @@ def test_streaming_effort_pose_equal_core(session, robot, q_home):
     np.testing.assert_allclose(state.position, q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(state.velocity, qd, rtol=0, atol=1e-12)
     np.testing.assert_allclose(state.effort, want.total, rtol=0, atol=1e-9)
-    for part in ('total', 'inertial', 'velocity', 'gravity'):
+    for part in ('total', 'inertial', 'coriolis', 'gravity'):
         np.testing.assert_allclose(getattr(comp, part), getattr(want, part), rtol=0, atol=1e-9)
     x = pt.forward_kinematics(robot, q)
     p = pose.pose
@@ -290,7 +290,7 @@ def test_services_answer(session, robot, q_home):
     res = client.call(id_cli, req)
     assert res.success, res.message
     want = pt.inverse_dynamics(robot, q_home, qd, qdd, payload_mass=120.0)
-    for part in ('total', 'inertial', 'velocity', 'gravity'):
+    for part in ('total', 'inertial', 'coriolis', 'gravity'):
         np.testing.assert_allclose(getattr(res.effort, part), getattr(want, part), atol=1e-9)
     req.state.position = [0.0, 0.0, float('nan'), 0.0]
     bad = client.call(id_cli, req)

@@ -36,7 +36,7 @@ def test_lagrange_terms_match_kane_split(robots, payload):
     M = lag.mass_matrix(q, m)
     np.testing.assert_allclose(M, pt.mass_matrix(robot, q, payload_mass=payload), rtol=0,
                                atol=TOL * np.max(np.abs(M)))
-    for got, want in ((lag.velocity_torque(q, qd, m), eff.velocity),
+    for got, want in ((lag.velocity_torque(q, qd, m), eff.coriolis),
                       (lag.gravity_torque(q, m), eff.gravity)):
         assert np.max(np.max(np.abs(got - want), axis=-1) / scale) <= TOL
 

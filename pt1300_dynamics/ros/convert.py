@@ -56,7 +56,7 @@ def effort_components(header, names, effort, index=None):
     msg.header = header
     msg.name = names
     parts = effort if index is None else [e[index] for e in effort]
-    msg.total, msg.inertial, msg.velocity, msg.gravity = (f64(p) for p in parts)
+    msg.total, msg.inertial, msg.coriolis, msg.gravity = (f64(p) for p in parts)
     return msg
 
 
@@ -125,7 +125,7 @@ class StateMessages:
         msg = self._effort
         msg.header.stamp = stamp
         msg.header.frame_id = frame_id
-        msg.total, msg.inertial, msg.velocity, msg.gravity = (f64(p) for p in effort)
+        msg.total, msg.inertial, msg.coriolis, msg.gravity = (f64(p) for p in effort)
         return msg
 
     def pose_stamped(self, stamp, frame_id, x):

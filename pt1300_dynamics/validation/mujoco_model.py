@@ -1,6 +1,6 @@
 """A MuJoCo virtual prototype generated from the robot YAML, loops closed by equality constraints.
 
-The MJCF is written from :func:`~pt1300_dynamics.validation.linkage.build_linkage`: one MuJoCo body
+The MJCF is written from :func:`~pt1300_dynamics.linkage.build_linkage`: one MuJoCo body
 per YAML body (same mass, COM, inertia; frames as the YAML header defines them), a hinge wherever
 the linkage has one, and an ``<equality><connect>`` between two sites for every loop closure
 (the forearm-drive parallelogram and, in the ``full`` set, both levelling parallelograms).
@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from ..kinematics import as_joint_array
-from .linkage import build_linkage, joint_positions
+from ..linkage import build_linkage, joint_positions
 
 __all__ = ['EPS_INERTIA', 'MujocoPrototype', 'ForwardSim', 'mjcf', 'build_model',
            'inverse_dynamics', 'direct_inverse_dynamics', 'mass_matrix', 'simulate_move']

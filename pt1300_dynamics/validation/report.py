@@ -59,7 +59,8 @@ def _stats(tau, ref):
 
 def run(config=None, states=1000, seed=2013, sim_dt=1e-4):
     """Compute every comparison; returns a dict the writers below format."""
-    from . import linkage, mujoco_model
+    from .. import linkage
+    from . import mujoco_model
     base = load_robot(config)
     engines = _engines()
     out = {'states': states, 'seed': seed, 'random': [], 'move': [], 'timing': {},

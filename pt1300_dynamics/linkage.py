@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..kinematics import as_joint_array
+from .kinematics import as_joint_array
 
 __all__ = ['Node', 'Closure', 'Linkage', 'build_linkage', 'node_frames', 'tree_frames',
            'joint_positions']
