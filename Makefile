@@ -34,8 +34,10 @@ help:
 
 setup: $(SETUP)
 
+# The tests build this repository in a temporary workspace themselves, as a user does; the venv
+# is their ROS underlay (ROS_UNDERLAY, mk/ros.mk).
 test: setup
-	$(PY) -m pytest -q test
+	$(ROS_UNDERLAY) && $(PY) -m pytest -q test
 
 lint: $(STAMPS)/core
 	$(PY) -m ruff check .

@@ -1,35 +1,36 @@
-# ROS 2 Jazzy from PyPI (requirements/ros.txt) and the pt1300_msgs interfaces (msg_defs/), built
-# with colcon into install/ (gitignored). Adds its stamps to SETUP; defines run, demo-ros,
+# ROS 2 Jazzy from PyPI (requirements/ros.txt) into the venv, which is then the underlay (as
+# /opt/ros/jazzy is on a ROS host), and this repository built with a plain `colcon build` into
+# build/ install/ log/ (gitignored). Adds its stamps to SETUP; defines run, demo-ros,
 # bench-node, reliability. See docs/NODE.md and docs/RELIABILITY.md.
 ROS_VENV := $(abspath $(VENV))
-ROS_MSG_SOURCES := $(shell find msg_defs -type f 2>/dev/null)
+# Everything the colcon build installs: a change re-runs it (incremental, ~10 s).
+ROS_SOURCES := CMakeLists.txt package.xml $(shell find pt1300_dynamics msg_defs config launch \
+	scripts urdf rviz -type f -not -name '*.pyc' 2>/dev/null)
 # The wheels' export files name a non-existent /opt/python include dir: see the .cmake file.
 ROS_CMAKE_ARGS := -DCMAKE_PROJECT_INCLUDE=$(CURDIR)/cmake/drop_missing_include_dirs.cmake \
-	-DPython3_EXECUTABLE=$(ROS_VENV)/bin/python -DBUILD_TESTING=OFF
-# The venv is the underlay (like /opt/ros/jazzy); colcon's setup.bash does not chain it.
-ROS_ENV := export PATH=$(ROS_VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(ROS_VENV) \
-	ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST} && \
-	. install/setup.sh
+	-DPython3_EXECUTABLE=$(ROS_VENV)/bin/python
+# The underlay: what `. /opt/ros/jazzy/setup.sh` sets on a ROS host. make test runs with it.
+ROS_UNDERLAY := export PATH=$(ROS_VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(ROS_VENV) \
+	ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+ROS_ENV := $(ROS_UNDERLAY) && . install/setup.sh
 NODE_PARAMS ?= config/pt1300_node.yaml
 
 $(STAMPS)/ros-deps: requirements/ros.txt requirements/constraints.txt | $(STAMPS)/core
 	$(PIP) -r requirements/ros.txt
 	@mkdir -p $(STAMPS) && touch $@
 
-$(STAMPS)/ros: $(STAMPS)/ros-deps $(ROS_MSG_SOURCES) cmake/drop_missing_include_dirs.cmake
-	rm -rf build/pt1300_msgs install/pt1300_msgs
-	export PATH=$(ROS_VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(ROS_VENV) \
-		CMAKE_PREFIX_PATH=$(ROS_VENV) PYTHONDONTWRITEBYTECODE=1 && \
-		$(ROS_VENV)/bin/colcon --log-base log build --base-paths msg_defs \
-		--build-base build --install-base install \
-		--cmake-args $(ROS_CMAKE_ARGS)
+$(STAMPS)/ros: $(STAMPS)/ros-deps $(ROS_SOURCES) cmake/drop_missing_include_dirs.cmake
+	$(ROS_UNDERLAY) CMAKE_PREFIX_PATH=$(ROS_VENV) PYTHONDONTWRITEBYTECODE=1 && \
+		colcon build --cmake-args $(ROS_CMAKE_ARGS)
 	@mkdir -p $(STAMPS) && touch $@
 
-SETUP += $(STAMPS)/ros-deps $(STAMPS)/ros
+SETUP += $(STAMPS)/ros-deps
 
 .PHONY: run demo-ros bench-node reliability
+# As `ros2 run pt1300_dynamics dynamics_node` runs it: the installed executable.
 run: $(STAMPS)/core $(STAMPS)/ros
-	$(ROS_ENV) && exec $(PY) -m pt1300_dynamics.node --ros-args --params-file $(NODE_PARAMS)
+	$(ROS_ENV) && exec install/pt1300_dynamics/lib/pt1300_dynamics/dynamics_node \
+		--ros-args --params-file $(NODE_PARAMS)
 
 demo-ros: $(STAMPS)/core $(STAMPS)/ros
 	$(ROS_ENV) && $(PY) -m pt1300_dynamics.ros.demo --params-file $(NODE_PARAMS) --out out

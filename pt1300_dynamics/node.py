@@ -9,7 +9,7 @@ Topics (names are parameters; relative, so ``__ns`` remapping works)::
     in   cartesian_trajectory          trajectory_msgs/MultiDOFJointTrajectory (the TCP)
     out  feedforward/joint_states      sensor_msgs/JointState (position, velocity, effort)
     out  feedforward/pose              geometry_msgs/PoseStamped (FK of the TCP)
-    out  feedforward/effort_components pt1300_msgs/EffortComponents (eq (7) split)
+    out  feedforward/effort_components pt1300_dynamics/msg/EffortComponents (eq (7) split)
     out  feedforward/trajectory        trajectory_msgs/JointTrajectory (effort in every point)
     out  diagnostics                   diagnostic_msgs/DiagnosticArray (~1 Hz)
 
@@ -41,7 +41,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pt1300_msgs.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,

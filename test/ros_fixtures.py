@@ -2,9 +2,11 @@
 
 Import from test modules (``from ros_fixtures import ...``); kept out of conftest.py on purpose.
 
-* :func:`ros_workspace` (session): ``colcon build`` of this repo (pt1300_dynamics and
-  msg_defs/pt1300_msgs) into a temp workspace, once; the environment a ROS user gets from
-  ``install/setup.sh`` on top of the venv underlay.
+* :func:`ros_workspace` (session): what a ROS user does, once: this repository under ``src/`` of a
+  fresh workspace, a plain ``colcon build`` there (no ``--base-paths``: colcon must find every
+  package on its own), then ``install/setup.sh`` sourced on top of the underlay in the
+  environment (``AMENT_PREFIX_PATH``: a sourced ROS installation, or this repo's venv, which
+  ``make test`` puts there as /opt/ros/jazzy would be).
 * :class:`NodeProcess`: starts ``<prefix>/lib/pt1300_dynamics/dynamics_node`` resolved through the
   ament index (``ament_index_python.get_package_prefix``), as ``ros2 run`` does, and stops it
   with SIGINT (a killed process leaves Fast DDS segments in /dev/shm).
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -26,44 +29,58 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-VENV = Path(sys.prefix)
+PYTHON = Path(sys.executable)
+# The PyPI wheels' export files name a non-existent /opt/python include dir; this CMake file
+# drops such dirs from imported targets (a no-op on a ROS host). See the file.
 CMAKE_FIX = REPO / 'cmake' / 'drop_missing_include_dirs.cmake'
 # Per-session domain (Fast DDS accepts 0..232; stay low to keep ports in range).
 DOMAIN_ID = 1 + os.getpid() % 100
 
 
-def ros_available():
+def ros_missing():
+    """Why the ROS tests cannot run here ('' when they can)."""
     try:
-        import colcon_core  # noqa: F401
         import rclpy  # noqa: F401
     except ImportError:
-        return False
-    return True
+        return 'rclpy is not importable (source a ROS 2 Jazzy installation, or make test)'
+    if not os.environ.get('AMENT_PREFIX_PATH'):
+        return 'no ROS underlay: AMENT_PREFIX_PATH is not set (source one, or make test)'
+    if shutil.which('colcon') is None:
+        return 'colcon is not on PATH'
+    return ''
 
 
-requires_ros = pytest.mark.skipif(not ros_available(), reason='rclpy/colcon not installed')
+def ros_available():
+    return not ros_missing()
+
+
+requires_ros = pytest.mark.skipif(not ros_available(), reason=ros_missing() or 'ROS available')
 
 
 def _sourced_env(install, base_env):
-    """The environment after ``. install/setup.sh`` with the venv as underlay."""
+    """The environment after ``. install/setup.sh`` on top of ``base_env``'s underlay."""
     out = subprocess.run(['bash', '-c', f'. "{install}/setup.sh" && env -0'], env=base_env,
                          check=True, capture_output=True).stdout
     return dict(item.split('=', 1) for item in out.decode().split('\0') if '=' in item)
 
 
-def _import_built_interfaces(env):
-    """Make the freshly built pt1300_msgs importable in this (already running) process.
+def _import_built_interfaces(env, prefix):
+    """Make the freshly built ``pt1300_dynamics.msg``/``.srv`` importable in this process.
 
-    The loader read LD_LIBRARY_PATH at start-up, so the generated extension's libraries are
-    preloaded by path (RTLD_GLOBAL); rosidl_typesupport_c finds the typesupport libraries by
-    searching LD_LIBRARY_PATH at run time, which os.environ does update.
+    This process imported ``pt1300_dynamics`` from the source tree before the build; the
+    generated interface modules live in the installed copy, so its directory joins the package
+    path. The loader read LD_LIBRARY_PATH at start-up, so the generated extension's libraries
+    are preloaded by path (RTLD_GLOBAL); rosidl_typesupport_c finds the typesupport libraries
+    by searching LD_LIBRARY_PATH at run time, which os.environ does update.
     """
+    import pt1300_dynamics
     for key in ('AMENT_PREFIX_PATH', 'LD_LIBRARY_PATH'):
         os.environ[key] = env.get(key, '')
-    for entry in reversed(env.get('PYTHONPATH', '').split(os.pathsep)):
-        if entry and entry not in sys.path:
-            sys.path.insert(0, entry)
-    libs = sorted(Path(env['PT1300_MSGS_PREFIX'], 'lib').glob('libpt1300_msgs__*.so'))
+    site = sorted(Path(prefix, 'lib').glob('python3*/site-packages'))
+    installed = str(site[0] / 'pt1300_dynamics')
+    if installed not in pt1300_dynamics.__path__:
+        pt1300_dynamics.__path__.append(installed)
+    libs = sorted(Path(prefix, 'lib').glob('libpt1300_dynamics__*.so'))
     pending = list(libs)
     for _ in range(len(libs)):  # load in dependency order by retrying
         failed = []
@@ -75,42 +92,57 @@ def _import_built_interfaces(env):
         pending = failed
         if not pending:
             break
-    import pt1300_msgs.msg  # noqa: F401
+    import pt1300_dynamics.msg  # noqa: F401
+    import pt1300_dynamics.srv  # noqa: F401
+
+
+def colcon_build(ws, env=None):
+    """``colcon build`` in workspace ``ws`` as a user types it; returns the CompletedProcess.
+
+    The only arguments are the CMake ones the PyPI wheels need (the include-dir fix and this
+    interpreter for rosidl's Python generator); on a ROS host both are harmless.
+    """
+    env = dict(os.environ if env is None else env)
+    env.setdefault('CMAKE_PREFIX_PATH', env.get('AMENT_PREFIX_PATH', ''))
+    env['PYTHONDONTWRITEBYTECODE'] = '1'
+    cmd = [shutil.which('colcon'), 'build', '--cmake-args',
+           f'-DCMAKE_PROJECT_INCLUDE={CMAKE_FIX}', f'-DPython3_EXECUTABLE={PYTHON}']
+    return subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True)
+
+
+def make_workspace(root):
+    """A fresh workspace with this repository at ``src/pt1300_dynamics`` (a symlink)."""
+    (root / 'src').mkdir(parents=True)
+    (root / 'src' / 'pt1300_dynamics').symlink_to(REPO, target_is_directory=True)
+    return root
 
 
 @pytest.fixture(scope='session')
 def ros_workspace(tmp_path_factory):
-    """Build the repo with colcon into a temp workspace; return the run-time environment."""
-    if not ros_available():
-        pytest.skip('rclpy/colcon not installed (make setup installs them)')
-    ws = tmp_path_factory.mktemp('colcon_ws')
-    env = dict(os.environ, PATH=f'{VENV / "bin"}{os.pathsep}{os.environ.get("PATH", "")}',
-               AMENT_PREFIX_PATH=str(VENV), CMAKE_PREFIX_PATH=str(VENV),
-               PYTHONDONTWRITEBYTECODE='1')
-    cmd = [str(VENV / 'bin' / 'colcon'), '--log-base', str(ws / 'log'), 'build',
-           '--base-paths', str(REPO), str(REPO / 'msg_defs'),
-           '--build-base', str(ws / 'build'), '--install-base', str(ws / 'install'),
-           '--cmake-args', f'-DCMAKE_PROJECT_INCLUDE={CMAKE_FIX}',
-           f'-DPython3_EXECUTABLE={VENV / "bin" / "python"}', '-DBUILD_TESTING=OFF']
-    proc = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True)
+    """Build the repo with a plain colcon build in a temp workspace; the run-time environment."""
+    missing = ros_missing()
+    if missing:
+        pytest.skip(missing)
+    ws = make_workspace(tmp_path_factory.mktemp('colcon_ws'))
+    proc = colcon_build(ws)
     if proc.returncode != 0:
         raise RuntimeError(f'colcon build failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}')
-    run_env = _sourced_env(ws / 'install', dict(os.environ, AMENT_PREFIX_PATH=str(VENV)))
+    run_env = _sourced_env(ws / 'install', dict(os.environ))
     run_env.update(ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-                   PT1300_MSGS_PREFIX=str(ws / 'install' / 'pt1300_msgs'),
                    PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0')
     run_env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)  # let the node set its own libs
-    _import_built_interfaces(run_env)
+    prefix = ws / 'install' / 'pt1300_dynamics'
+    _import_built_interfaces(run_env, prefix)
     os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    return {'env': run_env, 'root': ws, 'build_log': proc.stdout}
+    return {'env': run_env, 'root': ws, 'prefix': prefix, 'build_log': proc.stdout}
 
 
 def node_executable(env):
     """``<prefix>/lib/pt1300_dynamics/dynamics_node`` through the ament index, as ros2 run."""
     code = ('from ament_index_python.packages import get_package_prefix; '
             'print(get_package_prefix("pt1300_dynamics"))')
-    prefix = subprocess.run([str(VENV / 'bin' / 'python'), '-c', code], env=env, check=True,
+    prefix = subprocess.run([str(PYTHON), '-c', code], env=env, check=True,
                             capture_output=True, text=True).stdout.strip()
     exe = Path(prefix) / 'lib' / 'pt1300_dynamics' / 'dynamics_node'
     if not os.access(exe, os.X_OK):

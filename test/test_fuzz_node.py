@@ -567,7 +567,7 @@ def _vector_ok(spec, names, values):
 
 
 def _check_service(fuzz, robot, spec, q_home):
-    from pt1300_msgs.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+    from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
     node, lim = fuzz.node, robot.limits
     rng = np.random.default_rng(spec['seed'])
     branch = spec['branch'] or 'elbow_up'

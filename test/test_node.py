@@ -46,7 +46,7 @@ def session(ros_workspace, tmp_path_factory):
     """One node process and one client for the module."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
-    from pt1300_msgs.msg import EffortComponents
+    from pt1300_dynamics.msg import EffortComponents
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
@@ -200,7 +200,11 @@ def test_trajectory_feedforward_and_playback(session, robot, q_home):
 
 
 def _qdd_of(robot, state, client):
-    """Accelerations of a played-back sample, recovered from its inertial torque: M^-1 tau_in."""
+    """Accelerations of a played-back sample, recovered from its inertial torque: M^-1 tau_in.
+
+    The sample's effort components are published after its JointState: wait for them.
+    """
+    assert client.spin_until(lambda: answered(client, EFFORT, state.header.stamp), 5.0)
     comp = answered(client, EFFORT, state.header.stamp)[0]
     return np.linalg.solve(pt.mass_matrix(robot, state.position), np.array(comp.inertial))
 
@@ -264,7 +268,7 @@ def test_cartesian_paper_move_equals_plan_move(session, robot):
 
 # ------------------------------------------------------------------------------ services
 def test_services_answer(session, robot, q_home):
-    from pt1300_msgs.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+    from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
     client = session['client']
     node = client.node
     fk = client.call(node.create_client(ComputeFK, '/dynamics_node/compute_fk'),
@@ -422,7 +426,7 @@ def test_node_uses_the_packaged_fastdds_profile(session, ros_workspace, tmp_path
     A profile Fast DDS could not parse would be logged as an XML parser error (the log is read
     once the process has ended: its stderr is not flushed to the file before).
     """
-    from pt1300_msgs.srv import ComputeFK
+    from pt1300_dynamics.srv import ComputeFK
     client = session['client']
     node = NodeProcess(ros_workspace['env'], log_path=tmp_path / 'node.log',
                        ros_args=['-r', '__ns:=/profile_check'])

@@ -144,7 +144,7 @@ def _messages(q):
 
 
 def _requests(q, text):
-    from pt1300_msgs.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+    from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
     fk = ComputeFK.Request(name=NAMES[:3] + [text], position=list(q))
     ik = ComputeIK.Request(branch=text)
     ik.position.x, ik.position.z = 1.8, 0.8
@@ -159,7 +159,7 @@ def _requests(q, text):
 
 
 def test_no_file_is_opened_from_messages_requests_or_parameters(secure):
-    from pt1300_msgs.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+    from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
     from rclpy.parameter import Parameter
     node = secure.node
     responses = {'_srv_fk': ComputeFK.Response, '_srv_ik': ComputeIK.Response,

@@ -24,7 +24,7 @@ def robot():
 
 @pytest.fixture(scope='module')
 def session(ros_workspace, tmp_path_factory):
-    from pt1300_msgs.srv import FastestMove, MaxPayload
+    from pt1300_dynamics.srv import FastestMove, MaxPayload
     tmp = tmp_path_factory.mktemp('eng')
     params = tmp / 'params.yaml'
     params.write_text(f'dynamics_node:\n  ros__parameters:\n    payload_mass: {PAYLOAD}\n')
@@ -41,7 +41,7 @@ def session(ros_workspace, tmp_path_factory):
 
 
 def test_max_payload_service_equals_the_library(session, robot):
-    from pt1300_msgs.srv import MaxPayload
+    from pt1300_dynamics.srv import MaxPayload
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
     req = MaxPayload.Request()
     req.state.name = NAMES[::-1]                      # any order, matched by name
@@ -60,7 +60,7 @@ def test_max_payload_service_equals_the_library(session, robot):
 
 
 def test_max_payload_service_refuses_bad_requests_and_keeps_serving(session, robot):
-    from pt1300_msgs.srv import MaxPayload
+    from pt1300_dynamics.srv import MaxPayload
     req = MaxPayload.Request()
     req.state.name, req.state.position = NAMES, [0.0, math.nan, 0.0, 0.0]
     res = session['client'].call(session['mp'], req)
@@ -73,7 +73,7 @@ def test_max_payload_service_refuses_bad_requests_and_keeps_serving(session, rob
 
 
 def test_fastest_move_service_equals_the_library(session, robot):
-    from pt1300_msgs.srv import FastestMove
+    from pt1300_dynamics.srv import FastestMove
     req = FastestMove.Request(override_payload=True, payload_mass=300.0)
     req.start.x, req.start.z, req.goal.x, req.goal.z = 1.8, 0.8, 1.8, 1.5
     res = session['client'].call(session['fm'], req)
@@ -89,7 +89,7 @@ def test_fastest_move_service_equals_the_library(session, robot):
 
 
 def test_fastest_move_service_refuses_infeasible_and_bad_requests(session):
-    from pt1300_msgs.srv import FastestMove
+    from pt1300_dynamics.srv import FastestMove
     req = FastestMove.Request()
     req.start.x, req.start.z, req.goal.x, req.goal.z = 1.8, 0.8, 6.0, 0.8
     res = session['client'].call(session['fm'], req)

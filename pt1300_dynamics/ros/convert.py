@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 from geometry_msgs.msg import Pose, PoseStamped
-from pt1300_msgs.msg import EffortComponents
+from pt1300_dynamics.msg import EffortComponents
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 

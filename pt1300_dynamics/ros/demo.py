@@ -58,7 +58,7 @@ def main(argv=None):
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     import rclpy
     import rclpy.duration
-    from pt1300_msgs.msg import EffortComponents
+    from pt1300_dynamics.msg import EffortComponents
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 

@@ -7,7 +7,7 @@ functions as ``pt1300 max-payload`` / ``pt1300 fastest`` -> response; bad reques
 """
 from __future__ import annotations
 
-from pt1300_msgs.srv import FastestMove, MaxPayload
+from pt1300_dynamics.srv import FastestMove, MaxPayload
 
 from pt1300_dynamics import engineering
 from pt1300_dynamics.ros.trajectory import InputError
