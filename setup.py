@@ -1,4 +1,4 @@
-"""ROS-free packaging of the library and the ``pt1300`` CLI: ``pip install .``
+"""ROS-free packaging of the library and the ``pt1300`` CLI (``pip install .``).
 
 The ROS 2 package (interfaces, node, executables in ``lib/pt1300_dynamics``, URDF, launch) is
 built by colcon from ``CMakeLists.txt`` and ``package.xml``; this file is not used there.

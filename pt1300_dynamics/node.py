@@ -35,20 +35,12 @@ import math
 import os
 import sys
 import time
-from collections import deque
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -58,7 +50,8 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import pt1300_dynamics as pt
 from pt1300_dynamics import analysis, model
-from pt1300_dynamics.ros import cdr, convert, engineering_services
+from pt1300_dynamics.ros import cdr, convert, engineering_services, parameters
+from pt1300_dynamics.ros.diagnostics import Accounting, Thresholds
 from pt1300_dynamics.ros.trajectory import (
     InputError,
     StreamDifferentiator,
@@ -71,6 +64,7 @@ from pt1300_dynamics.ros.trajectory import (
     sample_quintic,
 )
 from pt1300_dynamics.ros.worker import Failed, TrajectoryWorker
+from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
 
 __all__ = ['DynamicsNode', 'main', 'EXECUTORS']
 
@@ -98,24 +92,6 @@ def _input_qos(depth):
                       reliability=ReliabilityPolicy.RELIABLE)
 EXECUTORS = ('events', 'single_threaded')
 _LOG_PERIOD = 1.0  # s between two log lines of the same rejection kind
-
-TOPIC_DEFAULTS = {
-    'joint_trajectory_topic': 'joint_trajectory',
-    'cartesian_trajectory_topic': 'cartesian_trajectory',
-    'joint_states_topic': 'feedforward/joint_states',
-    'pose_topic': 'feedforward/pose',
-    'effort_components_topic': 'feedforward/effort_components',
-    'trajectory_topic': 'feedforward/trajectory',
-    'diagnostics_topic': 'diagnostics',
-}
-
-
-def _descriptor(description, read_only=True, type_=None, **ranges):
-    d = ParameterDescriptor(description=description, read_only=read_only, **ranges)
-    if type_ is not None:
-        d.type = type_
-    return d
-
 
 def _is_zero(stamp):
     return stamp.sec == 0 and stamp.nanosec == 0
@@ -251,22 +227,18 @@ class DynamicsNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        p = self._declare_parameters()
-        self._robot = pt.load_robot(p['robot_config'] or None, model=p['model'])
-        self._declare_robot_parameters()
-        self._names = list(self.get_parameter('joint_names').value)
-        problem = self._check_payload(self.get_parameter('payload_mass').value) or \
-            self._check_names(self._names)
-        if problem:
-            raise ValueError(problem)
-        self._robot = self._robot.with_payload(mass=self.get_parameter('payload_mass').value)
+        p, robot = self._declare_parameters()
+        self._names = list(p['joint_names'])
+        self._robot = robot.with_payload(mass=p['payload_mass'])
+        self._payload_max = p['payload_mass_max']
         self._frame_id = p['frame_id']
         self._max_points = p['max_points']
         self._max_plan_samples = p['max_plan_samples']
         self._branch = p['ik_branch']
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        topics = {k: self.get_parameter(k).value for k in TOPIC_DEFAULTS}
+        topics = {k: p[k] for k in parameters.TOPICS}
         # The streaming answers as deep as the input: after a long block the node answers the
         # queued setpoints in a burst, and a reliable keep-last writer overwrites what a reader
         # has not acknowledged yet (keep-last 10 lost ~20 answers per max_points trajectory).
@@ -306,13 +278,10 @@ class DynamicsNode(Node):
         if p['trajectory_worker']:
             self._worker = self._start_worker(p['executor'])
 
-        self._n_in = self._n_out = self._n_rejected = 0
-        self._rejected_by_kind = {}
-        self._last_rejection = ''
-        self._rejected_since_report = 0
-        self._last_log = {}
-        self._suppressed = {}
-        self._compute = deque(maxlen=1000)  # s per accepted input message
+        self.accounting = Accounting(Thresholds(p['diagnostics_rejection_error'],
+                                                p['diagnostics_compute_warn_ms'],
+                                                p['diagnostics_compute_error_ms']),
+                                     log_period=_LOG_PERIOD)
 
         self.get_logger().info(
             f'loaded {self._robot.source} (model {self._robot.model}, '
@@ -360,99 +329,40 @@ class DynamicsNode(Node):
 
     # ---------------------------------------------------------------------------- parameters
     def _declare_parameters(self):
-        s, d, i = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE, \
-            ParameterType.PARAMETER_INTEGER
-        specs = {
-            'robot_config': ('', _descriptor(
-                'Robot YAML (geometry, bodies, limits); empty: the packaged config/pt1300.yaml',
-                type_=s)),
-            'model': ('full', _descriptor('Body set of the robot YAML: full | paper', type_=s)),
-            'frame_id': ('base_link', _descriptor(
-                'frame_id of feedforward/pose (the robot base frame)', read_only=False,
-                type_=s)),
-            'publish_rate': (500.0, _descriptor(
-                'Playback rate of a multi-point trajectory on the state topics, Hz', type_=d,
-                floating_point_range=[FloatingPointRange(from_value=1.0, to_value=10000.0)])),
-            'max_points': (50000, _descriptor(
-                'Largest trajectory accepted, points; longer ones are rejected whole',
-                read_only=False, type_=i,
-                integer_range=[IntegerRange(from_value=1, to_value=10_000_000)])),
-            'max_plan_samples': (100000, _descriptor(
-                'Largest plan_move answer, samples (duration / sample_period + 1); larger '
-                'requests are refused before anything is allocated', type_=i,
-                integer_range=[IntegerRange(from_value=2, to_value=10_000_000)])),
-            'ik_branch': ('elbow_up', _descriptor(
-                'IK branch for cartesian_trajectory and services: elbow_up | elbow_down',
-                read_only=False, type_=s)),
-            'executor': ('events', _descriptor(
-                'rclpy executor driving the node: events (EventsExecutor, spin_once loop) | '
-                'single_threaded', type_=s)),
-            'input_depth': (INPUT_DEPTH, _descriptor(
-                'Keep-last depth of the joint_trajectory subscription (reliable): setpoints '
-                'that may wait while the node is held up or slowed down; beyond it the '
-                'oldest are overwritten', type_=i,
-                integer_range=[IntegerRange(from_value=1, to_value=10_000)])),
-            'trajectory_worker': (True, _descriptor(
-                'Compute multi-point trajectories on a worker thread, so that a long one does '
-                'not hold up the setpoint stream; false: in the executor thread',
-                type_=ParameterType.PARAMETER_BOOL)),
-            'diagnostics_period': (1.0, _descriptor(
-                'Period of the diagnostics message, s', type_=d,
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)])),
-            'gc_freeze': (True, _descriptor(
-                'Freeze the start-up heap for the garbage collector (gc.freeze) before spinning: '
-                'keeps full collections short; false only to measure the difference',
-                type_=ParameterType.PARAMETER_BOOL)),
-            'payload_mass_max': (5000.0, _descriptor(
-                'Largest payload_mass accepted, kg (above it a set is refused)', type_=d)),
-        }
-        for name, default in TOPIC_DEFAULTS.items():
-            specs[name] = (default, _descriptor(f'Topic name ({default} by default)', type_=s))
-        out = {}
-        for name, (default, desc) in specs.items():
-            out[name] = self.declare_parameter(name, default, desc).value
-        if out['model'] not in ('full', 'paper'):
-            raise ValueError(f"parameter model: expected 'full' or 'paper', got {out['model']!r}")
-        if out['executor'] not in EXECUTORS:
-            raise ValueError(f'parameter executor: expected one of {EXECUTORS}, '
-                             f'got {out["executor"]!r}')
-        if out['ik_branch'] not in pt.BRANCHES:
-            raise ValueError(f'parameter ik_branch: expected one of {pt.BRANCHES}, '
-                             f'got {out["ik_branch"]!r}')
-        return out
+        """Declare the table's parameters (ros/parameters.py); return their start-up values.
 
-    def _declare_robot_parameters(self):
-        """Parameters whose defaults come from the robot YAML."""
-        self.declare_parameter('payload_mass', float(self._robot.payload_mass), _descriptor(
-            'Payload at the TCP, kg (default: the robot YAML); settable at run time, '
-            '0 <= payload_mass <= payload_mass_max', read_only=False,
-            type_=ParameterType.PARAMETER_DOUBLE))
-        self.declare_parameter('joint_names', list(self._robot.joint_names), _descriptor(
-            'Joint names in messages, waist, main arm, forearm, wrist (default: the robot YAML)',
-            type_=ParameterType.PARAMETER_STRING_ARRAY))
+        ``payload_mass`` and ``joint_names`` default to the robot YAML's, so the robot is
+        loaded between the two passes. A value the table refuses stops start-up.
+        """
+        def declare(p, default=None, high=None):
+            value = self.declare_parameter(
+                p.name, p.default if default is None else default,
+                parameters.descriptor(p, high=high)).value
+            reason = parameters.check(p.name, value, high=high)
+            if reason:
+                raise ValueError(f'parameter {reason}')
+            return value
 
-    def _check_payload(self, mass):
-        limit = self.get_parameter('payload_mass_max').value
-        if not isinstance(mass, float) or not math.isfinite(mass) or not 0.0 <= mass <= limit:
-            return f'payload_mass must be a finite number of kg in [0, {limit:g}], got {mass!r}'
-        return ''
-
-    @staticmethod
-    def _check_names(names):
-        if len(names) != 4 or len(set(names)) != 4 or not all(names):
-            return f'joint_names: expected 4 distinct non-empty names, got {names!r}'
-        return ''
+        out = {p.name: declare(p) for p in parameters.TABLE if p.default is not None}
+        robot = pt.load_robot(out['robot_config'] or None, model=out['model'])
+        out['payload_mass'] = declare(parameters.by_name('payload_mass'),
+                                      float(robot.payload_mass), high=out['payload_mass_max'])
+        out['joint_names'] = declare(parameters.by_name('joint_names'),
+                                     list(robot.joint_names))
+        return out, robot
 
     def _on_set_parameters(self, params):
+        """Validate a set (table rules); refused whole with the first reason."""
         for param in params:
-            reason = ''
-            if param.name == 'payload_mass':
-                reason = self._check_payload(param.value)
-            elif param.name == 'ik_branch' and param.value not in pt.BRANCHES:
-                reason = f'ik_branch must be one of {pt.BRANCHES}, got {param.value!r}'
+            high = self._payload_max if param.name == 'payload_mass' else None
+            reason = parameters.check(param.name, param.value, high=high)
             if reason:
                 self.get_logger().warning(f'refused {param.name} = {param.value!r}: {reason}')
                 return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, params):
+        """Apply a set that was accepted (rclpy's post-set callback)."""
         for param in params:
             if param.name == 'payload_mass':
                 self._robot = self._robot.with_payload(mass=param.value)
@@ -465,7 +375,6 @@ class DynamicsNode(Node):
                     self._worker.max_waiting = param.value
             elif param.name == 'ik_branch':
                 self._branch = param.value
-        return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------------------- inputs
     # Each input callback reads what it needs now (names, max_points, branch, the robot with
@@ -492,7 +401,7 @@ class DynamicsNode(Node):
             self._handle(lambda: _cdr_input(data, names, max_points), count)
             return
         except cdr.CdrError as exc:
-            self._n_in += 1
+            self.accounting.message_in()
             self._reject('malformed', str(exc))
             return
         self._handle(lambda: _cdr_input(data, names, max_points, small), len(small))
@@ -506,7 +415,7 @@ class DynamicsNode(Node):
     def _handle(self, prepare, count):
         """Answer an input message: a setpoint here, a multi-point one on the worker."""
         start = time.perf_counter()
-        self._n_in += 1
+        self.accounting.message_in()
         self._seq += 1
         robot = self._robot  # the payload in force when the message arrived
         if count >= 2 and self._worker is not None:
@@ -528,7 +437,7 @@ class DynamicsNode(Node):
         except InputError as exc:
             self._reject(exc.kind, str(exc))
             return
-        self._compute.append(time.perf_counter() - start)
+        self.accounting.computed(time.perf_counter() - start)
 
     def _answer_setpoint(self, msg, points, robot):
         q, qd, qdd = points.q[0], points.qd, points.qdd
@@ -557,7 +466,7 @@ class DynamicsNode(Node):
         self._pub_effort.publish(out.effort_components(stamp, frame, effort))
         pose = pt.forward_kinematics(self._robot, q)
         self._pub_pose.publish(out.pose_stamped(stamp, self._frame_id, pose))
-        self._n_out += 3
+        self.accounting.messages_out(3)
 
     def _trajectory_answer(self, msg, points, robot):
         """The feedforward trajectory of checked ``points``.
@@ -605,7 +514,7 @@ class DynamicsNode(Node):
                 self._reject(result.error.kind, str(result.error))
             else:
                 self._trajectory_published(result.seq, result.value)
-                self._compute.append(result.value.seconds)
+                self.accounting.computed(result.value.seconds)
                 large = large or len(result.value.points.t) >= _TRIM_POINTS
         if large:  # its temporaries (and its arrays, unless it plays back) are free now
             del results, result
@@ -613,7 +522,7 @@ class DynamicsNode(Node):
 
     def _trajectory_published(self, seq, answer):
         """Count a published answer; play it back unless a newer message took effect."""
-        self._n_out += 1
+        self.accounting.messages_out(1)
         if seq <= self._effective_seq:
             return
         self._effective_seq = seq
@@ -675,42 +584,20 @@ class DynamicsNode(Node):
 
     # ---------------------------------------------------------------------------- rejections
     def _reject(self, kind, reason):
-        self._n_rejected += 1
-        self._rejected_since_report += 1
-        self._rejected_by_kind[kind] = self._rejected_by_kind.get(kind, 0) + 1
-        self._last_rejection = f'{kind}: {reason}'
-        now = time.monotonic()
-        if now - self._last_log.get(kind, -math.inf) >= _LOG_PERIOD:
-            extra = self._suppressed.pop(kind, 0)
-            more = f' ({extra} more {kind} rejections not logged)' if extra else ''
-            self.get_logger().warning(f'rejected message ({kind}): {reason}; nothing published'
-                                      + more)
-            self._last_log[kind] = now
-        else:
-            self._suppressed[kind] = self._suppressed.get(kind, 0) + 1
+        line = self.accounting.refused(kind, reason)
+        if line is not None:
+            self.get_logger().warning(line)
 
     def _publish_diagnostics(self):
-        status = DiagnosticStatus(name=f'{self.get_name()}: feedforward', hardware_id='PT1300')
-        if self._rejected_since_report:
-            status.level = DiagnosticStatus.WARN
-            status.message = f'rejected {self._rejected_since_report}: {self._last_rejection}'
-        else:
-            status.level = DiagnosticStatus.OK
-            status.message = 'ok'
-        self._rejected_since_report = 0
-        times = np.fromiter(self._compute, float, len(self._compute))
-        values = {
-            'messages_in': self._n_in, 'messages_out': self._n_out,
-            'rejected': self._n_rejected, 'last_rejection': self._last_rejection,
-            'compute_ms_median': f'{1e3 * np.median(times):.4f}' if times.size else '',
-            'compute_ms_max': f'{1e3 * times.max():.4f}' if times.size else '',
-            'payload_mass': f'{self._robot.payload_mass:g}', 'model': self._robot.model,
-            'trajectories_waiting': self._worker.waiting if self._worker else 0,
-            'gc_collections': '/'.join(map(str, self._gc.count)),
-            'gc_pause_ms_max': '/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s),
-        }
-        values.update({f'rejected_{k}': v for k, v in sorted(self._rejected_by_kind.items())})
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        report = self.accounting.report(
+            payload_mass=f'{self._robot.payload_mass:g}', model=self._robot.model,
+            trajectories_waiting=self._worker.waiting if self._worker else 0,
+            gc_collections='/'.join(map(str, self._gc.count)),
+            gc_pause_ms_max='/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s))
+        status = DiagnosticStatus(
+            level=bytes([report.level]), name=f'{self.get_fully_qualified_name()}: feedforward',
+            message=report.message, hardware_id=f'{self._robot.name} ({self._robot.source})',
+            values=[KeyValue(key=k, value=str(v)) for k, v in report.values.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._pub_diag.publish(msg)
@@ -737,7 +624,7 @@ class DynamicsNode(Node):
     def _payload(self, override, mass):
         if not override:
             return None
-        reason = self._check_payload(float(mass))
+        reason = parameters.check('payload_mass', float(mass), high=self._payload_max)
         if reason:
             raise InputError('payload', reason)
         return float(mass)
@@ -919,15 +806,16 @@ FASTDDS_ENV = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'
                'RMW_FASTRTPS_USE_QOS_FROM_XML')
 
 
-def use_fastdds_profile(environ=None):
-    """Point rmw_fastrtps at the packaged ``config/fastdds_node.xml``; return its path or None.
+def use_fastdds_profile(environ):
+    """Point rmw_fastrtps at the packaged ``config/fastdds_node.xml`` in ``environ``.
 
-    Only where nothing else is configured: another RMW (``RMW_IMPLEMENTATION``), or any of
-    :data:`FASTDDS_ENV` set, leaves the environment alone. Must run before ``rclpy.init`` (the
+    Opt-in (the launch file's ``fastdds_profile:=true``, the benchmarks): the node itself never
+    edits its environment. Returns the profile path, or None where something else is already
+    configured (another ``RMW_IMPLEMENTATION``, or any of :data:`FASTDDS_ENV` set), which is
+    left alone. The environment must be the node process's before ``rclpy.init`` (the
     participant reads the profile when it is created). The profile frees large samples when
-    they leave the DDS histories (see the file).
+    they leave the DDS histories (see the file and docs/NODE.md).
     """
-    environ = os.environ if environ is None else environ
     if environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp' or \
             any(name in environ for name in FASTDDS_ENV):
         return None
@@ -941,14 +829,13 @@ def use_fastdds_profile(environ=None):
 
 
 def main(args=None):
-    profile = use_fastdds_profile()
     rclpy.init(args=args)
     node = None
     try:
         node = DynamicsNode()
+        profile = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
         if profile:
-            node.get_logger().info(f'Fast DDS profile {profile} (set '
-                                   'FASTRTPS_DEFAULT_PROFILES_FILE to use your own)')
+            node.get_logger().info(f'Fast DDS profile {profile}')
         if node.get_parameter('gc_freeze').value:
             _settle_heap()
         node._gc.reset()  # count what happens while serving, not the start-up collection

@@ -237,7 +237,7 @@ def test_setpoints_are_answered_while_a_trajectory_is_computed(held):
     node._on_joint_trajectory(_trajectory(q, 20, 400))
     assert node._finish_trajectories(30.0)
     assert node._playback is not None and node._playback.header.stamp.sec == 400
-    assert node._n_rejected == 0
+    assert node.accounting.rejected == 0
 
 
 def test_waiting_trajectories_are_bounded_and_the_older_superseded(held):
@@ -249,13 +249,13 @@ def test_waiting_trajectories_are_bounded_and_the_older_superseded(held):
     assert started.wait(10.0)
     node._on_joint_trajectory(_trajectory(q, 20, 2))
     node._on_joint_trajectory(_trajectory(q, 20, 3))
-    assert node._rejected_by_kind == {'superseded': 1}
-    assert 'newer trajectory' in node._last_rejection
+    assert node.accounting.rejected_by_kind == {'superseded': 1}
+    assert 'newer trajectory' in node.accounting.last_rejection
     gate.set()
     assert node._finish_trajectories(30.0)
     assert [m.header.stamp.sec for m in box['trajectory']] == [1, 3]
     assert node._playback.header.stamp.sec == 3
-    assert node._n_in == 3 and node._n_rejected == 1
+    assert node.accounting.received == 3 and node.accounting.rejected == 1
 
 
 def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, monkeypatch):
@@ -276,8 +276,8 @@ def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, mon
     monkeypatch.setattr(node_module, 'fill_derivatives', broken_once)
     node._on_joint_trajectory(_trajectory(q, 10, 1))
     assert node._finish_trajectories(30.0)
-    assert node._rejected_by_kind == {'internal': 1} and box['trajectory'] == []
-    assert 'ZeroDivisionError: injected' in node._last_rejection
+    assert node.accounting.rejected_by_kind == {'internal': 1} and box['trajectory'] == []
+    assert 'ZeroDivisionError: injected' in node.accounting.last_rejection
     node._on_joint_trajectory(_trajectory(q, 10, 2))
     assert node._finish_trajectories(30.0)
     assert [m.header.stamp.sec for m in box['trajectory']] == [2]
@@ -302,7 +302,7 @@ def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monk
             p.time_from_start.sec, p.time_from_start.nanosec = divmod(i * 1_000_000, 10 ** 9)
             long.points.append(p)
         node._on_joint_trajectory(long)
-        assert node._n_rejected == 0, node._last_rejection
+        assert node.accounting.rejected == 0, node.accounting.last_rejection
         assert len(trims) == 1 and node._playback.header.stamp.sec == 2
         node._on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 3))  # stops playback
         assert node._worker.wait_idle(10.0)
@@ -324,5 +324,5 @@ def test_huge_rates_are_refused_without_numpy_warnings(inproc):
         warnings.simplefilter('always')
         node._on_joint_trajectory(_setpoint(q, huge, huge, 6))
         node._on_joint_trajectory(traj)  # on the worker thread
-    assert node._rejected_by_kind == {'not_finite': 2}, node._rejected_by_kind
+    assert node.accounting.rejected_by_kind == {'not_finite': 2}, node.accounting.rejected_by_kind
     assert [w for w in caught if issubclass(w.category, RuntimeWarning)] == []

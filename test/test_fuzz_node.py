@@ -69,17 +69,18 @@ def _close(got, want, what):
 def _rejection_checked(fuzz, before, kind_expected, what):
     """The message was refused: counted, with a kind and a reason, nothing published."""
     node = fuzz.node
-    assert node._n_rejected == before['rejected'] + 1, f'{what}: not refused'
+    assert node.accounting.rejected == before['rejected'] + 1, f'{what}: not refused'
     assert fuzz.published() == before['published'], f'{what}: published although refused'
-    kind, _, reason = node._last_rejection.partition(': ')
-    assert kind in KINDS and reason.strip(), f'{what}: no kind/reason: {node._last_rejection!r}'
+    kind, _, reason = node.accounting.last_rejection.partition(': ')
+    assert kind in KINDS and reason.strip(), \
+        f'{what}: no kind/reason: {node.accounting.last_rejection!r}'
     if kind_expected is not None:
         assert kind == kind_expected, f'{what}: refused as {kind!r} ({reason}), expected ' \
                                       f'{kind_expected!r}'
 
 
 def _snapshot(fuzz):
-    return {'rejected': fuzz.node._n_rejected, 'published': fuzz.published()}
+    return {'rejected': fuzz.node.accounting.rejected, 'published': fuzz.published()}
 
 
 # ------------------------------------------------------------------------------ joint streams
@@ -249,7 +250,8 @@ def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
     """An accepted message: the outputs equal the core's numbers."""
     from pt1300_dynamics.ros.trajectory import fill_derivatives
     node, box = fuzz.node, fuzz.outbox
-    assert node._n_rejected == before['rejected'], f'refused: {node._last_rejection}'
+    assert node.accounting.rejected == before['rejected'], \
+        f'refused: {node.accounting.last_rejection}'
     if len(points.t) == 1:
         q = points.q[0]
         stamp = msg.header.stamp
@@ -453,7 +455,7 @@ def test_fuzz_cartesian_trajectory(fuzz, robot):
             before = _snapshot(fuzz)
             node._on_cartesian_trajectory(msg)
             counts['messages'] += 1
-            refused = node._n_rejected > before['rejected']
+            refused = node.accounting.rejected > before['rejected']
             kind = _certainly_invalid(spec)
             if kind is not None or refused:
                 _rejection_checked(fuzz, before, kind, f'spec {spec}')
@@ -518,7 +520,7 @@ def test_cartesian_valid_by_construction_is_accepted(fuzz, robot):
             return  # the random walk left the limits: not valid by construction
         before = _snapshot(fuzz)
         node._on_cartesian_trajectory(msg)
-        assert node._n_rejected == before['rejected'], node._last_rejection
+        assert node.accounting.rejected == before['rejected'], node.accounting.last_rejection
         assert fuzz.published() > before['published']
         fuzz.clear()
 
@@ -758,8 +760,8 @@ def pair(ros_workspace):
 
 
 def _state(node):
-    n = node.node
-    return (n._n_in, n._n_out, n._n_rejected, n._last_rejection, dict(n._rejected_by_kind),
+    a = node.node.accounting
+    return (a.received, a.published, a.rejected, a.last_rejection, dict(a.rejected_by_kind),
             {k: len(v) for k, v in node.outbox.items() if k != 'diagnostics'})
 
 
@@ -786,11 +788,11 @@ def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monk
                 data = serialize_message(msg)
             except (AssertionError, ValueError, OverflowError):
                 continue  # not representable as a message (e.g. sec beyond int32)
-            rejected = by_msg.node._n_rejected
+            rejected = by_msg.node.accounting.rejected
             by_msg.node._on_joint_trajectory(msg)
             by_cdr.node._on_joint_trajectory(data)
             assert _state(by_msg)[2:] == _state(by_cdr)[2:], spec
-            if by_msg.node._n_rejected > rejected:
+            if by_msg.node.accounting.rejected > rejected:
                 seen['refused'] += 1
                 continue
             seen['accepted'] += 1
@@ -834,11 +836,11 @@ def test_garbage_bytes_refused_as_malformed_then_a_good_message_answered(pair, d
         raw[at:at + 4] = struct.pack('<I', data.draw(st.sampled_from([5, 2**20, 2**32 - 1])))
     else:
         raw = bytearray(data.draw(st.binary(max_size=120)))
-    before = node.node._n_rejected, node.published()
+    before = node.node.accounting.rejected, node.published()
     node.node._on_joint_trajectory(bytes(raw))
     n = node.node
-    if n._n_rejected == before[0] + 1:
-        kind, _, reason = n._last_rejection.partition(': ')
+    if n.accounting.rejected == before[0] + 1:
+        kind, _, reason = n.accounting.last_rejection.partition(': ')
         assert kind in pt1300_kinds() and reason.strip()
         assert node.published() == before[1]
     else:  # a mutation can still be a valid message: then it was answered
@@ -856,5 +858,5 @@ def pt1300_kinds():
 def test_truncated_bytes_name_the_fault(pair):
     _, node = pair
     node.node._on_joint_trajectory(_good_bytes()[:40])
-    assert node.node._last_rejection.startswith('malformed: CDR: truncated in ')
-    assert node.node._rejected_by_kind['malformed'] >= 1
+    assert node.node.accounting.last_rejection.startswith('malformed: CDR: truncated in ')
+    assert node.node.accounting.rejected_by_kind['malformed'] >= 1

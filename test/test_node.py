@@ -412,34 +412,53 @@ def test_diagnostics_count_rejections(session):
     box = client.inbox[DIAG]
     n = len(box)
     assert client.spin_until(lambda: len(box) > n, 5.0)
-    values = {kv.key: kv.value for kv in box[-1].status[0].values}
+    status = box[-1].status[0]
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.name == '/dynamics_node: feedforward' and status.hardware_id.startswith('PT1300')
     assert int(values['messages_in']) > 0 and int(values['messages_out']) > 0
     assert int(values['rejected']) >= len(BAD_KINDS)
     assert values['last_rejection']
     assert float(values['compute_ms_median']) > 0.0
     assert float(values['compute_ms_max']) >= float(values['compute_ms_median'])
+    # a period with a refusal is WARN or ERROR (the rule is tested in test_diagnostics.py)
+    from diagnostic_msgs.msg import DiagnosticStatus
+    def period_rejected(status):
+        return int({kv.key: kv.value for kv in status.values}['period_rejected'])
+    warned = [m.status[0] for m in box if period_rejected(m.status[0])]
+    assert warned and all(s.level in (DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
+                          for s in warned)
 
 
-def test_node_uses_the_packaged_fastdds_profile(session, ros_workspace, tmp_path):
-    """Started as ros2 run starts it, the node points Fast DDS at config/fastdds_node.xml.
+def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
+    """Started as ros2 run starts it, the node leaves Fast DDS alone unless asked.
 
-    A profile Fast DDS could not parse would be logged as an XML parser error (the log is read
-    once the process has ended: its stderr is not flushed to the file before).
+    With the environment the launch file's ``fastdds_profile:=true`` gives it, it runs on
+    config/fastdds_node.xml; a profile Fast DDS could not parse would be logged as an XML parser
+    error (the log is read once the process has ended: its stderr is not flushed before).
     """
     from pt1300_dynamics.srv import ComputeFK
+
+    from pt1300_dynamics.node import use_fastdds_profile
     client = session['client']
-    node = NodeProcess(ros_workspace['env'], log_path=tmp_path / 'node.log',
-                       ros_args=['-r', '__ns:=/profile_check'])
-    fk = client.node.create_client(ComputeFK, '/profile_check/dynamics_node/compute_fk')
-    try:  # answered: the node is serving (a SIGINT during start-up would be another test)
-        served = fk.wait_for_service(timeout_sec=20.0) and \
-            client.call(fk, ComputeFK.Request(position=[0.0, 1.2, -0.3, 0.0])).success
-    finally:
-        client.node.destroy_client(fk)
-        log = node.stop()
-    assert served and node.proc.returncode == 0, log
-    assert 'Fast DDS profile' in log and 'fastdds_node.xml' in log, log
-    assert 'XMLPARSER' not in log and 'XML' not in log.replace('fastdds_node.xml', ''), log
+    logs = []
+    for opt_in in (False, True):
+        env = dict(ros_workspace['env'])
+        if opt_in:
+            assert use_fastdds_profile(env)
+        node = NodeProcess(env, log_path=tmp_path / f'node_{opt_in}.log',
+                           ros_args=['-r', '__ns:=/profile_check'])
+        fk = client.node.create_client(ComputeFK, '/profile_check/dynamics_node/compute_fk')
+        try:  # answered: the node is serving (a SIGINT during start-up would be another test)
+            served = fk.wait_for_service(timeout_sec=20.0) and \
+                client.call(fk, ComputeFK.Request(position=[0.0, 1.2, -0.3, 0.0])).success
+        finally:
+            client.node.destroy_client(fk)
+            log = node.stop()
+        assert served and node.proc.returncode == 0, log
+        logs.append(log)
+    assert 'Fast DDS profile' not in logs[0], logs[0]
+    assert 'Fast DDS profile' in logs[1] and 'fastdds_node.xml' in logs[1], logs[1]
+    assert 'XMLPARSER' not in logs[1] and 'XML' not in logs[1].replace('fastdds_node.xml', '')
 
 
 def test_fastdds_profile_only_where_nothing_else_configures_fast_dds():

@@ -181,7 +181,7 @@ def test_no_file_is_opened_from_messages_requests_or_parameters(secure):
 
     everything()  # once unobserved: lazy imports open their modules the first time
     secure.clear()
-    rejected = node._n_rejected
+    rejected = node.accounting.rejected
     with _WatchOpens() as opened:
         everything()
     assert opened == [], opened
@@ -191,6 +191,6 @@ def test_no_file_is_opened_from_messages_requests_or_parameters(secure):
     # (a string crosses the wire as a C string: it ends at a NUL)
     want = [t.split('\x00')[0] for t in HOSTILE for _ in 'jc']
     assert [s.header.frame_id for s in states] == want
-    assert node._n_rejected - rejected >= len(HOSTILE)
+    assert node.accounting.rejected - rejected >= len(HOSTILE)
     assert np.isfinite(states[0].effort).all()
     node.set_parameters([Parameter('frame_id', value='base_link')])

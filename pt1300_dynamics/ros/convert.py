@@ -10,9 +10,10 @@ import math
 
 import numpy as np
 from geometry_msgs.msg import Pose, PoseStamped
-from pt1300_dynamics.msg import EffortComponents
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from pt1300_dynamics.msg import EffortComponents
 
 __all__ = ['f64', 'pose_msg', 'pose_stamped', 'joint_state', 'effort_components',
            'joint_trajectory', 'duration_from_sec', 'StateMessages']

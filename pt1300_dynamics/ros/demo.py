@@ -58,9 +58,10 @@ def main(argv=None):
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     import rclpy
     import rclpy.duration
-    from pt1300_dynamics.msg import EffortComponents
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
+
+    from pt1300_dynamics.msg import EffortComponents
 
     node_proc = subprocess.Popen([sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args',
                                   '--params-file', args.params_file,

@@ -7,10 +7,9 @@ functions as ``pt1300 max-payload`` / ``pt1300 fastest`` -> response; bad reques
 """
 from __future__ import annotations
 
-from pt1300_dynamics.srv import FastestMove, MaxPayload
-
 from pt1300_dynamics import engineering
 from pt1300_dynamics.ros.trajectory import InputError
+from pt1300_dynamics.srv import FastestMove, MaxPayload
 
 __all__ = ['register']
 

@@ -1,0 +1,148 @@
+"""The node's parameters as one declarative table, as JTC's generated parameter YAML reads.
+
+Each :class:`Param` gives name, default, description, read-only flag and the allowed values
+(a numeric range or a set of choices). From the table come the ROS descriptors (so ``ros2 param
+describe`` shows the constraints, and rclpy itself refuses out-of-range values) and one
+validator, :func:`check`, used at start-up and by the node's on-set callback. ROS-free except
+:func:`descriptor`, which imports rcl_interfaces when called.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+__all__ = ['Param', 'TABLE', 'TOPICS', 'by_name', 'check', 'descriptor']
+
+
+class Param(NamedTuple):
+    """One node parameter.
+
+    ``default`` None means "from the robot YAML" (given at declaration); its type then is
+    ``kind``. ``low``/``high`` bound numbers (inclusive); ``choices`` lists the allowed strings.
+    """
+
+    name: str
+    default: object
+    description: str
+    read_only: bool = True
+    low: float = None
+    high: float = None
+    choices: tuple = ()
+    kind: type = None
+
+    @property
+    def type(self):
+        return self.kind or type(self.default)
+
+
+TOPICS = {
+    'joint_trajectory_topic': 'joint_trajectory',
+    'cartesian_trajectory_topic': 'cartesian_trajectory',
+    'joint_states_topic': 'feedforward/joint_states',
+    'pose_topic': 'feedforward/pose',
+    'effort_components_topic': 'feedforward/effort_components',
+    'trajectory_topic': 'feedforward/trajectory',
+    # absolute, as diagnostic_updater publishes: the aggregator listens there
+    'diagnostics_topic': '/diagnostics',
+}
+
+TABLE = (
+    Param('robot_config', '', 'Robot YAML (geometry, bodies, limits); empty: the packaged '
+          'config/pt1300.yaml. The only file a parameter or message can name'),
+    Param('model', 'full', 'Body set of the robot YAML', choices=('full', 'paper')),
+    Param('payload_mass_max', 5000.0, 'Largest payload_mass accepted, kg', low=0.0, high=1e5),
+    Param('payload_mass', None, 'Payload at the TCP, kg (default: the robot YAML); settable at '
+          'run time, applies whole from the next message; at most payload_mass_max',
+          read_only=False, low=0.0, high=1e5, kind=float),
+    Param('joint_names', None, 'Joint names in messages: waist, main arm, forearm, wrist '
+          '(default: the robot YAML)', kind=list),
+    Param('frame_id', 'base_link', 'frame_id of feedforward/pose (the robot base frame)',
+          read_only=False),
+    Param('publish_rate', 500.0, 'Playback rate of a multi-point trajectory on the state '
+          'topics, Hz', low=1.0, high=10000.0),
+    Param('max_points', 50000, 'Largest trajectory accepted, points; longer ones are refused '
+          'whole', read_only=False, low=1, high=10_000_000),
+    Param('max_plan_samples', 100000, 'Largest plan_move answer, samples (duration / '
+          'sample_period + 1); larger requests are refused before anything is allocated',
+          low=2, high=10_000_000),
+    Param('ik_branch', 'elbow_up', 'IK branch for cartesian_trajectory and the services',
+          read_only=False, choices=('elbow_up', 'elbow_down')),
+    Param('executor', 'events', 'rclpy executor driving the node: EventsExecutor in a '
+          'spin_once loop, or the wait-set SingleThreadedExecutor',
+          choices=('events', 'single_threaded')),
+    Param('input_depth', 200, 'Keep-last depth of the joint_trajectory subscription '
+          '(reliable): setpoints that may wait while the node is held up or slowed down; '
+          'beyond it the oldest are overwritten', low=1, high=10_000),
+    Param('trajectory_worker', True, 'Compute multi-point trajectories on a worker thread, so '
+          'that a long one does not hold up the setpoint stream; false: in the executor '
+          'thread'),
+    Param('diagnostics_period', 1.0, 'Period of the diagnostics message, s', low=0.01,
+          high=60.0),
+    Param('diagnostics_rejection_error', 0.5, 'Fraction of a period\'s input messages refused '
+          'from which diagnostics report ERROR (any refusal: WARN)', low=0.0, high=1.0),
+    Param('diagnostics_compute_warn_ms', 1.0, 'Median compute time per accepted message in a '
+          'period above which diagnostics report WARN, ms', low=0.0, high=1e6),
+    Param('diagnostics_compute_error_ms', 10.0, 'Median compute time per accepted message in '
+          'a period above which diagnostics report ERROR, ms', low=0.0, high=1e6),
+    Param('gc_freeze', True, 'Freeze the start-up heap for the garbage collector (gc.freeze) '
+          'before spinning: keeps full collections short; false only to measure the '
+          'difference'),
+) + tuple(Param(name, default, f'Topic name ({default} by default)')
+          for name, default in TOPICS.items())
+
+_BY_NAME = {p.name: p for p in TABLE}
+
+
+def by_name(name):
+    return _BY_NAME[name]
+
+
+def check(name, value, high=None):
+    """Why ``value`` is not allowed for parameter ``name`` ('' if it is).
+
+    ``high`` overrides the table's upper bound (e.g. payload_mass <= payload_mass_max).
+    """
+    p = _BY_NAME.get(name)
+    if p is None:
+        return ''
+    high = p.high if high is None else high
+    if p.type is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value) or (p.low is not None and value < p.low) or \
+                (high is not None and value > high):
+            return f'{name} must be a finite number in [{p.low:g}, {high:g}], got {value!r}'
+    elif p.type is int and isinstance(value, int) and not isinstance(value, bool):
+        if (p.low is not None and value < p.low) or (high is not None and value > high):
+            return f'{name} must be an integer in [{p.low}, {high}], got {value!r}'
+    elif p.type is list and isinstance(value, (list, tuple)):
+        if name == 'joint_names' and (len(value) != 4 or len(set(value)) != 4
+                                      or not all(isinstance(v, str) and v for v in value)):
+            return f'joint_names: expected 4 distinct non-empty names, got {list(value)!r}'
+    elif not isinstance(value, p.type) or (p.type is not bool and isinstance(value, bool)):
+        return f'{name} must be a {p.type.__name__}, got {value!r}'
+    if p.choices and value not in p.choices:
+        return f'{name} must be one of {", ".join(p.choices)}, got {value!r}'
+    return ''
+
+
+def descriptor(p, high=None):
+    """The ``rcl_interfaces/ParameterDescriptor`` of table entry ``p``."""
+    from rcl_interfaces.msg import (
+        FloatingPointRange,
+        IntegerRange,
+        ParameterDescriptor,
+        ParameterType,
+    )
+    types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+             list: ParameterType.PARAMETER_STRING_ARRAY}
+    d = ParameterDescriptor(name=p.name, type=types[p.type], description=p.description,
+                            read_only=p.read_only)
+    high = p.high if high is None else high
+    if p.type is float and p.low is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(p.low),
+                                                     to_value=float(high))]
+    elif p.type is int and p.low is not None:
+        d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(high), step=1)]
+    if p.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(p.choices)
+    return d
