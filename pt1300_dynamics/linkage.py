@@ -34,8 +34,8 @@ import numpy as np
 
 from .kinematics import as_joint_array
 
-__all__ = ['Node', 'Closure', 'Linkage', 'build_linkage', 'node_frames', 'tree_frames',
-           'joint_positions']
+__all__ = ['Node', 'Closure', 'Linkage', 'build_linkage', 'build_single_motor_linkage',
+           'node_frames', 'tree_frames', 'joint_positions']
 
 _TOL = 1e-9  # m: two points coincide / a coefficient is zero
 _PITCH = {'main_arm': 1, 'forearm': 2}   # group -> the joint whose angle pitches it
@@ -185,7 +185,64 @@ def build_linkage(robot, payload_mass=None):
         A body cannot be attached by a single hinge, or the tree and its closures do not move
         with the core's four degrees of freedom.
     """
-    bodies = robot.all_bodies(payload_mass)
+    specs = [_spec(b.name, b) for b in robot.all_bodies(payload_mass)]
+    return _build_tree(robot, specs, single_motor=False)
+
+
+def build_single_motor_linkage(robot):
+    """The tree of the robot description: every joint follows one motor, no payload, a flange.
+
+    As :func:`build_linkage` with three differences, all for a URDF whose passive joints are
+    ``<mimic>`` joints (a mimic joint follows exactly one joint):
+
+    - a body hangs only on a parent whose hinge angle is ``+-`` one of q1..q4 (each row of ``G``
+      is a signed unit vector, or zero for a weld); where no placed body fits, massless level
+      carriers are inserted (e.g. the forearm hangs on the levelling plate, the drive link on a
+      carrier at the crank end);
+    - the payload is left out (it is a run-time parameter);
+    - a massless ``tool`` node ``flange`` is added last, on the yaw axis ``d4`` above the TCP, so
+      that joint 4 exists in every body set (it welds to a tool body there, else it is the yaw
+      joint on the level body at the wrist).
+
+    Parameters
+    ----------
+    robot : Robot
+
+    Returns
+    -------
+    Linkage
+        ``closures``, ``couplings`` and the degree-of-freedom check as for :func:`build_linkage`.
+
+    Raises
+    ------
+    ValueError
+        As :func:`build_linkage`, or a hinge that follows no single motor cannot be avoided.
+    """
+    pay = robot.payload
+    flange = _spec('flange', group='tool', point=pay.point + np.array([0.0, robot.geometry.d4]),
+                   main_arm=pay.main_arm, forearm=pay.forearm)
+    link = _build_tree(robot, [_spec(b.name, b) for b in robot.bodies], single_motor=True,
+                       extra=[flange])
+    bad = [name for name, row in zip(link.joint_names(), link.G)
+           if np.count_nonzero(row) != 1 or abs(np.sum(row)) != 1.0]
+    if bad:
+        raise ValueError(f'joints {bad} do not follow a single motor (G rows must be +-1 times '
+                         'a unit vector)')
+    return link
+
+
+def _hinge_row(joint, group, parent_group):
+    """The row of ``G`` of a ``joint`` of a ``group`` body on a ``parent_group`` one."""
+    if joint == 'waist':
+        return _UNIT[0]
+    if joint == 'weld':
+        return np.zeros(4)
+    vec = _pitch_vec if joint == 'pitch' else _yaw_vec
+    return vec(group) - vec(parent_group)
+
+
+def _build_tree(robot, specs, single_motor, extra=()):
+    """Place ``specs`` (then ``extra``) on hinges, carriers where needed; see the builders."""
     nodes = []
 
     def add(spec, parent, joint, offset):
@@ -195,19 +252,21 @@ def build_linkage(robot, payload_mass=None):
         return len(nodes) - 1
 
     # The turret frame turns with q1 about the vertical through the base origin.
-    root = [b for b in bodies if b.orientation == 'level' and b.main_arm == 0.0
-            and b.forearm == 0.0 and np.allclose(b.point, 0.0, atol=_TOL)]
-    pending = [_spec(b.name, b) for b in bodies]
+    root = [s for s in specs if s['group'] == 'level' and s['main_arm'] == 0.0
+            and s['forearm'] == 0.0 and np.allclose(s['point'], 0.0, atol=_TOL)]
+    pending = list(specs)
     if root:
-        add(_spec(root[0].name, root[0]), -1, 'waist', np.zeros(3))
-        pending = [s for s in pending if s['body'] is not root[0]]
+        add(root[0], -1, 'waist', np.zeros(3))
+        pending = [s for s in pending if s is not root[0]]
     else:
         add(_spec('carrier_turret', group='level', point=[0.0, 0.0], main_arm=0.0, forearm=0.0),
             -1, 'waist', np.zeros(3))
 
     def find(spec):
         hits = [(i, _attachment(spec, vars(n))) for i, n in enumerate(nodes)]
-        hits = [(i, h) for i, h in hits if h is not None]
+        hits = [(i, h) for i, h in hits if h is not None
+                and (not single_motor
+                     or np.count_nonzero(_hinge_row(h[0], spec['group'], nodes[i].group)) < 2)]
         welds = [(i, h) for i, h in hits if h[0] == 'weld']
         return (welds or hits or [None])[0]
 
@@ -223,38 +282,32 @@ def build_linkage(robot, payload_mass=None):
         return _spec(f'carrier_{len(nodes)}', group=pitch[0], point=spec['point'],
                      main_arm=pitch[1], forearm=pitch[2])
 
-    guard = 0
-    while pending:
-        for k, spec in enumerate(pending):
-            hit = find(spec)
-            if hit is not None:
-                add(spec, hit[0], *hit[1])
-                del pending[k]
-                break
-        else:
-            spec = pending[0]
-            extra = carrier(spec)
-            while find(extra) is None:  # the carrier itself needs a carrier
-                extra = carrier(extra)
-                guard += 1
-                if guard > 8:
-                    raise ValueError(f'body {spec["name"]!r}: no chain of hinges reaches its '
-                                     'origin')
-            hit = find(extra)
-            add(extra, hit[0], *hit[1])
+    for batch in (pending, list(extra)):
+        guard = 0
+        while batch:
+            for k, spec in enumerate(batch):
+                hit = find(spec)
+                if hit is not None:
+                    add(spec, hit[0], *hit[1])
+                    del batch[k]
+                    break
+            else:
+                spec = batch[0]
+                extra_node = carrier(spec)
+                while find(extra_node) is None:  # the carrier itself needs a carrier
+                    extra_node = carrier(extra_node)
+                    guard += 1
+                    if guard > 8:
+                        raise ValueError(f'body {spec["name"]!r}: no chain of hinges reaches '
+                                         'its origin')
+                hit = find(extra_node)
+                add(extra_node, hit[0], *hit[1])
 
     nodes = _depth_first(nodes)
     joints = tuple(i for i, n in enumerate(nodes) if n.joint != 'weld')
-    rows = []
-    for i in joints:
-        n = nodes[i]
-        if n.joint == 'waist':
-            rows.append(_UNIT[0])
-        elif n.joint == 'pitch':
-            rows.append(_pitch_vec(n.group) - _pitch_vec(nodes[n.parent].group))
-        else:
-            rows.append(_yaw_vec(n.group) - _yaw_vec(nodes[n.parent].group))
-    G = np.array(rows)
+    G = np.array([_hinge_row(nodes[i].joint, nodes[i].group,
+                             nodes[nodes[i].parent].group if nodes[i].parent >= 0 else None)
+                  for i in joints])
     actuated = []
     for j in range(4):
         hit = [k for k in range(len(joints)) if np.array_equal(G[k], _UNIT[j])]
