@@ -1,4 +1,4 @@
-"""``pt1300``: the core as a command line tool (fk, ik, torque, move, validate).
+"""``pt1300``: the core as a command line tool (fk, ik, torque, move, urdf, validate).
 
 Every subcommand calls the same library functions as the ROS node and services. SI units and
 radians unless ``--deg`` is given. Exit status: 0 success, 1 infeasible request (IK failure, move
@@ -236,6 +236,17 @@ def cmd_simulate(args):
     return 0
 
 
+def cmd_urdf(args):
+    from .urdf import robot_urdf
+    text = robot_urdf(_robot(args))
+    if args.out:
+        with open(args.out, 'w', encoding='utf-8') as fh:
+            fh.write(text)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def cmd_validate(args):
     from .validation import report
     return report.main(args.validate_args)
@@ -346,6 +357,14 @@ def build_parser():
     si.add_argument('--dt', type=float, default=1e-3)
     si.add_argument('--plot', default=None)
     si.set_defaults(func=cmd_simulate)
+
+    ur = sub.add_parser('urdf', help='robot description (URDF, mimic joints for the closed '
+                        'chain, payload not included) generated from the config')
+    ur.add_argument('--config', default=None, help='robot YAML (default: packaged PT1300)')
+    ur.add_argument('--model', choices=('full', 'paper'), default=None,
+                    help='body set (default: the config file\'s)')
+    ur.add_argument('--out', default=None, help='write to this file (default: stdout)')
+    ur.set_defaults(func=cmd_urdf)
 
     va = sub.add_parser('validate', help='compare Kane with MuJoCo, Pinocchio and sympy '
                         '(arguments after it go to the validation report)', add_help=False)

@@ -203,8 +203,8 @@ def robot_urdf(robot):
         if e['mimic'] is not None:
             ET.SubElement(el, 'mimic', joint=e['mimic'], multiplier=_num(m), offset='0.0')
     ET.indent(root, '  ')
+    # No "--" in the comment: XML forbids it there (so no command-line options).
     head = (f'<?xml version="1.0"?>\n<!-- {robot.name} robot description, body set '
-            f'"{robot.model}", generated from {Path(robot.source).name} by '
-            f'`pt1300 urdf --model {robot.model}`: do not edit. Payload not included (a run-time '
-            'parameter). -->\n')
+            f'"{robot.model}", generated from {Path(robot.source).name} by `pt1300 urdf`: do not '
+            'edit. Payload not included (a run-time parameter). -->\n')
     return head + ET.tostring(root, encoding='unicode') + '\n'

@@ -83,6 +83,18 @@ def test_validate_subcommand_passes_its_options(tmp_path):
     assert 'MuJoCo' in text and 'Pinocchio' in text and (tmp_path / 'validation_fig7.png').exists()
 
 
+def test_urdf_to_stdout_and_to_a_file(capsys, tmp_path):
+    from pt1300_dynamics.urdf import robot_urdf
+    code, out, _ = run(capsys, 'urdf', '--model', 'paper')
+    assert code == 0 and out == robot_urdf(ROBOT.with_model('paper'))
+    path = tmp_path / 'pt1300.urdf'
+    code, out, _ = run(capsys, 'urdf', '--out', str(path))
+    assert code == 0 and out == ''
+    assert path.read_text(encoding='utf-8') == robot_urdf(ROBOT)
+    code, _, err = run(capsys, 'urdf', '--config', str(tmp_path / 'missing.yaml'))
+    assert code == 2 and 'not found' in err
+
+
 def test_console_script_installed():
     exe = shutil.which('pt1300', path=str(Path(sys.executable).parent))
     if exe is None:
