@@ -53,6 +53,7 @@ from .motion import (
     plan_linear_move,
     sample_times,
 )
+from .urdf import robot_urdf
 
 __version__ = '0.1.0'
 
@@ -64,5 +65,5 @@ __all__ = [
     'inverse_kinematics', 'jacobian', 'jacobian_dot', 'joint_acceleration', 'joint_velocity',
     'linear_move_at',
     'load_robot', 'mass_matrix', 'modified_trapezoid', 'partial_velocities', 'plan_joint_path',
-    'plan_linear_move', 'sample_times',
+    'plan_linear_move', 'robot_urdf', 'sample_times',
 ]

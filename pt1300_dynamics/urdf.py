@@ -5,8 +5,8 @@ link per YAML body (its mass, COM and inertia), massless level carriers where th
 them, ``base_link`` at the root, a massless ``flange`` and a fixed ``tool0`` at the TCP. Every
 tree joint turns by ``+-`` one motor angle, so the four actuated joints take the YAML's
 ``joints.names`` and every passive joint is a ``<mimic>`` of one of them (multiplier ``+-1``,
-offset 0: at zero joint angles every frame is the turret frame). The loops are not cut joints
-the URDF could not express: the mimics already hold every link where the closed chain puts it, so
+offset 0: at zero joint angles every frame is the turret frame). The loops need no joints of
+their own (URDF has none): the mimics already hold every link where the closed chain puts it, so
 ``robot_state_publisher`` moves every link right and Pinocchio's mimic parser (which projects the
 mimic joints with ``G^T``) reproduces the closed-chain inverse dynamics.
 
