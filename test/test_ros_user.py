@@ -1,0 +1,124 @@
+"""A ROS user's first five minutes, step by step as typed on a Jazzy host.
+
+``colcon build`` (the ``ros_workspace`` fixture: this repo under ``src/``, a plain build),
+``ros2 pkg executables``, ``ros2 run pt1300_dynamics dynamics_node`` with no arguments,
+``ros2 service call`` of FK and IK, ``ros2 topic pub`` of a one-point JointTrajectory with the
+joints in another order, ``ros2 param describe/set payload_mass``, and the node in a namespace
+as ``ros2 launch ... namespace:=cell_a`` starts it. There is no ros2 CLI on PyPI: each step does
+what that command does (the ament index lookup of ros2run/ros2pkg, the service and topic calls
+of ros2service/ros2topic/ros2param).
+"""
+import os
+
+import numpy as np
+import pytest
+from ros_fixtures import Client, NodeProcess, requires_ros
+
+import pt1300_dynamics as pt
+
+pytestmark = requires_ros
+
+
+@pytest.fixture(scope='module')
+def user(ros_workspace, tmp_path_factory):
+    """``ros2 run pt1300_dynamics dynamics_node`` (no arguments) and a client."""
+    tmp = tmp_path_factory.mktemp('user')
+    node = NodeProcess(ros_workspace['env'], log_path=tmp / 'node.log')
+    ns_node = NodeProcess(ros_workspace['env'], log_path=tmp / 'cell_a.log',
+                          ros_args=['-r', '__ns:=/cell_a'])
+    client = Client('pt1300_user')
+    yield {'node': node, 'ns_node': ns_node, 'client': client}
+    client.close()
+    for proc in (node, ns_node):
+        log = proc.stop()
+        assert proc.proc.returncode == 0, log
+
+
+def test_ros2_pkg_executables_lists_the_node_and_the_cli(ros_workspace):
+    from ament_index_python.packages import get_package_prefix
+    os.environ['AMENT_PREFIX_PATH'] = ros_workspace['env']['AMENT_PREFIX_PATH']
+    lib = os.path.join(get_package_prefix('pt1300_dynamics'), 'lib', 'pt1300_dynamics')
+    exes = sorted(f for f in os.listdir(lib) if os.access(os.path.join(lib, f), os.X_OK))
+    assert exes == ['dynamics_node', 'pt1300']
+
+
+def test_ros2_run_with_no_arguments_serves_fk_and_ik(user):
+    from pt1300_dynamics.srv import ComputeFK, ComputeIK
+    client, robot = user['client'], pt.load_robot()
+    fk_cli = client.node.create_client(ComputeFK, '/dynamics_node/compute_fk')
+    q = [0.0, 1.3, -0.8, 0.0]
+    fk = client.call(fk_cli, ComputeFK.Request(position=q), timeout=30.0)
+    assert fk.success, user['node'].log()
+    want = pt.forward_kinematics(robot, q)
+    np.testing.assert_allclose([fk.pose.position.x, fk.pose.position.y, fk.pose.position.z,
+                                fk.yaw], want, atol=1e-12)
+    ik_cli = client.node.create_client(ComputeIK, '/dynamics_node/compute_ik')
+    req = ComputeIK.Request()
+    req.position.x, req.position.z = 1.8, 0.8
+    ik = client.call(ik_cli, req)
+    assert ik.success and list(ik.name) == list(robot.joint_names)
+    np.testing.assert_allclose(pt.forward_kinematics(robot, ik.position)[:3], [1.8, 0, 0.8],
+                               atol=1e-12)
+    req.position.x = 4.0
+    far = client.call(ik_cli, req)
+    assert not far.success and 'out of reach' in far.message, far.message
+
+
+def test_ros2_topic_pub_one_point_in_any_joint_order_is_answered_with_effort(user):
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    client = user['client']
+    box = client.listen(JointState, 'feedforward/joint_states')
+    pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
+    assert client.spin_until(lambda: pub.get_subscription_count() > 0, 20.0)
+    q = {'joint_1': 0.1, 'joint_2': 1.3, 'joint_3': -0.8, 'joint_4': 0.2}
+    order = ['joint_3', 'joint_1', 'joint_4', 'joint_2']
+    msg = JointTrajectory(joint_names=order,
+                          points=[JointTrajectoryPoint(positions=[q[n] for n in order])])
+    msg.header.stamp.sec = 42
+    pub.publish(msg)
+    assert client.spin_until(lambda: any(m.header.stamp.sec == 42 for m in box), 10.0), \
+        user['node'].log()
+    state = next(m for m in box if m.header.stamp.sec == 42)
+    robot = pt.load_robot()  # the packaged defaults: the YAML's payload
+    want = pt.inverse_dynamics(robot, [q[n] for n in robot.joint_names], np.zeros(4),
+                               np.zeros(4)).total
+    assert list(state.name) == list(robot.joint_names)
+    np.testing.assert_allclose(state.effort, want, rtol=1e-12, atol=1e-9)
+
+
+def test_ros2_param_describe_and_set_payload_mass(user):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
+    client = user['client']
+    desc = client.call(client.node.create_client(
+        DescribeParameters, '/dynamics_node/describe_parameters'),
+        DescribeParameters.Request(names=['payload_mass', 'model', 'max_points']))
+    mass, model, points = desc.descriptors
+    assert not mass.read_only and mass.floating_point_range[0].from_value == 0.0
+    assert mass.floating_point_range[0].to_value == 5000.0
+    assert model.read_only and 'full, paper' in model.additional_constraints
+    assert points.integer_range[0].from_value == 1
+    set_cli = client.node.create_client(SetParameters, '/dynamics_node/set_parameters')
+
+    def set_mass(value):
+        p = Parameter(name='payload_mass', value=ParameterValue(
+            type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        return client.call(set_cli, SetParameters.Request(parameters=[p])).results[0]
+
+    refused = set_mass(-5.0)
+    assert not refused.successful and refused.reason
+    accepted = set_mass(250.0)
+    assert accepted.successful, accepted.reason
+
+
+def test_namespace_as_ros2_launch_namespace_cell_a(user):
+    from pt1300_dynamics.srv import ComputeFK
+    client = user['client']
+    fk = client.call(client.node.create_client(ComputeFK, '/cell_a/dynamics_node/compute_fk'),
+                     ComputeFK.Request(position=[0.0, 1.3, -0.8, 0.0]), timeout=30.0)
+    assert fk.success, user['ns_node'].log()
+    names = dict(client.node.get_topic_names_and_types())
+    assert client.spin_until(lambda: '/cell_a/feedforward/joint_states' in dict(
+        client.node.get_topic_names_and_types()), 10.0), names
+    assert '/cell_a/joint_trajectory' in dict(client.node.get_topic_names_and_types())
