@@ -1,7 +1,40 @@
-"""Fixtures shared by test modules.
+"""Fixtures and collection rules shared by test modules.
 
-``ros_workspace`` (the colcon build of this repo into a temporary workspace, ~25 s) is registered
+``ros_workspace`` (the colcon build of this repo into a temporary workspace) is registered
 here so that pytest builds it once per session: a module-level import of a fixture makes a
 separate fixture per module, and each ROS test module paid the build again.
+
+Modules that need this repository's venv-only tools (the reference engines, hypothesis) are
+skipped with a reason where a tool is missing, e.g. under ``colcon test`` on a ROS host that
+has none of them; ``make test`` installs them all.
 """
+import importlib.util
+
+import pytest
 from ros_fixtures import ros_workspace  # noqa: F401
+
+VENV_ONLY = {
+    'test_validation_mujoco.py': ('mujoco',),
+    'test_validation_pinocchio.py': ('pinocchio',),
+    'test_validation_lagrange.py': ('sympy',),
+    'test_urdf.py': ('pinocchio',),
+    'test_cdr.py': ('hypothesis',),
+    'test_fuzz_node.py': ('hypothesis',),
+}
+
+
+class _MissingTools(pytest.File):
+    reason = ''
+
+    def collect(self):
+        pytest.skip(self.reason)
+
+
+def pytest_pycollect_makemodule(module_path, parent):
+    missing = [m for m in VENV_ONLY.get(module_path.name, ())
+               if importlib.util.find_spec(m) is None]
+    if missing:
+        item = _MissingTools.from_parent(parent, path=module_path)
+        item.reason = f'needs {", ".join(missing)} (venv-only; make test installs it)'
+        return item
+    return None

@@ -28,7 +28,7 @@ def test_launch_file_declares_and_documents_every_argument():
     for name in REQUIRED:
         assert name in args, f'missing launch argument {name}'
     doc = ast.get_docstring(ast.parse(LAUNCH.read_text()))
-    for name, (default, text) in args.items():
+    for name, (_default, text) in args.items():
         assert f'{name}:=' in doc and text, f'{name} not in the usage line'
     assert args['params_file'][0] == 'config/pt1300_node.yaml'
     assert (LAUNCH.parents[1] / args['params_file'][0]).is_file()
@@ -50,8 +50,9 @@ ARG_SETS = [
 def test_launch_description_builds(ros_workspace, overrides):
     pytest.importorskip('launch', reason='launch is not on PyPI: runs on a ROS host')
     pytest.importorskip('launch_ros', reason='launch_ros is not on PyPI: runs on a ROS host')
-    from launch import LaunchContext
     from launch.actions import DeclareLaunchArgument, OpaqueFunction
+
+    from launch import LaunchContext
 
     spec = importlib.util.spec_from_file_location('dynamics_launch', LAUNCH)
     module = importlib.util.module_from_spec(spec)
