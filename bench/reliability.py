@@ -534,8 +534,9 @@ def report(r, args, elapsed):
         f'Produced by `make reliability` (bench/reliability.py) on {r["date"]}, in '
         f'{elapsed:.0f} s. Machine: {r["machine"]}. Loopback only '
         '(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), node as `make run` starts it '
-        f'(`{args.params_file}`, EventsExecutor, gc_freeze), client in a second process, '
-        'trajectories from a third.',
+        f'(`{args.params_file}`, EventsExecutor, gc_freeze; Fast DDS profile '
+        f'`config/fastdds_node.xml`: {"yes" if args.fastdds_profile else "no, the default"}), '
+        'client in a second process, trajectories from a third.',
         '',
         f'**QoS**: reliable everywhere; the node\'s input `joint_trajectory` keep-last '
         f'{args.depth} (its state outputs as deep, the others keep-last 10). Reliable, because a '
@@ -634,6 +635,9 @@ def main():
     ap.add_argument('--burst-seconds', type=float, default=5.0)
     ap.add_argument('--max-points', type=int, default=None,
                     help='largest trajectory sent (default: max_points of the params file)')
+    ap.add_argument('--fastdds-profile', action='store_true',
+                    help='run the node on config/fastdds_node.xml, as the launch file\'s '
+                    'fastdds_profile:=true does (default: as ros2 run starts it, without)')
     ap.add_argument('--out', default=str(REPO / 'docs' / 'RELIABILITY.md'))
     ap.add_argument('--dump', metavar='NPZ',
                     help='also save every setpoint of the load phase: sent and answered '
@@ -654,6 +658,11 @@ def main():
         args.max_points = int(node_params.get('max_points', 50000))
     args.depth = int(node_params.get('input_depth', INPUT_DEPTH))
     env = dict(os.environ, RELIABILITY_DEPTH=str(args.depth))
+    if args.fastdds_profile:
+        from pt1300_dynamics.node import use_fastdds_profile
+        if use_fastdds_profile(env) is None:
+            raise SystemExit('--fastdds-profile: Fast DDS is configured otherwise here '
+                             '(RMW_IMPLEMENTATION or a FASTRTPS/FASTDDS profile variable)')
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],

@@ -39,5 +39,6 @@ bench-node: $(STAMPS)/core $(STAMPS)/ros
 	$(ROS_ENV) && $(PY) bench/node_latency.py --params-file $(NODE_PARAMS)
 
 # Load, bursts and faults (~2.5 min, not part of make test); writes docs/RELIABILITY.md.
+# RELIABILITY_ARGS=--fastdds-profile runs the node on config/fastdds_node.xml.
 reliability: $(STAMPS)/core $(STAMPS)/ros
-	$(ROS_ENV) && $(PY) bench/reliability.py --params-file $(NODE_PARAMS)
+	$(ROS_ENV) && $(PY) bench/reliability.py --params-file $(NODE_PARAMS) $(RELIABILITY_ARGS)
