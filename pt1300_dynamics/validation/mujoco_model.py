@@ -35,7 +35,8 @@ from ..kinematics import as_joint_array
 from ..linkage import build_linkage, joint_positions
 
 __all__ = ['EPS_INERTIA', 'MujocoPrototype', 'ForwardSim', 'mjcf', 'build_model',
-           'inverse_dynamics', 'direct_inverse_dynamics', 'mass_matrix', 'simulate_move']
+           'inverse_dynamics', 'direct_inverse_dynamics', 'mass_matrix', 'simulate_move',
+           'ConstraintLoads', 'constraint_loads']
 
 EPS_INERTIA = 1e-12
 _MJMINVAL = 1e-15
@@ -344,3 +345,95 @@ def simulate_move(robot, trajectory, payload_mass=None, bandwidth=150.0, damping
         if k < n - 1:
             mujoco.mj_step(m, d)
     return ForwardSim(t, q_meas, q_ref, ff, applied, gap)
+
+
+class ConstraintLoads(NamedTuple):
+    """Constraint forces of the prototype, MuJoCo's own computation (base axes, SI units).
+
+    ``body_names`` are the MuJoCo bodies (the linkage nodes); ``force``/``moment`` (n, B, 3) the
+    wrench each body's parent exerts on it (``cfrc_int``), the moment about the body origin (its
+    hinge point). ``equality_names`` are the ``connect`` and joint-coupling equalities;
+    ``multiplier`` (n, E, 3) the force on ``site1``'s body at the connect point (a coupling's
+    torque in component 0, zeros after).
+    """
+
+    body_names: tuple
+    force: np.ndarray
+    moment: np.ndarray
+    equality_names: tuple
+    multiplier: np.ndarray
+
+
+def constraint_loads(robot, q, qd, qdd, motors, payload_mass=None):
+    """Hinge reactions and loop-closure forces from MuJoCo, for rows of states (n, 4).
+
+    ``mj_inverse`` with soft constraints does not return the physical multipliers of a rigid
+    loop, so MuJoCo's pieces are assembled as the rigid closed chain needs them:
+
+    1. tree inverse dynamics with the equalities disabled: ``qfrc_inverse`` of the cut loops;
+    2. the equalities' constraint Jacobian ``efc_J`` (dense) at the same state;
+    3. the multipliers from the passive joints, which carry no torque:
+       ``efc_J[:, passive]^T lambda = qfrc_inverse[passive]``; the minimum-norm solution leaves
+       the rows MuJoCo's Jacobian cannot see (forces along the parallel hinge axes) at zero;
+    4. the connect forces applied as ``xfrc_applied`` on both bodies, then
+       ``mj_rnePostConstraint`` for ``cfrc_int`` (about the subtree COM, moved to the hinge).
+
+    Parameters
+    ----------
+    motors : sequence of str
+        Names of the MuJoCo joints driven by motors (the rest are passive).
+    """
+    proto = build_model(robot, payload_mass)
+    m = mujoco.MjModel.from_xml_string(proto.xml)  # own copy: options are changed below
+    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    d = mujoco.MjData(m)
+    link = proto.linkage
+    q = np.atleast_2d(as_joint_array(q))
+    q, qd, qdd = np.broadcast_arrays(q, as_joint_array(qd, 'qd'), as_joint_array(qdd, 'qdd'))
+    q_all, qd_all, qdd_all = joint_positions(link, q, qd, qdd)
+    motor_dof = {int(m.joint(name).dofadr[0]) for name in motors}
+    passive = np.array([k for k in range(m.nv) if k not in motor_dof])
+    eq_names = tuple(m.equality(k).name for k in range(m.neq))
+    is_connect = [m.eq_type[k] == mujoco.mjtEq.mjEQ_CONNECT for k in range(m.neq)]
+    site1 = [int(m.eq_obj1id[k]) for k in range(m.neq)]
+    site2 = [int(m.eq_obj2id[k]) for k in range(m.neq)]
+    n, nb = len(q_all), m.nbody - 1
+    force, moment = np.zeros((n, nb, 3)), np.zeros((n, nb, 3))
+    mult = np.zeros((n, m.neq, 3))
+    equality_bit = int(mujoco.mjtDisableBit.mjDSBL_EQUALITY)
+    for i in range(n):
+        d.qpos[proto.qpos_index] = q_all[i]
+        d.qvel[proto.dof_index] = qd_all[i]
+        d.qacc[proto.dof_index] = qdd_all[i]
+        m.opt.disableflags &= ~equality_bit
+        mujoco.mj_fwdPosition(m, d)
+        J = d.efc_J[:d.nefc * m.nv].reshape(d.nefc, m.nv).copy()
+        rows = [np.flatnonzero((d.efc_type[:d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+                               & (d.efc_id[:d.nefc] == k)) for k in range(m.neq)]
+        m.opt.disableflags |= equality_bit
+        mujoco.mj_inverse(m, d)
+        tree = d.qfrc_inverse.copy()
+        order = np.concatenate(rows)
+        lam = np.linalg.lstsq(J[order][:, passive].T, tree[passive], rcond=None)[0]
+        d.xfrc_applied[:] = 0.0
+        start = 0
+        for k in range(m.neq):
+            size = len(rows[k])
+            mult[i, k, :size] = lam[start:start + size]
+            start += size
+            if is_connect[k]:
+                f = mult[i, k]
+                for site, sign in ((site1[k], 1.0), (site2[k], -1.0)):
+                    body = m.site_bodyid[site]
+                    d.xfrc_applied[body, :3] += sign * f
+                    d.xfrc_applied[body, 3:] += np.cross(d.site_xpos[site] - d.xipos[body],
+                                                         sign * f)
+        mujoco.mj_rnePostConstraint(m, d)
+        for b in range(1, m.nbody):
+            ref = d.subtree_com[m.body_rootid[b]]
+            torque, f = d.cfrc_int[b, :3], d.cfrc_int[b, 3:]
+            force[i, b - 1] = f
+            moment[i, b - 1] = torque + np.cross(ref - d.xpos[b], f)
+    m.opt.disableflags &= ~equality_bit
+    names = tuple(m.body(b).name for b in range(1, m.nbody))
+    return ConstraintLoads(names, force, moment, eq_names, mult)
