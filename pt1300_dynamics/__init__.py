@@ -30,15 +30,26 @@ from .kinematics import (
     joint_acceleration,
     joint_velocity,
 )
+from .loads import (
+    BearingLoads,
+    JointLoads,
+    Wrench,
+    base_wrench,
+    joint_loads,
+    slewing_bearing_loads,
+)
 from .model import (
     Body,
     ConfigError,
     Drive,
     Geometry,
     JointLimits,
+    Payload,
     Robot,
     default_config_path,
     load_robot,
+    make_payload,
+    payload_from_moments,
 )
 from .motion import (
     CA,
@@ -65,4 +76,7 @@ __all__ = [
     'linear_move_at',
     'load_robot', 'mass_matrix', 'modified_trapezoid', 'partial_velocities', 'plan_joint_path',
     'plan_linear_move', 'sample_times',
+    # issue 13: constraint loads and the full payload
+    'BearingLoads', 'JointLoads', 'Payload', 'Wrench', 'base_wrench', 'joint_loads',
+    'make_payload', 'payload_from_moments', 'slewing_bearing_loads',
 ]

@@ -205,12 +205,23 @@ def _max_mass(robot, t0, t1):
     return PayloadLimit(float(bound[i, j]), int(j), int(i), True)
 
 
-def max_payload(robot, q, qd=None, qdd=None, drive=False):
-    """Largest point payload at the TCP holding every joint within its torque limit.
+def _shaped(robot, payload):
+    """``robot`` carrying ``payload``'s COM offset and inertia (its mass is what is solved for)."""
+    if payload is None:
+        return robot
+    return robot.with_payload(com=payload.com, inertia=payload.inertia)
+
+
+def max_payload(robot, q, qd=None, qdd=None, drive=False, payload=None):
+    """Largest payload mass at the TCP holding every joint within its torque limit.
 
     At rest by default (static); give ``qd``/``qdd`` for a moving state. The counterpart of
     MoveIt's ``getMaxPayload`` for the closed chain. ``drive=True`` adds the drive train.
+    ``payload`` (a :class:`~pt1300_dynamics.model.Payload`) gives the COM offset and inertia
+    the payload has whatever its mass (its own mass is ignored); default the configured ones
+    (a point mass). Torques stay affine in the mass with COM and inertia held.
     """
+    robot = _shaped(robot, payload)
     q = as_joint_array(q)
     zero = np.zeros_like(q)
     qd = zero if qd is None else qd
@@ -218,11 +229,13 @@ def max_payload(robot, q, qd=None, qdd=None, drive=False):
     return _max_mass(robot, *_affine_in_mass(robot, q, qd, qdd, drive))
 
 
-def max_payload_along(robot, trajectory, drive=False):
+def max_payload_along(robot, trajectory, drive=False, payload=None):
     """Largest payload such that every sample of ``trajectory`` stays within the torque limits.
 
     The path's q(t), qd, qdd do not depend on the payload, so the bound is exact per sample.
+    ``payload``: COM offset and inertia held while the mass is solved, as :func:`max_payload`.
     """
+    robot = _shaped(robot, payload)
     return _max_mass(robot, *_affine_in_mass(robot, trajectory.q, trajectory.qd,
                                              trajectory.qdd, drive))
 
@@ -270,7 +283,7 @@ def _torques(robot, traj, payload_mass, drive):
 
 
 def fastest_duration(robot, start, goal, payload_mass=None, drive=False, samples=2000,
-                     branch='elbow_up'):
+                     branch='elbow_up', payload=None):
     """Smallest T such that the modified-trapezoid line stays within every torque and speed limit.
 
     Rigid body: with the path evaluated once at T = 1 (gravity ``g``, dynamic part ``d`` at T =
@@ -281,7 +294,11 @@ def fastest_duration(robot, start, goal, payload_mass=None, drive=False, samples
     by bisection only if the smooth sign makes the closed form miss.
 
     The returned duration is checked by evaluating the move at T on the same samples.
+    ``payload`` (a :class:`~pt1300_dynamics.model.Payload`) replaces the configured payload
+    whole (mass, COM offset, inertia); ``payload_mass``, if also given, overrides its mass.
     """
+    if payload is not None:
+        robot = robot.with_payload(*payload)
     path = _normalised_path(robot, start, goal, samples, branch)
     _check_positions(robot, path)
     m = robot.payload_mass if payload_mass is None else float(payload_mass)
@@ -362,13 +379,18 @@ class CycleTime(NamedTuple):
 
 def cycle_time(robot, payload_mass=None, pick=STANDARD_CYCLE['pick'],
                lift=STANDARD_CYCLE['lift'], across=STANDARD_CYCLE['across'], dwell=0.0,
-               drive=False):
+               drive=False, payload=None):
     """Pick-lift-swing-place cycle at the fastest feasible speed of every segment.
 
     Loaded: lift ``lift`` m, move ``across`` (m, straight line), lower; unloaded: the same back.
     Each segment is a modified-trapezoid line at its :func:`fastest_duration`; ``dwell`` (s) is
-    added at the pick and at the place (gripper time).
+    added at the pick and at the place (gripper time). ``payload`` (a
+    :class:`~pt1300_dynamics.model.Payload`) replaces the configured payload whole on the loaded
+    legs; the unloaded legs carry no payload at all (no mass, no inertia).
     """
+    if payload is not None:
+        robot = robot.with_payload(*payload)
+    empty = robot.with_payload(0.0, np.zeros(3), np.zeros(3))
     m = robot.payload_mass if payload_mass is None else float(payload_mass)
     p0 = np.asarray(pick, dtype=float)
     up = p0 + [0.0, 0.0, lift]
@@ -378,7 +400,7 @@ def cycle_time(robot, payload_mass=None, pick=STANDARD_CYCLE['pick'],
             (place, over, 0.0), (over, up, 0.0), (up, p0, 0.0)]
     segments = []
     for a, b, mass in legs:
-        fast = fastest_duration(robot, a, b, payload_mass=mass, drive=drive)
+        fast = fastest_duration(robot if mass else empty, a, b, payload_mass=mass, drive=drive)
         segments.append((tuple(a), tuple(b), mass, fast.duration))
     total = sum(s[3] for s in segments) + 2.0 * dwell
     return CycleTime(tuple(segments), total, 3600.0 / total)

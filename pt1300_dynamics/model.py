@@ -17,13 +17,15 @@ import operator
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import yaml
 
 __all__ = [
     'Body', 'Drive', 'Geometry', 'JointLimits', 'Robot', 'ConfigError', 'load_robot',
-    'default_config_path', 'ORIENTATIONS', 'N_FEATURES',
+    'default_config_path', 'ORIENTATIONS', 'N_FEATURES', 'Payload', 'make_payload',
+    'payload_from_moments',
 ]
 
 ORIENTATIONS = ('main_arm', 'forearm', 'level', 'tool')
@@ -239,6 +241,12 @@ class Robot:
     def payload_mass(self):
         return self.payload.mass
 
+    @property
+    def payload_spec(self):
+        """The configured payload as a :class:`Payload` (mass, COM in the tool frame, inertia)."""
+        pay = self.payload
+        return Payload(pay.mass, pay.com.copy(), pay.inertia.copy())
+
     def with_model(self, model):
         """Return the same robot, payload included, with another body set (paper or full)."""
         pay = self.payload
@@ -249,7 +257,7 @@ class Robot:
         """Return the same robot with another payload (SI units, tool frame at the TCP)."""
         pay = self.payload
         mass = pay.mass if mass is None else _payload_mass(mass)
-        com = pay.com if com is None else np.asarray(com, dtype=float).reshape(3)
+        com = pay.com if com is None else _payload_com(com)
         inertia = pay.inertia if inertia is None else _inertia(
             np.asarray(inertia, dtype=float).tolist(), {}, 'payload.inertia')
         new = Body(pay.name, mass, pay.orientation, pay.point, pay.main_arm, pay.forearm,
@@ -266,6 +274,62 @@ class Robot:
             pay = Body(pay.name, _payload_mass(payload_mass), pay.orientation, pay.point,
                        pay.main_arm, pay.forearm, pay.com, pay.inertia)
         return self.bodies + (pay,)
+
+
+class Payload(NamedTuple):
+    """A payload: mass, COM offset and inertia, as the gripper holds it.
+
+    ``mass`` (kg), ``com`` (3,) in the tool frame at the TCP (m), ``inertia`` (3, 3) about the
+    COM in tool axes (kg*m^2).
+
+    Build it with :func:`make_payload` (validated); apply it with ``robot.with_payload(*p)``.
+    """
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+
+def make_payload(mass, com=(0.0, 0.0, 0.0), inertia=(0.0, 0.0, 0.0)):
+    """A validated :class:`Payload`.
+
+    Parameters
+    ----------
+    mass : float
+        kg, finite and >= 0.
+    com : array_like, shape (3,)
+        COM offset in the tool frame (z up, at the TCP), m.
+    inertia : array_like, shape (3,) or (3, 3)
+        About the COM in tool axes, kg*m^2: principal ``[Ixx, Iyy, Izz]`` or a symmetric matrix,
+        positive semi-definite and within the triangle inequality (a rigid body's).
+
+    Raises
+    ------
+    ValueError
+        The message names the field and what was expected.
+    """
+    inertia = np.asarray(inertia, dtype=float)
+    if inertia.shape not in ((3,), (3, 3)):
+        raise ValueError(f'Expected payload inertia of shape (3,) or (3, 3), got {inertia.shape}')
+    if not np.all(np.isfinite(inertia)):
+        raise ValueError(f'payload inertia must be finite, got {inertia.tolist()}')
+    return Payload(_payload_mass(mass), _payload_com(com),
+                   _inertia(inertia.tolist(), {}, 'payload.inertia'))
+
+
+def payload_from_moments(mass, com, ixx, ixy, ixz, iyy, iyz, izz):
+    """A validated :class:`Payload` from the six inertia moments (as ``geometry_msgs/Inertia``)."""
+    inertia = [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]
+    return make_payload(mass, com, inertia)
+
+
+def _payload_com(com):
+    c = np.asarray(com, dtype=float)
+    if c.shape != (3,):
+        raise ValueError(f'Expected payload com of shape (3,), got {c.shape}')
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f'payload com must be finite, got {c.tolist()}')
+    return c.copy()
 
 
 def _payload_mass(mass):

@@ -12,10 +12,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .kinematics import inverse_kinematics, joint_acceleration, joint_velocity
+from .kinematics import (
+    forward_kinematics,
+    inverse_kinematics,
+    joint_acceleration,
+    joint_velocity,
+)
 
 __all__ = ['CA', 'CV', 'CJ', 'modified_trapezoid', 'MotionLaw', 'Trajectory', 'PlanningError',
-           'plan_linear_move', 'plan_joint_path', 'sample_times', 'linear_move_at']
+           'plan_linear_move', 'plan_joint_path', 'sample_times', 'linear_move_at',
+           'plan_joint_move']
 
 CA = 8.0 * math.pi / (math.pi + 2.0)  # peak normalised acceleration, ~4.888
 CV = 2.0                              # peak normalised velocity
@@ -186,3 +192,29 @@ def plan_joint_path(robot, t, q, xd, xdd, pose, check_limits=True):
                 f'{abs(qd[i, j]):.4f} rad/s over the limit {robot.limits.velocity[j]:.4f} rad/s')
     return Trajectory(t, q, qd, qdd, pose)
 
+
+
+def plan_joint_move(robot, start, goal, duration, dt=0.001, branch='elbow_up'):
+    """The modified trapezoid applied to the joints: ``q(t) = q_s + (q_g - q_s) s(t / T)``.
+
+    The alternative to :func:`plan_linear_move` between the same end poses: every joint follows
+    the law itself (``qd = dq v / T``, ``qdd = dq a / T^2``), so the TCP leaves the straight
+    line. ``start``/``goal`` are poses as in :func:`plan_linear_move`; ``pose`` is the FK.
+
+    Raises
+    ------
+    PlanningError
+        An end pose is unreachable on ``branch``.
+    """
+    start, goal = _pose(start, 'start'), _pose(goal, 'goal')
+    t = sample_times(duration, dt)
+    ik = inverse_kinematics(robot, np.stack([start, goal]), branch=branch)
+    if not np.all(ik.success):
+        i = int(np.flatnonzero(~ik.success)[0])
+        raise PlanningError(f'{("start", "goal")[i]} pose: {ik.reason[i]}')
+    q0, dq = ik.q[0], ik.q[1] - ik.q[0]
+    T = float(duration)
+    law = modified_trapezoid(t / T)
+    q = q0 + law.s[:, None] * dq
+    return Trajectory(t, q, (law.v / T)[:, None] * dq, (law.a / T ** 2)[:, None] * dq,
+                      forward_kinematics(robot, q))
