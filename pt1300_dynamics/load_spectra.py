@@ -119,7 +119,7 @@ def load_spectrum(robot, t, q, qd, qdd, payload_mass=None):
 
 
 def cycle_legs(robot, payload=None, pick=STANDARD_CYCLE['pick'], lift=STANDARD_CYCLE['lift'],
-               across=STANDARD_CYCLE['across'], swing_yaw=0.0, samples=400):
+               across=STANDARD_CYCLE['across'], swing_yaw=0.0, samples=2000):
     """The six legs of the standard cycle as ``(trajectory, robot)`` pairs, fastest feasible.
 
     The legs of :func:`~pt1300_dynamics.engineering.cycle_time` (lift, swing, lower loaded; the
@@ -235,7 +235,7 @@ def _largest_mass(robot, t0, t1):
 
 
 def load_diagram(robot, offsets=None, inertias=None, directions=8, reference=None,
-                 swing_yaw=0.0, samples=400):
+                 swing_yaw=0.0, samples=2000):
     """Allowed payload mass against COM offset and against payload inertia (see LoadDiagram).
 
     ``offsets`` (m, default 0 to 0.8 in 17 steps), ``inertias`` (Izz, kg*m^2, default 0 to 400).
