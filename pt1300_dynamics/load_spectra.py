@@ -193,10 +193,10 @@ class LoadDiagram(NamedTuple):
     ``offset`` (m): COM distance from the TCP; ``along`` the mass with the COM that far down the
     tool axis, ``across`` with it that far off the axis in the horizontal plane (the worst of
     ``directions`` bearings). ``inertia`` (kg*m^2): the payload's yaw inertia ``Izz`` (a flat
-    layer: ``Ixx = Iyy = Izz / 2``), COM at the TCP; ``by_inertia`` the mass. ``binding_*`` name
-    the binding joint index. The cycle is timed for ``reference`` (the rated payload), as a
-    datasheet's rated cycle is. A mass of 0 marks an offset or inertia that exceeds a limit
-    even without mass (the gripper's own inertia alone).
+    layer: ``Ixx = Iyy = Izz / 2``), COM at the TCP; ``by_inertia`` the mass. ``binding_*`` give
+    the binding joint's index; ``swing_yaw`` (rad) the tool's turn on the swing. The cycle is
+    timed for ``reference`` (the rated payload), as a datasheet's rated cycle is. A mass of 0
+    marks an offset or inertia that exceeds a limit even without mass (its inertia alone).
     """
 
     offset: np.ndarray
@@ -209,6 +209,7 @@ class LoadDiagram(NamedTuple):
     binding_inertia: np.ndarray
     reference: Payload
     durations: tuple
+    swing_yaw: float = 0.0
 
 
 def _per_kg(robot, legs, com, inertia=(0.0, 0.0, 0.0)):
@@ -274,7 +275,7 @@ def load_diagram(robot, offsets=None, inertias=None, directions=8, reference=Non
                        np.array([r[0] for r in across]), inertias,
                        np.array([r[0] for r in by_inertia]), np.array([r[1] for r in along]),
                        np.array([r[1] for r in across]), np.array([r[1] for r in by_inertia]),
-                       ref, durations)
+                       ref, durations, float(swing_yaw))
 
 
 def write_load_diagram_csv(path, robot, diagram):
@@ -310,6 +311,8 @@ def plot_load_diagram(path, robot, diagram, title=None):
     ax2.set_ylabel('allowed payload [kg]')
     ax2.grid(True, alpha=0.3)
     cyc = sum(diagram.durations)
+    yaw = (f', tool turned {np.degrees(diagram.swing_yaw):g} deg on the swing'
+           if diagram.swing_yaw else '')
     save_figure(fig, path, title or f'{robot.name} load diagram: torque limits along the '
-                f'standard cycle ({cyc:.2f} s, timed for {diagram.reference.mass:g} kg)',
+                f'standard cycle ({cyc:.2f} s, timed for {diagram.reference.mass:g} kg{yaw})',
                 dpi=110)

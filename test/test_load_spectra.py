@@ -110,3 +110,13 @@ def test_cli_loads_from_a_recorded_trajectory_and_diagram(capsys, tmp_path):
         assert cli.main(['loads', '--q', '0', '1.3', '-0.8', '0', '--payload-inertia', *bad]) == 2
     err = capsys.readouterr().err
     assert 'triangle inequality' in err and 'got 4 numbers' in err
+
+
+def test_peak_time_ratio_depends_on_the_duration_gravity_does_not_scale():
+    # Dynamic torques scale as 1/T^2 on a fixed path, gravity does not: the peaks move with T.
+    from pt1300_dynamics.validation.paper_timing import peak_times
+    fast, slow = peak_times(ROBOT, 0.8), peak_times(ROBOT, 1.2)
+    resolution = 2.0 / 1000 / 0.114           # two samples of the ratio at 1000 per move
+    assert abs(slow.ratio - fast.ratio) > 10 * resolution
+    with pytest.raises(ValueError, match="path must be 'line' or 'joint'"):
+        peak_times(ROBOT, path='circle')
