@@ -166,7 +166,7 @@ def cmd_size(args):
 
 
 def cmd_max_payload(args):
-    robot = _robot(args)
+    robot, _ = _full_payload(args, _robot(args))   # COM and inertia held, the mass is solved
     if args.start or args.goal:
         if not (args.start and args.goal and args.duration):
             raise ValueError('along a move: give --start, --goal and --duration')
@@ -190,8 +190,8 @@ def cmd_max_payload(args):
 
 
 def cmd_fastest(args):
-    robot = _robot(args)
-    res = engineering.fastest_duration(robot, args.start, args.goal, payload_mass=args.payload,
+    robot, mass = _full_payload(args, _robot(args))
+    res = engineering.fastest_duration(robot, args.start, args.goal, payload_mass=mass,
                                        drive=args.drive, branch=args.branch)
     if args.json:
         print(json.dumps(res._asdict()))
@@ -244,12 +244,13 @@ def _full_payload(args, robot):
     com = getattr(args, 'payload_com', None)
     inertia = getattr(args, 'payload_inertia', None)
     if com is None and inertia is None:
-        return robot, args.payload
+        return robot, getattr(args, 'payload', None)
     if inertia is not None and len(inertia) not in (3, 6):
         raise ValueError(f'--payload-inertia takes Ixx Iyy Izz [Ixy Ixz Iyz], got {len(inertia)} '
                          'numbers')
     spec = robot.payload_spec
-    mass = spec.mass if args.payload is None else args.payload
+    given = getattr(args, 'payload', None)
+    mass = spec.mass if given is None else given
     if inertia is not None and len(inertia) == 6:
         ixx, iyy, izz, ixy, ixz, iyz = inertia
         pay = payload_from_moments(mass, spec.com if com is None else com,
@@ -432,6 +433,13 @@ def build_parser():
     sz.add_argument('--plot', default=None, help='operating points over the motor envelope')
     sz.set_defaults(func=cmd_size)
 
+    def payload_args(sp):
+        sp.add_argument('--payload-com', type=float, nargs=3, default=None, metavar='C',
+                        help='payload COM in the tool frame, m (full payload)')
+        sp.add_argument('--payload-inertia', type=float, nargs='+', default=None, metavar='I',
+                        help='payload inertia about its COM, tool axes: Ixx Iyy Izz '
+                        '[Ixy Ixz Iyz], kg m^2')
+
     mp = sub.add_parser('max-payload', parents=[common],
                         help='largest payload within the torque limits, at rest or along a move')
     mp.add_argument('--q', type=float, nargs=4, default=None)
@@ -441,12 +449,14 @@ def build_parser():
     mp.add_argument('--duration', type=float, default=None)
     mp.add_argument('--dt', type=float, default=0.001)
     mp.add_argument('--drive', action='store_true', help='include rotor inertia and friction')
+    payload_args(mp)
     mp.set_defaults(func=cmd_max_payload)
 
     fa = sub.add_parser('fastest', parents=[common],
                         help='shortest feasible modified-trapezoid duration of a line move')
     move_args(fa, True)
     fa.add_argument('--drive', action='store_true', help='include rotor inertia and friction')
+    payload_args(fa)
     fa.set_defaults(func=cmd_fastest)
 
     cy = sub.add_parser('cycle', parents=[common], help='standard 400/2000/400 mm palletizing '
@@ -467,13 +477,6 @@ def build_parser():
     si.add_argument('--dt', type=float, default=1e-3)
     si.add_argument('--plot', default=None)
     si.set_defaults(func=cmd_simulate)
-
-    def payload_args(sp):
-        sp.add_argument('--payload-com', type=float, nargs=3, default=None, metavar='C',
-                        help='payload COM in the tool frame, m (full payload)')
-        sp.add_argument('--payload-inertia', type=float, nargs='+', default=None, metavar='I',
-                        help='payload inertia about its COM, tool axes: Ixx Iyy Izz '
-                        '[Ixy Ixz Iyz], kg m^2')
 
     ld = sub.add_parser('loads', parents=[common], help='pin, rod and foundation loads: at a '
                         'state, or peak/RMS along a move, a recorded trajectory or the cycle')

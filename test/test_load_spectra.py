@@ -120,3 +120,16 @@ def test_peak_time_ratio_depends_on_the_duration_gravity_does_not_scale():
     assert abs(slow.ratio - fast.ratio) > 10 * resolution
     with pytest.raises(ValueError, match="path must be 'line' or 'joint'"):
         peak_times(ROBOT, path='circle')
+
+
+def test_cli_max_payload_and_fastest_take_a_full_payload(capsys):
+    swing = ['--start', '1.8', '-1', '1', '--goal', '1.8', '1', '1']
+    _, point = run(capsys, 'max-payload', *swing, '--duration', '1.5', '--json')
+    _, off = run(capsys, 'max-payload', *swing, '--duration', '1.5', '--json',
+                 '--payload-com', '0.3', '0', '0')
+    assert json.loads(off)['mass'] < json.loads(point)['mass']   # more waist inertia
+    _, fast = run(capsys, 'fastest', *swing, '--payload', '250', '--json',
+                  '--payload-com', '0.3', '0', '0')
+    want = engineering.fastest_duration(ROBOT, [1.8, -1, 1], [1.8, 1, 1], payload=pt.make_payload(
+        250.0, [0.3, 0.0, 0.0]))
+    assert json.loads(fast)['duration'] == pytest.approx(want.duration, rel=1e-12)
