@@ -244,6 +244,9 @@ def cmd_urdf(args):
             fh.write(text)
     else:
         sys.stdout.write(text)
+    return 0
+
+
 def _full_payload(args, robot):
     """``robot`` with the payload of ``--payload``/``--payload-com``/``--payload-inertia``.
 
