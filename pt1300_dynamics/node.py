@@ -31,7 +31,6 @@ publisher's QoS.
 from __future__ import annotations
 
 import gc
-import math
 import os
 import sys
 import time
@@ -43,28 +42,27 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import analysis, model
-from pt1300_dynamics.ros import cdr, convert, engineering_services, parameters
+from pt1300_dynamics import model
+from pt1300_dynamics.ros import cdr, convert, parameters, services
 from pt1300_dynamics.ros.diagnostics import Accounting, Thresholds
 from pt1300_dynamics.ros.trajectory import (
     InputError,
     StreamDifferentiator,
     check_positions,
     fill_derivatives,
-    joint_order,
     parse_cartesian_trajectory,
     parse_joint_trajectory,
     parse_joint_trajectory_cdr,
     sample_quintic,
 )
 from pt1300_dynamics.ros.worker import Failed, TrajectoryWorker
-from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
 
 __all__ = ['DynamicsNode', 'main', 'EXECUTORS']
 
@@ -95,22 +93,6 @@ _LOG_PERIOD = 1.0  # s between two log lines of the same rejection kind
 
 def _is_zero(stamp):
     return stamp.sec == 0 and stamp.nanosec == 0
-
-
-def _checked_torques(robot, q, qd, qdd, payload_mass=None):
-    """The core's inverse dynamics, refused (``not_finite``) unless every torque is finite.
-
-    Finite but huge rates overflow the dynamics: the refusal says so, so numpy's overflow
-    warnings are silenced here (``np.errstate`` is per thread) instead of reaching stderr.
-    """
-    with np.errstate(over='ignore', invalid='ignore'):
-        effort = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
-    finite = np.isfinite(effort.total)
-    if not finite.all():
-        i = int(np.flatnonzero(~finite.reshape(-1, 4).all(axis=1))[0])
-        raise InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
-                                       'accelerations too large)')
-    return effort
 
 
 class _CdrMessage:
@@ -258,11 +240,8 @@ class DynamicsNode(Node):
                                  raw=True)
         self.create_subscription(MultiDOFJointTrajectory, topics['cartesian_trajectory_topic'],
                                  self._on_cartesian_trajectory, QOS)
-        self.create_service(ComputeFK, '~/compute_fk', self._srv_fk)
-        self.create_service(ComputeIK, '~/compute_ik', self._srv_ik)
-        self.create_service(InverseDynamics, '~/inverse_dynamics', self._srv_inverse_dynamics)
-        self.create_service(PlanMove, '~/plan_move', self._srv_plan_move)
-        engineering_services.register(self)  # ~/max_payload, ~/fastest_move
+        # name -> callback(request, response), what each ~/<name> service runs
+        self.service_callbacks = services.register(self, self._service_context())
 
         self._stream = StreamDifferentiator()
         self._out = convert.StateMessages(self._names)
@@ -451,7 +430,7 @@ class DynamicsNode(Node):
         else:
             t = None
             qd, qdd = qd[0], qdd[0]
-        effort = _checked_torques(robot, q, qd, qdd)  # a refusal here leaves all as it was
+        effort = services.checked_torques(robot, q, qd, qdd)  # a refusal here leaves all as it was
         if t is not None:
             self._stream.update(t, q)
         self._stop_playback()
@@ -474,7 +453,7 @@ class DynamicsNode(Node):
         Any thread: reads no node state that changes while serving.
         """
         points = fill_derivatives(points)
-        effort = _checked_torques(robot, points.q, points.qd, points.qdd)
+        effort = services.checked_torques(robot, points.q, points.qd, points.qdd)
         if isinstance(msg, _CdrMessage):  # bytes in, bytes out: publish sends them as they are
             h, traj = msg.header, msg.cdr
             out = cdr.build_joint_trajectory(
@@ -603,133 +582,20 @@ class DynamicsNode(Node):
         self._pub_diag.publish(msg)
 
     # ---------------------------------------------------------------------------- services
-    def _joint_vector(self, names, values, what):
-        """Values in node joint order from a (names, values) pair; empty names: node order."""
-        values = np.asarray(values, dtype=float)
-        if len(names) == 0:
-            if values.shape != (4,):
-                raise InputError('array_length', f'{what}: expected 4 values in the order '
-                                                 f'{self._names}, got {values.size}')
-            out = values
-        else:
-            idx = joint_order(names, self._names)
-            if values.shape != (len(names),):
-                raise InputError('array_length', f'{what}: {values.size} values for '
-                                                 f'{len(names)} names')
-            out = values[idx]
-        if not np.all(np.isfinite(out)):
-            raise InputError('not_finite', f'{what} has NaN or inf')
-        return out
+    def _service_context(self):
+        return services.ServiceContext(
+            names=self._names, payload_max=self._payload_max,
+            max_plan_samples=self._max_plan_samples, robot=lambda: self._robot,
+            branch=lambda: self._branch, frame_id=lambda: self._frame_id,
+            stamp=lambda: self.get_clock().now().to_msg(), apply_payload=self._apply_payload)
 
-    def _payload(self, override, mass):
-        if not override:
-            return None
-        reason = parameters.check('payload_mass', float(mass), high=self._payload_max)
-        if reason:
-            raise InputError('payload', reason)
-        return float(mass)
-
-    def _branch_of(self, branch):
-        branch = branch or self._branch
-        if branch not in pt.BRANCHES:
-            raise InputError('branch', f'branch must be one of {pt.BRANCHES}, got {branch!r}')
-        return branch
-
-    def _check_plan_size(self, duration, dt):
-        """Refuse a plan of more than ``max_plan_samples`` before the core allocates it."""
-        if math.isfinite(duration) and math.isfinite(dt) and duration > 0.0 and dt > 0.0:
-            n = duration / dt + 1.0
-            if n > self._max_plan_samples:
-                raise InputError('too_many_points', f'duration {duration:g} s at sample_period '
-                                                    f'{dt:g} s gives ~{n:.3g} samples, more '
-                                                    f'than max_plan_samples '
-                                                    f'{self._max_plan_samples}')
-
-    def _srv_fk(self, request, response):
-        try:
-            q = self._joint_vector(request.name, request.position, 'position')
-        except InputError as exc:
-            response.success, response.message = False, str(exc)
-            return response
-        pose = pt.forward_kinematics(self._robot, q)
-        response.pose = convert.pose_msg(pose)
-        response.yaw = float(pose[3])
-        ok, why = pt.check_joint_limits(self._robot, q)
-        response.success = True
-        response.message = '' if ok else f'warning: {why}'
-        return response
-
-    def _srv_ik(self, request, response):
-        p = request.position
-        try:
-            branch = self._branch_of(request.branch)
-        except InputError as exc:
-            response.success, response.message = False, str(exc)
-            return response
-        ik = pt.inverse_kinematics(self._robot, [p.x, p.y, p.z, request.yaw], branch=branch)
-        response.name = self._names
-        response.success, response.message = bool(ik.success), str(ik.reason)
-        if ik.success:
-            response.position = convert.f64(ik.q)
-        return response
-
-    def _request_state(self, state, acceleration):
-        """``q, qd, qdd`` in node order from a request's JointState and accelerations.
-
-        Empty velocity or acceleration arrays mean zero (a static request).
-        """
-        q = self._joint_vector(state.name, state.position, 'state.position')
-        qd = (np.zeros(4) if len(state.velocity) == 0 else
-              self._joint_vector(state.name, state.velocity, 'state.velocity'))
-        qdd = (np.zeros(4) if len(acceleration) == 0 else
-               self._joint_vector(state.name, acceleration, 'acceleration'))
-        return q, qd, qdd
-
-    def _srv_inverse_dynamics(self, request, response):
-        state = request.state
-        try:
-            q, qd, qdd = self._request_state(state, request.acceleration)
-            mass = self._payload(request.override_payload, request.payload_mass)
-            effort = _checked_torques(self._robot, q, qd, qdd, payload_mass=mass)
-        except InputError as exc:
-            response.success, response.message = False, str(exc)
-            return response
-        response.effort = convert.effort_components(state.header, self._names, effort)
-        ok, why = pt.check_joint_limits(self._robot, q)
-        response.success = True
-        response.message = '' if ok else f'warning: {why}'
-        return response
-
-    def _line_request(self, request):
-        """Start and goal poses, IK branch and payload of a PlanMove or FastestMove request."""
-        s, g = request.start, request.goal
-        return ([s.x, s.y, s.z, request.start_yaw], [g.x, g.y, g.z, request.goal_yaw],
-                self._branch_of(request.branch),
-                self._payload(request.override_payload, request.payload_mass))
-
-    def _srv_plan_move(self, request, response):
-        try:
-            start, goal, branch, mass = self._line_request(request)
-            dt = request.sample_period or 0.001
-            self._check_plan_size(request.duration, dt)
-            move = analysis.plan_move(self._robot, start, goal, request.duration, dt=dt,
-                                      payload_mass=mass, branch=branch)
-        except (InputError, ValueError) as exc:  # PlanningError is a ValueError
-            response.success, response.message = False, str(exc)
-            return response
-        traj, summary = move.trajectory, move.summary
-        header = Header(frame_id=self._frame_id)
-        header.stamp = self.get_clock().now().to_msg()
-        response.trajectory = convert.joint_trajectory(
-            header, self._names, traj.t, traj.q, traj.qd, traj.qdd, move.effort.total)
-        response.peak_effort = convert.f64(summary.peak_torque)
-        response.peak_effort_time = convert.f64(summary.peak_time)
-        response.rms_effort = convert.f64(summary.rms_torque)
-        response.peak_velocity = convert.f64(summary.peak_speed)
-        response.peak_power = convert.f64(summary.peak_power)
-        response.success, response.message = True, ''
-        return response
-
+    def _apply_payload(self, payload):
+        """The whole payload from the next message on; the payload_mass parameter follows."""
+        self._robot = self._robot.with_payload(*payload)
+        self.get_logger().info(f'payload {payload.mass:g} kg, COM {payload.com.tolist()} m, '
+                               f'inertia {payload.inertia.tolist()} kg m^2')
+        if self.get_parameter('payload_mass').value != payload.mass:
+            self.set_parameters([Parameter('payload_mass', value=float(payload.mass))])
 
     def destroy_node(self):
         self._gc.close()

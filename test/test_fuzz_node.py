@@ -578,7 +578,7 @@ def _check_service(fuzz, robot, spec, q_home):
     mass_ok = not override or (math.isfinite(mass) and 0.0 <= mass <= PAYLOAD_MAX)
     if spec['service'] == 'fk':
         names, values, q = _service_vector(spec, rng, q_home, lim)
-        res = node._srv_fk(ComputeFK.Request(name=names, position=values.tolist()),
+        res = node.service_callbacks['compute_fk'](ComputeFK.Request(name=names, position=values.tolist()),
                            ComputeFK.Response())
         assert res.success == _vector_ok(spec, names, values), (spec, res.message)
         if res.success:
@@ -595,7 +595,7 @@ def _check_service(fuzz, robot, spec, q_home):
             x[0] = 10.0
         req = ComputeIK.Request(yaw=float(x[3]), branch=spec['branch'])
         req.position.x, req.position.y, req.position.z = (float(v) for v in x[:3])
-        res = node._srv_ik(req, ComputeIK.Response())
+        res = node.service_callbacks['compute_ik'](req, ComputeIK.Response())
         if not branch_ok:
             assert not res.success and 'branch' in res.message
         else:
@@ -620,7 +620,7 @@ def _check_service(fuzz, robot, spec, q_home):
             req.state.velocity, req.acceleration = msg_qd.tolist(), msg_qdd.tolist()
         else:
             qd, qdd = np.zeros(4), np.zeros(4)
-        res = node._srv_inverse_dynamics(req, InverseDynamics.Response())
+        res = node.service_callbacks['inverse_dynamics'](req, InverseDynamics.Response())
         valid = _vector_ok(spec, names, values) and mass_ok
         want = None
         if valid:
@@ -647,7 +647,7 @@ def _check_service(fuzz, robot, spec, q_home):
                            override_payload=override, payload_mass=mass)
     req.start.x, req.start.y, req.start.z = (float(v) for v in start[:3])
     req.goal.x, req.goal.y, req.goal.z = (float(v) for v in goal[:3])
-    res = node._srv_plan_move(req, PlanMove.Response())
+    res = node.service_callbacks['plan_move'](req, PlanMove.Response())
     must_fail = spec['plan'] != 'ok' or not branch_ok or not mass_ok
     assert not (must_fail and res.success), (spec, 'planned although invalid')
     if must_fail:

@@ -154,17 +154,17 @@ def _requests(q, text):
     plan = PlanMove.Request(duration=0.2, sample_period=0.01, branch=text)
     plan.start.x, plan.start.z, plan.goal.x, plan.goal.z = 1.8, 0.8, 1.8, 0.9
     return [(secure_handler, req) for secure_handler, req in
-            (('_srv_fk', fk), ('_srv_ik', ik), ('_srv_inverse_dynamics', idr),
-             ('_srv_plan_move', plan))]
+            (('compute_fk', fk), ('compute_ik', ik), ('inverse_dynamics', idr),
+             ('plan_move', plan))]
 
 
 def test_no_file_is_opened_from_messages_requests_or_parameters(secure):
     from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
     from rclpy.parameter import Parameter
     node = secure.node
-    responses = {'_srv_fk': ComputeFK.Response, '_srv_ik': ComputeIK.Response,
-                 '_srv_inverse_dynamics': InverseDynamics.Response,
-                 '_srv_plan_move': PlanMove.Response}
+    responses = {'compute_fk': ComputeFK.Response, 'compute_ik': ComputeIK.Response,
+                 'inverse_dynamics': InverseDynamics.Response,
+                 'plan_move': PlanMove.Response}
     q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
 
     def everything():
@@ -174,7 +174,7 @@ def test_no_file_is_opened_from_messages_requests_or_parameters(secure):
             node._on_cartesian_trajectory(cart)
         for text in HOSTILE:
             for handler, req in _requests(q, text):
-                getattr(node, handler)(req, responses[handler]())
+                node.service_callbacks[handler](req, responses[handler]())
             node.set_parameters([Parameter('frame_id', value=text)])
             node.set_parameters([Parameter('ik_branch', value=text)])
         node._publish_diagnostics()

@@ -102,3 +102,72 @@ def test_fastest_move_service_refuses_infeasible_and_bad_requests(session):
     assert not res.success and 'branch' in res.message
     assert np.isfinite(session['client'].call(session['fm'], FastestMove.Request(
         start=req.start, goal=type(req.goal)(x=1.8, z=1.5))).duration)
+
+
+# ------------------------------------------------------------------------------ issue 13
+def _loads_client(session):
+    from pt1300_dynamics.srv import JointLoads
+    return session['client'].node.create_client(JointLoads, '/dynamics_node/joint_loads')
+
+
+def test_joint_loads_service_equals_the_library(session, robot):
+    from pt1300_dynamics.srv import JointLoads
+    q = np.array([0.3, 1.3, -0.8, 0.2])
+    qd, qdd = np.array([0.2, 0.4, -0.3, 0.5]), np.array([1.0, -2.0, 3.0, 0.5])
+    req = JointLoads.Request(acceleration=list(qdd[::-1]))
+    req.state.name = NAMES[::-1]                      # any order, matched by name
+    req.state.position, req.state.velocity = list(q[::-1]), list(qd[::-1])
+    res = session['client'].call(_loads_client(session), req)
+    assert res.success, res.message
+    want = pt.joint_loads(robot, q, qd, qdd)
+    assert list(res.hinge_names) == list(want.names) and list(res.hinge_kinds) == list(want.kinds)
+    got = np.array([[v.x, v.y, v.z] for v in res.force])
+    np.testing.assert_allclose(got, want.force, rtol=0, atol=1e-9 * np.abs(want.force).max())
+    got = np.array([[v.x, v.y, v.z] for v in res.moment])
+    np.testing.assert_allclose(got, want.moment, rtol=0, atol=1e-9 * np.abs(want.moment).max())
+    np.testing.assert_allclose(res.rod_axial_tree_end, want.rod_axial[:, 0], rtol=1e-12)
+    np.testing.assert_allclose(res.transmission_angle, want.transmission_angle, rtol=1e-12)
+    wrench = pt.base_wrench(robot, q, qd, qdd)
+    f = res.foundation.force
+    np.testing.assert_allclose([f.x, f.y, f.z], wrench.force, rtol=1e-12)
+    bearing = pt.slewing_bearing_loads(wrench)
+    assert res.bearing_tilting == pytest.approx(float(bearing.tilting), rel=1e-12)
+    req.state.position = [0.0, math.nan, 0.0, 0.0]
+    bad = session['client'].call(_loads_client(session), req)
+    assert not bad.success and 'NaN' in bad.message
+
+
+def test_set_payload_service_applies_the_whole_payload(session, robot):
+    from pt1300_dynamics.srv import InverseDynamics, SetPayload
+    from rcl_interfaces.srv import GetParameters
+    client = session['client']
+    setter = client.node.create_client(SetPayload, '/dynamics_node/set_payload')
+    idyn = client.node.create_client(InverseDynamics, '/dynamics_node/inverse_dynamics')
+    getter = client.node.create_client(GetParameters, '/dynamics_node/get_parameters')
+    req = SetPayload.Request()
+    p = req.payload
+    p.m, p.com.x, p.com.z = 180.0, 0.3, -0.2
+    p.ixx, p.iyy, p.izz, p.ixy = 12.0, 15.0, 20.0, 1.5
+    try:
+        assert client.call(setter, req).success
+        q, qd, qdd = [0.3, 1.3, -0.8, 0.2], [0.2, 0.4, -0.3, 0.5], [1.0, -2.0, 3.0, 0.5]
+        ireq = InverseDynamics.Request(acceleration=qdd)
+        ireq.state.name, ireq.state.position, ireq.state.velocity = NAMES, q, qd
+        res = client.call(idyn, ireq)
+        full = robot.with_payload(180.0, [0.3, 0.0, -0.2],
+                                  [[12.0, 1.5, 0.0], [1.5, 15.0, 0.0], [0.0, 0.0, 20.0]])
+        np.testing.assert_allclose(res.effort.total, pt.inverse_dynamics(full, q, qd, qdd).total,
+                                   rtol=1e-12)
+        mass = client.call(getter, GetParameters.Request(names=['payload_mass']))
+        assert mass.values[0].double_value == 180.0   # the parameter follows the service
+        bad = SetPayload.Request()
+        bad.payload.m, bad.payload.ixx, bad.payload.iyy, bad.payload.izz = 10.0, 1.0, 1.0, 5.0
+        res = client.call(setter, bad)
+        assert not res.success and 'triangle' in res.message, res.message
+        bad.payload.m = -1.0
+        res = client.call(setter, bad)
+        assert not res.success and 'payload_mass' in res.message
+    finally:  # the other tests of the module expect the point payload of PAYLOAD kg
+        back = SetPayload.Request()
+        back.payload.m = PAYLOAD
+        assert client.call(setter, back).success
