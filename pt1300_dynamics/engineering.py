@@ -23,6 +23,7 @@ import numpy as np
 
 from .analysis import pyplot, save_figure
 from .dynamics import Effort, forward_dynamics, inverse_dynamics
+from .interpolation import fill_rates
 from .kinematics import as_joint_array
 from .motion import PlanningError, linear_move_at
 
@@ -130,12 +131,12 @@ def motor_sizing(robot, t, q, qd, qdd, payload_mass=None):
 def read_trajectory_csv(path, joint_names):
     """Read a recorded trajectory: columns ``t`` and ``q_<joint>`` (``pt1300 move --csv``).
 
-    ``qd_<joint>`` and ``qdd_<joint>`` are used when present; otherwise they come from the
-    natural cubic spline through the positions (as the node does for messages without them).
+    ``qd_<joint>`` and ``qdd_<joint>`` are used when present; missing ones come from
+    :func:`~pt1300_dynamics.interpolation.fill_rates`, as the node fills messages without them
+    (spline through the positions; with velocities only, the derivative of the spline through
+    the velocities).
     Returns ``(t, q, qd, qdd)``.
     """
-    from .ros.trajectory import spline_derivatives  # numpy only, shared with the node
-
     with open(path, newline='') as fh:
         rows = list(csv.reader(fh))
     if len(rows) < 3:
@@ -158,11 +159,7 @@ def read_trajectory_csv(path, joint_names):
     t, q = data[:, header.index('t')], cols('q')
     if not np.all(np.isfinite(data)) or not np.all(np.diff(t) > 0.0):
         raise ValueError(f'{path}: times must increase and values be finite')
-    qd, qdd = cols('qd'), cols('qdd')
-    if qd is None or qdd is None:
-        qd_s, qdd_s = spline_derivatives(t, q)
-        qd = qd_s if qd is None else qd
-        qdd = qdd_s if qdd is None else qdd
+    qd, qdd = fill_rates(t, q, cols('qd'), cols('qdd'))
     return t, q, qd, qdd
 
 
