@@ -7,12 +7,13 @@ columns = joints; times in s, positions in rad, rates in rad/s and rad/s^2.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ['JointPoints', 'spline_derivatives', 'fill_rates', 'sample_quintic',
-           'StreamDifferentiator']
+__all__ = ['JointPoints', 'spline_derivatives', 'fill_rates', 'sample_quintic', 'uniform_times',
+           'resample_uniform', 'JtcSample', 'jtc_sample', 'StreamDifferentiator']
 
 
 class JointPoints(NamedTuple):
@@ -129,20 +130,51 @@ def fill_rates(t, q, qd=None, qdd=None):
 
 
 def sample_quintic(t, q, qd, qdd, at):
-    """Positions, velocities and accelerations at time ``at`` between the knots.
+    """Positions, velocities and accelerations at time(s) ``at`` between the knots.
 
     Quintic Hermite per segment (matches position, velocity and acceleration at both knots, as
     ros2_control's JTC does when accelerations are given); clamped to the first/last knot.
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Knot times, s, strictly increasing.
+    q, qd, qdd : ndarray (n, 4)
+        Knot positions (rad), velocities (rad/s), accelerations (rad/s^2).
+    at : float or ndarray (m,)
+        Sample time(s), s.
+
+    Returns
+    -------
+    pos, vel, acc : ndarray (4,) for a scalar ``at``, else (m, 4)
     """
-    if at <= t[0]:
-        return q[0], qd[0], qdd[0]
-    if at >= t[-1]:
-        return q[-1], qd[-1], qdd[-1]
-    i = int(np.searchsorted(t, at, side='right')) - 1
-    h = t[i + 1] - t[i]
-    s = (at - t[i]) / h
-    p0, v0, a0 = q[i], qd[i] * h, qdd[i] * h * h
-    p1, v1, a1 = q[i + 1], qd[i + 1] * h, qdd[i + 1] * h * h
+    if np.ndim(at) == 0:  # the node's playback tick: no array bookkeeping
+        if at <= t[0]:
+            return q[0], qd[0], qdd[0]
+        if at >= t[-1]:
+            return q[-1], qd[-1], qdd[-1]
+        i = int(np.searchsorted(t, at, side='right')) - 1
+        return _quintic(t[i + 1] - t[i], (at - t[i]), q[i], qd[i], qdd[i], q[i + 1], qd[i + 1],
+                        qdd[i + 1])
+    at = np.asarray(at, dtype=float)
+    n = len(t)
+    if n < 2:
+        return (np.repeat(np.asarray(x)[:1], len(at), axis=0) for x in (q, qd, qdd))
+    at = np.clip(at, t[0], t[-1])
+    i = np.clip(np.searchsorted(t, at, side='right') - 1, 0, n - 2)
+    h = (t[i + 1] - t[i])[:, None]
+    pos, vel, acc = _quintic(h, (at - t[i])[:, None], q[i], qd[i], qdd[i], q[i + 1], qd[i + 1],
+                             qdd[i + 1])
+    end = at >= t[-1]  # exactly the last knot, not its value through the last segment
+    pos[end], vel[end], acc[end] = q[-1], qd[-1], qdd[-1]
+    return pos, vel, acc
+
+
+def _quintic(h, dt, q0, qd0, qdd0, q1, qd1, qdd1):
+    """The quintic Hermite segment of length ``h`` at ``dt`` from its start (broadcasting)."""
+    s = dt / h
+    p0, v0, a0 = q0, qd0 * h, qdd0 * h * h
+    p1, v1, a1 = q1, qd1 * h, qdd1 * h * h
     # Coefficients of p(s) = c0 + c1 s + ... + c5 s^5 on s in [0, 1].
     c3 = 10 * (p1 - p0) - 6 * v0 - 4 * v1 - 1.5 * a0 + 0.5 * a1
     c4 = -15 * (p1 - p0) + 8 * v0 + 7 * v1 + 1.5 * a0 - a1
@@ -150,6 +182,207 @@ def sample_quintic(t, q, qd, qdd, at):
     pos = p0 + s * (v0 + s * (0.5 * a0 + s * (c3 + s * (c4 + s * c5))))
     vel = v0 + s * (a0 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))
     acc = a0 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))
+    return pos, vel / h, acc / (h * h)
+
+
+def uniform_times(start, stop, period, max_points=100_000):
+    """Sample times from ``start`` to ``stop`` (s) every ``period`` s, ``stop`` exactly included.
+
+    The rule: ``start + k * period`` for ``k = 0, 1, ...`` while before ``stop``, then ``stop``
+    itself; so every interval is ``period`` except the last, which is in (0, period]. A grid
+    point within 1e-9 ``period`` of ``stop`` is taken as ``stop`` (no sliver interval from
+    rounding: the last interval is then up to (1 + 1e-9) ``period``). ``start == stop`` gives
+    the one time ``[start]``.
+
+    Raises
+    ------
+    ValueError
+        ``period`` not finite and > 0, ``stop < start``, or more than ``max_points`` times.
+    """
+    start, stop, period = float(start), float(stop), float(period)
+    if not (math.isfinite(period) and period > 0.0):
+        raise ValueError(f'period must be finite and > 0 s, got {period}')
+    if not (math.isfinite(start) and math.isfinite(stop) and stop >= start):
+        raise ValueError(f'Expected finite start <= stop, got {start}, {stop}')
+    intervals = (stop - start) / period - 1e-9
+    if not intervals < max_points - 1:  # also catches inf (a period far below the span)
+        raise ValueError(f'{stop - start:.9g} s every {period:.9g} s is more than max_points = '
+                         f'{max_points} samples')
+    k = max(0, math.ceil(intervals))
+    return np.append(start + period * np.arange(k), stop)
+
+
+def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
+    """The trajectory through the knots sampled on a uniform grid, by :func:`sample_quintic`.
+
+    The grid is :func:`uniform_times` from ``t[0]`` to ``t[-1]``: step ``period``, the last
+    point exactly ``t[-1]``, the last interval in (0, period]. Positions, velocities and
+    accelerations are those of the node's playback (quintic Hermite between the knots), so the
+    resampled trajectory is the input trajectory, sampled more densely.
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Knot times, s, finite and strictly increasing.
+    q, qd, qdd : ndarray (n, 4)
+        Knot positions (rad), velocities (rad/s) and accelerations (rad/s^2); fill missing
+        rates first with :func:`fill_rates`.
+    period : float
+        Grid step, s, finite and > 0.
+    max_points : int
+        Largest grid accepted (a guard against a tiny period on a long trajectory).
+
+    Returns
+    -------
+    JointPoints
+        ``t`` (m,) and ``q``, ``qd``, ``qdd`` (m, 4) on the grid.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, times not strictly increasing, or a bad period / too many points.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size < 1 or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
+        raise ValueError(f'Expected `t` finite and strictly increasing with shape (n,), got '
+                         f'{t.shape}')
+    arrays = [np.asarray(x, dtype=float) for x in (q, qd, qdd)]
+    for name, x in zip(('q', 'qd', 'qdd'), arrays):
+        if x.shape != (t.size, 4):
+            raise ValueError(f'Expected `{name}` to have shape ({t.size}, 4), got {x.shape}')
+    grid = uniform_times(t[0], t[-1], period, max_points)
+    return JointPoints(grid, *sample_quintic(t, *arrays, grid))
+
+
+class JtcSample(NamedTuple):
+    """What ros2_controllers' joint_trajectory_controller commands at each sample time, (m, 4)."""
+
+    q: np.ndarray        # rad
+    qd: np.ndarray       # rad/s
+    qdd: np.ndarray      # rad/s^2
+    effort: np.ndarray   # N*m (zeros when the trajectory has none)
+
+
+def jtc_sample(t, q, qd, qdd, effort, at, before=None):
+    """Emulate ``joint_trajectory_controller::Trajectory::sample`` (ros2_controllers) at ``at``.
+
+    What is emulated, per segment ``t[i] <= at < t[i+1]`` (``interpolate_between_points``):
+
+    * positions, velocities, accelerations given: quintic Hermite (position, velocity and
+      acceleration of both points);
+    * positions and velocities: cubic Hermite (acceleration is the cubic's second derivative);
+    * positions only: linear (velocity the segment's slope, acceleration 0);
+    * effort, when the points have it: linear between the points (``has_effort``; JTC's
+      feed-forward effort, ros2_controllers PR #1200), else 0;
+    * at or after the last point: the last point (missing rates and effort as zeros);
+    * before the first point: the segment from ``before``, the controller's state when the
+      trajectory arrived, to the first point, with that state's missing velocities and
+      accelerations as zeros when the points have them and its missing effort as zero (as JTC
+      fills them); earlier than ``before``'s time JTC gives no sample (ValueError here).
+
+    Times are the points' ``time_from_start`` on the controller's clock counted from the
+    trajectory's start (header stamp 0: the first update after receipt). Not emulated: angle
+    wrap-around joints, ``interpolation_method: none``, tolerances, and the integer-nanosecond
+    rounding of times. The polynomial coefficients are solved here from their end conditions,
+    not taken from :func:`sample_quintic` (so the two check each other).
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Point times, s, strictly increasing.
+    q : ndarray (n, 4)
+        Positions, rad.
+    qd, qdd, effort : ndarray (n, 4) or None
+        Velocities (rad/s), accelerations (rad/s^2), efforts (N*m), when the message has them.
+        Accelerations without velocities are refused (JTC interpolates no positions then).
+    at : float or ndarray (m,)
+        Sample times, s.
+    before : tuple or None
+        ``(time, q, qd, qdd, effort)`` of the controller's state before the trajectory, each of
+        ``qd``, ``qdd``, ``effort`` (4,) or None; needed only for samples before ``t[0]``.
+
+    Returns
+    -------
+    JtcSample
+        Each field (m, 4) (a scalar ``at`` gives m = 1).
+    """
+    t = np.asarray(t, dtype=float)
+    at = np.atleast_1d(np.asarray(at, dtype=float))
+    q = np.asarray(q, dtype=float)
+    if qd is None and qdd is not None:
+        raise ValueError('accelerations without velocities: JTC interpolates no positions')
+    fields = [None if x is None else np.asarray(x, dtype=float) for x in (qd, qdd, effort)]
+    if np.any(at < t[0]):
+        if before is None:
+            raise ValueError(f'a sample at {at.min():.9g} s is before the first point '
+                             f'({t[0]:.9g} s): give the controller state `before`')
+        t, q, fields = _prepend_state(t, q, fields, before)
+        if np.any(at < t[0]):
+            raise ValueError(f'a sample at {at.min():.9g} s is before the controller state '
+                             f'({t[0]:.9g} s): JTC gives no sample')
+    qd, qdd, effort = fields
+    n = len(t)
+    zeros = np.zeros((len(at), q.shape[1]))
+    if n < 2:
+        out = [np.repeat(x[:1], len(at), axis=0) if x is not None else zeros
+               for x in (q, qd, qdd, effort)]
+        return JtcSample(*out)
+    i = np.clip(np.searchsorted(t, at, side='right') - 1, 0, n - 2)
+    h = (t[i + 1] - t[i])[:, None]
+    s = np.clip((at - t[i])[:, None] / h, 0.0, 1.0)
+    rates = [x for x in (qd, qdd) if x is not None]  # end conditions: derivatives 0..d-1
+    ends = [q] + rates
+    pos, vel, acc = _hermite(ends, i, h, s)
+    eff = zeros if effort is None else effort[i] + s * (effort[i + 1] - effort[i])
+    last = at >= t[-1]
+    pos[last], vel[last], acc[last] = q[-1], _or0(qd, zeros)[-1], _or0(qdd, zeros)[-1]
+    eff[last] = _or0(effort, zeros)[-1]
+    return JtcSample(pos, vel, acc, eff)
+
+
+def _or0(x, zeros):
+    return zeros if x is None else x
+
+
+def _prepend_state(t, q, fields, before):
+    t_b, q_b, *rates_b = before
+    rows = []
+    for x, x_b in zip(fields, rates_b):
+        if x is None:
+            rows.append(None)
+        else:
+            x_b = np.zeros(q.shape[1]) if x_b is None else np.asarray(x_b, dtype=float)
+            rows.append(np.vstack([x_b, x]))
+    return np.append(float(t_b), t), np.vstack([np.asarray(q_b, dtype=float), q]), rows
+
+
+def _hermite_inverse(d):
+    """Power coefficients of the degree ``2d - 1`` polynomial on s in [0, 1] from derivatives.
+
+    Returns ``A^-1`` where ``A`` maps coefficients ``c_k`` to the derivatives 0 .. d-1 at
+    ``s = 0`` (rows 0 .. d-1) and at ``s = 1`` (rows d .. 2d-1).
+    """
+    k = np.arange(2 * d)
+    a = np.zeros((2 * d, 2 * d))
+    for r in range(d):
+        falling = np.array([math.perm(int(j), r) for j in k], dtype=float)  # k! / (k - r)!
+        a[r, r] = falling[r]
+        a[d + r] = falling
+    return np.linalg.inv(a)
+
+
+def _hermite(ends, i, h, s):
+    """Position, velocity, acceleration of the Hermite segments ``i`` at normalised ``s``."""
+    d = len(ends)
+    # derivative r in normalised time is h^r times the derivative in time
+    cond = [x[i] * h ** r for r, x in enumerate(ends)] + [x[i + 1] * h ** r
+                                                           for r, x in enumerate(ends)]
+    coef = np.einsum('kj,jmc->kmc', _hermite_inverse(d), np.stack(cond))  # (2d, m, 4)
+    k = np.arange(2 * d)[:, None, None]
+    power = s[None] ** k  # (2d, m, 1)
+    pos = np.sum(coef * power, axis=0)
+    vel = np.sum(k[1:] * coef[1:] * power[:-1], axis=0)
+    acc = np.sum(k[2:] * (k[2:] - 1) * coef[2:] * power[:-2], axis=0)  # 0 for a line
     return pos, vel / h, acc / (h * h)
 
 
