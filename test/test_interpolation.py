@@ -77,3 +77,162 @@ def test_stream_differentiator_exact_on_parabola():
     np.testing.assert_allclose(qdd, a, atol=1e-6)
     qd, qdd = diff.update(1.0, np.zeros(4))  # a gap restarts the estimate
     np.testing.assert_array_equal(qd, 0.0)
+
+
+# --- JTC emulation ----------------------------------------------------------------------------
+def _knots(seed, n=5):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.05, 0.3, n - 1)])
+    return (t, *(rng.normal(size=(n, 4)) for _ in range(4)))
+
+
+@pytest.mark.parametrize('fields', ['q', 'q_qd', 'q_qd_qdd'])
+def test_jtc_sample_passes_through_its_points(fields):
+    t, q, qd, qdd, effort = _knots(1)
+    qd = qd if 'qd' in fields else None
+    qdd = qdd if 'qdd' in fields else None
+    got = interp.jtc_sample(t, q, qd, qdd, effort, t)
+    np.testing.assert_allclose(got.q, q, atol=1e-12)
+    np.testing.assert_allclose(got.effort, effort, atol=1e-12)
+    if qd is not None:
+        np.testing.assert_allclose(got.qd, qd, atol=1e-11)
+    if qdd is not None:
+        np.testing.assert_allclose(got.qdd, qdd, atol=1e-9)
+
+
+def test_jtc_sample_reproduces_polynomials_of_its_degree():
+    """Quintic with accelerations, cubic with velocities only: exact on such polynomials."""
+    rng = np.random.default_rng(2)
+    t = np.array([0.0, 0.15, 0.2, 0.45, 0.5])
+    at = rng.uniform(0.0, 0.5, 50)
+    for degree, with_acc in ((5, True), (3, False)):
+        c = rng.normal(size=(degree + 1, 4))
+        poly = [np.polynomial.polynomial.polyval(x, c).T for x in (t, at)]
+        dc = np.polynomial.polynomial.polyder(c)
+        vel = [np.polynomial.polynomial.polyval(x, dc).T for x in (t, at)]
+        ddc = np.polynomial.polynomial.polyder(c, 2)
+        acc = [np.polynomial.polynomial.polyval(x, ddc).T for x in (t, at)]
+        got = interp.jtc_sample(t, poly[0], vel[0], acc[0] if with_acc else None, None, at)
+        np.testing.assert_allclose(got.q, poly[1], atol=1e-10)
+        np.testing.assert_allclose(got.qd, vel[1], atol=1e-9)
+        np.testing.assert_allclose(got.qdd, acc[1], atol=1e-7)
+        np.testing.assert_array_equal(got.effort, 0.0)  # no effort in the points
+
+
+def test_jtc_sample_effort_and_positions_only_are_linear_between_points():
+    t, q, qd, qdd, effort = _knots(3)
+    s = np.linspace(0.0, 1.0, 7, endpoint=False)
+    at = (t[1] + s * (t[2] - t[1]))
+    got = interp.jtc_sample(t, q, None, None, effort, at)
+    np.testing.assert_allclose(got.effort, effort[1] + s[:, None] * (effort[2] - effort[1]),
+                               atol=1e-12)
+    np.testing.assert_allclose(got.q, q[1] + s[:, None] * (q[2] - q[1]), atol=1e-12)
+    np.testing.assert_allclose(got.qd, np.tile((q[2] - q[1]) / (t[2] - t[1]), (7, 1)),
+                               rtol=1e-12)
+    np.testing.assert_array_equal(got.qdd, 0.0)
+    # the quintic's effort is the same straight line: effort does not follow q's spline
+    np.testing.assert_allclose(interp.jtc_sample(t, q, qd, qdd, effort, at).effort, got.effort,
+                               atol=1e-12)
+
+
+def test_jtc_sample_holds_the_last_point_and_starts_from_the_controller_state():
+    t, q, qd, qdd, effort = _knots(4)
+    t = t + 0.5
+    after = interp.jtc_sample(t, q, qd, None, effort, [t[-1], t[-1] + 1.0])
+    np.testing.assert_array_equal(after.q, [q[-1]] * 2)
+    np.testing.assert_array_equal(after.qdd, 0.0)  # not in the points: zero
+    q0 = np.array([0.1, 1.2, -0.5, 0.0])
+    mid = 0.5 * t[0]
+    got = interp.jtc_sample(t, q, qd, qdd, effort, [0.0, mid], before=(0.0, q0, None, None, None))
+    np.testing.assert_allclose(got.q[0], q0)
+    np.testing.assert_allclose(got.effort[1], 0.5 * effort[0])  # from zero effort
+    # the segment from rest: the quintic with zero rates at the start
+    ref = sample_quintic(np.array([0.0, t[0]]), np.stack([q0, q[0]]),
+                         np.stack([np.zeros(4), qd[0]]), np.stack([np.zeros(4), qdd[0]]), mid)
+    np.testing.assert_allclose(got.q[1], ref[0], atol=1e-12)
+    with pytest.raises(ValueError, match='before the first point'):
+        interp.jtc_sample(t, q, qd, qdd, effort, [0.0])
+    with pytest.raises(ValueError, match='no sample'):
+        interp.jtc_sample(t, q, qd, qdd, effort, [0.0], before=(0.1, q0, None, None, None))
+
+
+# --- resampling -------------------------------------------------------------------------------
+def test_uniform_times_rule():
+    grid = interp.uniform_times(0.2, 1.0, 0.3)
+    np.testing.assert_allclose(grid, [0.2, 0.5, 0.8, 1.0])
+    assert grid[-1] == 1.0
+    grid = interp.uniform_times(0.0, 1.0, 0.1)  # 1.0 / 0.1 is not exactly 10 in floats
+    assert len(grid) == 11 and grid[-1] == 1.0
+    np.testing.assert_allclose(np.diff(grid), 0.1, rtol=1e-9)
+    np.testing.assert_array_equal(interp.uniform_times(0.3, 0.3, 0.1), [0.3])
+    for period in (0.0, -1.0, np.nan, np.inf):
+        with pytest.raises(ValueError, match='period'):
+            interp.uniform_times(0.0, 1.0, period)
+    with pytest.raises(ValueError, match='max_points'):
+        interp.uniform_times(0.0, 1.0, 0.001, max_points=1000)  # needs 1001
+    assert len(interp.uniform_times(0.0, 1.0, 0.001, max_points=1001)) == 1001
+    with pytest.raises(ValueError, match='max_points'):
+        interp.uniform_times(0.0, 1.0, 1e-320)
+
+
+def test_resample_keeps_the_trajectory_it_samples():
+    t = np.linspace(0.0, 0.8, 9)  # knots every 0.1 s, on the 20 ms grid
+    rng = np.random.default_rng(5)
+    q, qd, qdd = (rng.normal(size=(9, 4)) for _ in range(3))
+    out = interp.resample_uniform(t, q, qd, qdd, 0.02)
+    np.testing.assert_allclose(out.t[::5], t, atol=1e-15)
+    for got, want in zip(out[1:], (q, qd, qdd)):
+        np.testing.assert_allclose(got[::5], want, atol=1e-9)
+    for k in (1, 7, 13, 22, 38):  # between knots: the node's playback, sample by sample
+        for got, want in zip(out[1:], sample_quintic(t, q, qd, qdd, float(out.t[k]))):
+            np.testing.assert_allclose(got[k], want, atol=1e-12)
+    with pytest.raises(ValueError, match=r'shape \(9, 4\)'):
+        interp.resample_uniform(t, q[:, :3], qd, qdd, 0.02)
+    with pytest.raises(ValueError, match='strictly increasing'):
+        interp.resample_uniform(t[::-1], q, qd, qdd, 0.02)
+
+
+# --- the goal: JTC's linear effort within 0.1 % of the peak at the default period -------------
+def _goal_trajectories():
+    import pt1300_dynamics as pt
+    from pt1300_dynamics import engineering
+
+    robot = pt.load_robot().with_payload(mass=300)
+    paper = pt.plan_linear_move(robot, [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0)
+    pick = np.asarray(engineering.STANDARD_CYCLE['pick'])
+    up = pick + [0.0, 0.0, engineering.STANDARD_CYCLE['lift']]
+    over = up + engineering.STANDARD_CYCLE['across']
+    swing_time = engineering.fastest_duration(robot, up, over).duration
+
+    def planner(start, goal, duration):  # positions only, 0.1 s apart, as MoveIt sends
+        at = np.append(np.arange(0.0, duration - 1e-9, 0.1), duration)
+        return at, pt.linear_move_at(robot, start, goal, duration, at).q, None, None
+
+    return robot, {'paper': (paper.t, paper.q, paper.qd, paper.qdd),
+                   'paper at 0.1 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0),
+                   'swing at 0.1 s': planner(up, over, swing_time)}
+
+
+def _jtc_error(robot, trajectory, period):
+    from pt1300_dynamics.feedforward import feedforward_trajectory, jtc_effort_error
+
+    ff = feedforward_trajectory(robot, *trajectory, period=period)
+    p = ff.points
+    return jtc_effort_error(robot, p.t, p.q, p.qd, p.qdd, ff.effort.total)
+
+
+def test_default_period_keeps_jtc_effort_within_a_thousandth_of_the_peak():
+    from pt1300_dynamics.feedforward import RESAMPLE_PERIOD
+
+    robot, trajectories = _goal_trajectories()
+    for name, trajectory in trajectories.items():
+        err = _jtc_error(robot, trajectory, RESAMPLE_PERIOD)
+        assert np.all(err.relative <= 1e-3), (name, err.relative)
+        assert np.max(err.peak) > 1000.0  # a loaded move, not a trivial one
+
+
+def test_planner_points_as_sent_leave_jtc_effort_off_by_more_than_a_percent():
+    robot, trajectories = _goal_trajectories()
+    for name in ('paper at 0.1 s', 'swing at 0.1 s'):
+        err = _jtc_error(robot, trajectories[name], period=0.0)  # no resampling
+        assert np.max(err.relative) > 1e-2, (name, err.relative)

@@ -1,0 +1,105 @@
+"""A feedforward trajectory ready for joint_trajectory_controller (JTC), and what JTC makes of it.
+
+JTC interpolates positions and rates by splines between the points it is sent, but effort
+linearly (:func:`~pt1300_dynamics.interpolation.jtc_sample`). Between points 100 ms apart the
+Kane torque is far from linear, so the feedforward trajectory is resampled on a uniform grid of
+:data:`RESAMPLE_PERIOD` with the Kane torque at every sample (:func:`feedforward_trajectory`);
+:func:`jtc_effort_error` measures the gap. Measurements and the bound: docs/FEEDFORWARD.md.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .dynamics import Effort, inverse_dynamics
+from .interpolation import JointPoints, fill_rates, jtc_sample, resample_uniform, uniform_times
+
+__all__ = ['RESAMPLE_PERIOD', 'Feedforward', 'feedforward_trajectory', 'EffortError',
+           'jtc_effort_error']
+
+# Grid step of the published feedforward trajectory, s: JTC's linear effort then stays within
+# 0.1 % of the peak torque (measured: docs/FEEDFORWARD.md).
+RESAMPLE_PERIOD = 0.004
+
+
+class Feedforward(NamedTuple):
+    """The trajectory to publish: points (rates filled) and the Kane effort at every point."""
+
+    points: JointPoints
+    effort: Effort
+
+
+def feedforward_trajectory(robot, t, q, qd=None, qdd=None, period=RESAMPLE_PERIOD,
+                           max_points=100_000):
+    """Fill missing rates, resample every ``period`` s (0: keep the points), add Kane torques.
+
+    Parameters
+    ----------
+    robot : Robot
+        With the payload the torques are for.
+    t : ndarray (n,)
+        Point times, s, strictly increasing.
+    q : ndarray (n, 4)
+        Positions, rad.
+    qd, qdd : ndarray (n, 4) or None
+        Rates (rad/s, rad/s^2); missing ones from :func:`~pt1300_dynamics.interpolation.
+        fill_rates` (the node's splines).
+    period : float
+        Grid step, s (:func:`~pt1300_dynamics.interpolation.uniform_times`); 0 keeps the input
+        points.
+    max_points : int
+        Largest resampled trajectory accepted.
+
+    Returns
+    -------
+    Feedforward
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    qd, qdd = fill_rates(t, q, qd, qdd)
+    points = JointPoints(t, q, qd, qdd)
+    if period != 0:
+        points = resample_uniform(t, q, qd, qdd, period, max_points)
+    return Feedforward(points, inverse_dynamics(robot, points.q, points.qd, points.qdd))
+
+
+class EffortError(NamedTuple):
+    """JTC's effort against the Kane torque of the state JTC commands, per joint, each (4,)."""
+
+    relative: np.ndarray   # max |error| / peak |tau| (a joint with no torque: / the largest peak)
+    absolute: np.ndarray   # max |error|, N*m
+    peak: np.ndarray       # max |tau| of the sampled states, N*m
+
+
+def jtc_effort_error(robot, t, q, qd, qdd, effort, rate=1000.0):
+    """Sample a published trajectory as JTC does at ``rate`` Hz and compare its effort with Kane.
+
+    JTC's commanded state at every tick from ``t[0]`` to ``t[-1]`` (positions and rates by its
+    splines, effort linear between the points, :func:`~pt1300_dynamics.interpolation.
+    jtc_sample`) against ``inverse_dynamics`` of that state: the feedforward error a
+    controller sees although every published point is exact.
+
+    Parameters
+    ----------
+    robot : Robot
+    t : ndarray (n,)
+        Point times, s.
+    q, qd, qdd : ndarray (n, 4)
+        The published positions (rad) and rates (rad/s, rad/s^2); ``qd``/``qdd`` may be None.
+    effort : ndarray (n, 4)
+        The published effort, N*m.
+    rate : float
+        JTC's update rate, Hz.
+
+    Returns
+    -------
+    EffortError
+    """
+    at = uniform_times(t[0], t[-1], 1.0 / rate, max_points=10_000_000)
+    cmd = jtc_sample(t, q, qd, qdd, effort, at)
+    tau = inverse_dynamics(robot, cmd.q, cmd.qd, cmd.qdd).total
+    absolute = np.max(np.abs(cmd.effort - tau), axis=0)
+    peak = np.max(np.abs(tau), axis=0)
+    scale = np.where(peak > 0.0, peak, np.max(peak))
+    return EffortError(absolute / scale, absolute, peak)
