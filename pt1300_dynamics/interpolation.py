@@ -1,0 +1,437 @@
+"""Interpolation of joint trajectories: spline rates, quintic Hermite playback, stream rates.
+
+Numpy only, shared by the node (:mod:`pt1300_dynamics.ros.trajectory` re-exports these names),
+the engineering tools (:func:`~pt1300_dynamics.engineering.read_trajectory_csv`) and the
+feedforward measurements (:mod:`pt1300_dynamics.feedforward`). Arrays are rows = time steps,
+columns = joints; times in s, positions in rad, rates in rad/s and rad/s^2.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ['JointPoints', 'spline_derivatives', 'fill_rates', 'sample_quintic', 'uniform_times',
+           'resample_uniform', 'JtcSample', 'jtc_sample', 'StreamDifferentiator']
+
+
+class JointPoints(NamedTuple):
+    """Trajectory samples in the node's joint order; rows are points. ``qd``/``qdd`` may be None."""
+
+    t: np.ndarray            # (n,) time_from_start, s
+    q: np.ndarray            # (n, 4) rad
+    qd: np.ndarray | None    # (n, 4) rad/s
+    qdd: np.ndarray | None   # (n, 4) rad/s^2
+
+
+def spline_derivatives(t, y):
+    """First and second derivatives at the knots of the natural cubic spline through ``y(t)``.
+
+    Parameters
+    ----------
+    t : ndarray (n,), strictly increasing
+    y : ndarray (n, m)
+
+    Returns
+    -------
+    dy, ddy : ndarray (n, m)
+        Two points: the straight line (constant slope, zero curvature).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = len(t)
+    if n < 2:
+        return np.zeros_like(y), np.zeros_like(y)
+    h = np.diff(t)
+    slope = np.diff(y, axis=0) / h[:, None]
+    M = np.zeros_like(y)  # second derivatives; natural ends M[0] = M[-1] = 0
+    if n > 2:
+        M[1:-1] = _solve_spline_system(h, 6.0 * (slope[1:] - slope[:-1]))
+    dy = np.empty_like(y)
+    dy[:-1] = slope - h[:, None] * (2.0 * M[:-1] + M[1:]) / 6.0
+    dy[-1] = slope[-1] + h[-1] * (M[-2] + 2.0 * M[-1]) / 6.0
+    return dy, M
+
+
+def _solve_spline_system(h, rhs):
+    """Interior knot curvatures ``M`` of the natural cubic spline: a tridiagonal solve.
+
+    Row ``i`` (knot ``i + 1``): ``h[i] M[i-1] + 2 (h[i] + h[i+1]) M[i] + h[i+1] M[i+1] = rhs[i]``.
+    The matrix is symmetric and strictly diagonally dominant, so cyclic reduction is stable
+    without pivoting; it is vectorised (log2(n) levels of whole-array operations, O(n) work),
+    where the Thomas algorithm is a sequential loop: 100 000 knots take ~5 ms instead of ~100 ms
+    on Python floats (the node's longest block, docs/NODE.md).
+    """
+    h = np.asarray(h, dtype=float)
+    off = h[1:-1]
+    return _cyclic_reduction(np.concatenate(([0.0], off)), 2.0 * (h[:-1] + h[1:]),
+                             np.concatenate((off, [0.0])), np.asarray(rhs, dtype=float))
+
+
+def _cyclic_reduction(a, d, c, r):
+    """Solve the tridiagonal system ``a[i] x[i-1] + d[i] x[i] + c[i] x[i+1] = r[i]``.
+
+    ``a``, ``d``, ``c`` have ``m`` entries (``a[0] = c[m-1] = 0``), ``r`` is (m, k). The odd rows,
+    with their neighbours eliminated, form a half-size tridiagonal system, solved the same way;
+    the even rows then follow from their neighbours. Strided slices only (no index arrays).
+    Needs diagonal dominance (no pivoting).
+    """
+    m = len(d)
+    if m == 1:
+        return r / d[0]
+    if m % 2 == 0:  # one decoupled row (1 * x = 0) makes the count odd: every odd row has both
+        a, d, c = np.append(a, 0.0), np.append(d, 1.0), np.append(c, 0.0)
+        r = np.concatenate((r, np.zeros((1, r.shape[1]))))
+    n = len(d)
+    o, p, q = slice(1, n, 2), slice(0, n - 1, 2), slice(2, n, 2)  # odd rows, before, after
+    alpha = -a[o] / d[p]
+    gamma = -c[o] / d[q]
+    x = np.empty_like(r)
+    x[o] = _cyclic_reduction(alpha * a[p], d[o] + alpha * c[p] + gamma * a[q], gamma * c[q],
+                             r[o] + alpha[:, None] * r[p] + gamma[:, None] * r[q])
+    acc = r[0::2].copy()
+    acc[1:] -= a[2::2, None] * x[1::2]
+    acc[:-1] -= c[0:n - 1:2, None] * x[1::2]
+    x[0::2] = acc / d[0::2, None]
+    return x[:m]
+
+
+def fill_rates(t, q, qd=None, qdd=None):
+    """Velocities and accelerations at the knots, missing ones from natural cubic splines.
+
+    No velocities: the first and second derivatives of the spline through the positions (given
+    accelerations are kept). Velocities but no accelerations: the derivative of the spline
+    through the velocities. Given arrays are returned as they are. A single point gets zeros
+    (a stream estimates its rates with :class:`StreamDifferentiator` instead).
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Strictly increasing times, s.
+    q : ndarray (n, 4)
+        Positions, rad.
+    qd, qdd : ndarray (n, 4) or None
+        Velocities (rad/s) and accelerations (rad/s^2), if known.
+
+    Returns
+    -------
+    qd, qdd : ndarray (n, 4)
+    """
+    if len(t) < 2:
+        return (np.zeros_like(q) if qd is None else qd,
+                np.zeros_like(q) if qdd is None else qdd)
+    if qd is None:
+        qd, curvature = spline_derivatives(t, q)
+        qdd = curvature if qdd is None else qdd
+    elif qdd is None:
+        qdd, _ = spline_derivatives(t, qd)
+    return qd, qdd
+
+
+def sample_quintic(t, q, qd, qdd, at):
+    """Positions, velocities and accelerations at time(s) ``at`` between the knots.
+
+    Quintic Hermite per segment (matches position, velocity and acceleration at both knots, as
+    ros2_control's JTC does when accelerations are given); clamped to the first/last knot.
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Knot times, s, strictly increasing.
+    q, qd, qdd : ndarray (n, 4)
+        Knot positions (rad), velocities (rad/s), accelerations (rad/s^2).
+    at : float or ndarray (m,)
+        Sample time(s), s.
+
+    Returns
+    -------
+    pos, vel, acc : ndarray (4,) for a scalar ``at``, else (m, 4)
+    """
+    if np.ndim(at) == 0:  # the node's playback tick: no array bookkeeping
+        if at <= t[0]:
+            return q[0], qd[0], qdd[0]
+        if at >= t[-1]:
+            return q[-1], qd[-1], qdd[-1]
+        i = int(np.searchsorted(t, at, side='right')) - 1
+        return _quintic(t[i + 1] - t[i], (at - t[i]), q[i], qd[i], qdd[i], q[i + 1], qd[i + 1],
+                        qdd[i + 1])
+    at = np.asarray(at, dtype=float)
+    n = len(t)
+    if n < 2:
+        return (np.repeat(np.asarray(x)[:1], len(at), axis=0) for x in (q, qd, qdd))
+    at = np.clip(at, t[0], t[-1])
+    i = np.clip(np.searchsorted(t, at, side='right') - 1, 0, n - 2)
+    h = (t[i + 1] - t[i])[:, None]
+    pos, vel, acc = _quintic(h, (at - t[i])[:, None], q[i], qd[i], qdd[i], q[i + 1], qd[i + 1],
+                             qdd[i + 1])
+    end = at >= t[-1]  # exactly the last knot, not its value through the last segment
+    pos[end], vel[end], acc[end] = q[-1], qd[-1], qdd[-1]
+    return pos, vel, acc
+
+
+def _quintic(h, dt, q0, qd0, qdd0, q1, qd1, qdd1):
+    """The quintic Hermite segment of length ``h`` at ``dt`` from its start (broadcasting)."""
+    s = dt / h
+    p0, v0, a0 = q0, qd0 * h, qdd0 * h * h
+    p1, v1, a1 = q1, qd1 * h, qdd1 * h * h
+    # Coefficients of p(s) = c0 + c1 s + ... + c5 s^5 on s in [0, 1].
+    c3 = 10 * (p1 - p0) - 6 * v0 - 4 * v1 - 1.5 * a0 + 0.5 * a1
+    c4 = -15 * (p1 - p0) + 8 * v0 + 7 * v1 + 1.5 * a0 - a1
+    c5 = 6 * (p1 - p0) - 3 * v0 - 3 * v1 - 0.5 * a0 + 0.5 * a1
+    pos = p0 + s * (v0 + s * (0.5 * a0 + s * (c3 + s * (c4 + s * c5))))
+    vel = v0 + s * (a0 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))
+    acc = a0 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))
+    return pos, vel / h, acc / (h * h)
+
+
+def uniform_times(start, stop, period, max_points=100_000):
+    """Sample times from ``start`` to ``stop`` (s) every ``period`` s, ``stop`` exactly included.
+
+    The rule: ``start + k * period`` for ``k = 0, 1, ...`` while before ``stop``, then ``stop``
+    itself; so every interval is ``period`` except the last, which is in (0, period]. A grid
+    point within 1e-9 ``period`` of ``stop`` is taken as ``stop`` (no sliver interval from
+    rounding: the last interval is then up to (1 + 1e-9) ``period``). ``start == stop`` gives
+    the one time ``[start]``.
+
+    Raises
+    ------
+    ValueError
+        ``period`` not finite and > 0, ``stop < start``, or more than ``max_points`` times.
+    """
+    start, stop, period = float(start), float(stop), float(period)
+    if not (math.isfinite(period) and period > 0.0):
+        raise ValueError(f'period must be finite and > 0 s, got {period}')
+    if not (math.isfinite(start) and math.isfinite(stop) and stop >= start):
+        raise ValueError(f'Expected finite start <= stop, got {start}, {stop}')
+    intervals = (stop - start) / period - 1e-9
+    if not intervals < max_points - 1:  # also catches inf (a period far below the span)
+        raise ValueError(f'{stop - start:.9g} s every {period:.9g} s is more than max_points = '
+                         f'{max_points} samples')
+    k = max(0, math.ceil(intervals))
+    return np.append(start + period * np.arange(k), stop)
+
+
+def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
+    """The trajectory through the knots sampled on a uniform grid, by :func:`sample_quintic`.
+
+    The grid is :func:`uniform_times` from ``t[0]`` to ``t[-1]``: step ``period``, the last
+    point exactly ``t[-1]``, the last interval in (0, period]. Positions, velocities and
+    accelerations are those of the node's playback (quintic Hermite between the knots), so the
+    resampled trajectory is the input trajectory, sampled more densely.
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Knot times, s, finite and strictly increasing.
+    q, qd, qdd : ndarray (n, 4)
+        Knot positions (rad), velocities (rad/s) and accelerations (rad/s^2); fill missing
+        rates first with :func:`fill_rates`.
+    period : float
+        Grid step, s, finite and > 0.
+    max_points : int
+        Largest grid accepted (a guard against a tiny period on a long trajectory).
+
+    Returns
+    -------
+    JointPoints
+        ``t`` (m,) and ``q``, ``qd``, ``qdd`` (m, 4) on the grid.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, times not strictly increasing, or a bad period / too many points.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size < 1 or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
+        raise ValueError(f'Expected `t` finite and strictly increasing with shape (n,), got '
+                         f'{t.shape}')
+    arrays = [np.asarray(x, dtype=float) for x in (q, qd, qdd)]
+    for name, x in zip(('q', 'qd', 'qdd'), arrays):
+        if x.shape != (t.size, 4):
+            raise ValueError(f'Expected `{name}` to have shape ({t.size}, 4), got {x.shape}')
+    grid = uniform_times(t[0], t[-1], period, max_points)
+    return JointPoints(grid, *sample_quintic(t, *arrays, grid))
+
+
+class JtcSample(NamedTuple):
+    """What ros2_controllers' joint_trajectory_controller commands at each sample time, (m, 4)."""
+
+    q: np.ndarray        # rad
+    qd: np.ndarray       # rad/s
+    qdd: np.ndarray      # rad/s^2
+    effort: np.ndarray   # N*m (zeros when the trajectory has none)
+
+
+def jtc_sample(t, q, qd, qdd, effort, at, before=None):
+    """Emulate ``joint_trajectory_controller::Trajectory::sample`` (ros2_controllers) at ``at``.
+
+    What is emulated, per segment ``t[i] <= at < t[i+1]`` (``interpolate_between_points``):
+
+    * positions, velocities, accelerations given: quintic Hermite (position, velocity and
+      acceleration of both points);
+    * positions and velocities: cubic Hermite (acceleration is the cubic's second derivative);
+    * positions only: linear (velocity the segment's slope, acceleration 0);
+    * effort, when the points have it: linear between the points (``has_effort``; JTC's
+      feed-forward effort, ros2_controllers PR #1200), else 0;
+    * at or after the last point: the last point (missing rates and effort as zeros);
+    * before the first point: the segment from ``before``, the controller's state when the
+      trajectory arrived, to the first point, with that state's missing velocities and
+      accelerations as zeros when the points have them and its missing effort as zero (as JTC
+      fills them); earlier than ``before``'s time JTC gives no sample (ValueError here).
+
+    Times are the points' ``time_from_start`` on the controller's clock counted from the
+    trajectory's start (header stamp 0: the first update after receipt). Not emulated: angle
+    wrap-around joints, ``interpolation_method: none``, tolerances, and the integer-nanosecond
+    rounding of times. The polynomial coefficients are solved here from their end conditions,
+    not taken from :func:`sample_quintic` (so the two check each other).
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Point times, s, strictly increasing.
+    q : ndarray (n, 4)
+        Positions, rad.
+    qd, qdd, effort : ndarray (n, 4) or None
+        Velocities (rad/s), accelerations (rad/s^2), efforts (N*m), when the message has them.
+        Accelerations without velocities are refused (JTC interpolates no positions then).
+    at : float or ndarray (m,)
+        Sample times, s.
+    before : tuple or None
+        ``(time, q, qd, qdd, effort)`` of the controller's state before the trajectory, each of
+        ``qd``, ``qdd``, ``effort`` (4,) or None; needed only for samples before ``t[0]``.
+
+    Returns
+    -------
+    JtcSample
+        Each field (m, 4) (a scalar ``at`` gives m = 1).
+    """
+    t = np.asarray(t, dtype=float)
+    at = np.atleast_1d(np.asarray(at, dtype=float))
+    q = np.asarray(q, dtype=float)
+    if qd is None and qdd is not None:
+        raise ValueError('accelerations without velocities: JTC interpolates no positions')
+    fields = [None if x is None else np.asarray(x, dtype=float) for x in (qd, qdd, effort)]
+    if np.any(at < t[0]):
+        if before is None:
+            raise ValueError(f'a sample at {at.min():.9g} s is before the first point '
+                             f'({t[0]:.9g} s): give the controller state `before`')
+        t, q, fields = _prepend_state(t, q, fields, before)
+        if np.any(at < t[0]):
+            raise ValueError(f'a sample at {at.min():.9g} s is before the controller state '
+                             f'({t[0]:.9g} s): JTC gives no sample')
+    qd, qdd, effort = fields
+    n = len(t)
+    zeros = np.zeros((len(at), q.shape[1]))
+    if n < 2:
+        out = [np.repeat(x[:1], len(at), axis=0) if x is not None else zeros
+               for x in (q, qd, qdd, effort)]
+        return JtcSample(*out)
+    i = np.clip(np.searchsorted(t, at, side='right') - 1, 0, n - 2)
+    h = (t[i + 1] - t[i])[:, None]
+    s = np.clip((at - t[i])[:, None] / h, 0.0, 1.0)
+    rates = [x for x in (qd, qdd) if x is not None]  # end conditions: derivatives 0..d-1
+    ends = [q] + rates
+    pos, vel, acc = _hermite(ends, i, h, s)
+    eff = zeros if effort is None else effort[i] + s * (effort[i + 1] - effort[i])
+    last = at >= t[-1]
+    pos[last], vel[last], acc[last] = q[-1], _or0(qd, zeros)[-1], _or0(qdd, zeros)[-1]
+    eff[last] = _or0(effort, zeros)[-1]
+    return JtcSample(pos, vel, acc, eff)
+
+
+def _or0(x, zeros):
+    return zeros if x is None else x
+
+
+def _prepend_state(t, q, fields, before):
+    t_b, q_b, *rates_b = before
+    rows = []
+    for x, x_b in zip(fields, rates_b):
+        if x is None:
+            rows.append(None)
+        else:
+            x_b = np.zeros(q.shape[1]) if x_b is None else np.asarray(x_b, dtype=float)
+            rows.append(np.vstack([x_b, x]))
+    return np.append(float(t_b), t), np.vstack([np.asarray(q_b, dtype=float), q]), rows
+
+
+def _hermite_inverse(d):
+    """Power coefficients of the degree ``2d - 1`` polynomial on s in [0, 1] from derivatives.
+
+    Returns ``A^-1`` where ``A`` maps coefficients ``c_k`` to the derivatives 0 .. d-1 at
+    ``s = 0`` (rows 0 .. d-1) and at ``s = 1`` (rows d .. 2d-1).
+    """
+    k = np.arange(2 * d)
+    a = np.zeros((2 * d, 2 * d))
+    for r in range(d):
+        falling = np.array([math.perm(int(j), r) for j in k], dtype=float)  # k! / (k - r)!
+        a[r, r] = falling[r]
+        a[d + r] = falling
+    return np.linalg.inv(a)
+
+
+def _hermite(ends, i, h, s):
+    """Position, velocity, acceleration of the Hermite segments ``i`` at normalised ``s``."""
+    d = len(ends)
+    # derivative r in normalised time is h^r times the derivative in time
+    cond = [x[i] * h ** r for r, x in enumerate(ends)] + [x[i + 1] * h ** r
+                                                           for r, x in enumerate(ends)]
+    coef = np.einsum('kj,jmc->kmc', _hermite_inverse(d), np.stack(cond))  # (2d, m, 4)
+    k = np.arange(2 * d)[:, None, None]
+    power = s[None] ** k  # (2d, m, 1)
+    pos = np.sum(coef * power, axis=0)
+    vel = np.sum(k[1:] * coef[1:] * power[:-1], axis=0)
+    acc = np.sum(k[2:] * (k[2:] - 1) * coef[2:] * power[:-2], axis=0)  # 0 for a line
+    return pos, vel / h, acc / (h * h)
+
+
+class StreamDifferentiator:
+    """Velocity and acceleration of a setpoint stream that carries positions only.
+
+    The parabola through the last three setpoints (by their time), differentiated at the newest:
+    a smooth estimate, not zero. Two setpoints give a backward difference; a gap longer than
+    ``max_gap`` s or a time going backwards restarts the estimate.
+    """
+
+    def __init__(self, max_gap=0.1):
+        self.max_gap = max_gap
+        self._t = []
+        self._q = []
+
+    def reset(self):
+        self._t.clear()
+        self._q.clear()
+
+    def update(self, t, q):
+        """Add the setpoint ``q`` at time ``t`` (s); return ``(qd, qdd)`` at ``t``."""
+        ts, qs = self._window(t, q)
+        self._t, self._q = ts, qs
+        return self._estimate(ts, qs)
+
+    def estimate(self, t, q):
+        """``(qd, qdd)`` that :meth:`update` would return, without adding the setpoint.
+
+        The node estimates first and commits with :meth:`update` only once the message is
+        accepted, so a refused setpoint leaves no trace in the stream.
+        """
+        return self._estimate(*self._window(t, q))
+
+    def _window(self, t, q):
+        if self._t and not (0.0 < t - self._t[-1] <= self.max_gap):
+            ts, qs = [], []
+        else:
+            ts, qs = self._t[-2:], self._q[-2:]
+        return ts + [t], qs + [np.asarray(q, dtype=float)]
+
+    @staticmethod
+    def _estimate(ts, qs):
+        if len(ts) == 1:
+            return np.zeros(4), np.zeros(4)
+        if len(ts) == 2:
+            return (qs[1] - qs[0]) / (ts[1] - ts[0]), np.zeros(4)
+        (t0, t1, t2), (q0, q1, q2) = ts, qs
+        h1, h2 = t1 - t0, t2 - t1
+        s1, s2 = (q1 - q0) / h1, (q2 - q1) / h2
+        qdd = 2.0 * (s2 - s1) / (h1 + h2)
+        return s2 + 0.5 * h2 * qdd, qdd
