@@ -578,8 +578,8 @@ def _check_service(fuzz, robot, spec, q_home):
     mass_ok = not override or (math.isfinite(mass) and 0.0 <= mass <= PAYLOAD_MAX)
     if spec['service'] == 'fk':
         names, values, q = _service_vector(spec, rng, q_home, lim)
-        res = node.service_callbacks['compute_fk'](ComputeFK.Request(name=names, position=values.tolist()),
-                           ComputeFK.Response())
+        res = node.service_callbacks['compute_fk'](
+            ComputeFK.Request(name=names, position=values.tolist()), ComputeFK.Response())
         assert res.success == _vector_ok(spec, names, values), (spec, res.message)
         if res.success:
             x = pt.forward_kinematics(robot, q)
