@@ -2,8 +2,9 @@
 
 JTC interpolates positions and rates by splines between the points it is sent, but effort
 linearly (:func:`~pt1300_dynamics.interpolation.jtc_sample`). Between points 100 ms apart the
-Kane torque is far from linear, so the feedforward trajectory is resampled on a uniform grid of
-:data:`RESAMPLE_PERIOD` with the Kane torque at every sample (:func:`feedforward_trajectory`);
+Kane torque is far from linear, so the feedforward trajectory is resampled in steps of at most
+:data:`RESAMPLE_PERIOD`, keeping the input's points (:func:`~pt1300_dynamics.interpolation.
+knot_grid`), with the Kane torque at every sample (:func:`feedforward_trajectory`);
 :func:`jtc_effort_error` measures the gap. Measurements and the bound: docs/FEEDFORWARD.md.
 """
 from __future__ import annotations
@@ -46,8 +47,8 @@ def feedforward_trajectory(robot, t, q, qd=None, qdd=None, period=RESAMPLE_PERIO
         Rates (rad/s, rad/s^2); missing ones from :func:`~pt1300_dynamics.interpolation.
         fill_rates` (the node's splines).
     period : float
-        Grid step, s (:func:`~pt1300_dynamics.interpolation.uniform_times`); 0 keeps the input
-        points.
+        Largest grid step, s (:func:`~pt1300_dynamics.interpolation.knot_grid`); 0 keeps the
+        input points.
     max_points : int
         Largest resampled trajectory accepted.
 

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ['JointPoints', 'spline_derivatives', 'fill_rates', 'sample_quintic', 'uniform_times',
+           'knot_grid',
            'resample_uniform', 'JtcSample', 'jtc_sample', 'StreamDifferentiator']
 
 
@@ -212,13 +213,48 @@ def uniform_times(start, stop, period, max_points=100_000):
     return np.append(start + period * np.arange(k), stop)
 
 
-def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
-    """The trajectory through the knots sampled on a uniform grid, by :func:`sample_quintic`.
+def knot_grid(t, period, max_points=100_000):
+    """Sample times that keep every knot: each segment split into equal steps <= ``period``.
 
-    The grid is :func:`uniform_times` from ``t[0]`` to ``t[-1]``: step ``period``, the last
-    point exactly ``t[-1]``, the last interval in (0, period]. Positions, velocities and
-    accelerations are those of the node's playback (quintic Hermite between the knots), so the
-    resampled trajectory is the input trajectory, sampled more densely.
+    Segment ``[t[i], t[i+1]]`` of length ``h`` gets ``ceil(h / period)`` equal steps (a step
+    within 1e-9 ``period`` of fitting counts as fitting), so the grid is uniform wherever the
+    knots are ``period`` apart or a multiple of it, and every knot is a grid point. Keeping the
+    knots matters: the node's splines through positions-only points jump in jerk there, and a
+    grid interval straddling a knot would make JTC's quintic between grid points miss the
+    spline's acceleration (docs/FEEDFORWARD.md).
+
+    Raises
+    ------
+    ValueError
+        ``period`` not finite and > 0, or more than ``max_points`` times.
+    """
+    t = np.asarray(t, dtype=float)
+    period = float(period)
+    if not (math.isfinite(period) and period > 0.0):
+        raise ValueError(f'period must be finite and > 0 s, got {period}')
+    if t.size < 2:
+        return t.copy()
+    h = np.diff(t)
+    with np.errstate(over='ignore'):
+        steps = np.maximum(1.0, np.ceil(h / period - 1e-9))
+    total = float(np.sum(steps)) + 1.0
+    if not total <= max_points:
+        raise ValueError(f'{t[-1] - t[0]:.9g} s every {period:.9g} s is more than max_points '
+                         f'= {max_points} samples')
+    steps = steps.astype(np.int64)
+    seg = np.repeat(np.arange(h.size), steps)
+    first = np.cumsum(steps) - steps
+    k = np.arange(seg.size) - first[seg]
+    return np.append(t[seg] + h[seg] * (k / steps[seg]), t[-1])
+
+
+def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
+    """The trajectory through the knots resampled every ``period`` s or less (quintic Hermite).
+
+    The grid is :func:`knot_grid`: every knot kept, each segment split in equal steps <=
+    ``period``. Positions, velocities and accelerations are those of the node's playback
+    (quintic Hermite between the knots), so the resampled trajectory is the input trajectory,
+    sampled more densely.
 
     Parameters
     ----------
@@ -228,7 +264,7 @@ def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
         Knot positions (rad), velocities (rad/s) and accelerations (rad/s^2); fill missing
         rates first with :func:`fill_rates`.
     period : float
-        Grid step, s, finite and > 0.
+        Largest grid step, s, finite and > 0.
     max_points : int
         Largest grid accepted (a guard against a tiny period on a long trajectory).
 
@@ -250,7 +286,7 @@ def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
     for name, x in zip(('q', 'qd', 'qdd'), arrays):
         if x.shape != (t.size, 4):
             raise ValueError(f'Expected `{name}` to have shape ({t.size}, 4), got {x.shape}')
-    grid = uniform_times(t[0], t[-1], period, max_points)
+    grid = knot_grid(t, period, max_points)
     return JointPoints(grid, *sample_quintic(t, *arrays, grid))
 
 

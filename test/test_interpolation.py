@@ -175,6 +175,24 @@ def test_uniform_times_rule():
         interp.uniform_times(0.0, 1.0, 1e-320)
 
 
+def test_knot_grid_keeps_every_knot_in_equal_steps_no_longer_than_the_period():
+    t = np.array([0.0, 0.1, 0.17, 0.171, 0.5])
+    grid = interp.knot_grid(t, 0.02)
+    assert set(t) <= set(grid)
+    steps = np.diff(grid)
+    assert np.all(steps <= 0.02 * (1 + 1e-9)) and np.all(steps > 0)
+    for a, b in zip(t[:-1], t[1:]):  # equal steps within each segment
+        inside = steps[(grid[:-1] >= a) & (grid[:-1] < b)]
+        np.testing.assert_allclose(inside, inside[0], rtol=1e-12)
+        assert len(inside) == max(1, int(np.ceil((b - a) / 0.02 - 1e-9)))
+    np.testing.assert_allclose(interp.knot_grid(np.array([0.0, 1.0]), 0.25),
+                               [0, 0.25, 0.5, 0.75, 1.0], atol=1e-15)
+    with pytest.raises(ValueError, match='max_points'):
+        interp.knot_grid(np.array([0.0, 1.0]), 0.001, max_points=1000)
+    with pytest.raises(ValueError, match='period'):
+        interp.knot_grid(t, 0.0)
+
+
 def test_resample_keeps_the_trajectory_it_samples():
     t = np.linspace(0.0, 0.8, 9)  # knots every 0.1 s, on the 20 ms grid
     rng = np.random.default_rng(5)
@@ -198,19 +216,22 @@ def _goal_trajectories():
     from pt1300_dynamics import engineering
 
     robot = pt.load_robot().with_payload(mass=300)
-    paper = pt.plan_linear_move(robot, [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0)
+    paper = pt.plan_linear_move(robot, [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, dt=0.05)
     pick = np.asarray(engineering.STANDARD_CYCLE['pick'])
     up = pick + [0.0, 0.0, engineering.STANDARD_CYCLE['lift']]
     over = up + engineering.STANDARD_CYCLE['across']
     swing_time = engineering.fastest_duration(robot, up, over).duration
 
-    def planner(start, goal, duration):  # positions only, 0.1 s apart, as MoveIt sends
-        at = np.append(np.arange(0.0, duration - 1e-9, 0.1), duration)
+    def planner(start, goal, duration, dt=0.1):  # positions only, as MoveIt sends
+        at = np.append(np.arange(0.0, duration - 1e-9, dt), duration)
         return at, pt.linear_move_at(robot, start, goal, duration, at).q, None, None
 
     return robot, {'paper': (paper.t, paper.q, paper.qd, paper.qdd),
                    'paper at 0.1 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0),
-                   'swing at 0.1 s': planner(up, over, swing_time)}
+                   'swing at 0.1 s': planner(up, over, swing_time),
+                   # spacings no multiple of the period: the grid must keep the points
+                   'paper at 0.07 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 0.07),
+                   'paper at 0.13 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 0.13)}
 
 
 def _jtc_error(robot, trajectory, period):
