@@ -240,9 +240,6 @@ class InProcessNode:
     executor would, so a test sees the answer (or refusal) right after the call.
     """
 
-    PUBLISHERS = {'state': '_pub_state', 'pose': '_pub_pose', 'effort': '_pub_effort',
-                  'trajectory': '_pub_traj', 'diagnostics': '_pub_diag'}
-
     def __init__(self, params=None, name='pt1300_in_process', settle=True):
         import rclpy
         from rclpy.context import Context
@@ -258,9 +255,8 @@ class InProcessNode:
         except BaseException:
             rclpy.try_shutdown(context=self.context)
             raise
-        self.outbox = {key: [] for key in self.PUBLISHERS}
-        for key, attr in self.PUBLISHERS.items():
-            pub = getattr(self.node, attr)
+        self.outbox = {key: [] for key in self.node.outputs}
+        for key, pub in self.node.outputs.items():
             box, publish, msg_type = self.outbox[key], pub.publish, pub.msg_type
 
             def capture(msg, box=box, publish=publish, msg_type=msg_type):
@@ -268,13 +264,13 @@ class InProcessNode:
                 box.append(deserialize_message(serialize_message(msg), msg_type))
             pub.publish = capture
         if settle:
-            for attr in ('_on_joint_trajectory', '_on_cartesian_trajectory'):
+            for attr in ('on_joint_trajectory', 'on_cartesian_trajectory'):
                 setattr(self.node, attr, self._settled(getattr(self.node, attr)))
 
     def _settled(self, callback):
         def call(msg):
             callback(msg)
-            assert self.node._finish_trajectories(timeout=60.0), 'trajectory worker stuck'
+            assert self.node.finish_trajectories(timeout=60.0), 'trajectory worker stuck'
         return call
 
     def clear(self):

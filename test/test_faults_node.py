@@ -98,9 +98,15 @@ def _write(path, text):
 # ------------------------------------------------------------------------------ payload
 @pytest.fixture()
 def inproc(ros_workspace):
-    node = InProcessNode({'payload_mass': 300.0}, name='pt1300_faults')
+    node = InProcessNode({'payload_mass': 300.0, 'resample_period': 0.0}, name='pt1300_faults')
     yield node
     node.close()
+
+
+def _filled(points):
+    """Checked points with their rates filled as the node fills them."""
+    from pt1300_dynamics.interpolation import JointPoints, fill_rates
+    return JointPoints(points.t, points.q, *fill_rates(*points))
 
 
 def _setpoint(q, qd, qdd, sec):
@@ -131,7 +137,7 @@ def test_payload_change_applies_from_the_next_message_whole(inproc):
     """
     from rclpy.parameter import Parameter
 
-    from pt1300_dynamics.ros.trajectory import fill_derivatives, parse_joint_trajectory
+    from pt1300_dynamics.ros.validate import parse_joint_trajectory
     node = inproc.node
     robot = pt.load_robot()
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
@@ -140,24 +146,24 @@ def test_payload_change_applies_from_the_next_message_whole(inproc):
     for k, mass in enumerate(masses):
         assert node.set_parameters([Parameter('payload_mass', value=mass)])[0].successful
         qd, qdd = rng.uniform(-1, 1, 4), rng.uniform(-2, 2, 4)
-        node._on_joint_trajectory(_setpoint(q, qd, qdd, 100 + k))
+        node.on_joint_trajectory(_setpoint(q, qd, qdd, 100 + k))
         want = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=mass).total
         np.testing.assert_allclose(inproc.outbox['state'][-1].effort, want, atol=1e-9)
     # A trajectory computed at 80 kg, then the payload changes before its playback runs.
     assert node.set_parameters([Parameter('payload_mass', value=80.0)])[0].successful
     msg = _trajectory(q, 20, 200)
-    node._on_joint_trajectory(msg)
+    node.on_joint_trajectory(msg)
     assert node.set_parameters([Parameter('payload_mass', value=900.0)])[0].successful
-    pts = fill_derivatives(parse_joint_trajectory(msg, NAMES, 100))
+    pts = _filled(parse_joint_trajectory(msg, NAMES, 100))
     np.testing.assert_allclose(
         [p.effort for p in inproc.outbox['trajectory'][-1].points],
         pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd, payload_mass=80.0).total, atol=1e-9)
-    node._on_playback_tick()  # stamp far in the past: the last point, at the trajectory's mass
+    node.playback_tick()  # stamp far in the past: the last point, at the trajectory's mass
     last = inproc.outbox['state'][-1]
     np.testing.assert_allclose(last.effort, pt.inverse_dynamics(
         robot, pts.q[-1], pts.qd[-1], pts.qdd[-1], payload_mass=80.0).total, atol=1e-9)
     # The next message uses the new mass.
-    node._on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
+    node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
     np.testing.assert_allclose(inproc.outbox['state'][-1].effort, pt.inverse_dynamics(
         robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total, atol=1e-9)
 
@@ -168,36 +174,38 @@ def test_refused_payload_changes_nothing(inproc):
     for bad in (-1.0, float('inf'), 1e7):
         res = node.set_parameters([Parameter('payload_mass', value=bad)])[0]
         assert not res.successful and 'payload_mass' in res.reason
-        assert node._robot.payload_mass == 300.0
+        assert node.engine.robot.payload_mass == 300.0
     # Two parameters in one call, one of them bad: neither is applied.
     res = node.set_parameters_atomically([Parameter('payload_mass', value=10.0),
                                           Parameter('ik_branch', value='sideways')])
     assert not res.successful
-    assert node._robot.payload_mass == 300.0 and node._branch == 'elbow_up'
+    assert node.engine.robot.payload_mass == 300.0 and node.engine.settings.branch == 'elbow_up'
 
 
 
 # ------------------------------------------------------------------- trajectories on the worker
 @pytest.fixture()
 def held(ros_workspace, monkeypatch):
-    """An in-process node, not settled, whose worker stops in fill_derivatives until ``gate``.
+    """An in-process node, not settled, whose worker stops in fill_rates until ``gate``.
 
     Yields ``(node, gate, started)``: ``started`` is set when a trajectory reaches the gate.
     """
     import threading
 
-    import pt1300_dynamics.node as node_module
+    from pt1300_dynamics.ros import engine
     gate, started = threading.Event(), threading.Event()
-    real = node_module.fill_derivatives
+    real = engine.fill_rates
 
-    def gated(points):
+    def gated(*args):
+        if threading.current_thread().name != 'pt1300-trajectories':
+            return real(*args)  # the node's warm-up at start-up
         started.set()
         assert gate.wait(30.0), 'test gate never opened'
-        return real(points)
+        return real(*args)
 
-    monkeypatch.setattr(node_module, 'fill_derivatives', gated)
-    node = InProcessNode({'payload_mass': 300.0, 'max_points': 30}, name='pt1300_worker',
-                         settle=False)
+    monkeypatch.setattr(engine, 'fill_rates', gated)
+    node = InProcessNode({'payload_mass': 300.0, 'max_points': 30, 'resample_period': 0.0},
+                         name='pt1300_worker', settle=False)
     yield node, gate, started
     gate.set()
     node.close()
@@ -212,31 +220,31 @@ def test_setpoints_are_answered_while_a_trajectory_is_computed(held):
     """The stream does not wait for a trajectory; the later setpoint wins the playback."""
     from rclpy.parameter import Parameter
 
-    from pt1300_dynamics.ros.trajectory import fill_derivatives, parse_joint_trajectory
+    from pt1300_dynamics.ros.validate import parse_joint_trajectory
     inproc, gate, started = held
     node, box = inproc.node, inproc.outbox
     robot, q = _q_home()
     traj = _trajectory(q, 20, 200)
-    node._on_joint_trajectory(traj)
+    node.on_joint_trajectory(traj)
     assert started.wait(10.0)
     # The payload changes while the trajectory is computed: it keeps the one it arrived with.
     assert node.set_parameters([Parameter('payload_mass', value=900.0)])[0].successful
-    node._on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
+    node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
     assert len(box['state']) == 1 and box['trajectory'] == []  # answered before the trajectory
     np.testing.assert_allclose(box['state'][0].effort, pt.inverse_dynamics(
         robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total, atol=1e-9)
     gate.set()
-    assert node._finish_trajectories(30.0)
+    assert node.finish_trajectories(30.0)
     assert len(box['trajectory']) == 1 and box['trajectory'][0].header.stamp.sec == 200
-    pts = fill_derivatives(parse_joint_trajectory(traj, NAMES, 100))
+    pts = _filled(parse_joint_trajectory(traj, NAMES, 100))
     np.testing.assert_allclose([p.effort for p in box['trajectory'][0].points],
                                pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd,
                                                    payload_mass=300.0).total, atol=1e-9)
-    assert node._playback is None  # the setpoint came later: no playback of the older message
+    assert node.engine.playback is None  # the setpoint came later: no playback of the older message
     # With nothing after it, a trajectory plays back.
-    node._on_joint_trajectory(_trajectory(q, 20, 400))
-    assert node._finish_trajectories(30.0)
-    assert node._playback is not None and node._playback.header.stamp.sec == 400
+    node.on_joint_trajectory(_trajectory(q, 20, 400))
+    assert node.finish_trajectories(30.0)
+    assert node.engine.playback is not None and node.engine.playback.header.sec == 400
     assert node.accounting.rejected == 0
 
 
@@ -245,68 +253,68 @@ def test_waiting_trajectories_are_bounded_and_the_older_superseded(held):
     inproc, gate, started = held
     node, box = inproc.node, inproc.outbox
     _, q = _q_home()
-    node._on_joint_trajectory(_trajectory(q, 20, 1))
+    node.on_joint_trajectory(_trajectory(q, 20, 1))
     assert started.wait(10.0)
-    node._on_joint_trajectory(_trajectory(q, 20, 2))
-    node._on_joint_trajectory(_trajectory(q, 20, 3))
+    node.on_joint_trajectory(_trajectory(q, 20, 2))
+    node.on_joint_trajectory(_trajectory(q, 20, 3))
     assert node.accounting.rejected_by_kind == {'superseded': 1}
     assert 'newer trajectory' in node.accounting.last_rejection
     gate.set()
-    assert node._finish_trajectories(30.0)
+    assert node.finish_trajectories(30.0)
     assert [m.header.stamp.sec for m in box['trajectory']] == [1, 3]
-    assert node._playback.header.stamp.sec == 3
+    assert node.engine.playback.header.sec == 3
     assert node.accounting.received == 3 and node.accounting.rejected == 1
 
 
 def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, monkeypatch):
-    import pt1300_dynamics.node as node_module
+    from pt1300_dynamics.ros import engine
     inproc, gate, _ = held
     gate.set()
     node, box = inproc.node, inproc.outbox
     _, q = _q_home()
-    real = node_module.fill_derivatives
+    real = engine.fill_rates
     calls = []
 
-    def broken_once(points):
+    def broken_once(*args):
         calls.append(1)
         if len(calls) == 1:
             raise ZeroDivisionError('injected')
-        return real(points)
+        return real(*args)
 
-    monkeypatch.setattr(node_module, 'fill_derivatives', broken_once)
-    node._on_joint_trajectory(_trajectory(q, 10, 1))
-    assert node._finish_trajectories(30.0)
+    monkeypatch.setattr(engine, 'fill_rates', broken_once)
+    node.on_joint_trajectory(_trajectory(q, 10, 1))
+    assert node.finish_trajectories(30.0)
     assert node.accounting.rejected_by_kind == {'internal': 1} and box['trajectory'] == []
     assert 'ZeroDivisionError: injected' in node.accounting.last_rejection
-    node._on_joint_trajectory(_trajectory(q, 10, 2))
-    assert node._finish_trajectories(30.0)
+    node.on_joint_trajectory(_trajectory(q, 10, 2))
+    assert node.finish_trajectories(30.0)
     assert [m.header.stamp.sec for m in box['trajectory']] == [2]
 
 
 def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monkeypatch):
     """malloc_trim runs (on the worker) once a long answer is collected and when its playback
     is replaced; short ones cost no trim."""
-    import pt1300_dynamics.node as node_module
+    from pt1300_dynamics.ros import runtime
     trims = []
-    monkeypatch.setattr(node_module, '_trim_heap', lambda: trims.append(1))
+    monkeypatch.setattr(runtime, 'trim_heap', lambda: trims.append(1))
     inproc = InProcessNode({'max_points': 20000}, name='pt1300_trim')
     try:
         node = inproc.node
         _, q = _q_home()
-        node._on_joint_trajectory(_trajectory(q, 50, 1))
+        node.on_joint_trajectory(_trajectory(q, 50, 1))
         assert trims == []
         from trajectory_msgs.msg import JointTrajectoryPoint
         long = _trajectory(q, 0, 2)
-        for i in range(node_module._TRIM_POINTS):  # 1 ms apart, at rest
+        for i in range(runtime.TRIM_POINTS):  # 1 ms apart, at rest
             p = JointTrajectoryPoint(positions=list(q))
             p.time_from_start.sec, p.time_from_start.nanosec = divmod(i * 1_000_000, 10 ** 9)
             long.points.append(p)
-        node._on_joint_trajectory(long)
+        node.on_joint_trajectory(long)
         assert node.accounting.rejected == 0, node.accounting.last_rejection
-        assert len(trims) == 1 and node._playback.header.stamp.sec == 2
-        node._on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 3))  # stops playback
-        assert node._worker.wait_idle(10.0)
-        assert len(trims) == 2 and node._playback is None
+        assert len(trims) == 1 and node.engine.playback.header.sec == 2
+        node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 3))  # stops playback
+        assert node.finish_trajectories(10.0)
+        assert len(trims) == 2 and node.engine.playback is None
     finally:
         inproc.close()
 
@@ -322,7 +330,7 @@ def test_huge_rates_are_refused_without_numpy_warnings(inproc):
         p.velocities, p.accelerations = list(huge), list(huge)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
-        node._on_joint_trajectory(_setpoint(q, huge, huge, 6))
-        node._on_joint_trajectory(traj)  # on the worker thread
+        node.on_joint_trajectory(_setpoint(q, huge, huge, 6))
+        node.on_joint_trajectory(traj)  # on the worker thread
     assert node.accounting.rejected_by_kind == {'not_finite': 2}, node.accounting.rejected_by_kind
     assert [w for w in caught if issubclass(w.category, RuntimeWarning)] == []

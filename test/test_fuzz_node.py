@@ -44,8 +44,11 @@ NASTY = (math.nan, math.inf, -math.inf, 1e300, -1e300, 1e-320, 1e16)
 
 @pytest.fixture(scope='module')
 def fuzz(ros_workspace):
+    # resample_period 0: the oracle below checks the answer at the input's own points (the
+    # resampled path is fuzzed side by side with the raw one, CDR_PARAMS)
     node = InProcessNode({'max_points': MAX_POINTS, 'max_plan_samples': MAX_PLAN,
-                          'payload_mass': PAYLOAD, 'frame_id': 'fuzz_base'})
+                          'payload_mass': PAYLOAD, 'frame_id': 'fuzz_base',
+                          'resample_period': 0.0})
     yield node
     node.close()
 
@@ -212,7 +215,7 @@ def build_joint_message(spec, q_home, lim, clock):
 
 def expected_joint(msg, robot):
     """The oracle: ``(kind, None)`` for a refusal, ``(None, points)`` for an accepted message."""
-    from pt1300_dynamics.ros.trajectory import JointPoints
+    from pt1300_dynamics.interpolation import JointPoints
     pts = msg.points
     if msg.header.stamp.sec < 0:
         return 'time', None
@@ -248,7 +251,7 @@ def expected_joint(msg, robot):
 
 def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
     """An accepted message: the outputs equal the core's numbers."""
-    from pt1300_dynamics.ros.trajectory import fill_derivatives
+    from pt1300_dynamics.interpolation import fill_rates
     node, box = fuzz.node, fuzz.outbox
     assert node.accounting.rejected == before['rejected'], \
         f'refused: {node.accounting.last_rejection}'
@@ -278,8 +281,8 @@ def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
         assert abs(math.remainder(yaw - x[3], 2 * math.pi)) < 1e-9, (yaw, x[3])
     else:
         mirror.reset()
-        full = fill_derivatives(points)
-        want = pt.inverse_dynamics(robot, full.q, full.qd, full.qdd)
+        qd, qdd = fill_rates(*points)
+        want = pt.inverse_dynamics(robot, points.q, qd, qdd)
         assert fuzz.published() == before['published'] + 1
         traj = box['trajectory'][-1]
         assert list(traj.joint_names) == NAMES and len(traj.points) == len(points.t)
@@ -289,7 +292,7 @@ def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
 
 @requires_ros
 def test_fuzz_joint_trajectory_stream(fuzz, robot):
-    from pt1300_dynamics.ros.trajectory import StreamDifferentiator
+    from pt1300_dynamics.interpolation import StreamDifferentiator
     q_home, lim = _q_home(robot), robot.limits
     clock = [1_000_000, 5_000.0]
     mirror = StreamDifferentiator()
@@ -299,8 +302,8 @@ def test_fuzz_joint_trajectory_stream(fuzz, robot):
     @FUZZ
     @given(st.lists(joint_message_specs(), min_size=PER_EXAMPLE, max_size=PER_EXAMPLE))
     def run(specs):
-        node._stop_playback()
-        node._stream.reset()
+        node.engine.stop_playback()
+        node.engine.stream.reset()
         mirror.reset()
         for spec in specs:
             msg = build_joint_message(spec, q_home, lim, clock)
@@ -311,13 +314,13 @@ def test_fuzz_joint_trajectory_stream(fuzz, robot):
                         robot, points.q, qd, np.zeros_like(qd) if qdd is None else qdd).total)):
                     kind = 'not_finite'
             before = _snapshot(fuzz)
-            node._on_joint_trajectory(msg)
+            node.on_joint_trajectory(msg)
             counts['messages'] += 1
             if kind is None:
                 _check_joint_answer(fuzz, msg, points, robot, mirror, before)
                 counts['accepted'] += 1
                 if len(points.t) > 1:
-                    node._on_playback_tick()  # the playback of whatever was accepted
+                    node.playback_tick()  # the playback of whatever was accepted
             else:
                 _rejection_checked(fuzz, before, kind, f'spec {spec}')
                 counts['refused'] += 1
@@ -448,12 +451,12 @@ def test_fuzz_cartesian_trajectory(fuzz, robot):
     @FUZZ
     @given(st.lists(cartesian_specs(), min_size=PER_EXAMPLE, max_size=PER_EXAMPLE))
     def run(specs):
-        node._stop_playback()
-        node._stream.reset()
+        node.engine.stop_playback()
+        node.engine.stream.reset()
         for spec in specs:
             msg = build_cartesian_message(spec, robot, q_home, clock)
             before = _snapshot(fuzz)
-            node._on_cartesian_trajectory(msg)
+            node.on_cartesian_trajectory(msg)
             counts['messages'] += 1
             refused = node.accounting.rejected > before['rejected']
             kind = _certainly_invalid(spec)
@@ -519,7 +522,7 @@ def test_cartesian_valid_by_construction_is_accepted(fuzz, robot):
         if not (np.all(ik.success) and np.all(ok)):
             return  # the random walk left the limits: not valid by construction
         before = _snapshot(fuzz)
-        node._on_cartesian_trajectory(msg)
+        node.on_cartesian_trajectory(msg)
         assert node.accounting.rejected == before['rejected'], node.accounting.last_rejection
         assert fuzz.published() > before['published']
         fuzz.clear()
@@ -701,20 +704,20 @@ def test_fuzz_payload_parameter(fuzz, robot):
     @given(st.one_of(st.floats(), st.integers(-10**6, 10**6), st.text(max_size=5),
                      st.booleans()))
     def run(value):
-        before = node._robot.payload_mass
+        before = node.engine.robot.payload_mass
         try:
             res = node.set_parameters([Parameter('payload_mass', value=value)])[0]
         except Exception as exc:  # rclpy refuses a type change itself, before the node
             assert type(exc).__name__ in ('InvalidParameterTypeException',
                                           'InvalidParameterValueException'), repr(exc)
-            assert node._robot.payload_mass == before
+            assert node.engine.robot.payload_mass == before
             return
         ok = isinstance(value, float) and math.isfinite(value) and 0.0 <= value <= PAYLOAD_MAX
         assert res.successful == ok, (value, res.reason)
         if ok:
-            assert node._robot.payload_mass == value
+            assert node.engine.robot.payload_mass == value
         else:
-            assert res.reason and node._robot.payload_mass == before
+            assert res.reason and node.engine.robot.payload_mass == before
 
     try:
         run()
@@ -738,7 +741,7 @@ def _capture_bytes(node):
     """Let ``node``'s trajectory publisher take bytes: publish them, keep rclpy's reading."""
     from rclpy.serialization import deserialize_message, serialize_message
     from trajectory_msgs.msg import JointTrajectory
-    pub = node.node._pub_traj
+    pub = node.node.outputs['trajectory']
     publish = type(pub).publish.__get__(pub)
     box = node.outbox['trajectory']
 
@@ -779,8 +782,8 @@ def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monk
     @given(st.lists(joint_message_specs(), min_size=10, max_size=10))
     def run(specs):
         for node in (by_msg, by_cdr):
-            node.node._stop_playback()
-            node.node._stream.reset()
+            node.node.engine.stop_playback()
+            node.node.engine.stream.reset()
             node.clear()
         for spec in specs:
             try:
@@ -789,8 +792,8 @@ def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monk
             except (AssertionError, ValueError, OverflowError):
                 continue  # not representable as a message (e.g. sec beyond int32)
             rejected = by_msg.node.accounting.rejected
-            by_msg.node._on_joint_trajectory(msg)
-            by_cdr.node._on_joint_trajectory(data)
+            by_msg.node.on_joint_trajectory(msg)
+            by_cdr.node.on_joint_trajectory(data)
             assert _state(by_msg)[2:] == _state(by_cdr)[2:], spec
             if by_msg.node.accounting.rejected > rejected:
                 seen['refused'] += 1
@@ -800,7 +803,7 @@ def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monk
                 assert by_msg.outbox[key][-1:] == by_cdr.outbox[key][-1:], (key, spec)
             if len(msg.points) > 1:
                 seen['trajectories'] += 1
-                a, b = by_msg.node._playback, by_cdr.node._playback
+                a, b = by_msg.node.engine.playback, by_cdr.node.engine.playback
                 assert a.start_ns == b.start_ns and a.header == b.header
                 for x, y in zip(a.points, b.points):
                     assert np.array_equal(x, y)
@@ -837,7 +840,7 @@ def test_garbage_bytes_refused_as_malformed_then_a_good_message_answered(pair, d
     else:
         raw = bytearray(data.draw(st.binary(max_size=120)))
     before = node.node.accounting.rejected, node.published()
-    node.node._on_joint_trajectory(bytes(raw))
+    node.node.on_joint_trajectory(bytes(raw))
     n = node.node
     if n.accounting.rejected == before[0] + 1:
         kind, _, reason = n.accounting.last_rejection.partition(': ')
@@ -846,17 +849,17 @@ def test_garbage_bytes_refused_as_malformed_then_a_good_message_answered(pair, d
     else:  # a mutation can still be a valid message: then it was answered
         assert node.published() > before[1]
     published = node.published()
-    node.node._on_joint_trajectory(_good_bytes())
+    node.node.on_joint_trajectory(_good_bytes())
     assert node.published() == published + 1
 
 
 def pt1300_kinds():
-    from pt1300_dynamics.ros.trajectory import KINDS
+    from pt1300_dynamics.ros.validate import KINDS
     return KINDS
 
 
 def test_truncated_bytes_name_the_fault(pair):
     _, node = pair
-    node.node._on_joint_trajectory(_good_bytes()[:40])
+    node.node.on_joint_trajectory(_good_bytes()[:40])
     assert node.node.accounting.last_rejection.startswith('malformed: CDR: truncated in ')
     assert node.node.accounting.rejected_by_kind['malformed'] >= 1

@@ -25,6 +25,7 @@ dynamics_node:
     max_points: {MAX_POINTS}
     publish_rate: 500.0
     frame_id: test_base
+    resample_period: 0.0   # answers at the input's points (resampling: test_ros_user.py)
 """
 STATE, POSE, EFFORT, TRAJ, DIAG = ('feedforward/joint_states', 'feedforward/pose',
                                    'feedforward/effort_components', 'feedforward/trajectory',

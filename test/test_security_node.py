@@ -79,7 +79,8 @@ def test_start_up_loads_the_config_through_the_core_safe_loader(ros_workspace, t
     try:
         assert calls == [(str(config), 'paper')]
         assert safe, 'the config was not read with yaml.safe_load'
-        assert node.node._robot.source == str(config) and node.node._robot.model == 'paper'
+        robot = node.node.engine.robot
+        assert robot.source == str(config) and robot.model == 'paper'
         config_opens = [p for p in opened if str(p).endswith('.yaml')]
         assert config_opens == [str(config)] or config_opens == [config], opened
     finally:
@@ -107,13 +108,13 @@ def test_robot_config_is_read_only_at_run_time_and_opens_nothing(secure, tmp_pat
     from rclpy.parameter import Parameter
     other = tmp_path / 'other.yaml'
     other.write_text((REPO / 'config' / 'pt1300.yaml').read_text())
-    source = secure.node._robot.source
+    source = secure.node.engine.robot.source
     for value in [str(other)] + HOSTILE:
         with _WatchOpens() as opened:
             res = secure.node.set_parameters([Parameter('robot_config', value=value)])[0]
         assert not res.successful and 'read-only' in res.reason, res.reason
         assert opened == [], opened
-        assert secure.node._robot.source == source
+        assert secure.node.engine.robot.source == source
         assert secure.node.get_parameter('robot_config').value == ''
 
 
@@ -169,15 +170,15 @@ def test_no_file_is_opened_from_messages_requests_or_parameters(secure):
 
     def everything():
         for good, bad, cart in _messages(q):
-            node._on_joint_trajectory(good)
-            node._on_joint_trajectory(bad)
-            node._on_cartesian_trajectory(cart)
+            node.on_joint_trajectory(good)
+            node.on_joint_trajectory(bad)
+            node.on_cartesian_trajectory(cart)
         for text in HOSTILE:
             for handler, req in _requests(q, text):
                 node.service_callbacks[handler](req, responses[handler]())
             node.set_parameters([Parameter('frame_id', value=text)])
             node.set_parameters([Parameter('ik_branch', value=text)])
-        node._publish_diagnostics()
+        node.publish_diagnostics()
 
     everything()  # once unobserved: lazy imports open their modules the first time
     secure.clear()

@@ -9,14 +9,18 @@ import array
 import math
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseStamped
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pt1300_dynamics.msg import EffortComponents
+from pt1300_dynamics.ros import cdr
 
 __all__ = ['f64', 'pose_msg', 'pose_stamped', 'joint_state', 'effort_components',
-           'joint_trajectory', 'duration_from_sec', 'StateMessages']
+           'joint_trajectory', 'duration_from_sec', 'split_seconds', 'feedforward_trajectory',
+           'diagnostics', 'StateMessages']
 
 
 def f64(values):
@@ -68,6 +72,12 @@ def duration_from_sec(t, out):
     return out
 
 
+def split_seconds(t):
+    """Seconds (n,) as ``(sec, nanosec)`` int64 arrays, rounded to the nanosecond."""
+    ns = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
 def joint_trajectory(header, names, t, q, qd, qdd, tau, reuse_points=None):
     """A feedforward ``JointTrajectory`` with positions, velocities, accelerations and effort.
 
@@ -97,45 +107,82 @@ def joint_trajectory(header, names, t, q, qd, qdd, tau, reuse_points=None):
     return msg
 
 
+def feedforward_trajectory(names, inp, answer):
+    """The feedforward ``JointTrajectory`` of an engine answer to checked input ``inp``.
+
+    Bytes in, bytes out (published as they are, ``time_from_start`` bit for bit when not
+    resampled); a message in, a message out (its points reused when not resampled).
+    """
+    h, p, tau = inp.header, answer.points, answer.effort.total
+    if inp.msg is None and inp.tfs is not None:
+        sec, nsec = split_seconds(p.t) if answer.resampled else inp.tfs
+        return cdr.build_joint_trajectory(h.sec, h.nanosec, h.frame_id, names, sec, nsec, p.q,
+                                          p.qd, p.qdd, tau)
+    header = Header(frame_id=h.frame_id)
+    header.stamp.sec, header.stamp.nanosec = h.sec, h.nanosec
+    reuse = inp.msg.points if isinstance(inp.msg, JointTrajectory) and not answer.resampled \
+        else None
+    return joint_trajectory(header, names, p.t, p.q, p.qd, p.qdd, tau, reuse_points=reuse)
+
+
+def diagnostics(report, name, hardware_id, stamp):
+    """``DiagnosticArray`` of one diagnostics ``Report`` (ros/diagnostics.py)."""
+    status = DiagnosticStatus(
+        level=bytes([report.level]), name=name, message=report.message, hardware_id=hardware_id,
+        values=[KeyValue(key=k, value=str(v)) for k, v in report.values.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = stamp
+    return msg
+
+
 class StateMessages:
-    """The three streaming outputs, allocated once and refilled for every setpoint.
+    """The streaming outputs, allocated once and refilled for every setpoint.
 
     ``publish`` serialises the message before it returns, so refilling the same objects is safe;
-    it saves the construction and the per-element checks of the name lists at 1 kHz.
+    it saves the construction and the per-element checks of the name lists at 1 kHz. Stamps are
+    given as ``(sec, nanosec)``.
     """
 
-    def __init__(self, names):
+    def __init__(self, names, command_index=None):
         self._state = JointState()
         self._state.name = list(names)
         self._pose = PoseStamped()
         self._effort = EffortComponents()
         self._effort.name = list(names)
+        self._command = Float64MultiArray()
+        self._command_index = None if command_index is None else np.asarray(command_index)
 
-    def joint_state(self, stamp, frame_id, q, qd, tau):
+    def joint_state(self, sec, nanosec, frame_id, q, qd, tau):
         """``sensor_msgs/JointState``: position, velocity, effort (the total torque)."""
         msg = self._state
-        msg.header.stamp = stamp
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         msg.header.frame_id = frame_id
         msg.position = f64(q)
         msg.velocity = f64(qd)
         msg.effort = f64(tau)
         return msg
 
-    def effort_components(self, stamp, frame_id, effort):
+    def effort_components(self, sec, nanosec, frame_id, effort):
         """``EffortComponents`` from a core ``Effort`` of one state."""
         msg = self._effort
-        msg.header.stamp = stamp
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         msg.header.frame_id = frame_id
         msg.total, msg.inertial, msg.coriolis, msg.gravity = (f64(p) for p in effort)
         return msg
 
-    def pose_stamped(self, stamp, frame_id, x):
+    def pose_stamped(self, sec, nanosec, frame_id, x):
         """``geometry_msgs/PoseStamped`` from ``[x, y, z, yaw]`` in ``frame_id``."""
         msg = self._pose
-        msg.header.stamp = stamp
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         msg.header.frame_id = frame_id
         p = msg.pose
         p.position.x, p.position.y, p.position.z = float(x[0]), float(x[1]), float(x[2])
         half = 0.5 * float(x[3])
         p.orientation.z, p.orientation.w = math.sin(half), math.cos(half)
+        return msg
+
+    def effort_command(self, tau):
+        """``std_msgs/Float64MultiArray`` of the total torque in the controller's joint order."""
+        msg = self._command
+        msg.data = f64(tau[self._command_index])
         return msg

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-__all__ = ['Param', 'TABLE', 'TOPICS', 'by_name', 'check', 'descriptor']
+__all__ = ['Param', 'TABLE', 'TOPICS', 'by_name', 'check', 'descriptor', 'declare']
 
 
 class Param(NamedTuple):
@@ -84,6 +84,16 @@ TABLE = (
           'period above which diagnostics report WARN, ms', low=0.0, high=1e6),
     Param('diagnostics_compute_error_ms', 10.0, 'Median compute time per accepted message in '
           'a period above which diagnostics report ERROR, ms', low=0.0, high=1e6),
+    Param('resample_period', 0.004, 'Largest step of the published feedforward trajectory, s: '
+          'each segment between input points is split into equal steps no longer than this '
+          '(the input points kept), with the Kane torque at every point, so a JTC\'s linear '
+          'effort interpolation stays within 0.1 % of the peak torque (docs/FEEDFORWARD.md); '
+          '0 publishes the input points only', read_only=False, low=0.0, high=1.0),
+    Param('effort_command_topic', '', 'std_msgs/Float64MultiArray of the playback torques at '
+          'publish_rate, for an effort controller (e.g. /effort_controller/commands); empty: '
+          'off. Feedforward only: the cell\'s feedback loop stays the controller\'s'),
+    Param('effort_command_joints', None, 'Joint order of effort_command_topic (the effort '
+          'controller\'s joints; default: joint_names)', kind=list),
     Param('gc_freeze', True, 'Freeze the start-up heap for the garbage collector (gc.freeze) '
           'before spinning: keeps full collections short; false only to measure the '
           'difference'),
@@ -117,6 +127,11 @@ def check(name, value, high=None):
         if name == 'joint_names' and (len(value) != 4 or len(set(value)) != 4
                                       or not all(isinstance(v, str) and v for v in value)):
             return f'joint_names: expected 4 distinct non-empty names, got {list(value)!r}'
+        if name == 'effort_command_joints' and (
+                not 1 <= len(value) <= 4 or len(set(value)) != len(value)
+                or not all(isinstance(v, str) and v for v in value)):
+            return f'effort_command_joints: expected 1 to 4 distinct joint names, got ' \
+                   f'{list(value)!r}'
     elif not isinstance(value, p.type) or (p.type is not bool and isinstance(value, bool)):
         return f'{name} must be a {p.type.__name__}, got {value!r}'
     if p.choices and value not in p.choices:
@@ -146,3 +161,32 @@ def descriptor(p, high=None):
     if p.choices:
         d.additional_constraints = 'one of: ' + ', '.join(p.choices)
     return d
+
+
+def declare(node, load_robot):
+    """Declare every table parameter on ``node``; return ``(values, robot)``.
+
+    Defaults from the robot YAML (payload_mass, joint_names, effort_command_joints) need the
+    robot, ``load_robot(path_or_None, model)``: called between the two passes. A value the
+    table refuses raises ValueError naming the parameter (start-up stops).
+    """
+    def one(p, default=None, high=None):
+        value = node.declare_parameter(p.name, p.default if default is None else default,
+                                       descriptor(p, high=high)).value
+        reason = check(p.name, value, high=high)
+        if reason:
+            raise ValueError(f'parameter {reason}')
+        return value
+
+    out = {p.name: one(p) for p in TABLE if p.default is not None}
+    robot = load_robot(out['robot_config'] or None, model=out['model'])
+    out['payload_mass'] = one(_BY_NAME['payload_mass'], float(robot.payload_mass),
+                              high=out['payload_mass_max'])
+    out['joint_names'] = one(_BY_NAME['joint_names'], list(robot.joint_names))
+    out['effort_command_joints'] = one(_BY_NAME['effort_command_joints'],
+                                       list(out['joint_names']))
+    unknown = [n for n in out['effort_command_joints'] if n not in out['joint_names']]
+    if unknown:
+        raise ValueError(f'parameter effort_command_joints: unknown joint(s) {unknown}; the '
+                         f'joints are {list(out["joint_names"])}')
+    return out, robot

@@ -11,7 +11,6 @@ creates and keeps current; nothing here reaches into the node.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -21,8 +20,8 @@ from std_msgs.msg import Header
 
 import pt1300_dynamics as pt
 from pt1300_dynamics import analysis, engineering, model
-from pt1300_dynamics.ros import convert, parameters
-from pt1300_dynamics.ros.trajectory import InputError, joint_order
+from pt1300_dynamics.ros import convert, parameters, validate
+from pt1300_dynamics.ros.validate import InputError
 
 __all__ = ['ServiceContext', 'register']
 
@@ -86,87 +85,17 @@ def _answering(ctx, handler):
 
 
 # ------------------------------------------------------------------------------ request checks
-def joint_vector(ctx, names, values, what):
-    """Values in node joint order from a (names, values) pair; empty names: node order."""
-    values = np.asarray(values, dtype=float)
-    if len(names) == 0:
-        if values.shape != (4,):
-            raise InputError('array_length', f'{what}: expected 4 values in the order '
-                                             f'{ctx.names}, got {values.size}')
-        out = values
-    else:
-        idx = joint_order(names, ctx.names)
-        if values.shape != (len(names),):
-            raise InputError('array_length', f'{what}: {values.size} values for '
-                                             f'{len(names)} names')
-        out = values[idx]
-    if not np.all(np.isfinite(out)):
-        raise InputError('not_finite', f'{what} has NaN or inf')
-    return out
+def _state(ctx, request):
+    return validate.request_state(request.state, request.acceleration, ctx.names)
 
 
-def request_state(ctx, state, acceleration):
-    """``q, qd, qdd`` in node order from a request's JointState and accelerations.
-
-    Empty velocity or acceleration arrays mean zero (a static request).
-    """
-    q = joint_vector(ctx, state.name, state.position, 'state.position')
-    qd = (np.zeros(4) if len(state.velocity) == 0 else
-          joint_vector(ctx, state.name, state.velocity, 'state.velocity'))
-    qdd = (np.zeros(4) if len(acceleration) == 0 else
-           joint_vector(ctx, state.name, acceleration, 'acceleration'))
-    return q, qd, qdd
+def _payload(ctx, request):
+    return validate.payload_override(request.override_payload, request.payload_mass,
+                                     ctx.payload_max)
 
 
-def payload_override(ctx, override, mass):
-    """The request's payload mass (kg) if it overrides the node's, else None."""
-    if not override:
-        return None
-    reason = parameters.check('payload_mass', float(mass), high=ctx.payload_max)
-    if reason:
-        raise InputError('payload', reason)
-    return float(mass)
-
-
-def branch_of(ctx, branch):
-    branch = branch or ctx.branch()
-    if branch not in pt.BRANCHES:
-        raise InputError('branch', f'branch must be one of {pt.BRANCHES}, got {branch!r}')
-    return branch
-
-
-def line_request(ctx, request):
-    """Start and goal poses, IK branch and payload of a PlanMove or FastestMove request."""
-    s, g = request.start, request.goal
-    return ([s.x, s.y, s.z, request.start_yaw], [g.x, g.y, g.z, request.goal_yaw],
-            branch_of(ctx, request.branch),
-            payload_override(ctx, request.override_payload, request.payload_mass))
-
-
-def check_plan_size(ctx, duration, dt):
-    """Refuse a plan of more than ``max_plan_samples`` before the core allocates it."""
-    if math.isfinite(duration) and math.isfinite(dt) and duration > 0.0 and dt > 0.0:
-        n = duration / dt + 1.0
-        if n > ctx.max_plan_samples:
-            raise InputError('too_many_points', f'duration {duration:g} s at sample_period '
-                                                f'{dt:g} s gives ~{n:.3g} samples, more than '
-                                                f'max_plan_samples {ctx.max_plan_samples}')
-
-
-def checked_torques(robot, q, qd, qdd, payload_mass=None):
-    """The core's inverse dynamics, refused (``not_finite``) unless every torque is finite.
-
-    Finite but huge rates overflow the dynamics: the refusal says so, so numpy's overflow
-    warnings are silenced here (``np.errstate`` is per thread) instead of reaching stderr.
-    """
-    with np.errstate(over='ignore', invalid='ignore'):
-        effort = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
-    finite = np.isfinite(effort.total)
-    if not finite.all():
-        i = int(np.flatnonzero(~finite.reshape(-1, 4).all(axis=1))[0])
-        raise InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
-                                       'accelerations too large)')
-    return effort
+def _line(ctx, request):
+    return validate.line_request(request, ctx.branch(), ctx.payload_max)
 
 
 def _limit_warning(robot, q):
@@ -177,7 +106,7 @@ def _limit_warning(robot, q):
 # ------------------------------------------------------------------------------ handlers
 def compute_fk(ctx, request, response):
     robot = ctx.robot()
-    q = joint_vector(ctx, request.name, request.position, 'position')
+    q = validate.joint_vector(request.name, request.position, ctx.names, 'position')
     pose = pt.forward_kinematics(robot, q)
     response.pose = convert.pose_msg(pose)
     response.yaw = float(pose[3])
@@ -187,7 +116,7 @@ def compute_fk(ctx, request, response):
 def compute_ik(ctx, request, response):
     p = request.position
     ik = pt.inverse_kinematics(ctx.robot(), [p.x, p.y, p.z, request.yaw],
-                               branch=branch_of(ctx, request.branch))
+                               branch=validate.branch_of(request.branch, ctx.branch()))
     response.name = list(ctx.names)
     response.success, response.message = bool(ik.success), str(ik.reason)
     if ik.success:
@@ -196,17 +125,17 @@ def compute_ik(ctx, request, response):
 
 def inverse_dynamics(ctx, request, response):
     robot = ctx.robot()
-    q, qd, qdd = request_state(ctx, request.state, request.acceleration)
-    mass = payload_override(ctx, request.override_payload, request.payload_mass)
-    effort = checked_torques(robot, q, qd, qdd, payload_mass=mass)
+    q, qd, qdd = _state(ctx, request)
+    mass = _payload(ctx, request)
+    effort = validate.checked_torques(robot, q, qd, qdd, payload_mass=mass)
     response.effort = convert.effort_components(request.state.header, ctx.names, effort)
     response.success, response.message = True, _limit_warning(robot, q)
 
 
 def plan_move(ctx, request, response):
-    start, goal, branch, mass = line_request(ctx, request)
+    start, goal, branch, mass = _line(ctx, request)
     dt = request.sample_period or 0.001
-    check_plan_size(ctx, request.duration, dt)
+    validate.check_plan_size(request.duration, dt, ctx.max_plan_samples)
     move = analysis.plan_move(ctx.robot(), start, goal, request.duration, dt=dt,
                               payload_mass=mass, branch=branch)
     traj, summary = move.trajectory, move.summary
@@ -222,7 +151,7 @@ def plan_move(ctx, request, response):
 
 
 def max_payload(ctx, request, response):
-    q, qd, qdd = request_state(ctx, request.state, request.acceleration)
+    q, qd, qdd = _state(ctx, request)
     res = engineering.max_payload(ctx.robot(), q, qd, qdd, drive=request.include_drive)
     response.binding_joint = ctx.names[res.joint]
     if not res.feasible:
@@ -234,7 +163,7 @@ def max_payload(ctx, request, response):
 
 
 def fastest_move(ctx, request, response):
-    start, goal, branch, mass = line_request(ctx, request)
+    start, goal, branch, mass = _line(ctx, request)
     res = engineering.fastest_duration(ctx.robot(), start, goal, payload_mass=mass,
                                        drive=request.include_drive, branch=branch)
     response.duration = res.duration
@@ -249,8 +178,8 @@ def _vectors(rows, cls):
 
 def joint_loads(ctx, request, response):
     robot = ctx.robot()
-    q, qd, qdd = request_state(ctx, request.state, request.acceleration)
-    mass = payload_override(ctx, request.override_payload, request.payload_mass)
+    q, qd, qdd = _state(ctx, request)
+    mass = _payload(ctx, request)
     with np.errstate(over='ignore', invalid='ignore'):
         jl = pt.joint_loads(robot, q, qd, qdd, payload_mass=mass)
         wrench = pt.base_wrench(robot, q, qd, qdd, payload_mass=mass)

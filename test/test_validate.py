@@ -1,4 +1,4 @@
-"""Numpy side of the node (pt1300_dynamics.ros.trajectory): no ROS needed."""
+"""The node's input checks (pt1300_dynamics.ros.validate): no ROS needed."""
 import ast
 import math
 from pathlib import Path
@@ -9,10 +9,8 @@ import pytest
 
 import pt1300_dynamics as pt
 from pt1300_dynamics import interpolation
-from pt1300_dynamics.ros import trajectory
-from pt1300_dynamics.ros.trajectory import (
+from pt1300_dynamics.ros.validate import (
     InputError,
-    fill_derivatives,
     joint_order,
     parse_joint_trajectory,
     yaw_from_quaternion,
@@ -50,18 +48,13 @@ def test_joint_order_refuses(names, match):
     assert err.value.kind == 'joint_names'
 
 
-def test_interpolation_names_node_imports_are_the_core_ones():
-    for name in ('JointPoints', 'StreamDifferentiator', 'sample_quintic', 'spline_derivatives'):
-        assert getattr(trajectory, name) is getattr(interpolation, name)
-
-
-def test_fill_derivatives_keeps_given_values():
+def test_fill_rates_keeps_given_values():
     t = np.linspace(0.0, 1.0, 5)
     q = np.tile(t[:, None] ** 2, (1, 4))
     qd = np.tile(2 * t[:, None], (1, 4))
-    filled = fill_derivatives((t, q, qd, None))
-    np.testing.assert_array_equal(filled.qd, qd)
-    np.testing.assert_allclose(filled.qdd, 2.0, atol=1e-12)  # spline of a line
+    qd_out, qdd_out = interpolation.fill_rates(t, q, qd, None)
+    np.testing.assert_array_equal(qd_out, qd)
+    np.testing.assert_allclose(qdd_out, 2.0, atol=1e-12)  # spline of a line
 
 
 def test_parse_refuses_each_class():
@@ -96,7 +89,9 @@ def test_yaw_from_quaternion():
 def test_core_import_does_not_pull_rclpy():
     import subprocess
     import sys
-    code = ('import sys, pt1300_dynamics, pt1300_dynamics.ros.trajectory; '
+    code = ('import sys, pt1300_dynamics, pt1300_dynamics.ros.validate, '
+            'pt1300_dynamics.ros.engine, pt1300_dynamics.ros.diagnostics, '
+            'pt1300_dynamics.ros.parameters; '
             'sys.exit("rclpy" in sys.modules)')
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 

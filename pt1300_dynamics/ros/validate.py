@@ -1,35 +1,51 @@
-"""Trajectory input checks for the node (numpy only); the interpolation is in the core.
+"""Every check of the node's input, top to bottom: messages, then service requests.
 
-Spline rates, quintic playback sampling and the stream differentiator live in
-:mod:`pt1300_dynamics.interpolation`; their names are re-exported here for the node. Nothing
-here imports rclpy: the functions read messages by attribute (duck typing), so they are
-unit-tested with plain objects. Every bad input raises :class:`InputError` whose ``kind`` names
-the class of fault (the node counts and rate-limits its log lines by kind).
+ROS-free (numpy, the core and :mod:`pt1300_dynamics.ros.cdr`): messages are read by attribute,
+so the checks are unit-tested with plain objects. Every refusal raises :class:`InputError`
+whose ``kind`` (:data:`KINDS`) names the class of fault; the node counts refusals and
+rate-limits its log lines by kind. A refused message changes nothing.
+
+A trajectory message (``JointTrajectory`` as a message or as raw CDR bytes; the Cartesian
+``MultiDOFJointTrajectory``), in this order, as ros2_controllers' ``validate_trajectory_msg``:
+
+1. the bytes are a well-formed JointTrajectory (raw path)            ``malformed``
+2. ``header.stamp`` is not negative                                  ``time``
+3. at least one point, at most ``max_points``                         ``empty``, ``too_many_points``
+4. joint names: no duplicates, none unknown, none missing            ``joint_names``
+5. every point: positions of the names' length; velocities and
+   accelerations in every point or in none (Cartesian: one
+   transform, twists in every point or none)                         ``array_length``
+6. every value finite                                                ``not_finite``
+7. ``time_from_start`` >= 0 and strictly increasing                  ``time``
+8. Cartesian: the pose is reachable, not tilted, not singular         ``unreachable``
+9. every position inside the joint and elbow limits                  ``limits``
+10. (computing) the torques are finite,                            ``not_finite``
+    the resampled trajectory fits ``max_points``                     ``too_many_points``
+
+A service request: joint vectors by name (empty names: node order) with matching lengths and
+finite values, a payload override inside [0, payload_mass_max], a known IK branch, a plan that
+fits ``max_plan_samples``.
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.interpolation import (
-    JointPoints,
-    StreamDifferentiator,
-    fill_rates,
-    sample_quintic,
-    spline_derivatives,
-)
-from pt1300_dynamics.ros import cdr
+from pt1300_dynamics.interpolation import JointPoints
+from pt1300_dynamics.ros import cdr, parameters
 
-__all__ = ['InputError', 'JointPoints', 'joint_order', 'parse_joint_trajectory',
-           'parse_joint_trajectory_cdr', 'parse_cartesian_trajectory', 'spline_derivatives',
-           'fill_derivatives', 'check_positions', 'sample_quintic', 'StreamDifferentiator',
-           'yaw_from_quaternion', 'duration_to_sec']
+__all__ = ['InputError', 'KINDS', 'Header', 'Input', 'joint_order', 'joint_trajectory',
+           'joint_trajectory_bytes', 'cartesian_trajectory', 'parse_joint_trajectory',
+           'parse_joint_trajectory_cdr', 'parse_cartesian_trajectory', 'check_positions',
+           'checked_torques', 'joint_vector', 'request_state', 'payload_override', 'branch_of',
+           'line_request', 'check_plan_size', 'yaw_from_quaternion', 'duration_to_sec']
 
 # Input fault classes, as counted in the node's diagnostics.
 KINDS = ('empty', 'too_many_points', 'joint_names', 'array_length', 'not_finite', 'time',
-         'unreachable', 'limits', 'malformed')
+         'unreachable', 'limits', 'malformed', 'payload', 'branch')
 
 
 class InputError(ValueError):
@@ -283,7 +299,163 @@ def check_positions(robot, q):
         raise InputError('limits', f'point {i}: {np.atleast_1d(reason)[i]}')
 
 
-def fill_derivatives(points):
-    """``points`` (:class:`JointPoints`) with missing rates filled by :func:`fill_rates`."""
-    t, q, qd, qdd = points
-    return JointPoints(t, q, *fill_rates(t, q, qd, qdd))
+# ------------------------------------------------------------------------------ messages whole
+class Header(NamedTuple):
+    """An input message's header values (``std_msgs/Header`` without ROS)."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+
+    @classmethod
+    def of(cls, header):
+        return cls(int(header.stamp.sec), int(header.stamp.nanosec), str(header.frame_id))
+
+    def is_zero(self):
+        return self.sec == 0 and self.nanosec == 0
+
+
+class Input(NamedTuple):
+    """A checked trajectory message.
+
+    ``points`` in the node's joint order (rates None where the message has none); ``tfs``: the
+    raw path's ``time_from_start`` (sec, nanosec) integer arrays, kept so that an answer at the
+    same points carries them bit for bit; ``msg``: the message (message path), whose points an
+    answer at the same points may reuse.
+    """
+
+    header: Header
+    points: JointPoints
+    tfs: tuple = None
+    msg: object = None
+
+
+def _check_stamp(sec):
+    if sec < 0:
+        raise InputError('time', f'header.stamp is negative: {sec} s')
+
+
+def joint_trajectory(msg, settings):
+    """Checks 2-7 and 9 of a ``trajectory_msgs/JointTrajectory``; returns :class:`Input`."""
+    _check_stamp(msg.header.stamp.sec)
+    points = parse_joint_trajectory(msg, settings.names, settings.max_points)
+    check_positions(settings.robot, points.q)
+    return Input(Header.of(msg.header), points, None, msg)
+
+
+def joint_trajectory_bytes(data, settings, parsed=None):
+    """Checks 1-7 and 9 of serialized JointTrajectory bytes; returns :class:`Input`.
+
+    The same checks in the same order with the same reasons as :func:`joint_trajectory`, on
+    arrays read straight from the bytes (``parsed``: the bytes already parsed).
+    """
+    if parsed is None:
+        try:
+            parsed = cdr.parse_joint_trajectory(data, settings.max_points)
+        except cdr.TooManyPointsError as exc:
+            _check_stamp(exc.header[0])
+            raise InputError('too_many_points', f'trajectory has {exc.count} points, '
+                                                f'max_points is {settings.max_points}') from None
+        except cdr.CdrError as exc:
+            raise InputError('malformed', str(exc)) from None
+    _check_stamp(parsed.stamp_sec)
+    points = parse_joint_trajectory_cdr(parsed, settings.names, settings.max_points)
+    check_positions(settings.robot, points.q)
+    return Input(Header(parsed.stamp_sec, parsed.stamp_nanosec, parsed.frame_id), points,
+                 (parsed.tfs_sec, parsed.tfs_nanosec))
+
+
+def cartesian_trajectory(msg, settings):
+    """Checks 2-9 of a ``MultiDOFJointTrajectory`` of the TCP; returns :class:`Input`."""
+    _check_stamp(msg.header.stamp.sec)
+    points = parse_cartesian_trajectory(settings.robot, msg, settings.max_points,
+                                        settings.branch)
+    check_positions(settings.robot, points.q)
+    return Input(Header.of(msg.header), points)
+
+
+def checked_torques(robot, q, qd, qdd, payload_mass=None, effort=None):
+    """The core's inverse dynamics (or ``effort`` already computed), refused unless finite.
+
+    Finite but huge rates overflow the dynamics: the refusal (``not_finite``) says so, so
+    numpy's overflow warnings are silenced here (``np.errstate`` is per thread) instead of
+    reaching stderr.
+    """
+    if effort is None:
+        with np.errstate(over='ignore', invalid='ignore'):
+            effort = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
+    finite = np.isfinite(effort.total)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite.reshape(-1, 4).all(axis=1))[0])
+        raise InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
+                                       'accelerations too large)')
+    return effort
+
+
+# ------------------------------------------------------------------------------ service requests
+def joint_vector(names, values, expected, what):
+    """Values in ``expected`` joint order from a (names, values) pair; empty names: that order."""
+    values = np.asarray(values, dtype=float)
+    if len(names) == 0:
+        if values.shape != (4,):
+            raise InputError('array_length', f'{what}: expected 4 values in the order '
+                                             f'{list(expected)}, got {values.size}')
+        out = values
+    else:
+        idx = joint_order(names, expected)
+        if values.shape != (len(names),):
+            raise InputError('array_length', f'{what}: {values.size} values for '
+                                             f'{len(names)} names')
+        out = values[idx]
+    if not np.all(np.isfinite(out)):
+        raise InputError('not_finite', f'{what} has NaN or inf')
+    return out
+
+
+def request_state(state, acceleration, expected):
+    """``q, qd, qdd`` in ``expected`` order from a request's JointState and accelerations.
+
+    Empty velocity or acceleration arrays mean zero (a static request).
+    """
+    q = joint_vector(state.name, state.position, expected, 'state.position')
+    qd = (np.zeros(4) if len(state.velocity) == 0 else
+          joint_vector(state.name, state.velocity, expected, 'state.velocity'))
+    qdd = (np.zeros(4) if len(acceleration) == 0 else
+           joint_vector(state.name, acceleration, expected, 'acceleration'))
+    return q, qd, qdd
+
+
+def payload_override(override, mass, payload_max):
+    """The request's payload mass (kg) if it overrides the node's, else None."""
+    if not override:
+        return None
+    reason = parameters.check('payload_mass', float(mass), high=payload_max)
+    if reason:
+        raise InputError('payload', reason)
+    return float(mass)
+
+
+def branch_of(branch, default):
+    """The request's IK branch ('' -> ``default``)."""
+    branch = branch or default
+    if branch not in pt.BRANCHES:
+        raise InputError('branch', f'branch must be one of {pt.BRANCHES}, got {branch!r}')
+    return branch
+
+
+def line_request(request, default_branch, payload_max):
+    """Start and goal poses, IK branch and payload of a PlanMove or FastestMove request."""
+    s, g = request.start, request.goal
+    return ([s.x, s.y, s.z, request.start_yaw], [g.x, g.y, g.z, request.goal_yaw],
+            branch_of(request.branch, default_branch),
+            payload_override(request.override_payload, request.payload_mass, payload_max))
+
+
+def check_plan_size(duration, dt, max_plan_samples):
+    """Refuse a plan of more than ``max_plan_samples`` before the core allocates it."""
+    if math.isfinite(duration) and math.isfinite(dt) and duration > 0.0 and dt > 0.0:
+        n = duration / dt + 1.0
+        if n > max_plan_samples:
+            raise InputError('too_many_points', f'duration {duration:g} s at sample_period '
+                                                f'{dt:g} s gives ~{n:.3g} samples, more than '
+                                                f'max_plan_samples {max_plan_samples}')

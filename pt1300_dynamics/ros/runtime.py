@@ -1,0 +1,136 @@
+"""How the node's process runs: garbage collector, C heap, thread switching, executor, Fast DDS.
+
+None of it changes an answer; each measured reason is in docs/NODE.md ("Latency", "Memory").
+"""
+from __future__ import annotations
+
+import gc
+import time
+
+from pt1300_dynamics import model
+
+__all__ = ['EXECUTORS', 'SWITCH_INTERVAL', 'TRIM_POINTS', 'FASTDDS_ENV', 'GcPauses',
+           'settle_heap', 'trim_heap', 'spin', 'use_fastdds_profile']
+
+EXECUTORS = ('events', 'single_threaded')
+# Python switches threads every 5 ms by default: while the worker runs Python code, a message
+# would wait up to that long for the GIL. 0.5 ms bounds it (main() sets it).
+SWITCH_INTERVAL = 5e-4
+TRIM_POINTS = 10_000  # trim the heap after trajectories at least this long (~1 MB of arrays)
+# Set, any of these means the user configures Fast DDS: the node's profile is then not used.
+FASTDDS_ENV = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+               'RMW_FASTRTPS_USE_QOS_FROM_XML')
+
+
+class GcPauses:
+    """Pauses of Python's cyclic garbage collector, per generation (``gc.callbacks``).
+
+    A full (generation-2) collection walks every tracked object of the process: ~7-10 ms for
+    the ~40 000 objects rclpy, numpy and the core leave after start-up, long enough to overflow
+    the subscription queue of a 1 kHz stream. The node therefore freezes the start-up heap
+    (:func:`settle_heap`); these counters show in the diagnostics that the pauses stay short.
+    """
+
+    def __init__(self):
+        self.count = [0, 0, 0]
+        self.max_s = [0.0, 0.0, 0.0]
+        self._start = 0.0
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase, info):
+        if phase == 'start':
+            self._start = time.perf_counter()
+            return
+        gen = info['generation']
+        self.count[gen] += 1
+        self.max_s[gen] = max(self.max_s[gen], time.perf_counter() - self._start)
+
+    def reset(self):
+        self.count = [0, 0, 0]
+        self.max_s = [0.0, 0.0, 0.0]
+
+    def close(self):
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+
+
+def settle_heap():
+    """Collect once and freeze what start-up left, so later collections skip it.
+
+    After ``gc.freeze`` the generation-2 collections (triggered by the message objects every
+    callback allocates) only walk objects created since: a few hundred, tens of microseconds,
+    instead of ~40 000 and 7-10 ms. The collector stays enabled, so reference cycles created
+    later are still freed.
+    """
+    gc.collect()
+    gc.freeze()
+
+
+def trim_heap():
+    """Give the C heap's free memory back to the OS (glibc ``malloc_trim``); ~2 ms.
+
+    The arrays of a large trajectory (1.6 MB each for 50 000 points) come from the heap once
+    glibc has raised its mmap threshold (it does on every large free), and the heap stays at
+    its high-water mark: the node trims once a long trajectory's arrays are free, on the
+    worker thread (ctypes releases the GIL). No-op without glibc.
+    """
+    try:
+        _LIBC[0].malloc_trim(0)
+    except (IndexError, OSError, AttributeError):
+        return
+
+
+def _load_libc():
+    import ctypes
+    try:
+        return [ctypes.CDLL(None)]
+    except OSError:
+        return []
+
+
+_LIBC = _load_libc()
+
+
+def spin(node, executor_name):
+    """Drive ``node`` until shutdown.
+
+    ``events`` (default): rclpy's EventsExecutor, driven by a spin_once loop because its
+    ``spin()`` hangs in this rclpy (ROS2_ON_PYPI.md); it halves the per-message overhead of the
+    wait-set executor (bench/node_latency.py). ``single_threaded``: the classic executor.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    if executor_name == 'events':
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor(context=node.context)
+    else:
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+
+
+def use_fastdds_profile(environ):
+    """Point rmw_fastrtps at the packaged ``config/fastdds_node.xml`` in ``environ``.
+
+    Opt-in (the launch file's ``fastdds_profile:=true``, the benchmarks): the node itself never
+    edits its environment. Returns the profile path, or None where something else is already
+    configured (another ``RMW_IMPLEMENTATION``, or any of :data:`FASTDDS_ENV` set), which is
+    left alone. The environment must be the node process's before ``rclpy.init`` (the
+    participant reads the profile when it is created). The profile frees large samples when
+    they leave the DDS histories (see the file and docs/NODE.md).
+    """
+    if environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp' or \
+            any(name in environ for name in FASTDDS_ENV):
+        return None
+    try:
+        path = str(model.packaged_config('fastdds_node.xml'))
+    except FileNotFoundError:
+        return None
+    environ.update(FASTRTPS_DEFAULT_PROFILES_FILE=path, FASTDDS_DEFAULT_PROFILES_FILE=path,
+                   RMW_FASTRTPS_USE_QOS_FROM_XML='1')
+    return path
