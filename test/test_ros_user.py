@@ -122,3 +122,80 @@ def test_namespace_as_ros2_launch_namespace_cell_a(user):
     assert client.spin_until(lambda: '/cell_a/feedforward/joint_states' in dict(
         client.node.get_topic_names_and_types()), 10.0), names
     assert '/cell_a/joint_trajectory' in dict(client.node.get_topic_names_and_types())
+
+
+def test_planner_trajectory_is_answered_jtc_ready(user):
+    """Positions only, 0.1 s apart (as MoveIt sends): the feedforward trajectory comes back
+    resampled (default 4 ms, the input's points kept) with the Kane effort at every point, and
+    JTC's linear effort between those points stays within 0.1 % of the peak."""
+    from builtin_interfaces.msg import Duration
+    from rcl_interfaces.srv import GetParameters
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pt1300_dynamics.feedforward import feedforward_trajectory, jtc_effort_error
+    client = user['client']
+    mass = client.call(client.node.create_client(GetParameters, '/dynamics_node/get_parameters'),
+                       GetParameters.Request(names=['payload_mass'])).values[0].double_value
+    robot = pt.load_robot().with_payload(mass=mass)  # as set by the param test above
+    box = client.listen(JointTrajectory, 'feedforward/trajectory')
+    pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
+    assert client.spin_until(lambda: pub.get_subscription_count() > 0, 20.0)
+    t = np.append(np.arange(0.0, 0.95, 0.1), 1.0)
+    q = pt.linear_move_at(robot, [1.8, 0, 0.8], [1.8, 0, 1.5], 1.0, t).q
+    msg = JointTrajectory(joint_names=list(robot.joint_names))
+    msg.header.stamp.sec = 77
+    for ti, qi in zip(t, q):
+        ns = int(round(ti * 1e9))
+        msg.points.append(JointTrajectoryPoint(positions=list(qi), time_from_start=Duration(
+            sec=ns // 10**9, nanosec=ns % 10**9)))
+    pub.publish(msg)
+    assert client.spin_until(lambda: any(m.header.stamp.sec == 77 for m in box), 20.0), \
+        user['node'].log()
+    out = next(m for m in box if m.header.stamp.sec == 77)
+    tt = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in out.points])
+    qq, qd, qdd, tau = (np.array([getattr(p, f) for p in out.points])
+                        for f in ('positions', 'velocities', 'accelerations', 'effort'))
+    want = feedforward_trajectory(robot, t, q)  # the node's defaults: 4 ms
+    assert len(out.points) == len(want.points.t) == 251
+    np.testing.assert_allclose(tt, want.points.t, atol=1e-9)
+    np.testing.assert_allclose(qq, want.points.q, atol=1e-12)
+    np.testing.assert_allclose(tau, want.effort.total, rtol=1e-9, atol=1e-6)
+    err = jtc_effort_error(robot, tt, qq, qd, qdd, tau)
+    assert np.all(err.relative <= 1e-3), err.relative
+
+
+def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace, tmp_path):
+    """effort_command_topic: Float64MultiArray in the controller's joint order at each
+    playback sample, the same torques as the playback's joint states."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    node = NodeProcess(ros_workspace['env'], log_path=tmp_path / 'node.log',
+                       ros_args=['-r', '__ns:=/cell_e'],
+                       params=[('effort_command_topic', '/cell_e/effort_controller/commands'),
+                               ('effort_command_joints', '[joint_4,joint_3,joint_2,joint_1]')])
+    client = Client('pt1300_effort_client')
+    try:
+        commands = client.listen(Float64MultiArray, '/cell_e/effort_controller/commands')
+        states = client.listen(JointState, '/cell_e/feedforward/joint_states')
+        pub = client.node.create_publisher(JointTrajectory, '/cell_e/joint_trajectory', 10)
+        assert client.spin_until(lambda: pub.get_subscription_count() > 0, 20.0), node.log()
+        robot = pt.load_robot()
+        q0 = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
+        msg = JointTrajectory(joint_names=list(robot.joint_names))  # stamp 0: start now
+        for k in range(3):
+            p = JointTrajectoryPoint(positions=list(q0 + [0.1 * k, 0.02 * k, 0.02 * k, 0.0]))
+            p.time_from_start.nanosec = 150_000_000 * k
+            msg.points.append(p)
+        pub.publish(msg)
+        assert client.spin_until(lambda: len(commands) >= 20 and len(states) >= 20, 20.0), \
+            node.log()
+        client.spin_for(0.5)
+        n = min(len(commands), len(states))
+        got = np.array([c.data for c in commands[:n]])
+        want = np.array([s.effort for s in states[:n]])[:, ::-1]  # joint_4 .. joint_1
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+    finally:
+        client.close()
+        log = node.stop()
+    assert node.proc.returncode == 0, log

@@ -50,10 +50,11 @@ class Settings(NamedTuple):
 
 
 class Setpoint(NamedTuple):
-    """A one-point answer: position (4,), velocity (4,) and the Kane effort."""
+    """A one-point answer: position, velocity, acceleration (each (4,)) and the Kane effort."""
 
     q: np.ndarray
     qd: np.ndarray
+    qdd: np.ndarray
     effort: pt.Effort
 
 
@@ -176,7 +177,7 @@ class FeedforwardEngine:
             self.stream.update(t, q)
         replaced = self.stop_playback()
         self._effective = seq
-        return Setpoint(q, qd, effort), replaced
+        return Setpoint(q, qd, qdd, effort), replaced
 
     def start_playback(self, seq, answer, header, start_ns):
         """Play ``answer`` from ``start_ns`` unless a newer message took effect.
