@@ -805,7 +805,7 @@ def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monk
                 seen['trajectories'] += 1
                 a, b = by_msg.node.engine.playback, by_cdr.node.engine.playback
                 assert a.start_ns == b.start_ns and a.header == b.header
-                for x, y in zip(a.points, b.points):
+                for x, y in zip(a.knots, b.knots):
                     assert np.array_equal(x, y)
     run()
     assert min(seen.values()) > 50, seen
