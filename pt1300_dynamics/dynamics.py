@@ -238,7 +238,7 @@ def _polarize(lump):
             pts.append(np.eye(6)[i] + np.eye(6)[j])
     f = np.column_stack([np.ones(len(pts)), np.array(pts)])     # (28, 7)
 
-    def coeffs(values):  # values (28, ...) at the points -> (28 monomials, ...)
+    def by_point(values):  # values (28, ...) at the points -> (28 monomials, ...)
         out = np.zeros_like(values)
         p0 = values[0]
         for k, (i, j) in enumerate(zip(_PHI_I, _PHI_J)):
@@ -252,19 +252,33 @@ def _polarize(lump):
                 out[k] = values[pair[i - 1, j - 1]] - values[2 * i - 1] - values[2 * j - 1] + p0
         return out
 
-    zero = np.zeros((len(pts), 4))
-    eye = np.eye(4)
+    T = by_point(np.eye(len(pts)))  # linear: one matrix for every probe
+
+    def coeffs(values):
+        return np.tensordot(T, values, 1)
+
+    # All probes in one evaluation: qdd = e_a (4), qd = e_b + e_c (b <= c, 10), and rest (1).
+    n, eye = len(pts), np.eye(4)
+    probe_qd = np.concatenate([np.zeros((4, 4)), eye[_PSI_I] + eye[_PSI_J] * (_PSI_I != _PSI_J)
+                               [:, None], np.zeros((1, 4))])
+    probe_qdd = np.concatenate([eye, np.zeros((11, 4))])
+    shape = (len(probe_qd), n, 4)
+    inertial, velocity, gravity = _eval_lumped(
+        np.broadcast_to(f, (len(probe_qd),) + f.shape).reshape(-1, 7),
+        np.broadcast_to(probe_qd[:, None], shape).reshape(-1, 4),
+        np.broadcast_to(probe_qdd[:, None], shape).reshape(-1, 4), lump)
+    inertial, velocity = inertial.reshape(shape), velocity.reshape(shape)
     KM = np.zeros((28, 4, 4))
     for a in range(4):  # column a of M: the inertial torques for qdd = e_a
-        KM[:, a, :] = coeffs(_eval_lumped(f, zero, zero + eye[a], lump)[0])
+        KM[:, a, :] = coeffs(inertial[a])
+    single = {b: velocity[4 + k] for k, (b, c) in enumerate(zip(_PSI_I, _PSI_J)) if b == c}
     KV = np.zeros((28, 10, 4))
     for k, (b, c) in enumerate(zip(_PSI_I, _PSI_J)):
-        vel = _eval_lumped(f, zero + eye[b] + (eye[c] if c != b else 0.0), zero, lump)[1]
+        vel = velocity[4 + k]
         if b != c:
-            vel = (vel - _eval_lumped(f, zero + eye[b], zero, lump)[1]
-                   - _eval_lumped(f, zero + eye[c], zero, lump)[1])
+            vel = vel - single[b] - single[c]
         KV[:, k, :] = coeffs(vel)
-    KG = coeffs(_eval_lumped(f, zero, zero, lump)[2])
+    KG = coeffs(gravity.reshape(shape)[-1])
     MM = np.swapaxes(KM, 1, 2).reshape(28, 16)   # M[i, a] = tau_i for qdd = e_a
     return _Poly(KM.reshape(28 * 4, 4), KV.reshape(28 * 10, 4), KG, MM)
 
@@ -432,6 +446,11 @@ def _evaluate_terms(terms, q, qd, qdd):
 
 def _evaluate_block(terms, q, qd, qdd):
     """(n, 12) for (n, 4) inputs; feature-major so that gathers copy rows."""
+    return (terms.KT @ _products(terms, q, qd, qdd)).T
+
+
+def _products(terms, q, qd, qdd):
+    """The nonzero monomials of ``terms`` (n_terms, n) for (n, 4) inputs."""
     n = len(q)
     qT = q.T
     f = np.empty((7, n))
@@ -443,8 +462,7 @@ def _evaluate_block(terms, q, qd, qdd):
     w[1:5] = qd.T
     w[5:] = qdd.T
     (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
-    prod = (f[fi] * f[fj])[ta] * (w[wk] * w[wl])[tb]
-    return (terms.KT @ prod).T
+    return (f[fi] * f[fj])[ta] * (w[wk] * w[wl])[tb]
 
 
 _F_JOINT = np.array([0, 1, 1, 2, 2, 3, 3])

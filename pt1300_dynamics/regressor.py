@@ -1,0 +1,259 @@
+"""The torque regressor of the closed chain: ``tau = Y(q, qd, qdd) pi``, linear in the parameters.
+
+Every body contributes its 10 *standard parameters* about its own frame origin, in its own axes
+(Pinocchio's order, ``Inertia.toDynamicParameters``)::
+
+    [m, m c_x, m c_y, m c_z, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz],   I = I_com + m (|c|^2 1 - c c^T)
+
+and the drive train three per joint: viscous ``F_v`` (N*m*s/rad), Coulomb ``F_c`` (N*m, with the
+YAML's smooth sign ``tanh(qd / friction_band)``) and the motor-side rotor inertia ``J_m``
+(kg*m^2, reflected as ``N^2 J_m qdd``). The payload is the last body (``robot.all_bodies()``).
+
+Why it is exact and cheap. The core's lumped sums (:mod:`pt1300_dynamics.dynamics`) are linear in
+the per-body constants: the mass, the products of mass with the COM coefficients, and the
+body-frame inertia per orientation group. Written about the body origin they are linear in the
+standard parameters (the ``m c c^T`` translational terms of a COM offset are the parallel-axis
+part of ``I``). So each standard parameter has its own polynomial in the kinematic monomials,
+found once by the same polarization as the compiled inverse dynamics, and ``Y`` is one
+gather-multiply-matmul over the monomials that any parameter uses: the closed chain's ``G^T``
+projection is built in (no cut joints, as for the Kane torques).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import dynamics as _dyn
+
+__all__ = ['BODY_PARAMETERS', 'DRIVE_PARAMETERS', 'CompiledRegressor', 'compile_regressor',
+           'regressor', 'torque', 'parameter_names', 'standard_parameters', 'body_parameters',
+           'body_from_parameters']
+
+BODY_PARAMETERS = ('m', 'mx', 'my', 'mz', 'Ixx', 'Ixy', 'Iyy', 'Ixz', 'Iyz', 'Izz')
+DRIVE_PARAMETERS = ('viscous', 'coulomb', 'rotor_inertia')
+N_BODY = len(BODY_PARAMETERS)
+# (row, column) of the symmetric inertia entries in the order of BODY_PARAMETERS[4:]
+_INERTIA_ENTRIES = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
+_BLOCK = _dyn._BLOCK
+# rows of dynamics._stacked: inertial, velocity and gravity columns of the 4 joints
+_INERTIAL, _VELOCITY, _GRAVITY = slice(0, 4), slice(4, 8), slice(8, 12)
+
+
+class CompiledRegressor(NamedTuple):
+    """The regressor's constants for one body set and payload shape (:func:`compile_regressor`).
+
+    ``terms`` gives the monomials of the rigid-body columns. Of the coefficient matrix from
+    monomials to the 4 x n_rigid entries of ``Y`` (joint-major) about 1 % is nonzero and most
+    nonzero rows repeat (bodies of one group share their inertia columns): ``coefficients``
+    (n_monomials, n_distinct) holds the distinct rows, entry ``target[i]`` of the flattened
+    ``Y[..., :, :n_rigid]`` is distinct column ``source[i]``, every other entry is 0.
+    ``gear_ratio`` and ``friction_band`` are ``None`` without a drive train.
+    """
+
+    names: tuple
+    n_rigid: int
+    terms: object
+    coefficients: np.ndarray
+    target: np.ndarray
+    source: np.ndarray
+    gear_ratio: np.ndarray
+    friction_band: float
+
+
+def body_parameters(mass, com, inertia):
+    """Standard parameters (10,) of a body, in :data:`BODY_PARAMETERS` order.
+
+    From its mass (kg), COM (3,) in m and inertia about the COM (3, 3) in kg*m^2, all in the
+    body frame.
+    """
+    c = np.asarray(com, dtype=float).reshape(3)
+    inertia = np.asarray(inertia, dtype=float).reshape(3, 3)
+    origin = inertia + mass * (c @ c * np.eye(3) - np.outer(c, c))
+    return np.concatenate([[mass], mass * c, [origin[i, j] for i, j in _INERTIA_ENTRIES]])
+
+
+def body_from_parameters(pi):
+    """``(mass, com, inertia about the COM)`` from standard parameters (..., 10).
+
+    The inverse of :func:`body_parameters` where the mass is > 0.
+    """
+    pi = np.asarray(pi, dtype=float)
+    m = pi[..., 0]
+    com = pi[..., 1:4] / m[..., None]
+    origin = np.empty(pi.shape[:-1] + (3, 3))
+    for k, (i, j) in enumerate(_INERTIA_ENTRIES):
+        origin[..., i, j] = origin[..., j, i] = pi[..., 4 + k]
+    cc = np.einsum('...i,...i->...', com, com)[..., None, None] * np.eye(3)
+    return m, com, origin - m[..., None, None] * (cc - np.einsum('...i,...j->...ij', com, com))
+
+
+def parameter_names(robot, drive=True):
+    """Names of the columns of :func:`regressor`.
+
+    ``<body>.<parameter>`` (payload last), then ``drive.<parameter>.<joint>`` (viscous, Coulomb,
+    rotor inertia, each for every joint).
+    """
+    names = tuple(f'{b.name}.{p}' for b in robot.all_bodies() for p in BODY_PARAMETERS)
+    if drive:
+        names += tuple(f'drive.{p}.{j}' for p in DRIVE_PARAMETERS for j in robot.joint_names)
+    return names
+
+
+def standard_parameters(robot, payload_mass=None, drive=True):
+    """The robot's own parameter vector ``pi`` (p,), in :func:`parameter_names` order.
+
+    ``regressor(robot, q, qd, qdd) @ pi`` is the joint torque of
+    :func:`pt1300_dynamics.engineering.drive_torques` (``drive=True``) or
+    :func:`pt1300_dynamics.inverse_dynamics` (``drive=False``). ``payload_mass`` overrides the
+    payload mass as there (its inertia about its COM stays).
+    """
+    pi = [body_parameters(b.mass, b.com, b.inertia) for b in robot.all_bodies(payload_mass)]
+    if drive:
+        d = _require_drive(robot)
+        pi += [d.viscous, d.coulomb, d.rotor_inertia]
+    return np.concatenate(pi)
+
+
+def _require_drive(robot):
+    if robot.drive is None:
+        raise ValueError(f'{robot.source}: no `drive:` section, so no friction or rotor inertia '
+                         'columns; use drive=False')
+    return robot.drive
+
+
+def _unit_lumps(body, gravity):
+    """The 10 lumps (dynamics._Lump) of one body, one per standard parameter at value 1."""
+    group = np.array([_dyn._GROUP[body.orientation]])
+    zero_i = np.zeros((1, 3, 3))
+
+    def lump(C, mass=1.0, inertia=zero_i):
+        return _dyn._lump(np.array([mass]), C[None], group, inertia, gravity)
+
+    def coefficients(com):
+        return type(body)(body.name, 1.0, body.orientation, body.point, body.main_arm,
+                          body.forearm, np.asarray(com, dtype=float), zero_i[0]).com_coefficients()
+
+    C_o = coefficients(np.zeros(3))
+    out = [lump(C_o)]
+    base = lump(C_o)
+    for i in range(3):
+        E = coefficients(np.eye(3)[i]) - C_o
+        both, alone = lump(C_o + E), lump(E)
+        # the cross terms m c_i (L_o^T L_E + L_E^T L_o); m c_i c_j L_E^T L_E is the parallel
+        # axis part of the origin inertia. Gravity is linear in C: its c_i part is lump(E).bg.
+        out.append(_dyn._Lump(both.A - base.A - alone.A, both.B - base.B - alone.B,
+                              alone.bg, np.zeros((4, 3, 3))))
+    for i, j in _INERTIA_ENTRIES:
+        unit = np.zeros((1, 3, 3))
+        unit[0, i, j] = unit[0, j, i] = 1.0
+        out.append(lump(C_o, mass=0.0, inertia=unit))
+    return out
+
+
+def compile_regressor(robot):
+    """Build the regressor constants of ``robot`` (~0.1-0.3 s); see :class:`CompiledRegressor`.
+
+    Depends on the body set's geometry and the payload's COM, not on any mass or inertia: one
+    compilation serves every parameter vector, the identified ones included.
+    """
+    bodies = robot.all_bodies()
+    cache = {}  # the inertia columns depend on the group only, the others on the origin too
+
+    def polys(key, lumps):
+        if key not in cache:
+            cache[key] = np.stack([_total(_dyn._stacked(_dyn._polarize(x))) for x in lumps], -1)
+        return cache[key]
+
+    columns = []
+    for body in bodies:
+        lumps = _unit_lumps(body, robot.gravity)
+        origin = (body.orientation, body.point.tobytes(), body.main_arm, body.forearm)
+        columns += [polys(origin, lumps[:4]), polys(body.orientation, lumps[4:])]
+    K = np.concatenate(columns, -1)                            # (420 rows, 4 joints, n_rigid)
+    scale = np.max(np.abs(K), axis=(0, 1), keepdims=True)
+    K = np.where(np.abs(K) > 1e-12 * np.maximum(scale, 1e-300), K, 0.0)  # polarization round-off
+    rows = np.flatnonzero(np.any(K != 0.0, axis=(1, 2)))
+    fpairs, ta = np.unique(_dyn._TERM_F[rows], axis=0, return_inverse=True)
+    wpairs, tb = np.unique(_dyn._TERM_W[rows], axis=0, return_inverse=True)
+    n_rigid = K.shape[-1]
+    KT = K[rows].reshape(len(rows), 4 * n_rigid).T
+    terms = _dyn._Terms(tuple(fpairs.T), tuple(wpairs.T), (ta.ravel(), tb.ravel()), None,
+                        None, None)
+    target = np.flatnonzero(np.any(KT != 0.0, axis=1))
+    distinct, source = np.unique(KT[target], axis=0, return_inverse=True)
+    drive = robot.drive
+    return CompiledRegressor(parameter_names(robot, drive is not None), n_rigid, terms,
+                             np.ascontiguousarray(distinct.T), target, source.ravel(),
+                             None if drive is None else drive.gear_ratio.copy(),
+                             None if drive is None else drive.friction_band)
+
+
+def _total(K):
+    """Per-joint totals of a ``_stacked`` coefficient table: inertial + velocity + gravity."""
+    return K[:, _INERTIAL] + K[:, _VELOCITY] + K[:, _GRAVITY]
+
+
+def _compiled(robot):
+    comp = robot.shared.get('regressor')
+    if comp is None:
+        comp = robot.shared['regressor'] = compile_regressor(robot)
+    return comp
+
+
+def regressor(robot, q, qd, qdd, drive=True, compiled=None):
+    """Joint torque regressor ``Y`` with ``tau = Y @ pi`` (N*m per parameter unit).
+
+    Parameters
+    ----------
+    robot : Robot
+    q, qd, qdd : array_like, shape (..., 4)
+        Joint positions (rad), velocities (rad/s), accelerations (rad/s^2); broadcast together.
+    drive : bool
+        Append the 12 drive-train columns (viscous, Coulomb, rotor inertia per joint); needs the
+        YAML's ``drive:`` section (gear ratios and friction band).
+    compiled : CompiledRegressor, optional
+        From :func:`compile_regressor`; by default built on first use and kept with the robot.
+
+    Returns
+    -------
+    ndarray, shape (..., 4, p)
+        Columns in :func:`parameter_names` order: 10 per body (payload last), then the drive's.
+        ``Y @ standard_parameters(robot)`` equals ``drive_torques(...).total`` (or
+        ``inverse_dynamics(...).total`` with ``drive=False``).
+    """
+    q, qd, qdd = _dyn._broadcast(q, qd, qdd)
+    comp = _compiled(robot) if compiled is None else compiled
+    if drive and comp.gear_ratio is None:
+        _require_drive(robot)
+    shape = q.shape[:-1]
+    n = q.size // 4
+    nr = comp.n_rigid
+    p = nr + (12 if drive else 0)
+    q2, qd2, qdd2 = q.reshape(n, 4), qd.reshape(n, 4), qdd.reshape(n, 4)
+    Y = np.zeros((n, 4, p))
+    flat = Y.reshape(n, 4 * p)
+    target = (comp.target // nr) * p + comp.target % nr
+    for i in range(0, n, _BLOCK):
+        j = min(i + _BLOCK, n)
+        prod = _dyn._products(comp.terms, q2[i:j], qd2[i:j], qdd2[i:j])
+        flat[i:j, target] = (prod.T @ comp.coefficients)[:, comp.source]
+    if drive:
+        joint = np.arange(4)
+        Y[:, joint, nr + joint] = qd2
+        Y[:, joint, nr + 4 + joint] = np.tanh(qd2 / comp.friction_band)
+        Y[:, joint, nr + 8 + joint] = comp.gear_ratio ** 2 * qdd2
+    return Y.reshape(shape + (4, p))
+
+
+def _check_parameters(pi, p):
+    pi = np.asarray(pi, dtype=float)
+    if pi.shape != (p,):
+        raise ValueError(f'Expected `pi` to have shape ({p},), got {pi.shape}')
+    return pi
+
+
+def torque(robot, pi, q, qd, qdd, drive=True):
+    """``Y(q, qd, qdd) @ pi`` (N*m), shape (..., 4): the torques of any parameter vector."""
+    Y = regressor(robot, q, qd, qdd, drive=drive)
+    return Y @ _check_parameters(pi, Y.shape[-1])
