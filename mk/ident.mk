@@ -1,0 +1,7 @@
+# Identification dependencies (requirements/ident.txt): scipy, cvxpy + Clarabel. Adds its stamp
+# to SETUP, so `make test` installs them; see docs/IDENTIFICATION.md.
+$(STAMPS)/ident: requirements/ident.txt requirements/constraints.txt | $(PY)
+	$(PIP) -r requirements/ident.txt
+	@mkdir -p $(STAMPS) && touch $@
+
+SETUP += $(STAMPS)/ident

@@ -1,0 +1,211 @@
+"""Excitation trajectories for identification: periodic finite Fourier series (Swevers et al. 1997).
+
+Each joint follows ::
+
+    q_j(t) = q0_j + sum_l  a_jl / (w l) sin(w l t) - b_jl / (w l) cos(w l t),   w = 2 pi / T
+
+so that ``qd_j = sum_l a_jl cos(w l t) + b_jl sin(w l t)``: periodic in ``T`` with its rates, so
+measurements can be averaged over periods and a trajectory can be repeated without a jump. The
+coefficients minimize the condition number of the base regressor (unit-norm columns, so units
+do not weigh in) on the sampled period, inside the position, velocity, acceleration, elbow
+(``q3 - q2``) and joint torque limits of the nominal model (drive train included), each with a
+relative margin. scipy's SLSQP does the constrained minimization (imported here only).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import regressor as reg
+
+__all__ = ['Excitation', 'fourier_series', 'design_excitation', 'excitation_margins']
+
+
+class Excitation(NamedTuple):
+    """A designed excitation: one period sampled at ``dt`` (rows = samples, ``t`` from 0).
+
+    ``coefficients`` are ``(q0 (4,), a (4, N), b (4, N))`` of :func:`fourier_series`;
+    ``condition`` the condition number of the base regressor on the samples; ``margins`` the
+    smallest relative margin to each limit kind (position, velocity, acceleration, elbow,
+    torque), >= 0 when every sample is inside.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    period: float
+    coefficients: tuple
+    condition: float
+    margins: dict
+
+
+def fourier_series(coefficients, period, t):
+    """``(q, qd, qdd)``, each (n, 4), of the finite Fourier series at times ``t`` (s)."""
+    q0, a, b = (np.asarray(c, dtype=float) for c in coefficients)
+    t = np.asarray(t, dtype=float)
+    N = a.shape[-1]
+    wl = 2.0 * np.pi / period * np.arange(1, N + 1)          # (N,)
+    s, c = np.sin(t[:, None] * wl), np.cos(t[:, None] * wl)  # (n, N)
+    q = q0 + (s / wl) @ a.T - (c / wl) @ b.T
+    qd = c @ a.T + s @ b.T
+    qdd = (-s * wl) @ a.T + (c * wl) @ b.T
+    return q, qd, qdd
+
+
+def _limits(robot, max_acceleration):
+    lim = robot.limits
+    return dict(lower=lim.position_lower, upper=lim.position_upper, velocity=lim.velocity,
+                acceleration=np.broadcast_to(np.asarray(max_acceleration, dtype=float), (4,)),
+                elbow=(lim.elbow_lower, lim.elbow_upper), effort=lim.effort)
+
+
+def excitation_margins(robot, q, qd, qdd, payload_mass=0.0, max_acceleration=6.0, torque=True):
+    """Per-sample relative margins to every limit, (n, 34): >= 0 inside.
+
+    Position (8: lower, upper), velocity (8), acceleration (8), elbow (2) and joint torque (8,
+    the nominal model with its drive train and ``payload_mass``; left out with
+    ``torque=False``), each divided by its limit (positions and the elbow by the range).
+    """
+    from .engineering import drive_torques
+
+    L = _limits(robot, max_acceleration)
+    span = L['upper'] - L['lower']
+    elbow = q[:, 2] - q[:, 1]
+    e_span = L['elbow'][1] - L['elbow'][0]
+    parts = [
+        (q - L['lower']) / span, (L['upper'] - q) / span,
+        1.0 - qd / L['velocity'], 1.0 + qd / L['velocity'],
+        1.0 - qdd / L['acceleration'], 1.0 + qdd / L['acceleration'],
+        ((elbow - L['elbow'][0]) / e_span)[:, None], ((L['elbow'][1] - elbow) / e_span)[:, None]]
+    if torque:
+        tau = drive_torques(robot, q, qd, qdd, payload_mass=payload_mass).total
+        parts += [1.0 - tau / L['effort'], 1.0 + tau / L['effort']]
+    return np.concatenate(parts, axis=1)
+
+
+_KINDS = (('position', slice(0, 8)), ('velocity', slice(8, 16)),
+          ('acceleration', slice(16, 24)), ('elbow', slice(24, 26)), ('torque', slice(26, 34)))
+
+
+def _condition(robot, base, q, qd, qdd):
+    Y = reg.regressor(robot, q, qd, qdd)[..., base.columns][..., base.independent]
+    A = Y.reshape(-1, Y.shape[-1])
+    gram = A.T @ A
+    d = 1.0 / np.sqrt(np.maximum(np.diag(gram), 1e-300))   # unit-norm columns
+    ev = np.linalg.eigvalsh(gram * d[:, None] * d[None, :])
+    return float(np.sqrt(ev[-1] / max(ev[0], 1e-300 * ev[-1])))
+
+
+def design_excitation(robot, period=10.0, harmonics=5, dt=0.005, payload_mass=0.0,
+                      max_acceleration=6.0, margin=0.05, samples=120, seed=0, maxiter=30,
+                      restarts=1, friction=True):
+    """Design a periodic excitation minimizing the base regressor's condition number.
+
+    Parameters
+    ----------
+    robot : Robot
+        The nominal model: its limits, and its torques for the torque limit.
+    period : float
+        T, s (the fundamental frequency is 1 / T).
+    harmonics : int
+        N, harmonics per joint (4 (2N + 1) coefficients).
+    dt : float
+        Sample spacing of the returned period, s.
+    payload_mass : float
+        The mass held during the measurement, kg (torque limit).
+    max_acceleration : float or array_like (4,)
+        rad/s^2; the YAML has no acceleration limit. The default is the paper's move (peaks near
+        6 rad/s^2).
+    margin : float
+        Relative margin kept to every limit.
+    samples : int
+        Samples per period the optimization checks the limits and the condition number on.
+    seed : int
+        The random start.
+    maxiter : int
+        SLSQP iterations per start.
+    restarts : int
+        Random starts (the best is kept).
+    friction : bool
+        Include the friction columns in the base regressor.
+
+    Returns
+    -------
+    Excitation
+    """
+    from scipy.optimize import minimize
+
+    from .identification import _unknown_columns, base_parameters
+
+    if period <= 0.0 or harmonics < 1 or dt <= 0.0:
+        raise ValueError(f'expected period > 0 s, harmonics >= 1, dt > 0 s; got {period}, '
+                         f'{harmonics}, {dt}')
+    base = base_parameters(robot, _unknown_columns(robot, friction), seed=seed)
+    L = _limits(robot, max_acceleration)
+    rng = np.random.default_rng(seed)
+    N = int(harmonics)
+    ts = np.arange(samples) * period / samples
+    centre = 0.5 * (L['lower'] + L['upper'])
+    elbow_mid = 0.5 * (L['elbow'][0] + L['elbow'][1])
+    centre[2] = np.clip(centre[1] + elbow_mid, L['lower'][2], L['upper'][2])
+
+    def unpack(x):
+        return x[:4], x[4:4 + 4 * N].reshape(4, N), x[4 + 4 * N:].reshape(4, N)
+
+    def states(x):
+        return fourier_series(unpack(x), period, ts)
+
+    def objective(x):
+        return np.log(_condition(robot, base, *states(x)))
+
+    def constraints(x):
+        return excitation_margins(robot, *states(x), payload_mass, max_acceleration).ravel() \
+            - margin
+
+    def joint_margin(x, j):  # the limits of joint j alone: position, velocity, acceleration
+        q, qd, qdd = states(x)
+        m = excitation_margins(robot, q, qd, qdd, payload_mass, max_acceleration,
+                               torque=False)
+        return np.min(m[:, [j, 4 + j, 8 + j, 12 + j, 16 + j, 20 + j]]) - margin
+
+    def fill(x):
+        # each joint's amplitude scaled to its own limits (bisection), then all together shrunk
+        # until the coupled ones (elbow, torque) hold: a start that moves a lot
+        x = x.copy()
+        for j in range(4):
+            idx = np.concatenate([4 + j * N + np.arange(N), 4 + 4 * N + j * N + np.arange(N)])
+            lo, hi = 0.0, 64.0
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                trial = x.copy()
+                trial[idx] *= mid
+                lo, hi = (mid, hi) if joint_margin(trial, j) >= 0.0 else (lo, mid)
+            x[idx] *= lo
+        for _ in range(60):
+            if np.min(constraints(x)) >= 0.0:
+                return x
+            x[4:] *= 0.9
+        return None
+
+    best = None
+    for attempt in range(4):
+        x0 = fill(np.concatenate([centre, rng.normal(size=8 * N)]))
+        if x0 is None:
+            continue
+        res = minimize(objective, x0, method='SLSQP',
+                       constraints=[{'type': 'ineq', 'fun': constraints}],
+                       options={'maxiter': maxiter, 'ftol': 1e-6})
+        x = res.x if np.min(constraints(res.x)) >= -1e-9 else x0
+        if best is None or objective(x) < best[0]:
+            best = (objective(x), x)
+        if attempt + 1 >= restarts:
+            break
+    x = best[1]
+    t = np.arange(int(round(period / dt))) * dt
+    q, qd, qdd = fourier_series(unpack(x), period, t)
+    m = excitation_margins(robot, q, qd, qdd, payload_mass, max_acceleration)
+    margins = {k: float(np.min(m[:, s])) for k, s in _KINDS}
+    return Excitation(t, q, qd, qdd, float(period), unpack(x),
+                      float(_condition(robot, base, q, qd, qdd)), margins)

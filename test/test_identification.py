@@ -1,0 +1,263 @@
+"""Identification proof (issue 12): a robot the model never saw, measured by the MuJoCo prototype.
+
+The "true" robot is the packaged YAML with every body's mass, COM and principal moments changed
+by 10-40 % (and its principal axes turned by a few degrees), and friction and rotor inertia
+changed alike (seeded). Its torques come from MuJoCo (tau = G^T qfrc_inverse, loops closed by
+equality constraints) plus the drive train (N^2 J_m qdd, viscous, smooth-sign Coulomb) and
+Gaussian noise of 1.5 % of each joint's peak. The identified model must predict *other* motions.
+"""
+import numpy as np
+import pytest
+import yaml
+
+import pt1300_dynamics as pt
+from pt1300_dynamics import excitation as ex
+from pt1300_dynamics import identification as idf
+from pt1300_dynamics import regressor as reg
+from pt1300_dynamics.engineering import STANDARD_CYCLE, drive_torques, motor_sizing
+
+pytest.importorskip('scipy')
+pytest.importorskip('cvxpy')
+mujoco_model = pytest.importorskip('pt1300_dynamics.validation.mujoco_model')
+
+NOMINAL = pt.load_robot()
+FS = 200.0        # Hz, the measurement
+PERIODS = 6       # of the 10 s excitation: 60 s
+NOISE = 0.015     # of each joint's peak torque
+
+
+def true_config(seed=7):
+    """The packaged YAML with masses, COMs, inertias and drive perturbed by 10-40 %."""
+    rng = np.random.default_rng(seed)
+
+    def factor(n=None):
+        return 1.0 + rng.choice([-1.0, 1.0], n) * rng.uniform(0.1, 0.4, n)
+
+    raw = yaml.safe_load(open(NOMINAL.source, encoding='utf-8'))
+    for body in NOMINAL.bodies:
+        entry = raw['bodies'][body.name]
+        entry['mass'] = float(body.mass * factor())
+        entry['com'] = [float(c * factor()) if abs(c) > 1e-9 else float(rng.uniform(-0.03, 0.03))
+                        for c in body.com]
+        while True:  # principal moments that a rigid body can have
+            moments = np.diag(body.inertia) * factor(3)
+            a, b, c = np.sort(moments)
+            if a + b >= 1.02 * c:
+                break
+        turn, _ = np.linalg.qr(np.eye(3) + np.cross(np.eye(3), rng.normal(scale=0.08, size=3)))
+        inertia = turn @ np.diag(moments) @ turn.T
+        entry['inertia'] = [[float(x) for x in row] for row in 0.5 * (inertia + inertia.T)]
+    for key in ('viscous', 'coulomb', 'rotor_inertia'):
+        raw['drive'][key] = [float(x) for x in getattr(NOMINAL.drive, key) * factor(4)]
+    return raw
+
+
+def measured(robot, q, qd, qdd, payload_mass):
+    """Joint torques of ``robot`` from MuJoCo plus its drive train (no noise)."""
+    d = robot.drive
+    rigid = mujoco_model.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
+    return (rigid + d.gear_ratio ** 2 * d.rotor_inertia * qdd + d.viscous * qd
+            + d.coulomb * np.tanh(qd / d.friction_band))
+
+
+def rms_percent_of_peak(predicted, reference):
+    err = np.sqrt(np.mean((predicted - reference) ** 2, axis=0))
+    return 100.0 * err / np.max(np.abs(reference), axis=0)
+
+
+def palletizing_cycle(robot):
+    """Lift, swing across (turning the gripper), lower: the standard cycle's loaded half."""
+    p0 = np.array(STANDARD_CYCLE['pick'])
+    up = p0 + [0.0, 0.0, STANDARD_CYCLE['lift']]
+    over = up + np.array(STANDARD_CYCLE['across'])
+    legs = [(p0, up, 0.0, 0.0, 0.8), (up, over, 0.0, 1.2, 1.6), (over, over - [0, 0, 0.4], 1.2,
+                                                                   1.2, 0.8)]
+    parts = [pt.plan_linear_move(robot, np.append(a, ya), np.append(b, yb), T, dt=1.0 / FS)
+             for a, b, ya, yb, T in legs]
+    return tuple(np.concatenate([getattr(p, k)[(1 if i else 0):] for i, p in enumerate(parts)])
+                 for k in ('q', 'qd', 'qdd'))
+
+
+def held_out(robot):
+    move = pt.plan_linear_move(robot, [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, dt=1.0 / FS)
+    return {'paper_move': (move.q, move.qd, move.qdd), 'palletizing_cycle':
+            palletizing_cycle(robot)}
+
+
+@pytest.fixture(scope='module')
+def true_robot(tmp_path_factory):
+    path = tmp_path_factory.mktemp('ident') / 'true.yaml'
+    path.write_text(yaml.safe_dump(true_config(), sort_keys=False), encoding='utf-8')
+    return pt.load_robot(path)
+
+
+@pytest.fixture(scope='module')
+def excitation():
+    return ex.design_excitation(NOMINAL, period=10.0, harmonics=5, dt=1.0 / FS, maxiter=15)
+
+
+@pytest.fixture(scope='module')
+def samples(true_robot, excitation):
+    """60 s of the excitation on the true robot: t, q, qd, qdd, noisy tau."""
+    t = np.arange(PERIODS * len(excitation.t)) / FS
+    q, qd, qdd = ex.fourier_series(excitation.coefficients, excitation.period, t)
+    tau = measured(true_robot, q, qd, qdd, 0.0)
+    rng = np.random.default_rng(3)
+    return t, q, qd, qdd, tau + NOISE * np.max(np.abs(tau), axis=0) * rng.normal(size=tau.shape)
+
+
+@pytest.fixture(scope='module')
+def identified(samples):
+    t, q, qd, qdd, tau = samples
+    return idf.identify(NOMINAL, idf.Measurement(t, q, qd, qdd, tau, ''))
+
+
+@pytest.fixture(scope='module')
+def identified_from_positions(samples, tmp_path_factory):
+    t, q, _, _, tau = samples
+    path = tmp_path_factory.mktemp('ident') / 'positions_only.csv'
+    encoder = 1e-6 * np.random.default_rng(4).normal(size=q.shape)   # rad, joint side
+    idf.write_measurement_csv(path, NOMINAL.joint_names, t, q + encoder, tau)
+    meas = idf.read_measurement_csv(path, NOMINAL.joint_names)
+    assert 'filtfilt' in meas.filtered
+    return idf.identify(NOMINAL, meas)
+
+
+def check_prediction(robot, true_robot, payload_mass, limit=1.0):
+    """Held-out RMS error per joint in % of that joint's peak; joints at rest (q1, q4 on the
+    paper's vertical move: torque < 1 % of the largest) are held to 1 % of the largest peak."""
+    worst = {}
+    for name, (q, qd, qdd) in held_out(NOMINAL).items():
+        ref = measured(true_robot, q, qd, qdd, payload_mass)
+        pred = drive_torques(robot, q, qd, qdd, payload_mass=payload_mass).total
+        peak = np.max(np.abs(ref), axis=0)
+        err = np.sqrt(np.mean((pred - ref) ** 2, axis=0))
+        moving = np.ptp(q, axis=0) > 1e-6
+        per_joint = np.where(moving, err / peak, err / np.max(peak)) * 100.0
+        worst[name] = per_joint
+    return worst
+
+
+@pytest.mark.parametrize('payload_mass', [0.0, 300.0])
+def test_identified_model_predicts_held_out_motion_within_1_percent(identified, true_robot,
+                                                                    payload_mass):
+    ident = check_prediction(identified.robot, true_robot, payload_mass)
+    nominal = check_prediction(NOMINAL, true_robot, payload_mass)
+    for name in ident:
+        assert np.all(ident[name] <= 1.0), (name, ident[name])
+    # the nominal model is visibly wrong on the same motions
+    assert max(np.max(v) for v in nominal.values()) > 3.0, nominal
+
+
+def test_identified_friction_within_10_percent(identified, true_robot):
+    got, want = identified.robot.drive, true_robot.drive
+    np.testing.assert_allclose(got.viscous, want.viscous, rtol=0.10)
+    np.testing.assert_allclose(got.coulomb, want.coulomb, rtol=0.10)
+
+
+def test_model_without_friction_visibly_fails(samples, true_robot):
+    t, q, qd, qdd, tau = samples
+    res = idf.identify(NOMINAL, idf.Measurement(t, q, qd, qdd, tau, ''), friction=False)
+    assert np.all(res.robot.drive.viscous == 0.0) and np.all(res.robot.drive.coulomb == 0.0)
+    worst = check_prediction(res.robot, true_robot, 0.0)
+    assert max(np.max(v) for v in worst.values()) > 3.0, worst
+
+
+def test_positions_only_data_identifies_through_the_filter(identified_from_positions,
+                                                           true_robot):
+    for payload_mass in (0.0, 300.0):
+        worst = check_prediction(identified_from_positions.robot, true_robot, payload_mass)
+        for name, per_joint in worst.items():
+            assert np.all(per_joint <= 1.0), (name, payload_mass, per_joint)
+    np.testing.assert_allclose(identified_from_positions.robot.drive.viscous,
+                               true_robot.drive.viscous, rtol=0.10)
+    np.testing.assert_allclose(identified_from_positions.robot.drive.coulomb,
+                               true_robot.drive.coulomb, rtol=0.10)
+
+
+def test_identified_parameters_are_physically_consistent(identified):
+    nb = len(NOMINAL.bodies)
+    J = idf._parameters_to_pseudo(identified.standard[:10 * nb].reshape(nb, 10))
+    assert np.all(np.linalg.eigvalsh(J)[:, 0] > 0.0)
+    assert np.all(identified.standard[10 * (nb + 1):] >= 0.0)
+    # the consistent fit keeps the data's fit: residuals near the noise level (1.5 % of peak)
+    assert np.all(identified.relative_residual < 0.1)
+    assert identified.condition < 1e3
+    assert np.all(identified.std_error > 0.0)
+
+
+def test_written_config_is_read_by_everything_downstream(identified, tmp_path):
+    path = tmp_path / 'identified.yaml'
+    robot = idf.write_identified_yaml(path, identified.config)
+    assert robot.payload_mass == NOMINAL.payload_mass      # the payload stays separate
+    q, qd, qdd = held_out(NOMINAL)['palletizing_cycle']
+    for m in (None, 0.0, 250.0):
+        np.testing.assert_allclose(pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total,
+                                   pt.inverse_dynamics(identified.robot, q, qd, qdd,
+                                                       payload_mass=m).total, rtol=1e-9,
+                                   atol=1e-9)
+    # payload_mass= adds a point mass at the TCP to the identified arm, as on the nominal one
+    add = (pt.gravity_torque(robot, q[:50], payload_mass=100.0)
+           - pt.gravity_torque(robot, q[:50], payload_mass=0.0))
+    np.testing.assert_allclose(add, pt.gravity_torque(NOMINAL, q[:50], payload_mass=100.0)
+                               - pt.gravity_torque(NOMINAL, q[:50], payload_mass=0.0),
+                               rtol=1e-9, atol=1e-9)
+    assert np.all(np.linalg.eigvalsh(pt.mass_matrix(robot, q[::50])) > 0.0)
+    e = pt.energy(robot, q[:5], qd[:5])
+    assert np.all(e.kinetic >= 0.0)
+    sizing = motor_sizing(robot, np.arange(len(q)) / FS, q, qd, qdd)
+    assert np.all(np.isfinite(sizing.rms_torque_motor))
+    np.testing.assert_allclose(robot.drive.viscous, identified.robot.drive.viscous)
+
+
+def test_base_regressor_reproduces_the_dependent_columns_on_new_states():
+    base = idf.base_parameters(NOMINAL)
+    assert base.rank == 34
+    rng = np.random.default_rng(42)
+    q, qd, qdd = idf._random_states(NOMINAL, 50, rng)
+    Y = reg.regressor(NOMINAL, q, qd, qdd)[..., base.columns].reshape(-1, len(base.columns))
+    Yi, Yd = Y[:, base.independent], Y[:, base.dependent]
+    assert np.max(np.abs(Yi @ base.beta - Yd)) <= 1e-9 * np.max(np.abs(Y))
+    # and tau = Y_base pi_base for the robot's own parameters
+    pi = reg.standard_parameters(NOMINAL)[base.columns]
+    np.testing.assert_allclose(Yi @ (base.matrix() @ pi), Y @ pi, rtol=1e-9,
+                               atol=1e-9 * np.max(np.abs(Y @ pi)))
+
+
+def test_payload_and_flange_mass_are_one_base_parameter():
+    """What cannot be identified: a payload of unknown mass is the flange's mass."""
+    cols = np.arange(len(reg.parameter_names(NOMINAL, drive=True)))
+    base = idf.base_parameters(NOMINAL, cols)
+    names = [base.names[c] for c in base.columns]
+    dep = [names[k] for k in base.dependent]
+    assert 'payload.m' in dep
+    lines = base.describe()
+    assert any('flange_gripper.m' in line and 'payload.m' in line for line in lines)
+
+
+def test_filtered_rates_differentiate_a_sine():
+    t = np.arange(0.0, 20.0, 1.0 / FS)
+    w = 2.0 * np.pi * 0.3
+    q = np.sin(w * t)[:, None] * np.ones(4)
+    meas = idf.filtered_rates(t, q, np.zeros_like(q), cutoff=5.0)
+    tk = meas.t
+    np.testing.assert_allclose(meas.qd[:, 0], w * np.cos(w * tk), atol=2e-3 * w)
+    np.testing.assert_allclose(meas.qdd[:, 0], -w * w * np.sin(w * tk), atol=5e-3 * w * w)
+
+
+def test_reader_names_the_missing_columns(tmp_path):
+    path = tmp_path / 'bad.csv'
+    path.write_text('t,q_joint_1,q_joint_2,q_joint_3,q_joint_4,tau_joint_1\n0,0,0,0,0,0\n'
+                    '1,0,0,0,0,0\n')
+    with pytest.raises(ValueError, match='missing tau_joint_2, tau_joint_3, tau_joint_4'):
+        idf.read_measurement_csv(path, NOMINAL.joint_names)
+
+
+def test_excitation_stays_inside_every_limit(excitation):
+    assert min(excitation.margins.values()) >= 0.0
+    q, qd, qdd = ex.fourier_series(excitation.coefficients, excitation.period,
+                                   excitation.t + excitation.period)
+    np.testing.assert_allclose(q, excitation.q, atol=1e-9)    # periodic, rates included
+    np.testing.assert_allclose(qd, excitation.qd, atol=1e-9)
+    np.testing.assert_allclose(np.gradient(excitation.q, excitation.t, axis=0)[2:-2],
+                               excitation.qd[2:-2], atol=1e-3)
