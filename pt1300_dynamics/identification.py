@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -38,6 +39,7 @@ __all__ = [
 FILTER_ORDER = 4
 _RANK_TOL = 1e-9       # |R_ii| / |R_00| below this: a dependent column (exact zeros are ~1e-15)
 _ZERO_COLUMN = 1e-12   # column norm relative to the largest: the parameter has no effect at all
+_NOISE_FLOOR = 1e-4    # smallest per-joint noise estimate, relative to the RMS torque
 
 
 class BaseParameters(NamedTuple):
@@ -293,6 +295,8 @@ class Identification(NamedTuple):
         Condition number of the weighted base regressor with unit-norm columns.
     tau_predicted : ndarray (n, 4)
     measurement : Measurement
+    solver_status : str
+        The consistent fit's solver and status (``optimal`` or ``optimal_inaccurate``).
     """
 
     robot: object
@@ -307,6 +311,7 @@ class Identification(NamedTuple):
     condition: float
     tau_predicted: np.ndarray
     measurement: Measurement
+    solver_status: str
 
     def report(self):
         """A plain-text report: condition, per-joint residuals and noise, base parameters."""
@@ -317,6 +322,7 @@ class Identification(NamedTuple):
                     else ''),
                  f'base parameters: {self.base.rank} of {len(self.base.columns)} standard; '
                  f'condition number (weighted, unit columns) {self.condition:.4g}',
+                 f'physically consistent fit: {self.solver_status}',
                  f'{"joint":<10}{"noise sigma [N m]":>20}{"rel. residual [%]":>20}']
         for j, n in enumerate(names):
             lines.append(f'{n:<10}{self.sigma[j]:20.4g}{100 * self.relative_residual[j]:20.4f}')
@@ -405,7 +411,8 @@ def identify(robot, measurement, payload_mass=0.0, friction=True, prior_weight=1
     x_ols = np.linalg.lstsq(A, rhs.reshape(-1), rcond=None)[0]
     e = rhs - Yb @ x_ols
     sigma = np.sqrt(np.sum(e ** 2, axis=0) / max(n - r, 1))
-    sigma = np.maximum(sigma, 1e-9 * np.max(np.abs(rhs)))
+    # noise-free data (a simulation) would weigh the prior out of double precision: floor it
+    sigma = np.maximum(sigma, _NOISE_FLOOR * np.sqrt(np.mean(rhs ** 2, axis=0)))
     # 2. weighted least squares
     Aw = (Yb / sigma[:, None]).reshape(-1, r)
     bw = (rhs / sigma).reshape(-1)
@@ -418,7 +425,7 @@ def identify(robot, measurement, payload_mass=0.0, friction=True, prior_weight=1
     # 3. physically consistent standard parameters nearest x_wls in the data's metric
     K = base.matrix()
     nb = _body_count(robot)
-    pi_c = _consistent_fit(R @ K, R @ x_wls, nominal[cols], _prior_scale(nominal[cols], nb),
+    pi_c, status = _consistent_fit(R @ K, R @ x_wls, nominal[cols], _prior_scale(nominal[cols], nb),
                            prior_weight, nb)
     standard = nominal.copy()
     standard[cols] = pi_c
@@ -429,7 +436,7 @@ def identify(robot, measurement, payload_mass=0.0, friction=True, prior_weight=1
                                     f'{condition:.4g}, payload {payload_mass:g} kg')
     ident_robot = _robot_from_config(config, robot)
     return Identification(ident_robot, config, base, x_wls, std, K @ pi_c, standard, sigma,
-                          rel, condition, tau_hat, meas)
+                          rel, condition, tau_hat, meas, status)
 
 
 def _consistent_fit(A, b, pi0, scale, prior_weight, nb):
@@ -454,10 +461,13 @@ def _consistent_fit(A, b, pi0, scale, prior_weight, nb):
     objective = (cp.sum_squares((A * scale) @ z - b)
                  + prior_weight * cp.sum_squares(z - pi0 / scale))
     problem = cp.Problem(cp.Minimize(objective), constraints)
-    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-7, tol_gap_rel=1e-7)
+    with warnings.catch_warnings():  # 'optimal_inaccurate' is reported in the result instead
+        warnings.simplefilter('ignore', UserWarning)
+        problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-6, tol_gap_rel=1e-6)
     if x.value is None or problem.status not in ('optimal', 'optimal_inaccurate'):
         raise RuntimeError(f'physically consistent fit failed: solver status {problem.status}')
-    return np.asarray(x.value, dtype=float)
+    return np.asarray(x.value, dtype=float), f'Clarabel: {problem.status}'
+
 
 
 def _prior_scale(pi0, nb):
