@@ -5,3 +5,7 @@ $(STAMPS)/ident: requirements/ident.txt requirements/constraints.txt | $(PY)
 	@mkdir -p $(STAMPS) && touch $@
 
 SETUP += $(STAMPS)/ident
+
+.PHONY: bench-ident
+bench-ident: setup
+	$(PY) bench/identification_speed.py
