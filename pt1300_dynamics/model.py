@@ -231,9 +231,6 @@ class Robot:
     available_models: tuple = field(default=())
     _raw: dict = field(default=None, repr=False)
     drive: Drive = None  # None when the YAML has no `drive:` section
-    # Derived constants computed on first use by the algorithms (e.g. the compiled Kane sums),
-    # shared by robots that differ only in payload mass. Not part of the description.
-    shared: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def payload_mass(self):
@@ -254,10 +251,9 @@ class Robot:
             np.asarray(inertia, dtype=float).tolist(), {}, 'payload.inertia')
         new = Body(pay.name, mass, pay.orientation, pay.point, pay.main_arm, pay.forearm,
                    com.copy(), inertia.copy())
-        same_shape = (np.array_equal(com, pay.com) and np.array_equal(inertia, pay.inertia))
         return Robot(self.name, self.gravity, self.geometry, self.joint_names, self.limits,
                      self.model, self.bodies, new, self.source, self.available_models, self._raw,
-                     self.drive, self.shared if same_shape else {})
+                     self.drive)
 
     def all_bodies(self, payload_mass=None):
         """The body set plus the payload (with ``payload_mass`` if given), as a tuple."""

@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import compiled as _cmp
 from . import dynamics as _dyn
 
 __all__ = ['BODY_PARAMETERS', 'DRIVE_PARAMETERS', 'CompiledRegressor', 'compile_regressor',
@@ -35,9 +36,7 @@ DRIVE_PARAMETERS = ('viscous', 'coulomb', 'rotor_inertia')
 N_BODY = len(BODY_PARAMETERS)
 # (row, column) of the symmetric inertia entries in the order of BODY_PARAMETERS[4:]
 _INERTIA_ENTRIES = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
-_BLOCK = _dyn._BLOCK
-# rows of dynamics._stacked: inertial, velocity and gravity columns of the 4 joints
-_INERTIAL, _VELOCITY, _GRAVITY = slice(0, 4), slice(4, 8), slice(8, 12)
+_BLOCK = _cmp._BLOCK
 
 
 class CompiledRegressor(NamedTuple):
@@ -123,12 +122,12 @@ def _require_drive(robot):
 
 
 def _unit_lumps(body, gravity):
-    """The 10 lumps (dynamics._Lump) of one body, one per standard parameter at value 1."""
-    group = np.array([_dyn._GROUP[body.orientation]])
+    """The 10 lumps (compiled._Lump) of one body, one per standard parameter at value 1."""
+    group = np.array([_cmp._GROUP[body.orientation]])
     zero_i = np.zeros((1, 3, 3))
 
     def lump(C, mass=1.0, inertia=zero_i):
-        return _dyn._lump(np.array([mass]), C[None], group, inertia, gravity)
+        return _cmp._lump(np.array([mass]), C[None], group, inertia, gravity)
 
     def coefficients(com):
         return type(body)(body.name, 1.0, body.orientation, body.point, body.main_arm,
@@ -142,7 +141,7 @@ def _unit_lumps(body, gravity):
         both, alone = lump(C_o + E), lump(E)
         # the cross terms m c_i (L_o^T L_E + L_E^T L_o); m c_i c_j L_E^T L_E is the parallel
         # axis part of the origin inertia. Gravity is linear in C: its c_i part is lump(E).bg.
-        out.append(_dyn._Lump(both.A - base.A - alone.A, both.B - base.B - alone.B,
+        out.append(_cmp._Lump(both.A - base.A - alone.A, both.B - base.B - alone.B,
                               alone.bg, np.zeros((4, 3, 3))))
     for i, j in _INERTIA_ENTRIES:
         unit = np.zeros((1, 3, 3))
@@ -162,7 +161,7 @@ def compile_regressor(robot):
 
     def polys(key, lumps):
         if key not in cache:
-            cache[key] = np.stack([_total(_dyn._stacked(_dyn._polarize(x))) for x in lumps], -1)
+            cache[key] = np.stack([_total(_cmp._stacked(_cmp._polarize(x))) for x in lumps], -1)
         return cache[key]
 
     columns = []
@@ -174,11 +173,11 @@ def compile_regressor(robot):
     scale = np.max(np.abs(K), axis=(0, 1), keepdims=True)
     K = np.where(np.abs(K) > 1e-12 * np.maximum(scale, 1e-300), K, 0.0)  # polarization round-off
     rows = np.flatnonzero(np.any(K != 0.0, axis=(1, 2)))
-    fpairs, ta = np.unique(_dyn._TERM_F[rows], axis=0, return_inverse=True)
-    wpairs, tb = np.unique(_dyn._TERM_W[rows], axis=0, return_inverse=True)
+    fpairs, ta = np.unique(_cmp._TERM_F[rows], axis=0, return_inverse=True)
+    wpairs, tb = np.unique(_cmp._TERM_W[rows], axis=0, return_inverse=True)
     n_rigid = K.shape[-1]
     KT = K[rows].reshape(len(rows), 4 * n_rigid).T
-    terms = _dyn._Terms(tuple(fpairs.T), tuple(wpairs.T), (ta.ravel(), tb.ravel()), None,
+    terms = _cmp._Terms(tuple(fpairs.T), tuple(wpairs.T), (ta.ravel(), tb.ravel()), None,
                         None, None)
     target = np.flatnonzero(np.any(KT != 0.0, axis=1))
     distinct, source = np.unique(KT[target], axis=0, return_inverse=True)
@@ -191,14 +190,13 @@ def compile_regressor(robot):
 
 def _total(K):
     """Per-joint totals of a ``_stacked`` coefficient table: inertial + velocity + gravity."""
-    return K[:, _INERTIAL] + K[:, _VELOCITY] + K[:, _GRAVITY]
+    return K[:, _cmp.INERTIAL] + K[:, _cmp.VELOCITY] + K[:, _cmp.GRAVITY]
 
 
 def _compiled(robot):
-    comp = robot.shared.get('regressor')
-    if comp is None:
-        comp = robot.shared['regressor'] = compile_regressor(robot)
-    return comp
+    d = robot.drive
+    drive = None if d is None else (d.gear_ratio.tobytes(), d.friction_band)
+    return _cmp.cached(robot, ('regressor', robot.joint_names, drive), compile_regressor)
 
 
 def regressor(robot, q, qd, qdd, drive=True, compiled=None):
@@ -213,7 +211,8 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None):
         Append the 12 drive-train columns (viscous, Coulomb, rotor inertia per joint); needs the
         YAML's ``drive:`` section (gear ratios and friction band).
     compiled : CompiledRegressor, optional
-        From :func:`compile_regressor`; by default built on first use and kept with the robot.
+        From :func:`compile_regressor`; by default built on first use
+        (:func:`pt1300_dynamics.compiled.cached`).
 
     Returns
     -------
@@ -236,7 +235,7 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None):
     target = (comp.target // nr) * p + comp.target % nr
     for i in range(0, n, _BLOCK):
         j = min(i + _BLOCK, n)
-        prod = _dyn._products(comp.terms, q2[i:j], qd2[i:j], qdd2[i:j])
+        prod = _cmp._products(comp.terms, q2[i:j], qd2[i:j], qdd2[i:j])
         flat[i:j, target] = (prod.T @ comp.coefficients)[:, comp.source]
     if drive:
         joint = np.arange(4)

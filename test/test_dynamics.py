@@ -264,9 +264,10 @@ def test_payload_mass_change_reuses_the_compilation_and_stays_exact():
     base = FULL.with_payload(mass=300.0)
     pt.inverse_dynamics(base, q, qd, qdd)
     light = base.with_payload(mass=75.0)
-    assert light.shared is base.shared            # same bodies: no recompilation
+    compiled = pt.dynamics._cmp.compiled
+    assert compiled(light) is compiled(base)      # same bodies: no recompilation
     moved = base.with_payload(com=[0.1, 0.0, -0.2])
-    assert moved.shared is not base.shared        # payload geometry changed: its own sums
+    assert compiled(moved) is not compiled(base)  # payload geometry changed: its own sums
     for robot in (light, moved):
         ref = pt.inverse_dynamics(robot, q, qd, qdd, method='bodies')
         rel_close(pt.inverse_dynamics(robot, q, qd, qdd).total, ref.total, 1e-11)
