@@ -19,6 +19,9 @@ VENV_ONLY = {
     'test_validation_pinocchio.py': ('pinocchio',),
     'test_validation_lagrange.py': ('sympy',),
     'test_urdf.py': ('pinocchio',),
+    'test_regressor.py': ('pinocchio',),
+    'test_identification.py': ('mujoco', 'scipy', 'cvxpy', 'clarabel'),
+    'test_cli_identify.py': ('scipy', 'cvxpy', 'clarabel'),
     'test_cdr.py': ('hypothesis',),
     'test_fuzz_node.py': ('hypothesis',),
 }
