@@ -20,7 +20,7 @@ VENV_ONLY = {
     'test_validation_lagrange.py': ('sympy',),
     'test_urdf.py': ('pinocchio',),
     'test_regressor.py': ('pinocchio',),
-    'test_identification.py': ('mujoco', 'scipy', 'cvxpy', 'clarabel'),
+    'test_identification.py': ('mujoco', 'pinocchio', 'scipy', 'cvxpy', 'clarabel'),
     'test_cli_identify.py': ('scipy', 'cvxpy', 'clarabel'),
     'test_cdr.py': ('hypothesis',),
     'test_fuzz_node.py': ('hypothesis',),

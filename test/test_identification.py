@@ -208,6 +208,19 @@ def test_written_config_is_read_by_everything_downstream(identified, tmp_path):
     sizing = motor_sizing(robot, np.arange(len(q)) / FS, q, qd, qdd)
     assert np.all(np.isfinite(sizing.rms_torque_motor))
     np.testing.assert_allclose(robot.drive.viscous, identified.robot.drive.viscous)
+    # ... and the URDF generated from it carries the identified dynamics (Pinocchio's rnea)
+    import pinocchio as pin
+
+    from pt1300_dynamics.urdf import robot_urdf
+    urdf = tmp_path / 'identified.urdf'
+    urdf.write_text(robot_urdf(robot))
+    model = pin.buildModelFromUrdf(str(urdf), mimic=True)
+    model.gravity.linear[:] = [0.0, 0.0, -robot.gravity]
+    data = model.createData()
+    for k in range(0, len(q), 997):
+        want = pt.inverse_dynamics(robot, q[k], qd[k], qdd[k], payload_mass=0.0).total
+        np.testing.assert_allclose(pin.rnea(model, data, q[k], qd[k], qdd[k]), want,
+                                   rtol=1e-9, atol=1e-9 * np.abs(want).max())
 
 
 def test_base_regressor_reproduces_the_dependent_columns_on_new_states():
