@@ -1,6 +1,6 @@
 """Interpolation of joint trajectories: spline rates, quintic Hermite playback, stream rates.
 
-Numpy only, shared by the node (:mod:`pt1300_dynamics.ros.trajectory` re-exports these names),
+Numpy only, shared by the node (:mod:`pt1300_dynamics.ros.engine`),
 the engineering tools (:func:`~pt1300_dynamics.engineering.read_trajectory_csv`) and the
 feedforward measurements (:mod:`pt1300_dynamics.feedforward`). Arrays are rows = time steps,
 columns = joints; times in s, positions in rad, rates in rad/s and rad/s^2.
