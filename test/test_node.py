@@ -58,7 +58,7 @@ def session(ros_workspace, tmp_path_factory):
     client = Client()
     for msg_type, topic in ((JointState, STATE), (PoseStamped, POSE), (EffortComponents, EFFORT),
                             (JointTrajectory, TRAJ), (DiagnosticArray, DIAG)):
-        client.listen(msg_type, topic)
+        client.listen(msg_type, topic, qos=200)  # as deep as the node's state outputs
     pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
     cpub = client.node.create_publisher(MultiDOFJointTrajectory, 'cartesian_trajectory', 10)
     subs = client.node.subscriptions
@@ -197,17 +197,18 @@ def test_trajectory_feedforward_and_playback(session, robot, q_home):
     # depends on the CPU the node gets (a shared 2-core VM skips some): only a loose count.
     assert len(samples) >= 0.25 * 500 * t[-1]
     assert 0.75 / 500 < np.median(np.diff(stamps)) * 1e-9 < 1.25 / 500
-    mid = samples[len(samples) // 2]  # between knots: quintic interpolation, then the core
+    # Between knots (quintic interpolation, then the core), a sample whose effort components
+    # arrived too: a slow client's keep-last reader may have dropped some of them.
+    client.spin_for(0.2)
+    with_components = [m for m in samples[1:-1] if answered(client, EFFORT, m.header.stamp)]
+    assert len(with_components) >= 0.5 * len(samples[1:-1])
+    mid = with_components[len(with_components) // 2]
     want = pt.inverse_dynamics(robot, mid.position, mid.velocity, _qdd_of(robot, mid, client))
     np.testing.assert_allclose(mid.effort, want.total, atol=1e-9)
 
 
 def _qdd_of(robot, state, client):
-    """Accelerations of a played-back sample, recovered from its inertial torque: M^-1 tau_in.
-
-    The sample's effort components are published after its JointState: wait for them.
-    """
-    assert client.spin_until(lambda: answered(client, EFFORT, state.header.stamp), 5.0)
+    """Accelerations of a played-back sample, recovered from its inertial torque: M^-1 tau_in."""
     comp = answered(client, EFFORT, state.header.stamp)[0]
     return np.linalg.solve(pt.mass_matrix(robot, state.position), np.array(comp.inertial))
 
