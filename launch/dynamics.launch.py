@@ -11,7 +11,8 @@
 - ``rviz:=true``: RViz with ``share/pt1300_dynamics/rviz/pt1300.rviz`` (robot model and the
   feedforward pose); implies nothing else, so use it with ``description:=true``.
 - ``fastdds_profile:=true``: run the node on ``config/fastdds_node.xml`` (large samples freed
-  after use; docs/NODE.md says what it saves), unless RMW_IMPLEMENTATION is not Fast DDS.
+  after use; docs/NODE.md says what it saves), unless RMW_IMPLEMENTATION is not Fast DDS or
+  a Fast DDS profile is configured already (``pt1300_dynamics.ros.runtime.use_fastdds_profile``).
 """
 import os
 
@@ -55,11 +56,11 @@ def _nodes(context):
     sim_time = {'use_sim_time': _truthy(arg['use_sim_time'])}
     ros_args = ['--log-level', arg['log_level']]
     env = {}
-    if _truthy(arg['fastdds_profile']) and \
-            os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') == 'rmw_fastrtps_cpp':
-        profile = _share('config', 'fastdds_node.xml')
-        env = {'FASTRTPS_DEFAULT_PROFILES_FILE': profile,
-               'FASTDDS_DEFAULT_PROFILES_FILE': profile, 'RMW_FASTRTPS_USE_QOS_FROM_XML': '1'}
+    if _truthy(arg['fastdds_profile']):  # the node's environment, as runtime.py decides it
+        from pt1300_dynamics.ros.runtime import FASTDDS_ENV, use_fastdds_profile
+        full = dict(os.environ)
+        if use_fastdds_profile(full):
+            env = {name: full[name] for name in FASTDDS_ENV}
     nodes = [Node(package=PACKAGE, executable='dynamics_node', name='dynamics_node',
                   namespace=arg['namespace'], parameters=[params, sim_time],
                   ros_arguments=ros_args, additional_env=env, output='screen',
