@@ -1,6 +1,6 @@
 """dynamics_node latency against a bare rclpy echo node, one run, per executor.
 
-    make bench-node        (or: . install/setup.sh; python bench/node_latency.py)
+    make bench-node        (or: . build/ws/install/setup.sh; python bench/node_latency.py)
 
 Process layout, the same for both: this process publishes one-point JointTrajectory setpoints on
 ``joint_trajectory`` at --rate and listens on ``feedforward/joint_states``; the node under test
