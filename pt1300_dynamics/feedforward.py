@@ -47,8 +47,8 @@ def feedforward_trajectory(robot, t, q, qd=None, qdd=None, period=RESAMPLE_PERIO
         Rates (rad/s, rad/s^2); missing ones from :func:`~pt1300_dynamics.interpolation.
         fill_rates` (the node's splines).
     period : float
-        Largest grid step, s (:func:`~pt1300_dynamics.interpolation.knot_grid`); 0 keeps the
-        input points.
+        Largest grid step, s (:func:`~pt1300_dynamics.interpolation.knot_grid`); 0, or input
+        points already at most ``period`` apart, keep the input points as they are.
     max_points : int
         Largest resampled trajectory accepted.
 
@@ -60,7 +60,8 @@ def feedforward_trajectory(robot, t, q, qd=None, qdd=None, period=RESAMPLE_PERIO
     q = np.asarray(q, dtype=float)
     qd, qdd = fill_rates(t, q, qd, qdd)
     points = JointPoints(t, q, qd, qdd)
-    if period != 0:
+    # resampled where a segment is longer than the period (knot_grid's rule); else as they are
+    if period != 0 and not np.all(np.diff(t) <= period * (1.0 + 1e-9)):
         points = resample_uniform(t, q, qd, qdd, period, max_points)
     return Feedforward(points, inverse_dynamics(robot, points.q, points.qd, points.qdd))
 

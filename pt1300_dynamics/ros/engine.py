@@ -113,7 +113,7 @@ def trajectory(settings, points):
     except ValueError as exc:  # the grid would be larger than max_points
         raise InputError('too_many_points', f'resampled every {period:g} s: {exc}') from None
     checked_torques(settings.robot, *ff.points[1:], effort=ff.effort)
-    out = knots if period == 0 else ff.points
+    out = ff.points if ff.points.t.size != t.size else knots  # resampled, or as they came
     return TrajectoryAnswer(knots, out, ff.effort, settings.robot)
 
 
