@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .analysis import pyplot, save_figure
+from .analysis import pyplot, read_joint_csv, save_figure
 from .dynamics import Effort, forward_dynamics, inverse_dynamics
 from .interpolation import fill_rates
 from .kinematics import as_joint_array
@@ -137,29 +137,9 @@ def read_trajectory_csv(path, joint_names):
     the velocities).
     Returns ``(t, q, qd, qdd)``.
     """
-    with open(path, newline='') as fh:
-        rows = list(csv.reader(fh))
-    if len(rows) < 3:
-        raise ValueError(f'{path}: need a header and at least 2 samples')
-    header = rows[0]
-    try:
-        data = np.array(rows[1:], dtype=float)
-    except ValueError:
-        raise ValueError(f'{path}: non-numeric value in the samples') from None
-
-    def cols(prefix):
-        names = [f'{prefix}_{n}' for n in joint_names]
-        if not all(n in header for n in names):
-            return None
-        return data[:, [header.index(n) for n in names]]
-
-    if 't' not in header or cols('q') is None:
-        raise ValueError(f'{path}: expected columns t and q_{joint_names[0]} .. '
-                         f'q_{joint_names[-1]}')
-    t, q = data[:, header.index('t')], cols('q')
-    if not np.all(np.isfinite(data)) or not np.all(np.diff(t) > 0.0):
-        raise ValueError(f'{path}: times must increase and values be finite')
-    qd, qdd = fill_rates(t, q, cols('qd'), cols('qdd'))
+    t, columns = read_joint_csv(path, joint_names)
+    q = columns('q')
+    qd, qdd = fill_rates(t, q, columns('qd'), columns('qdd'))
     return t, q, qd, qdd
 
 

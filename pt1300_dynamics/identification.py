@@ -27,6 +27,7 @@ import numpy as np
 import yaml
 
 from . import regressor as reg
+from .analysis import read_joint_csv
 from .model import load_robot
 
 __all__ = [
@@ -197,30 +198,9 @@ def read_measurement_csv(path, joint_names, cutoff=None):
     -------
     Measurement
     """
-    with open(path, newline='') as fh:
-        rows = list(csv.reader(fh))
-    if len(rows) < 3:
-        raise ValueError(f'{path}: need a header and at least 2 samples, got {len(rows)} rows')
-    header = [h.strip() for h in rows[0]]
-    try:
-        data = np.array(rows[1:], dtype=float)
-    except ValueError:
-        raise ValueError(f'{path}: non-numeric value in the samples') from None
-
-    def cols(prefix, required):
-        names = [f'{prefix}_{n}' for n in joint_names]
-        missing = [n for n in names if n not in header]
-        if missing and required:
-            raise ValueError(f'{path}: expected columns t, q_<joint>..., tau_<joint>... for '
-                             f'joints {", ".join(joint_names)}; missing {", ".join(missing)}')
-        return None if missing else data[:, [header.index(n) for n in names]]
-
-    if 't' not in header:
-        raise ValueError(f'{path}: expected a column t (s), got {", ".join(header)}')
-    t, q, tau = data[:, header.index('t')], cols('q', True), cols('tau', True)
-    if not np.all(np.isfinite(data)) or not np.all(np.diff(t) > 0.0):
-        raise ValueError(f'{path}: times must increase and values be finite')
-    qd, qdd = cols('qd', False), cols('qdd', False)
+    t, columns = read_joint_csv(path, joint_names, required=('q', 'tau'))
+    q, tau = columns('q'), columns('tau')
+    qd, qdd = columns('qd'), columns('qdd')
     if qd is not None and qdd is not None:
         return Measurement(t, q, qd, qdd, tau, '')
     return filtered_rates(t, q, tau, **({} if cutoff is None else {'cutoff': cutoff}))

@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .kinematics import as_joint_array
+from .dynamics import _broadcast
 from .linkage import build_linkage, node_frames
 
 __all__ = ['Wrench', 'BearingLoads', 'JointLoads', 'base_wrench', 'slewing_bearing_loads',
@@ -212,15 +212,6 @@ def _pin_name(link, closure):
     return f'{link.nodes[closure.b].name}-{link.nodes[closure.a].name}'
 
 
-def _states(q, qd, qdd):
-    arrs = [as_joint_array(a, n) for a, n in ((q, 'q'), (qd, 'qd'), (qdd, 'qdd'))]
-    try:
-        return np.broadcast_arrays(*arrs)
-    except ValueError:
-        raise ValueError('Expected `q`, `qd`, `qdd` to broadcast together, got shapes '
-                         + ', '.join(str(a.shape) for a in arrs)) from None
-
-
 def _masses(robot, tree, payload_mass):
     mass = tree.mass
     if payload_mass is not None and tree.payload >= 0:
@@ -292,7 +283,7 @@ def base_wrench(robot, q, qd, qdd, payload_mass=None):
     Wrench
         ``force`` (N) and ``moment`` (N*m), each (..., 3).
     """
-    q, qd, qdd = _states(q, qd, qdd)
+    q, qd, qdd = _broadcast(q, qd, qdd)
     _, _, _, F, M = _inertial(robot, _tree(robot), q, qd, qdd, payload_mass)
     return Wrench(-F.sum(axis=-2), -M.sum(axis=-2))
 
@@ -331,7 +322,7 @@ def joint_loads(robot, q, qd, qdd, payload_mass=None):
     ValueError
         Bad shapes, or a linkage whose passive joints do not determine its in-plane pin forces.
     """
-    q, qd, qdd = _states(q, qd, qdd)
+    q, qd, qdd = _broadcast(q, qd, qdd)
     tree = _tree(robot)
     link = tree.link
     R, o, s, F, M = _inertial(robot, tree, q, qd, qdd, payload_mass)
