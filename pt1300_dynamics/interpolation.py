@@ -439,6 +439,13 @@ class StreamDifferentiator:
         self._t.clear()
         self._q.clear()
 
+    def state(self):
+        """The window (to :meth:`restore` after a tentative run of updates)."""
+        return list(self._t), list(self._q)
+
+    def restore(self, state):
+        self._t, self._q = list(state[0]), list(state[1])
+
     def update(self, t, q):
         """Add the setpoint ``q`` at time ``t`` (s); return ``(qd, qdd)`` at ``t``."""
         ts, qs = self._window(t, q)

@@ -231,7 +231,8 @@ class InProcessNode:
 
     For tests that drive the callbacks and service handlers directly (fuzzing, faults): no
     executor, no discovery. Every publish goes through the real publisher (so a message that
-    cannot be serialised fails the test) and a deserialised copy lands in ``outbox[key]``
+    cannot be serialised fails the test) and a deserialised copy (of the bytes, where the node
+    publishes bytes) lands in ``outbox[key]``
     (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``); the node refills its
     streaming messages in place, so references would not do.
 
@@ -260,8 +261,9 @@ class InProcessNode:
             box, publish, msg_type = self.outbox[key], pub.publish, pub.msg_type
 
             def capture(msg, box=box, publish=publish, msg_type=msg_type):
-                publish(msg)
-                box.append(deserialize_message(serialize_message(msg), msg_type))
+                publish(msg)  # bytes (what the node serialised itself) or a message object
+                data = msg if isinstance(msg, bytes) else serialize_message(msg)
+                box.append(deserialize_message(data, msg_type))
             pub.publish = capture
         if settle:
             for attr in ('on_joint_trajectory', 'on_cartesian_trajectory'):

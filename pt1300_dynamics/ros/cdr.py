@@ -23,13 +23,15 @@ points are walked one by one. Truncated or inconsistent bytes raise :class:`CdrE
 """
 from __future__ import annotations
 
+import operator
 import struct
 from typing import NamedTuple
 
 import numpy as np
 
 __all__ = ['CdrError', 'TooManyPointsError', 'JointTrajectoryCdr', 'parse_joint_trajectory',
-           'build_joint_trajectory', 'FIELDS', 'ENCAPSULATION']
+           'build_joint_trajectory', 'SetpointLayout', 'setpoint_layout', 'SetpointValues',
+           'read_setpoints', 'MessageWriter', 'FIELDS', 'ENCAPSULATION']
 
 ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR_LE, options 0
 FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
@@ -399,3 +401,190 @@ def _view(buf, dtype, offset, count, stride, width):
     return np.ndarray((count, width), dtype=dtype, buffer=buf, offset=_HEAD + offset,
                       strides=(stride, dtype.itemsize))
 
+
+
+# ------------------------------------------------------------------------ streams of setpoints
+class SetpointLayout(NamedTuple):
+    """Where the values of a one-point ``JointTrajectory`` sit, for every message laid out alike.
+
+    A setpoint stream repeats the same frame_id, joint names and array counts in every message:
+    only the stamp, the values and ``time_from_start`` change. ``unpack`` (one ``struct``
+    format for the whole message, padding skipped) reads a message of ``size`` bytes into a
+    tuple whose items ``fixed`` (an ``itemgetter``) must equal ``key`` (the counts, lengths and
+    text of the message it was learned from) and whose items ``values`` are, in order,
+    ``stamp.sec, stamp.nanosec``, the values of each field of nonzero ``widths`` (FIELDS
+    order) and ``time_from_start.sec, .nanosec``. One call per message (:func:`read_setpoints`)
+    instead of a parse.
+    """
+
+    size: int
+    unpack: object            # struct.Struct.unpack_from
+    fixed: object             # operator.itemgetter of the layout's bytes items
+    key: tuple
+    values: object            # operator.itemgetter of the numbers
+    widths: tuple             # each field's count
+    frame_id: str
+    joint_names: tuple
+
+
+def setpoint_layout(parsed):
+    """The :class:`SetpointLayout` of a parsed one-point message (:func:`parse_joint_trajectory`).
+
+    The bytes compared are the counts, lengths and text (not the padding, which
+    ``serialize_message`` leaves uninitialised).
+    """
+    if len(parsed) != 1:
+        raise ValueError(f'a setpoint layout needs a one-point message, got {len(parsed)} points')
+    data = parsed.data
+    items = [(_HEAD, 'iI', 8)]  # (data offset, struct code, size); 's' items are the key
+    r = _Reader(data)
+    r.pos = 8
+
+    def word():  # the next aligned uint32, part of the key
+        r.align(4)
+        items.append((_HEAD + r.pos, '4s', 4))
+        return r.u32('layout')
+
+    def text(n):
+        items.append((_HEAD + r.pos, f'{n}s', n))
+        r.pos += n
+
+    text(word())  # header.frame_id
+    for _ in range(word()):  # the joint names
+        text(word())
+    word()  # the point count (1)
+    widths = []
+    for _ in FIELDS:
+        width = word()
+        if width:
+            r.align(8)
+            items.append((_HEAD + r.pos, f'{width}d', 8 * width))
+        widths.append(width)
+        r.pos += 8 * width
+    r.align(4)
+    items.append((_HEAD + r.pos, 'iI', 8))
+    fmt, pos, fixed, values, k = ['<'], 0, [], [], 0
+    for offset, code, size in items:
+        if offset > pos:
+            fmt.append(f'{offset - pos}x')
+        fmt.append(code)
+        n = 1 if code.endswith('s') else (2 if code == 'iI' else int(code[:-1]))
+        (fixed if code.endswith('s') else values).extend(range(k, k + n))
+        k += n
+        pos = offset + size
+    unpack = struct.Struct(''.join(fmt)).unpack_from
+    fixed_of, values_of = operator.itemgetter(*fixed), operator.itemgetter(*values)
+    return SetpointLayout(len(data), unpack, fixed_of, fixed_of(unpack(data)), values_of,
+                          tuple(widths), parsed.frame_id, tuple(parsed.joint_names))
+
+
+class SetpointValues(NamedTuple):
+    """Messages read with a :class:`SetpointLayout`: one row per message that matched it."""
+
+    rows: list                # indices into the messages given to read_setpoints
+    stamp_sec: np.ndarray     # (m,) int64
+    stamp_nanosec: np.ndarray
+    fields: tuple             # per FIELDS entry: (m, width) float64, or None when width is 0
+    tfs_sec: np.ndarray       # (m,) int64
+    tfs_nanosec: np.ndarray
+
+
+def read_setpoints(layout, messages):
+    """Read every message of ``messages`` (bytes) laid out as ``layout``; the others are skipped.
+
+    Returns :class:`SetpointValues` (``rows`` says which matched), or None if none did. One
+    ``struct`` call per message; the values bit for bit as :func:`parse_joint_trajectory`
+    reads them.
+    """
+    size, unpack, fixed, key, values = (layout.size, layout.unpack, layout.fixed, layout.key,
+                                        layout.values)
+    rows, numbers = [], []
+    for i, data in enumerate(messages):
+        if len(data) == size:
+            got = unpack(data)
+            if fixed(got) == key:
+                rows.append(i)
+                numbers.append(values(got))
+    if not rows:
+        return None
+    table = np.array(numbers)                     # float64: exact for the int32/uint32 words
+    fields, col = [], 2
+    for width in layout.widths:
+        fields.append(table[:, col:col + width] if width else None)
+        col += width
+    ints = table[:, [0, 1, col, col + 1]].astype(np.int64)
+    return SetpointValues(rows, ints[:, 0], ints[:, 1], tuple(fields), ints[:, 2], ints[:, 3])
+
+
+class MessageWriter:
+    """Serialized bytes of a message whose layout is fixed once its strings are: many at once.
+
+    The message is a ``std_msgs/Header`` followed by ``parts``, each ``('strings', names)``
+    (a ``string[]``), ``('doubles', name, n)`` (a ``float64[]`` of ``n`` values) or
+    ``('fixed', name, n)`` (``n`` float64 fields in a row, e.g. a Pose). The template (frame_id,
+    strings, counts) is built once; :meth:`write` fills stamps and values of many messages with
+    array copies and returns one ``bytes`` per message, what ``publisher.publish`` sends as is.
+    """
+
+    def __init__(self, frame_id, parts):
+        buf = bytearray(ENCAPSULATION) + bytes(8) + _string(frame_id)
+
+        def align(n):
+            buf.extend(bytes(-(len(buf) - _HEAD) % n))
+
+        self.offsets = {}
+        for part in parts:
+            if part[0] == 'strings':
+                align(4)
+                buf += _U32.pack(len(part[1]))
+                for text in part[1]:
+                    align(4)
+                    buf += _string(text)
+            elif part[0] == 'doubles':
+                _, name, n = part
+                align(4)
+                buf += _U32.pack(n)
+                if n:
+                    align(8)
+                self.offsets[name] = (len(buf), n)
+                buf += bytes(8 * n)
+            elif part[0] == 'fixed':
+                _, name, n = part
+                align(8)
+                self.offsets[name] = (len(buf), n)
+                buf += bytes(8 * n)
+            else:
+                raise ValueError(f'unknown message part {part[0]!r}')
+        self.frame_id = frame_id
+        self.size = len(buf)
+        # One struct for the whole message: the template's bytes between the stamp and the
+        # values as 's' items, so a message is one pack(chunk, sec, nanosec, chunk, values...).
+        cuts = sorted((o, n, name) for name, (o, n) in self.offsets.items() if n)
+        fmt, self._chunks, self._names = ['<4siI'], [bytes(buf[:_HEAD])], []
+        pos = _HEAD + 8
+        for offset, n, name in cuts:
+            fmt.append(f'{offset - pos}s{n}d')
+            self._chunks.append(bytes(buf[pos:offset]))
+            self._names.append(name)
+            pos = offset + 8 * n
+        fmt.append(f'{len(buf) - pos}s')
+        self._tail = bytes(buf[pos:])
+        self._pack = struct.Struct(''.join(fmt)).pack
+
+    def write(self, stamp_sec, stamp_nanosec, **values):
+        """One message per row: ``stamp_*`` (m,), every named part (m, n); a list of bytes."""
+        sec = np.asarray(stamp_sec, dtype=np.int64).reshape(-1).tolist()
+        nsec = np.asarray(stamp_nanosec, dtype=np.int64).reshape(-1).tolist()
+        m = len(sec)
+        columns = [np.asarray(values[name], dtype=float).reshape(m, -1).tolist()
+                   for name in self._names]
+        head, chunks, tail, pack = self._chunks[0], self._chunks[1:], self._tail, self._pack
+        out = []
+        for i in range(m):
+            args = [head, sec[i], nsec[i]]
+            for chunk, column in zip(chunks, columns):
+                args.append(chunk)
+                args += column[i]
+            args.append(tail)
+            out.append(pack(*args))
+        return out

@@ -20,7 +20,7 @@ from pt1300_dynamics.ros import cdr
 
 __all__ = ['f64', 'pose_msg', 'pose_stamped', 'joint_state', 'effort_components',
            'joint_trajectory', 'duration_from_sec', 'split_seconds', 'feedforward_trajectory',
-           'diagnostics', 'StateMessages']
+           'diagnostics', 'startup_summary', 'StateMessages']
 
 
 def f64(values):
@@ -135,54 +135,74 @@ def diagnostics(report, name, hardware_id, stamp):
     return msg
 
 
-class StateMessages:
-    """The streaming outputs, allocated once and refilled for every setpoint.
+def startup_summary(robot, p):
+    """The node's start-up log line: robot, topics, rates (``p``: its parameter values)."""
+    return (f'loaded {robot.source} (model {robot.model}, payload {p["payload_mass"]:g} kg, '
+            f'joints {",".join(p["joint_names"])}); in: {p["joint_trajectory_topic"]}, '
+            f'{p["cartesian_trajectory_topic"]}; out: {p["joint_states_topic"]}, '
+            f'{p["pose_topic"]}, {p["effort_components_topic"]}, {p["trajectory_topic"]} '
+            f'(resampled every {p["resample_period"]:g} s)'
+            + (f', {p["effort_command_topic"]}' if p['effort_command_topic'] else '')
+            + f'; playback {p["publish_rate"]:g} Hz, frame {p["frame_id"]}, '
+            f'executor {p["executor"]}')
 
-    ``publish`` serialises the message before it returns, so refilling the same objects is safe;
-    it saves the construction and the per-element checks of the name lists at 1 kHz. Stamps are
-    given as ``(sec, nanosec)``.
+
+class StateMessages:
+    """The streaming outputs as serialized bytes, many at once (:class:`cdr.MessageWriter`).
+
+    A 1 kHz stream answers every setpoint with three messages: building and converting message
+    objects cost ~3x the publish itself (docs/NODE.md). The layouts depend on the frame_id and
+    the joint names only, so one writer per frame_id (the last few) fills stamps and values of
+    a whole batch with array copies. Stamps are given as ``(sec, nanosec)`` arrays (m,), values
+    as (m, 4) arrays; each method returns a list of ``bytes``, one per row.
     """
 
+    KEEP = 8  # writers kept per kind (frame_ids seen lately)
+
     def __init__(self, names, command_index=None):
-        self._state = JointState()
-        self._state.name = list(names)
-        self._pose = PoseStamped()
-        self._effort = EffortComponents()
-        self._effort.name = list(names)
+        self._names = list(names)
+        self._writers = {}
         self._command = Float64MultiArray()
         self._command_index = None if command_index is None else np.asarray(command_index)
 
-    def joint_state(self, sec, nanosec, frame_id, q, qd, tau):
+    def _writer(self, kind, frame_id):
+        key = (kind, frame_id)
+        w = self._writers.get(key)
+        if w is None:
+            if len(self._writers) >= 3 * self.KEEP:
+                self._writers.clear()
+            parts = {'state': [('strings', self._names)] + [('doubles', f, len(self._names))
+                                                            for f in _STATE_FIELDS],
+                     'effort': [('strings', self._names)] + [('doubles', f, len(self._names))
+                                                             for f in _EFFORT_FIELDS],
+                     'pose': [('fixed', 'pose', 7)]}[kind]
+            w = self._writers[key] = cdr.MessageWriter(frame_id, parts)
+        return w
+
+    def joint_states(self, sec, nanosec, frame_id, q, qd, tau):
         """``sensor_msgs/JointState``: position, velocity, effort (the total torque)."""
-        msg = self._state
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.header.frame_id = frame_id
-        msg.position = f64(q)
-        msg.velocity = f64(qd)
-        msg.effort = f64(tau)
-        return msg
+        return self._writer('state', frame_id).write(sec, nanosec, position=q, velocity=qd,
+                                                     effort=tau)
 
     def effort_components(self, sec, nanosec, frame_id, effort):
-        """``EffortComponents`` from a core ``Effort`` of one state."""
-        msg = self._effort
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.header.frame_id = frame_id
-        msg.total, msg.inertial, msg.coriolis, msg.gravity = (f64(p) for p in effort)
-        return msg
+        """``EffortComponents`` from a core ``Effort`` of (m, 4) arrays."""
+        return self._writer('effort', frame_id).write(sec, nanosec, **dict(zip(_EFFORT_FIELDS,
+                                                                                effort)))
 
-    def pose_stamped(self, sec, nanosec, frame_id, x):
-        """``geometry_msgs/PoseStamped`` from ``[x, y, z, yaw]`` in ``frame_id``."""
-        msg = self._pose
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.header.frame_id = frame_id
-        p = msg.pose
-        p.position.x, p.position.y, p.position.z = float(x[0]), float(x[1]), float(x[2])
-        half = 0.5 * float(x[3])
-        p.orientation.z, p.orientation.w = math.sin(half), math.cos(half)
-        return msg
+    def poses(self, sec, nanosec, frame_id, x):
+        """``geometry_msgs/PoseStamped`` from ``[x, y, z, yaw]`` rows (the yaw about z)."""
+        x = np.asarray(x, dtype=float).reshape(-1, 4)
+        pose = np.zeros((len(x), 7))
+        pose[:, :3] = x[:, :3]
+        pose[:, 5], pose[:, 6] = np.sin(0.5 * x[:, 3]), np.cos(0.5 * x[:, 3])
+        return self._writer('pose', frame_id).write(sec, nanosec, pose=pose)
 
     def effort_command(self, tau):
         """``std_msgs/Float64MultiArray`` of the total torque in the controller's joint order."""
         msg = self._command
         msg.data = f64(tau[self._command_index])
         return msg
+
+
+_STATE_FIELDS = ('position', 'velocity', 'effort')
+_EFFORT_FIELDS = ('total', 'inertial', 'coriolis', 'gravity')

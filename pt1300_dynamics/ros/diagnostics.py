@@ -69,17 +69,17 @@ class Accounting:
         self._last_log = {}
         self._suppressed = {}
 
-    def message_in(self):
-        self.received += 1
-        self._period_in += 1
+    def message_in(self, n=1):
+        self.received += n
+        self._period_in += n
 
     def messages_out(self, n=1):
         self.published += n
 
-    def computed(self, seconds):
-        """An accepted message took ``seconds`` from arrival to its answer."""
-        self._period_times.append(seconds)
-        self._all_times.append(seconds)
+    def computed(self, seconds, n=1):
+        """``n`` accepted messages each took ``seconds`` from arrival to their answer."""
+        self._period_times.extend([seconds] * n)
+        self._all_times.extend([seconds] * n)
         if len(self._all_times) > 2000:
             del self._all_times[:1000]
 

@@ -152,9 +152,9 @@ class FeedforwardEngine:
         self.configure(robot=self._settings.robot.with_payload(mass, com, inertia))
 
     # ------------------------------------------------------------------------- answers
-    def arrive(self):
-        """A message arrived: its sequence number and the settings it is answered with."""
-        self._seq += 1
+    def arrive(self, count=1):
+        """``count`` messages arrived: the last one's sequence number and the settings in force."""
+        self._seq += count
         return self._seq, self._settings
 
     def setpoint(self, seq, settings, points, t):
@@ -162,19 +162,35 @@ class FeedforwardEngine:
 
         ``t`` (s) is the point's absolute time, for the stream's rate estimate when the message
         has none. Returns ``(Setpoint, replaced playback or None)``; a refusal
-        (:class:`InputError`) changes nothing.
+        (:class:`InputError`) changes nothing. :meth:`setpoints` with one row.
         """
-        q, qd, qdd = points.q[0], points.qd, points.qdd
+        answer, replaced = self.setpoints(seq, settings, points, np.array([float(t)]))
+        return Setpoint(answer.q[0], answer.qd[0], answer.qdd[0],
+                        pt.Effort(*(e[0] for e in answer.effort))), replaced
+
+    def setpoints(self, seq, settings, points, t):
+        """Answer checked one-point messages, in arrival order, in one computation.
+
+        ``points``: one row per message (:class:`JointPoints`, rates None where the messages
+        have none); ``t`` (m,): their absolute times (s); ``seq``: the last one's number. The
+        stream's rates are estimated row by row, as if they had come one at a time. Returns
+        ``(Setpoint of (m, 4) arrays, replaced playback or None)``. If any torque is not
+        finite, :class:`InputError` is raised and nothing changes (the stream included).
+        """
+        q, qd, qdd = points.q, points.qd, points.qdd
         rated = qd is not None and qdd is not None
+        saved = None
         if not rated:
-            qd_s, qdd_s = self.stream.estimate(t, q)
-            qd = qd_s if qd is None else qd[0]
-            qdd = qdd_s if qdd is None else qdd[0]
-        else:
-            qd, qdd = qd[0], qdd[0]
-        effort = checked_torques(settings.robot, q, qd, qdd)
-        if not rated:
-            self.stream.update(t, q)
+            saved = self.stream.state()
+            est = [self.stream.update(ti, qi) for ti, qi in zip(t.tolist(), q)]
+            qd = np.array([e[0] for e in est]) if qd is None else qd
+            qdd = np.array([e[1] for e in est]) if qdd is None else qdd
+        try:
+            effort = checked_torques(settings.robot, q, qd, qdd)
+        except InputError:
+            if saved is not None:
+                self.stream.restore(saved)
+            raise
         replaced = self.stop_playback()
         self._effective = seq
         return Setpoint(q, qd, qdd, effort), replaced

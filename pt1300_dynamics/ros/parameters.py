@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-__all__ = ['Param', 'TABLE', 'TOPICS', 'by_name', 'check', 'descriptor', 'declare']
+__all__ = ['Param', 'TABLE', 'TOPICS', 'ENGINE_SETTINGS', 'by_name', 'check', 'descriptor',
+           'declare']
 
 
 class Param(NamedTuple):
@@ -45,6 +46,10 @@ TOPICS = {
     # absolute, as diagnostic_updater publishes: the aggregator listens there
     'diagnostics_topic': '/diagnostics',
 }
+
+# Run-time settable parameters that are a field of the engine's Settings (ros/engine.py).
+ENGINE_SETTINGS = {'max_points': 'max_points', 'ik_branch': 'branch',
+                   'resample_period': 'resample_period'}
 
 TABLE = (
     Param('robot_config', '', 'Robot YAML (geometry, bodies, limits); empty: the packaged '

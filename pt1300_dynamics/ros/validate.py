@@ -41,7 +41,8 @@ __all__ = ['InputError', 'KINDS', 'Header', 'Input', 'joint_order', 'joint_traje
            'joint_trajectory_bytes', 'cartesian_trajectory', 'parse_joint_trajectory',
            'parse_joint_trajectory_cdr', 'parse_cartesian_trajectory', 'check_positions',
            'checked_torques', 'joint_vector', 'request_state', 'payload_override', 'branch_of',
-           'line_request', 'check_plan_size', 'yaw_from_quaternion', 'duration_to_sec']
+           'line_request', 'check_plan_size', 'yaw_from_quaternion', 'duration_to_sec',
+           'Setpoints', 'SetpointReader']
 
 # Input fault classes, as counted in the node's diagnostics.
 KINDS = ('empty', 'too_many_points', 'joint_names', 'array_length', 'not_finite', 'time',
@@ -287,16 +288,20 @@ def check_positions(robot, q):
     of it, a vectorised comparison with the same limits passes the common case (every point
     inside) without building the core's per-point reason strings (~25 us for one setpoint).
     """
-    lim = robot.limits
-    elbow = q[..., 2] - q[..., 1]
-    inside = ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1) \
-        & (elbow >= lim.elbow_lower) & (elbow <= lim.elbow_upper)
-    if inside.all():
+    if _inside(robot, q).all():
         return
     ok, reason = pt.check_joint_limits(robot, q)
     if not np.all(ok):
         i = int(np.flatnonzero(~np.atleast_1d(ok))[0])
         raise InputError('limits', f'point {i}: {np.atleast_1d(reason)[i]}')
+
+
+def _inside(robot, q):
+    """Per point: every joint and the elbow inside the limits (limit values included)."""
+    lim = robot.limits
+    elbow = q[..., 2] - q[..., 1]
+    return ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1) \
+        & (elbow >= lim.elbow_lower) & (elbow <= lim.elbow_upper)
 
 
 # ------------------------------------------------------------------------------ messages whole
@@ -363,6 +368,79 @@ def joint_trajectory_bytes(data, settings, parsed=None):
     check_positions(settings.robot, points.q)
     return Input(Header(parsed.stamp_sec, parsed.stamp_nanosec, parsed.frame_id), points,
                  (parsed.tfs_sec, parsed.tfs_nanosec))
+
+
+class Setpoints(NamedTuple):
+    """Checked one-point messages of a stream, many at once (:class:`SetpointReader`).
+
+    ``rows``: their indices in the list read; ``sec``, ``nanosec``: their header stamps (m,);
+    ``frame_id``: theirs (one layout, one frame); ``points``: t (m,) = time_from_start, q, qd,
+    qdd (m, 4) in the node's joint order (rates None when the messages have none).
+    """
+
+    rows: np.ndarray
+    sec: np.ndarray
+    nanosec: np.ndarray
+    frame_id: str
+    points: JointPoints
+
+
+class SetpointReader:
+    """Checks 1-7 and 9 of many one-point JointTrajectory bytes at once, by their layout.
+
+    A stream's setpoints repeat the layout of the first one (:func:`cdr.setpoint_layout`): a
+    message laid out as one that passed every check has passed the checks of its names, counts
+    and array lengths too, so only its stamp, values and time are left to check, as arrays. The
+    node :meth:`learn` s the layout of each accepted setpoint it parsed whole (a few are kept);
+    :meth:`read` returns what passes, and every other message (another layout, or any check
+    failed) is left for :func:`joint_trajectory_bytes`, which words the reason.
+    """
+
+    KEEP = 4
+
+    def __init__(self):
+        self._layouts = []
+
+    def learn(self, parsed):
+        """Remember the layout of ``parsed`` (a :class:`cdr.JointTrajectoryCdr`, accepted)."""
+        if len(parsed) != 1 or any(cdr.read_setpoints(lay, [parsed.data])
+                                   for lay in self._layouts):
+            return
+        self._layouts = [cdr.setpoint_layout(parsed)] + self._layouts[:self.KEEP - 1]
+
+    def read(self, messages, settings):
+        """The messages (bytes) that pass, as a list of :class:`Setpoints` (one per layout)."""
+        out = []
+        left = list(range(len(messages)))
+        for lay in self._layouts:
+            got = cdr.read_setpoints(lay, [messages[i] for i in left] if out else messages)
+            if got is None:
+                continue
+            rows = np.asarray(left)[got.rows]
+            taken = set(rows.tolist())
+            left = [i for i in left if i not in taken]
+            try:
+                idx = joint_order(lay.joint_names, settings.names)
+            except InputError:
+                continue
+            q, qd, qdd = got.fields[:3]
+            ok = np.isfinite(np.concatenate([v for v in (q, qd, qdd) if v is not None], axis=1)
+                             ).all(axis=1)
+            q = q[:, idx]
+            ok &= (got.stamp_sec >= 0) & (got.tfs_sec >= 0) & _inside(settings.robot, q)
+            sec, nsec, tfs_sec, tfs_nsec = got.stamp_sec, got.stamp_nanosec, got.tfs_sec, \
+                got.tfs_nanosec
+            if not ok.all():  # left for the one-by-one checks, which word the reasons
+                rows, sec, nsec, tfs_sec, tfs_nsec, q, qd, qdd = (
+                    None if v is None else v[ok]
+                    for v in (rows, sec, nsec, tfs_sec, tfs_nsec, q, qd, qdd))
+            if rows.size:
+                out.append(Setpoints(rows, sec, nsec, lay.frame_id, JointPoints(
+                    tfs_sec + tfs_nsec * 1e-9, q, None if qd is None else qd[:, idx],
+                    None if qdd is None else qdd[:, idx])))
+            if not left:
+                break
+        return out
 
 
 def cartesian_trajectory(msg, settings):
