@@ -28,6 +28,7 @@ import gc
 import os
 import platform
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -57,8 +58,12 @@ def _qos():
                       reliability=ReliabilityPolicy.RELIABLE)
 
 
-def _key(stamp):
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+def _key_ns(sec, nanosec):
+    return sec * 1_000_000_000 + nanosec
+
+
+_STAMP = struct.Struct('<iI')   # header.stamp, after the 4-byte CDR encapsulation header
+_FOUR = struct.Struct('<4d')
 
 
 def _trajectory_msg(q, n, stamp_sec):
@@ -209,27 +214,43 @@ class Client(SpinOnceClient):
         rclpy.init()
         self.node = rclpy.create_node('reliability_client')
         self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
-        self.answers = {}   # stamp ns -> (receive ns, effort)
+        # stamp ns -> (receive ns, the JointState bytes). Raw both ways, so that this process,
+        # which sends 1-10 kHz and receives as much on a 2-core machine, measures the node and
+        # not its own message objects: the stamp is read with struct, the effort when needed.
+        self.answers = {}
+        self._state_type = JointState
         self.node.create_subscription(JointState, 'feedforward/joint_states', self._on_state,
-                                      _qos())
+                                      _qos(), raw=True)
         self.set_cli = self.node.create_client(SetParameters, '/dynamics_node/set_parameters')
         self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
-        self._msg = JointTrajectory(joint_names=NAMES)
-        self._point = JointTrajectoryPoint()
-        self._msg.points = [self._point]
+        from rclpy.serialization import serialize_message
 
-    def _on_state(self, msg):
-        key = _key(msg.header.stamp)
+        from pt1300_dynamics.ros import cdr
+        msg = JointTrajectory(joint_names=NAMES)
+        msg.points = [JointTrajectoryPoint(positions=[0.0] * 4, velocities=[0.0] * 4,
+                                           accelerations=[0.0] * 4)]
+        self._template = bytearray(serialize_message(msg))
+        self._starts = cdr.setpoint_layout(cdr.parse_joint_trajectory(bytes(self._template))
+                                           ).starts[:3]
+
+    def _on_state(self, data):
+        key = _key_ns(*_STAMP.unpack_from(data, 4))
         if key not in self.answers:
-            self.answers[key] = (time.time_ns(), tuple(msg.effort))
+            self.answers[key] = (time.time_ns(), data)
+
+    def effort(self, key):
+        """The effort of the answer to the setpoint stamped ``key``."""
+        from rclpy.serialization import deserialize_message
+        return np.array(deserialize_message(self.answers[key][1], self._state_type).effort)
 
     def send(self, q, qd, qdd):
         stamp = time.time_ns()
-        m = self._msg
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        self._point.positions, self._point.velocities, self._point.accelerations = q, qd, qdd
-        self.pub.publish(m)
+        buf = self._template
+        _STAMP.pack_into(buf, 4, *divmod(stamp, 1_000_000_000))
+        for start, values in zip(self._starts, (q, qd, qdd)):
+            _FOUR.pack_into(buf, start, *values)
+        self.pub.publish(bytes(buf))
         return stamp
 
     def stream(self, q, rate, seconds, qd=(0.1,) * 4, qdd=(0.5,) * 4, every=None):
@@ -456,7 +477,7 @@ def payload_fault(client, q, robot):
         if s not in client.answers:
             continue
         answered += 1
-        effort = np.array(client.answers[s][1])
+        effort = client.effort(s)
         match = [m for m in masses if np.allclose(effort, want[m], rtol=0, atol=1e-6)]
         if len(match) != 1:
             mixed += 1
