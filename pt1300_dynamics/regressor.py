@@ -14,9 +14,12 @@ the per-body constants: the mass, the products of mass with the COM coefficients
 body-frame inertia per orientation group. Written about the body origin they are linear in the
 standard parameters (the ``m c c^T`` translational terms of a COM offset are the parallel-axis
 part of ``I``). So each standard parameter has its own polynomial in the kinematic monomials,
-found once by the same polarization as the compiled inverse dynamics, and ``Y`` is one
-gather-multiply-matmul over the monomials that any parameter uses: the closed chain's ``G^T``
-projection is built in (no cut joints, as for the Kane torques).
+found once by the same polarization as the compiled inverse dynamics: the closed chain's ``G^T``
+projection is built in (no cut joints, as for the Kane torques). ``Y`` is evaluated as the
+monomials that any parameter uses, a few small matmuls to its distinct entries (the coefficients
+fall apart into independent blocks) and one gather that writes every entry of ``Y`` once; most
+of the time goes to writing ``Y`` itself, 4 x p doubles per point (488 for the packaged
+robot; docs/IDENTIFICATION.md, section 6).
 """
 from __future__ import annotations
 
@@ -36,7 +39,14 @@ DRIVE_PARAMETERS = ('viscous', 'coulomb', 'rotor_inertia')
 N_BODY = len(BODY_PARAMETERS)
 # (row, column) of the symmetric inertia entries in the order of BODY_PARAMETERS[4:]
 _INERTIA_ENTRIES = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
-_BLOCK = _cmp._BLOCK
+# Points per block of monomial products and matmuls: their temporaries (~140 rows x 512) stay in
+# L2, and every matmul stays below OpenBLAS's threading threshold (m n k <= 262 144), whose thread
+# hand-off costs more than the product on a loaded 2-core machine. A chunk's values (~100 per
+# point, 6 MB) stay in L3 until one gather per chunk spreads them into Y (bench/
+# identification_speed.py; the block's matmuls merged by _blocks up to _MERGED entries).
+_BLOCK = 512
+_CHUNK = 16 * _BLOCK
+_MERGED = 450
 
 
 class CompiledRegressor(NamedTuple):
@@ -44,18 +54,23 @@ class CompiledRegressor(NamedTuple):
 
     ``terms`` gives the monomials of the rigid-body columns. Of the coefficient matrix from
     monomials to the 4 x n_rigid entries of ``Y`` (joint-major) about 1 % is nonzero and most
-    nonzero rows repeat (bodies of one group share their inertia columns): ``coefficients``
-    (n_monomials, n_distinct) holds the distinct rows, entry ``target[i]`` of the flattened
-    ``Y[..., :, :n_rigid]`` is distinct column ``source[i]``, every other entry is 0.
+    nonzero rows repeat (bodies of one group share their inertia columns), so only its
+    ``n_distinct`` distinct entries are computed. Their matrix (monomials x distinct entries, 3 %
+    nonzero) falls apart into independent blocks: ``terms`` lists the monomials block by block,
+    the entries are numbered block by block too, and ``blocks`` holds each block as
+    ``(first monomial, end, first entry, end, coefficients (monomials x entries))``, one small
+    dense matmul. ``columns`` (4, n_rigid + 12) says where each entry of ``Y[..., :, :]`` comes
+    from in a point's row of values: a distinct entry (< n_distinct), the zero at
+    ``n_distinct``, then the 12 drive values ``qd``, ``tanh(qd / friction_band)``, ``N^2 qdd``.
     ``gear_ratio`` and ``friction_band`` are ``None`` without a drive train.
     """
 
     names: tuple
     n_rigid: int
+    n_distinct: int
     terms: object
-    coefficients: np.ndarray
-    target: np.ndarray
-    source: np.ndarray
+    blocks: tuple
+    columns: np.ndarray
     gear_ratio: np.ndarray
     friction_band: float
 
@@ -164,28 +179,71 @@ def compile_regressor(robot):
             cache[key] = np.stack([_total(_cmp._stacked(_cmp._polarize(x))) for x in lumps], -1)
         return cache[key]
 
-    columns = []
+    parts = []
     for body in bodies:
         lumps = _unit_lumps(body, robot.gravity)
         origin = (body.orientation, body.point.tobytes(), body.main_arm, body.forearm)
-        columns += [polys(origin, lumps[:4]), polys(body.orientation, lumps[4:])]
-    K = np.concatenate(columns, -1)                            # (420 rows, 4 joints, n_rigid)
+        parts += [polys(origin, lumps[:4]), polys(body.orientation, lumps[4:])]
+    K = np.concatenate(parts, -1)                              # (420 rows, 4 joints, n_rigid)
     scale = np.max(np.abs(K), axis=(0, 1), keepdims=True)
     K = np.where(np.abs(K) > 1e-12 * np.maximum(scale, 1e-300), K, 0.0)  # polarization round-off
-    rows = np.flatnonzero(np.any(K != 0.0, axis=(1, 2)))
-    fpairs, ta = np.unique(_cmp._TERM_F[rows], axis=0, return_inverse=True)
-    wpairs, tb = np.unique(_cmp._TERM_W[rows], axis=0, return_inverse=True)
-    n_rigid = K.shape[-1]
-    KT = K[rows].reshape(len(rows), 4 * n_rigid).T
-    terms = _cmp._Terms(tuple(fpairs.T), tuple(wpairs.T), (ta.ravel(), tb.ravel()), None,
-                        None, None)
+    used = np.flatnonzero(np.any(K != 0.0, axis=(1, 2)))
+    fpairs, ta = np.unique(_cmp._TERM_F[used], axis=0, return_inverse=True)
+    wpairs, tb = np.unique(_cmp._TERM_W[used], axis=0, return_inverse=True)
+    n_rigid, p = K.shape[-1], K.shape[-1] + 12
+    KT = K[used].reshape(len(used), 4 * n_rigid).T
     target = np.flatnonzero(np.any(KT != 0.0, axis=1))
     distinct, source = np.unique(KT[target], axis=0, return_inverse=True)
+    rows, cols, blocks = _blocks(distinct.T != 0.0)
+    n_distinct = len(cols)
+    position = np.empty(n_distinct, dtype=int)
+    position[cols] = np.arange(n_distinct)
+    columns = np.full(4 * p, n_distinct)                       # the zero, unless set below
+    columns[(target // n_rigid) * p + target % n_rigid] = position[source.ravel()]
+    columns = columns.reshape(4, p)
+    joint = np.arange(4)
+    for k in range(3):                                         # qd, tanh(qd / band), N^2 qdd
+        columns[joint, n_rigid + 4 * k + joint] = n_distinct + 1 + 4 * k + joint
+    terms = _cmp._Terms(tuple(fpairs.T), tuple(wpairs.T), (ta.ravel()[rows], tb.ravel()[rows]),
+                        None, None, None)
+    coefficients = distinct.T[rows][:, cols]
     drive = robot.drive
-    return CompiledRegressor(parameter_names(robot, drive is not None), n_rigid, terms,
-                             np.ascontiguousarray(distinct.T), target, source.ravel(),
-                             None if drive is None else drive.gear_ratio.copy(),
-                             None if drive is None else drive.friction_band)
+    return CompiledRegressor(
+        parameter_names(robot, drive is not None), n_rigid, n_distinct, terms,
+        tuple((r0, r1, c0, c1, np.ascontiguousarray(coefficients[r0:r1, c0:c1]))
+              for r0, r1, c0, c1 in blocks),
+        columns, None if drive is None else drive.gear_ratio.copy(),
+        None if drive is None else drive.friction_band)
+
+
+def _blocks(nonzero):
+    """Split a sparsity pattern (rows, columns) into independent dense blocks for matmuls.
+
+    Rows are linked when they share a column; the connected sets are blocks, taken largest
+    first, and consecutive ones are merged while the merged dense block has at most
+    :data:`_MERGED` entries (a matmul call costs as much as a few hundred more multiply-adds
+    per point). Returns the row order, the column order and the ``(r0, r1, c0, c1)`` of every
+    block in them.
+    """
+    link = nonzero.astype(float) @ nonzero.T.astype(float) > 0.0
+    while True:                                               # transitive closure
+        closed = link.astype(float) @ link.astype(float) > 0.0
+        if np.array_equal(closed, link):
+            break
+        link = closed
+    parts = [(np.flatnonzero(r), np.flatnonzero(np.any(nonzero[r], axis=0)))
+             for r in np.unique(link, axis=0)]
+    parts.sort(key=lambda part: -len(part[0]) * len(part[1]))
+    rows, cols, blocks = [], [], []
+    for r, c in parts:
+        if blocks and (len(rows) + len(r) - blocks[-1][0]) * (
+                len(cols) + len(c) - blocks[-1][2]) <= _MERGED:
+            blocks[-1] = (blocks[-1][0], len(rows) + len(r), blocks[-1][2], len(cols) + len(c))
+        else:
+            blocks.append((len(rows), len(rows) + len(r), len(cols), len(cols) + len(c)))
+        rows += list(r)
+        cols += list(c)
+    return np.array(rows, dtype=int), np.array(cols, dtype=int), blocks
 
 
 def _total(K):
@@ -227,22 +285,26 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None):
         _require_drive(robot)
     shape = q.shape[:-1]
     n = q.size // 4
-    nr = comp.n_rigid
-    p = nr + (12 if drive else 0)
+    nr, nd = comp.n_rigid, comp.n_distinct
+    index = (comp.columns if drive else comp.columns[:, :nr]).reshape(-1)
     q2, qd2, qdd2 = q.reshape(n, 4), qd.reshape(n, 4), qdd.reshape(n, 4)
-    Y = np.zeros((n, 4, p))
-    flat = Y.reshape(n, 4 * p)
-    target = (comp.target // nr) * p + comp.target % nr
-    for i in range(0, n, _BLOCK):
-        j = min(i + _BLOCK, n)
-        prod = _cmp._products(comp.terms, q2[i:j], qd2[i:j], qdd2[i:j])
-        flat[i:j, target] = (prod.T @ comp.coefficients)[:, comp.source]
-    if drive:
-        joint = np.arange(4)
-        Y[:, joint, nr + joint] = qd2
-        Y[:, joint, nr + 4 + joint] = np.tanh(qd2 / comp.friction_band)
-        Y[:, joint, nr + 8 + joint] = comp.gear_ratio ** 2 * qdd2
-    return Y.reshape(shape + (4, p))
+    Y = np.empty((n, len(index)))
+    values = np.empty((min(n, _CHUNK), nd + 13))  # per point: distinct entries, 0, drive values
+    values[:, nd] = 0.0
+    for s in range(0, n, _CHUNK):
+        e = min(s + _CHUNK, n)
+        for i in range(s, e, _BLOCK):
+            j = min(i + _BLOCK, e)
+            v = values[i - s:j - s]
+            prod = _cmp._products(comp.terms, q2[i:j], qd2[i:j], qdd2[i:j])
+            for r0, r1, c0, c1, coefficients in comp.blocks:
+                np.matmul(prod[r0:r1].T, coefficients, out=v[:, c0:c1])
+            if drive:
+                v[:, nd + 1:nd + 5] = qd2[i:j]
+                np.tanh(qd2[i:j] / comp.friction_band, out=v[:, nd + 5:nd + 9])
+                np.multiply(comp.gear_ratio ** 2, qdd2[i:j], out=v[:, nd + 9:])
+        np.take(values[:e - s], index, axis=1, out=Y[s:e], mode='clip')  # Y written once
+    return Y.reshape(shape + (4, len(index) // 4))
 
 
 def _check_parameters(pi, p):

@@ -38,7 +38,7 @@ def test_regressor_with_drive_columns_is_drive_torques():
     qd[:5] = 1e-3 * qd[:5]  # inside the friction band, where tanh is not yet +-1
     Y = reg.regressor(robot, q, qd, qdd)
     pi = reg.standard_parameters(robot)
-    assert Y.shape == (300, 4, len(reg.parameter_names(robot)))
+    assert Y.shape == (300, 4, len(reg.parameter_names(robot))) and Y.flags.c_contiguous
     assert rel_err(Y @ pi, drive_torques(robot, q, qd, qdd).total) <= 1e-12
 
 
@@ -63,13 +63,14 @@ def test_regressor_broadcasts_batch_shapes_and_names_bad_shapes():
         reg.regressor(FULL, q[0], [0.0, 0.0, 0.0], qdd[0])
 
 
-def test_regressor_past_one_block_keeps_every_point():
-    n = reg._BLOCK + 5
+def test_regressor_past_one_block_and_chunk_keeps_every_point():
+    n = reg._CHUNK + 5
     q, qd, qdd = states(4, n)
     Y = reg.regressor(FULL, q, qd, qdd)
-    edge = slice(reg._BLOCK - 2, reg._BLOCK + 2)
-    np.testing.assert_allclose(Y[edge], reg.regressor(FULL, q[edge], qd[edge], qdd[edge]),
-                               rtol=1e-13, atol=1e-13 * np.max(np.abs(Y[edge])))
+    for at in (reg._BLOCK, reg._CHUNK):
+        edge = slice(at - 2, at + 2)
+        np.testing.assert_allclose(Y[edge], reg.regressor(FULL, q[edge], qd[edge], qdd[edge]),
+                                   rtol=1e-13, atol=1e-13 * np.max(np.abs(Y[edge])))
 
 
 def _pinocchio_map(tree):
