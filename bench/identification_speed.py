@@ -4,8 +4,10 @@ Prints, measured in the same run (medians of interleaved repeats; machines here 
   * the regressor's batch cost per point over ``inverse_dynamics``'s on the same states, the goal
     being <= 3x. Two anchors: the packaged robot (its diagonal inertias and in-plane COMs leave
     only 37 monomials in the compiled inverse dynamics) and an identified-like robot (full inertia
-    matrices and COM offsets, as every identified YAML has: more monomials). Pinocchio's
-    ``computeJointTorqueRegressor`` looped over the spanning tree is printed for reference;
+    matrices and COM offsets, as every identified YAML has: more monomials). Also the floor no
+    regressor can beat: writing Y's bytes once into fresh memory (``np.empty`` + ``fill``), in
+    the same ratios. Pinocchio's ``computeJointTorqueRegressor`` looped over the spanning tree
+    is printed for reference;
   * ``identify`` of 60 s at 200 Hz (12 000 samples, rates given), the goal being <= 10 s, and
     with the rates filtered from positions.
 
@@ -69,17 +71,21 @@ def main():
         for r in (robot, other):  # compile outside the timing
             pt.inverse_dynamics(r, q[:2], qd[:2], qdd[:2])
             reg.regressor(r, q[:2], qd[:2], qdd[:2])
-        t_id, t_other, t_reg = median_times([
+        p_count = len(reg.parameter_names(robot))
+        t_id, t_other, t_reg, t_write = median_times([
             lambda: pt.inverse_dynamics(robot, q, qd, qdd),
             lambda: pt.inverse_dynamics(other, q, qd, qdd),
-            lambda: reg.regressor(robot, q, qd, qdd)], args.repeat)
-    p_count = len(reg.parameter_names(robot))
+            lambda: reg.regressor(robot, q, qd, qdd),
+            lambda: np.empty((n, 4, p_count)).fill(0.0)], args.repeat)
     print(f'\nbatch of {n} states, Y is (n, 4, {p_count}) ({4 * p_count * 8} bytes per point)')
     print(f'  inverse_dynamics, packaged robot     {1e6 * t_id / n:8.3f} us/point')
     print(f'  inverse_dynamics, identified-like    {1e6 * t_other / n:8.3f} us/point')
     print(f'  regressor                            {1e6 * t_reg / n:8.3f} us/point')
     print(f'  ratio regressor / inverse_dynamics:  {t_reg / t_id:.2f} (packaged), '
           f'{t_reg / t_other:.2f} (identified-like); goal <= 3')
+    print(f'  floor: writing Y\'s bytes once into fresh memory (np.empty + fill) '
+          f'{1e6 * t_write / n:.3f} us/point = {t_write / t_id:.2f} (packaged), '
+          f'{t_write / t_other:.2f} (identified-like)')
     try:
         import pinocchio as pin
 
