@@ -291,12 +291,13 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None):
     Y = np.empty((n, len(index)))
     values = np.empty((min(n, _CHUNK), nd + 13))  # per point: distinct entries, 0, drive values
     values[:, nd] = 0.0
+    work = _workspace(comp.terms, min(n, _BLOCK))
     for s in range(0, n, _CHUNK):
         e = min(s + _CHUNK, n)
         for i in range(s, e, _BLOCK):
             j = min(i + _BLOCK, e)
             v = values[i - s:j - s]
-            prod = _cmp._products(comp.terms, q2[i:j], qd2[i:j], qdd2[i:j])
+            prod = _products(comp.terms, q2[i:j], qd2[i:j], qdd2[i:j], work)
             for r0, r1, c0, c1, coefficients in comp.blocks:
                 np.matmul(prod[r0:r1].T, coefficients, out=v[:, c0:c1])
             if drive:
@@ -305,6 +306,32 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None):
                 np.multiply(comp.gear_ratio ** 2, qdd2[i:j], out=v[:, nd + 9:])
         np.take(values[:e - s], index, axis=1, out=Y[s:e], mode='clip')  # Y written once
     return Y.reshape(shape + (4, len(index) // 4))
+
+
+def _workspace(terms, n):
+    """Rows for :func:`_products` of up to ``n`` points: f (7), w (9), two of n_terms."""
+    f, w = np.empty((7, n)), np.empty((9, n))
+    f[0] = w[0] = 1.0
+    return f, w, np.empty((len(terms.term[0]), n)), np.empty((len(terms.term[0]), n))
+
+
+def _products(terms, q, qd, qdd, work):
+    """:func:`pt1300_dynamics.compiled._products` into the rows of :func:`_workspace`.
+
+    The same numbers; reusing the rows block after block spares allocating and faulting in
+    ~1 MB of temporaries per block.
+    """
+    m = len(q)
+    f, w, prod, other = (a[:, :m] for a in work)
+    x = np.ascontiguousarray(q[:, 1:].T)
+    np.cos(x, out=f[1::2])
+    np.sin(x, out=f[2::2])
+    w[1:5] = qd.T
+    w[5:] = qdd.T
+    (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
+    np.take(f[fi] * f[fj], ta, axis=0, out=prod, mode='clip')
+    np.take(w[wk] * w[wl], tb, axis=0, out=other, mode='clip')
+    return np.multiply(prod, other, out=prod)
 
 
 def _check_parameters(pi, p):
