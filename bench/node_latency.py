@@ -6,8 +6,11 @@ Process layout, the same for both: this process publishes one-point JointTraject
 ``joint_trajectory`` at --rate and listens on ``feedforward/joint_states``; the node under test
 (dynamics_node, or the echo node that copies the header and positions into a JointState) runs in
 its own process. Same message types, QoS (reliable; keep-last 10, the ``joint_trajectory``
-subscription ``INPUT_DEPTH`` of the executor), domain and client. The node reads
-``joint_trajectory`` as raw CDR (ros/cdr.py); the echo, the bare rclpy anchor, as messages. The
+subscription ``INPUT_DEPTH`` of the executor), domain and client; the client sends the setpoints
+as pre-serialized bytes and reads the answers raw (spin_client.RawSetpoints), so that it loads
+the machine less than what it measures. The node reads ``joint_trajectory`` as raw CDR
+(ros/cdr.py) and answers whatever waits in one pass; the echo, the bare rclpy anchor, as
+messages. The
 round trip is (receive time - header.stamp), the stamp being the send time; ``added`` is the
 node's median/p99 minus the echo's, measured in this run (ratios, not absolute goals, are what
 carries between machines).
@@ -32,7 +35,7 @@ import sys
 import time
 
 import numpy as np
-from spin_client import SpinOnceClient, stop_process
+from spin_client import RawSetpoints, SpinOnceClient, stamp_key, stop_process
 
 QOS_DEPTH = 10
 # joint_trajectory depth of the node and the echo, per executor (the node's input_depth): the
@@ -106,8 +109,10 @@ class Bench(SpinOnceClient):
         self.received = {}
         self.traj_received = {}
         self.diag = []
+        # raw, as the setpoints it sends: this process measures, it should not be the load
         self.node.create_subscription(JointState, 'feedforward/joint_states', self._on_state,
-                                      _qos())
+                                      _qos(), raw=True)
+        self._setpoints = RawSetpoints(['joint_1', 'joint_2', 'joint_3', 'joint_4'])
         self.node.create_subscription(JointTrajectory, 'feedforward/trajectory', self._on_traj,
                                       _qos())
         self.node.create_subscription(DiagnosticArray, 'diagnostics', self.diag.append, _qos())
@@ -118,21 +123,11 @@ class Bench(SpinOnceClient):
     def _key(stamp):
         return stamp.sec * 1_000_000_000 + stamp.nanosec
 
-    def _on_state(self, msg):
-        self.received.setdefault(self._key(msg.header.stamp), time.time_ns())
+    def _on_state(self, data):
+        self.received.setdefault(stamp_key(data), time.time_ns())
 
     def _on_traj(self, msg):
         self.traj_received.setdefault(self._key(msg.header.stamp), time.time_ns())
-
-    def setpoint(self, q, stamp_ns):
-        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-        msg = JointTrajectory()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        msg.joint_names = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-        p = JointTrajectoryPoint()
-        p.positions, p.velocities, p.accelerations = list(q), [0.1] * 4, [0.5] * 4
-        msg.points = [p]
-        return msg
 
     def stream(self, q, rate, seconds, warmup=1.0):
         """Publish setpoints at ``rate`` for warmup + seconds; return latencies (s) and drops."""
@@ -149,7 +144,7 @@ class Bench(SpinOnceClient):
                 break
             if now >= next_send:
                 stamp = time.time_ns()
-                self.pub.publish(self.setpoint(q, stamp))
+                self.pub.publish(self._setpoints.message(stamp, q, (0.1,) * 4, (0.5,) * 4))
                 if now - t0 >= warmup:
                     sent.append(stamp)
                 next_send += period

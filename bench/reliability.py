@@ -28,20 +28,23 @@ import gc
 import os
 import platform
 import signal
-import struct
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from spin_client import SpinOnceClient, stop_process
+from spin_client import RawSetpoints, SpinOnceClient, stamp_key, stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
 GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
 # Earlier runs (same VM), for comparison in the report.
-BEFORE = ('Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
+BEFORE = ('Before one-pass answering (commit 92b0f3b, 2026-12-16, this VM on a day it ran '
+          '3-4x slower than on 2026-12-13, client sending and reading message objects): '
+          '9896 of 60000 setpoints lost, median 75.6 ms, p99 204 ms, the 10 kHz burst never '
+          'recovered from (node CPU 92 %). '
+          'Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
           'VM, max_points 100 000, keep-last 10): 1785 of 58478 setpoints lost, p99 1.396 ms, '
           'max 1190.8 ms, burst recovery 2.1 ms, RSS +86.1 MB, the 100 000-point trajectory '
           'answered in 3279 ms. Before the trajectory worker thread (commit 1f4c1f0, '
@@ -58,12 +61,6 @@ def _qos():
                       reliability=ReliabilityPolicy.RELIABLE)
 
 
-def _key_ns(sec, nanosec):
-    return sec * 1_000_000_000 + nanosec
-
-
-_STAMP = struct.Struct('<iI')   # header.stamp, after the 4-byte CDR encapsulation header
-_FOUR = struct.Struct('<4d')
 
 
 def _trajectory_msg(q, n, stamp_sec):
@@ -210,7 +207,7 @@ class Client(SpinOnceClient):
         from rcl_interfaces.srv import SetParameters
         from rclpy.experimental import EventsExecutor
         from sensor_msgs.msg import JointState
-        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+        from trajectory_msgs.msg import JointTrajectory
         rclpy.init()
         self.node = rclpy.create_node('reliability_client')
         self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
@@ -224,18 +221,10 @@ class Client(SpinOnceClient):
         self.set_cli = self.node.create_client(SetParameters, '/dynamics_node/set_parameters')
         self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
-        from rclpy.serialization import serialize_message
-
-        from pt1300_dynamics.ros import cdr
-        msg = JointTrajectory(joint_names=NAMES)
-        msg.points = [JointTrajectoryPoint(positions=[0.0] * 4, velocities=[0.0] * 4,
-                                           accelerations=[0.0] * 4)]
-        self._template = bytearray(serialize_message(msg))
-        self._starts = cdr.setpoint_layout(cdr.parse_joint_trajectory(bytes(self._template))
-                                           ).starts[:3]
+        self._setpoints = RawSetpoints(NAMES)
 
     def _on_state(self, data):
-        key = _key_ns(*_STAMP.unpack_from(data, 4))
+        key = stamp_key(data)
         if key not in self.answers:
             self.answers[key] = (time.time_ns(), data)
 
@@ -246,11 +235,7 @@ class Client(SpinOnceClient):
 
     def send(self, q, qd, qdd):
         stamp = time.time_ns()
-        buf = self._template
-        _STAMP.pack_into(buf, 4, *divmod(stamp, 1_000_000_000))
-        for start, values in zip(self._starts, (q, qd, qdd)):
-            _FOUR.pack_into(buf, start, *values)
-        self.pub.publish(bytes(buf))
+        self.pub.publish(self._setpoints.message(stamp, q, qd, qdd))
         return stamp
 
     def stream(self, q, rate, seconds, qd=(0.1,) * 4, qdd=(0.5,) * 4, every=None):
@@ -397,21 +382,27 @@ def load_phase(client, node_proc, q, args, env):
             answers[sec] = (got_ns - sent_ns) * 1e-6 if got_ns >= 0 else None
     sender.wait(30)
     out['trajectories'] = {n: answers.get(sec) for _, n, sec in schedule}
-    # 10 kHz burst, then 1 kHz again.
-    cpu0, wall0 = _cpu_s(pid), time.monotonic()
+    out['raw_t0'] = t0
+    out.update(burst_phase(client, q, args, pid))
+    out['after']['rss'] = _rss_mb(pid)
+    return out
+
+
+def burst_phase(client, q, args, pid=None):
+    """The 10 kHz burst, then 2 s at 1 kHz: what was answered, and the recovery time."""
+    cpu0, wall0 = (_cpu_s(pid) if pid else 0.0), time.monotonic()
     burst = client.stream(q, 10000.0, args.burst_seconds)
-    cpu1, wall1 = _cpu_s(pid), time.monotonic()
+    cpu1, wall1 = (_cpu_s(pid) if pid else 0.0), time.monotonic()
     burst_end = time.time_ns()
     after = client.stream(q, 1000.0, 2.0)
     client.spin_for(0.5)
     lat_b, drops_b = _latency(client, burst)
-    out['burst'] = dict(sent=len(burst), answered=len(lat_b), dropped=drops_b,
-                        rate=len(burst) / args.burst_seconds, median=_ms(lat_b, 50),
-                        p99=_ms(lat_b, 99), max=_ms(lat_b, 100),
-                        cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0))
+    out = {'burst': dict(sent=len(burst), answered=len(lat_b), dropped=drops_b,
+                         rate=len(burst) / args.burst_seconds, median=_ms(lat_b, 50),
+                         p99=_ms(lat_b, 99), max=_ms(lat_b, 100),
+                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0))}
     lat_a, drops_a = _latency(client, after)
-    out['raw_burst'], out['raw_after'], out['raw_t0'], out['raw_burst_end'] = \
-        burst, after, t0, burst_end
+    out['raw_burst'], out['raw_after'], out['raw_burst_end'] = burst, after, burst_end
     # Recovery: from the end of the burst to the first setpoint after which every answer of the
     # next 100 is within the 1 kHz p99 goal.
     ok = np.array([s in client.answers and (client.answers[s][0] - s) * 1e-6 <= GOALS['p99_ms']
@@ -422,8 +413,31 @@ def load_phase(client, node_proc, q, args, env):
             recovery = (after[i] - burst_end) * 1e-6
             break
     out['after'] = dict(sent=len(after), dropped=drops_a, median=_ms(lat_a, 50),
-                        p99=_ms(lat_a, 99), max=_ms(lat_a, 100), recovery_ms=recovery,
-                        rss=_rss_mb(pid))
+                        p99=_ms(lat_a, 99), max=_ms(lat_a, 100), recovery_ms=recovery)
+    return out
+
+
+def anchor_phase(client, q, args, env):
+    """The same client, stream and burst against a bare rclpy echo node: the machine's floor.
+
+    bench/node_latency.py's echo (JointTrajectory in, its header and positions out as a
+    JointState; EventsExecutor, keep-last 200 in) does no work at all, so what it misses of a
+    goal here, no node can meet on this machine today.
+    """
+    echo = subprocess.Popen([sys.executable, str(REPO / 'bench' / 'node_latency.py'), '--echo',
+                             'events'], env=env)
+    try:
+        if not client.wait_matched(timeout=30.0, poll=0.02):
+            raise RuntimeError('echo node not discovered')
+        client.spin_for(1.0)
+        sent = client.stream(q, 1000.0, args.anchor_seconds)
+        client.spin_for(0.5)
+        lat, drops = _latency(client, sent)
+        out = {'stream': dict(sent=len(sent), dropped=drops, median=_ms(lat, 50),
+                              p99=_ms(lat, 99), max=_ms(lat, 100))}
+        out.update(burst_phase(client, q, args))
+    finally:
+        stop_process(echo)
     return out
 
 
@@ -547,6 +561,11 @@ def _verdict(ok):
 def report(r, args, elapsed):
     s, sq, b, a = r['stream'], r['stream_quiet'], r['burst'], r['after']
     sub, pay, rst = r['subscriber'], r['payload'], r['restart']
+    an, an_b, an_a = r['anchor']['stream'], r['anchor']['burst'], r['anchor']['after']
+
+    def recovery(after):
+        return 'never' if after['recovery_ms'] is None else f'{after["recovery_ms"]:.1f} ms'
+
     growth = s['rss1'] - s['rss0']
     traj = r['trajectories']
     lines = [
@@ -571,10 +590,12 @@ def report(r, args, elapsed):
         'oldest are overwritten (latest-wins). Nothing queues without '
         'bound (waiting trajectories: at most max_points points, older ones superseded); what '
         'is overwritten is counted below as dropped (sent, never answered). The node reads '
-        '`joint_trajectory` as raw CDR bytes and publishes `feedforward/trajectory` as bytes '
-        '(pt1300_dynamics/ros/cdr.py). The trajectories come from a planner process (sent as '
-        'pre-serialized bytes) that also receives their answers, raw: the stream\'s process '
-        'only streams and measures.',
+        '`joint_trajectory` as raw CDR bytes, answers whatever waits in its queue in one pass '
+        '(the setpoints laid out alike checked and computed as arrays: '
+        'pt1300_dynamics/ros/dispatch.py) and publishes every output as bytes '
+        '(pt1300_dynamics/ros/cdr.py). The stream\'s process sends pre-serialized setpoints '
+        'and reads the answers raw; the trajectories come from a planner process (also '
+        'pre-serialized) that receives their answers, raw.',
         '',
         '## Goals of issue 5',
         '',
@@ -586,14 +607,15 @@ def report(r, args, elapsed):
         f'{_verdict(s["dropped"] == 0 and r["alive"])} |',
         f'| p99 latency at 1 kHz <= {GOALS["p99_ms"]:g} ms | {s["p99"]:.3f} ms (median '
         f'{s["median"]:.3f}, max {s["max"]:.2f}); without the 2 s after each trajectory '
-        f'{sq["p99"]:.3f} ms | {_verdict(s["p99"] <= GOALS["p99_ms"])} |',
+        f'{sq["p99"]:.3f} ms; the echo anchor {an["p99"]:.3f} ms | '
+        f'{_verdict(s["p99"] <= GOALS["p99_ms"])} |',
         f'| 10 kHz bursts degrade gracefully (bounded, latest-wins, counted) | '
         f'{b["sent"]} sent ({b["rate"]:.0f}/s achieved), {b["answered"]} answered, '
         f'{b["dropped"]} dropped (keep-last {args.depth}); node CPU {b["cpu"]:.0f} % | '
         f'{_verdict(r["alive"])} |',
         f'| answering normally <= {GOALS["recovery_ms"]:g} ms after the burst | '
-        + (f'{a["recovery_ms"]:.1f} ms' if a['recovery_ms'] is not None else 'never')
-        + f' (then 2 s at 1 kHz: p99 {a["p99"]:.3f} ms, {a["dropped"]} dropped) | '
+        f'{recovery(a)} (then 2 s at 1 kHz: p99 {a["p99"]:.3f} ms, {a["dropped"]} dropped); '
+        f'the echo anchor {recovery(an_a)} | '
         f'{_verdict(a["recovery_ms"] is not None and a["recovery_ms"] <= GOALS["recovery_ms"])} |',
         f'| RSS growth <= {GOALS["rss_mb"]:g} MB over {args.seconds:g} s | '
         f'{s["rss0"]:.1f} -> {s["rss1"]:.1f} MB ({growth:+.1f} MB, peak {s["rss_peak"]:.1f}), '
@@ -602,6 +624,22 @@ def report(r, args, elapsed):
         f'{_mb(s["rss_tail"])} | {_verdict(growth <= GOALS["rss_mb"])} |',
         '',
         BEFORE,
+        '',
+        '## Anchor: a bare rclpy echo node, the same client, this run',
+        '',
+        'The echo of bench/node_latency.py (JointTrajectory in, its header and positions out '
+        'as a JointState; EventsExecutor, keep-last 200) computes nothing: what it misses, no '
+        'node meets on this machine today. Measured after the node\'s phases.',
+        '',
+        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | recovery |',
+        '|---|---|---|---|---|---|---|---|',
+        f'| echo, 1 kHz, {args.anchor_seconds:g} s | {an["sent"]} | {an["sent"] - an["dropped"]} '
+        f'| {an["dropped"]} | {an["median"]:.3f} | {an["p99"]:.3f} | {an["max"]:.2f} | |',
+        f'| echo, 10 kHz burst, {args.burst_seconds:g} s | {an_b["sent"]} | {an_b["answered"]} '
+        f'| {an_b["dropped"]} | {an_b["median"]:.3f} | {an_b["p99"]:.3f} | {an_b["max"]:.2f} | |',
+        f'| echo, 1 kHz after the burst, 2 s | {an_a["sent"]} | '
+        f'{an_a["sent"] - an_a["dropped"]} | {an_a["dropped"]} | {an_a["median"]:.3f} | '
+        f'{an_a["p99"]:.3f} | {an_a["max"]:.2f} | {recovery(an_a)} |',
         '',
         '## Load',
         '',
@@ -654,6 +692,8 @@ def main():
     ap.add_argument('--params-file', default='config/pt1300_node.yaml')
     ap.add_argument('--seconds', type=float, default=60.0)
     ap.add_argument('--burst-seconds', type=float, default=5.0)
+    ap.add_argument('--anchor-seconds', type=float, default=10.0,
+                    help='1 kHz stream against the echo anchor before its burst')
     ap.add_argument('--max-points', type=int, default=None,
                     help='largest trajectory sent (default: max_points of the params file)')
     ap.add_argument('--fastdds-profile', action='store_true',
@@ -713,6 +753,13 @@ def main():
         results['alive'] = results['alive'] and node.poll() is None
         print('fault: node killed mid-trajectory, restarted ...', flush=True)
         node, results['restart'] = restart_phase(client, node, q, args.params_file, env)
+        stop_process(node)
+        end = time.monotonic() + 20.0  # the node gone from the graph before the anchor joins
+        while client.pub.get_subscription_count() > 0 and time.monotonic() < end:
+            client.spin_for(0.05)
+        print('anchor: the same stream and burst against a bare rclpy echo node ...',
+              flush=True)
+        results['anchor'] = anchor_phase(client, q, args, env)
     finally:
         client.close()
         stop_process(node)

@@ -4,8 +4,11 @@ The benchmark clients drive their executor with ``spin_once`` loops (``spin`` an
 ``spin_until_future_complete`` misbehave in this rclpy, see shared/ROS2_ON_PYPI.md).
 """
 import signal
+import struct
 import subprocess
 import time
+
+_STAMP = struct.Struct('<iI')   # header.stamp, after the 4-byte CDR encapsulation header
 
 
 def stop_process(proc):
@@ -37,3 +40,40 @@ class SpinOnceClient:
                 return True
             self.executor.spin_once(timeout_sec=poll)
         return False
+
+
+class RawSetpoints:
+    """One-point JointTrajectory setpoints as bytes: a template with stamp and values patched.
+
+    A benchmark client on a 2-core machine that builds and serialises a message object per
+    setpoint measures itself as much as the node; this costs a few struct calls.
+    """
+
+    def __init__(self, names):
+        from rclpy.serialization import serialize_message
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        from pt1300_dynamics.ros import cdr
+        msg = JointTrajectory(joint_names=list(names))
+        msg.points = [JointTrajectoryPoint(positions=[0.0] * len(names),
+                                           velocities=[0.0] * len(names),
+                                           accelerations=[0.0] * len(names))]
+        self._buf = bytearray(serialize_message(msg))
+        parsed = cdr.parse_joint_trajectory(bytes(self._buf))
+        values = struct.Struct(f'<{len(names)}d')
+        # data offsets: the payload's, after the 4-byte encapsulation header
+        self._fields = [(4 + int(parsed.starts[0, k]), values) for k in range(3)]
+
+    def message(self, stamp_ns, q, qd, qdd):
+        """The serialized setpoint stamped ``stamp_ns`` (ns since the epoch)."""
+        buf = self._buf
+        _STAMP.pack_into(buf, 4, *divmod(stamp_ns, 1_000_000_000))
+        for (start, values), v in zip(self._fields, (q, qd, qdd)):
+            values.pack_into(buf, start, *v)
+        return bytes(buf)
+
+
+def stamp_key(data):
+    """The header stamp (ns) of a serialized message with a std_msgs/Header first."""
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
