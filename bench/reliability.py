@@ -383,13 +383,19 @@ def load_phase(client, node_proc, q, args, env):
     sender.wait(30)
     out['trajectories'] = {n: answers.get(sec) for _, n, sec in schedule}
     out['raw_t0'] = t0
-    out.update(burst_phase(client, q, args, pid))
+    out.update(burst_phase(client, q, args, pid, normal_ms=out['stream_quiet']['p99']))
     out['after']['rss'] = _rss_mb(pid)
     return out
 
 
-def burst_phase(client, q, args, pid=None):
-    """The 10 kHz burst, then 2 s at 1 kHz: what was answered, and the recovery time."""
+def burst_phase(client, q, args, pid=None, normal_ms=None):
+    """The 10 kHz burst, then 2 s at 1 kHz: what was answered, and the recovery times.
+
+    Recovery: from the end of the burst to the first setpoint after which every answer of the
+    next 100 is within the 1 kHz p99 goal (``recovery_ms``) and within ``normal_ms``, the p99
+    this process had at 1 kHz before the burst (``recovery_own_ms``): the first is the goal,
+    the second the time to drain the backlog where the machine's normal latency exceeds it.
+    """
     cpu0, wall0 = (_cpu_s(pid) if pid else 0.0), time.monotonic()
     burst = client.stream(q, 10000.0, args.burst_seconds)
     cpu1, wall1 = (_cpu_s(pid) if pid else 0.0), time.monotonic()
@@ -403,18 +409,23 @@ def burst_phase(client, q, args, pid=None):
                          cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0))}
     lat_a, drops_a = _latency(client, after)
     out['raw_burst'], out['raw_after'], out['raw_burst_end'] = burst, after, burst_end
-    # Recovery: from the end of the burst to the first setpoint after which every answer of the
-    # next 100 is within the 1 kHz p99 goal.
-    ok = np.array([s in client.answers and (client.answers[s][0] - s) * 1e-6 <= GOALS['p99_ms']
+    out['after'] = dict(sent=len(after), dropped=drops_a, median=_ms(lat_a, 50),
+                        p99=_ms(lat_a, 99), max=_ms(lat_a, 100),
+                        recovery_ms=_recovery(client, after, burst_end, GOALS['p99_ms']),
+                        recovery_own_ms=_recovery(client, after, burst_end,
+                                                  max(GOALS['p99_ms'], normal_ms or 0.0)),
+                        normal_ms=normal_ms)
+    return out
+
+
+def _recovery(client, after, burst_end, within_ms):
+    """ms from ``burst_end`` to the first of 100 consecutive answers within ``within_ms``."""
+    ok = np.array([s in client.answers and (client.answers[s][0] - s) * 1e-6 <= within_ms
                    for s in after])
-    recovery = None
     for i in range(len(after) - 100):
         if ok[i:i + 100].all():
-            recovery = (after[i] - burst_end) * 1e-6
-            break
-    out['after'] = dict(sent=len(after), dropped=drops_a, median=_ms(lat_a, 50),
-                        p99=_ms(lat_a, 99), max=_ms(lat_a, 100), recovery_ms=recovery)
-    return out
+            return (after[i] - burst_end) * 1e-6
+    return None
 
 
 def anchor_phase(client, q, args, env):
@@ -435,7 +446,7 @@ def anchor_phase(client, q, args, env):
         lat, drops = _latency(client, sent)
         out = {'stream': dict(sent=len(sent), dropped=drops, median=_ms(lat, 50),
                               p99=_ms(lat, 99), max=_ms(lat, 100))}
-        out.update(burst_phase(client, q, args))
+        out.update(burst_phase(client, q, args, normal_ms=out['stream']['p99']))
     finally:
         stop_process(echo)
     return out
@@ -563,8 +574,14 @@ def report(r, args, elapsed):
     sub, pay, rst = r['subscriber'], r['payload'], r['restart']
     an, an_b, an_a = r['anchor']['stream'], r['anchor']['burst'], r['anchor']['after']
 
-    def recovery(after):
-        return 'never' if after['recovery_ms'] is None else f'{after["recovery_ms"]:.1f} ms'
+    def recovery(after, key='recovery_ms'):
+        return 'never' if after[key] is None else f'{after[key]:.1f} ms'
+
+    def own(after):  # the recovery to the run's own normal latency, where that exceeds the goal
+        if after['normal_ms'] is None or after['normal_ms'] <= GOALS['p99_ms']:
+            return ''
+        return (f'; back within its own 1 kHz p99 ({after["normal_ms"]:.1f} ms) after '
+                f'{recovery(after, "recovery_own_ms")}')
 
     growth = s['rss1'] - s['rss0']
     traj = r['trajectories']
@@ -614,8 +631,8 @@ def report(r, args, elapsed):
         f'{b["dropped"]} dropped (keep-last {args.depth}); node CPU {b["cpu"]:.0f} % | '
         f'{_verdict(r["alive"])} |',
         f'| answering normally <= {GOALS["recovery_ms"]:g} ms after the burst | '
-        f'{recovery(a)} (then 2 s at 1 kHz: p99 {a["p99"]:.3f} ms, {a["dropped"]} dropped); '
-        f'the echo anchor {recovery(an_a)} | '
+        f'{recovery(a)}{own(a)} (then 2 s at 1 kHz: p99 {a["p99"]:.3f} ms, {a["dropped"]} '
+        f'dropped); the echo anchor {recovery(an_a)}{own(an_a)} | '
         f'{_verdict(a["recovery_ms"] is not None and a["recovery_ms"] <= GOALS["recovery_ms"])} |',
         f'| RSS growth <= {GOALS["rss_mb"]:g} MB over {args.seconds:g} s | '
         f'{s["rss0"]:.1f} -> {s["rss1"]:.1f} MB ({growth:+.1f} MB, peak {s["rss_peak"]:.1f}), '
@@ -639,7 +656,7 @@ def report(r, args, elapsed):
         f'| {an_b["dropped"]} | {an_b["median"]:.3f} | {an_b["p99"]:.3f} | {an_b["max"]:.2f} | |',
         f'| echo, 1 kHz after the burst, 2 s | {an_a["sent"]} | '
         f'{an_a["sent"] - an_a["dropped"]} | {an_a["dropped"]} | {an_a["median"]:.3f} | '
-        f'{an_a["p99"]:.3f} | {an_a["max"]:.2f} | {recovery(an_a)} |',
+        f'{an_a["p99"]:.3f} | {an_a["max"]:.2f} | {recovery(an_a)}{own(an_a)} |',
         '',
         '## Load',
         '',

@@ -479,14 +479,46 @@ def setpoint_layout(parsed):
 
 
 class SetpointValues(NamedTuple):
-    """Messages read with a :class:`SetpointLayout`: one row per message that matched it."""
+    """Messages read with a :class:`SetpointLayout`: one row per message that matched it.
+
+    ``numbers``: per message the tuple ``stamp.sec, stamp.nanosec``, each nonzero field's
+    values (FIELDS order), ``time_from_start.sec, .nanosec``, as Python numbers (a caller that
+    checks a few rows does it without numpy); :attr:`table` and the properties as arrays.
+    """
 
     rows: list                # indices into the messages given to read_setpoints
-    stamp_sec: np.ndarray     # (m,) int64
-    stamp_nanosec: np.ndarray
-    fields: tuple             # per FIELDS entry: (m, width) float64, or None when width is 0
-    tfs_sec: np.ndarray       # (m,) int64
-    tfs_nanosec: np.ndarray
+    numbers: list
+    widths: tuple
+
+    @property
+    def table(self):
+        """(m, 4 + sum(widths)) float64 (the integers exactly: they fit the mantissa)."""
+        return np.array(self.numbers, dtype=float)
+
+    @property
+    def stamp_sec(self):
+        return np.array([row[0] for row in self.numbers], dtype=np.int64)
+
+    @property
+    def stamp_nanosec(self):
+        return np.array([row[1] for row in self.numbers], dtype=np.int64)
+
+    @property
+    def tfs_sec(self):
+        return np.array([row[-2] for row in self.numbers], dtype=np.int64)
+
+    @property
+    def tfs_nanosec(self):
+        return np.array([row[-1] for row in self.numbers], dtype=np.int64)
+
+    @property
+    def fields(self):
+        """Per FIELDS entry: (m, width) values, or None when the width is 0."""
+        table, out, col = self.table, [], 2
+        for width in self.widths:
+            out.append(table[:, col:col + width] if width else None)
+            col += width
+        return tuple(out)
 
 
 def read_setpoints(layout, messages):
@@ -507,13 +539,7 @@ def read_setpoints(layout, messages):
                 numbers.append(values(got))
     if not rows:
         return None
-    table = np.array(numbers)                     # float64: exact for the int32/uint32 words
-    fields, col = [], 2
-    for width in layout.widths:
-        fields.append(table[:, col:col + width] if width else None)
-        col += width
-    ints = table[:, [0, 1, col, col + 1]].astype(np.int64)
-    return SetpointValues(rows, ints[:, 0], ints[:, 1], tuple(fields), ints[:, 2], ints[:, 3])
+    return SetpointValues(rows, numbers, layout.widths)
 
 
 class MessageWriter:

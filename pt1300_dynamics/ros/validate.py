@@ -404,43 +404,77 @@ class SetpointReader:
     def learn(self, parsed):
         """Remember the layout of ``parsed`` (a :class:`cdr.JointTrajectoryCdr`, accepted)."""
         if len(parsed) != 1 or any(cdr.read_setpoints(lay, [parsed.data])
-                                   for lay in self._layouts):
+                                   for lay, _ in self._layouts):
             return
-        self._layouts = [cdr.setpoint_layout(parsed)] + self._layouts[:self.KEEP - 1]
+        self._layouts = [(cdr.setpoint_layout(parsed), {})] + self._layouts[:self.KEEP - 1]
 
     def read(self, messages, settings):
         """The messages (bytes) that pass, as a list of :class:`Setpoints` (one per layout)."""
         out = []
         left = list(range(len(messages)))
-        for lay in self._layouts:
+        for lay, checks in self._layouts:
             got = cdr.read_setpoints(lay, [messages[i] for i in left] if out else messages)
             if got is None:
                 continue
-            rows = np.asarray(left)[got.rows]
-            taken = set(rows.tolist())
-            left = [i for i in left if i not in taken]
-            try:
-                idx = joint_order(lay.joint_names, settings.names)
-            except InputError:
-                continue
-            q, qd, qdd = got.fields[:3]
-            ok = np.isfinite(np.concatenate([v for v in (q, qd, qdd) if v is not None], axis=1)
-                             ).all(axis=1)
-            q = q[:, idx]
-            ok &= (got.stamp_sec >= 0) & (got.tfs_sec >= 0) & _inside(settings.robot, q)
-            sec, nsec, tfs_sec, tfs_nsec = got.stamp_sec, got.stamp_nanosec, got.tfs_sec, \
-                got.tfs_nanosec
-            if not ok.all():  # left for the one-by-one checks, which word the reasons
-                rows, sec, nsec, tfs_sec, tfs_nsec, q, qd, qdd = (
-                    None if v is None else v[ok]
-                    for v in (rows, sec, nsec, tfs_sec, tfs_nsec, q, qd, qdd))
-            if rows.size:
-                out.append(Setpoints(rows, sec, nsec, lay.frame_id, JointPoints(
-                    tfs_sec + tfs_nsec * 1e-9, q, None if qd is None else qd[:, idx],
-                    None if qdd is None else qdd[:, idx])))
+            rows = np.asarray(left)[got.rows] if out else np.asarray(got.rows)
+            if len(rows) < len(left):
+                taken = set(rows.tolist())
+                left = [i for i in left if i not in taken]
+            else:
+                left = []
+            lim = settings.robot.limits  # held in the cache: its identity is the key
+            if checks.get('for') != (settings.names, lim):
+                try:
+                    checks['check'] = _row_check(lay, settings)
+                except InputError:  # names that are not the node's: one by one
+                    continue
+                checks['for'] = (settings.names, lim)
+            passed = checks['check'](got.numbers)
+            if passed is not None:
+                out.append(passed._replace(rows=rows[passed.rows], frame_id=lay.frame_id))
             if not left:
                 break
         return out
+
+
+def _row_check(layout, settings):
+    """The checks of messages with ``layout`` for ``settings``: table rows -> Setpoints.
+
+    Checks 2, 6, 7 and 9 per row on Python floats (a few microseconds a row, where numpy's
+    per-call overhead would cost more than the checks for the one or few rows of a pass), then
+    the passing rows as arrays in the node's joint order.
+    """
+    idx = [int(j) for j in joint_order(layout.joint_names, settings.names)]
+    cols, col = [], 2  # first column of each field in the table
+    for w in layout.widths:
+        cols.append(col if w else None)
+        col += w
+    n_cols = col + 2
+    q_cols = [cols[0] + j for j in idx]
+    rate_cols = [None if cols[k] is None else [cols[k] + j for j in idx] for k in (1, 2)]
+    lim = settings.robot.limits
+    bounds = list(zip(q_cols, lim.position_lower.tolist(), lim.position_upper.tolist()))
+    e_lo, e_hi = float(lim.elbow_lower), float(lim.elbow_upper)
+    q2, q3 = q_cols[1], q_cols[2]
+    finite = math.isfinite
+
+    def passes(row):
+        return (row[0] >= 0 and row[n_cols - 2] >= 0 and all(map(finite, row))
+                and all(lo <= row[c] <= hi for c, lo, hi in bounds)
+                and e_lo <= row[q3] - row[q2] <= e_hi)
+
+    def check(numbers):
+        keep = [i for i, row in enumerate(numbers) if passes(row)]
+        if not keep:
+            return None
+        table = np.array(numbers if len(keep) == len(numbers) else
+                         [numbers[i] for i in keep], dtype=float)
+        t = table[:, n_cols - 2] + table[:, n_cols - 1] * 1e-9
+        ints = table[:, :2].astype(np.int64)
+        return Setpoints(keep, ints[:, 0], ints[:, 1], '', JointPoints(
+            t, table[:, q_cols], None if rate_cols[0] is None else table[:, rate_cols[0]],
+            None if rate_cols[1] is None else table[:, rate_cols[1]]))
+    return check
 
 
 def cartesian_trajectory(msg, settings):
