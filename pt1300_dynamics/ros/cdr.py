@@ -436,7 +436,9 @@ def setpoint_layout(parsed):
     if len(parsed) != 1:
         raise ValueError(f'a setpoint layout needs a one-point message, got {len(parsed)} points')
     data = parsed.data
-    items = [(_HEAD, 'iI', 8)]  # (data offset, struct code, size); 's' items are the key
+    # (data offset, struct code, size); 's' items are the key, from the encapsulation's
+    # representation on (its options, bytes 2-3, ignored as parse_joint_trajectory does)
+    items = [(0, '2s', 2), (_HEAD, 'iI', 8)]
     r = _Reader(data)
     r.pos = 8
 

@@ -413,10 +413,11 @@ class SetpointReader:
         out = []
         left = list(range(len(messages)))
         for lay, checks in self._layouts:
-            got = cdr.read_setpoints(lay, [messages[i] for i in left] if out else messages)
+            whole = len(left) == len(messages)  # the row numbers are then the messages'
+            got = cdr.read_setpoints(lay, messages if whole else [messages[i] for i in left])
             if got is None:
                 continue
-            rows = np.asarray(left)[got.rows] if out else np.asarray(got.rows)
+            rows = np.asarray(got.rows) if whole else np.asarray(left)[got.rows]
             if len(rows) < len(left):
                 taken = set(rows.tolist())
                 left = [i for i in left if i not in taken]
