@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import os
 import sys
+import traceback
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -188,12 +189,23 @@ class DynamicsNode(Node):
         in one pass (ros/dispatch.py, "Backlog").
         """
         if isinstance(msg, bytes):
-            self.dispatcher.raw([msg] + self._take_queued())
+            self._guarded(self.dispatcher.raw, [msg] + self._take_queued())
         else:
-            self.dispatcher.message(validate.joint_trajectory, msg, len(msg.points))
+            self._guarded(self.dispatcher.message, validate.joint_trajectory, msg,
+                          len(msg.points))
 
     def on_cartesian_trajectory(self, msg):
-        self.dispatcher.message(validate.cartesian_trajectory, msg, len(msg.points))
+        self._guarded(self.dispatcher.message, validate.cartesian_trajectory, msg,
+                      len(msg.points))
+
+    def _guarded(self, answer, *args):
+        """A bug in answering a message is logged and counted; the node keeps serving."""
+        try:
+            answer(*args)
+        except Exception as exc:  # raised out of a callback, it would end the process
+            self.get_logger().error('answering a message failed (a bug: please report it):\n'
+                                    + traceback.format_exc())
+            self.dispatcher.reject('internal', f'{type(exc).__name__}: {exc}')
 
     def _take_queued(self):
         """The messages waiting in ``joint_trajectory``'s queue (at most input_depth), taken now.

@@ -104,3 +104,32 @@ def test_inverse_dynamics_service_and_payload_change_on_the_identified_robot(ide
     want = pt.inverse_dynamics(robot, q, req.state.velocity, req.acceleration,
                                payload_mass=800.0)
     np.testing.assert_allclose(res.effort.total, want.total, rtol=1e-12, atol=1e-9)
+
+
+def test_a_bug_while_answering_is_logged_and_counted_and_the_node_keeps_serving(identified,
+                                                                               node):
+    """An exception out of the answer path must not leave the executor (it ends the process)."""
+    _, robot, _ = identified
+    q = pt.inverse_kinematics(robot, [1.8, 0.0, 1.0, 0.0]).q
+    z = np.zeros(4)
+    dispatcher = node.node.dispatcher
+    real = dispatcher.raw
+    before = dict(node.node.accounting.rejected_by_kind)
+
+    def broken(messages):
+        raise RuntimeError('injected')
+    dispatcher.raw = broken
+    try:
+        node.node.on_joint_trajectory(_setpoint_bytes(q, z, z, 20))
+    finally:
+        dispatcher.raw = real
+    kinds = node.node.accounting.rejected_by_kind
+    assert kinds.get('internal', 0) == before.get('internal', 0) + 1
+    assert 'RuntimeError: injected' in node.node.accounting.last_rejection
+    count = len(node.outbox['state'])
+    node.node.on_joint_trajectory(_setpoint_bytes(q, z, z, 21))
+    assert len(node.outbox['state']) == count + 1
+    np.testing.assert_allclose(node.outbox['state'][-1].effort,
+                               pt.inverse_dynamics(robot, q, z, z, payload_mass=node.node.engine.
+                                                   robot.payload_mass).total,
+                               rtol=1e-12, atol=1e-9)
