@@ -355,8 +355,10 @@ def load_phase(client, node_proc, q, args, env):
 
     sent = client.stream(q, 1000.0, args.seconds, every=sample)
     rss1, cpu1, wall1 = _rss_mb(pid), _cpu_s(pid), time.monotonic()
+    client.spin_for(0.5)  # the answers still on their way to the last setpoints sent
     out['raw_stream'] = sent
     lat, drops = _latency(client, sent)
+    lost_at = [round(s * 1e-9 - t0, 3) for s in sent if s not in client.answers]
     rss_t = np.array(rss_t)
     first, last = schedule[0][0], schedule[-1][0]
     steady = rss_t[(rss_t[:, 0] >= 1.0) & (rss_t[:, 0] < first - 0.5)]
@@ -366,7 +368,7 @@ def load_phase(client, node_proc, q, args, env):
                          rss_steady=(steady[-1, 1] - steady[0, 1]) if len(steady) > 1 else None,
                          rss_tail=(tail[-1, 1] - tail[0, 1]) if len(tail) > 1 else None,
                          rss_peak=float(rss_t[:, 1].max()),
-                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0))
+                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0), lost_at=lost_at)
     # The same stream without the 1 s around each trajectory (what a trajectory costs the stream).
     t_sent = (np.array(sent) * 1e-9 - t0)
     quiet = np.ones(len(sent), bool)
@@ -619,8 +621,10 @@ def report(r, args, elapsed):
         '| goal | measured | |',
         '|---|---|---|',
         f'| nothing lost or crashed at 1 kHz ({args.seconds:g} s, with trajectories) | '
-        f'{s["dropped"]} of {s["sent"]} setpoints dropped; {sq["dropped"]} outside the 2 s '
-        f'after each trajectory; node alive: {r["alive"]} | '
+        f'{s["dropped"]} of {s["sent"]} setpoints dropped'
+        + (f' (sent at {", ".join(f"{x:g}" for x in s["lost_at"][:5])} s)' if s['lost_at']
+           else '')
+        + f'; {sq["dropped"]} outside the 2 s after each trajectory; node alive: {r["alive"]} | '
         f'{_verdict(s["dropped"] == 0 and r["alive"])} |',
         f'| p99 latency at 1 kHz <= {GOALS["p99_ms"]:g} ms | {s["p99"]:.3f} ms (median '
         f'{s["median"]:.3f}, max {s["max"]:.2f}); without the 2 s after each trajectory '
