@@ -257,11 +257,10 @@ class DynamicsNode(Node):
     # (ros/dispatch.Outputs: what the dispatcher calls)
     def publish_states(self, sec, nanosec, frame_id, q, qd, effort):
         """State, effort split and pose of m answers ((m,) stamps, (m, 4) arrays), as bytes."""
-        out, pub = self._out, self.outputs
-        states = out.joint_states(sec, nanosec, frame_id, q, qd, effort.total)
-        splits = out.effort_components(sec, nanosec, frame_id, effort)
-        poses = out.poses(sec, nanosec, self._frame_id,
-                          pt.forward_kinematics(self.engine.robot, q))
+        pub = self.outputs
+        states, splits, poses = self._out.answers(
+            sec, nanosec, frame_id, self._frame_id, q, qd, effort,
+            pt.forward_kinematics(self.engine.robot, q))
         # The torque a controller waits for first; the pose (FK, geometry only) after it.
         for state, split, pose in zip(states, splits, poses):
             pub['state'].publish(state)

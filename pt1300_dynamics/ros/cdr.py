@@ -604,12 +604,24 @@ class MessageWriter:
         sec = np.asarray(stamp_sec, dtype=np.int64).reshape(-1).tolist()
         nsec = np.asarray(stamp_nanosec, dtype=np.int64).reshape(-1).tolist()
         m = len(sec)
-        columns = [np.asarray(values[name], dtype=float).reshape(m, -1).tolist()
-                   for name in self._names]
+        return self.pack_rows(sec, nsec, [np.asarray(values[name], dtype=float).reshape(m, -1)
+                                          .tolist() for name in self._names])
+
+    @property
+    def names(self):
+        """The value parts in the order :meth:`pack_rows` takes their columns."""
+        return tuple(self._names)
+
+    def pack_rows(self, sec, nanosec, columns):
+        """:meth:`write` on Python values.
+
+        ``sec``, ``nanosec``: lists of ints; ``columns``: one list of rows (lists of floats)
+        per part of :attr:`names`.
+        """
         head, chunks, tail, pack = self._chunks[0], self._chunks[1:], self._tail, self._pack
         out = []
-        for i in range(m):
-            args = [head, sec[i], nsec[i]]
+        for i in range(len(sec)):
+            args = [head, sec[i], nanosec[i]]
             for chunk, column in zip(chunks, columns):
                 args.append(chunk)
                 args += column[i]

@@ -197,6 +197,23 @@ class StateMessages:
         pose[:, 5], pose[:, 6] = np.sin(0.5 * x[:, 3]), np.cos(0.5 * x[:, 3])
         return self._writer('pose', frame_id).write(sec, nanosec, pose=pose)
 
+    def answers(self, sec, nanosec, frame_id, pose_frame_id, q, qd, effort, x):
+        """The state, effort split and pose messages of the same m answers: 3 lists of bytes.
+
+        As :meth:`joint_states`, :meth:`effort_components` and :meth:`poses`, with each array
+        converted once and the yaw's quaternion in Python (a pass usually answers one or a few
+        setpoints: numpy's per-call overhead would cost more).
+        """
+        sec, nanosec = np.ravel(sec).tolist(), np.ravel(nanosec).tolist()
+        tau, inertial, coriolis, gravity = (e.tolist() for e in effort)
+        pose = [[a, b, c, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)]
+                for a, b, c, yaw in x.tolist()]
+        return (self._writer('state', frame_id).pack_rows(sec, nanosec,
+                                                          [q.tolist(), qd.tolist(), tau]),
+                self._writer('effort', frame_id).pack_rows(
+                    sec, nanosec, [tau, inertial, coriolis, gravity]),
+                self._writer('pose', pose_frame_id).pack_rows(sec, nanosec, [pose]))
+
     def effort_command(self, tau):
         """``std_msgs/Float64MultiArray`` of the total torque in the controller's joint order."""
         msg = self._command

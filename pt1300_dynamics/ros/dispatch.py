@@ -169,7 +169,7 @@ class Dispatcher:
             rows, sec, nsec = rows[pick], sec[pick], nsec[pick]
             points = JointPoints(*(None if v is None else v[pick] for v in points))
         base = sec + nsec * 1e-9
-        zero = (sec == 0) & (nsec == 0)
+        zero = base == 0.0  # both zero: the reader passed no negative stamp
         if zero.any():
             base[zero] = self.outputs.now_ns() * 1e-9
         seq, settings = self.engine.arrive(len(rows))
