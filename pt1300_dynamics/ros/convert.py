@@ -152,9 +152,8 @@ class StateMessages:
 
     A 1 kHz stream answers every setpoint with three messages: building and converting message
     objects cost ~3x the publish itself (docs/NODE.md). The layouts depend on the frame_id and
-    the joint names only, so one writer per frame_id (the last few) fills stamps and values of
-    a whole batch with array copies. Stamps are given as ``(sec, nanosec)`` arrays (m,), values
-    as (m, 4) arrays; each method returns a list of ``bytes``, one per row.
+    the joint names only, so one writer per frame_id and kind (the last few) packs each message
+    with one ``struct`` call (:meth:`answers`; the parts in the order the writers list them).
     """
 
     KEEP = 8  # writers kept per kind (frame_ids seen lately)
@@ -179,30 +178,14 @@ class StateMessages:
             w = self._writers[key] = cdr.MessageWriter(frame_id, parts)
         return w
 
-    def joint_states(self, sec, nanosec, frame_id, q, qd, tau):
-        """``sensor_msgs/JointState``: position, velocity, effort (the total torque)."""
-        return self._writer('state', frame_id).write(sec, nanosec, position=q, velocity=qd,
-                                                     effort=tau)
-
-    def effort_components(self, sec, nanosec, frame_id, effort):
-        """``EffortComponents`` from a core ``Effort`` of (m, 4) arrays."""
-        return self._writer('effort', frame_id).write(sec, nanosec, **dict(zip(_EFFORT_FIELDS,
-                                                                                effort)))
-
-    def poses(self, sec, nanosec, frame_id, x):
-        """``geometry_msgs/PoseStamped`` from ``[x, y, z, yaw]`` rows (the yaw about z)."""
-        x = np.asarray(x, dtype=float).reshape(-1, 4)
-        pose = np.zeros((len(x), 7))
-        pose[:, :3] = x[:, :3]
-        pose[:, 5], pose[:, 6] = np.sin(0.5 * x[:, 3]), np.cos(0.5 * x[:, 3])
-        return self._writer('pose', frame_id).write(sec, nanosec, pose=pose)
-
     def answers(self, sec, nanosec, frame_id, pose_frame_id, q, qd, effort, x):
-        """The state, effort split and pose messages of the same m answers: 3 lists of bytes.
+        """The state, effort split and pose messages of m answers: three lists of bytes.
 
-        As :meth:`joint_states`, :meth:`effort_components` and :meth:`poses`, with each array
-        converted once and the yaw's quaternion in Python (a pass usually answers one or a few
-        setpoints: numpy's per-call overhead would cost more).
+        ``sensor_msgs/JointState`` (position, velocity, effort = the total torque),
+        ``EffortComponents`` (an ``Effort`` of (m, 4) arrays) and ``geometry_msgs/PoseStamped``
+        (``x``: ``[x, y, z, yaw]`` rows, the yaw about z, in ``pose_frame_id``). Each array is
+        converted once and the yaw's quaternion computed in Python: a pass usually answers one
+        or a few setpoints, where numpy's per-call overhead would cost more.
         """
         sec, nanosec = np.ravel(sec).tolist(), np.ravel(nanosec).tolist()
         tau, inertial, coriolis, gravity = (e.tolist() for e in effort)

@@ -122,8 +122,7 @@ class Dispatcher:
         answer, replaced = self.engine.setpoint(seq, settings, inp.points, t)
         self.ended(replaced)
         self.outputs.publish_states([h.sec], [h.nanosec], h.frame_id, answer.q[None],
-                                    answer.qd[None], type(answer.effort)(
-                                        *(e[None] for e in answer.effort)))
+                                    answer.qd[None], _one_row(answer.effort))
 
     def raw(self, messages):
         """One pass: serialized JointTrajectory messages (bytes), answered in arrival order."""
@@ -255,8 +254,12 @@ class Dispatcher:
             return None
         sec, nanosec = divmod(sample.stamp_ns, 1_000_000_000)
         self.outputs.publish_states([sec], [nanosec], sample.header.frame_id, sample.q[None],
-                                    sample.qd[None], type(sample.effort)(
-                                        *(e[None] for e in sample.effort)))
+                                    sample.qd[None], _one_row(sample.effort))
         if sample.finished is not None:
             self.ended(sample.finished)
         return sample
+
+
+def _one_row(effort):
+    """An ``Effort`` of (4,) arrays as one of (1, 4) (what ``publish_states`` takes)."""
+    return type(effort)(*(e[None] for e in effort))
