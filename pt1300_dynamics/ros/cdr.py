@@ -20,6 +20,10 @@ A point starts on a 4-byte boundary, so its layout depends only on its start mod
 four counts: when every point has the same counts (the common case), the start of every point
 follows from the first two, and each field is one gather over the whole buffer. Otherwise the
 points are walked one by one. Truncated or inconsistent bytes raise :class:`CdrError`.
+
+For the node's setpoint streams: :func:`setpoint_layout` / :func:`read_setpoints` read many
+one-point messages laid out like a known one with one ``struct`` call each, and
+:class:`MessageWriter` builds the streaming outputs (JointState, EffortComponents, PoseStamped).
 """
 from __future__ import annotations
 
@@ -550,8 +554,9 @@ class MessageWriter:
     The message is a ``std_msgs/Header`` followed by ``parts``, each ``('strings', names)``
     (a ``string[]``), ``('doubles', name, n)`` (a ``float64[]`` of ``n`` values) or
     ``('fixed', name, n)`` (``n`` float64 fields in a row, e.g. a Pose). The template (frame_id,
-    strings, counts) is built once; :meth:`write` fills stamps and values of many messages with
-    array copies and returns one ``bytes`` per message, what ``publisher.publish`` sends as is.
+    strings, counts) is built once with one ``struct`` format for the whole message; :meth:`write`
+    (arrays) and :meth:`pack_rows` (Python values) pack each message with one call and return one
+    ``bytes`` per message, what ``publisher.publish`` sends as is.
     """
 
     def __init__(self, frame_id, parts):

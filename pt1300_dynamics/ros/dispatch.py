@@ -11,10 +11,10 @@ setpoints among them that are laid out like an accepted one
 (:class:`~pt1300_dynamics.ros.validate.SetpointReader`) are checked and answered in one
 computation (:meth:`~pt1300_dynamics.ros.engine.FeedforwardEngine.setpoints`), the others one
 by one, all in arrival order. A pass costs a fixed part (~0.3-0.8 ms here, mostly numpy call
-overhead) plus ~40 us per setpoint without subscribers, up to ~150 us with a reliable reader on
-each output: so a backlog drains at several times the cost of answering one by one, and the
-time to recover from a burst no longer depends on how much faster than the stream the node is
-(docs/RELIABILITY.md). Every setpoint is still answered, with its own stamp.
+overhead) plus ~40 us per setpoint without subscribers, up to ~200 us with a reliable reader on
+each output (docs/NODE.md, "Backlog"): so a backlog drains at several times the one-by-one
+rate, and the time to recover from a burst no longer depends on how much faster than the
+stream the node is (docs/RELIABILITY.md). Every setpoint is still answered, with its own stamp.
 """
 from __future__ import annotations
 
