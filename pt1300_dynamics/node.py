@@ -33,19 +33,17 @@ import sys
 import traceback
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.ros import convert, engine, parameters, runtime, services, validate
 from pt1300_dynamics.ros.diagnostics import Accounting, Thresholds
 from pt1300_dynamics.ros.dispatch import Dispatcher
+from pt1300_dynamics.ros.outputs import NodeOutputs, qos
 from pt1300_dynamics.ros.runtime import EXECUTORS, FASTDDS_ENV, use_fastdds_profile
 from pt1300_dynamics.ros.validate import InputError
 from pt1300_dynamics.ros.worker import TrajectoryWorker
@@ -58,18 +56,13 @@ INPUT_DEPTH = parameters.by_name('input_depth').default
 _LOG_PERIOD = 1.0  # s between two log lines of the same refusal kind
 
 
-def _qos(depth=10):
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE)
-
-
 class DynamicsNode(Node):
     """Feedforward torques (Kane closed chain) and FK pose for trajectories and setpoints.
 
     Public seams (what tests and in-process callers use): :attr:`engine`, :attr:`dispatcher`,
-    :attr:`accounting`, :attr:`outputs`, :attr:`service_callbacks`, :meth:`on_joint_trajectory`,
-    :meth:`on_cartesian_trajectory`, :meth:`playback_tick`, :meth:`finish_trajectories`,
-    :meth:`publish_diagnostics`.
+    :attr:`accounting`, :attr:`outputs` (its ``publishers``), :attr:`service_callbacks`,
+    :meth:`on_joint_trajectory`, :meth:`on_cartesian_trajectory`, :meth:`playback_tick`,
+    :meth:`finish_trajectories`, :meth:`publish_diagnostics`.
     """
 
     def __init__(self, **kwargs):
@@ -80,51 +73,31 @@ class DynamicsNode(Node):
             robot.with_payload(mass=p['payload_mass']), names, p['max_points'], p['ik_branch'],
             p['resample_period']))
         self._payload_max = p['payload_mass_max']
-        self._frame_id = p['frame_id']
         self.accounting = Accounting(Thresholds(p['diagnostics_rejection_error'],
                                                 p['diagnostics_compute_warn_ms'],
                                                 p['diagnostics_compute_error_ms']),
                                      log_period=_LOG_PERIOD)
         self._gc = runtime.GcPauses()
-        self._out = convert.StateMessages(
-            names, [names.index(n) for n in p['effort_command_joints']])
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
-
-        # The state answers as deep as the input: after a long block the node answers the
-        # queued setpoints in a burst, and a reliable keep-last writer overwrites what a reader
-        # has not acknowledged yet.
-        deep = _qos(p['input_depth'])
-        self.outputs = {
-            'state': self.create_publisher(convert.JointState, p['joint_states_topic'], deep),
-            'pose': self.create_publisher(convert.PoseStamped, p['pose_topic'], deep),
-            'effort': self.create_publisher(convert.EffortComponents,
-                                            p['effort_components_topic'], deep),
-            'trajectory': self.create_publisher(JointTrajectory, p['trajectory_topic'], _qos()),
-            'diagnostics': self.create_publisher(DiagnosticArray, p['diagnostics_topic'],
-                                                 _qos()),
-        }
-        if p['effort_command_topic']:
-            self.outputs['effort_command'] = self.create_publisher(
-                Float64MultiArray, p['effort_command_topic'], deep)
+        self.outputs = NodeOutputs(self, p, lambda: self.engine.robot, self.playback_tick,
+                                   self.accounting.messages_out)
         # raw=True: the bytes, parsed with numpy (ros/cdr.py), not one Python object per point
         self._joint_sub = self.create_subscription(
-            JointTrajectory, p['joint_trajectory_topic'], self.on_joint_trajectory, deep,
-            raw=True)
+            JointTrajectory, p['joint_trajectory_topic'], self.on_joint_trajectory,
+            qos(p['input_depth']), raw=True)
         self._input_depth = p['input_depth']
         self.create_subscription(MultiDOFJointTrajectory, p['cartesian_trajectory_topic'],
-                                 self.on_cartesian_trajectory, _qos())
+                                 self.on_cartesian_trajectory, qos())
         # name -> callback(request, response), what each ~/<name> service runs
         self.service_callbacks = services.register(self, services.ServiceContext(
             names=list(names), payload_max=self._payload_max,
             max_plan_samples=p['max_plan_samples'], robot=lambda: self.engine.robot,
-            branch=lambda: self.engine.settings.branch, frame_id=lambda: self._frame_id,
+            branch=lambda: self.engine.settings.branch,
+            frame_id=lambda: self.outputs.pose_frame_id,
             stamp=lambda: self.get_clock().now().to_msg(), apply_payload=self._apply_payload))
-
-        self._playback_timer = self.create_timer(1.0 / p['publish_rate'], self.playback_tick)
-        self._playback_timer.cancel()  # runs only while a trajectory plays
         self.create_timer(p['diagnostics_period'], self.publish_diagnostics)
-        self.dispatcher = Dispatcher(self.engine, self.accounting, self)
+        self.dispatcher = Dispatcher(self.engine, self.accounting, self.outputs)
         self._worker = self._wake = None
         if p['trajectory_worker']:
             self._worker = self.dispatcher.worker = self._start_worker(p['executor'])
@@ -152,13 +125,12 @@ class DynamicsNode(Node):
     # ---------------------------------------------------------------------------- parameters
     def _on_set_parameters(self, params):
         """Validate a set by the table's rules; refused whole with the first reason."""
-        for param in params:
-            high = self._payload_max if param.name == 'payload_mass' else None
-            reason = parameters.check(param.name, param.value, high=high)
-            if reason:
-                self.get_logger().warning(f'refused {param.name} = {param.value!r}: {reason}')
-                return SetParametersResult(successful=False, reason=reason)
-        return SetParametersResult(successful=True)
+        refused = parameters.refusal(params, self._payload_max)
+        if refused is None:
+            return SetParametersResult(successful=True)
+        param, reason = refused
+        self.get_logger().warning(f'refused {param.name} = {param.value!r}: {reason}')
+        return SetParametersResult(successful=False, reason=reason)
 
     def _on_parameters_set(self, params):
         """Apply an accepted set, from the next message on."""
@@ -167,7 +139,7 @@ class DynamicsNode(Node):
                 self.engine.set_payload(mass=param.value)
                 self.get_logger().info(f'payload_mass = {param.value:g} kg')
             elif param.name == 'frame_id':
-                self._frame_id = param.value
+                self.outputs.pose_frame_id = param.value
             elif param.name in parameters.ENGINE_SETTINGS:
                 self.engine.configure(**{parameters.ENGINE_SETTINGS[param.name]: param.value})
             if param.name == 'max_points' and self._worker is not None:
@@ -189,7 +161,8 @@ class DynamicsNode(Node):
         in one pass (ros/dispatch.py, "Backlog").
         """
         if isinstance(msg, bytes):
-            self._guarded(self.dispatcher.raw, [msg] + self._take_queued())
+            self._guarded(self.dispatcher.raw,
+                          [msg] + runtime.take_queued(self._joint_sub, self._input_depth))
         else:
             self._guarded(self.dispatcher.message, validate.joint_trajectory, msg,
                           len(msg.points))
@@ -206,21 +179,6 @@ class DynamicsNode(Node):
             self.get_logger().error('answering a message failed (a bug: please report it):\n'
                                     + traceback.format_exc())
             self.dispatcher.reject('internal', f'{type(exc).__name__}: {exc}')
-
-    def _take_queued(self):
-        """The messages waiting in ``joint_trajectory``'s queue (at most input_depth), taken now.
-
-        As rclpy's own ``wait_for_message`` takes; the executor then finds the queue empty and
-        calls nothing for the events of these messages.
-        """
-        sub, out = self._joint_sub, []
-        with sub.handle:
-            while len(out) < self._input_depth:
-                got = sub.handle.take_message(sub.msg_type, True)
-                if got is None:
-                    break
-                out.append(got[0])
-        return out
 
     def _on_trajectories_done(self):
         """Executor thread: collect the worker's results."""
@@ -241,47 +199,14 @@ class DynamicsNode(Node):
 
     def playback_tick(self):
         """The playback timer: publish the sample due now (state topics, effort command)."""
-        sample = self.dispatcher.playback(self.now_ns())
+        sample = self.dispatcher.playback(self.outputs.now_ns())
         if sample is None:
             if self.engine.playback is None:
-                self._playback_timer.cancel()
+                self.outputs.playback_stopped()
             return
-        command = self.outputs.get('effort_command')
-        if command is not None:
-            command.publish(self._out.effort_command(sample.effort.total))
-            self.accounting.messages_out(1)
+        self.outputs.effort_command(sample.effort.total)
         if sample.finished is not None:
-            self._playback_timer.cancel()
-
-    # ---------------------------------------------------------------------------- outputs
-    # (ros/dispatch.Outputs: what the dispatcher calls)
-    def publish_states(self, sec, nanosec, frame_id, q, qd, effort):
-        """State, effort split and pose of m answers ((m,) stamps, (m, 4) arrays), as bytes."""
-        pub = self.outputs
-        states, splits, poses = self._out.answers(
-            sec, nanosec, frame_id, self._frame_id, q, qd, effort,
-            pt.forward_kinematics(self.engine.robot, q))
-        # The torque a controller waits for first; the pose (FK, geometry only) after it.
-        for state, split, pose in zip(states, splits, poses):
-            pub['state'].publish(state)
-            pub['effort'].publish(split)
-            pub['pose'].publish(pose)
-        self.accounting.messages_out(3 * len(states))
-
-    def publish_trajectory(self, names, inp, answer):
-        self.outputs['trajectory'].publish(convert.feedforward_trajectory(names, inp, answer))
-
-    def playback_started(self):
-        self._playback_timer.reset()
-
-    def refused(self, line):
-        self.get_logger().warning(line)
-
-    def failed(self, text):
-        self.get_logger().error(text)
-
-    def now_ns(self):
-        return self.get_clock().now().nanoseconds
+            self.outputs.playback_stopped()
 
     # ---------------------------------------------------------------------------- diagnostics
     def publish_diagnostics(self):
@@ -293,9 +218,8 @@ class DynamicsNode(Node):
             gc_collections='/'.join(map(str, self._gc.count)),
             gc_pause_ms_max='/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s))
         self.dispatcher.pass_max = 0
-        self.outputs['diagnostics'].publish(convert.diagnostics(
-            report, f'{self.get_fully_qualified_name()}: feedforward',
-            f'{robot.name} ({robot.source})', self.get_clock().now().to_msg()))
+        self.outputs.diagnostics(report, f'{self.get_fully_qualified_name()}: feedforward',
+                                 f'{robot.name} ({robot.source})')
 
     def destroy_node(self):
         self._gc.close()

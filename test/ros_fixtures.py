@@ -256,8 +256,8 @@ class InProcessNode:
         except BaseException:
             rclpy.try_shutdown(context=self.context)
             raise
-        self.outbox = {key: [] for key in self.node.outputs}
-        for key, pub in self.node.outputs.items():
+        self.outbox = {key: [] for key in self.node.outputs.publishers}
+        for key, pub in self.node.outputs.publishers.items():
             box, publish, msg_type = self.outbox[key], pub.publish, pub.msg_type
 
             def capture(msg, box=box, publish=publish, msg_type=msg_type):

@@ -741,7 +741,7 @@ def _capture_bytes(node):
     """Let ``node``'s trajectory publisher take bytes: publish them, keep rclpy's reading."""
     from rclpy.serialization import deserialize_message, serialize_message
     from trajectory_msgs.msg import JointTrajectory
-    pub = node.node.outputs['trajectory']
+    pub = node.node.outputs.publishers['trajectory']
     publish = type(pub).publish.__get__(pub)
     box = node.outbox['trajectory']
 

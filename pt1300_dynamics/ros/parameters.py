@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-__all__ = ['Param', 'TABLE', 'TOPICS', 'ENGINE_SETTINGS', 'by_name', 'check', 'descriptor',
-           'declare']
+__all__ = ['Param', 'TABLE', 'TOPICS', 'ENGINE_SETTINGS', 'by_name', 'check', 'refusal',
+           'descriptor', 'declare']
 
 
 class Param(NamedTuple):
@@ -142,6 +142,20 @@ def check(name, value, high=None):
     if p.choices and value not in p.choices:
         return f'{name} must be one of {", ".join(p.choices)}, got {value!r}'
     return ''
+
+
+def refusal(params, payload_max):
+    """The first refused parameter of a set (rclpy ``Parameter`` s) and why; None if none is.
+
+    The on-set callback's rule: a set is taken whole or not at all; ``payload_mass`` is bounded
+    by the node's ``payload_mass_max``.
+    """
+    for param in params:
+        high = payload_max if param.name == 'payload_mass' else None
+        reason = check(param.name, param.value, high=high)
+        if reason:
+            return param, reason
+    return None
 
 
 def descriptor(p, high=None):

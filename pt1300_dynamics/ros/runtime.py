@@ -10,7 +10,7 @@ import time
 from pt1300_dynamics import model
 
 __all__ = ['EXECUTORS', 'SWITCH_INTERVAL', 'TRIM_POINTS', 'FASTDDS_ENV', 'GcPauses',
-           'settle_heap', 'trim_heap', 'spin', 'use_fastdds_profile']
+           'settle_heap', 'trim_heap', 'spin', 'take_queued', 'use_fastdds_profile']
 
 EXECUTORS = ('events', 'single_threaded')
 # Python switches threads every 5 ms by default: while the worker runs Python code, a message
@@ -112,6 +112,22 @@ def spin(node, executor_name):
     finally:
         executor.remove_node(node)
         executor.shutdown()
+
+
+def take_queued(subscription, limit):
+    """The messages waiting in ``subscription``'s queue (at most ``limit``), taken now.
+
+    As rclpy's own ``wait_for_message`` takes (raw subscriptions: bytes); the executor then
+    finds the queue empty and calls nothing for the events of these messages.
+    """
+    out = []
+    with subscription.handle:
+        while len(out) < limit:
+            got = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if got is None:
+                break
+            out.append(got[0])
+    return out
 
 
 def use_fastdds_profile(environ):
