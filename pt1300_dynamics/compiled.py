@@ -19,6 +19,7 @@ one gather-multiply-matmul (:func:`evaluate_terms`).
 """
 from __future__ import annotations
 
+import math
 import weakref
 from typing import NamedTuple
 
@@ -415,6 +416,8 @@ def _evaluate_block(terms, q, qd, qdd):
 def _products(terms, q, qd, qdd):
     """The nonzero monomials of ``terms`` (n_terms, n) for (n, 4) inputs."""
     n = len(q)
+    if n == 1:
+        return _point_products(terms, q[0].tolist(), qd[0].tolist(), qdd[0].tolist())
     qT = q.T
     f = np.empty((7, n))
     f[0] = 1.0
@@ -426,6 +429,23 @@ def _products(terms, q, qd, qdd):
     w[5:] = qdd.T
     (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
     return (f[fi] * f[fj])[ta] * (w[wk] * w[wl])[tb]
+
+
+def _point_products(terms, q, qd, qdd):
+    """:func:`_products` of one point (lists of 4 floats), in Python.
+
+    The same numbers bit for bit (the same products in the same order; ``math`` and numpy's
+    cos/sin agree), without the dozen numpy calls whose overhead costs several times the
+    arithmetic for one point (a node answers one setpoint at a time).
+    """
+    f = [1.0]
+    for x in q[1:]:
+        f += (math.cos(x), math.sin(x))
+    w = [1.0, *qd, *qdd]
+    (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
+    fp = [f[i] * f[j] for i, j in zip(fi.tolist(), fj.tolist())]
+    wp = [w[k] * w[m] for k, m in zip(wk.tolist(), wl.tolist())]
+    return np.array([[fp[a] * wp[b]] for a, b in zip(ta.tolist(), tb.tolist())])
 
 
 _F_JOINT = np.array([0, 1, 1, 2, 2, 3, 3])

@@ -66,6 +66,24 @@ def test_long_batches_are_evaluated_in_blocks_with_the_same_numbers():
     np.testing.assert_array_equal(shaped.total[:, 0], a.total)
 
 
+@pytest.mark.parametrize('robot', ROBOTS)
+def test_one_point_monomials_are_the_batch_ones_bit_for_bit(robot):
+    """A single state's monomials are computed in Python (compiled._point_products, the node's
+    setpoint path): the same numbers bit for bit as the numpy batch path, and the torques of
+    one state equal those in a batch to rounding."""
+    from pt1300_dynamics import compiled, dynamics
+    terms = dynamics._terms(robot, None)
+    q, qd, qdd = states(13, 300)
+    q[0] = [0.0, np.pi / 2, -np.pi / 2, np.pi]  # exact angles too
+    batch = compiled._products(terms, q, qd, qdd)
+    one = np.column_stack([compiled._point_products(terms, *(a[i].tolist() for a in (q, qd, qdd)))
+                           for i in range(len(q))])
+    np.testing.assert_array_equal(one, batch)
+    single = np.array([pt.inverse_dynamics(robot, q[i], qd[i], qdd[i]).total
+                       for i in range(len(q))])
+    rel_close(single, pt.inverse_dynamics(robot, q, qd, qdd).total, 1e-14)
+
+
 def test_payload_with_offset_and_inertia_all_paths_agree():
     robot = FULL.with_payload(mass=250.0, com=[0.12, -0.05, -0.3],
                               inertia=[[9.0, 0.4, 0.2], [0.4, 7.0, -0.3], [0.2, -0.3, 5.0]])

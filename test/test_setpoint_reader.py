@@ -43,7 +43,7 @@ def _returned(batches):
     out = {}
     for b in batches:
         p = b.points
-        for j, r in enumerate(b.rows.tolist()):
+        for j, r in enumerate(b.rows):
             assert r not in out, f'row {r} returned twice'
             out[r] = (int(b.sec[j]), int(b.nanosec[j]), b.frame_id, float(p.t[j]), p.q[j],
                       None if p.qd is None else p.qd[j], None if p.qdd is None else p.qdd[j])

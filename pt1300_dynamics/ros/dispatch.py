@@ -128,13 +128,17 @@ class Dispatcher:
         """One pass: serialized JointTrajectory messages (bytes), answered in arrival order."""
         start = time.perf_counter()
         self.pass_max = max(self.pass_max, len(messages))
-        owner = np.full(len(messages), -1)
         batches = self.reader.read(messages, self.engine.settings)
+        if len(batches) == 1 and len(batches[0].rows) == len(messages):  # a stream's pass
+            self._setpoints(batches[0], None, messages, start)
+            return
+        owner = [-1] * len(messages)
         for k, batch in enumerate(batches):
-            owner[batch.rows] = k
+            for r in batch.rows:
+                owner[r] = k
         i = 0
         while i < len(messages):  # runs of consecutive messages of one batch, or of none
-            k = int(owner[i])
+            k = owner[i]
             j = i + 1
             while j < len(messages) and owner[j] == k:
                 j += 1
@@ -143,7 +147,8 @@ class Dispatcher:
                     self._one_raw(data)
             else:
                 rows = batches[k].rows
-                self._setpoints(batches[k], (rows >= i) & (rows < j), messages, start)
+                self._setpoints(batches[k], [n for n, r in enumerate(rows) if i <= r < j],
+                                messages, start)
             i = j
 
     def _one_raw(self, data):
@@ -162,20 +167,25 @@ class Dispatcher:
             self.reader.learn(small)
 
     def _setpoints(self, batch, pick, messages, start):
-        """Rows ``pick`` of checked setpoints (validate.Setpoints): one computation."""
+        """Checked setpoints (validate.Setpoints), those at ``pick`` (all: None), in one go."""
         rows, sec, nsec, points = batch.rows, batch.sec, batch.nanosec, batch.points
-        if not pick.all():
-            rows, sec, nsec = rows[pick], sec[pick], nsec[pick]
+        if pick is not None and len(pick) < len(rows):
+            rows, sec, nsec = ([v[n] for n in pick] for v in (rows, sec, nsec))
             points = JointPoints(*(None if v is None else v[pick] for v in points))
-        base = sec + nsec * 1e-9
-        zero = base == 0.0  # both zero: the reader passed no negative stamp
-        if zero.any():
-            base[zero] = self.outputs.now_ns() * 1e-9
+        now = None
+        t = []
+        for s, n, tfs in zip(sec, nsec, points.t.tolist()):
+            if s == 0 and n == 0:  # the reader passed no negative stamp
+                if now is None:
+                    now = self.outputs.now_ns() * 1e-9
+                t.append(now + tfs)
+            else:
+                t.append(s + n * 1e-9 + tfs)
         seq, settings = self.engine.arrive(len(rows))
         try:
-            answer, replaced = self.engine.setpoints(seq, settings, points, base + points.t)
+            answer, replaced = self.engine.setpoints(seq, settings, points, t)
         except InputError:  # a torque not finite: one by one, each with its own verdict
-            for r in rows.tolist():
+            for r in rows:
                 self._one_raw(messages[r])
             return
         self.accounting.message_in(len(rows))

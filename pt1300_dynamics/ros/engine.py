@@ -164,7 +164,7 @@ class FeedforwardEngine:
         has none. Returns ``(Setpoint, replaced playback or None)``; a refusal
         (:class:`InputError`) changes nothing. :meth:`setpoints` with one row.
         """
-        answer, replaced = self.setpoints(seq, settings, points, np.array([float(t)]))
+        answer, replaced = self.setpoints(seq, settings, points, [float(t)])
         return Setpoint(answer.q[0], answer.qd[0], answer.qdd[0],
                         pt.Effort(*(e[0] for e in answer.effort))), replaced
 
@@ -172,17 +172,18 @@ class FeedforwardEngine:
         """Answer checked one-point messages, in arrival order, in one computation.
 
         ``points``: one row per message (:class:`JointPoints`, rates None where the messages
-        have none); ``t`` (m,): their absolute times (s); ``seq``: the last one's number. The
-        stream's rates are estimated row by row, as if they had come one at a time. Returns
-        ``(Setpoint of (m, 4) arrays, replaced playback or None)``. If any torque is not
-        finite, :class:`InputError` is raised and nothing changes (the stream included).
+        have none); ``t``: their m absolute times (s, a sequence of floats); ``seq``: the last
+        one's number. The stream's rates are estimated row by row, as if they had come one at
+        a time. Returns ``(Setpoint of (m, 4) arrays, replaced playback or None)``. If any
+        torque is not finite, :class:`InputError` is raised and nothing changes (the stream
+        included).
         """
         q, qd, qdd = points.q, points.qd, points.qdd
         rated = qd is not None and qdd is not None
         saved = None
         if not rated:
             saved = self.stream.state()
-            est = [self.stream.update(ti, qi) for ti, qi in zip(t.tolist(), q)]
+            est = [self.stream.update(float(ti), qi) for ti, qi in zip(t, q)]
             qd = np.array([e[0] for e in est]) if qd is None else qd
             qdd = np.array([e[1] for e in est]) if qdd is None else qdd
         try:

@@ -373,14 +373,16 @@ def joint_trajectory_bytes(data, settings, parsed=None):
 class Setpoints(NamedTuple):
     """Checked one-point messages of a stream, many at once (:class:`SetpointReader`).
 
-    ``rows``: their indices in the list read; ``sec``, ``nanosec``: their header stamps (m,);
+    ``rows``: their indices in the list read; ``sec``, ``nanosec``: their header stamps;
     ``frame_id``: theirs (one layout, one frame); ``points``: t (m,) = time_from_start, q, qd,
-    qdd (m, 4) in the node's joint order (rates None when the messages have none).
+    qdd (m, 4) in the node's joint order (rates None when the messages have none). ``rows``,
+    ``sec`` and ``nanosec`` are lists of m ints: a pass usually holds one or a few setpoints,
+    where numpy's per-call overhead costs more than their bookkeeping in Python.
     """
 
-    rows: np.ndarray
-    sec: np.ndarray
-    nanosec: np.ndarray
+    rows: list
+    sec: list
+    nanosec: list
     frame_id: str
     points: JointPoints
 
@@ -417,9 +419,9 @@ class SetpointReader:
             got = cdr.read_setpoints(lay, messages if whole else [messages[i] for i in left])
             if got is None:
                 continue
-            rows = np.asarray(got.rows) if whole else np.asarray(left)[got.rows]
+            rows = got.rows if whole else [left[r] for r in got.rows]
             if len(rows) < len(left):
-                taken = set(rows.tolist())
+                taken = set(rows)
                 left = [i for i in left if i not in taken]
             else:
                 left = []
@@ -432,7 +434,8 @@ class SetpointReader:
                 checks['for'] = (settings.names, lim)
             passed = checks['check'](got.numbers)
             if passed is not None:
-                out.append(passed._replace(rows=rows[passed.rows], frame_id=lay.frame_id))
+                out.append(passed._replace(rows=[rows[r] for r in passed.rows],
+                                           frame_id=lay.frame_id))
             if not left:
                 break
         return out
@@ -468,13 +471,13 @@ def _row_check(layout, settings):
         keep = [i for i, row in enumerate(numbers) if passes(row)]
         if not keep:
             return None
-        table = np.array(numbers if len(keep) == len(numbers) else
-                         [numbers[i] for i in keep], dtype=float)
-        t = table[:, n_cols - 2] + table[:, n_cols - 1] * 1e-9
-        ints = table[:, :2].astype(np.int64)
-        return Setpoints(keep, ints[:, 0], ints[:, 1], '', JointPoints(
-            t, table[:, q_cols], None if rate_cols[0] is None else table[:, rate_cols[0]],
-            None if rate_cols[1] is None else table[:, rate_cols[1]]))
+        rows = numbers if len(keep) == len(numbers) else [numbers[i] for i in keep]
+        table = np.array(rows, dtype=float)
+        t = np.array([row[n_cols - 2] + row[n_cols - 1] * 1e-9 for row in rows])
+        return Setpoints(keep, [row[0] for row in rows], [row[1] for row in rows], '',
+                         JointPoints(t, table[:, q_cols],
+                                     None if rate_cols[0] is None else table[:, rate_cols[0]],
+                                     None if rate_cols[1] is None else table[:, rate_cols[1]]))
     return check
 
 
