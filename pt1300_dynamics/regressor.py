@@ -319,7 +319,7 @@ def _products(terms, q, qd, qdd, work):
     """:func:`pt1300_dynamics.compiled._products` into the rows of :func:`_workspace`.
 
     The same numbers; reusing the rows block after block spares allocating and faulting in
-    ~1 MB of temporaries per block.
+    ~1 MB of temporaries per block, and ``np.take`` copies whole rows faster than indexing.
     """
     m = len(q)
     f, w, prod, other = (a[:, :m] for a in work)
@@ -329,8 +329,11 @@ def _products(terms, q, qd, qdd, work):
     w[1:5] = qd.T
     w[5:] = qdd.T
     (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
-    np.take(f[fi] * f[fj], ta, axis=0, out=prod, mode='clip')
-    np.take(w[wk] * w[wl], tb, axis=0, out=other, mode='clip')
+    ff, ww = np.take(f, fi, axis=0, mode='clip'), np.take(w, wk, axis=0, mode='clip')
+    ff *= np.take(f, fj, axis=0, mode='clip')
+    ww *= np.take(w, wl, axis=0, mode='clip')
+    np.take(ff, ta, axis=0, out=prod, mode='clip')
+    np.take(ww, tb, axis=0, out=other, mode='clip')
     return np.multiply(prod, other, out=prod)
 
 
