@@ -257,7 +257,7 @@ def _compiled(robot):
     return _cmp.cached(robot, ('regressor', robot.joint_names, drive), compile_regressor)
 
 
-def regressor(robot, q, qd, qdd, drive=True, compiled=None):
+def regressor(robot, q, qd, qdd, drive=True, compiled=None, out=None):
     """Joint torque regressor ``Y`` with ``tau = Y @ pi`` (N*m per parameter unit).
 
     Parameters
@@ -271,13 +271,17 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None):
     compiled : CompiledRegressor, optional
         From :func:`compile_regressor`; by default built on first use
         (:func:`pt1300_dynamics.compiled.cached`).
+    out : ndarray, optional
+        A writeable C-contiguous float64 array of the result's shape, written fully and
+        returned. Reusing one spares the kernel zeroing fresh pages for every call (about a
+        third of the time for large batches; docs/IDENTIFICATION.md, section 6).
 
     Returns
     -------
     ndarray, shape (..., 4, p)
         Columns in :func:`parameter_names` order: 10 per body (payload last), then the drive's.
         ``Y @ standard_parameters(robot)`` equals ``drive_torques(...).total`` (or
-        ``inverse_dynamics(...).total`` with ``drive=False``).
+        ``inverse_dynamics(...).total`` with ``drive=False``). ``out`` if given.
     """
     q, qd, qdd = _dyn._broadcast(q, qd, qdd)
     comp = _compiled(robot) if compiled is None else compiled
@@ -288,7 +292,11 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None):
     nr, nd = comp.n_rigid, comp.n_distinct
     index = (comp.columns if drive else comp.columns[:, :nr]).reshape(-1)
     q2, qd2, qdd2 = q.reshape(n, 4), qd.reshape(n, 4), qdd.reshape(n, 4)
-    Y = np.empty((n, len(index)))
+    if out is None:
+        out = np.empty(shape + (4, len(index) // 4))
+    else:
+        _check_out(out, shape + (4, len(index) // 4))
+    Y = out.reshape(n, len(index))                          # a view: out is C-contiguous
     values = np.empty((min(n, _CHUNK), nd + 13))  # per point: distinct entries, 0, drive values
     values[:, nd] = 0.0
     work = _workspace(comp.terms, min(n, _BLOCK))
@@ -305,7 +313,21 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None):
                 np.tanh(qd2[i:j] / comp.friction_band, out=v[:, nd + 5:nd + 9])
                 np.multiply(comp.gear_ratio ** 2, qdd2[i:j], out=v[:, nd + 9:])
         np.take(values[:e - s], index, axis=1, out=Y[s:e], mode='clip')  # Y written once
-    return Y.reshape(shape + (4, len(index) // 4))
+    return out
+
+
+def _check_out(out, shape):
+    """Refuse an ``out`` that :func:`regressor` cannot write as one row per point."""
+    if not isinstance(out, np.ndarray):
+        got = type(out).__name__
+    elif (out.shape == shape and out.dtype == np.float64 and out.flags.c_contiguous
+          and out.flags.writeable):
+        return
+    else:
+        got = (f'{out.dtype} array of shape {out.shape}, C-contiguous {out.flags.c_contiguous}, '
+               f'writeable {out.flags.writeable}')
+    raise ValueError(f'Expected `out` to be a writeable C-contiguous float64 array of shape '
+                     f'{shape}, got {got}')
 
 
 def _workspace(terms, n):

@@ -73,6 +73,33 @@ def test_regressor_past_one_block_and_chunk_keeps_every_point():
                                    rtol=1e-13, atol=1e-13 * np.max(np.abs(Y[edge])))
 
 
+@pytest.mark.parametrize('robot', [FULL, PAPER], ids=['full', 'paper'])
+@pytest.mark.parametrize('drive', [True, False])
+def test_regressor_out_is_written_fully_and_returned(robot, drive):
+    q, qd, qdd = states(5, reg._BLOCK + 3)
+    Y = reg.regressor(robot, q, qd, qdd, drive=drive)
+    out = np.full(Y.shape, np.nan)
+    assert reg.regressor(robot, q, qd, qdd, drive=drive, out=out) is out
+    np.testing.assert_array_equal(out, Y)
+    one = np.full(Y.shape[1:], np.nan)
+    assert reg.regressor(robot, q[0], qd[0], qdd[0], drive=drive, out=one) is one
+    np.testing.assert_array_equal(one, reg.regressor(robot, q[0], qd[0], qdd[0], drive=drive))
+
+
+def test_regressor_refuses_an_out_it_cannot_fill():
+    q, qd, qdd = states(6, 3)
+    p = len(reg.parameter_names(FULL))
+    frozen = np.empty((3, 4, p))
+    frozen.flags.writeable = False
+    for bad, got in [(np.empty((3, 4, p - 12)), rf'float64 array of shape \(3, 4, {p - 12}\)'),
+                     (np.empty((3, 4, p), dtype=np.float32), 'float32 array'),
+                     (np.empty((p, 4, 3)).T, 'C-contiguous False'),
+                     (frozen, 'writeable False'),
+                     (np.empty((3, 4, p)).tolist(), 'list')]:
+        with pytest.raises(ValueError, match=r'Expected `out` to be a writeable C-contiguous '
+                           rf'float64 array of shape \(3, 4, {p}\), got .*{got}'):
+            reg.regressor(FULL, q, qd, qdd, out=bad)
+
 def _pinocchio_map(tree):
     """Matrix from our standard parameters (bodies + payload) to Pinocchio's per joint ones.
 
