@@ -6,8 +6,9 @@ Prints, measured in the same run (medians of interleaved repeats; machines here 
     only 37 monomials in the compiled inverse dynamics) and an identified-like robot (full inertia
     matrices and COM offsets, as every identified YAML has: more monomials). Also the floor no
     regressor can beat: writing Y's bytes once into fresh memory (``np.empty`` + ``fill``), in
-    the same ratios. Pinocchio's ``computeJointTorqueRegressor`` looped over the spanning tree
-    is printed for reference;
+    the same ratios, and the regressor writing into one reused ``out=`` buffer (no fresh pages
+    to fault in), its ratios too. Pinocchio's ``computeJointTorqueRegressor`` looped over the
+    spanning tree is printed for reference;
   * ``identify`` of 60 s at 200 Hz (12 000 samples, rates given), the goal being <= 10 s, and
     with the rates filtered from positions.
 
@@ -72,11 +73,13 @@ def main():
             pt.inverse_dynamics(r, q[:2], qd[:2], qdd[:2])
             reg.regressor(r, q[:2], qd[:2], qdd[:2])
         p_count = len(reg.parameter_names(robot))
-        t_id, t_other, t_reg, t_write = median_times([
+        out = reg.regressor(robot, q, qd, qdd)  # the reused buffer, its pages faulted in once
+        t_id, t_other, t_reg, t_write, t_out = median_times([
             lambda: pt.inverse_dynamics(robot, q, qd, qdd),
             lambda: pt.inverse_dynamics(other, q, qd, qdd),
             lambda: reg.regressor(robot, q, qd, qdd),
-            lambda: np.empty((n, 4, p_count)).fill(0.0)], args.repeat)
+            lambda: np.empty((n, 4, p_count)).fill(0.0),
+            lambda: reg.regressor(robot, q, qd, qdd, out=out)], args.repeat)
     print(f'\nbatch of {n} states, Y is (n, 4, {p_count}) ({4 * p_count * 8} bytes per point)')
     print(f'  inverse_dynamics, packaged robot     {1e6 * t_id / n:8.3f} us/point')
     print(f'  inverse_dynamics, identified-like    {1e6 * t_other / n:8.3f} us/point')
@@ -86,6 +89,8 @@ def main():
     print(f'  floor: writing Y\'s bytes once into fresh memory (np.empty + fill) '
           f'{1e6 * t_write / n:.3f} us/point = {t_write / t_id:.2f} (packaged), '
           f'{t_write / t_other:.2f} (identified-like)')
+    print(f'  regressor into a reused out= buffer  {1e6 * t_out / n:8.3f} us/point = '
+          f'{t_out / t_id:.2f} (packaged), {t_out / t_other:.2f} (identified-like)')
     try:
         import pinocchio as pin
 
