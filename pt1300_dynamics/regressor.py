@@ -273,8 +273,8 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None, out=None):
         (:func:`pt1300_dynamics.compiled.cached`).
     out : ndarray, optional
         A writeable C-contiguous float64 array of the result's shape, written fully and
-        returned. Reusing one spares the kernel zeroing fresh pages for every call (about a
-        third of the time for large batches; docs/IDENTIFICATION.md, section 6).
+        returned. Reusing one spares the kernel zeroing fresh pages for every call (a quarter
+        to a third of the time for large batches; docs/IDENTIFICATION.md, section 6).
 
     Returns
     -------
