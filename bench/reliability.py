@@ -476,6 +476,16 @@ def subscriber_fault(client, q, env):
                 first_500ms_max=_ms(lat_f, 100), shm_cleaned=_clean_shm(shm))
 
 
+PAYLOAD_SETS = 100  # one set every 50 ms for the phase's 5 s, each sent once the last is answered
+
+
+def _payload_met(pay):
+    """Every set took effect for what was sent after its answer, none mixed, none lost, and the
+    sets kept coming (at least half of :data:`PAYLOAD_SETS`: an unanswered one stops them)."""
+    return (pay['not_one_payload'] == 0 and pay['stale_after_set'] == 0 and pay['dropped'] == 0
+            and pay['sets'] >= PAYLOAD_SETS // 2)
+
+
 def payload_fault(client, q, robot):
     import pt1300_dynamics as pt
     masses = [300.0, 50.0, 800.0, 0.0, 1200.0]
@@ -689,11 +699,14 @@ def report(r, args, elapsed):
         f'{sub["after_sent"]} dropped, p99 {sub["after_p99"]:.3f} ms, max '
         f'{sub["after_max"]:.2f} ms (first 500 ms: max {sub["first_500ms_max"]:.2f} ms); '
         f'{sub["shm_cleaned"]} stale shared-memory entries removed.',
-        f'* **payload_mass set every 50 ms while streaming at 1 kHz** ({pay["sets"]} sets, '
-        f'{pay["answered"]} answers, {pay["dropped"]} dropped): answers whose torque matches '
-        f'no single payload {pay["not_one_payload"]}; answers to setpoints sent after a set was '
-        f'acknowledged that still used the old payload {pay["stale_after_set"]} '
-        f'({_verdict(pay["not_one_payload"] == 0 and pay["stale_after_set"] == 0)}).',
+        f'* **payload_mass set every 50 ms while streaming at 1 kHz** ({pay["sets"]} sets of '
+        f'the {PAYLOAD_SETS} the 5 s allow, {pay["answered"]} answers, {pay["dropped"]} '
+        f'dropped): answers whose torque matches no single payload {pay["not_one_payload"]}; '
+        f'answers to setpoints sent after a set was acknowledged that still used the old '
+        f'payload {pay["stale_after_set"]} ({_verdict(_payload_met(pay))}'
+        + ('' if pay['sets'] >= PAYLOAD_SETS // 2 else
+           ': a set request went unanswered, so the next one was never sent')
+        + ').',
         '* **Node SIGKILLed mid-trajectory and restarted**: first answer '
         + (f'{rst["first_answer_ms"]:.0f} ms' if rst['first_answer_ms'] is not None
            else 'NEVER') + ' after the new process started (Python start-up, imports, robot '

@@ -7,6 +7,7 @@ the levelling linkage.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -29,11 +30,11 @@ def as_joint_array(value, name='q', n=4):
     return arr
 
 
-def _arm_plane(geometry, q2, q3):
-    """TCP radius from the waist axis and height, eq (4)."""
+def _arm_plane(geometry, q2, q3, trig=np):
+    """TCP radius from the waist axis and height, eq (4); ``trig=math`` for Python floats."""
     g = geometry
-    rho = g.l0 + g.l3 + g.l1 * np.cos(q2) + g.l2 * np.cos(q3)
-    z = g.d0 - g.d3 - g.d4 + g.l1 * np.sin(q2) + g.l2 * np.sin(q3)
+    rho = g.l0 + g.l3 + g.l1 * trig.cos(q2) + g.l2 * trig.cos(q3)
+    z = g.d0 - g.d3 - g.d4 + g.l1 * trig.sin(q2) + g.l2 * trig.sin(q3)
     return rho, z
 
 
@@ -52,6 +53,14 @@ def forward_kinematics(robot, q):
         ``x, y, z`` in m (base frame), ``yaw = q1 + q4`` in rad.
     """
     q = as_joint_array(q)
+    one = q.ravel().tolist() if q.size == 4 else None
+    if one is not None and all(map(math.isfinite, one)):
+        # one pose (a node's setpoint): the same operations on Python floats, the same numbers
+        # (math's and numpy's cos/sin agree) without numpy's per-call overhead. math.cos(inf)
+        # raises where numpy gives NaN: those go the array way.
+        q1, q2, q3, q4 = one
+        rho, z = _arm_plane(robot.geometry, q2, q3, math)
+        return np.array([rho * math.cos(q1), rho * math.sin(q1), z, q1 + q4]).reshape(q.shape)
     rho, z = _arm_plane(robot.geometry, q[..., 1], q[..., 2])
     return np.stack([rho * np.cos(q[..., 0]), rho * np.sin(q[..., 0]), z,
                      q[..., 0] + q[..., 3]], axis=-1)

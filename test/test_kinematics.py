@@ -43,6 +43,21 @@ def test_fk_broadcasts_and_rejects_bad_shapes():
         pt.forward_kinematics(ROBOT, [0.0, 0.0, 0.0])
 
 
+def test_fk_of_one_pose_is_the_batch_fk_bit_for_bit():
+    """One pose goes a Python-float path (the node's setpoints): the same numbers as in a
+    batch, whatever its shape; non-finite joints give NaN as numpy does, not an error."""
+    rng = np.random.default_rng(7)
+    q = rng.uniform(-4.0, 4.0, (500, 4))
+    q[0] = [0.0, np.pi / 2, -np.pi / 2, np.pi]
+    batch = pt.forward_kinematics(ROBOT, q)
+    np.testing.assert_array_equal(np.array([pt.forward_kinematics(ROBOT, x) for x in q]), batch)
+    assert pt.forward_kinematics(ROBOT, q[:1].reshape(1, 1, 4)).shape == (1, 1, 4)
+    with np.errstate(invalid='ignore'):
+        for bad in (np.inf, -np.inf, np.nan):
+            x = pt.forward_kinematics(ROBOT, [bad, 1.0, 0.0, 0.0])
+            assert x.shape == (4,) and np.isnan(x[0]) and np.isnan(x[1])
+
+
 def test_ik_round_trip_elbow_up_recovers_joints():
     q = random_joints(np.random.default_rng(1), 500)
     pose = pt.forward_kinematics(ROBOT, q)
