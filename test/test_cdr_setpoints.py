@@ -76,13 +76,16 @@ def _last_changed(text):
 
 
 def _assert_read_equals_parse(got, i, parsed):
-    assert got.stamp_sec[i] == parsed.stamp_sec and got.stamp_nanosec[i] == parsed.stamp_nanosec
-    assert got.tfs_sec[i] == parsed.tfs_sec[0] and got.tfs_nanosec[i] == parsed.tfs_nanosec[0]
-    for k, values in enumerate(got.fields):
-        if parsed.widths[k] == 0:
-            assert values is None, cdr.FIELDS[k]
-        else:
-            assert _bits(values[i]) == _bits(parsed.field(k)[0]), cdr.FIELDS[k]
+    row = got.numbers[i]
+    assert row[0] == parsed.stamp_sec and row[1] == parsed.stamp_nanosec
+    assert row[-2] == parsed.tfs_sec[0] and row[-1] == parsed.tfs_nanosec[0]
+    assert len(row) == 4 + sum(got.widths)
+    col = 2
+    for k, width in enumerate(got.widths):
+        assert width == parsed.widths[k], cdr.FIELDS[k]
+        if width:
+            assert _bits(row[col:col + width]) == _bits(parsed.field(k)[0]), cdr.FIELDS[k]
+        col += width
 
 
 def _value_mask(data):
@@ -117,7 +120,7 @@ def test_read_setpoints_equals_parse_bit_for_bit_and_reads_no_other_layout(layou
     assert got.rows == want
     for i, row in enumerate(got.rows):
         _assert_read_equals_parse(got, i, cdr.parse_joint_trajectory(messages[row]))
-    assert got.stamp_sec.dtype == got.tfs_nanosec.dtype == np.int64
+    assert all(type(row[k]) is int for row in got.numbers for k in (0, 1, -2, -1))
     assert cdr.read_setpoints(lay, others) is None
     # padding and what rclpy wrote after the message: any bytes
     pad, size = padding_mask(same[0])
@@ -209,6 +212,14 @@ def _rows(rng, m, n):
     return values
 
 
+def _write(writer, sec, nanosec, **values):
+    """``writer.pack_rows`` from arrays: stamps (m,), every named part (m, n)."""
+    m = len(sec)
+    return writer.pack_rows(np.asarray(sec).tolist(), np.asarray(nanosec).tolist(),
+                            [np.asarray(values[name], dtype=float).reshape(m, -1).tolist()
+                             for name in writer.names])
+
+
 def _stamps(rng, m):
     sec = rng.integers(-2**31, 2**31, m)
     sec[0] = -1
@@ -242,7 +253,7 @@ def test_writer_joint_state_and_effort_components_deserialize_to_the_values(
             writer = cdr.MessageWriter(frame_id, [('strings', names)] + [
                 ('doubles', f, w) for f, w in zip(fields, widths)])
             values = {f: _rows(rng, m, w) for f, w in zip(fields, widths) if w}
-            out = writer.write(sec, nanosec, **values)
+            out = _write(writer, sec, nanosec, **values)
             assert len(out) == m and all(isinstance(b, bytes) for b in out)
             for i, data in enumerate(out):
                 msg = deserialize_message(data, msg_type)
@@ -263,7 +274,7 @@ def test_writer_pose_stamped_deserializes_to_the_values(m):
     for frame_id in FRAME_IDS:
         sec, nanosec = _stamps(rng, m)
         pose = _rows(rng, m, 7)
-        out = cdr.MessageWriter(frame_id, [('fixed', 'pose', 7)]).write(sec, nanosec, pose=pose)
+        out = _write(cdr.MessageWriter(frame_id, [('fixed', 'pose', 7)]), sec, nanosec, pose=pose)
         assert len(out) == m
         for i, data in enumerate(out):
             msg = deserialize_message(data, PoseStamped)

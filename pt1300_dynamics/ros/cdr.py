@@ -488,43 +488,13 @@ class SetpointValues(NamedTuple):
     """Messages read with a :class:`SetpointLayout`: one row per message that matched it.
 
     ``numbers``: per message the tuple ``stamp.sec, stamp.nanosec``, each nonzero field's
-    values (FIELDS order), ``time_from_start.sec, .nanosec``, as Python numbers (a caller that
-    checks a few rows does it without numpy); :attr:`table` and the properties as arrays.
+    values (FIELDS order, ``widths`` of them), ``time_from_start.sec, .nanosec``, as Python
+    numbers: a caller checks the few rows of a pass without numpy's per-call overhead.
     """
 
     rows: list                # indices into the messages given to read_setpoints
     numbers: list
     widths: tuple
-
-    @property
-    def table(self):
-        """(m, 4 + sum(widths)) float64 (the integers exactly: they fit the mantissa)."""
-        return np.array(self.numbers, dtype=float)
-
-    @property
-    def stamp_sec(self):
-        return np.array([row[0] for row in self.numbers], dtype=np.int64)
-
-    @property
-    def stamp_nanosec(self):
-        return np.array([row[1] for row in self.numbers], dtype=np.int64)
-
-    @property
-    def tfs_sec(self):
-        return np.array([row[-2] for row in self.numbers], dtype=np.int64)
-
-    @property
-    def tfs_nanosec(self):
-        return np.array([row[-1] for row in self.numbers], dtype=np.int64)
-
-    @property
-    def fields(self):
-        """Per FIELDS entry: (m, width) values, or None when the width is 0."""
-        table, out, col = self.table, [], 2
-        for width in self.widths:
-            out.append(table[:, col:col + width] if width else None)
-            col += width
-        return tuple(out)
 
 
 def read_setpoints(layout, messages):
@@ -554,9 +524,9 @@ class MessageWriter:
     The message is a ``std_msgs/Header`` followed by ``parts``, each ``('strings', names)``
     (a ``string[]``), ``('doubles', name, n)`` (a ``float64[]`` of ``n`` values) or
     ``('fixed', name, n)`` (``n`` float64 fields in a row, e.g. a Pose). The template (frame_id,
-    strings, counts) is built once with one ``struct`` format for the whole message; :meth:`write`
-    (arrays) and :meth:`pack_rows` (Python values) pack each message with one call and return one
-    ``bytes`` per message, what ``publisher.publish`` sends as is.
+    strings, counts) is built once with one ``struct`` format for the whole message;
+    :meth:`pack_rows` packs each message with one call and returns one ``bytes`` per message,
+    what ``publisher.publish`` sends as is.
     """
 
     def __init__(self, frame_id, parts):
@@ -565,7 +535,7 @@ class MessageWriter:
         def align(n):
             buf.extend(bytes(-(len(buf) - _HEAD) % n))
 
-        self.offsets = {}
+        offsets = {}
         for part in parts:
             if part[0] == 'strings':
                 align(4)
@@ -579,12 +549,12 @@ class MessageWriter:
                 buf += _U32.pack(n)
                 if n:
                     align(8)
-                self.offsets[name] = (len(buf), n)
+                offsets[name] = (len(buf), n)
                 buf += bytes(8 * n)
             elif part[0] == 'fixed':
                 _, name, n = part
                 align(8)
-                self.offsets[name] = (len(buf), n)
+                offsets[name] = (len(buf), n)
                 buf += bytes(8 * n)
             else:
                 raise ValueError(f'unknown message part {part[0]!r}')
@@ -592,7 +562,7 @@ class MessageWriter:
         self.size = len(buf)
         # One struct for the whole message: the template's bytes between the stamp and the
         # values as 's' items, so a message is one pack(chunk, sec, nanosec, chunk, values...).
-        cuts = sorted((o, n, name) for name, (o, n) in self.offsets.items() if n)
+        cuts = sorted((o, n, name) for name, (o, n) in offsets.items() if n)
         fmt, self._chunks, self._names = ['<4siI'], [bytes(buf[:_HEAD])], []
         pos = _HEAD + 8
         for offset, n, name in cuts:
@@ -604,24 +574,16 @@ class MessageWriter:
         self._tail = bytes(buf[pos:])
         self._pack = struct.Struct(''.join(fmt)).pack
 
-    def write(self, stamp_sec, stamp_nanosec, **values):
-        """One message per row: ``stamp_*`` (m,), every named part (m, n); a list of bytes."""
-        sec = np.asarray(stamp_sec, dtype=np.int64).reshape(-1).tolist()
-        nsec = np.asarray(stamp_nanosec, dtype=np.int64).reshape(-1).tolist()
-        m = len(sec)
-        return self.pack_rows(sec, nsec, [np.asarray(values[name], dtype=float).reshape(m, -1)
-                                          .tolist() for name in self._names])
-
     @property
     def names(self):
         """The value parts in the order :meth:`pack_rows` takes their columns."""
         return tuple(self._names)
 
     def pack_rows(self, sec, nanosec, columns):
-        """:meth:`write` on Python values.
+        """One message per row, as a list of bytes.
 
-        ``sec``, ``nanosec``: lists of ints; ``columns``: one list of rows (lists of floats)
-        per part of :attr:`names`.
+        ``sec``, ``nanosec``: the m stamps, lists of ints; ``columns``: per part of
+        :attr:`names`, its m rows (lists of n floats).
         """
         head, chunks, tail, pack = self._chunks[0], self._chunks[1:], self._tail, self._pack
         out = []
