@@ -444,6 +444,7 @@ class StreamDifferentiator:
         return list(self._t), list(self._q)
 
     def restore(self, state):
+        """Put back a window taken by :meth:`state`."""
         self._t, self._q = list(state[0]), list(state[1])
 
     def update(self, t, q):
@@ -455,8 +456,8 @@ class StreamDifferentiator:
     def estimate(self, t, q):
         """``(qd, qdd)`` that :meth:`update` would return, without adding the setpoint.
 
-        The node estimates first and commits with :meth:`update` only once the message is
-        accepted, so a refused setpoint leaves no trace in the stream.
+        (The node's engine updates row by row and :meth:`restore` s the window when the run of
+        setpoints is refused, so a refused setpoint leaves no trace in the stream.)
         """
         return self._estimate(*self._window(t, q))
 

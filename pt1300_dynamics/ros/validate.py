@@ -288,20 +288,16 @@ def check_positions(robot, q):
     of it, a vectorised comparison with the same limits passes the common case (every point
     inside) without building the core's per-point reason strings (~25 us for one setpoint).
     """
-    if _inside(robot, q).all():
+    lim = robot.limits
+    elbow = q[..., 2] - q[..., 1]
+    inside = ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1) \
+        & (elbow >= lim.elbow_lower) & (elbow <= lim.elbow_upper)
+    if inside.all():
         return
     ok, reason = pt.check_joint_limits(robot, q)
     if not np.all(ok):
         i = int(np.flatnonzero(~np.atleast_1d(ok))[0])
         raise InputError('limits', f'point {i}: {np.atleast_1d(reason)[i]}')
-
-
-def _inside(robot, q):
-    """Per point: every joint and the elbow inside the limits (limit values included)."""
-    lim = robot.limits
-    elbow = q[..., 2] - q[..., 1]
-    return ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1) \
-        & (elbow >= lim.elbow_lower) & (elbow <= lim.elbow_upper)
 
 
 # ------------------------------------------------------------------------------ messages whole
@@ -392,10 +388,11 @@ class SetpointReader:
 
     A stream's setpoints repeat the layout of the first one (:func:`cdr.setpoint_layout`): a
     message laid out as one that passed every check has passed the checks of its names, counts
-    and array lengths too, so only its stamp, values and time are left to check, as arrays. The
-    node :meth:`learn` s the layout of each accepted setpoint it parsed whole (a few are kept);
-    :meth:`read` returns what passes, and every other message (another layout, or any check
-    failed) is left for :func:`joint_trajectory_bytes`, which words the reason.
+    and array lengths too, so only its stamp, values and time are left to check, row by row
+    (``_row_check``). The node :meth:`learn` s the layout of each accepted setpoint it parsed
+    whole (a few are kept); :meth:`read` returns what passes, and every other message (another
+    layout, or any check failed) is left for :func:`joint_trajectory_bytes`, which words the
+    reason.
     """
 
     KEEP = 4
