@@ -119,10 +119,10 @@ class Dispatcher:
         h = inp.header
         t = (self.outputs.now_ns() * 1e-9 if h.is_zero() else h.sec + h.nanosec * 1e-9) \
             + float(inp.points.t[0])
-        answer, replaced = self.engine.setpoint(seq, settings, inp.points, t)
+        answer, replaced = self.engine.setpoints(seq, settings, inp.points, [t])
         self.ended(replaced)
-        self.outputs.publish_states([h.sec], [h.nanosec], h.frame_id, answer.q[None],
-                                    answer.qd[None], _one_row(answer.effort))
+        self.outputs.publish_states([h.sec], [h.nanosec], h.frame_id, answer.q, answer.qd,
+                                    answer.effort)
 
     def raw(self, messages):
         """One pass: serialized JointTrajectory messages (bytes), answered in arrival order."""
