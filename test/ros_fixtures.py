@@ -199,6 +199,15 @@ class Client:
         self.node.create_subscription(msg_type, topic, box.append, qos)
         return box
 
+    def matched(self, *publishers):
+        """True once each of ``publishers`` has a subscriber and every listened topic a publisher.
+
+        Wait for it before sending: a reliable volatile writer drops what it wrote before it
+        matched, and the node answers a short trajectory within a fraction of a second.
+        """
+        return (all(p.get_subscription_count() > 0 for p in publishers)
+                and all(s.get_publisher_count() > 0 for s in self.node.subscriptions))
+
     def spin_until(self, predicate, timeout=10.0):
         end = time.monotonic() + timeout
         while time.monotonic() < end:

@@ -61,10 +61,7 @@ def session(ros_workspace, tmp_path_factory):
         client.listen(msg_type, topic, qos=200)  # as deep as the node's state outputs
     pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
     cpub = client.node.create_publisher(MultiDOFJointTrajectory, 'cartesian_trajectory', 10)
-    subs = client.node.subscriptions
-    ready = client.spin_until(lambda: pub.get_subscription_count() > 0
-                              and cpub.get_subscription_count() > 0
-                              and all(s.get_publisher_count() > 0 for s in subs), 20.0)
+    ready = client.spin_until(lambda: client.matched(pub, cpub), 20.0)
     assert ready, f'node not discovered; its log:\n{node.log()}'
     yield {'node': node, 'client': client, 'pub': pub, 'cpub': cpub}
     client.close()

@@ -59,9 +59,7 @@ def session(ros_workspace, tmp_path_factory):
     client.listen(DiagnosticArray, DIAG, qos=100)
     # deep enough that the writer keeps every message until the node has it
     pub = client.node.create_publisher(JointTrajectory, f'{NS}/joint_trajectory', BURST + 10)
-    subs = client.node.subscriptions
-    ready = client.spin_until(lambda: pub.get_subscription_count() > 0
-                              and all(s.get_publisher_count() > 0 for s in subs), 30.0)
+    ready = client.spin_until(lambda: client.matched(pub), 30.0)
     try:
         assert ready, f'node not discovered; its log:\n{node.log()}'
         yield {'node': node, 'client': client, 'pub': pub}

@@ -70,7 +70,7 @@ def test_ros2_topic_pub_one_point_in_any_joint_order_is_answered_with_effort(use
     client = user['client']
     box = client.listen(JointState, 'feedforward/joint_states')
     pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
-    assert client.spin_until(lambda: pub.get_subscription_count() > 0, 20.0)
+    assert client.spin_until(lambda: client.matched(pub), 20.0)
     q = {'joint_1': 0.1, 'joint_2': 1.3, 'joint_3': -0.8, 'joint_4': 0.2}
     order = ['joint_3', 'joint_1', 'joint_4', 'joint_2']
     msg = JointTrajectory(joint_names=order,
@@ -139,7 +139,7 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
     robot = pt.load_robot().with_payload(mass=mass)  # as set by the param test above
     box = client.listen(JointTrajectory, 'feedforward/trajectory')
     pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
-    assert client.spin_until(lambda: pub.get_subscription_count() > 0, 20.0)
+    assert client.spin_until(lambda: client.matched(pub), 20.0)
     t = np.append(np.arange(0.0, 0.95, 0.1), 1.0)
     q = pt.linear_move_at(robot, [1.8, 0, 0.8], [1.8, 0, 1.5], 1.0, t).q
     msg = JointTrajectory(joint_names=list(robot.joint_names))
@@ -179,7 +179,7 @@ def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace,
         commands = client.listen(Float64MultiArray, '/cell_e/effort_controller/commands')
         states = client.listen(JointState, '/cell_e/feedforward/joint_states')
         pub = client.node.create_publisher(JointTrajectory, '/cell_e/joint_trajectory', 10)
-        assert client.spin_until(lambda: pub.get_subscription_count() > 0, 20.0), node.log()
+        assert client.spin_until(lambda: client.matched(pub), 20.0), node.log()
         robot = pt.load_robot()
         q0 = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
         msg = JointTrajectory(joint_names=list(robot.joint_names))  # stamp 0: start now
