@@ -229,6 +229,7 @@ class DynamicsNode(Node):
 
 
 def main(args=None):
+    runtime.fix_mmap_threshold()
     rclpy.init(args=args)
     node = None
     try:

@@ -6,6 +6,7 @@ Longer faults (kill and restart, a subscriber that disappears, streaming under l
 bench/reliability.py (``make reliability``).
 """
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -289,6 +290,36 @@ def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, mon
     node.on_joint_trajectory(_trajectory(q, 10, 2))
     assert node.finish_trajectories(30.0)
     assert [m.header.stamp.sec for m in box['trajectory']] == [2]
+
+
+_RSS_AFTER_FREES = """
+import sys
+from pt1300_dynamics.ros import runtime
+def rss_mb():
+    for line in open('/proc/self/status'):
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024.0
+fixed = sys.argv[1] == 'fixed' and runtime.fix_mmap_threshold()
+start = rss_mb()
+for _ in range(3):  # one 50 000-point answer's size, freed each time (as Fast DDS frees it)
+    answer = bytes(8_400_000)
+    del answer
+print(fixed, rss_mb() - start)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='glibc and /proc')
+def test_large_buffers_go_back_to_the_os_with_the_fixed_mmap_threshold():
+    """glibc by default raises its mmap threshold on every large free, so the next buffer of that
+    size comes from the heap and stays resident once freed; main() fixes the threshold first."""
+    grown = {}
+    for mode in ('default', 'fixed'):
+        out = subprocess.run([sys.executable, '-c', _RSS_AFTER_FREES, mode], check=True,
+                             capture_output=True, text=True).stdout.split()
+        assert out[0] == str(mode == 'fixed'), out
+        grown[mode] = float(out[1])
+    assert grown['default'] > 6.0, grown  # one 8.4 MB buffer kept: what the fix is for
+    assert grown['fixed'] < 1.0, grown
 
 
 def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monkeypatch):

@@ -9,14 +9,19 @@ import time
 
 from pt1300_dynamics import model
 
-__all__ = ['EXECUTORS', 'SWITCH_INTERVAL', 'TRIM_POINTS', 'FASTDDS_ENV', 'GcPauses',
-           'settle_heap', 'trim_heap', 'spin', 'take_queued', 'use_fastdds_profile']
+__all__ = ['EXECUTORS', 'SWITCH_INTERVAL', 'TRIM_POINTS', 'MMAP_THRESHOLD', 'FASTDDS_ENV',
+           'GcPauses', 'fix_mmap_threshold', 'settle_heap', 'trim_heap', 'spin', 'take_queued',
+           'use_fastdds_profile']
 
 EXECUTORS = ('events', 'single_threaded')
 # Python switches threads every 5 ms by default: while the worker runs Python code, a message
 # would wait up to that long for the GIL. 0.5 ms bounds it (main() sets it).
 SWITCH_INTERVAL = 5e-4
 TRIM_POINTS = 10_000  # trim the heap after trajectories at least this long (~1 MB of arrays)
+# Blocks at least this large are mapped on their own and unmapped when freed (glibc's mmap
+# threshold, fixed by fix_mmap_threshold): a 50 000-point trajectory's buffers (3.6 MB in,
+# 1.6 MB arrays, 8.4 MB out) go back to the OS whichever thread frees them, and when.
+MMAP_THRESHOLD = 1 << 20
 # Set, any of these means the user configures Fast DDS: the node's profile is then not used.
 FASTDDS_ENV = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
                'RMW_FASTRTPS_USE_QOS_FROM_XML')
@@ -64,6 +69,26 @@ def settle_heap():
     """
     gc.collect()
     gc.freeze()
+
+
+def fix_mmap_threshold(nbytes=MMAP_THRESHOLD):
+    """Fix glibc's mmap threshold at ``nbytes`` (``mallopt(M_MMAP_THRESHOLD)``): True if set.
+
+    By default glibc raises the threshold to the size of every mapped block freed (up to
+    32 MB), so the next trajectory's buffers of that size come from the heap, and a buffer
+    freed after the node's :func:`trim_heap` (Fast DDS frees a published sample once its
+    readers acknowledge it, on its own thread) keeps the heap at its high-water mark: the
+    +8.7 MB RSS of some ``make reliability`` runs, one 8.4 MB answer. A fixed threshold also
+    stops that adjustment. Call it before the allocations it should govern (``main`` does,
+    before ``rclpy.init``). No-op without glibc.
+    """
+    try:
+        return bool(_LIBC[0].mallopt(_M_MMAP_THRESHOLD, int(nbytes)))
+    except (IndexError, OSError, AttributeError):
+        return False
+
+
+_M_MMAP_THRESHOLD = -3  # malloc.h
 
 
 def trim_heap():
