@@ -465,15 +465,28 @@ def subscriber_fault(client, q, env):
     listener.send_signal(signal.SIGKILL)
     listener.wait(5)
     kill_ns = time.time_ns()
-    after = client.stream(q, 1000.0, 3.0)
+    killed = time.monotonic()
+    seen = {'next': killed, 'gone_s': None}  # when the graph stops listing the dead listener
+
+    def every(now):
+        if seen['gone_s'] is None and now >= seen['next']:
+            seen['next'] = now + 0.05
+            if client.node.count_subscribers('feedforward/joint_states') < 2:
+                seen['gone_s'] = now - killed
+
+    after = client.stream(q, 1000.0, 3.0, every=every)
     client.spin_for(0.5)
+    while seen['gone_s'] is None and time.monotonic() - killed < 30.0:
+        client.spin_for(0.05)
+        every(time.monotonic())
     lat_b, drops_b = _latency(client, before)
     lat_a, drops_a = _latency(client, after)
     first_s = [s for s in after if s - kill_ns < 500_000_000]
     lat_f, drops_f = _latency(client, first_s)
     return dict(before_dropped=drops_b, before_p99=_ms(lat_b, 99), after_sent=len(after),
                 after_dropped=drops_a, after_p99=_ms(lat_a, 99), after_max=_ms(lat_a, 100),
-                first_500ms_max=_ms(lat_f, 100), shm_cleaned=_clean_shm(shm))
+                first_500ms_max=_ms(lat_f, 100), unmatched_s=seen['gone_s'],
+                shm_cleaned=_clean_shm(shm))
 
 
 PAYLOAD_SETS = 100  # one set every 50 ms for the phase's 5 s, each sent once the last is answered
@@ -613,9 +626,10 @@ def report(r, args, elapsed):
         'the queue must be bounded yet hold the setpoints that arrive while the node is held '
         'up: multi-point trajectories are computed on its worker thread, so the executor\'s '
         'longest block is publishing a max_points answer (~8 MB, ~7 ms with the GIL held), but '
-        'after a subscriber is SIGKILLed DDS keeps its reader matched until its lease expires '
-        'and the node falls ~100 setpoints behind for seconds (at depth 50 or 100, ~20 were '
-        'lost in the following payload phase; see the faults below); beyond the depth the '
+        'after a subscriber is SIGKILLed DDS keeps its reader matched until the lease it '
+        'announced expires (Fast DDS: 20 s; 3 s with the node\'s profile) and every publish to '
+        'it costs several times more (bench/dead_reader.py), so the node falls up to the depth '
+        'behind for that long (see the faults below); beyond the depth the '
         'oldest are overwritten (latest-wins). Nothing queues without '
         'bound (waiting trajectories: at most max_points points, older ones superseded); what '
         'is overwritten is counted below as dropped (sent, never answered). The node reads '
@@ -698,7 +712,12 @@ def report(r, args, elapsed):
         f'dropped (p99 {sub["before_p99"]:.3f} ms); after the kill {sub["after_dropped"]} of '
         f'{sub["after_sent"]} dropped, p99 {sub["after_p99"]:.3f} ms, max '
         f'{sub["after_max"]:.2f} ms (first 500 ms: max {sub["first_500ms_max"]:.2f} ms); '
-        f'{sub["shm_cleaned"]} stale shared-memory entries removed.',
+        'the listener, started with the environment of the node ('
+        + ('its Fast DDS profile: a 3 s lease' if args.fastdds_profile else
+           'Fast DDS defaults: a 20 s lease') + '), unmatched '
+        + (f'{sub["unmatched_s"]:.1f} s after the kill' if sub['unmatched_s'] is not None
+           else 'not within 30 s') + f'; {sub["shm_cleaned"]} stale shared-memory entries '
+        'removed.',
         f'* **payload_mass set every 50 ms while streaming at 1 kHz** ({pay["sets"]} sets of '
         f'the {PAYLOAD_SETS} the 5 s allow, {pay["answered"]} answers, {pay["dropped"]} '
         f'dropped): answers whose torque matches no single payload {pay["not_one_payload"]}; '

@@ -12,8 +12,33 @@
   one malloc/free each.
   publishMode SYNCHRONOUS: rmw_fastrtps' default, stated because RMW_FASTRTPS_USE_QOS_FROM_XML
   makes the XML decide it.
+
+  leaseDuration 3 s, announced every 1 s (Fast DDS: 20 s, every 3 s): how long the others keep
+  a participant of this profile matched after its process died without saying goodbye
+  (SIGKILL, a crash, the OOM killer). For that time Fast DDS 2.14 reopens the dead process's
+  shared-memory port on every sample sent to it, which makes each publish to a dead reader
+  ~4x dearer (bench/dead_reader.py): a 1 kHz node whose killed subscriber used the default
+  lease fell 200 ms behind for 20 s (docs/NODE.md). The lease is the dead participant's own,
+  so start the cell's readers of the node with this profile too (the launch file's
+  fastdds_profile:=true for the node); controllers then also learn of a killed node in 3 s.
+  rmw_fastrtps keeps these settings with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (it replaces
+  only the transports and locators).
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="pt1300_dynamics_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <leaseDuration>
+            <sec>3</sec>
+          </leaseDuration>
+          <leaseAnnouncement>
+            <sec>1</sec>
+          </leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
   <data_writer profile_name="pt1300_dynamics_writer" is_default_profile="true">
     <qos>
       <publishMode>

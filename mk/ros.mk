@@ -31,7 +31,7 @@ $(STAMPS)/ros: $(STAMPS)/ros-deps $(ROS_SOURCES) cmake/drop_missing_include_dirs
 
 SETUP += $(STAMPS)/ros-deps
 
-.PHONY: run demo-ros bench-node reliability
+.PHONY: run demo-ros bench-node bench-dead-reader reliability
 # As `ros2 run pt1300_dynamics dynamics_node` runs it: the installed executable.
 run: $(STAMPS)/core $(STAMPS)/ros
 	$(ROS_ENV) && exec $(ROS_WS)/install/pt1300_dynamics/lib/pt1300_dynamics/dynamics_node \
@@ -42,6 +42,10 @@ demo-ros: $(STAMPS)/core $(STAMPS)/ros
 
 bench-node: $(STAMPS)/core $(STAMPS)/ros
 	$(ROS_ENV) && $(PY) bench/node_latency.py --params-file $(NODE_PARAMS)
+
+# What a SIGKILLed subscriber costs a bare publisher until its DDS lease ends (~1 min).
+bench-dead-reader: $(STAMPS)/core $(STAMPS)/ros
+	$(ROS_ENV) && $(PY) bench/dead_reader.py
 
 # Load, bursts and faults (~2.5 min, not part of make test); writes docs/RELIABILITY.md.
 # RELIABILITY_ARGS=--fastdds-profile runs the node on config/fastdds_node.xml.

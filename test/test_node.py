@@ -478,6 +478,11 @@ def test_fastdds_profile_only_where_nothing_else_configures_fast_dds():
         assert profile.get('is_default_profile') == 'true'
         assert profile.find('p:historyMemoryPolicy', ns).text == 'DYNAMIC'
     assert root.find('p:data_writer/p:qos/p:publishMode/p:kind', ns).text == 'SYNCHRONOUS'
+    (participant,) = root.findall('p:participant', ns)  # a killed process unmatched in 3 s
+    assert participant.get('is_default_profile') == 'true'
+    discovery = participant.find('p:rtps/p:builtin/p:discovery_config', ns)
+    assert discovery.find('p:leaseDuration/p:sec', ns).text == '3'
+    assert discovery.find('p:leaseAnnouncement/p:sec', ns).text == '1'
     for name in FASTDDS_ENV:  # the user's own Fast DDS configuration is left alone
         env = {name: 'x'}
         assert use_fastdds_profile(env) is None and env == {name: 'x'}
