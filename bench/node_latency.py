@@ -35,7 +35,7 @@ import sys
 import time
 
 import numpy as np
-from spin_client import RawSetpoints, SpinOnceClient, stamp_key, stop_process
+from spin_client import RawSetpoints, SpinOnceClient, cpu_ticks, stamp_key, steal_pct, stop_process
 
 QOS_DEPTH = 10
 # joint_trajectory depth of the node and the echo, per executor (the node's input_depth): the
@@ -260,8 +260,10 @@ def main():
                 rt_pos = bench.trajectories(q, args.points, 3, with_rates=False)
                 inside = bench.compute_ms() if kind == 'node' else (float('nan'),) * 2
                 traj[label] = (kind, rt_full, rt_pos, inside)
+                ticks0 = cpu_ticks()
                 lat, drops, late = bench.stream(q, args.rate, args.seconds)
-                rows[label] = (kind, executor, freeze, lat, drops, late)
+                rows[label] = (kind, executor, freeze, lat, drops, late,
+                               steal_pct(ticks0, cpu_ticks()))
                 if kind == 'node':
                     diag[label] = bench.diagnostics()
             finally:
@@ -273,15 +275,17 @@ def main():
         return 1e3 * float(np.percentile(x, p)) if len(x) else float('nan')
 
     print(f'\none-point round trip at {args.rate:g} Hz for {args.seconds:g} s '
-          f'(client: EventsExecutor; reliable, keep-last {QOS_DEPTH}; stalls: > 5 ms)')
+          f'(client: EventsExecutor; reliable, keep-last {QOS_DEPTH}; stalls: > 5 ms; steal: '
+          'the hypervisor\'s share of the CPU time during the stream)')
     print(f'{"process":34s} {"n":>6s} {"median ms":>10s} {"p99 ms":>8s} {"max ms":>8s} '
-          f'{"drops":>6s} {"stalls":>6s}')
-    for label, (*_, lat, drops, late) in rows.items():
+          f'{"drops":>6s} {"stalls":>6s} {"steal":>6s}')
+    for label, (*_, lat, drops, late, steal) in rows.items():
         print(f'{label:34s} {len(lat):6d} {ms(lat, 50):10.3f} '
-              f'{ms(lat, 99):8.3f} {ms(lat, 100):8.3f} {drops:6d} {int(np.sum(lat > 5e-3)):6d}'
+              f'{ms(lat, 99):8.3f} {ms(lat, 100):8.3f} {drops:6d} {int(np.sum(lat > 5e-3)):6d} '
+              + ('     ?' if steal is None else f'{steal:5.0f}%')
               + (f'  client late {late}x' if late else ''))
     print('\nadded latency of dynamics_node over the echo with the same executor')
-    for label, (kind, executor, _, lat, drops, _) in rows.items():
+    for label, (kind, executor, _, lat, drops, _, _) in rows.items():
         echo = rows.get(f'echo ({executor})')
         if kind != 'node' or echo is None:
             continue

@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from spin_client import RawSetpoints, SpinOnceClient, stamp_key, stop_process
+from spin_client import RawSetpoints, SpinOnceClient, cpu_ticks, stamp_key, steal_pct, stop_process
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
@@ -353,8 +353,10 @@ def load_phase(client, node_proc, q, args, env):
             rss_t.append((time.time() - t0, _rss_mb(pid)))
             next_sample[0] = now + 1.0
 
+    ticks0 = cpu_ticks()
     sent = client.stream(q, 1000.0, args.seconds, every=sample)
     rss1, cpu1, wall1 = _rss_mb(pid), _cpu_s(pid), time.monotonic()
+    steal = steal_pct(ticks0, cpu_ticks())
     client.spin_for(0.5)  # the answers still on their way to the last setpoints sent
     out['raw_stream'] = sent
     lat, drops = _latency(client, sent)
@@ -368,7 +370,8 @@ def load_phase(client, node_proc, q, args, env):
                          rss_steady=(steady[-1, 1] - steady[0, 1]) if len(steady) > 1 else None,
                          rss_tail=(tail[-1, 1] - tail[0, 1]) if len(tail) > 1 else None,
                          rss_peak=float(rss_t[:, 1].max()),
-                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0), lost_at=lost_at)
+                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0), lost_at=lost_at,
+                         steal=steal)
     # The same stream without the 1 s around each trajectory (what a trajectory costs the stream).
     t_sent = (np.array(sent) * 1e-9 - t0)
     quiet = np.ones(len(sent), bool)
@@ -443,11 +446,13 @@ def anchor_phase(client, q, args, env):
         if not client.wait_matched(timeout=30.0, poll=0.02):
             raise RuntimeError('echo node not discovered')
         client.spin_for(1.0)
+        ticks0 = cpu_ticks()
         sent = client.stream(q, 1000.0, args.anchor_seconds)
+        steal = steal_pct(ticks0, cpu_ticks())
         client.spin_for(0.5)
         lat, drops = _latency(client, sent)
         out = {'stream': dict(sent=len(sent), dropped=drops, median=_ms(lat, 50),
-                              p99=_ms(lat, 99), max=_ms(lat, 100))}
+                              p99=_ms(lat, 99), max=_ms(lat, 100), steal=steal)}
         out.update(burst_phase(client, q, args, normal_ms=out['stream']['p99']))
     finally:
         stop_process(echo)
@@ -557,6 +562,10 @@ def restart_phase(client, node_proc, q, params, env):
                       shm_cleaned=cleaned)
 
 
+def _pct(value):
+    return 'unknown' if value is None else f'{value:.0f} %'
+
+
 def _dump(path, r, client):
     def answered(sent):
         return np.array([client.answers.get(s, (-1,))[0] for s in sent], np.int64)
@@ -652,7 +661,9 @@ def report(r, args, elapsed):
         f'{_verdict(s["dropped"] == 0 and r["alive"])} |',
         f'| p99 latency at 1 kHz <= {GOALS["p99_ms"]:g} ms | {s["p99"]:.3f} ms (median '
         f'{s["median"]:.3f}, max {s["max"]:.2f}); without the 2 s after each trajectory '
-        f'{sq["p99"]:.3f} ms; the echo anchor {an["p99"]:.3f} ms | '
+        f'{sq["p99"]:.3f} ms; the echo anchor {an["p99"]:.3f} ms. CPU steal (the '
+        f'hypervisor\'s share of this VM\'s CPU time) {_pct(s.get("steal"))} during the '
+        f'node\'s stream, {_pct(an.get("steal"))} during the echo\'s | '
         f'{_verdict(s["p99"] <= GOALS["p99_ms"])} |',
         f'| 10 kHz bursts degrade gracefully (bounded, latest-wins, counted) | '
         f'{b["sent"]} sent ({b["rate"]:.0f}/s achieved), {b["answered"]} answered, '

@@ -1,4 +1,4 @@
-"""Helpers shared by the ROS benchmarks: client spinning and stopping node processes.
+"""Helpers shared by the ROS benchmarks: client spinning, stopping node processes, CPU steal.
 
 The benchmark clients drive their executor with ``spin_once`` loops (``spin`` and
 ``spin_until_future_complete`` misbehave in this rclpy, see shared/ROS2_ON_PYPI.md).
@@ -9,6 +9,26 @@ import subprocess
 import time
 
 _STAMP = struct.Struct('<iI')   # header.stamp, after the 4-byte CDR encapsulation header
+
+
+def cpu_ticks():
+    """(steal, total) of the machine's CPU ticks so far (/proc/stat; (0, 0) elsewhere).
+
+    Steal is the time the hypervisor ran something else while this VM wanted a CPU: on a
+    shared VM the one number that says how much of a latency tail is the machine's.
+    """
+    try:
+        with open('/proc/stat') as stat:
+            fields = [int(v) for v in stat.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+
+def steal_pct(before, after):
+    """Per cent of the CPU time between two :func:`cpu_ticks` that the hypervisor took."""
+    total = after[1] - before[1]
+    return 100.0 * (after[0] - before[0]) / total if total > 0 else None
 
 
 def stop_process(proc):
