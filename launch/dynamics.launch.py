@@ -11,8 +11,10 @@
 - ``rviz:=true``: RViz with ``share/pt1300_dynamics/rviz/pt1300.rviz`` (robot model and the
   feedforward pose); implies nothing else, so use it with ``description:=true``.
 - ``fastdds_profile:=true``: run the node on ``config/fastdds_node.xml`` (large samples freed
-  after use; docs/NODE.md says what it saves), unless RMW_IMPLEMENTATION is not Fast DDS or
-  a Fast DDS profile is configured already (``pt1300_dynamics.ros.runtime.use_fastdds_profile``).
+  after use; a 3 s participant lease: docs/NODE.md says what each saves), and RViz too, which
+  reads the node's pose (a crashed reader stays matched, and dearer to publish to, for the
+  lease it announced), unless RMW_IMPLEMENTATION is not Fast DDS or a Fast DDS profile is
+  configured already (``pt1300_dynamics.ros.runtime.use_fastdds_profile``).
 """
 import os
 
@@ -76,8 +78,8 @@ def _nodes(context):
                           ros_arguments=ros_args, output='screen'))
     nodes.append(Node(package='rviz2', executable='rviz2', namespace=arg['namespace'],
                       arguments=['-d', _share('rviz', 'pt1300.rviz')], parameters=[sim_time],
-                      ros_arguments=ros_args, condition=IfCondition(arg['rviz']),
-                      output='screen'))
+                      ros_arguments=ros_args, additional_env=env,
+                      condition=IfCondition(arg['rviz']), output='screen'))
     return nodes
 
 
