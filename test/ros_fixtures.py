@@ -221,11 +221,22 @@ class Client:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.01)
 
-    def call(self, client, request, timeout=10.0):
+    def call(self, client, request, timeout=10.0, resend=True):
+        """The response to ``request``, sent again once if none came within ``timeout``.
+
+        ``service_is_ready`` says the client has matched the service, not that the service has
+        matched the client's response reader: a server that answers before that drops the
+        response (rmw_fastrtps waits 100 ms for the match, ros2/rmw_fastrtps#390 and #467),
+        which a loaded machine hits right after a node starts. The node's services are pure
+        functions of their request, so one resend is safe; ``resend=False`` for others.
+        """
         assert self.spin_until(client.service_is_ready, timeout), f'{client.srv_name} not ready'
-        future = client.call_async(request)
-        assert self.spin_until(future.done, timeout), f'{client.srv_name}: no answer'
-        return future.result()
+        for _ in range(2 if resend else 1):
+            future = client.call_async(request)
+            if self.spin_until(future.done, timeout):
+                return future.result()
+            client.remove_pending_request(future)
+        raise AssertionError(f'{client.srv_name}: no answer')
 
     def close(self):
         import rclpy

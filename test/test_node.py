@@ -446,12 +446,16 @@ def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
         env = dict(ros_workspace['env'])
         if opt_in:
             assert use_fastdds_profile(env)
+        ns = f'/profile_check_{"on" if opt_in else "off"}'  # not the first node's endpoints
         node = NodeProcess(env, log_path=tmp_path / f'node_{opt_in}.log',
-                           ros_args=['-r', '__ns:=/profile_check'])
-        fk = client.node.create_client(ComputeFK, '/profile_check/dynamics_node/compute_fk')
+                           ros_args=['-r', f'__ns:={ns}'])
+        fk = client.node.create_client(ComputeFK, f'{ns}/dynamics_node/compute_fk')
+        served = False
         try:  # answered: the node is serving (a SIGINT during start-up would be another test)
             served = fk.wait_for_service(timeout_sec=20.0) and \
                 client.call(fk, ComputeFK.Request(position=[0.0, 1.2, -0.3, 0.0])).success
+        except AssertionError:
+            pass  # no answer: reported below with the node's log
         finally:
             client.node.destroy_client(fk)
             log = node.stop()
