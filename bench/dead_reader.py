@@ -9,12 +9,13 @@ process subscribes, and is SIGKILLed. Per second this prints the median cost of 
 measured just before the kill in the same run (the anchor: these machines are shared).
 
 Two readers, one after the other: one on Fast DDS's default participant lease (20 s) and one
-started with the node's profile (``config/fastdds_node.xml``: 3 s). What it shows on
-rmw_fastrtps 2.14 (docs/NODE.md, "A killed subscriber"): until the dead reader's lease ends,
-each publish to it costs ~4x (perf: the shared-memory transport reopens the dead process's
-port, unlink/open/mmap, on every send), whatever the history depth; with a UDP-only
-participant the cost stays flat. Environment as the other benchmarks: the ROS underlay,
-``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` by default and a domain of its own.
+started with the node's profile (``config/fastdds_node.xml``: 3 s). What it shows with Fast DDS
+2.14 (rmw_fastrtps_cpp, Jazzy; docs/NODE.md, "A killed subscriber"): from a few seconds after
+the kill until the dead reader's lease ends, each publish to it costs 8-10x (perf: the
+shared-memory transport reopens the dead process's port, unlink/open/mmap, on every send),
+whatever the history depth; with a UDP-only participant the cost stays flat. Environment as
+the other benchmarks: the ROS underlay, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` by default
+and a domain of its own.
 """
 from __future__ import annotations
 

@@ -17,10 +17,11 @@
   a participant of this profile matched after its process died without saying goodbye
   (SIGKILL, a crash, the OOM killer). For that time Fast DDS 2.14 reopens the dead process's
   shared-memory port on every sample sent to it, which makes each publish to a dead reader
-  ~4x dearer (bench/dead_reader.py): a 1 kHz node whose killed subscriber used the default
+  8-10x dearer (make bench-dead-reader): a 1 kHz node whose killed subscriber used the default
   lease fell 200 ms behind for 20 s (docs/NODE.md). The lease is the dead participant's own,
   so start the cell's readers of the node with this profile too (the launch file's
-  fastdds_profile:=true for the node); controllers then also learn of a killed node in 3 s.
+  fastdds_profile:=true gives it to the node and RViz); controllers then also learn of a
+  killed node in 3 s.
   rmw_fastrtps keeps these settings with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (it replaces
   only the transports and locators).
 -->
