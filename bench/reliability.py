@@ -729,7 +729,8 @@ def report(r, args, elapsed):
         + (f'{sub["unmatched_s"]:.1f} s after the kill' if sub['unmatched_s'] is not None
            else 'not within 30 s') + f'; {sub["shm_cleaned"]} stale shared-memory entries '
         'removed.',
-        f'* **payload_mass set every 50 ms while streaming at 1 kHz** ({pay["sets"]} sets of '
+        '* **payload_mass set every 50 ms while streaming at 1 kHz**, from when the killed '
+        f'listener is unmatched ({pay["sets"]} sets of '
         f'the {PAYLOAD_SETS} the 5 s allow, {pay["answered"]} answers, {pay["dropped"]} '
         f'dropped): answers whose torque matches no single payload {pay["not_one_payload"]}; '
         f'answers to setpoints sent after a set was acknowledged that still used the old '
