@@ -28,15 +28,17 @@ import sys
 import time
 from pathlib import Path
 
+from spin_client import cpu_seconds
+
 REPO = Path(__file__).resolve().parents[1]
-DEPTH = 200
+sys.path.insert(0, str(REPO))
+DEPTH = 200  # the node's input_depth, and so the depth of its state outputs
 RATE = 1000.0
 
 
 def _qos():
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE)
+    from pt1300_dynamics.ros.outputs import qos  # the QoS of every topic of the node
+    return qos(DEPTH)
 
 
 def run_reader(topic):
@@ -52,15 +54,10 @@ def run_reader(topic):
         pass
 
 
-def _cpu_s():
-    fields = Path('/proc/self/stat').read_text().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
 def publish_for(pub, data, seconds):
     """Publish ``data`` at :data:`RATE` for ``seconds``: (median publish s, CPU fraction)."""
     costs = []
-    cpu0 = _cpu_s()
+    cpu0 = cpu_seconds()
     start = time.monotonic()
     next_send = start
     while time.monotonic() - start < seconds:
@@ -71,7 +68,7 @@ def publish_for(pub, data, seconds):
         delay = next_send - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-    return statistics.median(costs), (_cpu_s() - cpu0) / seconds
+    return statistics.median(costs), (cpu_seconds() - cpu0) / seconds
 
 
 def one_reader(node, label, env, seconds):
@@ -117,7 +114,6 @@ def main():
     args = ap.parse_args()
     if args.reader:
         return run_reader(args.reader)
-    sys.path.insert(0, str(REPO))
     from pt1300_dynamics.ros.runtime import use_fastdds_profile
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 80))

@@ -34,7 +34,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-from spin_client import RawSetpoints, SpinOnceClient, cpu_ticks, stamp_key, steal_pct, stop_process
+from spin_client import (
+    RawSetpoints,
+    SpinOnceClient,
+    cpu_seconds,
+    cpu_ticks,
+    stamp_key,
+    steal_pct,
+    stop_process,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
@@ -162,11 +170,6 @@ def _rss_mb(pid):
         if line.startswith('VmRSS:'):
             return int(line.split()[1]) / 1024.0
     return float('nan')
-
-
-def _cpu_s(pid):
-    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _shm():
@@ -343,7 +346,7 @@ def load_phase(client, node_proc, q, args, env):
     sender.stdin.flush()
     client.spin_for(max(0.0, t0 - time.time()))
     pid = node_proc.pid
-    rss0, cpu0, wall0 = _rss_mb(pid), _cpu_s(pid), time.monotonic()
+    rss0, cpu0, wall0 = _rss_mb(pid), cpu_seconds(pid), time.monotonic()
     rss_t = []  # (s since t0, MB) once a second: a leak grows steadily, a high-water mark once
 
     next_sample = [0.0]
@@ -355,7 +358,7 @@ def load_phase(client, node_proc, q, args, env):
 
     ticks0 = cpu_ticks()
     sent = client.stream(q, 1000.0, args.seconds, every=sample)
-    rss1, cpu1, wall1 = _rss_mb(pid), _cpu_s(pid), time.monotonic()
+    rss1, cpu1, wall1 = _rss_mb(pid), cpu_seconds(pid), time.monotonic()
     steal = steal_pct(ticks0, cpu_ticks())
     client.spin_for(0.5)  # the answers still on their way to the last setpoints sent
     out['raw_stream'] = sent
@@ -401,9 +404,9 @@ def burst_phase(client, q, args, pid=None, normal_ms=None):
     this process had at 1 kHz before the burst (``recovery_own_ms``): the first is the goal,
     the second the time to drain the backlog where the machine's normal latency exceeds it.
     """
-    cpu0, wall0 = (_cpu_s(pid) if pid else 0.0), time.monotonic()
+    cpu0, wall0 = (cpu_seconds(pid) if pid else 0.0), time.monotonic()
     burst = client.stream(q, 10000.0, args.burst_seconds)
-    cpu1, wall1 = (_cpu_s(pid) if pid else 0.0), time.monotonic()
+    cpu1, wall1 = (cpu_seconds(pid) if pid else 0.0), time.monotonic()
     burst_end = time.time_ns()
     after = client.stream(q, 1000.0, 2.0)
     client.spin_for(0.5)

@@ -3,6 +3,7 @@
 The benchmark clients drive their executor with ``spin_once`` loops (``spin`` and
 ``spin_until_future_complete`` misbehave in this rclpy, see shared/ROS2_ON_PYPI.md).
 """
+import os
 import signal
 import struct
 import subprocess
@@ -29,6 +30,13 @@ def steal_pct(before, after):
     """Per cent of the CPU time between two :func:`cpu_ticks` that the hypervisor took."""
     total = after[1] - before[1]
     return 100.0 * (after[0] - before[0]) / total if total > 0 else None
+
+
+def cpu_seconds(pid='self'):
+    """User + system CPU seconds of process ``pid`` so far (/proc/<pid>/stat)."""
+    with open(f'/proc/{pid}/stat') as stat:
+        fields = stat.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def stop_process(proc):
