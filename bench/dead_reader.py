@@ -91,13 +91,11 @@ def one_reader(node, label, env, seconds):
         alive = publish_for(pub, data, 2.0)
         reader.send_signal(signal.SIGKILL)
         reader.wait(5)
-        rows, gone_at = [], None
+        rows = []
         for second in range(int(seconds)):
             cost, cpu = publish_for(pub, data, 1.0)
-            matched = pub.get_subscription_count()
-            if matched == 0 and gone_at is None:
-                gone_at = second + 1
-            rows.append((second, cost, cpu, matched))
+            rows.append((second, cost, cpu, pub.get_subscription_count()))
+        gone_at = next((second + 1 for second, *_, matched in rows if matched == 0), None)
         return alive, rows, gone_at
     finally:
         if reader.poll() is None:
