@@ -3,7 +3,9 @@
 Prints per-point times and the ratios the issue sets goals for:
   * batch (1000 states, full body set, with the eq (7) components) >= 3x faster per point than
     Pinocchio's ``rnea`` looped from Python over the same states on a comparable 4-DOF serial arm;
-  * one state <= 25 us (absolute, so also printed as a ratio to one Pinocchio call).
+  * one state <= 25 us (absolute, so also printed as a ratio to one Pinocchio call); and one
+    state given and returned as Python floats (``inverse_dynamics_rows``, what the node's
+    setpoints use), also as a ratio to one Pinocchio call.
 Machines here are shared: each figure is the median of several repeats, and the anchor is
 measured in the same process, interleaved, so that load affects both alike.
 
@@ -70,6 +72,11 @@ def main():
     def ours_single():
         pt.inverse_dynamics(robot, q[0], qd[0], qdd[0])
 
+    q0, qd0, qdd0 = q[:1].tolist(), qd[:1].tolist(), qdd[:1].tolist()
+
+    def ours_rows():  # one state as Python floats, in and out (the node's setpoint path)
+        pt.inverse_dynamics_rows(robot, q0, qd0, qdd0)
+
     def pin_loop():
         for i in range(n):
             pin.rnea(model, data, q[i], qd[i], qdd[i])
@@ -77,13 +84,14 @@ def main():
     def pin_single():
         pin.rnea(model, data, q[0], qd[0], qdd[0])
 
-    for fn in (ours_batch, ours_single, pin_loop, pin_single):  # warm caches and the compiler
+    for fn in (ours_batch, ours_single, ours_rows, pin_loop, pin_single):  # warm the caches
         fn()
-    results = {name: [] for name in ('batch', 'single', 'pin_loop', 'pin_single')}
+    results = {name: [] for name in ('batch', 'single', 'rows', 'pin_loop', 'pin_single')}
     for _ in range(3):  # interleave ours and the anchor so that load hits both
         results['batch'].append(median_time(ours_batch, 20, args.repeat) / n)
         results['pin_loop'].append(median_time(pin_loop, 2, args.repeat) / n)
         results['single'].append(median_time(ours_single, 2000, args.repeat))
+        results['rows'].append(median_time(ours_rows, 2000, args.repeat))
         results['pin_single'].append(median_time(pin_single, 2000, args.repeat))
     t = {k: statistics.median(v) for k, v in results.items()}
 
@@ -96,6 +104,8 @@ def main():
           f'{t["pin_loop"] * 1e6:8.3f} us/point')
     print(f'  our single state:                                              '
           f'{t["single"] * 1e6:8.3f} us')
+    print(f'  our single state as rows of floats (inverse_dynamics_rows):    '
+          f'{t["rows"] * 1e6:8.3f} us')
     print(f'  Pinocchio rnea, single call:                                   '
           f'{t["pin_single"] * 1e6:8.3f} us')
     ratio = t['pin_loop'] / t['batch']
@@ -104,6 +114,7 @@ def main():
     print(f'  single state / one rnea call: {t["single"] / t["pin_single"]:6.2f}   '
           f'single state {t["single"] * 1e6:.1f} us (goal <= 25 us: '
           f'{"met" if t["single"] <= 25e-6 else "NOT met"})')
+    print(f'  single state as rows / one rnea call: {t["rows"] / t["pin_single"]:6.2f}')
 
 
 if __name__ == '__main__':

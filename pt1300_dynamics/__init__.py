@@ -20,6 +20,7 @@ from .dynamics import (
     forward_dynamics,
     gravity_torque,
     inverse_dynamics,
+    inverse_dynamics_rows,
     mass_matrix,
     partial_velocities,
 )
@@ -77,8 +78,8 @@ __all__ = [
     'IKResult', 'JointLimits', 'MotionLaw', 'PartialVelocities', 'PlanningError', 'Robot',
     'Trajectory', 'body_com_positions', 'check_joint_limits', 'default_config_path', 'energy',
     'forward_dynamics', 'forward_kinematics', 'gravity_torque', 'inverse_dynamics',
-    'inverse_kinematics', 'jacobian', 'jacobian_dot', 'joint_acceleration', 'joint_velocity',
-    'linear_move_at',
+    'inverse_dynamics_rows', 'inverse_kinematics', 'jacobian', 'jacobian_dot',
+    'joint_acceleration', 'joint_velocity', 'linear_move_at',
     'load_robot', 'mass_matrix', 'modified_trapezoid', 'partial_velocities', 'plan_joint_path',
     'plan_linear_move', 'robot_urdf', 'sample_times',
     # issue 13: constraint loads and the full payload

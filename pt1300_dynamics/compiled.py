@@ -155,6 +155,7 @@ class _Terms(NamedTuple):
     KT: np.ndarray       # (12, nterms)
     MM: np.ndarray       # (28, 16) mass matrix from the monomials
     KG: np.ndarray       # (28, 4) gravity from the monomials
+    point: object = None  # one state in Python floats -> the 12 numbers (_point_factory)
 
 
 class CompiledDynamics(NamedTuple):
@@ -174,6 +175,7 @@ class CompiledDynamics(NamedTuple):
     poly_bodies: _Poly
     poly_payload_unit: _Poly
     structure: tuple     # (index, rows): the monomials nonzero for any payload mass
+    point_factory: object  # KT -> its one-state evaluator (_point_factory)
     poly_by_mass: dict   # payload mass -> _Terms, a small bounded cache
 
 
@@ -275,11 +277,14 @@ def compile_dynamics(robot):
                    np.concatenate([inertia, pay.inertia[None]]), robot.gravity)
     lump_p = _lump(np.ones(1), pC, pg, np.zeros((1, 3, 3)), robot.gravity)
     poly_b, poly_p = _polarize(lump_b), _polarize(lump_p)
+    structure = _structure(poly_b, poly_p)
+    rows = structure[1]
+    pattern = ((_stacked(poly_b)[rows] != 0.0) | (_stacked(poly_p)[rows] != 0.0)).T
     return CompiledDynamics(
         tuple(b.name for b in bodies) + (pay.name,),
         np.append(mass, pay.mass), np.concatenate([C, pC]), np.append(group, pg),
         np.concatenate([inertia, pay.inertia[None]]), lump_b, lump_p,
-        poly_b, poly_p, _structure(poly_b, poly_p), {})
+        poly_b, poly_p, structure, _point_factory(structure[0], pattern), {})
 
 
 # Compilations by robot (weakly: they go with it), and by the content that determines them, so
@@ -381,7 +386,8 @@ def terms(comp, m):
         b, p = comp.poly_bodies, comp.poly_payload_unit
         (fpair, wpair, term), rows = comp.structure
         KT = np.ascontiguousarray((_stacked(b) + m * _stacked(p))[rows].T)
-        out = _Terms(fpair, wpair, term, KT, b.MM + m * p.MM, b.KG + m * p.KG)
+        out = _Terms(fpair, wpair, term, KT, b.MM + m * p.MM, b.KG + m * p.KG,
+                     comp.point_factory(KT))
         if len(comp.poly_by_mass) >= 64:  # a node may see many payload changes: stay bounded
             comp.poly_by_mass.pop(next(iter(comp.poly_by_mass)))
         comp.poly_by_mass[m] = out
@@ -408,16 +414,75 @@ def evaluate_terms(terms, q, qd, qdd):
     return out.reshape(shape + (12,))
 
 
+# Up to this many points the one-state evaluator (terms.point) runs per point: for a few
+# points numpy's per-call overhead costs more than the arithmetic (a node answers one setpoint
+# at a time; bench/core_speed.py).
+POINTWISE = 4
+
+
 def _evaluate_block(terms, q, qd, qdd):
     """(n, 12) for (n, 4) inputs; feature-major so that gathers copy rows."""
+    if len(q) <= POINTWISE and terms.point is not None:
+        point = terms.point
+        try:
+            return np.array([point(*s) for s in zip(q.tolist(), qd.tolist(), qdd.tolist())])
+        except ValueError:  # math.cos(inf): numpy gives NaN instead
+            pass
     return (terms.KT @ _products(terms, q, qd, qdd)).T
+
+
+def _point_factory(index, pattern):
+    """``make(KT) -> point``: one state's 12 numbers of :func:`_evaluate_block`, in Python.
+
+    ``point(q, qd, qdd)`` (lists of 4 floats) returns ``[inertial, velocity, gravity]`` as a
+    list of 12 floats: the products of :func:`_products` in the same order (the same numbers
+    bit for bit; ``math`` and numpy's cos/sin agree), each torque the sum of its few nonzero
+    coefficients times them, left to right (a matmul may sum in another order: the torques
+    agree to rounding). ``index`` is the monomials' ``(fpair, wpair, term)``, ``pattern`` the
+    (12, n_terms) entries of KT that may be nonzero for some payload mass; the others are not
+    evaluated. The source is generated here once per compilation from integer indices only
+    (the coefficients are bound by ``make``, per payload mass): one straight-line function
+    costs ~6 us where the numpy path costs ~60 us for one point.
+    """
+    (fi, fj), (wk, wl), (ta, tb) = index
+    f_name = ['1.0', 'c2', 's2', 'c3', 's3', 'c4', 's4']
+    w_name = ['1.0', 'v1', 'v2', 'v3', 'v4', 'a1', 'a2', 'a3', 'a4']
+
+    def product(x, y):  # x * 1.0 is x, bit for bit: what the numpy path computes
+        return x if y == '1.0' else (y if x == '1.0' else f'{x} * {y}')
+
+    body = ['_, q2, q3, q4 = q', 'v1, v2, v3, v4 = qd', 'a1, a2, a3, a4 = qdd',
+            'c2, s2, c3, s3, c4, s4 = cos(q2), sin(q2), cos(q3), sin(q3), cos(q4), sin(q4)']
+    body += [f'F{n} = {product(f_name[i], f_name[j])}'
+             for n, (i, j) in enumerate(zip(fi.tolist(), fj.tolist()))]
+    body += [f'W{n} = {product(w_name[k], w_name[m])}'
+             for n, (k, m) in enumerate(zip(wk.tolist(), wl.tolist()))]
+    body += [f'T{n} = {product(f"F{a}", f"W{b}")}'
+             for n, (a, b) in enumerate(zip(ta.tolist(), tb.tolist()))]
+    sums, n_k = [], 0
+    for row in pattern:
+        cols = np.flatnonzero(row).tolist()
+        sums.append(' + '.join(f'k{n_k + i} * T{c}' for i, c in enumerate(cols)) or '0.0')
+        n_k += len(cols)
+    coefficients = ', '.join(f'k{i}' for i in range(n_k))
+    source = '\n'.join(
+        ['def make(k):', f'    {coefficients}{"," if n_k == 1 else ""} = k',
+         '    def point(q, qd, qdd):'] + [f'        {line}' for line in body]
+        + ['        return [' + ', '.join(sums) + ']', '    return point'])
+    namespace = {'cos': math.cos, 'sin': math.sin}
+    exec(compile(source, '<pt1300_dynamics.compiled._point_factory>', 'exec'), namespace)
+    make = namespace['make']
+    pattern = np.asarray(pattern, dtype=bool)
+
+    def point_of(KT):
+        return make(KT[pattern].tolist())
+
+    return point_of
 
 
 def _products(terms, q, qd, qdd):
     """The nonzero monomials of ``terms`` (n_terms, n) for (n, 4) inputs."""
     n = len(q)
-    if n == 1:
-        return _point_products(terms, q[0].tolist(), qd[0].tolist(), qdd[0].tolist())
     qT = q.T
     f = np.empty((7, n))
     f[0] = 1.0
@@ -429,23 +494,6 @@ def _products(terms, q, qd, qdd):
     w[5:] = qdd.T
     (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
     return (f[fi] * f[fj])[ta] * (w[wk] * w[wl])[tb]
-
-
-def _point_products(terms, q, qd, qdd):
-    """:func:`_products` of one point (lists of 4 floats), in Python.
-
-    The same numbers bit for bit (the same products in the same order; ``math`` and numpy's
-    cos/sin agree), without the dozen numpy calls whose overhead costs several times the
-    arithmetic for one point (a node answers one setpoint at a time).
-    """
-    f = [1.0]
-    for x in q[1:]:
-        f += (math.cos(x), math.sin(x))
-    w = [1.0, *qd, *qdd]
-    (fi, fj), (wk, wl), (ta, tb) = terms.fpair, terms.wpair, terms.term
-    fp = [f[i] * f[j] for i, j in zip(fi.tolist(), fj.tolist())]
-    wp = [w[k] * w[m] for k, m in zip(wk.tolist(), wl.tolist())]
-    return np.array([[fp[a] * wp[b]] for a, b in zip(ta.tolist(), tb.tolist())])
 
 
 _F_JOINT = np.array([0, 1, 1, 2, 2, 3, 3])

@@ -20,6 +20,7 @@ and the tests hold all three equal.
 """
 from __future__ import annotations
 
+import itertools
 from typing import NamedTuple
 
 import numpy as np
@@ -30,8 +31,9 @@ from .compiled import _BLOCK  # noqa: F401  (the block size, read by the tests)
 from .kinematics import as_joint_array
 
 __all__ = [
-    'Effort', 'Energy', 'PartialVelocities', 'inverse_dynamics', 'mass_matrix', 'gravity_torque',
-    'energy', 'forward_dynamics', 'partial_velocities', 'body_com_positions',
+    'Effort', 'Energy', 'PartialVelocities', 'inverse_dynamics', 'inverse_dynamics_rows',
+    'mass_matrix', 'gravity_torque', 'energy', 'forward_dynamics', 'partial_velocities',
+    'body_com_positions',
 ]
 
 
@@ -129,6 +131,49 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     inertial, velocity, gravity = _cmp._eval_lumped(
         f, qd, qdd, _cmp.lumps(_cmp.compiled(robot), _payload(robot, payload_mass)))
     return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
+
+
+def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
+    """:func:`inverse_dynamics` of m states given as rows of Python floats, returned as rows.
+
+    For callers that answer one or a few states at a time and hold them as Python numbers
+    (the node's setpoints, packed into messages): no array is built for up to
+    :data:`~pt1300_dynamics.compiled.POINTWISE` finite states, each evaluated by the compiled
+    model's one-state function (~6 us, where :func:`inverse_dynamics` costs ~25 us for one).
+    The numbers are those :func:`inverse_dynamics` gives for the same m rows, bit for bit.
+
+    Parameters
+    ----------
+    robot : Robot
+    q, qd, qdd : sequences of m rows of 4 floats (rad, rad/s, rad/s^2)
+    payload_mass : float, optional
+
+    Returns
+    -------
+    Effort
+        Each field a list of m lists of 4 floats (N*m). No limit checks.
+    """
+    m = len(q)
+    if not len(qd) == len(qdd) == m:
+        raise ValueError(f'Expected as many rows of `q`, `qd`, `qdd`, got {m}, {len(qd)}, '
+                         f'{len(qdd)}')
+    terms = _terms(robot, payload_mass)
+    point = terms.point
+    if m <= _cmp.POINTWISE and point is not None and all(
+            len(r) == 4 for r in itertools.chain(q, qd, qdd)):
+        total, inertial, velocity, gravity = [], [], [], []
+        try:
+            for state in zip(q, qd, qdd):
+                v = point(*state)
+                i, c, g = v[0:4], v[4:8], v[8:12]
+                total.append([a + b + d for a, b, d in zip(i, c, g)])
+                inertial.append(i)
+                velocity.append(c)
+                gravity.append(g)
+            return Effort(total, inertial, velocity, gravity)
+        except ValueError:  # math.cos(inf): the array path gives NaN instead
+            pass
+    return Effort(*(e.tolist() for e in inverse_dynamics(robot, q, qd, qdd, payload_mass)))
 
 
 def mass_matrix(robot, q, payload_mass=None):

@@ -30,6 +30,15 @@ def as_joint_array(value, name='q', n=4):
     return arr
 
 
+def as_rows(values):
+    """Rows of Python numbers: an array as (nested) lists; lists, tuples and None as they are.
+
+    For the callers that answer one or a few states at a time in Python floats
+    (:func:`pt1300_dynamics.inverse_dynamics_rows`).
+    """
+    return values.tolist() if isinstance(values, np.ndarray) else values
+
+
 def _arm_plane(geometry, q2, q3, trig=np):
     """TCP radius from the waist axis and height, eq (4); ``trig=math`` for Python floats."""
     g = geometry

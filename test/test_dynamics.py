@@ -1,8 +1,11 @@
 """Kane inverse dynamics checked by identities: energy, Lagrange, virtual work, statics by hand."""
+import math
+
 import numpy as np
 import pytest
 
 import pt1300_dynamics as pt
+from pt1300_dynamics.compiled import POINTWISE
 
 FULL = pt.load_robot(model='full')
 PAPER = pt.load_robot(model='paper')
@@ -67,21 +70,63 @@ def test_long_batches_are_evaluated_in_blocks_with_the_same_numbers():
 
 
 @pytest.mark.parametrize('robot', ROBOTS)
-def test_one_point_monomials_are_the_batch_ones_bit_for_bit(robot):
-    """A single state's monomials are computed in Python (compiled._point_products, the node's
-    setpoint path): the same numbers bit for bit as the numpy batch path, and the torques of
-    one state equal those in a batch to rounding."""
+def test_one_state_evaluator_sums_the_batch_monomials_to_rounding(robot):
+    """Up to compiled.POINTWISE states are evaluated one by one in Python (the function
+    compiled._point_factory generates, the node's setpoint path). Its 12 numbers are the
+    numpy batch's monomials times their coefficients, summed exactly (math.fsum), to within
+    the rounding of a left-to-right sum; the batch's matmul is held to the same bound."""
     from pt1300_dynamics import compiled, dynamics
     terms = dynamics._terms(robot, None)
     q, qd, qdd = states(13, 300)
     q[0] = [0.0, np.pi / 2, -np.pi / 2, np.pi]  # exact angles too
-    batch = compiled._products(terms, q, qd, qdd)
-    one = np.column_stack([compiled._point_products(terms, *(a[i].tolist() for a in (q, qd, qdd)))
-                           for i in range(len(q))])
-    np.testing.assert_array_equal(one, batch)
-    single = np.array([pt.inverse_dynamics(robot, q[i], qd[i], qdd[i]).total
-                       for i in range(len(q))])
-    rel_close(single, pt.inverse_dynamics(robot, q, qd, qdd).total, 1e-14)
+    products = compiled._products(terms, q, qd, qdd)            # (n_terms, n)
+    KT = terms.KT
+    exact = np.array([[math.fsum(k * p for k, p in zip(row, col)) for row in KT.tolist()]
+                      for col in products.T.tolist()])
+    bound = 8 * np.finfo(float).eps * (np.abs(KT) @ np.abs(products)).T
+    one = np.array([terms.point(*(a[i].tolist() for a in (q, qd, qdd))) for i in range(len(q))])
+    assert np.all(np.abs(one - exact) <= bound)
+    batch = (KT @ products).T
+    assert np.all(np.abs(batch - exact) <= bound)
+    assert np.abs(one - exact).max() > 0.0 or np.abs(batch - exact).max() > 0.0  # not vacuous
+
+
+@pytest.mark.parametrize('robot', ROBOTS)
+@pytest.mark.parametrize('m', [0, 1, POINTWISE, POINTWISE + 1, 300])  # both sides of it
+def test_rows_are_inverse_dynamics_bit_for_bit(robot, m):
+    """inverse_dynamics_rows (Python floats in and out, the node's setpoints) gives the numbers
+    inverse_dynamics gives for the same rows, with the payload as configured or overridden."""
+    q, qd, qdd = states(14, m)
+    for mass in (None, 0.0, 123.4):
+        rows = pt.inverse_dynamics_rows(robot, q.tolist(), qd.tolist(), [tuple(r) for r in qdd],
+                                        payload_mass=mass)
+        if m == 0:
+            assert rows == pt.Effort([], [], [], [])
+            continue
+        want = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=mass)
+        for f in pt.Effort._fields:
+            got = getattr(rows, f)
+            assert type(got) is list and all(type(r) is list and len(r) == 4 for r in got)
+            np.testing.assert_array_equal(got, getattr(want, f), err_msg=f)
+
+
+def test_rows_of_non_finite_states_are_those_of_the_array_path():
+    """A NaN/inf position (math.cos(inf) raises) or rates too large to square: the same
+    non-finite numbers as inverse_dynamics, never an exception."""
+    q = np.array([[0.1, 1.0, 0.2, 0.3], [0.1, np.inf, 0.2, 0.3], [0.1, 1.0, np.nan, 0.3]])
+    qd = np.array([[1e200] * 4, [0.0] * 4, [0.0] * 4])
+    qdd = np.zeros((3, 4))
+    for i in range(3):
+        with np.errstate(over='ignore', invalid='ignore'):
+            rows = pt.inverse_dynamics_rows(FULL, q[i:i + 1].tolist(), qd[i:i + 1].tolist(),
+                                            qdd[i:i + 1].tolist())
+            want = pt.inverse_dynamics(FULL, q[i], qd[i], qdd[i]).total
+        assert not np.all(np.isfinite(rows.total[0]))
+        np.testing.assert_array_equal(np.isfinite(rows.total[0]), np.isfinite(want))
+    with pytest.raises(ValueError, match='as many rows'):
+        pt.inverse_dynamics_rows(FULL, [[0.0] * 4], [], [])
+    with pytest.raises(ValueError, match='shape'):
+        pt.inverse_dynamics_rows(FULL, [[0.0] * 3], [[0.0] * 3], [[0.0] * 3])
 
 
 def test_payload_with_offset_and_inertia_all_paths_agree():

@@ -310,9 +310,10 @@ def test_fuzz_joint_trajectory_stream(fuzz, robot):
             kind, points = expected_joint(msg, robot)
             if kind is None:  # huge finite rates may still overflow the torque
                 qd, qdd = points.qd, points.qdd
-                if qd is not None and not np.all(np.isfinite(pt.inverse_dynamics(
-                        robot, points.q, qd, np.zeros_like(qd) if qdd is None else qdd).total)):
-                    kind = 'not_finite'
+                with np.errstate(over='ignore', invalid='ignore'):  # what is probed here
+                    if qd is not None and not np.all(np.isfinite(pt.inverse_dynamics(
+                            robot, points.q, qd, np.zeros_like(qd) if qdd is None else qdd).total)):
+                        kind = 'not_finite'
             before = _snapshot(fuzz)
             node.on_joint_trajectory(msg)
             counts['messages'] += 1
