@@ -18,7 +18,11 @@ __all__ = ['JointPoints', 'spline_derivatives', 'fill_rates', 'sample_quintic', 
 
 
 class JointPoints(NamedTuple):
-    """Trajectory samples in the node's joint order; rows are points. ``qd``/``qdd`` may be None."""
+    """Trajectory samples in the node's joint order; rows are points. ``qd``/``qdd`` may be None.
+
+    Arrays, except for the node's setpoints (:class:`~pt1300_dynamics.ros.validate.Setpoints`),
+    which hold the same as Python lists (m floats, m rows of 4).
+    """
 
     t: np.ndarray            # (n,) time_from_start, s
     q: np.ndarray            # (n, 4) rad

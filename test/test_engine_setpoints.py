@@ -236,8 +236,9 @@ def test_setpoint_is_setpoints_with_one_row():
             a, _ = one.setpoint(seq, s, row, t[i])
             seq, s = many.arrive()
             b, _ = many.setpoints(seq, s, row, t[i:i + 1])
-            assert a.q.shape == a.qd.shape == a.effort.total.shape == (4,)
-            assert b.q.shape == b.effort.total.shape == (1, 4)
+            assert np.shape(a.q) == np.shape(a.qd) == np.shape(a.effort.total) == (4,)
+            assert np.shape(b.q) == np.shape(b.effort.total) == (1, 4)
+            assert all(type(v) is float for v in b.effort.total[0] + list(b.q[0]))  # rows
             np.testing.assert_array_equal(a.qd, b.qd[0])
             for f in pt.Effort._fields:  # the same one-row computation: bit for bit
                 np.testing.assert_array_equal(getattr(a.effort, f), getattr(b.effort, f)[0])

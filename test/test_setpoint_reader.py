@@ -67,8 +67,8 @@ def _assert_same(got, want, what):
     assert got[:4] == want[:4], what
     for a, b in zip(got[4:], want[4:]):
         assert (a is None) == (b is None), what
-        if a is not None:
-            assert a.tobytes() == b.tobytes(), what
+        if a is not None:  # bit for bit (rows of Python floats are doubles)
+            assert np.asarray(a, dtype=float).tobytes() == b.tobytes(), what
 
 
 def _check(reader, messages, refused=(), unread=()):

@@ -15,6 +15,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from pt1300_dynamics.kinematics import as_rows
 from pt1300_dynamics.msg import EffortComponents
 from pt1300_dynamics.ros import cdr
 
@@ -182,17 +183,17 @@ class StateMessages:
         """The state, effort split and pose messages of m answers: three lists of bytes.
 
         ``sensor_msgs/JointState`` (position, velocity, effort = the total torque),
-        ``EffortComponents`` (an ``Effort`` of (m, 4) arrays) and ``geometry_msgs/PoseStamped``
-        (``x``: ``[x, y, z, yaw]`` rows, the yaw about z, in ``pose_frame_id``). Each array is
-        converted once and the yaw's quaternion computed in Python: a pass usually answers one
+        ``EffortComponents`` (an ``Effort``) and ``geometry_msgs/PoseStamped`` (``x``: ``[x, y,
+        z, yaw]``, the yaw about z, in ``pose_frame_id``). ``sec``, ``nanosec``: m ints each;
+        ``q``, ``qd``, ``x`` and the effort's fields: m rows of 4 floats (or (m, 4) arrays,
+        converted once). The yaw's quaternion is computed in Python: a pass usually answers one
         or a few setpoints, where numpy's per-call overhead would cost more.
         """
-        sec, nanosec = np.ravel(sec).tolist(), np.ravel(nanosec).tolist()
-        tau, inertial, coriolis, gravity = (e.tolist() for e in effort)
+        sec, nanosec, q, qd, x = (as_rows(v) for v in (sec, nanosec, q, qd, x))
+        tau, inertial, coriolis, gravity = (as_rows(e) for e in effort)
         pose = [[a, b, c, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)]
-                for a, b, c, yaw in x.tolist()]
-        return (self._writer('state', frame_id).pack_rows(sec, nanosec,
-                                                          [q.tolist(), qd.tolist(), tau]),
+                for a, b, c, yaw in x]
+        return (self._writer('state', frame_id).pack_rows(sec, nanosec, [q, qd, tau]),
                 self._writer('effort', frame_id).pack_rows(
                     sec, nanosec, [tau, inertial, coriolis, gravity]),
                 self._writer('pose', pose_frame_id).pack_rows(sec, nanosec, [pose]))

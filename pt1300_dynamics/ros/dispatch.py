@@ -10,11 +10,13 @@ the message the executor delivered plus whatever else waited in the subscription
 setpoints among them that are laid out like an accepted one
 (:class:`~pt1300_dynamics.ros.validate.SetpointReader`) are checked and answered in one
 computation (:meth:`~pt1300_dynamics.ros.engine.FeedforwardEngine.setpoints`), the others one
-by one, all in arrival order. A pass costs a fixed part (~0.3-0.8 ms here, mostly numpy call
-overhead) plus ~40 us per setpoint without subscribers, up to ~200 us with a reliable reader on
-each output (docs/NODE.md, "Backlog"): so a backlog drains at several times the one-by-one
-rate, and the time to recover from a burst no longer depends on how much faster than the
-stream the node is (docs/RELIABILITY.md). Every setpoint is still answered, with its own stamp.
+by one, all in arrival order. The setpoints stay Python numbers from the bytes read to the
+bytes published (rows of floats: :func:`pt1300_dynamics.inverse_dynamics_rows`), because a pass
+usually holds one: it costs ~0.17 ms in process here (~0.32 ms through numpy), each further
+setpoint ~50 us without subscribers, up to ~200 us with a reliable reader on each output
+(docs/NODE.md, "Backlog"). So a backlog drains at several times the one-by-one rate, and the
+time to recover from a burst no longer depends on how much faster than the stream the node is
+(docs/RELIABILITY.md). Every setpoint is still answered, with its own stamp.
 """
 from __future__ import annotations
 
@@ -36,7 +38,10 @@ class Outputs(Protocol):
     """What the dispatcher needs from its node."""
 
     def publish_states(self, sec, nanosec, frame_id, q, qd, effort):
-        """State, effort split and pose of m answers ((m,) stamps, (m, 4) arrays), in order."""
+        """State, effort split and pose of m answers, in order.
+
+        m stamps; ``q``, ``qd`` and the effort's fields m rows of 4 floats (or (m, 4) arrays).
+        """
 
     def publish_trajectory(self, names, inp, answer):
         """The feedforward trajectory of a multi-point answer (any thread)."""
@@ -167,14 +172,18 @@ class Dispatcher:
             self.reader.learn(small)
 
     def _setpoints(self, batch, pick, messages, start):
-        """Checked setpoints (validate.Setpoints), those at ``pick`` (all: None), in one go."""
+        """Checked setpoints (validate.Setpoints: rows of floats), those at ``pick`` (all: None).
+
+        Answered in one go, as rows all the way to the bytes published (no arrays: one or a few
+        setpoints per pass are the usual case, docs/NODE.md "Backlog").
+        """
         rows, sec, nsec, points = batch.rows, batch.sec, batch.nanosec, batch.points
         if pick is not None and len(pick) < len(rows):
             rows, sec, nsec = ([v[n] for n in pick] for v in (rows, sec, nsec))
-            points = JointPoints(*(None if v is None else v[pick] for v in points))
+            points = JointPoints(*(None if v is None else [v[n] for n in pick] for v in points))
         now = None
         t = []
-        for s, n, tfs in zip(sec, nsec, points.t.tolist()):
+        for s, n, tfs in zip(sec, nsec, points.t):
             if s == 0 and n == 0:  # the reader passed no negative stamp
                 if now is None:
                     now = self.outputs.now_ns() * 1e-9

@@ -33,7 +33,8 @@ from pt1300_dynamics.interpolation import (
     fill_rates,
     sample_quintic,
 )
-from pt1300_dynamics.ros.validate import InputError, checked_torques
+from pt1300_dynamics.kinematics import as_rows
+from pt1300_dynamics.ros.validate import InputError, checked_torque_rows, checked_torques
 
 __all__ = ['Settings', 'Setpoint', 'TrajectoryAnswer', 'Playback', 'PlaybackSample',
            'FeedforwardEngine', 'trajectory']
@@ -50,7 +51,11 @@ class Settings(NamedTuple):
 
 
 class Setpoint(NamedTuple):
-    """A one-point answer: position, velocity, acceleration (each (4,)) and the Kane effort."""
+    """A setpoint answer: position, velocity, acceleration and the Kane effort.
+
+    Of one setpoint (:meth:`FeedforwardEngine.setpoint`) each a row of 4 floats; of m
+    (:meth:`FeedforwardEngine.setpoints`) each m such rows.
+    """
 
     q: np.ndarray
     qd: np.ndarray
@@ -171,23 +176,25 @@ class FeedforwardEngine:
     def setpoints(self, seq, settings, points, t):
         """Answer checked one-point messages, in arrival order, in one computation.
 
-        ``points``: one row per message (:class:`JointPoints`, rates None where the messages
-        have none); ``t``: their m absolute times (s, a sequence of floats); ``seq``: the last
-        one's number. The stream's rates are estimated row by row, as if they had come one at
-        a time. Returns ``(Setpoint of (m, 4) arrays, replaced playback or None)``. If any
-        torque is not finite, :class:`InputError` is raised and nothing changes (the stream
-        included).
+        ``points``: one row per message (:class:`JointPoints` of rows of 4 floats, as the
+        :class:`~pt1300_dynamics.ros.validate.SetpointReader` gives them, or of (m, 4) arrays;
+        rates None where the messages have none); ``t``: their m absolute times (s, a sequence
+        of floats); ``seq``: the last one's number. The stream's rates are estimated row by
+        row, as if they had come one at a time. Returns ``(Setpoint, replaced playback or
+        None)``, its fields m rows (lists of 4 floats; :func:`pt1300_dynamics.
+        inverse_dynamics_rows`). If any torque is not finite, :class:`InputError` is raised and
+        nothing changes (the stream included).
         """
-        q, qd, qdd = points.q, points.qd, points.qdd
+        q, qd, qdd = (as_rows(v) for v in points[1:])
         rated = qd is not None and qdd is not None
         saved = None
         if not rated:
             saved = self.stream.state()
             est = [self.stream.update(float(ti), qi) for ti, qi in zip(t, q)]
-            qd = np.array([e[0] for e in est]) if qd is None else qd
-            qdd = np.array([e[1] for e in est]) if qdd is None else qdd
+            qd = [e[0].tolist() for e in est] if qd is None else qd
+            qdd = [e[1].tolist() for e in est] if qdd is None else qdd
         try:
-            effort = checked_torques(settings.robot, q, qd, qdd)
+            effort = checked_torque_rows(settings.robot, q, qd, qdd)
         except InputError:
             if saved is not None:
                 self.stream.restore(saved)
@@ -235,3 +242,4 @@ class FeedforwardEngine:
             effort = pt.inverse_dynamics(play.robot, q, qd, qdd)
         return PlaybackSample(play.start_ns + int(round(elapsed * 1e9)), play.header, q, qd,
                               effort, finished)
+

@@ -77,7 +77,7 @@ class NodeOutputs:
 
     # ------------------------------------------------------------------ ros/dispatch.Outputs
     def publish_states(self, sec, nanosec, frame_id, q, qd, effort):
-        """State, effort split and pose of m answers ((m,) stamps, (m, 4) arrays), as bytes."""
+        """State, effort split and pose of m answers (m stamps, m rows of 4), as bytes."""
         pub = self.publishers
         states, splits, poses = self._messages.answers(
             sec, nanosec, frame_id, self.pose_frame_id, q, qd, effort,

@@ -29,6 +29,7 @@ fits ``max_plan_samples``.
 from __future__ import annotations
 
 import math
+import operator
 from typing import NamedTuple
 
 import numpy as np
@@ -40,8 +41,9 @@ from pt1300_dynamics.ros import cdr, parameters
 __all__ = ['InputError', 'KINDS', 'Header', 'Input', 'joint_order', 'joint_trajectory',
            'joint_trajectory_bytes', 'cartesian_trajectory', 'parse_joint_trajectory',
            'parse_joint_trajectory_cdr', 'parse_cartesian_trajectory', 'check_positions',
-           'checked_torques', 'joint_vector', 'request_state', 'payload_override', 'branch_of',
-           'line_request', 'check_plan_size', 'yaw_from_quaternion', 'duration_to_sec',
+           'checked_torques', 'checked_torque_rows', 'joint_vector', 'request_state',
+           'payload_override', 'branch_of', 'line_request', 'check_plan_size',
+           'yaw_from_quaternion', 'duration_to_sec',
            'Setpoints', 'SetpointReader']
 
 # Input fault classes, as counted in the node's diagnostics.
@@ -370,10 +372,11 @@ class Setpoints(NamedTuple):
     """Checked one-point messages of a stream, many at once (:class:`SetpointReader`).
 
     ``rows``: their indices in the list read; ``sec``, ``nanosec``: their header stamps;
-    ``frame_id``: theirs (one layout, one frame); ``points``: t (m,) = time_from_start, q, qd,
-    qdd (m, 4) in the node's joint order (rates None when the messages have none). ``rows``,
-    ``sec`` and ``nanosec`` are lists of m ints: a pass usually holds one or a few setpoints,
-    where numpy's per-call overhead costs more than their bookkeeping in Python.
+    ``frame_id``: theirs (one layout, one frame); ``points``: t = time_from_start (m floats),
+    q, qd, qdd (m rows of 4 floats) in the node's joint order (rates None when the messages
+    have none). All are Python lists, not arrays: a pass usually holds one or a few
+    setpoints, where numpy's per-call overhead would cost several times their arithmetic
+    (:func:`pt1300_dynamics.inverse_dynamics_rows` answers them as rows).
     """
 
     rows: list
@@ -464,17 +467,19 @@ def _row_check(layout, settings):
                 and all(lo <= row[c] <= hi for c, lo, hi in bounds)
                 and e_lo <= row[q3] - row[q2] <= e_hi)
 
+    q_of = operator.itemgetter(*q_cols)
+    rates_of = [None if c is None else operator.itemgetter(*c) for c in rate_cols]
+
     def check(numbers):
         keep = [i for i, row in enumerate(numbers) if passes(row)]
         if not keep:
             return None
         rows = numbers if len(keep) == len(numbers) else [numbers[i] for i in keep]
-        table = np.array(rows, dtype=float)
-        t = np.array([row[n_cols - 2] + row[n_cols - 1] * 1e-9 for row in rows])
         return Setpoints(keep, [row[0] for row in rows], [row[1] for row in rows], '',
-                         JointPoints(t, table[:, q_cols],
-                                     None if rate_cols[0] is None else table[:, rate_cols[0]],
-                                     None if rate_cols[1] is None else table[:, rate_cols[1]]))
+                         JointPoints([row[n_cols - 2] + row[n_cols - 1] * 1e-9 for row in rows],
+                                     [q_of(row) for row in rows],
+                                     *(None if get is None else [get(row) for row in rows]
+                                       for get in rates_of)))
     return check
 
 
@@ -485,6 +490,22 @@ def cartesian_trajectory(msg, settings):
                                         settings.branch)
     check_positions(settings.robot, points.q)
     return Input(Header.of(msg.header), points)
+
+
+def checked_torque_rows(robot, q, qd, qdd):
+    """:func:`checked_torques` of m states as rows of floats (``inverse_dynamics_rows``)."""
+    with np.errstate(over='ignore', invalid='ignore'):  # see checked_torques
+        effort = pt.inverse_dynamics_rows(robot, q, qd, qdd)
+    finite = math.isfinite
+    for i, row in enumerate(effort.total):
+        if not all(map(finite, row)):
+            raise _not_finite(i)
+    return effort
+
+
+def _not_finite(i):
+    return InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
+                                    'accelerations too large)')
 
 
 def checked_torques(robot, q, qd, qdd, payload_mass=None, effort=None):
@@ -499,9 +520,7 @@ def checked_torques(robot, q, qd, qdd, payload_mass=None, effort=None):
             effort = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
     finite = np.isfinite(effort.total)
     if not finite.all():
-        i = int(np.flatnonzero(~finite.reshape(-1, 4).all(axis=1))[0])
-        raise InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
-                                       'accelerations too large)')
+        raise _not_finite(int(np.flatnonzero(~finite.reshape(-1, 4).all(axis=1))[0]))
     return effort
 
 
