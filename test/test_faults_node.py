@@ -7,6 +7,7 @@ bench/reliability.py (``make reliability``).
 """
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -320,6 +321,63 @@ def test_large_buffers_go_back_to_the_os_with_the_fixed_mmap_threshold():
         grown[mode] = float(out[1])
     assert grown['default'] > 6.0, grown  # one 8.4 MB buffer kept: what the fix is for
     assert grown['fixed'] < 1.0, grown
+
+
+def test_a_large_answer_is_published_without_holding_the_gil():
+    """rclpy's publish keeps the GIL while Fast DDS writes (tens of ms for a 50 000-point
+    answer here, ~200 ms under load, while the executor answers no setpoint): the worker
+    publishes through runtime.publish_serialized, during which another thread runs, and the
+    bytes arrive as sent. rclpy's publish is the contrast (the other thread does not run)."""
+    import threading
+
+    from ros_fixtures import Client
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pt1300_dynamics.ros import cdr, runtime
+    n = 50_000
+    t = np.arange(n) * 1e-3
+    q = np.tile(np.array([0.1, 1.2, -0.4, 0.3]), (n, 1)) + t[:, None]
+    sec, nsec = np.floor(t).astype(int), np.round((t % 1.0) * 1e9).astype(int)
+    data = cdr.build_joint_trajectory(7, 8, 'base_link', NAMES, sec, nsec, q, q, q, q)
+    client = Client('pt1300_gil')
+    try:
+        got = []
+        client.node.create_subscription(JointTrajectory, 'pt1300_gil_test', got.append, 10,
+                                        raw=True)
+        pub = client.node.create_publisher(JointTrajectory, 'pt1300_gil_test', 10)
+        assert client.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+
+        def others_progress(publish):
+            """How often another thread ran while ``publish(pub, data)`` was called."""
+            ran, inside, done = [0], threading.Event(), threading.Event()
+
+            def other():
+                inside.wait()
+                while not done.is_set():
+                    ran[0] += 1
+                    time.sleep(0)  # gives the GIL back at once
+
+            interval = sys.getswitchinterval()
+            sys.setswitchinterval(10.0)  # no forced switch: it runs only if the GIL is let go
+            thread = threading.Thread(target=other)
+            try:
+                thread.start()
+                inside.set()
+                publish(pub, data)
+                return ran[0]
+            finally:
+                done.set()
+                sys.setswitchinterval(interval)
+                thread.join()
+
+        assert others_progress(runtime.publish_serialized) > 0
+        assert client.spin_until(lambda: got, 20.0), 'the answer did not arrive'
+        assert got[0] == data
+        assert others_progress(lambda p, d: p.publish(d)) == 0, \
+            "rclpy's publish lets go of the GIL now: runtime.publish_serialized can go"
+        assert client.spin_until(lambda: len(got) == 2, 20.0)
+    finally:
+        client.close()
 
 
 def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monkeypatch):

@@ -13,7 +13,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.ros import convert
+from pt1300_dynamics.ros import convert, runtime
 
 __all__ = ['NodeOutputs', 'qos']
 
@@ -90,7 +90,9 @@ class NodeOutputs:
         self.messages_out(3 * len(states))
 
     def publish_trajectory(self, names, inp, answer):
-        self.publishers['trajectory'].publish(convert.feedforward_trajectory(names, inp, answer))
+        # from the worker thread: bytes are written without the GIL (runtime.publish_serialized)
+        runtime.publish_serialized(self.publishers['trajectory'],
+                                   convert.feedforward_trajectory(names, inp, answer))
 
     def playback_started(self):
         self._playback_timer.reset()

@@ -4,6 +4,7 @@ None of it changes an answer; each measured reason is in docs/NODE.md ("Latency"
 """
 from __future__ import annotations
 
+import ctypes
 import gc
 import time
 
@@ -11,7 +12,7 @@ from pt1300_dynamics import model
 
 __all__ = ['EXECUTORS', 'SWITCH_INTERVAL', 'TRIM_POINTS', 'MMAP_THRESHOLD', 'FASTDDS_ENV',
            'GcPauses', 'fix_mmap_threshold', 'settle_heap', 'trim_heap', 'spin', 'take_queued',
-           'use_fastdds_profile']
+           'publish_serialized', 'use_fastdds_profile']
 
 EXECUTORS = ('events', 'single_threaded')
 # Python switches threads every 5 ms by default: while the worker runs Python code, a message
@@ -153,6 +154,58 @@ def take_queued(subscription, limit):
                 break
             out.append(got[0])
     return out
+
+
+def publish_serialized(publisher, data):
+    """Publish serialized bytes on ``publisher`` without holding the GIL while Fast DDS writes.
+
+    rclpy's ``publish`` keeps the GIL for the whole write: 13-25 ms for an 8.4 MB answer of
+    50 000 points here, ~100 ms for the first one (Fast DDS allocating for the large sample),
+    ~200 ms under load, and the executor thread answers no setpoint meanwhile (the 200-deep
+    queue of a 1 kHz stream overflowed, docs/NODE.md "Issue 11"). ``rcl_publish_serialized_message``
+    called through ctypes, as rclpy calls it but with the GIL released, lets the executor run
+    while the worker thread publishes. The handle is held (rclpy's context manager) so the
+    publisher cannot be destroyed during the call; ``data`` stays referenced (bytes are
+    immutable). Without librcl (not expected with rclpy), or if rcl refuses, rclpy's own
+    ``publish`` is used, which raises rclpy's error.
+    """
+    if _RCL and isinstance(data, bytes):
+        rcl, message_type = _RCL
+        message = message_type(ctypes.cast(ctypes.c_char_p(data), ctypes.c_void_p), len(data),
+                               len(data))
+        with publisher.handle:
+            ret = rcl.rcl_publish_serialized_message(ctypes.c_void_p(publisher.handle.pointer),
+                                                     ctypes.byref(message), None)
+        if ret == 0:
+            return
+        rcl.rcutils_reset_error()
+    publisher.publish(data)
+
+
+def _load_rcl():
+    """Librcl's ``rcl_publish_serialized_message`` and ``rcl_serialized_message_t``, or ()."""
+    class Allocator(ctypes.Structure):  # rcutils_allocator_t
+        _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p),
+                    ('reallocate', ctypes.c_void_p), ('zero_allocate', ctypes.c_void_p),
+                    ('state', ctypes.c_void_p)]
+
+    class SerializedMessage(ctypes.Structure):  # rcutils_uint8_array_t
+        _fields_ = [('buffer', ctypes.c_void_p), ('buffer_length', ctypes.c_size_t),
+                    ('buffer_capacity', ctypes.c_size_t), ('allocator', Allocator)]
+
+    try:
+        import rclpy.impl.implementation_singleton  # noqa: F401  (loads librcl)
+        rcl = ctypes.CDLL('librcl.so')
+        rcl.rcl_publish_serialized_message.argtypes = [
+            ctypes.c_void_p, ctypes.POINTER(SerializedMessage), ctypes.c_void_p]
+        rcl.rcl_publish_serialized_message.restype = ctypes.c_int32
+        rcl.rcutils_reset_error.argtypes, rcl.rcutils_reset_error.restype = [], None
+    except (ImportError, OSError, AttributeError):
+        return ()
+    return rcl, SerializedMessage
+
+
+_RCL = _load_rcl()
 
 
 def use_fastdds_profile(environ):
