@@ -449,14 +449,15 @@ def anchor_phase(client, q, args, env):
         if not client.wait_matched(timeout=30.0, poll=0.02):
             raise RuntimeError('echo node not discovered')
         client.spin_for(1.0)
-        ticks0 = cpu_ticks()
+        ticks0, cpu0, wall0 = cpu_ticks(), cpu_seconds(echo.pid), time.monotonic()
         sent = client.stream(q, 1000.0, args.anchor_seconds)
         steal = steal_pct(ticks0, cpu_ticks())
+        cpu = 100.0 * (cpu_seconds(echo.pid) - cpu0) / (time.monotonic() - wall0)
         client.spin_for(0.5)
         lat, drops = _latency(client, sent)
         out = {'stream': dict(sent=len(sent), dropped=drops, median=_ms(lat, 50),
-                              p99=_ms(lat, 99), max=_ms(lat, 100), steal=steal)}
-        out.update(burst_phase(client, q, args, normal_ms=out['stream']['p99']))
+                              p99=_ms(lat, 99), max=_ms(lat, 100), steal=steal, cpu=cpu)}
+        out.update(burst_phase(client, q, args, pid=echo.pid, normal_ms=out['stream']['p99']))
     finally:
         stop_process(echo)
     return out
@@ -636,8 +637,9 @@ def report(r, args, elapsed):
         f'{args.depth} (its state outputs as deep, the others keep-last 10). Reliable, because a '
         f'lost trajectory or setpoint would be a silent fault; keep-last {args.depth}, because '
         'the queue must be bounded yet hold the setpoints that arrive while the node is held '
-        'up: multi-point trajectories are computed on its worker thread, so the executor\'s '
-        'longest block is publishing a max_points answer (~8 MB, ~7 ms with the GIL held), but '
+        'up: multi-point trajectories are computed and published on its worker thread (the '
+        'answer\'s write with the GIL released: rclpy\'s publish held it for up to ~200 ms), '
+        'so the executor is held up for a few ms at most by the worker, but '
         'after a subscriber is SIGKILLed DDS keeps its reader matched until the lease it '
         'announced expires (Fast DDS: 20 s; 3 s with the node\'s profile) and every publish to '
         'it costs several times more (bench/dead_reader.py), so the node falls up to the depth '
@@ -646,7 +648,7 @@ def report(r, args, elapsed):
         'bound (waiting trajectories: at most max_points points, older ones superseded); what '
         'is overwritten is counted below as dropped (sent, never answered). The node reads '
         '`joint_trajectory` as raw CDR bytes, answers whatever waits in its queue in one pass '
-        '(the setpoints laid out alike checked and computed as arrays: '
+        '(the setpoints laid out alike checked and computed as rows of floats: '
         'pt1300_dynamics/ros/dispatch.py) and publishes every output as bytes '
         '(pt1300_dynamics/ros/cdr.py). The stream\'s process sends pre-serialized setpoints '
         'and reads the answers raw; the trajectories come from a planner process (also '
@@ -666,7 +668,8 @@ def report(r, args, elapsed):
         f'{s["median"]:.3f}, max {s["max"]:.2f}); without the 2 s after each trajectory '
         f'{sq["p99"]:.3f} ms; the echo anchor {an["p99"]:.3f} ms. CPU steal (the '
         f'hypervisor\'s share of this VM\'s CPU time) {_pct(s.get("steal"))} during the '
-        f'node\'s stream, {_pct(an.get("steal"))} during the echo\'s | '
+        f'node\'s stream, {_pct(an.get("steal"))} during the echo\'s; process CPU: node '
+        f'{s["cpu"]:.0f} %, echo {an["cpu"]:.0f} % | '
         f'{_verdict(s["p99"] <= GOALS["p99_ms"])} |',
         f'| 10 kHz bursts degrade gracefully (bounded, latest-wins, counted) | '
         f'{b["sent"]} sent ({b["rate"]:.0f}/s achieved), {b["answered"]} answered, '
@@ -690,15 +693,18 @@ def report(r, args, elapsed):
         'as a JointState; EventsExecutor, keep-last 200) computes nothing: what it misses, no '
         'node meets on this machine today. Measured after the node\'s phases.',
         '',
-        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | recovery |',
-        '|---|---|---|---|---|---|---|---|',
+        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | echo CPU | '
+        'recovery |',
+        '|---|---|---|---|---|---|---|---|---|',
         f'| echo, 1 kHz, {args.anchor_seconds:g} s | {an["sent"]} | {an["sent"] - an["dropped"]} '
-        f'| {an["dropped"]} | {an["median"]:.3f} | {an["p99"]:.3f} | {an["max"]:.2f} | |',
+        f'| {an["dropped"]} | {an["median"]:.3f} | {an["p99"]:.3f} | {an["max"]:.2f} | '
+        f'{an["cpu"]:.0f} % | |',
         f'| echo, 10 kHz burst, {args.burst_seconds:g} s | {an_b["sent"]} | {an_b["answered"]} '
-        f'| {an_b["dropped"]} | {an_b["median"]:.3f} | {an_b["p99"]:.3f} | {an_b["max"]:.2f} | |',
+        f'| {an_b["dropped"]} | {an_b["median"]:.3f} | {an_b["p99"]:.3f} | {an_b["max"]:.2f} | '
+        f'{an_b["cpu"]:.0f} % | |',
         f'| echo, 1 kHz after the burst, 2 s | {an_a["sent"]} | '
         f'{an_a["sent"] - an_a["dropped"]} | {an_a["dropped"]} | {an_a["median"]:.3f} | '
-        f'{an_a["p99"]:.3f} | {an_a["max"]:.2f} | {recovery(an_a)}{own(an_a)} |',
+        f'{an_a["p99"]:.3f} | {an_a["max"]:.2f} | | {recovery(an_a)}{own(an_a)} |',
         '',
         '## Load',
         '',
