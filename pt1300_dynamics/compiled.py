@@ -416,7 +416,8 @@ def evaluate_terms(terms, q, qd, qdd):
 
 # Up to this many points the one-state evaluator (terms.point) runs per point: for a few
 # points numpy's per-call overhead costs more than the arithmetic (a node answers one setpoint
-# at a time; bench/core_speed.py).
+# at a time). Measured on this VM (2026-12-16, _evaluate_block): 1 point 18 us against 45 us
+# through numpy, 4 points 46 against 72, 8 points 98 against 72.
 POINTWISE = 4
 
 
@@ -441,8 +442,8 @@ def _point_factory(index, pattern):
     agree to rounding). ``index`` is the monomials' ``(fpair, wpair, term)``, ``pattern`` the
     (12, n_terms) entries of KT that may be nonzero for some payload mass; the others are not
     evaluated. The source is generated here once per compilation from integer indices only
-    (the coefficients are bound by ``make``, per payload mass): one straight-line function
-    costs ~6 us where the numpy path costs ~60 us for one point.
+    (the coefficients are bound by ``make``, per payload mass, in microseconds): the
+    straight-line function costs ~6 us where the numpy path costs ~45 us for one point.
     """
     (fi, fj), (wk, wl), (ta, tb) = index
     f_name = ['1.0', 'c2', 's2', 'c3', 's3', 'c4', 's4']

@@ -139,7 +139,8 @@ def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
     For callers that answer one or a few states at a time and hold them as Python numbers
     (the node's setpoints, packed into messages): no array is built for up to
     :data:`~pt1300_dynamics.compiled.POINTWISE` finite states, each evaluated by the compiled
-    model's one-state function (~6 us, where :func:`inverse_dynamics` costs ~25 us for one).
+    model's one-state function: ~15 us for one state, where :func:`inverse_dynamics` costs
+    ~30 us (``make bench``, this VM).
     The numbers are those :func:`inverse_dynamics` gives for the same m rows, bit for bit.
 
     Parameters

@@ -57,10 +57,10 @@ class Setpoint(NamedTuple):
     (:meth:`FeedforwardEngine.setpoints`) each m such rows.
     """
 
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    effort: pt.Effort
+    q: list
+    qd: list
+    qdd: list
+    effort: pt.Effort  # of rows likewise
 
 
 class TrajectoryAnswer(NamedTuple):
@@ -242,4 +242,3 @@ class FeedforwardEngine:
             effort = pt.inverse_dynamics(play.robot, q, qd, qdd)
         return PlaybackSample(play.start_ns + int(round(elapsed * 1e9)), play.header, q, qd,
                               effort, finished)
-
