@@ -87,7 +87,7 @@ class Dispatcher:
         settings = self.engine.settings
         lim = settings.robot.limits
         q = 0.5 * (lim.position_lower + lim.position_upper)
-        validate.checked_torques(settings.robot, q, np.zeros(4), np.zeros(4))
+        validate.checked_torque_rows(settings.robot, [q.tolist()], [[0.0] * 4], [[0.0] * 4])
         engine.trajectory(settings, JointPoints(np.array([0.0, 0.01]), np.stack([q, q]),
                                                 None, None))
         pt.forward_kinematics(settings.robot, q)
