@@ -251,8 +251,9 @@ class InProcessNode:
 
     For tests that drive the callbacks and service handlers directly (fuzzing, faults): no
     executor, no discovery. Every publish goes through the real publisher (so a message that
-    cannot be serialised fails the test) and a deserialised copy (of the bytes, where the node
-    publishes bytes) lands in ``outbox[key]``
+    cannot be serialised fails the test; the worker's bytes through rcl, as
+    ``runtime.publish_serialized`` writes them) and a deserialised copy (of the bytes, where
+    the node publishes bytes) lands in ``outbox[key]``
     (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``); the node refills its
     streaming messages in place, so references would not do.
 
@@ -277,14 +278,23 @@ class InProcessNode:
             rclpy.try_shutdown(context=self.context)
             raise
         self.outbox = {key: [] for key in self.node.outputs.publishers}
+        records = {}  # publisher -> record(msg)
         for key, pub in self.node.outputs.publishers.items():
             box, publish, msg_type = self.outbox[key], pub.publish, pub.msg_type
 
-            def capture(msg, box=box, publish=publish, msg_type=msg_type):
-                publish(msg)  # bytes (what the node serialised itself) or a message object
+            def record(msg, box=box, msg_type=msg_type):
                 data = msg if isinstance(msg, bytes) else serialize_message(msg)
                 box.append(deserialize_message(data, msg_type))
+
+            def capture(msg, publish=publish, record=record):
+                publish(msg)  # bytes (what the node serialised itself) or a message object
+                record(msg)
             pub.publish = capture
+            records[pub] = record
+        # Bytes the worker writes without the GIL go past pub.publish: record them there too.
+        self._records = records
+        _RECORDS.update(records)
+        _record_publish_serialized()
         if settle:
             for attr in ('on_joint_trajectory', 'on_cartesian_trajectory'):
                 setattr(self.node, attr, self._settled(getattr(self.node, attr)))
@@ -305,8 +315,32 @@ class InProcessNode:
 
     def close(self):
         import rclpy
+        for pub in self._records:
+            _RECORDS.pop(pub, None)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+_RECORDS = {}  # publisher of a live InProcessNode -> its record(msg)
+
+
+def _record_publish_serialized():
+    """Wrap runtime.publish_serialized once: what rcl writes for a recorded publisher is recorded.
+
+    (When it falls back to ``publisher.publish``, the capture there records it.)
+    """
+    from pt1300_dynamics.ros import runtime
+    if getattr(runtime.publish_serialized, 'records', None) is _RECORDS:
+        return
+
+    def publish_serialized(publisher, data, publish=runtime.publish_serialized):
+        written = publish(publisher, data)
+        record = _RECORDS.get(publisher)
+        if written and record is not None:
+            record(data)
+        return written
+    publish_serialized.records = _RECORDS
+    runtime.publish_serialized = publish_serialized
 
 
 def shm_entries():

@@ -167,7 +167,8 @@ def publish_serialized(publisher, data):
     while the worker thread publishes. The handle is held (rclpy's context manager) so the
     publisher cannot be destroyed during the call; ``data`` stays referenced (bytes are
     immutable). Without librcl (not expected with rclpy), or if rcl refuses, rclpy's own
-    ``publish`` is used, which raises rclpy's error.
+    ``publish`` is used, which raises rclpy's error. Returns True if rcl wrote the bytes,
+    False if rclpy's ``publish`` was called.
     """
     if _RCL and isinstance(data, bytes):
         rcl, message_type = _RCL
@@ -177,9 +178,10 @@ def publish_serialized(publisher, data):
             ret = rcl.rcl_publish_serialized_message(ctypes.c_void_p(publisher.handle.pointer),
                                                      ctypes.byref(message), None)
         if ret == 0:
-            return
+            return True
         rcl.rcutils_reset_error()
     publisher.publish(data)
+    return False
 
 
 def _load_rcl():
