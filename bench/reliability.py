@@ -346,7 +346,7 @@ def load_phase(client, node_proc, q, args, env):
     sender.stdin.flush()
     client.spin_for(max(0.0, t0 - time.time()))
     pid = node_proc.pid
-    rss0, cpu0, wall0 = _rss_mb(pid), cpu_seconds(pid), time.monotonic()
+    rss0, cpu = _rss_mb(pid), _CpuShare(pid)
     rss_t = []  # (s since t0, MB) once a second: a leak grows steadily, a high-water mark once
 
     next_sample = [0.0]
@@ -358,7 +358,7 @@ def load_phase(client, node_proc, q, args, env):
 
     ticks0 = cpu_ticks()
     sent = client.stream(q, 1000.0, args.seconds, every=sample)
-    rss1, cpu1, wall1 = _rss_mb(pid), cpu_seconds(pid), time.monotonic()
+    rss1, cpu_pct = _rss_mb(pid), cpu.pct()
     steal = steal_pct(ticks0, cpu_ticks())
     client.spin_for(0.5)  # the answers still on their way to the last setpoints sent
     out['raw_stream'] = sent
@@ -373,7 +373,7 @@ def load_phase(client, node_proc, q, args, env):
                          rss_steady=(steady[-1, 1] - steady[0, 1]) if len(steady) > 1 else None,
                          rss_tail=(tail[-1, 1] - tail[0, 1]) if len(tail) > 1 else None,
                          rss_peak=float(rss_t[:, 1].max()),
-                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0), lost_at=lost_at,
+                         cpu=cpu_pct, lost_at=lost_at,
                          steal=steal)
     # The same stream without the 1 s around each trajectory (what a trajectory costs the stream).
     t_sent = (np.array(sent) * 1e-9 - t0)
@@ -396,7 +396,7 @@ def load_phase(client, node_proc, q, args, env):
     return out
 
 
-def burst_phase(client, q, args, pid=None, normal_ms=None):
+def burst_phase(client, q, args, pid, normal_ms=None):
     """The 10 kHz burst, then 2 s at 1 kHz: what was answered, and the recovery times.
 
     Recovery: from the end of the burst to the first setpoint after which every answer of the
@@ -404,9 +404,9 @@ def burst_phase(client, q, args, pid=None, normal_ms=None):
     this process had at 1 kHz before the burst (``recovery_own_ms``): the first is the goal,
     the second the time to drain the backlog where the machine's normal latency exceeds it.
     """
-    cpu0, wall0 = (cpu_seconds(pid) if pid else 0.0), time.monotonic()
+    cpu = _CpuShare(pid)
     burst = client.stream(q, 10000.0, args.burst_seconds)
-    cpu1, wall1 = (cpu_seconds(pid) if pid else 0.0), time.monotonic()
+    cpu_pct = cpu.pct()
     burst_end = time.time_ns()
     after = client.stream(q, 1000.0, 2.0)
     client.spin_for(0.5)
@@ -414,7 +414,7 @@ def burst_phase(client, q, args, pid=None, normal_ms=None):
     out = {'burst': dict(sent=len(burst), answered=len(lat_b), dropped=drops_b,
                          rate=len(burst) / args.burst_seconds, median=_ms(lat_b, 50),
                          p99=_ms(lat_b, 99), max=_ms(lat_b, 100),
-                         cpu=100.0 * (cpu1 - cpu0) / (wall1 - wall0))}
+                         cpu=cpu_pct)}
     lat_a, drops_a = _latency(client, after)
     out['raw_burst'], out['raw_after'], out['raw_burst_end'] = burst, after, burst_end
     out['after'] = dict(sent=len(after), dropped=drops_a, median=_ms(lat_a, 50),
@@ -424,6 +424,16 @@ def burst_phase(client, q, args, pid=None, normal_ms=None):
                                                   max(GOALS['p99_ms'], normal_ms or 0.0)),
                         normal_ms=normal_ms)
     return out
+
+
+class _CpuShare:
+    """Per cent of one core process ``pid`` used from construction to :meth:`pct`."""
+
+    def __init__(self, pid):
+        self.pid, self.cpu0, self.wall0 = pid, cpu_seconds(pid), time.monotonic()
+
+    def pct(self):
+        return 100.0 * (cpu_seconds(self.pid) - self.cpu0) / (time.monotonic() - self.wall0)
 
 
 def _recovery(client, after, burst_end, within_ms):
@@ -449,14 +459,13 @@ def anchor_phase(client, q, args, env):
         if not client.wait_matched(timeout=30.0, poll=0.02):
             raise RuntimeError('echo node not discovered')
         client.spin_for(1.0)
-        ticks0, cpu0, wall0 = cpu_ticks(), cpu_seconds(echo.pid), time.monotonic()
+        ticks0, cpu = cpu_ticks(), _CpuShare(echo.pid)
         sent = client.stream(q, 1000.0, args.anchor_seconds)
-        steal = steal_pct(ticks0, cpu_ticks())
-        cpu = 100.0 * (cpu_seconds(echo.pid) - cpu0) / (time.monotonic() - wall0)
+        steal, cpu_pct = steal_pct(ticks0, cpu_ticks()), cpu.pct()
         client.spin_for(0.5)
         lat, drops = _latency(client, sent)
         out = {'stream': dict(sent=len(sent), dropped=drops, median=_ms(lat, 50),
-                              p99=_ms(lat, 99), max=_ms(lat, 100), steal=steal, cpu=cpu)}
+                              p99=_ms(lat, 99), max=_ms(lat, 100), steal=steal, cpu=cpu_pct)}
         out.update(burst_phase(client, q, args, pid=echo.pid, normal_ms=out['stream']['p99']))
     finally:
         stop_process(echo)
