@@ -28,7 +28,7 @@ import numpy as np
 from .model import ORIENTATIONS
 
 __all__ = ['CompiledDynamics', 'compile_dynamics', 'compiled', 'cached', 'description_key',
-           'lumps', 'terms', 'evaluate_terms']
+           'lumps', 'terms', 'evaluate_terms', 'evaluate_points']
 
 _S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # e_z x (turret frame)
 _EZ = np.array([0.0, 0.0, 1.0])
@@ -423,13 +423,26 @@ POINTWISE = 4
 
 def _evaluate_block(terms, q, qd, qdd):
     """(n, 12) for (n, 4) inputs; feature-major so that gathers copy rows."""
-    if len(q) <= POINTWISE and terms.point is not None:
-        point = terms.point
-        try:
-            return np.array([point(*s) for s in zip(q.tolist(), qd.tolist(), qdd.tolist())])
-        except ValueError:  # math.cos(inf): numpy gives NaN instead
-            pass
+    if len(q) <= POINTWISE:
+        rows = evaluate_points(terms, q.tolist(), qd.tolist(), qdd.tolist())
+        if rows is not None:
+            return np.array(rows)
     return (terms.KT @ _products(terms, q, qd, qdd)).T
+
+
+def evaluate_points(terms, q, qd, qdd):
+    """``[inertial, velocity, gravity]`` of each state (rows of 4 floats), by ``terms.point``.
+
+    A list of 12-float lists; None where the one-state function cannot answer (no function,
+    or a position math.cos refuses, inf: the numpy path gives NaN there).
+    """
+    point = terms.point
+    if point is None:
+        return None
+    try:
+        return [point(*s) for s in zip(q, qd, qdd)]
+    except ValueError:
+        return None
 
 
 def _point_factory(index, pattern):

@@ -158,22 +158,17 @@ def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
     if not len(qd) == len(qdd) == m:
         raise ValueError(f'Expected as many rows of `q`, `qd`, `qdd`, got {m}, {len(qd)}, '
                          f'{len(qdd)}')
-    terms = _terms(robot, payload_mass)
-    point = terms.point
-    if m <= _cmp.POINTWISE and point is not None and all(
-            len(r) == 4 for r in itertools.chain(q, qd, qdd)):
-        total, inertial, velocity, gravity = [], [], [], []
-        try:
-            for state in zip(q, qd, qdd):
-                v = point(*state)
+    if m <= _cmp.POINTWISE and all(len(r) == 4 for r in itertools.chain(q, qd, qdd)):
+        parts = _cmp.evaluate_points(_terms(robot, payload_mass), q, qd, qdd)
+        if parts is not None:
+            total, inertial, velocity, gravity = [], [], [], []
+            for v in parts:
                 i, c, g = v[0:4], v[4:8], v[8:12]
                 total.append([a + b + d for a, b, d in zip(i, c, g)])
                 inertial.append(i)
                 velocity.append(c)
                 gravity.append(g)
             return Effort(total, inertial, velocity, gravity)
-        except ValueError:  # math.cos(inf): the array path gives NaN instead
-            pass
     return Effort(*(e.tolist() for e in inverse_dynamics(robot, q, qd, qdd, payload_mass)))
 
 
