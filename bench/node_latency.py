@@ -7,11 +7,12 @@ Process layout, the same for both: this process publishes one-point JointTraject
 (dynamics_node, or the echo node that copies the header and positions into a JointState) runs in
 its own process. Same message types, QoS (reliable; keep-last 10, the ``joint_trajectory``
 subscription ``INPUT_DEPTH`` of the executor), domain and client; the client sends the setpoints
-as pre-serialized bytes and reads the answers raw (spin_client.RawSetpoints), so that it loads
-the machine less than what it measures. The node reads ``joint_trajectory`` as raw CDR
-(ros/cdr.py) and answers whatever waits in one pass; the echo, the bare rclpy anchor, as
-messages. The
-round trip is (receive time - header.stamp), the stamp being the send time; ``added`` is the
+as pre-serialized bytes (spin_client.RawSetpoints) and leaves the answers in its reader, taking
+them raw every 50 ms (spin_client.ArrivalRecorder), so that it loads the machine less than what
+it measures. The node reads ``joint_trajectory`` as raw CDR (ros/cdr.py) and answers whatever
+waits in one pass; the echo, the bare rclpy anchor, as messages. The round trip is (arrival
+time - header.stamp), the stamp being the send time and the arrival Fast DDS's reception
+timestamp in the client's reader (not the client's Python dispatch); ``added`` is the
 node's median/p99 minus the echo's, measured in this run (ratios, not absolute goals, are what
 carries between machines).
 
@@ -35,9 +36,20 @@ import sys
 import time
 
 import numpy as np
-from spin_client import RawSetpoints, SpinOnceClient, cpu_ticks, stamp_key, steal_pct, stop_process
+from spin_client import (
+    ArrivalRecorder,
+    RawSetpoints,
+    SpinOnceClient,
+    cpu_ticks,
+    stamp_key,
+    steal_pct,
+    stop_process,
+)
 
 QOS_DEPTH = 10
+# The answers wait in the client's reader between two takes, every TAKE_PERIOD s of a stream.
+ANSWER_DEPTH = 5000
+TAKE_PERIOD = 0.05
 # joint_trajectory depth of the node and the echo, per executor (the node's input_depth): the
 # events executor drains a 200-deep backlog at ~3.5 kHz net; single_threaded answers barely
 # 1 kHz here, so a backlog would never drain and a shallow queue is the right choice for it.
@@ -109,9 +121,11 @@ class Bench(SpinOnceClient):
         self.received = {}
         self.traj_received = {}
         self.diag = []
-        # raw, as the setpoints it sends: this process measures, it should not be the load
-        self.node.create_subscription(JointState, 'feedforward/joint_states', self._on_state,
-                                      _qos(), raw=True)
+        # Timed by their arrival in this process's reader, taken in batches (raw, as the
+        # setpoints it sends): this process measures, it should not be the load.
+        self.recorder = ArrivalRecorder(self.node.context, JointState,
+                                        'feedforward/joint_states', _qos(ANSWER_DEPTH),
+                                        'bench_answers')
         self._setpoints = RawSetpoints(['joint_1', 'joint_2', 'joint_3', 'joint_4'])
         self.node.create_subscription(JointTrajectory, 'feedforward/trajectory', self._on_traj,
                                       _qos())
@@ -123,25 +137,32 @@ class Bench(SpinOnceClient):
     def _key(stamp):
         return stamp.sec * 1_000_000_000 + stamp.nanosec
 
-    def _on_state(self, data):
-        self.received.setdefault(stamp_key(data), time.time_ns())
+    def answer_subscriptions(self):
+        return [self.recorder.subscription, *list(self.node.subscriptions)[:1]]
+
+    def _on_state(self, received_ns, data):
+        self.received.setdefault(stamp_key(data), received_ns)
 
     def _on_traj(self, msg):
         self.traj_received.setdefault(self._key(msg.header.stamp), time.time_ns())
 
     def stream(self, q, rate, seconds, warmup=1.0):
         """Publish setpoints at ``rate`` for warmup + seconds; return latencies (s) and drops."""
+        self.recorder.take(self._on_state)
         self.received.clear()
         period = 1.0 / rate
         sent = []
         t0 = time.monotonic()
-        next_send = t0
+        next_send = next_take = t0
         end = t0 + warmup + seconds
         late = 0
         while True:
             now = time.monotonic()
             if now >= end:
                 break
+            if now >= next_take:
+                self.recorder.take(self._on_state)
+                next_take = now + TAKE_PERIOD
             if now >= next_send:
                 stamp = time.time_ns()
                 self.pub.publish(self._setpoints.message(stamp, q, (0.1,) * 4, (0.5,) * 4))
@@ -153,6 +174,7 @@ class Bench(SpinOnceClient):
                     next_send = now + period
             self.executor.spin_once(timeout_sec=max(0.0, next_send - time.monotonic()))
         self.spin_for(0.5)
+        self.recorder.take(self._on_state)
         lat = np.array([(self.received[s] - s) * 1e-9 for s in sent if s in self.received])
         return lat, len(sent) - len(lat), late
 
@@ -202,6 +224,7 @@ class Bench(SpinOnceClient):
 
     def close(self):
         import rclpy
+        self.recorder.destroy()
         self.node.destroy_node()
         rclpy.try_shutdown()
 

@@ -5,7 +5,9 @@
 The node runs in its own process, as ``make run`` starts it (``--params-file``, default config);
 this process is the controller side: it streams one-point setpoints on ``joint_trajectory`` and
 listens on ``feedforward/joint_states`` (a setpoint is answered when a JointState with its stamp
-arrives). A planner process sends the multi-point trajectories while the stream runs.
+arrives; its latency ends when the answer reaches this process's reader, Fast DDS's reception
+timestamp: the answers are taken from the reader every 50 ms, not dispatched one by
+one). A planner process sends the multi-point trajectories while the stream runs.
 
 Phases (one run): 60 s at 1 kHz with trajectories of 10, 1000 and ``max_points`` points at 1/4,
 1/2 and 3/4 of it (15, 30, 45 s; the planner process is started, has built its messages and is
@@ -35,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 from spin_client import (
+    ArrivalRecorder,
     RawSetpoints,
     SpinOnceClient,
     cpu_seconds,
@@ -62,9 +65,10 @@ BEFORE = ('Before one-pass answering (commit 92b0f3b, 2026-12-16, this VM on a d
           '(a 200-deep queue to drain), RSS +20.9 MB.')
 
 
-def _qos():
+def _qos(depth=None):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    depth = int(os.environ['RELIABILITY_DEPTH'])  # the node's input_depth, set by main()
+    if depth is None:
+        depth = int(os.environ['RELIABILITY_DEPTH'])  # the node's input_depth, set by main()
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE)
 
@@ -202,8 +206,19 @@ def _clean_shm(before):
     return removed
 
 
+# Answers wait in the client's reader between two takes (every TAKE_PERIOD s of a stream): at
+# 10 kHz that is ~500, far below the depth.
+ANSWER_DEPTH = 5000
+TAKE_PERIOD = 0.05
+
+
 class Client(SpinOnceClient):
-    """The controller side: setpoint stream out, answers in, parameter calls."""
+    """The controller side: setpoint stream out, answers in, parameter calls.
+
+    Latency is the setpoint's send stamp (taken just before its publish) to its answer's
+    arrival in this process's reader (:class:`spin_client.ArrivalRecorder`): the node and DDS,
+    not this process's Python dispatch of 10^3-10^4 answers a second.
+    """
 
     def __init__(self):
         import rclpy
@@ -214,22 +229,34 @@ class Client(SpinOnceClient):
         rclpy.init()
         self.node = rclpy.create_node('reliability_client')
         self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
-        # stamp ns -> (receive ns, the JointState bytes). Raw both ways, so that this process,
+        # stamp ns -> (arrival ns, the JointState bytes). Raw both ways, so that this process,
         # which sends 1-10 kHz and receives as much on a 2-core machine, measures the node and
         # not its own message objects: the stamp is read with struct, the effort when needed.
         self.answers = {}
         self._state_type = JointState
-        self.node.create_subscription(JointState, 'feedforward/joint_states', self._on_state,
-                                      _qos(), raw=True)
+        self.recorder = ArrivalRecorder(self.node.context, JointState,
+                                        'feedforward/joint_states', _qos(ANSWER_DEPTH),
+                                        'reliability_answers')
         self.set_cli = self.node.create_client(SetParameters, '/dynamics_node/set_parameters')
         self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
         self._setpoints = RawSetpoints(NAMES)
 
-    def _on_state(self, data):
+    def answer_subscriptions(self):
+        return [self.recorder.subscription]
+
+    def _on_state(self, received_ns, data):
         key = stamp_key(data)
         if key not in self.answers:
-            self.answers[key] = (time.time_ns(), data)
+            self.answers[key] = (received_ns, data)
+
+    def take(self):
+        """Take the answers arrived so far into :attr:`answers`."""
+        self.recorder.take(self._on_state)
+
+    def spin_for(self, seconds):
+        super().spin_for(seconds)
+        self.take()
 
     def effort(self, key):
         """The effort of the answer to the setpoint stamped ``key``."""
@@ -258,12 +285,15 @@ class Client(SpinOnceClient):
         period = 1.0 / rate
         sent = []
         t0 = time.monotonic()
-        next_send = t0
+        next_send = next_take = t0
         q, qd, qdd = list(q), list(qd), list(qdd)
         while True:
             now = time.monotonic()
             if now - t0 >= seconds:
                 break
+            if now >= next_take:
+                self.take()
+                next_take = now + TAKE_PERIOD
             if now >= next_send:
                 sent.append(self.send(q, qd, qdd))
                 next_send += period
@@ -291,6 +321,7 @@ class Client(SpinOnceClient):
             t_next = time.monotonic() + period
             while time.monotonic() < t_next:
                 self.executor.spin_once(timeout_sec=0.001)
+                self.take()
                 hit = sent & self.answers.keys()
                 if hit:
                     return min(self.answers[k][0] for k in hit)
@@ -299,6 +330,7 @@ class Client(SpinOnceClient):
     def close(self):
         import rclpy
         self.executor.shutdown()
+        self.recorder.destroy()
         self.node.destroy_node()
         rclpy.try_shutdown()
 
@@ -351,7 +383,10 @@ def load_phase(client, node_proc, q, args, env):
 
     next_sample = [0.0]
 
+    seconds = _StealSeconds()
+
     def sample(now):
+        seconds(now)
         if now >= next_sample[0]:
             rss_t.append((time.time() - t0, _rss_mb(pid)))
             next_sample[0] = now + 1.0
@@ -374,7 +409,7 @@ def load_phase(client, node_proc, q, args, env):
                          rss_tail=(tail[-1, 1] - tail[0, 1]) if len(tail) > 1 else None,
                          rss_peak=float(rss_t[:, 1].max()),
                          cpu=cpu_pct, lost_at=lost_at,
-                         steal=steal)
+                         steal=steal, by_steal=seconds.split(client, sent))
     # The same stream without the 1 s around each trajectory (what a trajectory costs the stream).
     t_sent = (np.array(sent) * 1e-9 - t0)
     quiet = np.ones(len(sent), bool)
@@ -436,6 +471,62 @@ class _CpuShare:
         return 100.0 * (cpu_seconds(self.pid) - self.cpu0) / (time.monotonic() - self.wall0)
 
 
+STEAL_CLASSES = ((0.0, 1.0), (1.0, 5.0), (5.0, 101.0))  # per cent of the machine's CPU time
+
+
+class _StealSeconds:
+    """The machine's CPU steal in each second of a stream, and the stream's p99 by it.
+
+    Called between sends (``stream(..., every=...)``): samples /proc/stat once a second. A
+    shared VM's hypervisor takes its share in bursts, and for those milliseconds a thread
+    "running" on a stolen vCPU does not run, whatever it is; so the p99 of the seconds with
+    almost no steal says what the node does, that of the others what the machine did to it.
+    """
+
+    def __init__(self):
+        self.samples = []  # (time.time_ns(), cpu_ticks())
+        self._next = 0.0
+
+    def __call__(self, now):
+        if now >= self._next:
+            self.samples.append((time.time_ns(), cpu_ticks()))
+            self._next = now + 1.0
+
+    def split(self, client, sent):
+        """[(lo %, hi %, seconds, setpoints, p99 ms)] per class of :data:`STEAL_CLASSES`."""
+        if len(self.samples) < 2:
+            return []
+        edges = np.array([t for t, _ in self.samples], np.int64)
+        steal = np.array([steal_pct(a, b) or 0.0 for (_, a), (_, b) in
+                          zip(self.samples, self.samples[1:])])
+        sent = np.asarray(sent, np.int64)
+        second = np.searchsorted(edges, sent, side='right') - 1
+        inside = (second >= 0) & (second < len(steal))
+        lat, answered = _latency_all(client, sent)
+        out = []
+        for lo, hi in STEAL_CLASSES:
+            secs = (steal >= lo) & (steal < hi)
+            pick = inside & answered
+            pick[pick] = secs[second[pick]]
+            out.append((lo, hi, int(secs.sum()), int(pick.sum()), _ms(lat[pick], 99)))
+        return out
+
+
+def _latency_all(client, sent):
+    """(latency ms or nan, answered?) of every setpoint of ``sent``, in order."""
+    answers = client.answers
+    lat = np.array([(answers[s][0] - s) * 1e-6 if s in answers else np.nan for s in sent])
+    return lat, ~np.isnan(lat)
+
+
+def _steal_text(split):
+    """'p99 by the second's CPU steal: < 1 %: X ms (n s), ...' of :meth:`_StealSeconds.split`."""
+    parts = [f'{"< 1" if lo == 0 else (f">= {lo:g}" if hi > 100 else f"{lo:g}-{hi:g}")} %: '
+             + (f'{p99:.3f} ms' if n else '-') + f' ({secs} s)'
+             for lo, hi, secs, n, p99 in split]
+    return 'p99 by the second\'s steal: ' + ', '.join(parts) if parts else ''
+
+
 def _recovery(client, after, burst_end, within_ms):
     """ms from ``burst_end`` to the first of 100 consecutive answers within ``within_ms``."""
     ok = np.array([s in client.answers and (client.answers[s][0] - s) * 1e-6 <= within_ms
@@ -459,13 +550,14 @@ def anchor_phase(client, q, args, env):
         if not client.wait_matched(timeout=30.0, poll=0.02):
             raise RuntimeError('echo node not discovered')
         client.spin_for(1.0)
-        ticks0, cpu = cpu_ticks(), _CpuShare(echo.pid)
-        sent = client.stream(q, 1000.0, args.anchor_seconds)
+        ticks0, cpu, seconds = cpu_ticks(), _CpuShare(echo.pid), _StealSeconds()
+        sent = client.stream(q, 1000.0, args.anchor_seconds, every=seconds)
         steal, cpu_pct = steal_pct(ticks0, cpu_ticks()), cpu.pct()
         client.spin_for(0.5)
         lat, drops = _latency(client, sent)
         out = {'stream': dict(sent=len(sent), dropped=drops, median=_ms(lat, 50),
-                              p99=_ms(lat, 99), max=_ms(lat, 100), steal=steal, cpu=cpu_pct)}
+                              p99=_ms(lat, 99), max=_ms(lat, 100), steal=steal, cpu=cpu_pct,
+                              by_steal=seconds.split(client, sent))}
         out.update(burst_phase(client, q, args, pid=echo.pid, normal_ms=out['stream']['p99']))
     finally:
         stop_process(echo)
@@ -660,8 +752,11 @@ def report(r, args, elapsed):
         '(the setpoints laid out alike checked and computed as rows of floats: '
         'pt1300_dynamics/ros/dispatch.py) and publishes every output as bytes '
         '(pt1300_dynamics/ros/cdr.py). The stream\'s process sends pre-serialized setpoints '
-        'and reads the answers raw; the trajectories come from a planner process (also '
-        'pre-serialized) that receives their answers, raw.',
+        'and times each answer by its arrival in its reader (Fast DDS\'s reception '
+        'timestamp), taking them from the reader every 50 ms: a Python callback per answer '
+        'added ~2 ms to the p99 of even the bare echo here (its dispatch, not the node). The '
+        'trajectories come from a planner process (also pre-serialized) that receives their '
+        'answers, raw.',
         '',
         '## Goals of issue 5',
         '',
@@ -678,7 +773,8 @@ def report(r, args, elapsed):
         f'{sq["p99"]:.3f} ms; the echo anchor {an["p99"]:.3f} ms. CPU steal (the '
         f'hypervisor\'s share of this VM\'s CPU time) {_pct(s.get("steal"))} during the '
         f'node\'s stream, {_pct(an.get("steal"))} during the echo\'s; process CPU: node '
-        f'{s["cpu"]:.0f} %, echo {an["cpu"]:.0f} % | '
+        f'{s["cpu"]:.0f} %, echo {an["cpu"]:.0f} %. Node {_steal_text(s["by_steal"])}; '
+        f'echo {_steal_text(an["by_steal"])} | '
         f'{_verdict(s["p99"] <= GOALS["p99_ms"])} |',
         f'| 10 kHz bursts degrade gracefully (bounded, latest-wins, counted) | '
         f'{b["sent"]} sent ({b["rate"]:.0f}/s achieved), {b["answered"]} answered, '

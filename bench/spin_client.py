@@ -59,15 +59,59 @@ class SpinOnceClient:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.005)
 
+    def answer_subscriptions(self):
+        """The subscriptions whose publishers :meth:`wait_matched` waits for."""
+        return list(self.node.subscriptions)[:2]
+
     def wait_matched(self, timeout=20.0, poll=0.05):
-        """Spin until the node subscribes to ``pub`` and publishes the first two answer topics."""
+        """Spin until the node subscribes to ``pub`` and publishes the answer topics."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if self.pub.get_subscription_count() > 0 and all(
-                    s.get_publisher_count() > 0 for s in list(self.node.subscriptions)[:2]):
+                    s.get_publisher_count() > 0 for s in self.answer_subscriptions()):
                 return True
             self.executor.spin_once(timeout_sec=poll)
         return False
+
+
+class ArrivalRecorder:
+    """Answers kept in their DDS reader and timed by their arrival there, taken in batches.
+
+    A Python subscriber dispatched per message adds its own wake-up to every latency it
+    measures (measured on this 2-core VM: ~0.2 ms median and ~2 ms p99 for a bare echo) and
+    competes with the node for the CPU. This one lives on a node that is in no executor: the
+    answers wait in the reader (keep-last ``depth``), and :meth:`take` reads what arrived with
+    Fast DDS's reception timestamp, set by its receive thread when the sample reached this
+    process: what a controller reading its subscription in its own loop gets.
+    """
+
+    def __init__(self, context, msg_type, topic, qos, name):
+        import rclpy
+        self.node = rclpy.create_node(name, context=context)
+        self.subscription = self.node.create_subscription(msg_type, topic, _ignore, qos,
+                                                          raw=True)
+        self._type = msg_type
+
+    def take(self, on_answer):
+        """Call ``on_answer(received_ns, data)`` for every answer arrived since the last call."""
+        handle, msg_type = self.subscription.handle, self._type
+        with handle:
+            while True:
+                taken = handle.take_message(msg_type, True)
+                if taken is None:
+                    return
+                received = taken[1]['received_timestamp']
+                if received <= 0:
+                    raise RuntimeError('this rmw gives no reception timestamps: '
+                                       'ArrivalRecorder cannot time the answers')
+                on_answer(received, taken[0])
+
+    def destroy(self):
+        self.node.destroy_node()
+
+
+def _ignore(_data):
+    """The recorder's subscription callback: never called (its node is in no executor)."""
 
 
 class RawSetpoints:
