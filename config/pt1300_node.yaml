@@ -18,6 +18,7 @@ dynamics_node:
     input_depth: 200            # keep-last of joint_trajectory; 10 with single_threaded (docs/NODE.md)
     gc_freeze: true             # freeze the start-up heap (short GC pauses); see docs/NODE.md
     trajectory_worker: true     # multi-point messages on a worker thread (docs/NODE.md)
+    trajectory_participant: true  # feedforward/trajectory from a DDS participant of its own (docs/NODE.md)
     joint_trajectory_topic: joint_trajectory
     cartesian_trajectory_topic: cartesian_trajectory
     joint_states_topic: feedforward/joint_states

@@ -225,6 +225,7 @@ class DynamicsNode(Node):
         self._gc.close()
         if self._worker is not None:
             self._worker.close()
+        self.outputs.close()
         return super().destroy_node()
 
 

@@ -199,3 +199,52 @@ def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace,
         client.close()
         log = node.stop()
     assert node.proc.returncode == 0, log
+
+
+
+JTC_TOPIC = '/cell_j/arm_controller/joint_trajectory'
+
+
+def test_feedforward_trajectory_remapped_onto_a_jtc_topic(ros_workspace, tmp_path):
+    """``-r dynamics_node:feedforward/trajectory:=/cell_j/arm_controller/joint_trajectory`` (a
+    rule for this node only, in a namespace): the answer arrives on the controller's topic,
+    written by the node's own trajectory participant (runtime.WriterParticipant), which
+    resolves the name as the node does; the unremapped topic has no publisher. With
+    ``trajectory_participant:=false`` the node itself publishes it."""
+    from pt1300_dynamics.ros.runtime import WriterParticipant
+    for own, writer in ((True, 'dynamics_node' + WriterParticipant.SUFFIX),
+                        (False, 'dynamics_node')):
+        node = NodeProcess(ros_workspace['env'], log_path=tmp_path / f'node_{own}.log',
+                           ros_args=['-r', '__ns:=/cell_j', '-r',
+                                     f'dynamics_node:feedforward/trajectory:={JTC_TOPIC}'],
+                           params=[('trajectory_participant', str(own).lower())])
+        client = Client(f'pt1300_jtc_client_{own}')
+        try:
+            _answered_on_jtc_topic(client, node, writer)
+        finally:
+            client.close()
+            log = node.stop()
+        assert node.proc.returncode == 0, log
+        assert 'Traceback' not in log, log
+
+
+def _answered_on_jtc_topic(client, node, writer):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    robot = pt.load_robot()
+    q0 = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
+    box = client.listen(JointTrajectory, JTC_TOPIC)
+    pub = client.node.create_publisher(JointTrajectory, '/cell_j/joint_trajectory', 10)
+    assert client.spin_until(lambda: client.matched(pub), 20.0), node.log()
+    msg = JointTrajectory(joint_names=list(robot.joint_names))
+    msg.header.stamp.sec = 91
+    for k in range(3):
+        p = JointTrajectoryPoint(positions=list(q0 + [0.05 * k, 0.01 * k, 0.0, 0.0]))
+        p.time_from_start.nanosec = 100_000_000 * k
+        msg.points.append(p)
+    pub.publish(msg)
+    assert client.spin_until(lambda: any(m.header.stamp.sec == 91 for m in box), 20.0), \
+        node.log()
+    assert all(len(p.effort) == 4 for p in box[-1].points)
+    info = client.node.get_publishers_info_by_topic(JTC_TOPIC)
+    assert [(i.node_namespace, i.node_name) for i in info] == [('/cell_j', writer)], info
+    assert client.node.get_publishers_info_by_topic('/cell_j/feedforward/trajectory') == []

@@ -62,11 +62,14 @@ class NodeOutputs:
         # has not acknowledged yet.
         deep = qos(p['input_depth'])
         make = node.create_publisher
+        # The large answers from a participant of their own (runtime.WriterParticipant).
+        self._writer = runtime.WriterParticipant(node) if p['trajectory_participant'] else None
         self.publishers = {
             'state': make(convert.JointState, p['joint_states_topic'], deep),
             'pose': make(convert.PoseStamped, p['pose_topic'], deep),
             'effort': make(convert.EffortComponents, p['effort_components_topic'], deep),
-            'trajectory': make(JointTrajectory, p['trajectory_topic'], qos()),
+            'trajectory': (self._writer.create_publisher if self._writer else make)(
+                JointTrajectory, p['trajectory_topic'], qos()),
             'diagnostics': make(DiagnosticArray, p['diagnostics_topic'], qos()),
         }
         if p['effort_command_topic']:
@@ -120,3 +123,9 @@ class NodeOutputs:
     def diagnostics(self, report, name, hardware_id):
         self.publishers['diagnostics'].publish(convert.diagnostics(
             report, name, hardware_id, self._node.get_clock().now().to_msg()))
+
+    def close(self):
+        """Destroy the trajectory's own participant (after the worker stopped publishing)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None

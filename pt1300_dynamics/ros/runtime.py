@@ -156,6 +156,49 @@ def take_queued(subscription, limit):
     return out
 
 
+class WriterParticipant:
+    """A DDS participant of the node's own, for the answers too large to share one.
+
+    Fast DDS makes the other writers of a participant wait while one of them writes a large
+    sample: the 8.4 MB answer of a 50 000-point trajectory to a subscriber in another process
+    stopped the node's setpoint answers of a 1 kHz stream for 94-163 ms in 4 runs of 5 on this
+    VM, with the write itself off the GIL (:func:`publish_serialized`); written from a
+    participant of its own, the longest wait was 15-21 ms in 4 of 4 (docs/NODE.md, "Issue 11
+    ... Fifth session"). The participant is a second rclpy :class:`~rclpy.context.Context` in
+    the node's domain, with one node, ``<name>_trajectory_writer`` in the node's namespace,
+    without ROS arguments, parameter services or rosout: topics are resolved by the main node
+    (its remappings and namespace apply) and created here under the resolved name. The Fast
+    DDS profile of the process (``use_fastdds_profile``) applies to it as to the node's.
+    """
+
+    SUFFIX = '_trajectory_writer'
+
+    def __init__(self, node):
+        import rclpy
+        from rclpy.context import Context
+        self._main = node
+        self.context = Context()
+        rclpy.init(args=[], context=self.context, domain_id=node.context.get_domain_id())
+        try:
+            self.node = rclpy.create_node(
+                node.get_name() + self.SUFFIX, namespace=node.get_namespace(),
+                context=self.context, use_global_arguments=False,
+                start_parameter_services=False, enable_rosout=False)
+        except BaseException:
+            rclpy.try_shutdown(context=self.context)
+            raise
+
+    def create_publisher(self, msg_type, topic, qos_profile):
+        """A publisher on ``topic`` as the main node resolves it (remapped, namespaced)."""
+        return self.node.create_publisher(msg_type, self._main.resolve_topic_name(topic),
+                                          qos_profile)
+
+    def close(self):
+        import rclpy
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 def publish_serialized(publisher, data):
     """Publish serialized bytes on ``publisher`` without holding the GIL while Fast DDS writes.
 
