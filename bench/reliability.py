@@ -51,7 +51,12 @@ REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
 GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
 # Earlier runs (same VM), for comparison in the report.
-BEFORE = ('Before one-pass answering (commit 92b0f3b, 2026-12-16, this VM on a day it ran '
+BEFORE = ('Before the answers were timed by their arrival and the trajectory answer written '
+          'from a participant of its own (commit c06b6fd, 2026-12-17, the client timing each '
+          'answer in a Python callback): p99 4.9-26 ms (the echo anchor 2.3-28 ms), a '
+          '180-210 ms stall at the 50 000-point answer, recovery <= 100 ms in 4 of 7 runs '
+          '(docs/NODE.md, "Issue 11"). '
+          'Before one-pass answering (commit 92b0f3b, 2026-12-16, this VM on a day it ran '
           '3-4x slower than on 2026-12-13, client sending and reading message objects): '
           '9896 of 60000 setpoints lost, median 75.6 ms, p99 204 ms, the 10 kHz burst never '
           'recovered from (node CPU 92 %). '
@@ -739,7 +744,9 @@ def report(r, args, elapsed):
         f'lost trajectory or setpoint would be a silent fault; keep-last {args.depth}, because '
         'the queue must be bounded yet hold the setpoints that arrive while the node is held '
         'up: multi-point trajectories are computed and published on its worker thread (the '
-        'answer\'s write with the GIL released: rclpy\'s publish held it for up to ~200 ms), '
+        'answer\'s write with the GIL released, rclpy\'s publish held it for up to ~200 ms, and '
+        'from a DDS participant of its own, the node\'s held its other writers up for ~100-160 '
+        'ms), '
         'so the executor is held up for a few ms at most by the worker, but '
         'after a subscriber is SIGKILLed DDS keeps its reader matched until the lease it '
         'announced expires (Fast DDS: 20 s; 3 s with the node\'s profile) and every publish to '

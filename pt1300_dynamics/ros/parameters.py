@@ -85,7 +85,7 @@ TABLE = (
           'participant of its own (a second rclpy context; node <name>_trajectory_writer, '
           'the topic resolved by this node): Fast DDS makes the other writers of a participant '
           'wait while it writes a large answer (a 50 000-point one held the setpoint answers up '
-          'for 94-163 ms here, docs/NODE.md); false: from this node'),
+          'for 94-179 ms here, docs/NODE.md); false: from this node'),
     Param('diagnostics_period', 1.0, 'Period of the diagnostics message, s', low=0.01,
           high=60.0),
     Param('diagnostics_rejection_error', 0.5, 'Fraction of a period\'s input messages refused '

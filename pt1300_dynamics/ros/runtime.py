@@ -161,9 +161,9 @@ class WriterParticipant:
 
     Fast DDS makes the other writers of a participant wait while one of them writes a large
     sample: the 8.4 MB answer of a 50 000-point trajectory to a subscriber in another process
-    stopped the node's setpoint answers of a 1 kHz stream for 94-163 ms in 4 runs of 5 on this
+    stopped the node's setpoint answers of a 1 kHz stream for 94-179 ms in 6 runs of 7 on this
     VM, with the write itself off the GIL (:func:`publish_serialized`); written from a
-    participant of its own, the longest wait was 15-21 ms in 4 of 4 (docs/NODE.md, "Issue 11
+    participant of its own, the longest wait was 13-23 ms in 7 of 7 (docs/NODE.md, "Issue 11
     ... Fifth session"). The participant is a second rclpy :class:`~rclpy.context.Context` in
     the node's domain, with one node, ``<name>_trajectory_writer`` in the node's namespace,
     without ROS arguments, parameter services or rosout: topics are resolved by the main node
