@@ -584,9 +584,13 @@ def _check_service(fuzz, robot, spec, q_home):
         names, values, q = _service_vector(spec, rng, q_home, lim)
         res = node.service_callbacks['compute_fk'](
             ComputeFK.Request(name=names, position=values.tolist()), ComputeFK.Response())
-        assert res.success == _vector_ok(spec, names, values), (spec, res.message)
-        if res.success:
+        with np.errstate(over='ignore', invalid='ignore'):  # the oracle, on huge angles too
             x = pt.forward_kinematics(robot, q)
+        finite = _vector_ok(spec, names, values) and bool(np.all(np.isfinite(x)))
+        assert res.success == finite, (spec, res.message)
+        if _vector_ok(spec, names, values) and not finite:  # a clear refusal, not a NaN pose
+            assert 'not finite' in res.message, res.message
+        if res.success:
             _close([res.pose.position.x, res.pose.position.y, res.pose.position.z, res.yaw],
                    x, 'FK service')
             ok, why = pt.check_joint_limits(robot, q)
@@ -594,7 +598,8 @@ def _check_service(fuzz, robot, spec, q_home):
         return res
     if spec['service'] == 'ik':
         names, values, q = _service_vector({**spec, 'names': 'none'}, rng, q_home, lim)
-        x = pt.forward_kinematics(robot, q)
+        with np.errstate(over='ignore', invalid='ignore'):  # a target from any q, inf too
+            x = pt.forward_kinematics(robot, q)
         if spec['plan'] == 'far':
             x[0] = 10.0
         req = ComputeIK.Request(yaw=float(x[3]), branch=spec['branch'])
@@ -692,6 +697,22 @@ def test_fuzz_services(fuzz, robot):
     run()
     assert counts['requests'] >= 10_000
     assert counts['success'] > 1500 and counts['refused'] > 1500, counts
+
+
+@requires_ros
+def test_fk_service_refuses_a_pose_that_is_not_finite(fuzz):
+    """Finite angles whose pose overflows (yaw = q1 + q4 = inf) are refused with the reason,
+    not answered with an inf pose; silent (no numpy warning in the node's log)."""
+    import warnings
+
+    from pt1300_dynamics.srv import ComputeFK
+    call = fuzz.node.service_callbacks['compute_fk']
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        res = call(ComputeFK.Request(position=[1e308, 0.0, 0.0, 1e308]), ComputeFK.Response())
+        assert not res.success and 'not finite' in res.message, res.message
+        res = call(ComputeFK.Request(position=[0.1, 1.2, -0.3, 0.2]), ComputeFK.Response())
+    assert res.success and res.message == '' and math.isclose(res.yaw, 0.3)
 
 
 # ------------------------------------------------------------------------------ parameters

@@ -107,7 +107,10 @@ def _limit_warning(robot, q):
 def compute_fk(ctx, request, response):
     robot = ctx.robot()
     q = validate.joint_vector(request.name, request.position, ctx.names, 'position')
-    pose = pt.forward_kinematics(robot, q)
+    with np.errstate(over='ignore', invalid='ignore'):
+        pose = pt.forward_kinematics(robot, q)
+    if not np.all(np.isfinite(pose)):
+        raise InputError('not_finite', 'the pose is not finite (angles too large)')
     response.pose = convert.pose_msg(pose)
     response.yaw = float(pose[3])
     response.success, response.message = True, _limit_warning(robot, q)
