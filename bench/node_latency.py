@@ -47,9 +47,6 @@ from spin_client import (
 )
 
 QOS_DEPTH = 10
-# The answers wait in the client's reader between two takes, every TAKE_PERIOD s of a stream.
-ANSWER_DEPTH = 5000
-TAKE_PERIOD = 0.05
 # joint_trajectory depth of the node and the echo, per executor (the node's input_depth): the
 # events executor drains a 200-deep backlog at ~3.5 kHz net; single_threaded answers barely
 # 1 kHz here, so a backlog would never drain and a shallow queue is the right choice for it.
@@ -124,8 +121,8 @@ class Bench(SpinOnceClient):
         # Timed by their arrival in this process's reader, taken in batches (raw, as the
         # setpoints it sends): this process measures, it should not be the load.
         self.recorder = ArrivalRecorder(self.node.context, JointState,
-                                        'feedforward/joint_states', _qos(ANSWER_DEPTH),
-                                        'bench_answers')
+                                        'feedforward/joint_states',
+                                        _qos(ArrivalRecorder.DEPTH), 'bench_answers')
         self._setpoints = RawSetpoints(['joint_1', 'joint_2', 'joint_3', 'joint_4'])
         self.node.create_subscription(JointTrajectory, 'feedforward/trajectory', self._on_traj,
                                       _qos())
@@ -153,16 +150,14 @@ class Bench(SpinOnceClient):
         period = 1.0 / rate
         sent = []
         t0 = time.monotonic()
-        next_send = next_take = t0
+        next_send = t0
         end = t0 + warmup + seconds
         late = 0
         while True:
             now = time.monotonic()
             if now >= end:
                 break
-            if now >= next_take:
-                self.recorder.take(self._on_state)
-                next_take = now + TAKE_PERIOD
+            self.recorder.take_due(now, self._on_state)
             if now >= next_send:
                 stamp = time.time_ns()
                 self.pub.publish(self._setpoints.message(stamp, q, (0.1,) * 4, (0.5,) * 4))

@@ -211,12 +211,6 @@ def _clean_shm(before):
     return removed
 
 
-# Answers wait in the client's reader between two takes (every TAKE_PERIOD s of a stream): at
-# 10 kHz that is ~500, far below the depth.
-ANSWER_DEPTH = 5000
-TAKE_PERIOD = 0.05
-
-
 class Client(SpinOnceClient):
     """The controller side: setpoint stream out, answers in, parameter calls.
 
@@ -240,8 +234,8 @@ class Client(SpinOnceClient):
         self.answers = {}
         self._state_type = JointState
         self.recorder = ArrivalRecorder(self.node.context, JointState,
-                                        'feedforward/joint_states', _qos(ANSWER_DEPTH),
-                                        'reliability_answers')
+                                        'feedforward/joint_states',
+                                        _qos(ArrivalRecorder.DEPTH), 'reliability_answers')
         self.set_cli = self.node.create_client(SetParameters, '/dynamics_node/set_parameters')
         self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
@@ -290,15 +284,13 @@ class Client(SpinOnceClient):
         period = 1.0 / rate
         sent = []
         t0 = time.monotonic()
-        next_send = next_take = t0
+        next_send = t0
         q, qd, qdd = list(q), list(qd), list(qdd)
         while True:
             now = time.monotonic()
             if now - t0 >= seconds:
                 break
-            if now >= next_take:
-                self.take()
-                next_take = now + TAKE_PERIOD
+            self.recorder.take_due(now, self._on_state)
             if now >= next_send:
                 sent.append(self.send(q, qd, qdd))
                 next_send += period
@@ -341,8 +333,16 @@ class Client(SpinOnceClient):
 
 
 def _latency(client, sent):
-    lat = np.array([(client.answers[s][0] - s) * 1e-6 for s in sent if s in client.answers])
-    return lat, len(sent) - len(lat)
+    """(latencies ms of the answered setpoints of ``sent``, number not answered)."""
+    lat, answered = _latency_all(client, sent)
+    return lat[answered], len(sent) - int(answered.sum())
+
+
+def _latency_all(client, sent):
+    """(latency ms or nan, answered?) of every setpoint of ``sent``, in order."""
+    answers = client.answers
+    lat = np.array([(answers[s][0] - s) * 1e-6 if s in answers else np.nan for s in sent])
+    return lat, ~np.isnan(lat)
 
 
 def _ms(x, p):
@@ -515,13 +515,6 @@ class _StealSeconds:
             pick[pick] = secs[second[pick]]
             out.append((lo, hi, int(secs.sum()), int(pick.sum()), _ms(lat[pick], 99)))
         return out
-
-
-def _latency_all(client, sent):
-    """(latency ms or nan, answered?) of every setpoint of ``sent``, in order."""
-    answers = client.answers
-    lat = np.array([(answers[s][0] - s) * 1e-6 if s in answers else np.nan for s in sent])
-    return lat, ~np.isnan(lat)
 
 
 def _steal_text(split):

@@ -85,12 +85,22 @@ class ArrivalRecorder:
     process: what a controller reading its subscription in its own loop gets.
     """
 
+    DEPTH = 5000  # answers kept between two takes: 50 ms at 10 kHz is ~500
+    PERIOD = 0.05  # s between two takes of a stream (:meth:`take_due`)
+
     def __init__(self, context, msg_type, topic, qos, name):
         import rclpy
         self.node = rclpy.create_node(name, context=context)
         self.subscription = self.node.create_subscription(msg_type, topic, _ignore, qos,
                                                           raw=True)
         self._type = msg_type
+        self._next = 0.0
+
+    def take_due(self, now, on_answer):
+        """:meth:`take` if :attr:`PERIOD` has passed since the last one (``now``: monotonic)."""
+        if now >= self._next:
+            self.take(on_answer)
+            self._next = now + self.PERIOD
 
     def take(self, on_answer):
         """Call ``on_answer(received_ns, data)`` for every answer arrived since the last call."""
