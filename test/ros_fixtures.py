@@ -221,6 +221,21 @@ class Client:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.01)
 
+    def publish_until(self, pub, msg, predicate, timeout=20.0, period=2.0):
+        """Publish ``msg`` on ``pub``, again every ``period`` s, until ``predicate()``.
+
+        For answers that come from another DDS participant than the one :meth:`matched` saw
+        match ``pub`` (the node's trajectory writer, runtime.WriterParticipant): this reader
+        can see that writer before the writer has matched this reader, and a reliable volatile
+        writer drops what it wrote before that. The node answers each message it receives.
+        """
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            pub.publish(msg)
+            if self.spin_until(predicate, min(period, max(0.0, end - time.monotonic()))):
+                return True
+        return predicate()
+
     def call(self, client, request, timeout=10.0, resend=True):
         """The response to ``request``, sent again once if none came within ``timeout``.
 

@@ -63,6 +63,15 @@ def session(ros_workspace, tmp_path_factory):
     cpub = client.node.create_publisher(MultiDOFJointTrajectory, 'cartesian_trajectory', 10)
     ready = client.spin_until(lambda: client.matched(pub, cpub), 20.0)
     assert ready, f'node not discovered; its log:\n{node.log()}'
+    # The trajectory answers come from the node's own writer participant: one answered proves
+    # it has matched this client too (Client.publish_until). Then a clean inbox.
+    q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
+    hello = joint_msg(NAMES, [q, q + 0.01], times=[0.0, 0.01])
+    assert client.publish_until(pub, hello, lambda: answered(client, TRAJ, hello.header.stamp)), \
+        f'no feedforward trajectory; node log:\n{node.log()}'
+    client.spin_for(0.5)  # its playback (stamped in the past) is over at once
+    for box in client.inbox.values():
+        box.clear()
     yield {'node': node, 'client': client, 'pub': pub, 'cpub': cpub}
     client.close()
     log = node.stop()

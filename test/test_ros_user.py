@@ -148,8 +148,7 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
         ns = int(round(ti * 1e9))
         msg.points.append(JointTrajectoryPoint(positions=list(qi), time_from_start=Duration(
             sec=ns // 10**9, nanosec=ns % 10**9)))
-    pub.publish(msg)
-    assert client.spin_until(lambda: any(m.header.stamp.sec == 77 for m in box), 20.0), \
+    assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 77 for m in box)), \
         user['node'].log()
     out = next(m for m in box if m.header.stamp.sec == 77)
     tt = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in out.points])
@@ -241,8 +240,7 @@ def _answered_on_jtc_topic(client, node, writer):
         p = JointTrajectoryPoint(positions=list(q0 + [0.05 * k, 0.01 * k, 0.0, 0.0]))
         p.time_from_start.nanosec = 100_000_000 * k
         msg.points.append(p)
-    pub.publish(msg)
-    assert client.spin_until(lambda: any(m.header.stamp.sec == 91 for m in box), 20.0), \
+    assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 91 for m in box)), \
         node.log()
     assert all(len(p.effort) == 4 for p in box[-1].points)
     info = client.node.get_publishers_info_by_topic(JTC_TOPIC)
