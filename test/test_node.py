@@ -43,7 +43,7 @@ def q_home(robot):
 
 
 @pytest.fixture(scope='module')
-def session(ros_workspace, tmp_path_factory):
+def session(ros_workspace, tmp_path_factory, q_home):
     """One node process and one client for the module."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
@@ -65,8 +65,7 @@ def session(ros_workspace, tmp_path_factory):
     assert ready, f'node not discovered; its log:\n{node.log()}'
     # The trajectory answers come from the node's own writer participant: one answered proves
     # it has matched this client too (Client.publish_until). Then a clean inbox.
-    q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
-    hello = joint_msg(NAMES, [q, q + 0.01], times=[0.0, 0.01])
+    hello = joint_msg(NAMES, [q_home, q_home + 0.01], times=[0.0, 0.01])
     assert client.publish_until(pub, hello, lambda: answered(client, TRAJ, hello.header.stamp)), \
         f'no feedforward trajectory; node log:\n{node.log()}'
     client.spin_for(0.5)  # its playback (stamped in the past) is over at once
