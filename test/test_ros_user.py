@@ -243,6 +243,12 @@ def _answered_on_jtc_topic(client, node, writer):
     assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 91 for m in box)), \
         node.log()
     assert all(len(p.effort) == 4 for p in box[-1].points)
-    info = client.node.get_publishers_info_by_topic(JTC_TOPIC)
-    assert [(i.node_namespace, i.node_name) for i in info] == [('/cell_j', writer)], info
+
+    def publishers():
+        return [(i.node_namespace, i.node_name)
+                for i in client.node.get_publishers_info_by_topic(JTC_TOPIC)]
+    # The node names arrive on ros_discovery_info, which can trail the DDS endpoints: until
+    # then the graph says _NODE_NAME_UNKNOWN_.
+    client.spin_until(lambda: all(n != '_NODE_NAME_UNKNOWN_' for _, n in publishers()), 10.0)
+    assert publishers() == [('/cell_j', writer)]
     assert client.node.get_publishers_info_by_topic('/cell_j/feedforward/trajectory') == []
