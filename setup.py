@@ -3,6 +3,7 @@
 The ROS 2 package (interfaces, node, executables in ``lib/pt1300_dynamics``, URDF, launch) is
 built by colcon from ``CMakeLists.txt`` and ``package.xml``; this file is not used there.
 """
+
 from setuptools import find_packages, setup
 
 setup(

@@ -11,6 +11,7 @@ measured in the same process, interleaved, so that load affects both alike.
 
 Run: ``make bench`` (or ``.venv/bin/python bench/core_speed.py [--repeat N]``).
 """
+
 import argparse
 import platform
 import statistics
@@ -27,8 +28,12 @@ def comparable_serial_arm(robot):
 
     g = robot.geometry
     model = pin.Model()
-    axes = [('RZ', pin.JointModelRZ(), np.zeros(3)), ('RY', pin.JointModelRY(), [g.l0, 0, g.d0]),
-            ('RY', pin.JointModelRY(), [g.l1, 0, 0]), ('RZ', pin.JointModelRZ(), [g.l2, 0, 0])]
+    axes = [
+        ('RZ', pin.JointModelRZ(), np.zeros(3)),
+        ('RY', pin.JointModelRY(), [g.l0, 0, g.d0]),
+        ('RY', pin.JointModelRY(), [g.l1, 0, 0]),
+        ('RZ', pin.JointModelRZ(), [g.l2, 0, 0]),
+    ]
     masses = [700.0, 120.0 + 40.0 + 25.0, 100.0, 80.0 + robot.payload_mass]
     parent = 0
     for i, ((_, joint, offset), m) in enumerate(zip(axes, masses)):
@@ -60,8 +65,14 @@ def main():
     robot = pt.load_robot()
     rng = np.random.default_rng(0)
     n = args.states
-    q = np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(0.6, 2.4, n),
-                         rng.uniform(-1.5, 0.7, n), rng.uniform(-np.pi, np.pi, n)])
+    q = np.column_stack(
+        [
+            rng.uniform(-np.pi, np.pi, n),
+            rng.uniform(0.6, 2.4, n),
+            rng.uniform(-1.5, 0.7, n),
+            rng.uniform(-np.pi, np.pi, n),
+        ]
+    )
     qd = rng.normal(size=(n, 4))
     qdd = rng.normal(size=(n, 4))
     model, data = comparable_serial_arm(robot)
@@ -95,25 +106,41 @@ def main():
         results['pin_single'].append(median_time(pin_single, 2000, args.repeat))
     t = {k: statistics.median(v) for k, v in results.items()}
 
-    print(f'pt1300_dynamics core speed  ({time.strftime("%Y-%m-%d %H:%M")}, '
-          f'{platform.machine()}, python {platform.python_version()}, numpy {np.__version__}, '
-          f'pinocchio {pin.__version__})')
-    print(f'  our batch inverse dynamics, {n} states, full set + components: '
-          f'{t["batch"] * 1e6:8.3f} us/point')
-    print(f'  Pinocchio rnea looped from Python, same states (anchor):       '
-          f'{t["pin_loop"] * 1e6:8.3f} us/point')
-    print(f'  our single state:                                              '
-          f'{t["single"] * 1e6:8.3f} us')
-    print(f'  our single state as rows of floats (inverse_dynamics_rows):    '
-          f'{t["rows"] * 1e6:8.3f} us')
-    print(f'  Pinocchio rnea, single call:                                   '
-          f'{t["pin_single"] * 1e6:8.3f} us')
+    print(
+        f'pt1300_dynamics core speed  ({time.strftime("%Y-%m-%d %H:%M")}, '
+        f'{platform.machine()}, python {platform.python_version()}, numpy {np.__version__}, '
+        f'pinocchio {pin.__version__})'
+    )
+    print(
+        f'  our batch inverse dynamics, {n} states, full set + components: '
+        f'{t["batch"] * 1e6:8.3f} us/point'
+    )
+    print(
+        f'  Pinocchio rnea looped from Python, same states (anchor):       '
+        f'{t["pin_loop"] * 1e6:8.3f} us/point'
+    )
+    print(
+        f'  our single state:                                              '
+        f'{t["single"] * 1e6:8.3f} us'
+    )
+    print(
+        f'  our single state as rows of floats (inverse_dynamics_rows):    '
+        f'{t["rows"] * 1e6:8.3f} us'
+    )
+    print(
+        f'  Pinocchio rnea, single call:                                   '
+        f'{t["pin_single"] * 1e6:8.3f} us'
+    )
     ratio = t['pin_loop'] / t['batch']
-    print(f'  ratio batch speed-up over the Pinocchio loop: {ratio:6.2f}x   (goal >= 3x: '
-          f'{"met" if ratio >= 3.0 else "NOT met"})')
-    print(f'  single state / one rnea call: {t["single"] / t["pin_single"]:6.2f}   '
-          f'single state {t["single"] * 1e6:.1f} us (goal <= 25 us: '
-          f'{"met" if t["single"] <= 25e-6 else "NOT met"})')
+    print(
+        f'  ratio batch speed-up over the Pinocchio loop: {ratio:6.2f}x   (goal >= 3x: '
+        f'{"met" if ratio >= 3.0 else "NOT met"})'
+    )
+    print(
+        f'  single state / one rnea call: {t["single"] / t["pin_single"]:6.2f}   '
+        f'single state {t["single"] * 1e6:.1f} us (goal <= 25 us: '
+        f'{"met" if t["single"] <= 25e-6 else "NOT met"})'
+    )
     print(f'  single state as rows / one rnea call: {t["rows"] / t["pin_single"]:6.2f}')
 
 

@@ -17,6 +17,7 @@ whatever the history depth; with a UDP-only participant the cost stays flat. Env
 the other benchmarks: the ROS underlay, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` by default
 and a domain of its own.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,6 +39,7 @@ RATE = 1000.0
 
 def _qos():
     from pt1300_dynamics.ros.outputs import qos  # the QoS of every topic of the node
+
     return qos(DEPTH)
 
 
@@ -45,6 +47,7 @@ def run_reader(topic):
     """Child process: subscribes to ``topic`` until it is killed."""
     import rclpy
     from sensor_msgs.msg import JointState
+
     rclpy.init()
     node = rclpy.create_node('dead_reader_subscriber')
     node.create_subscription(JointState, topic, lambda msg: None, _qos())
@@ -75,11 +78,13 @@ def one_reader(node, label, env, seconds):
     """Start a reader, publish with it alive, SIGKILL it, publish on: the rows of one reader."""
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
+
     topic = f'dead_reader_{label}'
     pub = node.create_publisher(JointState, topic, _qos())
     names = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-    data = serialize_message(JointState(name=names, position=[0.1] * 4, velocity=[0.2] * 4,
-                                        effort=[0.3] * 4))
+    data = serialize_message(
+        JointState(name=names, position=[0.1] * 4, velocity=[0.2] * 4, effort=[0.3] * 4)
+    )
     reader = subprocess.Popen([sys.executable, __file__, '--reader', topic], env=env)
     try:
         end = time.monotonic() + 30.0
@@ -106,34 +111,45 @@ def one_reader(node, label, env, seconds):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--seconds', type=float, default=24.0,
-                    help='publishing after each kill (default 24: past the 20 s default lease)')
+    ap.add_argument(
+        '--seconds',
+        type=float,
+        default=24.0,
+        help='publishing after each kill (default 24: past the 20 s default lease)',
+    )
     ap.add_argument('--reader', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.reader:
         return run_reader(args.reader)
     from pt1300_dynamics.ros.runtime import use_fastdds_profile
+
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 80))
     import rclpy
+
     rclpy.init()
     node = rclpy.create_node('dead_reader_publisher')
     profiled = dict(os.environ)
     if use_fastdds_profile(profiled) is None:
-        raise SystemExit('Fast DDS is configured otherwise here: the profile case would not '
-                         'be the node profile')
+        raise SystemExit(
+            'Fast DDS is configured otherwise here: the profile case would not be the node profile'
+        )
     try:
         for label, env in (('default_lease', dict(os.environ)), ('node_profile', profiled)):
             alive, rows, gone_at = one_reader(node, label, env, args.seconds)
             gone = f'after {gone_at} s' if gone_at else 'not within the run'
-            print(f'\n### reader on the {label.replace("_", " ")}: publish median with it alive '
-                  f'{alive[0] * 1e6:.0f} us, process CPU {alive[1] * 100:.0f} %; unmatched '
-                  f'{gone}\n')
+            print(
+                f'\n### reader on the {label.replace("_", " ")}: publish median with it alive '
+                f'{alive[0] * 1e6:.0f} us, process CPU {alive[1] * 100:.0f} %; unmatched '
+                f'{gone}\n'
+            )
             print('| s after the kill | publish median / alive | CPU / alive | still matched |')
             print('|---|---|---|---|')
             for second, cost, cpu, matched in rows:
-                print(f'| {second}-{second + 1} | {cost / alive[0]:.2f}x | '
-                      f'{cpu / max(alive[1], 1e-9):.2f}x | {"yes" if matched else "no"} |')
+                print(
+                    f'| {second}-{second + 1} | {cost / alive[0]:.2f}x | '
+                    f'{cpu / max(alive[1], 1e-9):.2f}x | {"yes" if matched else "no"} |'
+                )
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

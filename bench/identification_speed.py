@@ -14,6 +14,7 @@ Prints, measured in the same run (medians of interleaved repeats; machines here 
 
 Run: ``make bench-ident`` (or ``.venv/bin/python bench/identification_speed.py``).
 """
+
 import argparse
 import platform
 import statistics
@@ -74,23 +75,33 @@ def main():
             reg.regressor(r, q[:2], qd[:2], qdd[:2])
         p_count = len(reg.parameter_names(robot))
         out = reg.regressor(robot, q, qd, qdd)  # the reused buffer, its pages faulted in once
-        t_id, t_other, t_reg, t_write, t_out = median_times([
-            lambda: pt.inverse_dynamics(robot, q, qd, qdd),
-            lambda: pt.inverse_dynamics(other, q, qd, qdd),
-            lambda: reg.regressor(robot, q, qd, qdd),
-            lambda: np.empty((n, 4, p_count)).fill(0.0),
-            lambda: reg.regressor(robot, q, qd, qdd, out=out)], args.repeat)
+        t_id, t_other, t_reg, t_write, t_out = median_times(
+            [
+                lambda: pt.inverse_dynamics(robot, q, qd, qdd),
+                lambda: pt.inverse_dynamics(other, q, qd, qdd),
+                lambda: reg.regressor(robot, q, qd, qdd),
+                lambda: np.empty((n, 4, p_count)).fill(0.0),
+                lambda: reg.regressor(robot, q, qd, qdd, out=out),
+            ],
+            args.repeat,
+        )
     print(f'\nbatch of {n} states, Y is (n, 4, {p_count}) ({4 * p_count * 8} bytes per point)')
     print(f'  inverse_dynamics, packaged robot     {1e6 * t_id / n:8.3f} us/point')
     print(f'  inverse_dynamics, identified-like    {1e6 * t_other / n:8.3f} us/point')
     print(f'  regressor                            {1e6 * t_reg / n:8.3f} us/point')
-    print(f'  ratio regressor / inverse_dynamics:  {t_reg / t_id:.2f} (packaged), '
-          f'{t_reg / t_other:.2f} (identified-like); goal <= 3')
-    print(f'  floor: writing Y\'s bytes once into fresh memory (np.empty + fill) '
-          f'{1e6 * t_write / n:.3f} us/point = {t_write / t_id:.2f} (packaged), '
-          f'{t_write / t_other:.2f} (identified-like)')
-    print(f'  regressor into a reused out= buffer  {1e6 * t_out / n:8.3f} us/point = '
-          f'{t_out / t_id:.2f} (packaged), {t_out / t_other:.2f} (identified-like)')
+    print(
+        f'  ratio regressor / inverse_dynamics:  {t_reg / t_id:.2f} (packaged), '
+        f'{t_reg / t_other:.2f} (identified-like); goal <= 3'
+    )
+    print(
+        f"  floor: writing Y's bytes once into fresh memory (np.empty + fill) "
+        f'{1e6 * t_write / n:.3f} us/point = {t_write / t_id:.2f} (packaged), '
+        f'{t_write / t_other:.2f} (identified-like)'
+    )
+    print(
+        f'  regressor into a reused out= buffer  {1e6 * t_out / n:8.3f} us/point = '
+        f'{t_out / t_id:.2f} (packaged), {t_out / t_other:.2f} (identified-like)'
+    )
     try:
         import pinocchio as pin
 
@@ -108,8 +119,10 @@ def main():
                 G.T @ pin.computeJointTorqueRegressor(tree.model, data, qa[k], va[k], aa[k])
 
         (t_pin,) = median_times([pin_loop], args.repeat)
-        print(f'  Pinocchio computeJointTorqueRegressor + G^T, Python loop: '
-              f'{1e6 * t_pin / m:.2f} us/point (regressor {t_pin / m / (t_reg / n):.1f}x faster)')
+        print(
+            f'  Pinocchio computeJointTorqueRegressor + G^T, Python loop: '
+            f'{1e6 * t_pin / m:.2f} us/point (regressor {t_pin / m / (t_reg / n):.1f}x faster)'
+        )
     except ImportError:
         print('  (Pinocchio not installed: no reference regressor)')
 
@@ -125,8 +138,10 @@ def main():
     t0 = time.perf_counter()
     idf.identify(robot, idf.filtered_rates(t, q, tau))
     t_filtered = time.perf_counter() - t0
-    print(f'\nidentify, {len(t)} samples ({t[-1] + 0.005:g} s at 200 Hz): {t_ident:.2f} s '
-          f'(rates given), {t_filtered:.2f} s (rates filtered from positions); goal <= 10 s')
+    print(
+        f'\nidentify, {len(t)} samples ({t[-1] + 0.005:g} s at 200 Hz): {t_ident:.2f} s '
+        f'(rates given), {t_filtered:.2f} s (rates filtered from positions); goal <= 10 s'
+    )
 
 
 if __name__ == '__main__':

@@ -25,6 +25,7 @@ and this client do the same, so the anchor differs from the node by the node's w
 extra ``node (events, no gc_freeze)`` row measures the node with the collector as Python leaves
 it; the node's diagnostics give its GC pause maxima per generation.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,15 +56,19 @@ INPUT_DEPTH = {'events': 200, 'single_threaded': 10}
 
 def _qos(depth=QOS_DEPTH):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE)
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE
+    )
 
 
 def _make_executor(name, context):
     if name == 'events':
         from rclpy.experimental import EventsExecutor
+
         return EventsExecutor(context=context)
     from rclpy.executors import SingleThreadedExecutor
+
     return SingleThreadedExecutor(context=context)
 
 
@@ -74,6 +79,7 @@ def run_echo(executor_name):
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
+
     rclpy.init()
     node = rclpy.create_node('echo_node')
     pub_state = node.create_publisher(JointState, 'feedforward/joint_states', _qos())
@@ -89,8 +95,9 @@ def run_echo(executor_name):
         else:
             pub_traj.publish(msg)
 
-    node.create_subscription(JointTrajectory, 'joint_trajectory', on_msg,
-                             _qos(INPUT_DEPTH[executor_name]))
+    node.create_subscription(
+        JointTrajectory, 'joint_trajectory', on_msg, _qos(INPUT_DEPTH[executor_name])
+    )
     executor = _make_executor(executor_name, node.context)
     executor.add_node(node)
     gc.collect()
@@ -112,6 +119,7 @@ class Bench(SpinOnceClient):
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
+
         rclpy.init()
         self.node = rclpy.create_node('bench_client')
         self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
@@ -120,12 +128,17 @@ class Bench(SpinOnceClient):
         self.diag = []
         # Timed by their arrival in this process's reader, taken in batches (raw, as the
         # setpoints it sends): this process measures, it should not be the load.
-        self.recorder = ArrivalRecorder(self.node.context, JointState,
-                                        'feedforward/joint_states',
-                                        _qos(ArrivalRecorder.DEPTH), 'bench_answers')
+        self.recorder = ArrivalRecorder(
+            self.node.context,
+            JointState,
+            'feedforward/joint_states',
+            _qos(ArrivalRecorder.DEPTH),
+            'bench_answers',
+        )
         self._setpoints = RawSetpoints(['joint_1', 'joint_2', 'joint_3', 'joint_4'])
-        self.node.create_subscription(JointTrajectory, 'feedforward/trajectory', self._on_traj,
-                                      _qos())
+        self.node.create_subscription(
+            JointTrajectory, 'feedforward/trajectory', self._on_traj, _qos()
+        )
         self.node.create_subscription(DiagnosticArray, 'diagnostics', self.diag.append, _qos())
         self.executor = _make_executor(client_executor, self.node.context)
         self.executor.add_node(self.node)
@@ -176,6 +189,7 @@ class Bench(SpinOnceClient):
     def trajectories(self, q, n_points, reps, with_rates=True):
         """Send ``reps`` trajectories of ``n_points``; return round trips (s)."""
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
         out = []
         t = np.arange(n_points) * 1e-3
         s = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])
@@ -219,6 +233,7 @@ class Bench(SpinOnceClient):
 
     def close(self):
         import rclpy
+
         self.recorder.destroy()
         self.node.destroy_node()
         rclpy.try_shutdown()
@@ -228,10 +243,22 @@ def _start(kind, executor, params_file, env, gc_freeze=True):
     if kind == 'echo':
         cmd = [sys.executable, os.path.abspath(__file__), '--echo', executor]
     else:
-        cmd = [sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args', '--params-file',
-               params_file, '-p', f'executor:={executor}', '-p',
-               f'gc_freeze:={str(gc_freeze).lower()}', '-p',
-               f'input_depth:={INPUT_DEPTH[executor]}', '--log-level', 'warn']
+        cmd = [
+            sys.executable,
+            '-m',
+            'pt1300_dynamics.node',
+            '--ros-args',
+            '--params-file',
+            params_file,
+            '-p',
+            f'executor:={executor}',
+            '-p',
+            f'gc_freeze:={str(gc_freeze).lower()}',
+            '-p',
+            f'input_depth:={INPUT_DEPTH[executor]}',
+            '--log-level',
+            'warn',
+        ]
     return subprocess.Popen(cmd, env=env)
 
 
@@ -242,8 +269,11 @@ def main():
     ap.add_argument('--rate', type=float, default=1000.0)
     ap.add_argument('--executors', default='events,single_threaded')
     ap.add_argument('--points', type=int, default=2000)
-    ap.add_argument('--no-gc-row', action='store_true',
-                    help='skip the node (events, no gc_freeze) comparison row')
+    ap.add_argument(
+        '--no-gc-row',
+        action='store_true',
+        help='skip the node (events, no gc_freeze) comparison row',
+    )
     ap.add_argument('--echo', metavar='EXECUTOR', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.echo:
@@ -252,15 +282,21 @@ def main():
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
-    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
-                      ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
+    os.environ.update(
+        ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
+        ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'],
+    )
     import pt1300_dynamics as pt
+
     q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
     bench = Bench('events')
     gc.collect()
     gc.freeze()
-    runs = [(kind, executor, True) for executor in args.executors.split(',')
-            for kind in ('echo', 'node')]
+    runs = [
+        (kind, executor, True)
+        for executor in args.executors.split(',')
+        for kind in ('echo', 'node')
+    ]
     if not args.no_gc_row:
         runs.append(('node', 'events', False))
     rows = {}
@@ -280,8 +316,15 @@ def main():
                 traj[label] = (kind, rt_full, rt_pos, inside)
                 ticks0 = cpu_ticks()
                 lat, drops, late = bench.stream(q, args.rate, args.seconds)
-                rows[label] = (kind, executor, freeze, lat, drops, late,
-                               steal_pct(ticks0, cpu_ticks()))
+                rows[label] = (
+                    kind,
+                    executor,
+                    freeze,
+                    lat,
+                    drops,
+                    late,
+                    steal_pct(ticks0, cpu_ticks()),
+                )
                 if kind == 'node':
                     diag[label] = bench.diagnostics()
             finally:
@@ -292,39 +335,53 @@ def main():
     def ms(x, p):
         return 1e3 * float(np.percentile(x, p)) if len(x) else float('nan')
 
-    print(f'\none-point round trip at {args.rate:g} Hz for {args.seconds:g} s '
-          f'(client: EventsExecutor; reliable, keep-last {QOS_DEPTH}; stalls: > 5 ms; steal: '
-          'the hypervisor\'s share of the CPU time during the stream)')
-    print(f'{"process":34s} {"n":>6s} {"median ms":>10s} {"p99 ms":>8s} {"max ms":>8s} '
-          f'{"drops":>6s} {"stalls":>6s} {"steal":>6s}')
+    print(
+        f'\none-point round trip at {args.rate:g} Hz for {args.seconds:g} s '
+        f'(client: EventsExecutor; reliable, keep-last {QOS_DEPTH}; stalls: > 5 ms; steal: '
+        "the hypervisor's share of the CPU time during the stream)"
+    )
+    print(
+        f'{"process":34s} {"n":>6s} {"median ms":>10s} {"p99 ms":>8s} {"max ms":>8s} '
+        f'{"drops":>6s} {"stalls":>6s} {"steal":>6s}'
+    )
     for label, (*_, lat, drops, late, steal) in rows.items():
-        print(f'{label:34s} {len(lat):6d} {ms(lat, 50):10.3f} '
-              f'{ms(lat, 99):8.3f} {ms(lat, 100):8.3f} {drops:6d} {int(np.sum(lat > 5e-3)):6d} '
-              + ('     ?' if steal is None else f'{steal:5.0f}%')
-              + (f'  client late {late}x' if late else ''))
+        print(
+            f'{label:34s} {len(lat):6d} {ms(lat, 50):10.3f} '
+            f'{ms(lat, 99):8.3f} {ms(lat, 100):8.3f} {drops:6d} {int(np.sum(lat > 5e-3)):6d} '
+            + ('     ?' if steal is None else f'{steal:5.0f}%')
+            + (f'  client late {late}x' if late else '')
+        )
     print('\nadded latency of dynamics_node over the echo with the same executor')
     for label, (kind, executor, _, lat, drops, _, _) in rows.items():
         echo = rows.get(f'echo ({executor})')
         if kind != 'node' or echo is None:
             continue
         e = echo[3]
-        print(f'  {label:34s} median {ms(lat, 50) - ms(e, 50):+.3f} ms '
-              f'(x{ms(lat, 50) / ms(e, 50):.2f} the echo), p99 {ms(lat, 99) - ms(e, 99):+.3f} ms, '
-              f'drops {drops} (goal <= +0.300 ms median, 0 drops)')
+        print(
+            f'  {label:34s} median {ms(lat, 50) - ms(e, 50):+.3f} ms '
+            f'(x{ms(lat, 50) / ms(e, 50):.2f} the echo), p99 {ms(lat, 99) - ms(e, 99):+.3f} ms, '
+            f'drops {drops} (goal <= +0.300 ms median, 0 drops)'
+        )
     print('\nnode diagnostics after the stream: compute per message, GC pauses (gen 0/1/2)')
     for label, values in diag.items():
-        print(f'  {label:34s} compute median {values.get("compute_ms_median", "?")} ms, '
-              f'max {values.get("compute_ms_max", "?")} ms; gc collections '
-              f'{values.get("gc_collections", "?")}, max pause '
-              f'{values.get("gc_pause_ms_max", "?")} ms')
+        print(
+            f'  {label:34s} compute median {values.get("compute_ms_median", "?")} ms, '
+            f'max {values.get("compute_ms_max", "?")} ms; gc collections '
+            f'{values.get("gc_collections", "?")}, max pause '
+            f'{values.get("gc_pause_ms_max", "?")} ms'
+        )
     print(f'\n{args.points}-point trajectory -> feedforward/trajectory (median of reps)')
     for label, (kind, full, pos, inside) in traj.items():
-        line = (f'  {label:34s} round trip: with rates '
-                f'{1e3 * statistics.median(full):7.2f} ms, positions only '
-                f'{1e3 * statistics.median(pos):7.2f} ms')
+        line = (
+            f'  {label:34s} round trip: with rates '
+            f'{1e3 * statistics.median(full):7.2f} ms, positions only '
+            f'{1e3 * statistics.median(pos):7.2f} ms'
+        )
         if kind == 'node':
-            line += f'; in the node (callback -> published): median {inside[0]:.2f} ms, ' \
-                    f'max {inside[1]:.2f} ms (goal <= 20 ms)'
+            line += (
+                f'; in the node (callback -> published): median {inside[0]:.2f} ms, '
+                f'max {inside[1]:.2f} ms (goal <= 20 ms)'
+            )
         print(line)
     return 0
 

@@ -22,6 +22,7 @@ oldest are overwritten, i.e. latest-wins, and counted here as drops). The trajec
 feedforward answers (8 MB for max_points) go to the planner process that sent them, read raw
 (only the stamp is decoded); the controller process only streams and measures.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,37 +52,40 @@ REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
 GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
 # Earlier runs (same VM), for comparison in the report.
-BEFORE = ('Before the answers were timed by their arrival and the trajectory answer written '
-          'from a participant of its own (commit c06b6fd, 2026-12-17, the client timing each '
-          'answer in a Python callback): p99 4.9-26 ms (the echo anchor 2.3-28 ms), a '
-          '180-210 ms stall at the 50 000-point answer, recovery <= 100 ms in 4 of 7 runs '
-          '(docs/NODE.md, "Issue 11"). '
-          'Before one-pass answering (commit 92b0f3b, 2026-12-16, this VM on a day it ran '
-          '3-4x slower than on 2026-12-13, client sending and reading message objects): '
-          '9896 of 60000 setpoints lost, median 75.6 ms, p99 204 ms, the 10 kHz burst never '
-          'recovered from (node CPU 92 %). '
-          'Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
-          'VM, max_points 100 000, keep-last 10): 1785 of 58478 setpoints lost, p99 1.396 ms, '
-          'max 1190.8 ms, burst recovery 2.1 ms, RSS +86.1 MB, the 100 000-point trajectory '
-          'answered in 3279 ms. Before the trajectory worker thread (commit 1f4c1f0, '
-          '2026-12-13T05:15, trajectories computed in the executor thread, keep-last 200, '
-          'rmw_fastrtps\' default memory policy): 0 lost, p99 2.100 ms (the 50 000-point '
-          'trajectory alone made ~240 setpoints late), max 115.5 ms, burst recovery 106 ms '
-          '(a 200-deep queue to drain), RSS +20.9 MB.')
+BEFORE = (
+    'Before the answers were timed by their arrival and the trajectory answer written '
+    'from a participant of its own (commit c06b6fd, 2026-12-17, the client timing each '
+    'answer in a Python callback): p99 4.9-26 ms (the echo anchor 2.3-28 ms), a '
+    '180-210 ms stall at the 50 000-point answer, recovery <= 100 ms in 4 of 7 runs '
+    '(docs/NODE.md, "Issue 11"). '
+    'Before one-pass answering (commit 92b0f3b, 2026-12-16, this VM on a day it ran '
+    '3-4x slower than on 2026-12-13, client sending and reading message objects): '
+    '9896 of 60000 setpoints lost, median 75.6 ms, p99 204 ms, the 10 kHz burst never '
+    'recovered from (node CPU 92 %). '
+    'Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
+    'VM, max_points 100 000, keep-last 10): 1785 of 58478 setpoints lost, p99 1.396 ms, '
+    'max 1190.8 ms, burst recovery 2.1 ms, RSS +86.1 MB, the 100 000-point trajectory '
+    'answered in 3279 ms. Before the trajectory worker thread (commit 1f4c1f0, '
+    '2026-12-13T05:15, trajectories computed in the executor thread, keep-last 200, '
+    "rmw_fastrtps' default memory policy): 0 lost, p99 2.100 ms (the 50 000-point "
+    'trajectory alone made ~240 setpoints late), max 115.5 ms, burst recovery 106 ms '
+    '(a 200-deep queue to drain), RSS +20.9 MB.'
+)
 
 
 def _qos(depth=None):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     if depth is None:
         depth = int(os.environ['RELIABILITY_DEPTH'])  # the node's input_depth, set by main()
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE)
-
-
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE
+    )
 
 
 def _trajectory_msg(q, n, stamp_sec):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory(joint_names=NAMES)
     msg.header.stamp.sec = stamp_sec
     t = np.arange(n) * 1e-3
@@ -114,6 +118,7 @@ def run_sender(plan):
     from trajectory_msgs.msg import JointTrajectory
 
     import pt1300_dynamics as pt
+
     rclpy.init()
     node = rclpy.create_node('reliability_trajectories')
     pub = node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
@@ -123,8 +128,7 @@ def run_sender(plan):
         # Raw bytes: header.stamp.sec is the first int32 after the 4-byte CDR header.
         answers.setdefault(int.from_bytes(data[4:8], 'little', signed=True), time.time_ns())
 
-    node.create_subscription(JointTrajectory, 'feedforward/trajectory', on_answer, _qos(),
-                             raw=True)
+    node.create_subscription(JointTrajectory, 'feedforward/trajectory', on_answer, _qos(), raw=True)
     executor = EventsExecutor(context=node.context)
     executor.add_node(node)
     q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
@@ -136,8 +140,9 @@ def run_sender(plan):
         # of a 2-core machine; the node receives the same bytes either way.
         items.append((float(at), serialize_message(_trajectory_msg(q, int(n), int(sec)))))
     end = time.monotonic() + 20.0
-    while (pub.get_subscription_count() == 0 or node.count_publishers('feedforward/trajectory')
-           == 0) and time.monotonic() < end:
+    while (
+        pub.get_subscription_count() == 0 or node.count_publishers('feedforward/trajectory') == 0
+    ) and time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
     print('ready', flush=True)
     t0 = float(sys.stdin.readline())
@@ -162,11 +167,13 @@ def run_listener():
     import rclpy
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import JointState
+
     rclpy.init()
     node = rclpy.create_node('reliability_listener')
     count = [0]
-    node.create_subscription(JointState, 'feedforward/joint_states',
-                             lambda m: count.__setitem__(0, count[0] + 1), _qos())
+    node.create_subscription(
+        JointState, 'feedforward/joint_states', lambda m: count.__setitem__(0, count[0] + 1), _qos()
+    )
     node.create_subscription(PoseStamped, 'feedforward/pose', lambda m: None, _qos())
     try:
         rclpy.spin(node)
@@ -195,8 +202,11 @@ def _clean_shm(before):
         if proc.name.isdigit():
             try:
                 live.update(os.readlink(fd) for fd in (proc / 'fd').iterdir())
-                live.update(line.split()[-1] for line in (proc / 'maps').read_text().splitlines()
-                            if '/dev/shm/' in line)
+                live.update(
+                    line.split()[-1]
+                    for line in (proc / 'maps').read_text().splitlines()
+                    if '/dev/shm/' in line
+                )
             except OSError:
                 continue
     removed = 0
@@ -225,6 +235,7 @@ class Client(SpinOnceClient):
         from rclpy.experimental import EventsExecutor
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
+
         rclpy.init()
         self.node = rclpy.create_node('reliability_client')
         self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
@@ -233,9 +244,13 @@ class Client(SpinOnceClient):
         # not its own message objects: the stamp is read with struct, the effort when needed.
         self.answers = {}
         self._state_type = JointState
-        self.recorder = ArrivalRecorder(self.node.context, JointState,
-                                        'feedforward/joint_states',
-                                        _qos(ArrivalRecorder.DEPTH), 'reliability_answers')
+        self.recorder = ArrivalRecorder(
+            self.node.context,
+            JointState,
+            'feedforward/joint_states',
+            _qos(ArrivalRecorder.DEPTH),
+            'reliability_answers',
+        )
         self.set_cli = self.node.create_client(SetParameters, '/dynamics_node/set_parameters')
         self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
@@ -260,6 +275,7 @@ class Client(SpinOnceClient):
     def effort(self, key):
         """The effort of the answer to the setpoint stamped ``key``."""
         from rclpy.serialization import deserialize_message
+
         return np.array(deserialize_message(self.answers[key][1], self._state_type).effort)
 
     def send(self, q, qd, qdd):
@@ -305,8 +321,11 @@ class Client(SpinOnceClient):
         """Send a payload_mass set request; returns the future."""
         from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
         from rcl_interfaces.srv import SetParameters
-        p = Parameter(name='payload_mass', value=ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE, double_value=float(mass)))
+
+        p = Parameter(
+            name='payload_mass',
+            value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(mass)),
+        )
         return self.set_cli.call_async(SetParameters.Request(parameters=[p]))
 
     def first_answer(self, q, timeout, period=0.005):
@@ -326,6 +345,7 @@ class Client(SpinOnceClient):
 
     def close(self):
         import rclpy
+
         self.executor.shutdown()
         self.recorder.destroy()
         self.node.destroy_node()
@@ -350,23 +370,39 @@ def _ms(x, p):
 
 
 def _start_node(params, env, extra=()):
-    cmd = [sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args', '--params-file',
-           str(params), '--log-level', 'warn', *extra]
+    cmd = [
+        sys.executable,
+        '-m',
+        'pt1300_dynamics.node',
+        '--ros-args',
+        '--params-file',
+        str(params),
+        '--log-level',
+        'warn',
+        *extra,
+    ]
     return subprocess.Popen(cmd, env=env)
 
 
 # ------------------------------------------------------------------------------ phases
 def _schedule(args):
     """(send time s, points, stamp sec) of the trajectories: at 1/4, 1/2, 3/4 of the stream."""
-    return [(args.seconds * f, n, sec) for f, n, sec in
-            ((0.25, 10, 11), (0.5, 1000, 12), (0.75, args.max_points, 13))]
+    return [
+        (args.seconds * f, n, sec)
+        for f, n, sec in ((0.25, 10, 11), (0.5, 1000, 12), (0.75, args.max_points, 13))
+    ]
 
 
 def start_sender(args, env):
     """The trajectory sender, started and ready (messages built, node matched)."""
     plan = ','.join(f'{at}:{n}:{sec}' for at, n, sec in _schedule(args))
-    sender = subprocess.Popen([sys.executable, __file__, '--sender', plan], env=env,
-                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    sender = subprocess.Popen(
+        [sys.executable, __file__, '--sender', plan],
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     line = sender.stdout.readline()
     if line.strip() != 'ready':
         raise RuntimeError(f'trajectory sender did not start: {line!r}')
@@ -408,21 +444,36 @@ def load_phase(client, node_proc, q, args, env):
     first, last = schedule[0][0], schedule[-1][0]
     steady = rss_t[(rss_t[:, 0] >= 1.0) & (rss_t[:, 0] < first - 0.5)]
     tail = rss_t[rss_t[:, 0] >= last + 5.0]
-    out['stream'] = dict(sent=len(sent), answered=len(lat), dropped=drops, median=_ms(lat, 50),
-                         p99=_ms(lat, 99), max=_ms(lat, 100), rss0=rss0, rss1=rss1,
-                         rss_steady=(steady[-1, 1] - steady[0, 1]) if len(steady) > 1 else None,
-                         rss_tail=(tail[-1, 1] - tail[0, 1]) if len(tail) > 1 else None,
-                         rss_peak=float(rss_t[:, 1].max()),
-                         cpu=cpu_pct, lost_at=lost_at,
-                         steal=steal, by_steal=seconds.split(client, sent))
+    out['stream'] = dict(
+        sent=len(sent),
+        answered=len(lat),
+        dropped=drops,
+        median=_ms(lat, 50),
+        p99=_ms(lat, 99),
+        max=_ms(lat, 100),
+        rss0=rss0,
+        rss1=rss1,
+        rss_steady=(steady[-1, 1] - steady[0, 1]) if len(steady) > 1 else None,
+        rss_tail=(tail[-1, 1] - tail[0, 1]) if len(tail) > 1 else None,
+        rss_peak=float(rss_t[:, 1].max()),
+        cpu=cpu_pct,
+        lost_at=lost_at,
+        steal=steal,
+        by_steal=seconds.split(client, sent),
+    )
     # The same stream without the 1 s around each trajectory (what a trajectory costs the stream).
-    t_sent = (np.array(sent) * 1e-9 - t0)
+    t_sent = np.array(sent) * 1e-9 - t0
     quiet = np.ones(len(sent), bool)
     for at, _, _ in schedule:
         quiet &= ~((t_sent > at - 0.1) & (t_sent < at + 2.0))
     lat_q, drops_q = _latency(client, [s for s, ok in zip(sent, quiet) if ok])
-    out['stream_quiet'] = dict(sent=int(quiet.sum()), dropped=drops_q, median=_ms(lat_q, 50),
-                               p99=_ms(lat_q, 99), max=_ms(lat_q, 100))
+    out['stream_quiet'] = dict(
+        sent=int(quiet.sum()),
+        dropped=drops_q,
+        median=_ms(lat_q, 50),
+        p99=_ms(lat_q, 99),
+        max=_ms(lat_q, 100),
+    )
     answers = {}
     for line in sender.stdout.read().splitlines():
         if line.startswith('answer '):
@@ -451,18 +502,30 @@ def burst_phase(client, q, args, pid, normal_ms=None):
     after = client.stream(q, 1000.0, 2.0)
     client.spin_for(0.5)
     lat_b, drops_b = _latency(client, burst)
-    out = {'burst': dict(sent=len(burst), answered=len(lat_b), dropped=drops_b,
-                         rate=len(burst) / args.burst_seconds, median=_ms(lat_b, 50),
-                         p99=_ms(lat_b, 99), max=_ms(lat_b, 100),
-                         cpu=cpu_pct)}
+    out = {
+        'burst': dict(
+            sent=len(burst),
+            answered=len(lat_b),
+            dropped=drops_b,
+            rate=len(burst) / args.burst_seconds,
+            median=_ms(lat_b, 50),
+            p99=_ms(lat_b, 99),
+            max=_ms(lat_b, 100),
+            cpu=cpu_pct,
+        )
+    }
     lat_a, drops_a = _latency(client, after)
     out['raw_burst'], out['raw_after'], out['raw_burst_end'] = burst, after, burst_end
-    out['after'] = dict(sent=len(after), dropped=drops_a, median=_ms(lat_a, 50),
-                        p99=_ms(lat_a, 99), max=_ms(lat_a, 100),
-                        recovery_ms=_recovery(client, after, burst_end, GOALS['p99_ms']),
-                        recovery_own_ms=_recovery(client, after, burst_end,
-                                                  max(GOALS['p99_ms'], normal_ms or 0.0)),
-                        normal_ms=normal_ms)
+    out['after'] = dict(
+        sent=len(after),
+        dropped=drops_a,
+        median=_ms(lat_a, 50),
+        p99=_ms(lat_a, 99),
+        max=_ms(lat_a, 100),
+        recovery_ms=_recovery(client, after, burst_end, GOALS['p99_ms']),
+        recovery_own_ms=_recovery(client, after, burst_end, max(GOALS['p99_ms'], normal_ms or 0.0)),
+        normal_ms=normal_ms,
+    )
     return out
 
 
@@ -502,8 +565,9 @@ class _StealSeconds:
         if len(self.samples) < 2:
             return []
         edges = np.array([t for t, _ in self.samples], np.int64)
-        steal = np.array([steal_pct(a, b) or 0.0 for (_, a), (_, b) in
-                          zip(self.samples, self.samples[1:])])
+        steal = np.array(
+            [steal_pct(a, b) or 0.0 for (_, a), (_, b) in zip(self.samples, self.samples[1:])]
+        )
         sent = np.asarray(sent, np.int64)
         second = np.searchsorted(edges, sent, side='right') - 1
         inside = (second >= 0) & (second < len(steal))
@@ -519,18 +583,22 @@ class _StealSeconds:
 
 def _steal_text(split):
     """'p99 by the second's CPU steal: < 1 %: X ms (n s), ...' of :meth:`_StealSeconds.split`."""
-    parts = [f'{"< 1" if lo == 0 else (f">= {lo:g}" if hi > 100 else f"{lo:g}-{hi:g}")} %: '
-             + (f'{p99:.3f} ms' if n else '-') + f' ({secs} s)'
-             for lo, hi, secs, n, p99 in split]
-    return 'p99 by the second\'s steal: ' + ', '.join(parts) if parts else ''
+    parts = [
+        f'{"< 1" if lo == 0 else (f">= {lo:g}" if hi > 100 else f"{lo:g}-{hi:g}")} %: '
+        + (f'{p99:.3f} ms' if n else '-')
+        + f' ({secs} s)'
+        for lo, hi, secs, n, p99 in split
+    ]
+    return "p99 by the second's steal: " + ', '.join(parts) if parts else ''
 
 
 def _recovery(client, after, burst_end, within_ms):
     """ms from ``burst_end`` to the first of 100 consecutive answers within ``within_ms``."""
-    ok = np.array([s in client.answers and (client.answers[s][0] - s) * 1e-6 <= within_ms
-                   for s in after])
+    ok = np.array(
+        [s in client.answers and (client.answers[s][0] - s) * 1e-6 <= within_ms for s in after]
+    )
     for i in range(len(after) - 100):
-        if ok[i:i + 100].all():
+        if ok[i : i + 100].all():
             return (after[i] - burst_end) * 1e-6
     return None
 
@@ -542,8 +610,9 @@ def anchor_phase(client, q, args, env):
     JointState; EventsExecutor, keep-last 200 in) does no work at all, so what it misses of a
     goal here, no node can meet on this machine today.
     """
-    echo = subprocess.Popen([sys.executable, str(REPO / 'bench' / 'node_latency.py'), '--echo',
-                             'events'], env=env)
+    echo = subprocess.Popen(
+        [sys.executable, str(REPO / 'bench' / 'node_latency.py'), '--echo', 'events'], env=env
+    )
     try:
         if not client.wait_matched(timeout=30.0, poll=0.02):
             raise RuntimeError('echo node not discovered')
@@ -553,9 +622,18 @@ def anchor_phase(client, q, args, env):
         steal, cpu_pct = steal_pct(ticks0, cpu_ticks()), cpu.pct()
         client.spin_for(0.5)
         lat, drops = _latency(client, sent)
-        out = {'stream': dict(sent=len(sent), dropped=drops, median=_ms(lat, 50),
-                              p99=_ms(lat, 99), max=_ms(lat, 100), steal=steal, cpu=cpu_pct,
-                              by_steal=seconds.split(client, sent))}
+        out = {
+            'stream': dict(
+                sent=len(sent),
+                dropped=drops,
+                median=_ms(lat, 50),
+                p99=_ms(lat, 99),
+                max=_ms(lat, 100),
+                steal=steal,
+                cpu=cpu_pct,
+                by_steal=seconds.split(client, sent),
+            )
+        }
         out.update(burst_phase(client, q, args, pid=echo.pid, normal_ms=out['stream']['p99']))
     finally:
         stop_process(echo)
@@ -566,8 +644,7 @@ def subscriber_fault(client, q, env):
     listener = subprocess.Popen([sys.executable, __file__, '--listener'], env=env)
     shm = _shm()
     end = time.monotonic() + 20.0
-    while client.node.count_subscribers('feedforward/joint_states') < 2 and \
-            time.monotonic() < end:
+    while client.node.count_subscribers('feedforward/joint_states') < 2 and time.monotonic() < end:
         client.spin_for(0.05)
     before = client.stream(q, 1000.0, 2.0)
     listener.send_signal(signal.SIGKILL)
@@ -591,10 +668,17 @@ def subscriber_fault(client, q, env):
     lat_a, drops_a = _latency(client, after)
     first_s = [s for s in after if s - kill_ns < 500_000_000]
     lat_f, drops_f = _latency(client, first_s)
-    return dict(before_dropped=drops_b, before_p99=_ms(lat_b, 99), after_sent=len(after),
-                after_dropped=drops_a, after_p99=_ms(lat_a, 99), after_max=_ms(lat_a, 100),
-                first_500ms_max=_ms(lat_f, 100), unmatched_s=seen['gone_s'],
-                shm_cleaned=_clean_shm(shm))
+    return dict(
+        before_dropped=drops_b,
+        before_p99=_ms(lat_b, 99),
+        after_sent=len(after),
+        after_dropped=drops_a,
+        after_p99=_ms(lat_a, 99),
+        after_max=_ms(lat_a, 100),
+        first_500ms_max=_ms(lat_f, 100),
+        unmatched_s=seen['gone_s'],
+        shm_cleaned=_clean_shm(shm),
+    )
 
 
 PAYLOAD_SETS = 100  # one set every 50 ms for the phase's 5 s, each sent once the last is answered
@@ -603,16 +687,22 @@ PAYLOAD_SETS = 100  # one set every 50 ms for the phase's 5 s, each sent once th
 def _payload_met(pay):
     """Every set took effect for what was sent after its answer, none mixed, none lost, and the
     sets kept coming (at least half of :data:`PAYLOAD_SETS`: an unanswered one stops them)."""
-    return (pay['not_one_payload'] == 0 and pay['stale_after_set'] == 0 and pay['dropped'] == 0
-            and pay['sets'] >= PAYLOAD_SETS // 2)
+    return (
+        pay['not_one_payload'] == 0
+        and pay['stale_after_set'] == 0
+        and pay['dropped'] == 0
+        and pay['sets'] >= PAYLOAD_SETS // 2
+    )
 
 
 def payload_fault(client, q, robot):
     import pt1300_dynamics as pt
+
     masses = [300.0, 50.0, 800.0, 0.0, 1200.0]
     qd, qdd = (0.1,) * 4, (0.5,) * 4
-    want = {m: np.array(pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total)
-            for m in masses}
+    want = {
+        m: np.array(pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total) for m in masses
+    }
     changes = []  # (time the set was sent, time its response arrived, mass)
     state = {'next': time.monotonic() + 0.05, 'i': 0, 'future': None, 'sent': 0}
 
@@ -646,8 +736,13 @@ def payload_fault(client, q, robot):
             later = [c for c in changes if c[0] < s and (c[1] is None or c[1] >= s)]
             if not later:
                 wrong_after_set += 1
-    return dict(sets=len(changes), answered=answered, dropped=len(sent) - answered,
-                not_one_payload=mixed, stale_after_set=wrong_after_set)
+    return dict(
+        sets=len(changes),
+        answered=answered,
+        dropped=len(sent) - answered,
+        not_one_payload=mixed,
+        stale_after_set=wrong_after_set,
+    )
 
 
 def restart_phase(client, node_proc, q, params, env):
@@ -661,8 +756,9 @@ def restart_phase(client, node_proc, q, params, env):
     t_start = time.time_ns()
     proc = _start_node(params, env)
     first = client.first_answer(q, timeout=60.0)
-    return proc, dict(first_answer_ms=(first - t_start) * 1e-6 if first else None,
-                      shm_cleaned=cleaned)
+    return proc, dict(
+        first_answer_ms=(first - t_start) * 1e-6 if first else None, shm_cleaned=cleaned
+    )
 
 
 def _pct(value):
@@ -672,10 +768,14 @@ def _pct(value):
 def _dump(path, r, client):
     def answered(sent):
         return np.array([client.answers.get(s, (-1,))[0] for s in sent], np.int64)
-    np.savez(path, t0=r['raw_t0'], burst_end=r['raw_burst_end'],
-             **{f'{k}_sent': np.array(r[f'raw_{k}'], np.int64) for k in
-                ('stream', 'burst', 'after')},
-             **{f'{k}_answered': answered(r[f'raw_{k}']) for k in ('stream', 'burst', 'after')})
+
+    np.savez(
+        path,
+        t0=r['raw_t0'],
+        burst_end=r['raw_burst_end'],
+        **{f'{k}_sent': np.array(r[f'raw_{k}'], np.int64) for k in ('stream', 'burst', 'after')},
+        **{f'{k}_answered': answered(r[f'raw_{k}']) for k in ('stream', 'burst', 'after')},
+    )
 
 
 # ------------------------------------------------------------------------------ report
@@ -689,13 +789,16 @@ def _machine():
     except OSError:
         pass
     from importlib.metadata import version
+
     try:
         rclpy_v = version('ros-jazzy-rclpy')
     except Exception:
         rclpy_v = '?'
-    return (f'{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} '
-            f'{platform.release()}, Python {platform.python_version()}, rclpy wheel {rclpy_v}, '
-            f'{os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")}')
+    return (
+        f'{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} '
+        f'{platform.release()}, Python {platform.python_version()}, rclpy wheel {rclpy_v}, '
+        f'{os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")}'
+    )
 
 
 def _mb(x):
@@ -717,8 +820,10 @@ def report(r, args, elapsed):
     def own(after):  # the recovery to the run's own normal latency, where that exceeds the goal
         if after['normal_ms'] is None or after['normal_ms'] <= GOALS['p99_ms']:
             return ''
-        return (f'; back within its own 1 kHz p99 ({after["normal_ms"]:.1f} ms) after '
-                f'{recovery(after, "recovery_own_ms")}')
+        return (
+            f'; back within its own 1 kHz p99 ({after["normal_ms"]:.1f} ms) after '
+            f'{recovery(after, "recovery_own_ms")}'
+        )
 
     growth = s['rss1'] - s['rss0']
     traj = r['trajectories']
@@ -732,17 +837,17 @@ def report(r, args, elapsed):
         f'`config/fastdds_node.xml`: {"yes" if args.fastdds_profile else "no, the default"}), '
         'client in a second process, trajectories from a third.',
         '',
-        f'**QoS**: reliable everywhere; the node\'s input `joint_trajectory` keep-last '
+        f"**QoS**: reliable everywhere; the node's input `joint_trajectory` keep-last "
         f'{args.depth} (its state outputs as deep, the others keep-last 10). Reliable, because a '
         f'lost trajectory or setpoint would be a silent fault; keep-last {args.depth}, because '
         'the queue must be bounded yet hold the setpoints that arrive while the node is held '
         'up: multi-point trajectories are computed and published on its worker thread (the '
-        'answer\'s write with the GIL released, rclpy\'s publish held it for up to ~200 ms, and '
-        'from a DDS participant of its own, the node\'s held its other writers up for ~100-160 '
+        "answer's write with the GIL released, rclpy's publish held it for up to ~200 ms, and "
+        "from a DDS participant of its own, the node's held its other writers up for ~100-160 "
         'ms), '
         'so the executor is held up for a few ms at most by the worker, but '
         'after a subscriber is SIGKILLed DDS keeps its reader matched until the lease it '
-        'announced expires (Fast DDS: 20 s; 3 s with the node\'s profile) and every publish to '
+        "announced expires (Fast DDS: 20 s; 3 s with the node's profile) and every publish to "
         'it costs several times more (bench/dead_reader.py), so the node falls up to the depth '
         'behind for that long (see the faults below); beyond the depth the '
         'oldest are overwritten (latest-wins). Nothing queues without '
@@ -751,8 +856,8 @@ def report(r, args, elapsed):
         '`joint_trajectory` as raw CDR bytes, answers whatever waits in its queue in one pass '
         '(the setpoints laid out alike checked and computed as rows of floats: '
         'pt1300_dynamics/ros/dispatch.py) and publishes every output as bytes '
-        '(pt1300_dynamics/ros/cdr.py). The stream\'s process sends pre-serialized setpoints '
-        'and times each answer by its arrival in its reader (Fast DDS\'s reception '
+        "(pt1300_dynamics/ros/cdr.py). The stream's process sends pre-serialized setpoints "
+        "and times each answer by its arrival in its reader (Fast DDS's reception "
         'timestamp), taking them from the reader every 50 ms: a Python callback per answer '
         'added ~2 ms to the p99 of even the bare echo here (its dispatch, not the node). The '
         'trajectories come from a planner process (also pre-serialized) that receives their '
@@ -764,15 +869,14 @@ def report(r, args, elapsed):
         '|---|---|---|',
         f'| nothing lost or crashed at 1 kHz ({args.seconds:g} s, with trajectories) | '
         f'{s["dropped"]} of {s["sent"]} setpoints dropped'
-        + (f' (sent at {", ".join(f"{x:g}" for x in s["lost_at"][:5])} s)' if s['lost_at']
-           else '')
+        + (f' (sent at {", ".join(f"{x:g}" for x in s["lost_at"][:5])} s)' if s['lost_at'] else '')
         + f'; {sq["dropped"]} outside the 2 s after each trajectory; node alive: {r["alive"]} | '
         f'{_verdict(s["dropped"] == 0 and r["alive"])} |',
         f'| p99 latency at 1 kHz <= {GOALS["p99_ms"]:g} ms | {s["p99"]:.3f} ms (median '
         f'{s["median"]:.3f}, max {s["max"]:.2f}); without the 2 s after each trajectory '
         f'{sq["p99"]:.3f} ms; the echo anchor {an["p99"]:.3f} ms. CPU steal (the '
-        f'hypervisor\'s share of this VM\'s CPU time) {_pct(s.get("steal"))} during the '
-        f'node\'s stream, {_pct(an.get("steal"))} during the echo\'s; process CPU: node '
+        f"hypervisor's share of this VM's CPU time) {_pct(s.get('steal'))} during the "
+        f"node's stream, {_pct(an.get('steal'))} during the echo's; process CPU: node "
         f'{s["cpu"]:.0f} %, echo {an["cpu"]:.0f} %. Node {_steal_text(s["by_steal"])}; '
         f'echo {_steal_text(an["by_steal"])} | '
         f'{_verdict(s["p99"] <= GOALS["p99_ms"])} |',
@@ -796,10 +900,9 @@ def report(r, args, elapsed):
         '',
         'The echo of bench/node_latency.py (JointTrajectory in, its header and positions out '
         'as a JointState; EventsExecutor, keep-last 200) computes nothing: what it misses, no '
-        'node meets on this machine today. Measured after the node\'s phases.',
+        "node meets on this machine today. Measured after the node's phases.",
         '',
-        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | echo CPU | '
-        'recovery |',
+        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | echo CPU | recovery |',
         '|---|---|---|---|---|---|---|---|---|',
         f'| echo, 1 kHz, {args.anchor_seconds:g} s | {an["sent"]} | {an["sent"] - an["dropped"]} '
         f'| {an["dropped"]} | {an["median"]:.3f} | {an["p99"]:.3f} | {an["max"]:.2f} | '
@@ -827,9 +930,12 @@ def report(r, args, elapsed):
         f'{a["dropped"]} | {a["median"]:.3f} | {a["p99"]:.3f} | {a["max"]:.2f} | |',
         '',
         'Multi-point trajectories sent during the 1 kHz stream (send -> feedforward/trajectory '
-        'received, in the planner process): ' + ', '.join(
+        'received, in the planner process): '
+        + ', '.join(
             f'{n} points ' + (f'{v:.1f} ms' if v is not None else 'NOT ANSWERED')
-            for n, v in traj.items()) + '.',
+            for n, v in traj.items()
+        )
+        + '.',
         '',
         '## Faults',
         '',
@@ -838,10 +944,18 @@ def report(r, args, elapsed):
         f'{sub["after_sent"]} dropped, p99 {sub["after_p99"]:.3f} ms, max '
         f'{sub["after_max"]:.2f} ms (first 500 ms: max {sub["first_500ms_max"]:.2f} ms); '
         'the listener, started with the environment of the node ('
-        + ('its Fast DDS profile: a 3 s lease' if args.fastdds_profile else
-           'Fast DDS defaults: a 20 s lease') + '), unmatched '
-        + (f'{sub["unmatched_s"]:.1f} s after the kill' if sub['unmatched_s'] is not None
-           else 'not within 30 s') + f'; {sub["shm_cleaned"]} stale shared-memory entries '
+        + (
+            'its Fast DDS profile: a 3 s lease'
+            if args.fastdds_profile
+            else 'Fast DDS defaults: a 20 s lease'
+        )
+        + '), unmatched '
+        + (
+            f'{sub["unmatched_s"]:.1f} s after the kill'
+            if sub['unmatched_s'] is not None
+            else 'not within 30 s'
+        )
+        + f'; {sub["shm_cleaned"]} stale shared-memory entries '
         'removed.',
         '* **payload_mass set every 50 ms while streaming at 1 kHz**, from when the killed '
         f'listener is unmatched ({pay["sets"]} sets of '
@@ -849,12 +963,15 @@ def report(r, args, elapsed):
         f'dropped): answers whose torque matches no single payload {pay["not_one_payload"]}; '
         f'answers to setpoints sent after a set was acknowledged that still used the old '
         f'payload {pay["stale_after_set"]} ({_verdict(_payload_met(pay))}'
-        + ('' if pay['sets'] >= PAYLOAD_SETS // 2 else
-           ': a set request went unanswered, so the next one was never sent')
+        + (
+            ''
+            if pay['sets'] >= PAYLOAD_SETS // 2
+            else ': a set request went unanswered, so the next one was never sent'
+        )
         + ').',
         '* **Node SIGKILLed mid-trajectory and restarted**: first answer '
-        + (f'{rst["first_answer_ms"]:.0f} ms' if rst['first_answer_ms'] is not None
-           else 'NEVER') + ' after the new process started (Python start-up, imports, robot '
+        + (f'{rst["first_answer_ms"]:.0f} ms' if rst['first_answer_ms'] is not None else 'NEVER')
+        + ' after the new process started (Python start-up, imports, robot '
         f'load and warm-up, discovery); {rst["shm_cleaned"]} shared-memory entries of the '
         f'killed process removed at once, {r["shm_cleaned_at_end"]} stale entries of this run '
         'at the end.',
@@ -871,17 +988,31 @@ def main():
     ap.add_argument('--params-file', default='config/pt1300_node.yaml')
     ap.add_argument('--seconds', type=float, default=60.0)
     ap.add_argument('--burst-seconds', type=float, default=5.0)
-    ap.add_argument('--anchor-seconds', type=float, default=10.0,
-                    help='1 kHz stream against the echo anchor before its burst')
-    ap.add_argument('--max-points', type=int, default=None,
-                    help='largest trajectory sent (default: max_points of the params file)')
-    ap.add_argument('--fastdds-profile', action='store_true',
-                    help='run the node on config/fastdds_node.xml, as the launch file\'s '
-                    'fastdds_profile:=true does (default: as ros2 run starts it, without)')
+    ap.add_argument(
+        '--anchor-seconds',
+        type=float,
+        default=10.0,
+        help='1 kHz stream against the echo anchor before its burst',
+    )
+    ap.add_argument(
+        '--max-points',
+        type=int,
+        default=None,
+        help='largest trajectory sent (default: max_points of the params file)',
+    )
+    ap.add_argument(
+        '--fastdds-profile',
+        action='store_true',
+        help="run the node on config/fastdds_node.xml, as the launch file's "
+        'fastdds_profile:=true does (default: as ros2 run starts it, without)',
+    )
     ap.add_argument('--out', default=str(REPO / 'docs' / 'RELIABILITY.md'))
-    ap.add_argument('--dump', metavar='NPZ',
-                    help='also save every setpoint of the load phase: sent and answered '
-                         'times, ns (to look at where the latency goes)')
+    ap.add_argument(
+        '--dump',
+        metavar='NPZ',
+        help='also save every setpoint of the load phase: sent and answered '
+        'times, ns (to look at where the latency goes)',
+    )
     ap.add_argument('--sender', help=argparse.SUPPRESS)
     ap.add_argument('--listener', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -892,6 +1023,7 @@ def main():
     import yaml
 
     from pt1300_dynamics.node import INPUT_DEPTH
+
     params = yaml.safe_load(Path(args.params_file).read_text())
     node_params = params['dynamics_node']['ros__parameters']
     if args.max_points is None:
@@ -900,14 +1032,21 @@ def main():
     env = dict(os.environ, RELIABILITY_DEPTH=str(args.depth))
     if args.fastdds_profile:
         from pt1300_dynamics.node import use_fastdds_profile
+
         if use_fastdds_profile(env) is None:
-            raise SystemExit('--fastdds-profile: Fast DDS is configured otherwise here '
-                             '(RMW_IMPLEMENTATION or a FASTRTPS/FASTDDS profile variable)')
+            raise SystemExit(
+                '--fastdds-profile: Fast DDS is configured otherwise here '
+                '(RMW_IMPLEMENTATION or a FASTRTPS/FASTDDS profile variable)'
+            )
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
-    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
-                      ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'], RELIABILITY_DEPTH=str(args.depth))
+    os.environ.update(
+        ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
+        ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'],
+        RELIABILITY_DEPTH=str(args.depth),
+    )
     import pt1300_dynamics as pt
+
     robot = pt.load_robot().with_payload(mass=node_params.get('payload_mass', 300.0))
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
     started = time.monotonic()
@@ -916,8 +1055,10 @@ def main():
     client = Client()
     gc.collect()
     gc.freeze()  # the same heap policy as dynamics_node: start-up objects are never walked again
-    results = {'date': datetime.datetime.now().astimezone().isoformat(timespec='seconds'),
-               'machine': _machine()}
+    results = {
+        'date': datetime.datetime.now().astimezone().isoformat(timespec='seconds'),
+        'machine': _machine(),
+    }
     try:
         if not client.wait_matched(timeout=30.0, poll=0.02):
             raise RuntimeError('dynamics_node not discovered')
@@ -936,8 +1077,7 @@ def main():
         end = time.monotonic() + 20.0  # the node gone from the graph before the anchor joins
         while client.pub.get_subscription_count() > 0 and time.monotonic() < end:
             client.spin_for(0.05)
-        print('anchor: the same stream and burst against a bare rclpy echo node ...',
-              flush=True)
+        print('anchor: the same stream and burst against a bare rclpy echo node ...', flush=True)
         results['anchor'] = anchor_phase(client, q, args, env)
     finally:
         client.close()

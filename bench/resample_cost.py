@@ -6,6 +6,7 @@ the machines are shared, so the ratio is the figure to read).
 
 Run: ``.venv/bin/python bench/resample_cost.py [--repeat N]``.
 """
+
 import argparse
 import statistics
 import time
@@ -42,8 +43,7 @@ def main():
     out = resample_uniform(t, q, qd, qdd, RESAMPLE_PERIOD)
     n = len(out.t)
     resample = median_time(lambda: resample_uniform(t, q, qd, qdd, RESAMPLE_PERIOD), args.repeat)
-    dynamics = median_time(lambda: pt.inverse_dynamics(robot, out.q, out.qd, out.qdd),
-                           args.repeat)
+    dynamics = median_time(lambda: pt.inverse_dynamics(robot, out.q, out.qd, out.qdd), args.repeat)
     print(f'{len(t)} points in, {n} out at {RESAMPLE_PERIOD * 1e3:g} ms')
     print(f'resample_uniform : {resample / n * 1e6:8.3f} us per point')
     print(f'inverse_dynamics : {dynamics / n * 1e6:8.3f} us per point')

@@ -3,13 +3,14 @@
 The benchmark clients drive their executor with ``spin_once`` loops (``spin`` and
 ``spin_until_future_complete`` misbehave in this rclpy, see shared/ROS2_ON_PYPI.md).
 """
+
 import os
 import signal
 import struct
 import subprocess
 import time
 
-_STAMP = struct.Struct('<iI')   # header.stamp, after the 4-byte CDR encapsulation header
+_STAMP = struct.Struct('<iI')  # header.stamp, after the 4-byte CDR encapsulation header
 
 
 def cpu_ticks():
@@ -68,7 +69,8 @@ class SpinOnceClient:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if self.pub.get_subscription_count() > 0 and all(
-                    s.get_publisher_count() > 0 for s in self.answer_subscriptions()):
+                s.get_publisher_count() > 0 for s in self.answer_subscriptions()
+            ):
                 return True
             self.executor.spin_once(timeout_sec=poll)
         return False
@@ -90,9 +92,9 @@ class ArrivalRecorder:
 
     def __init__(self, context, msg_type, topic, qos, name):
         import rclpy
+
         self.node = rclpy.create_node(name, context=context)
-        self.subscription = self.node.create_subscription(msg_type, topic, _ignore, qos,
-                                                          raw=True)
+        self.subscription = self.node.create_subscription(msg_type, topic, _ignore, qos, raw=True)
         self._type = msg_type
         self._next = 0.0
 
@@ -112,8 +114,10 @@ class ArrivalRecorder:
                     return
                 received = taken[1]['received_timestamp']
                 if received <= 0:
-                    raise RuntimeError('this rmw gives no reception timestamps: '
-                                       'ArrivalRecorder cannot time the answers')
+                    raise RuntimeError(
+                        'this rmw gives no reception timestamps: '
+                        'ArrivalRecorder cannot time the answers'
+                    )
                 on_answer(received, taken[0])
 
     def destroy(self):
@@ -136,10 +140,15 @@ class RawSetpoints:
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
         from pt1300_dynamics.ros import cdr
+
         msg = JointTrajectory(joint_names=list(names))
-        msg.points = [JointTrajectoryPoint(positions=[0.0] * len(names),
-                                           velocities=[0.0] * len(names),
-                                           accelerations=[0.0] * len(names))]
+        msg.points = [
+            JointTrajectoryPoint(
+                positions=[0.0] * len(names),
+                velocities=[0.0] * len(names),
+                accelerations=[0.0] * len(names),
+            )
+        ]
         self._buf = bytearray(serialize_message(msg))
         parsed = cdr.parse_joint_trajectory(bytes(self._buf))
         values = struct.Struct(f'<{len(names)}d')

@@ -16,6 +16,7 @@
   lease it announced), unless RMW_IMPLEMENTATION is not Fast DDS or a Fast DDS profile is
   configured already (``pt1300_dynamics.ros.runtime.use_fastdds_profile``).
 """
+
 import os
 
 from ament_index_python.packages import get_package_share_directory
@@ -28,15 +29,19 @@ from launch import LaunchDescription
 
 PACKAGE = 'pt1300_dynamics'
 ARGUMENTS = {
-    'params_file': ('config/pt1300_node.yaml', 'Parameters of dynamics_node (YAML); relative '
-                    'paths are in share/pt1300_dynamics'),
+    'params_file': (
+        'config/pt1300_node.yaml',
+        'Parameters of dynamics_node (YAML); relative paths are in share/pt1300_dynamics',
+    ),
     'namespace': ('', 'Namespace of every node and its topics (e.g. cell_a)'),
     'use_sim_time': ('false', 'Use /clock (true|false)'),
     'log_level': ('info', 'Log level of every node (debug|info|warn|error)'),
     'description': ('false', 'Start robot_state_publisher with the URDF (true|false)'),
     'model': ('full', 'Body set of the URDF: full | paper'),
-    'joint_states_topic': ('joint_states', "The cell's joint states, robot_state_publisher's "
-                           'input'),
+    'joint_states_topic': (
+        'joint_states',
+        "The cell's joint states, robot_state_publisher's input",
+    ),
     'rviz': ('false', 'Start RViz with the packaged config (true|false)'),
     'fastdds_profile': ('false', 'Run dynamics_node on config/fastdds_node.xml (true|false)'),
 }
@@ -60,31 +65,59 @@ def _nodes(context):
     env = {}
     if _truthy(arg['fastdds_profile']):  # the node's environment, as runtime.py decides it
         from pt1300_dynamics.ros.runtime import FASTDDS_ENV, use_fastdds_profile
+
         full = dict(os.environ)
         if use_fastdds_profile(full):
             env = {name: full[name] for name in FASTDDS_ENV}
-    nodes = [Node(package=PACKAGE, executable='dynamics_node', name='dynamics_node',
-                  namespace=arg['namespace'], parameters=[params, sim_time],
-                  ros_arguments=ros_args, additional_env=env, output='screen',
-                  emulate_tty=True)]
+    nodes = [
+        Node(
+            package=PACKAGE,
+            executable='dynamics_node',
+            name='dynamics_node',
+            namespace=arg['namespace'],
+            parameters=[params, sim_time],
+            ros_arguments=ros_args,
+            additional_env=env,
+            output='screen',
+            emulate_tty=True,
+        )
+    ]
     if _truthy(arg['description']):
         urdf = 'pt1300.urdf' if arg['model'] == 'full' else f'pt1300_{arg["model"]}.urdf'
         with open(_share('urdf', urdf), encoding='utf-8') as fh:
             description = fh.read()
-        nodes.append(Node(package='robot_state_publisher', executable='robot_state_publisher',
-                          namespace=arg['namespace'],
-                          parameters=[{'robot_description': description}, sim_time],
-                          remappings=[('joint_states', arg['joint_states_topic'])],
-                          ros_arguments=ros_args, output='screen'))
-    nodes.append(Node(package='rviz2', executable='rviz2', namespace=arg['namespace'],
-                      arguments=['-d', _share('rviz', 'pt1300.rviz')], parameters=[sim_time],
-                      ros_arguments=ros_args, additional_env=env,
-                      condition=IfCondition(arg['rviz']), output='screen'))
+        nodes.append(
+            Node(
+                package='robot_state_publisher',
+                executable='robot_state_publisher',
+                namespace=arg['namespace'],
+                parameters=[{'robot_description': description}, sim_time],
+                remappings=[('joint_states', arg['joint_states_topic'])],
+                ros_arguments=ros_args,
+                output='screen',
+            )
+        )
+    nodes.append(
+        Node(
+            package='rviz2',
+            executable='rviz2',
+            namespace=arg['namespace'],
+            arguments=['-d', _share('rviz', 'pt1300.rviz')],
+            parameters=[sim_time],
+            ros_arguments=ros_args,
+            additional_env=env,
+            condition=IfCondition(arg['rviz']),
+            output='screen',
+        )
+    )
     return nodes
 
 
 def generate_launch_description():
     return LaunchDescription(
-        [DeclareLaunchArgument(name, default_value=default, description=text)
-         for name, (default, text) in ARGUMENTS.items()]
-        + [OpaqueFunction(function=_nodes)])
+        [
+            DeclareLaunchArgument(name, default_value=default, description=text)
+            for name, (default, text) in ARGUMENTS.items()
+        ]
+        + [OpaqueFunction(function=_nodes)]
+    )

@@ -4,6 +4,7 @@
 every sample, Kane torques split as eq (7). :func:`summarize_move` gives the per-axis figures a
 drive engineer reads off Fig 7 (peak |tau| and when, RMS tau, peak speed, peak power).
 """
+
 from __future__ import annotations
 
 import csv
@@ -14,19 +15,25 @@ import numpy as np
 from .dynamics import Effort, inverse_dynamics
 from .motion import Trajectory, plan_linear_move
 
-__all__ = ['Move', 'MoveSummary', 'plan_move', 'summarize_move', 'write_move_csv',
-           'read_joint_csv',
-           'plot_move']
+__all__ = [
+    'Move',
+    'MoveSummary',
+    'plan_move',
+    'summarize_move',
+    'write_move_csv',
+    'read_joint_csv',
+    'plot_move',
+]
 
 
 class MoveSummary(NamedTuple):
     """Per-axis figures of a sampled move, each (4,): N*m, s, N*m, rad/s, W."""
 
-    peak_torque: np.ndarray   # max |tau|
-    peak_time: np.ndarray     # time of max |tau|
-    rms_torque: np.ndarray    # sqrt(1/T int tau^2 dt), trapezoidal
-    peak_speed: np.ndarray    # max |qd|
-    peak_power: np.ndarray    # max |tau qd|
+    peak_torque: np.ndarray  # max |tau|
+    peak_time: np.ndarray  # time of max |tau|
+    rms_torque: np.ndarray  # sqrt(1/T int tau^2 dt), trapezoidal
+    peak_speed: np.ndarray  # max |qd|
+    peak_power: np.ndarray  # max |tau qd|
 
 
 class Move(NamedTuple):
@@ -44,17 +51,24 @@ def summarize_move(t, qd, torque):
     qd = np.asarray(qd, dtype=float)
     torque = np.asarray(torque, dtype=float)
     if t.ndim != 1 or t.size < 2 or qd.shape != (t.size, 4) or torque.shape != (t.size, 4):
-        raise ValueError(f'Expected t (n,), qd and torque (n, 4) with n >= 2, got {t.shape}, '
-                         f'{qd.shape}, {torque.shape}')
+        raise ValueError(
+            f'Expected t (n,), qd and torque (n, 4) with n >= 2, got {t.shape}, '
+            f'{qd.shape}, {torque.shape}'
+        )
     span = t[-1] - t[0]
     if not span > 0.0:
         raise ValueError('times must increase')
     abs_tau = np.abs(torque)
     i_peak = np.argmax(abs_tau, axis=0)
-    sq = torque ** 2
+    sq = torque**2
     mean_sq = np.sum(0.5 * (sq[1:] + sq[:-1]) * np.diff(t)[:, None], axis=0) / span
-    return MoveSummary(abs_tau[i_peak, np.arange(4)], t[i_peak], np.sqrt(mean_sq),
-                       np.max(np.abs(qd), axis=0), np.max(np.abs(torque * qd), axis=0))
+    return MoveSummary(
+        abs_tau[i_peak, np.arange(4)],
+        t[i_peak],
+        np.sqrt(mean_sq),
+        np.max(np.abs(qd), axis=0),
+        np.max(np.abs(torque * qd), axis=0),
+    )
 
 
 def plan_move(robot, start, goal, duration, dt=0.001, payload_mass=None, branch='elbow_up'):
@@ -74,9 +88,15 @@ def write_move_csv(path, move, joint_names):
     traj, eff = move.trajectory, move.effort
     cols = ['t', 'x', 'y', 'z', 'yaw']
     blocks = [traj.t[:, None], traj.pose]
-    for label, arr in (('q', traj.q), ('qd', traj.qd), ('qdd', traj.qdd),
-                       ('tau', eff.total), ('tau_inertial', eff.inertial),
-                       ('tau_coriolis', eff.coriolis), ('tau_gravity', eff.gravity)):
+    for label, arr in (
+        ('q', traj.q),
+        ('qd', traj.qd),
+        ('qdd', traj.qdd),
+        ('tau', eff.total),
+        ('tau_inertial', eff.inertial),
+        ('tau_coriolis', eff.coriolis),
+        ('tau_gravity', eff.gravity),
+    ):
         cols += [f'{label}_{name}' for name in joint_names]
         blocks.append(arr)
     data = np.hstack(blocks)
@@ -84,7 +104,6 @@ def write_move_csv(path, move, joint_names):
         writer = csv.writer(fh)
         writer.writerow(cols)
         writer.writerows(data.tolist())
-
 
 
 def read_joint_csv(path, joint_names, required=('q',)):
@@ -120,21 +139,25 @@ def read_joint_csv(path, joint_names, required=('q',)):
         raise ValueError(f'{path}: expected a column t (s), got {", ".join(header)}')
     missing = [f'{p}_{n}' for p in required for n in joint_names if f'{p}_{n}' not in header]
     if missing:
-        raise ValueError(f'{path}: expected columns t, ' + ', '.join(f'{p}_<joint>...'
-                                                                   for p in required)
-                         + f' for joints {", ".join(joint_names)}; missing {", ".join(missing)}')
+        raise ValueError(
+            f'{path}: expected columns t, '
+            + ', '.join(f'{p}_<joint>...' for p in required)
+            + f' for joints {", ".join(joint_names)}; missing {", ".join(missing)}'
+        )
     t = data[:, header.index('t')]
     if not np.all(np.isfinite(data)) or not np.all(np.diff(t) > 0.0):
         raise ValueError(f'{path}: times must increase and values be finite')
     return t, columns
+
 
 def plot_move(path, move, title=None, paper_peaks=(0.12, 0.36)):
     """Fig-7-style plot: tau2 (main arm) and tau3 (forearm) and their eq (7) parts vs time."""
     plt = pyplot()
     t, eff, summ = move.trajectory.t, move.effort, move.summary
     fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    for ax, j, label, t_paper in zip(axes, (1, 2), ('main arm $\\tau_2$', 'forearm $\\tau_3$'),
-                                     paper_peaks):
+    for ax, j, label, t_paper in zip(
+        axes, (1, 2), ('main arm $\\tau_2$', 'forearm $\\tau_3$'), paper_peaks
+    ):
         ax.plot(t, eff.total[:, j], 'k', lw=2, label='total')
         ax.plot(t, eff.inertial[:, j], '--', label='inertial')
         ax.plot(t, eff.coriolis[:, j], ':', label='Coriolis + centrifugal')
@@ -152,8 +175,10 @@ def plot_move(path, move, title=None, paper_peaks=(0.12, 0.36)):
 def pyplot():
     """matplotlib.pyplot on the non-interactive Agg backend (files only, no display needed)."""
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
     return plt
 
 

@@ -17,6 +17,7 @@ sums are linear in per-body constants and summed once. Every term is a polynomia
 in ``f`` (times qdd, or qd qd), expanded exactly into the few nonzero monomials and evaluated in
 one gather-multiply-matmul (:func:`evaluate_terms`).
 """
+
 from __future__ import annotations
 
 import math
@@ -27,13 +28,21 @@ import numpy as np
 
 from .model import ORIENTATIONS
 
-__all__ = ['CompiledDynamics', 'compile_dynamics', 'compiled', 'cached', 'description_key',
-           'lumps', 'terms', 'evaluate_terms', 'evaluate_points']
+__all__ = [
+    'CompiledDynamics',
+    'compile_dynamics',
+    'compiled',
+    'cached',
+    'description_key',
+    'lumps',
+    'terms',
+    'evaluate_terms',
+    'evaluate_points',
+]
 
 _S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # e_z x (turret frame)
 _EZ = np.array([0.0, 0.0, 1.0])
 _GROUP = {name: i for i, name in enumerate(ORIENTATIONS)}  # main_arm, forearm, level, tool
-
 
 
 # --------------------------------------------------------------------------------------------
@@ -61,15 +70,25 @@ def _derivatives(f):
 def _velocity_features(f, qd):
     """``f_vv = sum_j d2f/dq_j2 qd_j^2`` (each feature depends on one joint only)."""
     w2 = qd[..., 1:] ** 2
-    return -f * np.concatenate([np.zeros(f.shape[:-1] + (1,)), w2[..., [0]], w2[..., [0]],
-                                w2[..., [1]], w2[..., [1]], w2[..., [2]], w2[..., [2]]], -1)
+    return -f * np.concatenate(
+        [
+            np.zeros(f.shape[:-1] + (1,)),
+            w2[..., [0]],
+            w2[..., [0]],
+            w2[..., [1]],
+            w2[..., [1]],
+            w2[..., [2]],
+            w2[..., [2]],
+        ],
+        -1,
+    )
 
 
 def _h_matrix(f, df):
     """``H`` (..., 14, 4): partial velocities are ``v_k = L_k H`` with ``L_k = [S C_k, C_k]``."""
     H = np.zeros(f.shape[:-1] + (14, 4))
-    H[..., :7, 0] = f          # j = 1: e_z x p, the waist turns the whole turret frame
-    H[..., 7:, :] = df         # j = 2..4: d p / d q_j
+    H[..., :7, 0] = f  # j = 1: e_z x p, the waist turns the whole turret frame
+    H[..., 7:, :] = df  # j = 2..4: d p / d q_j
     return H
 
 
@@ -120,9 +139,9 @@ def _group_rotations(c, s):
 
 # --------------------------------------------------------------------------------------------
 class _Lump(NamedTuple):
-    A: np.ndarray       # (14, 14)  sum m L^T L
-    B: np.ndarray       # (14, 21)  sum m L^T N,   N = [C, 2 S C, S S C]
-    bg: np.ndarray      # (14,)     g sum m L^T e_z
+    A: np.ndarray  # (14, 14)  sum m L^T L
+    B: np.ndarray  # (14, 21)  sum m L^T N,   N = [C, 2 S C, S S C]
+    bg: np.ndarray  # (14,)     g sum m L^T e_z
     inertia: np.ndarray  # (4, 3, 3) summed body-frame inertia per orientation group
 
 
@@ -135,10 +154,10 @@ class _Poly(NamedTuple):
     degree 3 vanish identically (e . (e x I e) = 0).
     """
 
-    KM: np.ndarray   # (N_PHI * 4, 4)      inertial: (phi x qdd) -> tau
-    KV: np.ndarray   # (N_PHI * N_PSI, 4)  velocity: (phi x psi) -> tau
-    KG: np.ndarray   # (28, 4)       gravity:  phi -> tau
-    MM: np.ndarray   # (28, 16)      mass matrix: phi -> M (row-major 4 x 4)
+    KM: np.ndarray  # (N_PHI * 4, 4)      inertial: (phi x qdd) -> tau
+    KV: np.ndarray  # (N_PHI * N_PSI, 4)  velocity: (phi x psi) -> tau
+    KG: np.ndarray  # (28, 4)       gravity:  phi -> tau
+    MM: np.ndarray  # (28, 16)      mass matrix: phi -> M (row-major 4 x 4)
 
 
 class _Terms(NamedTuple):
@@ -149,12 +168,12 @@ class _Terms(NamedTuple):
     ``[inertial, velocity, gravity] = KT @ terms`` (12 rows).
     """
 
-    fpair: tuple         # (fi, fj) int arrays
-    wpair: tuple         # (wk, wl) int arrays
-    term: tuple          # (ta, tb) int arrays, one entry per nonzero monomial
-    KT: np.ndarray       # (12, nterms)
-    MM: np.ndarray       # (28, 16) mass matrix from the monomials
-    KG: np.ndarray       # (28, 4) gravity from the monomials
+    fpair: tuple  # (fi, fj) int arrays
+    wpair: tuple  # (wk, wl) int arrays
+    term: tuple  # (ta, tb) int arrays, one entry per nonzero monomial
+    KT: np.ndarray  # (12, nterms)
+    MM: np.ndarray  # (28, 16) mass matrix from the monomials
+    KG: np.ndarray  # (28, 4) gravity from the monomials
     point: object = None  # one state in Python floats -> the 12 numbers (_point_factory)
 
 
@@ -166,21 +185,21 @@ class CompiledDynamics(NamedTuple):
     """
 
     names: tuple
-    mass: np.ndarray     # (B,)
-    C: np.ndarray        # (B, 3, 7)
-    group: np.ndarray    # (B,) int
+    mass: np.ndarray  # (B,)
+    C: np.ndarray  # (B, 3, 7)
+    group: np.ndarray  # (B,) int
     inertia: np.ndarray  # (B, 3, 3)
-    bodies: _Lump        # the body set, plus the payload's own (unscaled) inertia
+    bodies: _Lump  # the body set, plus the payload's own (unscaled) inertia
     payload_unit: _Lump  # the payload's translational terms per kg
     poly_bodies: _Poly
     poly_payload_unit: _Poly
-    structure: tuple     # (index, rows): the monomials nonzero for any payload mass
+    structure: tuple  # (index, rows): the monomials nonzero for any payload mass
     point_factory: object  # KT -> its one-state evaluator (_point_factory)
-    poly_by_mass: dict   # payload mass -> _Terms, a small bounded cache
+    poly_by_mass: dict  # payload mass -> _Terms, a small bounded cache
 
 
 def _lump(mass, C, group, inertia, gravity):
-    L = np.concatenate([_S @ C, C], axis=-1)                       # (B, 3, 14)
+    L = np.concatenate([_S @ C, C], axis=-1)  # (B, 3, 14)
     N = np.concatenate([C, 2.0 * (_S @ C), _S @ _S @ C], axis=-1)  # (B, 3, 21)
     A = np.einsum('b,bia,bic->ac', mass, L, L)
     Bm = np.einsum('b,bia,bic->ac', mass, L, N)
@@ -210,7 +229,7 @@ def _polarize(lump):
         for j in range(i + 1, 6):
             pair[i, j] = len(pts)
             pts.append(np.eye(6)[i] + np.eye(6)[j])
-    f = np.column_stack([np.ones(len(pts)), np.array(pts)])     # (28, 7)
+    f = np.column_stack([np.ones(len(pts)), np.array(pts)])  # (28, 7)
 
     def by_point(values):  # values (28, ...) at the points -> (28 monomials, ...)
         out = np.zeros_like(values)
@@ -233,14 +252,21 @@ def _polarize(lump):
 
     # All probes in one evaluation: qdd = e_a (4), qd = e_b + e_c (b <= c, 10), and rest (1).
     n, eye = len(pts), np.eye(4)
-    probe_qd = np.concatenate([np.zeros((4, 4)), eye[_PSI_I] + eye[_PSI_J] * (_PSI_I != _PSI_J)
-                               [:, None], np.zeros((1, 4))])
+    probe_qd = np.concatenate(
+        [
+            np.zeros((4, 4)),
+            eye[_PSI_I] + eye[_PSI_J] * (_PSI_I != _PSI_J)[:, None],
+            np.zeros((1, 4)),
+        ]
+    )
     probe_qdd = np.concatenate([eye, np.zeros((11, 4))])
     shape = (len(probe_qd), n, 4)
     inertial, velocity, gravity = _eval_lumped(
         np.broadcast_to(f, (len(probe_qd),) + f.shape).reshape(-1, 7),
         np.broadcast_to(probe_qd[:, None], shape).reshape(-1, 4),
-        np.broadcast_to(probe_qdd[:, None], shape).reshape(-1, 4), lump)
+        np.broadcast_to(probe_qdd[:, None], shape).reshape(-1, 4),
+        lump,
+    )
     inertial, velocity = inertial.reshape(shape), velocity.reshape(shape)
     KM = np.zeros((28, 4, 4))
     for a in range(4):  # column a of M: the inertial torques for qdd = e_a
@@ -253,7 +279,7 @@ def _polarize(lump):
             vel = vel - single[b] - single[c]
         KV[:, k, :] = coeffs(vel)
     KG = coeffs(gravity.reshape(shape)[-1])
-    MM = np.swapaxes(KM, 1, 2).reshape(28, 16)   # M[i, a] = tau_i for qdd = e_a
+    MM = np.swapaxes(KM, 1, 2).reshape(28, 16)  # M[i, a] = tau_i for qdd = e_a
     return _Poly(KM.reshape(28 * 4, 4), KV.reshape(28 * 10, 4), KG, MM)
 
 
@@ -273,8 +299,13 @@ def compile_dynamics(robot):
     pg = np.array([_GROUP[pay.orientation]])
     # the payload's inertia does not scale with a payload_mass override: keep it with the
     # bodies, and only its translational terms per kg apart
-    lump_b = _lump(np.append(mass, 0.0), np.concatenate([C, pC]), np.append(group, pg),
-                   np.concatenate([inertia, pay.inertia[None]]), robot.gravity)
+    lump_b = _lump(
+        np.append(mass, 0.0),
+        np.concatenate([C, pC]),
+        np.append(group, pg),
+        np.concatenate([inertia, pay.inertia[None]]),
+        robot.gravity,
+    )
     lump_p = _lump(np.ones(1), pC, pg, np.zeros((1, 3, 3)), robot.gravity)
     poly_b, poly_p = _polarize(lump_b), _polarize(lump_p)
     structure = _structure(poly_b, poly_p)
@@ -282,9 +313,18 @@ def compile_dynamics(robot):
     pattern = ((_stacked(poly_b)[rows] != 0.0) | (_stacked(poly_p)[rows] != 0.0)).T
     return CompiledDynamics(
         tuple(b.name for b in bodies) + (pay.name,),
-        np.append(mass, pay.mass), np.concatenate([C, pC]), np.append(group, pg),
-        np.concatenate([inertia, pay.inertia[None]]), lump_b, lump_p,
-        poly_b, poly_p, structure, _point_factory(structure[0], pattern), {})
+        np.append(mass, pay.mass),
+        np.concatenate([C, pC]),
+        np.append(group, pg),
+        np.concatenate([inertia, pay.inertia[None]]),
+        lump_b,
+        lump_p,
+        poly_b,
+        poly_p,
+        structure,
+        _point_factory(structure[0], pattern),
+        {},
+    )
 
 
 # Compilations by robot (weakly: they go with it), and by the content that determines them, so
@@ -296,9 +336,17 @@ _MAX_CONTENT = 32
 
 def description_key(robot):
     """What a compilation depends on: gravity, the bodies, the payload's shape (not its mass)."""
+
     def body(b, with_mass=True):
-        return (b.name, b.orientation, b.point.tobytes(), b.main_arm, b.forearm,
-                b.com.tobytes(), b.inertia.tobytes()) + ((b.mass,) if with_mass else ())
+        return (
+            b.name,
+            b.orientation,
+            b.point.tobytes(),
+            b.main_arm,
+            b.forearm,
+            b.com.tobytes(),
+            b.inertia.tobytes(),
+        ) + ((b.mass,) if with_mass else ())
 
     return (robot.gravity, tuple(body(b) for b in robot.bodies), body(robot.payload, False))
 
@@ -333,8 +381,8 @@ def lumps(comp, m):
 
 # The rows of _stacked: one block per part of eq (7), each monomial phi (N_PHI) times the
 # inertial w products (qdd, N_QDD), the velocity ones (qd qd, N_PSI) or 1 (gravity).
-N_PHI = len(_PHI_I)                      # 28 monomials f_i f_j, i <= j
-N_PSI = len(_PSI_I)                      # 10 speed products qd_b qd_c, b <= c
+N_PHI = len(_PHI_I)  # 28 monomials f_i f_j, i <= j
+N_PSI = len(_PSI_I)  # 10 speed products qd_b qd_c, b <= c
 N_QDD = 4
 INERTIAL_ROWS = slice(0, N_PHI * N_QDD)
 VELOCITY_ROWS = slice(INERTIAL_ROWS.stop, INERTIAL_ROWS.stop + N_PHI * N_PSI)
@@ -355,14 +403,26 @@ def _stacked(poly):
 
 
 # Rows of _stacked as (f pair, w pair)
-_TERM_F = np.column_stack([
-    np.concatenate([np.repeat(_PHI_I, N_QDD), np.repeat(_PHI_I, N_PSI), _PHI_I]),
-    np.concatenate([np.repeat(_PHI_J, N_QDD), np.repeat(_PHI_J, N_PSI), _PHI_J])])
-_TERM_W = np.column_stack([
-    np.concatenate([np.tile(W_QDD + np.arange(N_QDD), N_PHI), np.tile(W_QD + _PSI_I, N_PHI),
-                    np.full(N_PHI, W_ONE)]),
-    np.concatenate([np.full(N_PHI * N_QDD, W_ONE), np.tile(W_QD + _PSI_J, N_PHI),
-                    np.full(N_PHI, W_ONE)])])
+_TERM_F = np.column_stack(
+    [
+        np.concatenate([np.repeat(_PHI_I, N_QDD), np.repeat(_PHI_I, N_PSI), _PHI_I]),
+        np.concatenate([np.repeat(_PHI_J, N_QDD), np.repeat(_PHI_J, N_PSI), _PHI_J]),
+    ]
+)
+_TERM_W = np.column_stack(
+    [
+        np.concatenate(
+            [
+                np.tile(W_QDD + np.arange(N_QDD), N_PHI),
+                np.tile(W_QD + _PSI_I, N_PHI),
+                np.full(N_PHI, W_ONE),
+            ]
+        ),
+        np.concatenate(
+            [np.full(N_PHI * N_QDD, W_ONE), np.tile(W_QD + _PSI_J, N_PHI), np.full(N_PHI, W_ONE)]
+        ),
+    ]
+)
 
 
 def _structure(poly_b, poly_p):
@@ -386,8 +446,9 @@ def terms(comp, m):
         b, p = comp.poly_bodies, comp.poly_payload_unit
         (fpair, wpair, term), rows = comp.structure
         KT = np.ascontiguousarray((_stacked(b) + m * _stacked(p))[rows].T)
-        out = _Terms(fpair, wpair, term, KT, b.MM + m * p.MM, b.KG + m * p.KG,
-                     comp.point_factory(KT))
+        out = _Terms(
+            fpair, wpair, term, KT, b.MM + m * p.MM, b.KG + m * p.KG, comp.point_factory(KT)
+        )
         if len(comp.poly_by_mass) >= 64:  # a node may see many payload changes: stay bounded
             comp.poly_by_mass.pop(next(iter(comp.poly_by_mass)))
         comp.poly_by_mass[m] = out
@@ -465,14 +526,24 @@ def _point_factory(index, pattern):
     def product(x, y):  # x * 1.0 is x, bit for bit: what the numpy path computes
         return x if y == '1.0' else (y if x == '1.0' else f'{x} * {y}')
 
-    body = ['_, q2, q3, q4 = q', 'v1, v2, v3, v4 = qd', 'a1, a2, a3, a4 = qdd',
-            'c2, s2, c3, s3, c4, s4 = cos(q2), sin(q2), cos(q3), sin(q3), cos(q4), sin(q4)']
-    body += [f'F{n} = {product(f_name[i], f_name[j])}'
-             for n, (i, j) in enumerate(zip(fi.tolist(), fj.tolist()))]
-    body += [f'W{n} = {product(w_name[k], w_name[m])}'
-             for n, (k, m) in enumerate(zip(wk.tolist(), wl.tolist()))]
-    body += [f'T{n} = {product(f"F{a}", f"W{b}")}'
-             for n, (a, b) in enumerate(zip(ta.tolist(), tb.tolist()))]
+    body = [
+        '_, q2, q3, q4 = q',
+        'v1, v2, v3, v4 = qd',
+        'a1, a2, a3, a4 = qdd',
+        'c2, s2, c3, s3, c4, s4 = cos(q2), sin(q2), cos(q3), sin(q3), cos(q4), sin(q4)',
+    ]
+    body += [
+        f'F{n} = {product(f_name[i], f_name[j])}'
+        for n, (i, j) in enumerate(zip(fi.tolist(), fj.tolist()))
+    ]
+    body += [
+        f'W{n} = {product(w_name[k], w_name[m])}'
+        for n, (k, m) in enumerate(zip(wk.tolist(), wl.tolist()))
+    ]
+    body += [
+        f'T{n} = {product(f"F{a}", f"W{b}")}'
+        for n, (a, b) in enumerate(zip(ta.tolist(), tb.tolist()))
+    ]
     sums, n_k = [], 0
     for row in pattern:
         cols = np.flatnonzero(row).tolist()
@@ -480,9 +551,14 @@ def _point_factory(index, pattern):
         n_k += len(cols)
     coefficients = ', '.join(f'k{i}' for i in range(n_k))
     source = '\n'.join(
-        ['def make(k):', f'    {coefficients}{"," if n_k == 1 else ""} = k',
-         '    def point(q, qd, qdd):'] + [f'        {line}' for line in body]
-        + ['        return [' + ', '.join(sums) + ']', '    return point'])
+        [
+            'def make(k):',
+            f'    {coefficients}{"," if n_k == 1 else ""} = k',
+            '    def point(q, qd, qdd):',
+        ]
+        + [f'        {line}' for line in body]
+        + ['        return [' + ', '.join(sums) + ']', '    return point']
+    )
     namespace = {'cos': math.cos, 'sin': math.sin}
     exec(compile(source, '<pt1300_dynamics.compiled._point_factory>', 'exec'), namespace)
     make = namespace['make']
@@ -548,6 +624,6 @@ def _rotational(c, s, qd, Ig):
     M = np.einsum('...gia,...gib->...ab', Wb, IW)
     omega = np.einsum('...gia,...a->...gi', Wb, qd)
     h = np.einsum('gij,...gj->...gi', Ig, alpha) + np.cross(
-        omega, np.einsum('gij,...gj->...gi', Ig, omega))
+        omega, np.einsum('gij,...gj->...gi', Ig, omega)
+    )
     return M, np.einsum('...gia,...gi->...a', Wb, h)
-

@@ -18,6 +18,7 @@ split: the frozen robot holds no cache); the literal body-by-body eq (6) is
 one gather-multiply-matmul; ``method='lumped'`` and the body-by-body ``method='bodies'`` are kept,
 and the tests hold all three equal.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -31,11 +32,18 @@ from .compiled import _BLOCK  # noqa: F401  (the block size, read by the tests)
 from .kinematics import as_joint_array
 
 __all__ = [
-    'Effort', 'Energy', 'PartialVelocities', 'inverse_dynamics', 'inverse_dynamics_rows',
-    'mass_matrix', 'gravity_torque', 'energy', 'forward_dynamics', 'partial_velocities',
+    'Effort',
+    'Energy',
+    'PartialVelocities',
+    'inverse_dynamics',
+    'inverse_dynamics_rows',
+    'mass_matrix',
+    'gravity_torque',
+    'energy',
+    'forward_dynamics',
+    'partial_velocities',
     'body_com_positions',
 ]
-
 
 
 class Effort(NamedTuple):
@@ -68,13 +76,13 @@ class PartialVelocities(NamedTuple):
     linear: np.ndarray
     angular: np.ndarray
 
+
 def _terms(robot, payload_mass):
     return _cmp.terms(_cmp.compiled(robot), _payload(robot, payload_mass))
 
 
 def _payload(robot, payload_mass):
     return robot.payload_mass if payload_mass is None else _check_mass(payload_mass)
-
 
 
 def _check_mass(m):
@@ -91,8 +99,10 @@ def _broadcast(*arrays, names=('q', 'qd', 'qdd')):
     try:
         return np.broadcast_arrays(*arrs)
     except ValueError:
-        raise ValueError(f'Expected `{"`, `".join(names[:len(arrs)])}` to broadcast together, '
-                         'got shapes ' + ', '.join(str(a.shape) for a in arrs)) from None
+        raise ValueError(
+            f'Expected `{"`, `".join(names[: len(arrs)])}` to broadcast together, '
+            'got shapes ' + ', '.join(str(a.shape) for a in arrs)
+        ) from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -123,13 +133,15 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
         return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
     if method == 'bodies':
         inertial, velocity, gravity = _ref.inverse_dynamics(
-            _cmp.compiled(robot), _payload(robot, payload_mass), robot.gravity, q, qd, qdd)
+            _cmp.compiled(robot), _payload(robot, payload_mass), robot.gravity, q, qd, qdd
+        )
         return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
     if method != 'lumped':
         raise ValueError(f"unknown method {method!r}; expected 'compiled', 'lumped' or 'bodies'")
     f = _cmp._features(q)[0]
     inertial, velocity, gravity = _cmp._eval_lumped(
-        f, qd, qdd, _cmp.lumps(_cmp.compiled(robot), _payload(robot, payload_mass)))
+        f, qd, qdd, _cmp.lumps(_cmp.compiled(robot), _payload(robot, payload_mass))
+    )
     return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
 
 
@@ -156,8 +168,9 @@ def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
     """
     m = len(q)
     if not len(qd) == len(qdd) == m:
-        raise ValueError(f'Expected as many rows of `q`, `qd`, `qdd`, got {m}, {len(qd)}, '
-                         f'{len(qdd)}')
+        raise ValueError(
+            f'Expected as many rows of `q`, `qd`, `qdd`, got {m}, {len(qd)}, {len(qdd)}'
+        )
     if m <= _cmp.POINTWISE and all(len(r) == 4 for r in itertools.chain(q, qd, qdd)):
         parts = _cmp.evaluate_points(_terms(robot, payload_mass), q, qd, qdd)
         if parts is not None:
@@ -203,8 +216,10 @@ def forward_dynamics(robot, q, qd, tau, payload_mass=None):
     dead = np.all(diag.reshape(-1, 4) <= 1e-12 * max(1.0, float(np.max(np.abs(M)))), axis=0)
     if np.any(dead):
         names = ', '.join(n for n, d in zip(robot.joint_names, dead) if d)
-        raise ValueError(f'mass matrix is singular: {names} carries no inertia in body set '
-                         f'{robot.model!r}, its acceleration is undetermined')
+        raise ValueError(
+            f'mass matrix is singular: {names} carries no inertia in body set '
+            f'{robot.model!r}, its acceleration is undetermined'
+        )
     return np.linalg.solve(M, (tau - bias)[..., None])[..., 0]
 
 
@@ -239,8 +254,10 @@ def energy(robot, q, qd, payload_mass=None):
     mass, f, _, v, W, _, I_t = _ref.body_terms(comp, _payload(robot, payload_mass), q, qd)
     vel = np.einsum('...bia,...a->...bi', v, qd)
     omega = np.einsum('...bia,...a->...bi', W, qd)
-    kinetic = 0.5 * (np.einsum('b,...bi,...bi->...', mass, vel, vel)
-                     + np.einsum('...bi,...bij,...bj->...', omega, I_t, omega))
+    kinetic = 0.5 * (
+        np.einsum('b,...bi,...bi->...', mass, vel, vel)
+        + np.einsum('...bi,...bij,...bj->...', omega, I_t, omega)
+    )
     z = np.einsum('bx,...x->...b', comp.C[:, 2, :], f)
     potential = robot.gravity * np.einsum('b,...b->...', mass, z)
     return Energy(kinetic, potential)

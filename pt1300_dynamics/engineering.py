@@ -13,6 +13,7 @@
 * :func:`cycle_time` - the standard pick-lift-swing-place cycle and its cycles per hour.
 * :func:`simulate_tracking` - forward dynamics under PD with and without the Kane feedforward.
 """
+
 from __future__ import annotations
 
 import csv
@@ -28,10 +29,24 @@ from .kinematics import as_joint_array
 from .motion import PlanningError, linear_move_at
 
 __all__ = [
-    'DriveEffort', 'drive_torques', 'Sizing', 'motor_sizing', 'read_trajectory_csv',
-    'PayloadLimit', 'max_payload', 'max_payload_along', 'FastestMove', 'fastest_duration',
-    'CycleTime', 'STANDARD_CYCLE', 'cycle_time', 'Tracking', 'simulate_tracking',
-    'write_sizing_csv', 'plot_sizing', 'plot_tracking',
+    'DriveEffort',
+    'drive_torques',
+    'Sizing',
+    'motor_sizing',
+    'read_trajectory_csv',
+    'PayloadLimit',
+    'max_payload',
+    'max_payload_along',
+    'FastestMove',
+    'fastest_duration',
+    'CycleTime',
+    'STANDARD_CYCLE',
+    'cycle_time',
+    'Tracking',
+    'simulate_tracking',
+    'write_sizing_csv',
+    'plot_sizing',
+    'plot_tracking',
 ]
 
 
@@ -70,34 +85,42 @@ def drive_torques(robot, q, qd, qdd, payload_mass=None):
     qd = as_joint_array(qd, 'qd')
     qdd = as_joint_array(qdd, 'qdd')
     N = drive.gear_ratio
-    inertial = rigid.inertial + N ** 2 * drive.rotor_inertia * qdd
+    inertial = rigid.inertial + N**2 * drive.rotor_inertia * qdd
     friction = drive.viscous * qd + drive.coulomb * np.tanh(qd / drive.friction_band)
     total = inertial + rigid.coriolis + rigid.gravity + friction
-    return DriveEffort(total, inertial, rigid.coriolis, rigid.gravity, friction, rigid,
-                       total / N, np.broadcast_to(N * qd, total.shape))
+    return DriveEffort(
+        total,
+        inertial,
+        rigid.coriolis,
+        rigid.gravity,
+        friction,
+        rigid,
+        total / N,
+        np.broadcast_to(N * qd, total.shape),
+    )
 
 
 # --------------------------------------------------------------------------------------------
 class Sizing(NamedTuple):
     """Per-axis motor sizing figures, each (4,) unless noted; margins are ``1 - use / limit``."""
 
-    peak_torque_joint: np.ndarray     # N*m
+    peak_torque_joint: np.ndarray  # N*m
     rms_torque_joint: np.ndarray
-    peak_torque_motor: np.ndarray     # N*m, motor side
+    peak_torque_motor: np.ndarray  # N*m, motor side
     rms_torque_motor: np.ndarray
-    peak_speed_joint: np.ndarray      # rad/s
-    peak_speed_motor: np.ndarray      # rad/s
-    peak_power: np.ndarray            # W, |tau qd| at the joint = at the motor shaft
-    energy_motoring: np.ndarray       # J per cycle, int max(P, 0) dt (no regeneration)
-    energy_net: np.ndarray            # J per cycle, int P dt
-    margin_joint_torque: np.ndarray   # to joints.effort
-    margin_motor_peak: np.ndarray     # to drive.motor_peak_torque
-    margin_motor_rated: np.ndarray    # RMS to drive.motor_rated_torque
-    margin_motor_speed: np.ndarray    # to drive.motor_max_speed
-    margin_joint_speed: np.ndarray    # to joints.velocity
-    t: np.ndarray                     # (n,) samples, for plots
-    torque_motor: np.ndarray          # (n, 4)
-    speed_motor: np.ndarray           # (n, 4)
+    peak_speed_joint: np.ndarray  # rad/s
+    peak_speed_motor: np.ndarray  # rad/s
+    peak_power: np.ndarray  # W, |tau qd| at the joint = at the motor shaft
+    energy_motoring: np.ndarray  # J per cycle, int max(P, 0) dt (no regeneration)
+    energy_net: np.ndarray  # J per cycle, int P dt
+    margin_joint_torque: np.ndarray  # to joints.effort
+    margin_motor_peak: np.ndarray  # to drive.motor_peak_torque
+    margin_motor_rated: np.ndarray  # RMS to drive.motor_rated_torque
+    margin_motor_speed: np.ndarray  # to drive.motor_max_speed
+    margin_joint_speed: np.ndarray  # to joints.velocity
+    t: np.ndarray  # (n,) samples, for plots
+    torque_motor: np.ndarray  # (n, 4)
+    speed_motor: np.ndarray  # (n, 4)
 
 
 def _trapz(y, t):
@@ -116,16 +139,29 @@ def motor_sizing(robot, t, q, qd, qdd, payload_mass=None):
     power = eff.total * qd
     peak_j = np.max(np.abs(eff.total), axis=0)
     peak_m = np.max(np.abs(eff.motor), axis=0)
-    rms_j = np.sqrt(_trapz(eff.total ** 2, t) / span)
-    rms_m = np.sqrt(_trapz(eff.motor ** 2, t) / span)
+    rms_j = np.sqrt(_trapz(eff.total**2, t) / span)
+    rms_m = np.sqrt(_trapz(eff.motor**2, t) / span)
     speed_j = np.max(np.abs(qd), axis=0)
     speed_m = np.max(np.abs(eff.motor_speed), axis=0)
     return Sizing(
-        peak_j, rms_j, peak_m, rms_m, speed_j, speed_m, np.max(np.abs(power), axis=0),
-        _trapz(np.maximum(power, 0.0), t), _trapz(power, t),
-        1.0 - peak_j / robot.limits.effort, 1.0 - peak_m / drive.motor_peak_torque,
-        1.0 - rms_m / drive.motor_rated_torque, 1.0 - speed_m / drive.motor_max_speed,
-        1.0 - speed_j / robot.limits.velocity, t, eff.motor, np.asarray(eff.motor_speed))
+        peak_j,
+        rms_j,
+        peak_m,
+        rms_m,
+        speed_j,
+        speed_m,
+        np.max(np.abs(power), axis=0),
+        _trapz(np.maximum(power, 0.0), t),
+        _trapz(power, t),
+        1.0 - peak_j / robot.limits.effort,
+        1.0 - peak_m / drive.motor_peak_torque,
+        1.0 - rms_m / drive.motor_rated_torque,
+        1.0 - speed_m / drive.motor_max_speed,
+        1.0 - speed_j / robot.limits.velocity,
+        t,
+        eff.motor,
+        np.asarray(eff.motor_speed),
+    )
 
 
 def read_trajectory_csv(path, joint_names):
@@ -213,8 +249,9 @@ def max_payload_along(robot, trajectory, drive=False, payload=None):
     ``payload``: COM offset and inertia held while the mass is solved, as :func:`max_payload`.
     """
     robot = _shaped(robot, payload)
-    return _max_mass(robot, *_affine_in_mass(robot, trajectory.q, trajectory.qd,
-                                             trajectory.qdd, drive))
+    return _max_mass(
+        robot, *_affine_in_mass(robot, trajectory.q, trajectory.qd, trajectory.qdd, drive)
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -222,8 +259,8 @@ class FastestMove(NamedTuple):
     """Shortest feasible modified-trapezoid duration (s) and what binds it."""
 
     duration: float
-    joint: int          # the binding joint
-    limit: str          # 'torque' or 'speed'
+    joint: int  # the binding joint
+    limit: str  # 'torque' or 'speed'
     check_margin: float  # smallest margin to any limit when the move is evaluated at `duration`
 
 
@@ -248,8 +285,9 @@ def _margins(robot, eff, qd, drive):
     speed = 1.0 - np.max(np.abs(qd), axis=0) / robot.limits.velocity
     if drive:
         d = robot.drive
-        speed = np.minimum(speed, 1.0 - np.max(np.abs(qd * d.gear_ratio), axis=0)
-                           / d.motor_max_speed)
+        speed = np.minimum(
+            speed, 1.0 - np.max(np.abs(qd * d.gear_ratio), axis=0) / d.motor_max_speed
+        )
     return torque, speed
 
 
@@ -259,8 +297,16 @@ def _torques(robot, traj, payload_mass, drive):
     return inverse_dynamics(robot, traj.q, traj.qd, traj.qdd, payload_mass).total
 
 
-def fastest_duration(robot, start, goal, payload_mass=None, drive=False, samples=2000,
-                     branch='elbow_up', payload=None):
+def fastest_duration(
+    robot,
+    start,
+    goal,
+    payload_mass=None,
+    drive=False,
+    samples=2000,
+    branch='elbow_up',
+    payload=None,
+):
     """Smallest T such that the modified-trapezoid line stays within every torque and speed limit.
 
     Rigid body: with the path evaluated once at T = 1 (gravity ``g``, dynamic part ``d`` at T =
@@ -282,19 +328,21 @@ def fastest_duration(robot, start, goal, payload_mass=None, drive=False, samples
     lim = robot.limits.effort
     rigid = inverse_dynamics(robot, path.q, path.qd, path.qdd, payload_mass=m)
     g = rigid.gravity
-    d = rigid.inertial + rigid.coriolis            # at T = 1
-    b = np.zeros_like(g)                           # coefficient of 1/T
+    d = rigid.inertial + rigid.coriolis  # at T = 1
+    b = np.zeros_like(g)  # coefficient of 1/T
     vmax = robot.limits.velocity
     if drive:
         dr = _drive(robot)
         g = g + dr.coulomb * np.sign(path.qd)
         b = dr.viscous * path.qd
-        d = d + dr.gear_ratio ** 2 * dr.rotor_inertia * path.qdd
+        d = d + dr.gear_ratio**2 * dr.rotor_inertia * path.qdd
         vmax = np.minimum(vmax, dr.motor_max_speed / dr.gear_ratio)
     if np.any(np.abs(rigid.gravity) > lim):
         i, j = np.argwhere(np.abs(rigid.gravity) > lim)[0]
-        raise PlanningError(f'{robot.joint_names[j]} exceeds its torque limit at rest on the '
-                            f'path (sample {i}): no duration is feasible')
+        raise PlanningError(
+            f'{robot.joint_names[j]} exceeds its torque limit at rest on the '
+            f'path (sample {i}): no duration is feasible'
+        )
     # speed: |v| / T <= vmax
     T_speed = np.max(np.abs(path.qd), axis=0) / vmax
     # torque: |g + b y + d y^2| <= lim with y = 1/T >= 0: the largest y where both
@@ -308,8 +356,7 @@ def fastest_duration(robot, start, goal, payload_mass=None, drive=False, samples
     kind = 'speed' if T_speed[j] >= T_t[j] else 'torque'
 
     def margin(T):
-        traj = linear_move_at(robot, start, goal, T, path.t * T, branch=branch,
-                              check_limits=False)
+        traj = linear_move_at(robot, start, goal, T, path.t * T, branch=branch, check_limits=False)
         tq, sp = _margins(robot, _torques(robot, traj, m, drive), traj.qd, drive)
         return float(min(np.min(tq), np.min(sp)))
 
@@ -335,9 +382,15 @@ def _first_root(a, b, c):
     with np.errstate(divide='ignore', invalid='ignore'):
         disc = b * b - 4.0 * a * c
         quad = (-b + np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
-        root = np.where(a > 0, quad,
-                        np.where(a < 0, np.where((disc >= 0) & (b > 0), quad, np.inf),
-                                 np.where(b > 0, -c / b, np.inf)))
+        root = np.where(
+            a > 0,
+            quad,
+            np.where(
+                a < 0,
+                np.where((disc >= 0) & (b > 0), quad, np.inf),
+                np.where(b > 0, -c / b, np.inf),
+            ),
+        )
     return np.where(np.isfinite(root) & (root >= 0), root, np.inf)
 
 
@@ -349,14 +402,21 @@ STANDARD_CYCLE = {'pick': (1.8, -1.0, 0.6), 'lift': 0.4, 'across': (0.0, 2.0, 0.
 class CycleTime(NamedTuple):
     """Segment durations (s), the payload carried on each, total time and cycles per hour."""
 
-    segments: tuple      # ((start, goal, payload_kg, duration_s), ...)
+    segments: tuple  # ((start, goal, payload_kg, duration_s), ...)
     total: float
     cycles_per_hour: float
 
 
-def cycle_time(robot, payload_mass=None, pick=STANDARD_CYCLE['pick'],
-               lift=STANDARD_CYCLE['lift'], across=STANDARD_CYCLE['across'], dwell=0.0,
-               drive=False, payload=None):
+def cycle_time(
+    robot,
+    payload_mass=None,
+    pick=STANDARD_CYCLE['pick'],
+    lift=STANDARD_CYCLE['lift'],
+    across=STANDARD_CYCLE['across'],
+    dwell=0.0,
+    drive=False,
+    payload=None,
+):
     """Pick-lift-swing-place cycle at the fastest feasible speed of every segment.
 
     Loaded: lift ``lift`` m, move ``across`` (m, straight line), lower; unloaded: the same back.
@@ -373,8 +433,14 @@ def cycle_time(robot, payload_mass=None, pick=STANDARD_CYCLE['pick'],
     up = p0 + [0.0, 0.0, lift]
     over = up + np.asarray(across, dtype=float)
     place = over - [0.0, 0.0, lift]
-    legs = [(p0, up, m), (up, over, m), (over, place, m),
-            (place, over, 0.0), (over, up, 0.0), (up, p0, 0.0)]
+    legs = [
+        (p0, up, m),
+        (up, over, m),
+        (over, place, m),
+        (place, over, 0.0),
+        (over, up, 0.0),
+        (up, p0, 0.0),
+    ]
     segments = []
     for a, b, mass in legs:
         fast = fastest_duration(robot if mass else empty, a, b, payload_mass=mass, drive=drive)
@@ -392,11 +458,21 @@ class Tracking(NamedTuple):
     q: np.ndarray
     qd: np.ndarray
     torque: np.ndarray
-    error: np.ndarray    # q - q_ref
+    error: np.ndarray  # q - q_ref
 
 
-def simulate_tracking(robot, start, goal, duration, kp, kd, feedforward=True, q0_offset=None,
-                      dt=1e-3, payload_mass=None):
+def simulate_tracking(
+    robot,
+    start,
+    goal,
+    duration,
+    kp,
+    kd,
+    feedforward=True,
+    q0_offset=None,
+    dt=1e-3,
+    payload_mass=None,
+):
     """Forward dynamics of the arm (classical RK4) under PD plus, optionally, Kane feedforward.
 
     ``tau = tau_ff(t) + kp (q_ref - q) + kd (qd_ref - qd)``, with ``tau_ff`` the inverse dynamics
@@ -407,10 +483,13 @@ def simulate_tracking(robot, start, goal, duration, kp, kd, feedforward=True, q0
     kd = np.broadcast_to(np.asarray(kd, dtype=float), (4,))
     steps = max(1, math.ceil(duration / dt - 1e-9))
     h = duration / steps
-    ts = np.linspace(0.0, duration, 2 * steps + 1)     # samples and RK4 midpoints
+    ts = np.linspace(0.0, duration, 2 * steps + 1)  # samples and RK4 midpoints
     ref = linear_move_at(robot, start, goal, duration, ts)
-    ff = (inverse_dynamics(robot, ref.q, ref.qd, ref.qdd, payload_mass).total if feedforward
-          else np.zeros_like(ref.q))
+    ff = (
+        inverse_dynamics(robot, ref.q, ref.qd, ref.qdd, payload_mass).total
+        if feedforward
+        else np.zeros_like(ref.q)
+    )
 
     def control(k, q, qd):
         return ff[k] + kp * (ref.q[k] - q) + kd * (ref.qd[k] - qd)
@@ -456,8 +535,13 @@ def plot_sizing(path, robot, sizing, title=None):
     fig, axes = plt.subplots(2, 2, figsize=(10, 8))
     for j, ax in enumerate(axes.ravel()):
         rpm = 30.0 / math.pi
-        ax.plot(np.abs(sizing.speed_motor[:, j]) * rpm, np.abs(sizing.torque_motor[:, j]), '.',
-                ms=2, label='operating points')
+        ax.plot(
+            np.abs(sizing.speed_motor[:, j]) * rpm,
+            np.abs(sizing.torque_motor[:, j]),
+            '.',
+            ms=2,
+            label='operating points',
+        )
         ws, tp, tr = d.motor_max_speed[j] * rpm, d.motor_peak_torque[j], d.motor_rated_torque[j]
         ax.plot([0, ws, ws], [tp, tp, 0], 'r-', label='peak torque / max speed')
         ax.plot([0, ws], [tr, tr], 'r--', label='rated (continuous) torque')
@@ -485,4 +569,3 @@ def plot_tracking(path, robot, with_ff, without_ff, title=None):
         ax.legend(fontsize=8)
     axes[-1].set_xlabel('t [s]')
     save_figure(fig, path, title, dpi=110)
-

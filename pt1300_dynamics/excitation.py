@@ -11,6 +11,7 @@ do not weigh in) on the sampled period, inside the position, velocity, accelerat
 (``q3 - q2``) and joint torque limits of the nominal model (drive train included), each with a
 relative margin. scipy's SLSQP does the constrained minimization (imported here only).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -46,7 +47,7 @@ def fourier_series(coefficients, period, t):
     q0, a, b = (np.asarray(c, dtype=float) for c in coefficients)
     t = np.asarray(t, dtype=float)
     N = a.shape[-1]
-    wl = 2.0 * np.pi / period * np.arange(1, N + 1)          # (N,)
+    wl = 2.0 * np.pi / period * np.arange(1, N + 1)  # (N,)
     s, c = np.sin(t[:, None] * wl), np.cos(t[:, None] * wl)  # (n, N)
     q = q0 + (s / wl) @ a.T - (c / wl) @ b.T
     qd = c @ a.T + s @ b.T
@@ -56,9 +57,14 @@ def fourier_series(coefficients, period, t):
 
 def _limits(robot, max_acceleration):
     lim = robot.limits
-    return dict(lower=lim.position_lower, upper=lim.position_upper, velocity=lim.velocity,
-                acceleration=np.broadcast_to(np.asarray(max_acceleration, dtype=float), (4,)),
-                elbow=(lim.elbow_lower, lim.elbow_upper), effort=lim.effort)
+    return dict(
+        lower=lim.position_lower,
+        upper=lim.position_upper,
+        velocity=lim.velocity,
+        acceleration=np.broadcast_to(np.asarray(max_acceleration, dtype=float), (4,)),
+        elbow=(lim.elbow_lower, lim.elbow_upper),
+        effort=lim.effort,
+    )
 
 
 def excitation_margins(robot, q, qd, qdd, payload_mass=0.0, max_acceleration=6.0, torque=True):
@@ -75,32 +81,53 @@ def excitation_margins(robot, q, qd, qdd, payload_mass=0.0, max_acceleration=6.0
     elbow = q[:, 2] - q[:, 1]
     e_span = L['elbow'][1] - L['elbow'][0]
     parts = [
-        (q - L['lower']) / span, (L['upper'] - q) / span,
-        1.0 - qd / L['velocity'], 1.0 + qd / L['velocity'],
-        1.0 - qdd / L['acceleration'], 1.0 + qdd / L['acceleration'],
-        ((elbow - L['elbow'][0]) / e_span)[:, None], ((L['elbow'][1] - elbow) / e_span)[:, None]]
+        (q - L['lower']) / span,
+        (L['upper'] - q) / span,
+        1.0 - qd / L['velocity'],
+        1.0 + qd / L['velocity'],
+        1.0 - qdd / L['acceleration'],
+        1.0 + qdd / L['acceleration'],
+        ((elbow - L['elbow'][0]) / e_span)[:, None],
+        ((L['elbow'][1] - elbow) / e_span)[:, None],
+    ]
     if torque:
         tau = drive_torques(robot, q, qd, qdd, payload_mass=payload_mass).total
         parts += [1.0 - tau / L['effort'], 1.0 + tau / L['effort']]
     return np.concatenate(parts, axis=1)
 
 
-_KINDS = (('position', slice(0, 8)), ('velocity', slice(8, 16)),
-          ('acceleration', slice(16, 24)), ('elbow', slice(24, 26)), ('torque', slice(26, 34)))
+_KINDS = (
+    ('position', slice(0, 8)),
+    ('velocity', slice(8, 16)),
+    ('acceleration', slice(16, 24)),
+    ('elbow', slice(24, 26)),
+    ('torque', slice(26, 34)),
+)
 
 
 def _condition(robot, base, q, qd, qdd):
     Y = reg.regressor(robot, q, qd, qdd)[..., base.columns][..., base.independent]
     A = Y.reshape(-1, Y.shape[-1])
     gram = A.T @ A
-    d = 1.0 / np.sqrt(np.maximum(np.diag(gram), 1e-300))   # unit-norm columns
+    d = 1.0 / np.sqrt(np.maximum(np.diag(gram), 1e-300))  # unit-norm columns
     ev = np.linalg.eigvalsh(gram * d[:, None] * d[None, :])
     return float(np.sqrt(ev[-1] / max(ev[0], 1e-300 * ev[-1])))
 
 
-def design_excitation(robot, period=10.0, harmonics=5, dt=0.005, payload_mass=0.0,
-                      max_acceleration=6.0, margin=0.05, samples=120, seed=0, maxiter=30,
-                      restarts=1, friction=True):
+def design_excitation(
+    robot,
+    period=10.0,
+    harmonics=5,
+    dt=0.005,
+    payload_mass=0.0,
+    max_acceleration=6.0,
+    margin=0.05,
+    samples=120,
+    seed=0,
+    maxiter=30,
+    restarts=1,
+    friction=True,
+):
     """Design a periodic excitation minimizing the base regressor's condition number.
 
     Parameters
@@ -140,8 +167,9 @@ def design_excitation(robot, period=10.0, harmonics=5, dt=0.005, payload_mass=0.
     from .identification import _unknown_columns, base_parameters
 
     if period <= 0.0 or harmonics < 1 or dt <= 0.0:
-        raise ValueError(f'expected period > 0 s, harmonics >= 1, dt > 0 s; got {period}, '
-                         f'{harmonics}, {dt}')
+        raise ValueError(
+            f'expected period > 0 s, harmonics >= 1, dt > 0 s; got {period}, {harmonics}, {dt}'
+        )
     base = base_parameters(robot, _unknown_columns(robot, friction), seed=seed)
     L = _limits(robot, max_acceleration)
     rng = np.random.default_rng(seed)
@@ -152,7 +180,7 @@ def design_excitation(robot, period=10.0, harmonics=5, dt=0.005, payload_mass=0.
     centre[2] = np.clip(centre[1] + elbow_mid, L['lower'][2], L['upper'][2])
 
     def unpack(x):
-        return x[:4], x[4:4 + 4 * N].reshape(4, N), x[4 + 4 * N:].reshape(4, N)
+        return x[:4], x[4 : 4 + 4 * N].reshape(4, N), x[4 + 4 * N :].reshape(4, N)
 
     def states(x):
         return fourier_series(unpack(x), period, ts)
@@ -161,13 +189,13 @@ def design_excitation(robot, period=10.0, harmonics=5, dt=0.005, payload_mass=0.
         return np.log(_condition(robot, base, *states(x)))
 
     def constraints(x):
-        return excitation_margins(robot, *states(x), payload_mass, max_acceleration).ravel() \
-            - margin
+        return (
+            excitation_margins(robot, *states(x), payload_mass, max_acceleration).ravel() - margin
+        )
 
     def joint_margin(x, j):  # the limits of joint j alone: position, velocity, acceleration
         q, qd, qdd = states(x)
-        m = excitation_margins(robot, q, qd, qdd, payload_mass, max_acceleration,
-                               torque=False)
+        m = excitation_margins(robot, q, qd, qdd, payload_mass, max_acceleration, torque=False)
         return np.min(m[:, [j, 4 + j, 8 + j, 12 + j, 16 + j, 20 + j]]) - margin
 
     def fill(x):
@@ -194,9 +222,13 @@ def design_excitation(robot, period=10.0, harmonics=5, dt=0.005, payload_mass=0.
         x0 = fill(np.concatenate([centre, rng.normal(size=8 * N)]))
         if x0 is None:
             continue
-        res = minimize(objective, x0, method='SLSQP',
-                       constraints=[{'type': 'ineq', 'fun': constraints}],
-                       options={'maxiter': maxiter, 'ftol': 1e-6})
+        res = minimize(
+            objective,
+            x0,
+            method='SLSQP',
+            constraints=[{'type': 'ineq', 'fun': constraints}],
+            options={'maxiter': maxiter, 'ftol': 1e-6},
+        )
         x = res.x if np.min(constraints(res.x)) >= -1e-9 else x0
         if best is None or objective(x) < best[0]:
             best = (objective(x), x)
@@ -207,5 +239,6 @@ def design_excitation(robot, period=10.0, harmonics=5, dt=0.005, payload_mass=0.
     q, qd, qdd = fourier_series(unpack(x), period, t)
     m = excitation_margins(robot, q, qd, qdd, payload_mass, max_acceleration)
     margins = {k: float(np.min(m[:, s])) for k, s in _KINDS}
-    return Excitation(t, q, qd, qdd, float(period), unpack(x),
-                      float(_condition(robot, base, q, qd, qdd)), margins)
+    return Excitation(
+        t, q, qd, qdd, float(period), unpack(x), float(_condition(robot, base, q, qd, qdd)), margins
+    )

@@ -7,6 +7,7 @@ Kane torque is far from linear, so the feedforward trajectory is resampled in st
 knot_grid`), with the Kane torque at every sample (:func:`feedforward_trajectory`);
 :func:`jtc_effort_error` measures the gap. Measurements and the bound: docs/FEEDFORWARD.md.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -16,8 +17,13 @@ import numpy as np
 from .dynamics import Effort, inverse_dynamics
 from .interpolation import JointPoints, fill_rates, jtc_sample, resample_uniform, uniform_times
 
-__all__ = ['RESAMPLE_PERIOD', 'Feedforward', 'feedforward_trajectory', 'EffortError',
-           'jtc_effort_error']
+__all__ = [
+    'RESAMPLE_PERIOD',
+    'Feedforward',
+    'feedforward_trajectory',
+    'EffortError',
+    'jtc_effort_error',
+]
 
 # Grid step of the published feedforward trajectory, s: JTC's linear effort then stays within
 # 0.1 % of the peak torque (measured: docs/FEEDFORWARD.md).
@@ -31,8 +37,9 @@ class Feedforward(NamedTuple):
     effort: Effort
 
 
-def feedforward_trajectory(robot, t, q, qd=None, qdd=None, period=RESAMPLE_PERIOD,
-                           max_points=100_000):
+def feedforward_trajectory(
+    robot, t, q, qd=None, qdd=None, period=RESAMPLE_PERIOD, max_points=100_000
+):
     """Fill missing rates, resample every ``period`` s (0: keep the points), add Kane torques.
 
     Parameters
@@ -69,9 +76,9 @@ def feedforward_trajectory(robot, t, q, qd=None, qdd=None, period=RESAMPLE_PERIO
 class EffortError(NamedTuple):
     """JTC's effort against the Kane torque of the state JTC commands, per joint, each (4,)."""
 
-    relative: np.ndarray   # max |error| / peak |tau| (a joint with no torque: / the largest peak)
-    absolute: np.ndarray   # max |error|, N*m
-    peak: np.ndarray       # max |tau| of the sampled states, N*m
+    relative: np.ndarray  # max |error| / peak |tau| (a joint with no torque: / the largest peak)
+    absolute: np.ndarray  # max |error|, N*m
+    peak: np.ndarray  # max |tau| of the sampled states, N*m
 
 
 def jtc_effort_error(robot, t, q, qd, qdd, effort, rate=1000.0):

@@ -16,6 +16,7 @@ The pipeline, as practitioners run it (Gautier & Khalil; Swevers et al. 1997 for
 
 scipy is needed here only (imported inside the functions): the core stays numpy + pyyaml.
 """
+
 from __future__ import annotations
 
 import copy
@@ -31,16 +32,25 @@ from .analysis import read_joint_csv
 from .model import load_robot
 
 __all__ = [
-    'BaseParameters', 'base_parameters', 'Measurement', 'read_measurement_csv',
-    'write_measurement_csv', 'filtered_rates', 'Identification', 'identify',
-    'identified_config', 'write_identified_yaml', 'plot_identification', 'FILTER_ORDER',
+    'BaseParameters',
+    'base_parameters',
+    'Measurement',
+    'read_measurement_csv',
+    'write_measurement_csv',
+    'filtered_rates',
+    'Identification',
+    'identify',
+    'identified_config',
+    'write_identified_yaml',
+    'plot_identification',
+    'FILTER_ORDER',
 ]
 
 # zero-phase low-pass for rates from positions: Butterworth of this order, run forward and back
 FILTER_ORDER = 4
-_RANK_TOL = 1e-9       # |R_ii| / |R_00| below this: a dependent column (exact zeros are ~1e-15)
-_ZERO_COLUMN = 1e-12   # column norm relative to the largest: the parameter has no effect at all
-_NOISE_FLOOR = 1e-4    # smallest per-joint noise estimate, relative to the RMS torque
+_RANK_TOL = 1e-9  # |R_ii| / |R_00| below this: a dependent column (exact zeros are ~1e-15)
+_ZERO_COLUMN = 1e-12  # column norm relative to the largest: the parameter has no effect at all
+_NOISE_FLOOR = 1e-4  # smallest per-joint noise estimate, relative to the RMS torque
 
 
 class BaseParameters(NamedTuple):
@@ -52,11 +62,11 @@ class BaseParameters(NamedTuple):
     ``Y[..., columns][..., independent_pos]`` is the base regressor.
     """
 
-    names: tuple          # standard names of all columns considered
-    columns: np.ndarray   # (c,) indices into the full regressor
+    names: tuple  # standard names of all columns considered
+    columns: np.ndarray  # (c,) indices into the full regressor
     independent: np.ndarray  # (r,) positions within `columns`
-    dependent: np.ndarray    # (c - r,) positions within `columns`
-    beta: np.ndarray      # (r, c - r)
+    dependent: np.ndarray  # (c - r,) positions within `columns`
+    beta: np.ndarray  # (r, c - r)
     unidentifiable: tuple
 
     @property
@@ -227,12 +237,15 @@ def filtered_rates(t, q, tau, cutoff=5.0, trim=0.25):
     t = np.asarray(t, dtype=float)
     dt = np.diff(t)
     if not np.allclose(dt, dt[0], rtol=1e-6, atol=0.0):
-        raise ValueError('rates from positions need uniform sampling; got sample spacings from '
-                         f'{dt.min():.6g} to {dt.max():.6g} s')
+        raise ValueError(
+            'rates from positions need uniform sampling; got sample spacings from '
+            f'{dt.min():.6g} to {dt.max():.6g} s'
+        )
     fs = 1.0 / dt[0]
     if not 0.0 < cutoff < 0.5 * fs:
-        raise ValueError(f'cutoff must be in (0, {0.5 * fs:g}) Hz (Nyquist at {fs:g} Hz '
-                         f'sampling), got {cutoff}')
+        raise ValueError(
+            f'cutoff must be in (0, {0.5 * fs:g}) Hz (Nyquist at {fs:g} Hz sampling), got {cutoff}'
+        )
     b, a = butter(FILTER_ORDER, cutoff / (0.5 * fs))
     # odd extension over 1 s (the default 15 samples leave edge transients of ~1 / cutoff)
     qf = filtfilt(b, a, np.asarray(q, dtype=float), axis=0, padlen=min(len(t) - 1, int(fs)))
@@ -243,8 +256,10 @@ def filtered_rates(t, q, tau, cutoff=5.0, trim=0.25):
     keep = slice(k, len(t) - k)
     if len(t) - 2 * k < 10:
         raise ValueError(f'{len(t)} samples are too few to trim {trim} s at both ends')
-    name = (f'Butterworth order {FILTER_ORDER}, {cutoff:g} Hz, zero-phase (filtfilt); '
-            'central differences')
+    name = (
+        f'Butterworth order {FILTER_ORDER}, {cutoff:g} Hz, zero-phase (filtfilt); '
+        'central differences'
+    )
     return Measurement(t[keep], qf[keep], qd[keep], qdd[keep], tau[keep], name)
 
 
@@ -296,20 +311,23 @@ class Identification(NamedTuple):
     def report(self):
         """A plain-text report: condition, per-joint residuals and noise, base parameters."""
         names = self.robot.joint_names
-        lines = [f'{len(self.measurement.t)} samples over '
-                 f'{self.measurement.t[-1] - self.measurement.t[0]:.3g} s'
-                 + (f'; rates from {self.measurement.filtered}' if self.measurement.filtered
-                    else ''),
-                 f'base parameters: {self.base.rank} of {len(self.base.columns)} standard; '
-                 f'condition number (weighted, unit columns) {self.condition:.4g}',
-                 f'physically consistent fit: {self.solver_status}',
-                 f'{"joint":<10}{"noise sigma [N m]":>20}{"rel. residual [%]":>20}']
+        lines = [
+            f'{len(self.measurement.t)} samples over '
+            f'{self.measurement.t[-1] - self.measurement.t[0]:.3g} s'
+            + (f'; rates from {self.measurement.filtered}' if self.measurement.filtered else ''),
+            f'base parameters: {self.base.rank} of {len(self.base.columns)} standard; '
+            f'condition number (weighted, unit columns) {self.condition:.4g}',
+            f'physically consistent fit: {self.solver_status}',
+            f'{"joint":<10}{"noise sigma [N m]":>20}{"rel. residual [%]":>20}',
+        ]
         for j, n in enumerate(names):
             lines.append(f'{n:<10}{self.sigma[j]:20.4g}{100 * self.relative_residual[j]:20.4f}')
-        lines.append(f'{"base parameter":<64}{"WLS":>14}{"std err":>12}{"[%]":>8}'
-                     f'{"consistent":>14}')
-        for text, x, s, c in zip(self.base.describe(4), self.base_wls, self.std_error,
-                                 self.base_consistent):
+        lines.append(
+            f'{"base parameter":<64}{"WLS":>14}{"std err":>12}{"[%]":>8}{"consistent":>14}'
+        )
+        for text, x, s, c in zip(
+            self.base.describe(4), self.base_wls, self.std_error, self.base_consistent
+        ):
             rel = 100 * s / abs(x) if x != 0 else np.inf
             lines.append(f'{text[:63]:<64}{x:14.6g}{s:12.3g}{rel:8.2f}{c:14.6g}')
         return '\n'.join(lines)
@@ -379,10 +397,10 @@ def identify(robot, measurement, payload_mass=0.0, friction=True, prior_weight=1
     Y = reg.regressor(robot, meas.q, meas.qd, meas.qdd)
     nominal = reg.standard_parameters(robot, payload_mass=payload_mass)
     if not friction:  # a model without friction: none is subtracted either
-        nominal[10 * (len(robot.bodies) + 1):][:8] = 0.0
+        nominal[10 * (len(robot.bodies) + 1) :][:8] = 0.0
     known = np.setdiff1d(np.arange(len(names)), cols)
     rhs = meas.tau - Y[..., known] @ nominal[known]
-    Yb = Y[..., cols][..., base.independent]                    # (n, 4, r)
+    Yb = Y[..., cols][..., base.independent]  # (n, 4, r)
     r = base.rank
     if 4 * n < 2 * r:
         raise ValueError(f'{n} samples cannot identify {r} base parameters (need >= {r // 2})')
@@ -390,9 +408,9 @@ def identify(robot, measurement, payload_mass=0.0, friction=True, prior_weight=1
     A = Yb.reshape(-1, r)
     x_ols = np.linalg.lstsq(A, rhs.reshape(-1), rcond=None)[0]
     e = rhs - Yb @ x_ols
-    sigma = np.sqrt(np.sum(e ** 2, axis=0) / max(n - r, 1))
+    sigma = np.sqrt(np.sum(e**2, axis=0) / max(n - r, 1))
     # noise-free data (a simulation) would weigh the prior out of double precision: floor it
-    sigma = np.maximum(sigma, _NOISE_FLOOR * np.sqrt(np.mean(rhs ** 2, axis=0)))
+    sigma = np.maximum(sigma, _NOISE_FLOOR * np.sqrt(np.mean(rhs**2, axis=0)))
     # 2. weighted least squares
     Aw = (Yb / sigma[:, None]).reshape(-1, r)
     bw = (rhs / sigma).reshape(-1)
@@ -405,18 +423,35 @@ def identify(robot, measurement, payload_mass=0.0, friction=True, prior_weight=1
     # 3. physically consistent standard parameters nearest x_wls in the data's metric
     K = base.matrix()
     nb = _body_count(robot)
-    pi_c, status = _consistent_fit(R @ K, R @ x_wls, nominal[cols], _prior_scale(nominal[cols], nb),
-                           prior_weight, nb)
+    pi_c, status = _consistent_fit(
+        R @ K, R @ x_wls, nominal[cols], _prior_scale(nominal[cols], nb), prior_weight, nb
+    )
     standard = nominal.copy()
     standard[cols] = pi_c
     tau_hat = Y @ standard
     rel = np.linalg.norm(meas.tau - tau_hat, axis=0) / np.linalg.norm(meas.tau, axis=0)
-    config = identified_config(robot, standard,
-                               note=f'{n} samples, {r} base parameters, condition '
-                                    f'{condition:.4g}, payload {payload_mass:g} kg')
+    config = identified_config(
+        robot,
+        standard,
+        note=f'{n} samples, {r} base parameters, condition '
+        f'{condition:.4g}, payload {payload_mass:g} kg',
+    )
     ident_robot = _robot_from_config(config, robot)
-    return Identification(ident_robot, config, base, x_wls, std, K @ pi_c, standard, sigma,
-                          rel, condition, tau_hat, meas, status)
+    return Identification(
+        ident_robot,
+        config,
+        base,
+        x_wls,
+        std,
+        K @ pi_c,
+        standard,
+        sigma,
+        rel,
+        condition,
+        tau_hat,
+        meas,
+        status,
+    )
 
 
 def _consistent_fit(A, b, pi0, scale, prior_weight, nb):
@@ -428,18 +463,17 @@ def _consistent_fit(A, b, pi0, scale, prior_weight, nb):
     """
     import cvxpy as cp
 
-    z = cp.Variable(len(pi0))                               # pi = scale * z: O(1) unknowns
+    z = cp.Variable(len(pi0))  # pi = scale * z: O(1) unknowns
     x = cp.multiply(scale, z)
-    basis = _parameters_to_pseudo(np.eye(10))               # J is linear in pi: J = sum pi_e B_e
-    J0 = _parameters_to_pseudo(pi0[:10 * nb].reshape(nb, 10))
-    constraints = [z[10 * nb:] >= 0.0]
+    basis = _parameters_to_pseudo(np.eye(10))  # J is linear in pi: J = sum pi_e B_e
+    J0 = _parameters_to_pseudo(pi0[: 10 * nb].reshape(nb, 10))
+    constraints = [z[10 * nb :] >= 0.0]
     for k in range(nb):
         J = sum(x[10 * k + e] * basis[e] for e in range(10))
         eps = 1e-6 * max(np.trace(J0[k]), 1.0)
         constraints.append(0.5 * (J + J.T) >> eps * np.eye(4))
     # |A pi - b|^2 is chi-square like (O(n) at the optimum); the prior is in units of scale
-    objective = (cp.sum_squares((A * scale) @ z - b)
-                 + prior_weight * cp.sum_squares(z - pi0 / scale))
+    objective = cp.sum_squares((A * scale) @ z - b) + prior_weight * cp.sum_squares(z - pi0 / scale)
     problem = cp.Problem(cp.Minimize(objective), constraints)
     with warnings.catch_warnings():  # 'optimal_inaccurate' is reported in the result instead
         warnings.simplefilter('ignore', UserWarning)
@@ -449,17 +483,16 @@ def _consistent_fit(A, b, pi0, scale, prior_weight, nb):
     return np.asarray(x.value, dtype=float), f'Clarabel: {problem.status}'
 
 
-
 def _prior_scale(pi0, nb):
     """Per-parameter scale of the prior: a body's mass, mass x 0.5 m, its largest moment."""
     scale = np.empty_like(pi0)
     for k in range(nb):
-        p = pi0[10 * k:10 * k + 10]
+        p = pi0[10 * k : 10 * k + 10]
         m = max(p[0], 1.0)
         moment = max(np.max(np.abs(p[4:])), 0.01 * m)
-        scale[10 * k:10 * k + 10] = [m, 0.5 * m, 0.5 * m, 0.5 * m] + [moment] * 6
-    rest = pi0[10 * nb:]
-    scale[10 * nb:] = np.where(rest > 0.0, rest, 1.0)
+        scale[10 * k : 10 * k + 10] = [m, 0.5 * m, 0.5 * m, 0.5 * m] + [moment] * 6
+    rest = pi0[10 * nb :]
+    scale[10 * nb :] = np.where(rest > 0.0, rest, 1.0)
     return scale
 
 
@@ -474,13 +507,13 @@ def identified_config(robot, standard, note=''):
     raw = copy.deepcopy(robot._raw)
     nb = _body_count(robot)
     for k, body in enumerate(robot.bodies):
-        m, com, inertia = reg.body_from_parameters(standard[10 * k:10 * k + 10])
+        m, com, inertia = reg.body_from_parameters(standard[10 * k : 10 * k + 10])
         inertia = 0.5 * (inertia + inertia.T)
         entry = raw['bodies'][body.name]
         entry['mass'] = float(m)
         entry['com'] = [float(x) for x in com]
         entry['inertia'] = [[float(x) for x in row] for row in inertia]
-    drive = standard[10 * (nb + 1):]
+    drive = standard[10 * (nb + 1) :]
     raw['drive'] = dict(raw['drive'])
     raw['drive']['viscous'] = [float(x) for x in drive[:4]]
     raw['drive']['coulomb'] = [float(x) for x in drive[4:8]]
@@ -498,8 +531,10 @@ def _robot_from_config(config, robot):
 
 def write_identified_yaml(path, config):
     """Write an identified config; :func:`load_robot` reads it back unchanged."""
-    header = ('# PT1300 dynamics IDENTIFIED from measured torques (pt1300 identify): bodies and\n'
-              '# drive friction below are estimates; geometry, limits and payload as the source.\n')
+    header = (
+        '# PT1300 dynamics IDENTIFIED from measured torques (pt1300 identify): bodies and\n'
+        '# drive friction below are estimates; geometry, limits and payload as the source.\n'
+    )
     with open(path, 'w', encoding='utf-8') as fh:
         fh.write(header)
         yaml.safe_dump(config, fh, sort_keys=False, default_flow_style=None, width=100)
@@ -516,8 +551,7 @@ def plot_identification(path, result, title=None):
     for j, ax in enumerate(axes):
         ax.plot(meas.t, meas.tau[:, j], lw=0.8, label='measured')
         ax.plot(meas.t, result.tau_predicted[:, j], lw=0.8, label='identified model')
-        ax.plot(meas.t, meas.tau[:, j] - result.tau_predicted[:, j], lw=0.6,
-                label='residual')
+        ax.plot(meas.t, meas.tau[:, j] - result.tau_predicted[:, j], lw=0.6, label='residual')
         ax.set_ylabel(f'{result.robot.joint_names[j]} [N m]')
     axes[0].legend(loc='upper right', fontsize=8)
     axes[-1].set_xlabel('t [s]')

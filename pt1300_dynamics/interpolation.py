@@ -5,6 +5,7 @@ the engineering tools (:func:`~pt1300_dynamics.engineering.read_trajectory_csv`)
 feedforward measurements (:mod:`pt1300_dynamics.feedforward`). Arrays are rows = time steps,
 columns = joints; times in s, positions in rad, rates in rad/s and rad/s^2.
 """
+
 from __future__ import annotations
 
 import math
@@ -12,9 +13,18 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ['JointPoints', 'spline_derivatives', 'fill_rates', 'sample_quintic', 'uniform_times',
-           'knot_grid',
-           'resample_uniform', 'JtcSample', 'jtc_sample', 'StreamDifferentiator']
+__all__ = [
+    'JointPoints',
+    'spline_derivatives',
+    'fill_rates',
+    'sample_quintic',
+    'uniform_times',
+    'knot_grid',
+    'resample_uniform',
+    'JtcSample',
+    'jtc_sample',
+    'StreamDifferentiator',
+]
 
 
 class JointPoints(NamedTuple):
@@ -24,10 +34,10 @@ class JointPoints(NamedTuple):
     which hold the same as Python lists (m floats, m rows of 4).
     """
 
-    t: np.ndarray            # (n,) time_from_start, s
-    q: np.ndarray            # (n, 4) rad
-    qd: np.ndarray | None    # (n, 4) rad/s
-    qdd: np.ndarray | None   # (n, 4) rad/s^2
+    t: np.ndarray  # (n,) time_from_start, s
+    q: np.ndarray  # (n, 4) rad
+    qd: np.ndarray | None  # (n, 4) rad/s
+    qdd: np.ndarray | None  # (n, 4) rad/s^2
 
 
 def spline_derivatives(t, y):
@@ -70,8 +80,12 @@ def _solve_spline_system(h, rhs):
     """
     h = np.asarray(h, dtype=float)
     off = h[1:-1]
-    return _cyclic_reduction(np.concatenate(([0.0], off)), 2.0 * (h[:-1] + h[1:]),
-                             np.concatenate((off, [0.0])), np.asarray(rhs, dtype=float))
+    return _cyclic_reduction(
+        np.concatenate(([0.0], off)),
+        2.0 * (h[:-1] + h[1:]),
+        np.concatenate((off, [0.0])),
+        np.asarray(rhs, dtype=float),
+    )
 
 
 def _cyclic_reduction(a, d, c, r):
@@ -93,11 +107,15 @@ def _cyclic_reduction(a, d, c, r):
     alpha = -a[o] / d[p]
     gamma = -c[o] / d[q]
     x = np.empty_like(r)
-    x[o] = _cyclic_reduction(alpha * a[p], d[o] + alpha * c[p] + gamma * a[q], gamma * c[q],
-                             r[o] + alpha[:, None] * r[p] + gamma[:, None] * r[q])
+    x[o] = _cyclic_reduction(
+        alpha * a[p],
+        d[o] + alpha * c[p] + gamma * a[q],
+        gamma * c[q],
+        r[o] + alpha[:, None] * r[p] + gamma[:, None] * r[q],
+    )
     acc = r[0::2].copy()
     acc[1:] -= a[2::2, None] * x[1::2]
-    acc[:-1] -= c[0:n - 1:2, None] * x[1::2]
+    acc[:-1] -= c[0 : n - 1 : 2, None] * x[1::2]
     x[0::2] = acc / d[0::2, None]
     return x[:m]
 
@@ -124,8 +142,7 @@ def fill_rates(t, q, qd=None, qdd=None):
     qd, qdd : ndarray (n, 4)
     """
     if len(t) < 2:
-        return (np.zeros_like(q) if qd is None else qd,
-                np.zeros_like(q) if qdd is None else qdd)
+        return (np.zeros_like(q) if qd is None else qd, np.zeros_like(q) if qdd is None else qdd)
     if qd is None:
         qd, curvature = spline_derivatives(t, q)
         qdd = curvature if qdd is None else qdd
@@ -159,8 +176,9 @@ def sample_quintic(t, q, qd, qdd, at):
         if at >= t[-1]:
             return q[-1], qd[-1], qdd[-1]
         i = int(np.searchsorted(t, at, side='right')) - 1
-        return _quintic(t[i + 1] - t[i], (at - t[i]), q[i], qd[i], qdd[i], q[i + 1], qd[i + 1],
-                        qdd[i + 1])
+        return _quintic(
+            t[i + 1] - t[i], (at - t[i]), q[i], qd[i], qdd[i], q[i + 1], qd[i + 1], qdd[i + 1]
+        )
     at = np.asarray(at, dtype=float)
     n = len(t)
     if n < 2:
@@ -168,8 +186,9 @@ def sample_quintic(t, q, qd, qdd, at):
     at = np.clip(at, t[0], t[-1])
     i = np.clip(np.searchsorted(t, at, side='right') - 1, 0, n - 2)
     h = (t[i + 1] - t[i])[:, None]
-    pos, vel, acc = _quintic(h, (at - t[i])[:, None], q[i], qd[i], qdd[i], q[i + 1], qd[i + 1],
-                             qdd[i + 1])
+    pos, vel, acc = _quintic(
+        h, (at - t[i])[:, None], q[i], qd[i], qdd[i], q[i + 1], qd[i + 1], qdd[i + 1]
+    )
     end = at >= t[-1]  # exactly the last knot, not its value through the last segment
     pos[end], vel[end], acc[end] = q[-1], qd[-1], qdd[-1]
     return pos, vel, acc
@@ -211,8 +230,10 @@ def uniform_times(start, stop, period, max_points=100_000):
         raise ValueError(f'Expected finite start <= stop, got {start}, {stop}')
     intervals = (stop - start) / period - 1e-9
     if not intervals < max_points - 1:  # also catches inf (a period far below the span)
-        raise ValueError(f'{stop - start:.9g} s every {period:.9g} s is more than max_points = '
-                         f'{max_points} samples')
+        raise ValueError(
+            f'{stop - start:.9g} s every {period:.9g} s is more than max_points = '
+            f'{max_points} samples'
+        )
     k = max(0, math.ceil(intervals))
     return np.append(start + period * np.arange(k), stop)
 
@@ -243,8 +264,10 @@ def knot_grid(t, period, max_points=100_000):
         steps = np.maximum(1.0, np.ceil(h / period - 1e-9))
     total = float(np.sum(steps)) + 1.0
     if not total <= max_points:
-        raise ValueError(f'{t[-1] - t[0]:.9g} s every {period:.9g} s is more than max_points '
-                         f'= {max_points} samples')
+        raise ValueError(
+            f'{t[-1] - t[0]:.9g} s every {period:.9g} s is more than max_points '
+            f'= {max_points} samples'
+        )
     steps = steps.astype(np.int64)
     seg = np.repeat(np.arange(h.size), steps)
     first = np.cumsum(steps) - steps
@@ -284,8 +307,9 @@ def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
     """
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size < 1 or not np.all(np.isfinite(t)) or not np.all(np.diff(t) > 0):
-        raise ValueError(f'Expected `t` finite and strictly increasing with shape (n,), got '
-                         f'{t.shape}')
+        raise ValueError(
+            f'Expected `t` finite and strictly increasing with shape (n,), got {t.shape}'
+        )
     arrays = [np.asarray(x, dtype=float) for x in (q, qd, qdd)]
     for name, x in zip(('q', 'qd', 'qdd'), arrays):
         if x.shape != (t.size, 4):
@@ -297,10 +321,10 @@ def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
 class JtcSample(NamedTuple):
     """What ros2_controllers' joint_trajectory_controller commands at each sample time, (m, 4)."""
 
-    q: np.ndarray        # rad
-    qd: np.ndarray       # rad/s
-    qdd: np.ndarray      # rad/s^2
-    effort: np.ndarray   # N*m (zeros when the trajectory has none)
+    q: np.ndarray  # rad
+    qd: np.ndarray  # rad/s
+    qdd: np.ndarray  # rad/s^2
+    effort: np.ndarray  # N*m (zeros when the trajectory has none)
 
 
 def jtc_sample(t, q, qd, qdd, effort, at, before=None):
@@ -354,18 +378,24 @@ def jtc_sample(t, q, qd, qdd, effort, at, before=None):
     fields = [None if x is None else np.asarray(x, dtype=float) for x in (qd, qdd, effort)]
     if np.any(at < t[0]):
         if before is None:
-            raise ValueError(f'a sample at {at.min():.9g} s is before the first point '
-                             f'({t[0]:.9g} s): give the controller state `before`')
+            raise ValueError(
+                f'a sample at {at.min():.9g} s is before the first point '
+                f'({t[0]:.9g} s): give the controller state `before`'
+            )
         t, q, fields = _prepend_state(t, q, fields, before)
         if np.any(at < t[0]):
-            raise ValueError(f'a sample at {at.min():.9g} s is before the controller state '
-                             f'({t[0]:.9g} s): JTC gives no sample')
+            raise ValueError(
+                f'a sample at {at.min():.9g} s is before the controller state '
+                f'({t[0]:.9g} s): JTC gives no sample'
+            )
     qd, qdd, effort = fields
     n = len(t)
     zeros = np.zeros((len(at), q.shape[1]))
     if n < 2:
-        out = [np.repeat(x[:1], len(at), axis=0) if x is not None else zeros
-               for x in (q, qd, qdd, effort)]
+        out = [
+            np.repeat(x[:1], len(at), axis=0) if x is not None else zeros
+            for x in (q, qd, qdd, effort)
+        ]
         return JtcSample(*out)
     i = np.clip(np.searchsorted(t, at, side='right') - 1, 0, n - 2)
     h = (t[i + 1] - t[i])[:, None]
@@ -415,8 +445,7 @@ def _hermite(ends, i, h, s):
     """Position, velocity, acceleration of the Hermite segments ``i`` at normalised ``s``."""
     d = len(ends)
     # derivative r in normalised time is h^r times the derivative in time
-    cond = [x[i] * h ** r for r, x in enumerate(ends)] + [x[i + 1] * h ** r
-                                                           for r, x in enumerate(ends)]
+    cond = [x[i] * h**r for r, x in enumerate(ends)] + [x[i + 1] * h**r for r, x in enumerate(ends)]
     coef = np.einsum('kj,jmc->kmc', _hermite_inverse(d), np.stack(cond))  # (2d, m, 4)
     k = np.arange(2 * d)[:, None, None]
     power = s[None] ** k  # (2d, m, 1)

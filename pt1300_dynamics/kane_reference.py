@@ -6,6 +6,7 @@ omega_k)`` with every body's partial velocities formed explicitly (see docs/MODE
 velocities; it reads the per-body constants of a
 :class:`~pt1300_dynamics.compiled.CompiledDynamics`, never the lumped sums.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -27,12 +28,12 @@ def body_terms(comp, payload_mass, q, qd):
     mass[-1] = payload_mass
     f, df, c, s = _features(q)
     H = _h_matrix(f, df)
-    L = np.concatenate([_S @ comp.C, comp.C], axis=-1)                 # (B, 3, 14)
-    v = np.einsum('bix,...xa->...bia', L, H)                           # turret components
+    L = np.concatenate([_S @ comp.C, comp.C], axis=-1)  # (B, 3, 14)
+    v = np.einsum('bix,...xa->...bia', L, H)  # turret components
     Wb, alpha_b = _rot_terms(c, s, qd)
     R = _group_rotations(c, s)
-    Rk = R[..., comp.group, :, :]                                       # (..., B, 3, 3)
-    W = (R @ Wb)[..., comp.group, :, :]                                # turret components
+    Rk = R[..., comp.group, :, :]  # (..., B, 3, 3)
+    W = (R @ Wb)[..., comp.group, :, :]  # turret components
     alpha_v = np.einsum('...bij,...bj->...bi', Rk, alpha_b[..., comp.group, :])
     I_t = Rk @ comp.inertia @ np.swapaxes(Rk, -1, -2)
     return mass, f, df, v, W, alpha_v, I_t
@@ -46,21 +47,26 @@ def inverse_dynamics(comp, payload_mass, gravity, q, qd, qdd):
     pd = np.einsum('bix,...x->...bi', comp.C, fd)
     w1 = qd[..., None, :1]
     # a = v qdd + C f_vv + 2 q1' e_z x p' + q1'^2 e_z x (e_z x p)
-    a_v = (np.einsum('bix,...x->...bi', comp.C, _velocity_features(f, qd))
-           + 2.0 * w1 * (pd @ _S.T) + w1 * w1 * (p @ (_S @ _S).T))
+    a_v = (
+        np.einsum('bix,...x->...bi', comp.C, _velocity_features(f, qd))
+        + 2.0 * w1 * (pd @ _S.T)
+        + w1 * w1 * (p @ (_S @ _S).T)
+    )
     a_q = np.einsum('...bia,...a->...bi', v, qdd)
     omega = np.einsum('...bia,...a->...bi', W, qd)
     alpha_q = np.einsum('...bia,...a->...bi', W, qdd)
     g_vec = np.array([0.0, 0.0, -gravity])
 
     def generalized(lin, ang):  # sum_k m v_kj . lin_k + w_kj . ang_k
-        return (np.einsum('b,...bia,...bi->...a', mass, v, lin)
-                + np.einsum('...bia,...bi->...a', W, ang))
+        return np.einsum('b,...bia,...bi->...a', mass, v, lin) + np.einsum(
+            '...bia,...bi->...a', W, ang
+        )
 
     Iw = np.einsum('...bij,...bj->...bi', I_t, omega)
     inertial = generalized(a_q, np.einsum('...bij,...bj->...bi', I_t, alpha_q))
-    velocity = generalized(a_v, np.einsum('...bij,...bj->...bi', I_t, alpha_v)
-                           + np.cross(omega, Iw))
+    velocity = generalized(
+        a_v, np.einsum('...bij,...bj->...bi', I_t, alpha_v) + np.cross(omega, Iw)
+    )
     weight = generalized(np.broadcast_to(-g_vec, a_v.shape), np.zeros_like(omega))
     return inertial, velocity, weight
 
@@ -73,4 +79,3 @@ def to_base(q, vec):
     Rz[..., 0, 1, 0], Rz[..., 0, 1, 1] = s1, c1
     Rz[..., 0, 2, 2] = 1.0
     return Rz @ vec
-

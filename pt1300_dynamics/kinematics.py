@@ -5,6 +5,7 @@ horizontal (the drive crank angle, paper's theta_2'), wrist yaw. The paper's D-H
 theta_3 = q3 - q2. Task space ``x = [x, y, z, yaw]`` (m, rad) of the TCP, the flange kept level by
 the levelling linkage.
 """
+
 from __future__ import annotations
 
 import math
@@ -13,8 +14,15 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
-    'IKResult', 'BRANCHES', 'forward_kinematics', 'inverse_kinematics', 'jacobian',
-    'jacobian_dot', 'joint_velocity', 'joint_acceleration', 'check_joint_limits',
+    'IKResult',
+    'BRANCHES',
+    'forward_kinematics',
+    'inverse_kinematics',
+    'jacobian',
+    'jacobian_dot',
+    'joint_velocity',
+    'joint_acceleration',
+    'check_joint_limits',
     'as_joint_array',
 ]
 
@@ -71,8 +79,9 @@ def forward_kinematics(robot, q):
         rho, z = _arm_plane(robot.geometry, q2, q3, math)
         return np.array([rho * math.cos(q1), rho * math.sin(q1), z, q1 + q4]).reshape(q.shape)
     rho, z = _arm_plane(robot.geometry, q[..., 1], q[..., 2])
-    return np.stack([rho * np.cos(q[..., 0]), rho * np.sin(q[..., 0]), z,
-                     q[..., 0] + q[..., 3]], axis=-1)
+    return np.stack(
+        [rho * np.cos(q[..., 0]), rho * np.sin(q[..., 0]), z, q[..., 0] + q[..., 3]], axis=-1
+    )
 
 
 class IKResult(NamedTuple):
@@ -105,14 +114,17 @@ def check_joint_limits(robot, q):
     bad_elbow = ~((elbow >= lim.elbow_lower) & (elbow <= lim.elbow_upper))
     reason[bad_elbow] = [
         f'elbow angle q3 - q2 = {deg(e):.3f} deg outside '
-        f'[{deg(lim.elbow_lower):.3f}, {deg(lim.elbow_upper):.3f}] deg' for e in elbow[bad_elbow]]
+        f'[{deg(lim.elbow_lower):.3f}, {deg(lim.elbow_upper):.3f}] deg'
+        for e in elbow[bad_elbow]
+    ]
     for j in range(3, -1, -1):  # report the first joint out of limits
         qj = q[..., j]
         bad = ~((qj >= lim.position_lower[j]) & (qj <= lim.position_upper[j]))
         reason[bad] = [
             f'{robot.joint_names[j]} = {deg(v):.3f} deg outside '
             f'[{deg(lim.position_lower[j]):.3f}, {deg(lim.position_upper[j]):.3f}] deg'
-            for v in qj[bad]]
+            for v in qj[bad]
+        ]
     ok = reason == ''
     if q.ndim == 1:
         return bool(ok), str(reason.item())
@@ -166,9 +178,9 @@ def _inverse_kinematics(robot, pose, branch, check_limits):
     b = z - g_.d0 + g_.d3 + g_.d4
     c, d = 2.0 * a * g_.l1, 2.0 * b * g_.l1
     e, f = 2.0 * a * g_.l2, 2.0 * b * g_.l2
-    g = g_.l2 ** 2 - g_.l1 ** 2 - a ** 2 - b ** 2
-    h = g_.l1 ** 2 - g_.l2 ** 2 - a ** 2 - b ** 2
-    disc = c ** 2 + d ** 2 - g ** 2
+    g = g_.l2**2 - g_.l1**2 - a**2 - b**2
+    h = g_.l1**2 - g_.l2**2 - a**2 - b**2
+    disc = c**2 + d**2 - g**2
     root = np.sqrt(np.maximum(disc, 0.0))
     sign = 1.0 if branch == 'elbow_up' else -1.0
     q2 = _wrap(2.0 * np.arctan2(d + sign * root, c - g))
@@ -187,11 +199,17 @@ def _inverse_kinematics(robot, pose, branch, check_limits):
     causes = [  # (mask, message for flat index i); the first matching cause wins
         (~finite, lambda i: 'pose has NaN or inf'),
         (finite & (rho < 1e-9), lambda i: 'target on the waist axis: q1 undefined'),
-        (finite & ~(disc >= 0.0), lambda i: (  # also NaN: overflow far out of reach
-            f'target out of reach: wrist at {reach[i]:.4f} m from the shoulder, reachable '
-            f'[{abs(g_.l1 - g_.l2):.4f}, {g_.l1 + g_.l2:.4f}] m')),
-        (finite & (disc >= 0.0) & ~(miss <= _FK_TOL), lambda i: (
-            f'numerical failure: IK solution misses the target by {miss_flat[i]:.3g} m')),
+        (
+            finite & ~(disc >= 0.0),
+            lambda i: (  # also NaN: overflow far out of reach
+                f'target out of reach: wrist at {reach[i]:.4f} m from the shoulder, reachable '
+                f'[{abs(g_.l1 - g_.l2):.4f}, {g_.l1 + g_.l2:.4f}] m'
+            ),
+        ),
+        (
+            finite & (disc >= 0.0) & ~(miss <= _FK_TOL),
+            lambda i: f'numerical failure: IK solution misses the target by {miss_flat[i]:.3g} m',
+        ),
     ]
     if check_limits:
         ok_lim, why = check_joint_limits(robot, np.where(np.isfinite(q), q, 0.0))
@@ -273,7 +291,7 @@ def _solve(robot, q, rhs, singular_tol):
     rho_s = np.where(singular, 1.0, rho)
     det = g.l1 * g.l2 * np.where(singular, 1.0, sin_elbow)
     xd, yd, zd, yawd = np.moveaxis(rhs, -1, 0)
-    r_d = c1 * xd + s1 * yd            # radial rate
+    r_d = c1 * xd + s1 * yd  # radial rate
     dq1 = (-s1 * xd + c1 * yd) / rho_s  # tangential rate / radius
     dq2 = g.l2 * (c3 * r_d + s3 * zd) / det
     dq3 = -g.l1 * (c2 * r_d + s2 * zd) / det

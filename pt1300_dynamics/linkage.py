@@ -26,6 +26,7 @@ The result is checked on build: the tree plus closures (plus the couplings a bod
 levelling linkage implies) must have exactly the core's degrees of freedom, and ``G`` must span
 the constraints' null space.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -34,11 +35,19 @@ import numpy as np
 
 from .kinematics import as_joint_array
 
-__all__ = ['Node', 'Closure', 'Linkage', 'build_linkage', 'build_single_motor_linkage',
-           'node_frames', 'tree_frames', 'joint_positions']
+__all__ = [
+    'Node',
+    'Closure',
+    'Linkage',
+    'build_linkage',
+    'build_single_motor_linkage',
+    'node_frames',
+    'tree_frames',
+    'joint_positions',
+]
 
 _TOL = 1e-9  # m: two points coincide / a coefficient is zero
-_PITCH = {'main_arm': 1, 'forearm': 2}   # group -> the joint whose angle pitches it
+_PITCH = {'main_arm': 1, 'forearm': 2}  # group -> the joint whose angle pitches it
 _UNIT = np.eye(4)
 
 
@@ -159,11 +168,22 @@ def _attachment(child, parent):
 
 def _spec(name, body=None, group=None, point=None, main_arm=None, forearm=None):
     if body is not None:
-        return dict(name=name, body=body, group=body.orientation,
-                    point=np.asarray(body.point, dtype=float), main_arm=float(body.main_arm),
-                    forearm=float(body.forearm))
-    return dict(name=name, body=None, group=group, point=np.asarray(point, dtype=float),
-                main_arm=float(main_arm), forearm=float(forearm))
+        return dict(
+            name=name,
+            body=body,
+            group=body.orientation,
+            point=np.asarray(body.point, dtype=float),
+            main_arm=float(body.main_arm),
+            forearm=float(body.forearm),
+        )
+    return dict(
+        name=name,
+        body=None,
+        group=group,
+        point=np.asarray(point, dtype=float),
+        main_arm=float(main_arm),
+        forearm=float(forearm),
+    )
 
 
 def build_linkage(robot, payload_mass=None):
@@ -219,15 +239,25 @@ def build_single_motor_linkage(robot):
         As :func:`build_linkage`, or a hinge that follows no single motor cannot be avoided.
     """
     pay = robot.payload
-    flange = _spec('flange', group='tool', point=pay.point + np.array([0.0, robot.geometry.d4]),
-                   main_arm=pay.main_arm, forearm=pay.forearm)
-    link = _build_tree(robot, [_spec(b.name, b) for b in robot.bodies], single_motor=True,
-                       extra=[flange])
-    bad = [name for name, row in zip(link.joint_names(), link.G)
-           if np.count_nonzero(row) != 1 or abs(np.sum(row)) != 1.0]
+    flange = _spec(
+        'flange',
+        group='tool',
+        point=pay.point + np.array([0.0, robot.geometry.d4]),
+        main_arm=pay.main_arm,
+        forearm=pay.forearm,
+    )
+    link = _build_tree(
+        robot, [_spec(b.name, b) for b in robot.bodies], single_motor=True, extra=[flange]
+    )
+    bad = [
+        name
+        for name, row in zip(link.joint_names(), link.G)
+        if np.count_nonzero(row) != 1 or abs(np.sum(row)) != 1.0
+    ]
     if bad:
-        raise ValueError(f'joints {bad} do not follow a single motor (G rows must be +-1 times '
-                         'a unit vector)')
+        raise ValueError(
+            f'joints {bad} do not follow a single motor (G rows must be +-1 times a unit vector)'
+        )
     return link
 
 
@@ -246,27 +276,53 @@ def _build_tree(robot, specs, single_motor, extra=()):
     nodes = []
 
     def add(spec, parent, joint, offset):
-        nodes.append(Node(spec['name'], spec['body'], spec['group'], spec['point'],
-                          spec['main_arm'], spec['forearm'], parent, joint,
-                          np.asarray(offset, dtype=float)))
+        nodes.append(
+            Node(
+                spec['name'],
+                spec['body'],
+                spec['group'],
+                spec['point'],
+                spec['main_arm'],
+                spec['forearm'],
+                parent,
+                joint,
+                np.asarray(offset, dtype=float),
+            )
+        )
         return len(nodes) - 1
 
     # The turret frame turns with q1 about the vertical through the base origin.
-    root = [s for s in specs if s['group'] == 'level' and s['main_arm'] == 0.0
-            and s['forearm'] == 0.0 and np.allclose(s['point'], 0.0, atol=_TOL)]
+    root = [
+        s
+        for s in specs
+        if s['group'] == 'level'
+        and s['main_arm'] == 0.0
+        and s['forearm'] == 0.0
+        and np.allclose(s['point'], 0.0, atol=_TOL)
+    ]
     pending = list(specs)
     if root:
         add(root[0], -1, 'waist', np.zeros(3))
         pending = [s for s in pending if s is not root[0]]
     else:
-        add(_spec('carrier_turret', group='level', point=[0.0, 0.0], main_arm=0.0, forearm=0.0),
-            -1, 'waist', np.zeros(3))
+        add(
+            _spec('carrier_turret', group='level', point=[0.0, 0.0], main_arm=0.0, forearm=0.0),
+            -1,
+            'waist',
+            np.zeros(3),
+        )
 
     def find(spec):
         hits = [(i, _attachment(spec, vars(n))) for i, n in enumerate(nodes)]
-        hits = [(i, h) for i, h in hits if h is not None
-                and (not single_motor
-                     or np.count_nonzero(_hinge_row(h[0], spec['group'], nodes[i].group)) < 2)]
+        hits = [
+            (i, h)
+            for i, h in hits
+            if h is not None
+            and (
+                not single_motor
+                or np.count_nonzero(_hinge_row(h[0], spec['group'], nodes[i].group)) < 2
+            )
+        ]
         welds = [(i, h) for i, h in hits if h[0] == 'weld']
         return (welds or hits or [None])[0]
 
@@ -275,12 +331,19 @@ def _build_tree(robot, specs, single_motor, extra=()):
         a, b = spec['main_arm'], spec['forearm']
         for n in nodes:  # a pitching node with the right coefficient holds a level carrier
             if (n.group == 'forearm' and abs(n.main_arm - a) < _TOL) or (
-                    n.group == 'main_arm' and abs(n.forearm - b) < _TOL):
-                return _spec(f'carrier_{len(nodes)}', group='level', point=n.point,
-                             main_arm=a, forearm=b)
+                n.group == 'main_arm' and abs(n.forearm - b) < _TOL
+            ):
+                return _spec(
+                    f'carrier_{len(nodes)}', group='level', point=n.point, main_arm=a, forearm=b
+                )
         pitch = ('forearm', a, 0.0) if abs(b) > _TOL else ('main_arm', 0.0, 0.0)
-        return _spec(f'carrier_{len(nodes)}', group=pitch[0], point=spec['point'],
-                     main_arm=pitch[1], forearm=pitch[2])
+        return _spec(
+            f'carrier_{len(nodes)}',
+            group=pitch[0],
+            point=spec['point'],
+            main_arm=pitch[1],
+            forearm=pitch[2],
+        )
 
     for batch in (pending, list(extra)):
         guard = 0
@@ -298,23 +361,30 @@ def _build_tree(robot, specs, single_motor, extra=()):
                     extra_node = carrier(extra_node)
                     guard += 1
                     if guard > 8:
-                        raise ValueError(f'body {spec["name"]!r}: no chain of hinges reaches '
-                                         'its origin')
+                        raise ValueError(
+                            f'body {spec["name"]!r}: no chain of hinges reaches its origin'
+                        )
                 hit = find(extra_node)
                 add(extra_node, hit[0], *hit[1])
 
     nodes = _depth_first(nodes)
     joints = tuple(i for i, n in enumerate(nodes) if n.joint != 'weld')
-    G = np.array([_hinge_row(nodes[i].joint, nodes[i].group,
-                             nodes[nodes[i].parent].group if nodes[i].parent >= 0 else None)
-                  for i in joints])
+    G = np.array(
+        [
+            _hinge_row(
+                nodes[i].joint,
+                nodes[i].group,
+                nodes[nodes[i].parent].group if nodes[i].parent >= 0 else None,
+            )
+            for i in joints
+        ]
+    )
     actuated = []
     for j in range(4):
         hit = [k for k in range(len(joints)) if np.array_equal(G[k], _UNIT[j])]
         actuated.append(hit[0] if hit else -1)
     closures = _find_closures(nodes, joints, G)
-    link = Linkage(tuple(nodes), joints, G, tuple(actuated), tuple(closures), (),
-                   robot.gravity)
+    link = Linkage(tuple(nodes), joints, G, tuple(actuated), tuple(closures), (), robot.gravity)
     return replace(link, couplings=_couplings(link))
 
 
@@ -407,8 +477,11 @@ def joint_positions(link, q, qd=None, qdd=None):
     Exact, since every passive angle is linear in ``q``. Returns an array (..., n_joints), or a
     tuple of them when ``qd``/``qdd`` are given.
     """
-    out = [as_joint_array(x, name) @ link.G.T
-           for x, name in ((q, 'q'), (qd, 'qd'), (qdd, 'qdd')) if x is not None]
+    out = [
+        as_joint_array(x, name) @ link.G.T
+        for x, name in ((q, 'q'), (qd, 'qd'), (qdd, 'qdd'))
+        if x is not None
+    ]
     return out[0] if len(out) == 1 else tuple(out)
 
 
@@ -442,7 +515,7 @@ def _find_closures(nodes, joints, G):
     found, rows = [], np.zeros((0, len(joints)))
     in_plane = [i for i, n in enumerate(nodes) if n.group != 'tool']
     for ia, a in enumerate(in_plane):
-        for b in in_plane[ia + 1:]:
+        for b in in_plane[ia + 1 :]:
             if nodes[b].parent == a or nodes[a].parent == b:
                 continue
             # O_a + R_a p_a = O_b + R_b p_b for all q, p = (x, 0, z): least squares in 4 unknowns
@@ -465,8 +538,11 @@ def _find_closures(nodes, joints, G):
 def constraint_jacobian(link, q):
     """Stacked closure Jacobians (3 per closure, n_joints) at the core's configuration ``q``."""
     frames = tree_frames(link, link.G @ as_joint_array(q))
-    rows = [_point_jacobian(link, frames, c.a, c.point_a)
-            - _point_jacobian(link, frames, c.b, c.point_b) for c in link.closures]
+    rows = [
+        _point_jacobian(link, frames, c.a, c.point_a)
+        - _point_jacobian(link, frames, c.b, c.point_b)
+        for c in link.closures
+    ]
     return np.vstack(rows) if rows else np.zeros((0, len(link.joints)))
 
 
@@ -495,7 +571,9 @@ def _couplings(link):
     dof = len(link.joints) - rank
     want = np.linalg.matrix_rank(link.G)
     if dof != want or (len(rows) and np.max(np.abs(rows @ link.G)) > 1e-9):
-        raise ValueError(f'the body set\'s hinge tree with {len(link.closures)} loop closure(s) '
-                         f'and {len(out)} coupling(s) has {dof} degrees of freedom, expected '
-                         f'{want} (the core\'s)')
+        raise ValueError(
+            f"the body set's hinge tree with {len(link.closures)} loop closure(s) "
+            f'and {len(out)} coupling(s) has {dof} degrees of freedom, expected '
+            f"{want} (the core's)"
+        )
     return tuple(out)

@@ -8,6 +8,7 @@
   axis) and against payload inertia within the torque limits along the standard cycle, as
   palletizer datasheets show it.
 """
+
 from __future__ import annotations
 
 import csv
@@ -22,9 +23,19 @@ from .loads import base_wrench, joint_loads, slewing_bearing_loads
 from .model import Payload, make_payload
 from .motion import linear_move_at
 
-__all__ = ['LoadSpectrum', 'load_channels', 'load_spectrum', 'cycle_legs',
-           'cycle_load_spectrum', 'write_spectrum_csv', 'plot_spectrum', 'LoadDiagram',
-           'load_diagram', 'write_load_diagram_csv', 'plot_load_diagram']
+__all__ = [
+    'LoadSpectrum',
+    'load_channels',
+    'load_spectrum',
+    'cycle_legs',
+    'cycle_load_spectrum',
+    'write_spectrum_csv',
+    'plot_spectrum',
+    'LoadDiagram',
+    'load_diagram',
+    'write_load_diagram_csv',
+    'plot_load_diagram',
+]
 
 
 class LoadSpectrum(NamedTuple):
@@ -89,15 +100,26 @@ def load_channels(robot, q, qd, qdd, payload_mass=None):
 def _statistics(t, names, units, values):
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size < 2 or values.shape[0] != t.size or not t[-1] > t[0]:
-        raise ValueError(f'Expected `t` (n,) increasing with n >= 2 matching {values.shape[0]} '
-                         f'samples, got {t.shape}')
+        raise ValueError(
+            f'Expected `t` (n,) increasing with n >= 2 matching {values.shape[0]} '
+            f'samples, got {t.shape}'
+        )
     span = t[-1] - t[0]
-    sq = values ** 2
+    sq = values**2
     rms = np.sqrt(np.sum(0.5 * (sq[1:] + sq[:-1]) * np.diff(t)[:, None], axis=0) / span)
     i = np.argmax(np.abs(values), axis=0)
     cols = np.arange(values.shape[1])
-    return LoadSpectrum(names, units, t, values, np.abs(values[i, cols]), t[i], rms,
-                        values.min(axis=0), values.max(axis=0))
+    return LoadSpectrum(
+        names,
+        units,
+        t,
+        values,
+        np.abs(values[i, cols]),
+        t[i],
+        rms,
+        values.min(axis=0),
+        values.max(axis=0),
+    )
 
 
 def load_spectrum(robot, t, q, qd, qdd, payload_mass=None):
@@ -118,8 +140,15 @@ def load_spectrum(robot, t, q, qd, qdd, payload_mass=None):
     return _statistics(t, names, units, values)
 
 
-def cycle_legs(robot, payload=None, pick=STANDARD_CYCLE['pick'], lift=STANDARD_CYCLE['lift'],
-               across=STANDARD_CYCLE['across'], swing_yaw=0.0, samples=2000):
+def cycle_legs(
+    robot,
+    payload=None,
+    pick=STANDARD_CYCLE['pick'],
+    lift=STANDARD_CYCLE['lift'],
+    across=STANDARD_CYCLE['across'],
+    swing_yaw=0.0,
+    samples=2000,
+):
     """The six legs of the standard cycle as ``(trajectory, robot)`` pairs, fastest feasible.
 
     The legs of :func:`~pt1300_dynamics.engineering.cycle_time` (lift, swing, lower loaded; the
@@ -136,11 +165,16 @@ def cycle_legs(robot, payload=None, pick=STANDARD_CYCLE['pick'], lift=STANDARD_C
     over = up + np.append(np.asarray(across, dtype=float), float(swing_yaw))
     place = over - [0.0, 0.0, lift, 0.0]
     legs = []
-    for a, b, leg_robot in ((p0, up, loaded), (up, over, loaded), (over, place, loaded),
-                            (place, over, empty), (over, up, empty), (up, p0, empty)):
+    for a, b, leg_robot in (
+        (p0, up, loaded),
+        (up, over, loaded),
+        (over, place, loaded),
+        (place, over, empty),
+        (over, up, empty),
+        (up, p0, empty),
+    ):
         T = fastest_duration(leg_robot, a, b).duration
-        traj = linear_move_at(robot, a, b, T, np.linspace(0.0, T, samples + 1),
-                              check_limits=False)
+        traj = linear_move_at(robot, a, b, T, np.linspace(0.0, T, samples + 1), check_limits=False)
         legs.append((traj, leg_robot))
     return legs
 
@@ -163,18 +197,28 @@ def write_spectrum_csv(path, spectrum):
         w = csv.writer(fh)
         w.writerow(['channel', 'unit', 'peak', 'peak_time', 'rms', 'minimum', 'maximum'])
         for k, name in enumerate(spectrum.channels):
-            w.writerow([name, spectrum.units[k], float(spectrum.peak[k]),
-                        float(spectrum.peak_time[k]), float(spectrum.rms[k]),
-                        float(spectrum.minimum[k]), float(spectrum.maximum[k])])
+            w.writerow(
+                [
+                    name,
+                    spectrum.units[k],
+                    float(spectrum.peak[k]),
+                    float(spectrum.peak_time[k]),
+                    float(spectrum.rms[k]),
+                    float(spectrum.minimum[k]),
+                    float(spectrum.maximum[k]),
+                ]
+            )
 
 
 def plot_spectrum(path, spectrum, title=None):
     """Pin radial forces, rod axial forces and foundation loads against time (PNG)."""
     plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(10, 10), sharex=True)
-    groups = (('radial force', 'pin / hinge radial force [kN]', 1e-3),
-              ('axial force, ', 'rod axial force (tension > 0) [kN]', 1e-3),
-              ('foundation', 'foundation loads [kN, kN m]', 1e-3))
+    groups = (
+        ('radial force', 'pin / hinge radial force [kN]', 1e-3),
+        ('axial force, ', 'rod axial force (tension > 0) [kN]', 1e-3),
+        ('foundation', 'foundation loads [kN, kN m]', 1e-3),
+    )
     for ax, (key, label, scale) in zip(axes, groups):
         for k, name in enumerate(spectrum.channels):
             if key in name:
@@ -215,8 +259,9 @@ class LoadDiagram(NamedTuple):
 def _per_kg(robot, legs, com, inertia=(0.0, 0.0, 0.0)):
     """Torques on the loaded legs (n, 4) without payload mass and per kg, COM and inertia held."""
     shaped = robot.with_payload(com=com, inertia=make_payload(0.0, com, inertia).inertia)
-    q, qd, qdd = (np.concatenate([getattr(traj, k) for traj, _ in legs[:3]])
-                  for k in ('q', 'qd', 'qdd'))
+    q, qd, qdd = (
+        np.concatenate([getattr(traj, k) for traj, _ in legs[:3]]) for k in ('q', 'qd', 'qdd')
+    )
     t0 = inverse_dynamics(shaped, q, qd, qdd, payload_mass=0.0).total
     return t0, inverse_dynamics(shaped, q, qd, qdd, payload_mass=1.0).total - t0
 
@@ -235,8 +280,9 @@ def _largest_mass(robot, t0, t1):
     return float(bound[i, j]), int(j)
 
 
-def load_diagram(robot, offsets=None, inertias=None, directions=8, reference=None,
-                 swing_yaw=0.0, samples=2000):
+def load_diagram(
+    robot, offsets=None, inertias=None, directions=8, reference=None, swing_yaw=0.0, samples=2000
+):
     """Allowed payload mass against COM offset and against payload inertia (see LoadDiagram).
 
     ``offsets`` (m, default 0 to 0.8 in 17 steps), ``inertias`` (Izz, kg*m^2, default 0 to 400).
@@ -261,7 +307,7 @@ def load_diagram(robot, offsets=None, inertias=None, directions=8, reference=Non
         t0, a = _per_kg(robot, legs, np.zeros(3))
         b = _per_kg(robot, legs, u)[1]
         c = _per_kg(robot, legs, -u)[1]
-        lin, quad = 0.5 * (b - c), 0.5 * (b + c) - a   # per-kg torque: a + d lin + d^2 quad
+        lin, quad = 0.5 * (b - c), 0.5 * (b + c) - a  # per-kg torque: a + d lin + d^2 quad
         return [_largest_mass(robot, t0, a + d * lin + d * d * quad) for d in offsets]
 
     along = along_direction(np.array([0.0, 0.0, -1.0]))
@@ -271,11 +317,19 @@ def load_diagram(robot, offsets=None, inertias=None, directions=8, reference=Non
     t0, a = _per_kg(robot, legs, np.zeros(3))
     t0_J = _per_kg(robot, legs, np.zeros(3), [0.5, 0.5, 1.0])[0] - t0
     by_inertia = [_largest_mass(robot, t0 + J * t0_J, a) for J in inertias]
-    return LoadDiagram(offsets, np.array([r[0] for r in along]),
-                       np.array([r[0] for r in across]), inertias,
-                       np.array([r[0] for r in by_inertia]), np.array([r[1] for r in along]),
-                       np.array([r[1] for r in across]), np.array([r[1] for r in by_inertia]),
-                       ref, durations, float(swing_yaw))
+    return LoadDiagram(
+        offsets,
+        np.array([r[0] for r in along]),
+        np.array([r[0] for r in across]),
+        inertias,
+        np.array([r[0] for r in by_inertia]),
+        np.array([r[1] for r in along]),
+        np.array([r[1] for r in across]),
+        np.array([r[1] for r in by_inertia]),
+        ref,
+        durations,
+        float(swing_yaw),
+    )
 
 
 def write_load_diagram_csv(path, robot, diagram):
@@ -283,16 +337,29 @@ def write_load_diagram_csv(path, robot, diagram):
     names = robot.joint_names
     with open(path, 'w', newline='') as fh:
         w = csv.writer(fh)
-        w.writerow(['com_offset_m', 'mass_along_tool_axis_kg', 'binding_along',
-                    'mass_across_tool_axis_kg', 'binding_across'])
+        w.writerow(
+            [
+                'com_offset_m',
+                'mass_along_tool_axis_kg',
+                'binding_along',
+                'mass_across_tool_axis_kg',
+                'binding_across',
+            ]
+        )
         for k, d in enumerate(diagram.offset):
-            w.writerow([float(d), float(diagram.along[k]), names[diagram.binding_along[k]],
-                        float(diagram.across[k]), names[diagram.binding_across[k]]])
+            w.writerow(
+                [
+                    float(d),
+                    float(diagram.along[k]),
+                    names[diagram.binding_along[k]],
+                    float(diagram.across[k]),
+                    names[diagram.binding_across[k]],
+                ]
+            )
         w.writerow([])
         w.writerow(['inertia_izz_kgm2', 'mass_kg', 'binding'])
         for k, J in enumerate(diagram.inertia):
-            w.writerow([float(J), float(diagram.by_inertia[k]),
-                        names[diagram.binding_inertia[k]]])
+            w.writerow([float(J), float(diagram.by_inertia[k]), names[diagram.binding_inertia[k]]])
 
 
 def plot_load_diagram(path, robot, diagram, title=None):
@@ -300,8 +367,12 @@ def plot_load_diagram(path, robot, diagram, title=None):
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
     ax1.plot(diagram.offset * 1000.0, diagram.along, 'o-', label='COM down the tool axis')
-    ax1.plot(diagram.offset * 1000.0, diagram.across, 's-', label='COM across the tool axis '
-             '(worst bearing)')
+    ax1.plot(
+        diagram.offset * 1000.0,
+        diagram.across,
+        's-',
+        label='COM across the tool axis (worst bearing)',
+    )
     ax1.set_xlabel('COM offset from the TCP [mm]')
     ax1.set_ylabel('allowed payload [kg]')
     ax1.grid(True, alpha=0.3)
@@ -311,8 +382,16 @@ def plot_load_diagram(path, robot, diagram, title=None):
     ax2.set_ylabel('allowed payload [kg]')
     ax2.grid(True, alpha=0.3)
     cyc = sum(diagram.durations)
-    yaw = (f', tool turned {np.degrees(diagram.swing_yaw):g} deg on the swing'
-           if diagram.swing_yaw else '')
-    save_figure(fig, path, title or f'{robot.name} load diagram: torque limits along the '
-                f'standard cycle ({cyc:.2f} s, timed for {diagram.reference.mass:g} kg{yaw})',
-                dpi=110)
+    yaw = (
+        f', tool turned {np.degrees(diagram.swing_yaw):g} deg on the swing'
+        if diagram.swing_yaw
+        else ''
+    )
+    save_figure(
+        fig,
+        path,
+        title
+        or f'{robot.name} load diagram: torque limits along the '
+        f'standard cycle ({cyc:.2f} s, timed for {diagram.reference.mass:g} kg{yaw})',
+        dpi=110,
+    )

@@ -24,6 +24,7 @@ Conventions. Base axes, SI units. A hinge named ``'A-B'`` reports the force and 
 exerts on body B (on B's subtree, for a tree hinge), the moment about the hinge point. The first
 hinge, ``'world-<turret>'``, is the slewing bearing: the foundation's wrench on the turret.
 """
+
 from __future__ import annotations
 
 import weakref
@@ -34,11 +35,23 @@ import numpy as np
 from .dynamics import _broadcast
 from .linkage import build_linkage, node_frames
 
-__all__ = ['Wrench', 'BearingLoads', 'JointLoads', 'base_wrench', 'slewing_bearing_loads',
-           'joint_loads', 'hinge_names', 'motor_hinges']
+__all__ = [
+    'Wrench',
+    'BearingLoads',
+    'JointLoads',
+    'base_wrench',
+    'slewing_bearing_loads',
+    'joint_loads',
+    'hinge_names',
+    'motor_hinges',
+]
 
-_LOCAL_AXIS = {'pitch': np.array([0.0, -1.0, 0.0]), 'waist': np.array([0.0, 0.0, 1.0]),
-               'yaw': np.array([0.0, 0.0, 1.0]), 'weld': np.zeros(3)}
+_LOCAL_AXIS = {
+    'pitch': np.array([0.0, -1.0, 0.0]),
+    'waist': np.array([0.0, 0.0, 1.0]),
+    'yaw': np.array([0.0, 0.0, 1.0]),
+    'weld': np.zeros(3),
+}
 
 
 class Wrench(NamedTuple):
@@ -124,16 +137,16 @@ class _Tree(NamedTuple):
     """Constants of one linkage for the load computation."""
 
     link: object
-    names: tuple            # per node: its hinge name 'parent-child'
-    joint_of: np.ndarray    # (N,) index into q_all, -1 for a weld
-    axis: np.ndarray        # (N, 3) local joint axis, zero for a weld
-    mass: np.ndarray        # (N,) with the configured payload mass
-    com: np.ndarray         # (N, 3) body frame
-    inertia: np.ndarray     # (N, 3, 3) body frame, about the COM
-    payload: int            # node index of the payload
-    subtree: np.ndarray     # (N, N) bool: subtree[i, j] = j in the subtree of i
-    passive: np.ndarray     # indices into q_all of the joints without a motor
-    rods: tuple             # ((node, closure, end sign), ...)
+    names: tuple  # per node: its hinge name 'parent-child'
+    joint_of: np.ndarray  # (N,) index into q_all, -1 for a weld
+    axis: np.ndarray  # (N, 3) local joint axis, zero for a weld
+    mass: np.ndarray  # (N,) with the configured payload mass
+    com: np.ndarray  # (N, 3) body frame
+    inertia: np.ndarray  # (N, 3, 3) body frame, about the COM
+    payload: int  # node index of the payload
+    subtree: np.ndarray  # (N, N) bool: subtree[i, j] = j in the subtree of i
+    passive: np.ndarray  # indices into q_all of the joints without a motor
+    rods: tuple  # ((node, closure, end sign), ...)
 
 
 _CACHE = weakref.WeakKeyDictionary()
@@ -145,8 +158,9 @@ def _tree(robot):
         link = build_linkage(robot)
         nodes = link.nodes
         n = len(nodes)
-        names = tuple(('world' if nd.parent < 0 else nodes[nd.parent].name) + '-' + nd.name
-                      for nd in nodes)
+        names = tuple(
+            ('world' if nd.parent < 0 else nodes[nd.parent].name) + '-' + nd.name for nd in nodes
+        )
         joint_of = np.full(n, -1)
         for k, i in enumerate(link.joints):
             joint_of[i] = k
@@ -161,18 +175,27 @@ def _tree(robot):
         passive = np.array([k for k in range(len(link.joints)) if k not in act], dtype=int)
         rods = []
         for i, nd in enumerate(nodes):
-            pins = [(c, 1.0 if cl.a == i else -1.0) for c, cl in enumerate(link.closures)
-                    if i in (cl.a, cl.b)]
+            pins = [
+                (c, 1.0 if cl.a == i else -1.0)
+                for c, cl in enumerate(link.closures)
+                if i in (cl.a, cl.b)
+            ]
             children = [k for k, other in enumerate(nodes) if other.parent == i]
-            if (nd.joint == 'pitch' and joint_of[i] not in act and len(pins) == 1
-                    and not children):
+            if nd.joint == 'pitch' and joint_of[i] not in act and len(pins) == 1 and not children:
                 rods.append((i, pins[0][0], pins[0][1]))
         tree = _Tree(
-            link, names, joint_of, np.array([_LOCAL_AXIS[nd.joint] for nd in nodes]),
+            link,
+            names,
+            joint_of,
+            np.array([_LOCAL_AXIS[nd.joint] for nd in nodes]),
             np.array([0.0 if nd.body is None else nd.body.mass for nd in nodes]),
             np.array([np.zeros(3) if nd.body is None else nd.body.com for nd in nodes]),
             np.array([np.zeros((3, 3)) if nd.body is None else nd.body.inertia for nd in nodes]),
-            pay[0] if pay else -1, subtree, passive, tuple(rods))
+            pay[0] if pay else -1,
+            subtree,
+            passive,
+            tuple(rods),
+        )
         _CACHE[robot] = tree
     return tree
 
@@ -185,6 +208,7 @@ def _motor_joints(link):
     ``Linkage.actuated`` takes the first such joint in tree order, which for q3 of the ``full``
     set is the upper levelling rod's hinge on the plate: the same torques, not the same loads.
     """
+
     def depth(i):
         return 0 if i < 0 else 1 + depth(link.nodes[i].parent)
 
@@ -198,8 +222,9 @@ def _motor_joints(link):
 def motor_hinges(robot):
     """Names (as in :func:`hinge_names`) of the hinges driven by motors 1..4 (``''`` if none)."""
     tree = _tree(robot)
-    return tuple(tree.names[tree.link.joints[k]] if k >= 0 else ''
-                 for k in _motor_joints(tree.link))
+    return tuple(
+        tree.names[tree.link.joints[k]] if k >= 0 else '' for k in _motor_joints(tree.link)
+    )
 
 
 def hinge_names(robot):
@@ -236,20 +261,24 @@ def _inertial(robot, tree, q, qd, qdd, payload_mass):
     n = len(link.nodes)
     omega = np.zeros(shape + (n, 3))
     alpha = np.zeros(shape + (n, 3))
-    acc = np.zeros(shape + (n, 3))   # origin acceleration
+    acc = np.zeros(shape + (n, 3))  # origin acceleration
     zero = np.zeros(shape + (3,))
     for i, nd in enumerate(link.nodes):
         p = nd.parent
-        w_p, a_p, acc_p, o_p = ((zero, zero, zero, zero) if p < 0 else
-                                (omega[..., p, :], alpha[..., p, :], acc[..., p, :], o[..., p, :]))
+        w_p, a_p, acc_p, o_p = (
+            (zero, zero, zero, zero)
+            if p < 0
+            else (omega[..., p, :], alpha[..., p, :], acc[..., p, :], o[..., p, :])
+        )
         r = o[..., i, :] - o_p
         acc[..., i, :] = acc_p + np.cross(a_p, r) + np.cross(w_p, np.cross(w_p, r))
         k = tree.joint_of[i]
         if k >= 0:
             si = s[..., i, :]
             omega[..., i, :] = w_p + si * qd_all[..., k, None]
-            alpha[..., i, :] = a_p + si * qdd_all[..., k, None] + np.cross(
-                w_p, si * qd_all[..., k, None])
+            alpha[..., i, :] = (
+                a_p + si * qdd_all[..., k, None] + np.cross(w_p, si * qd_all[..., k, None])
+            )
         else:
             omega[..., i, :], alpha[..., i, :] = w_p, a_p
     rc = np.einsum('...nij,nj->...ni', R, tree.com)
@@ -258,8 +287,7 @@ def _inertial(robot, tree, q, qd, qdd, payload_mass):
     F = mass[:, None] * (a_c + np.array([0.0, 0.0, robot.gravity]))
     I_w = R @ tree.inertia @ np.swapaxes(R, -1, -2)
     Iw = np.einsum('...ij,...j->...i', I_w, omega)
-    M = (np.cross(o + rc, F) + np.einsum('...ij,...j->...i', I_w, alpha)
-         + np.cross(omega, Iw))
+    M = np.cross(o + rc, F) + np.einsum('...ij,...j->...i', I_w, alpha) + np.cross(omega, Iw)
     return R, o, s, F, M
 
 
@@ -294,8 +322,9 @@ def slewing_bearing_loads(wrench):
     See :class:`BearingLoads`; moments are about the base origin on the waist axis.
     """
     f, m = np.asarray(wrench.force), np.asarray(wrench.moment)
-    return BearingLoads(-f[..., 2], np.hypot(f[..., 0], f[..., 1]),
-                        np.hypot(m[..., 0], m[..., 1]), m[..., 2])
+    return BearingLoads(
+        -f[..., 2], np.hypot(f[..., 0], f[..., 1]), np.hypot(m[..., 0], m[..., 1]), m[..., 2]
+    )
 
 
 def joint_loads(robot, q, qd, qdd, payload_mass=None):
@@ -333,23 +362,33 @@ def joint_loads(robot, q, qd, qdd, payload_mass=None):
     Fs = np.einsum('ij,...jk->...ik', tree.subtree.astype(float), F)
     Ms = np.einsum('ij,...jk->...ik', tree.subtree.astype(float), M)
     jnode = np.array(link.joints)
-    tau_tree = np.einsum('...ik,...ik->...i', s[..., jnode, :],
-                         Ms[..., jnode, :] - np.cross(o[..., jnode, :], Fs[..., jnode, :]))
+    tau_tree = np.einsum(
+        '...ik,...ik->...i',
+        s[..., jnode, :],
+        Ms[..., jnode, :] - np.cross(o[..., jnode, :], Fs[..., jnode, :]),
+    )
     # closure pins: world point and in-plane basis (e_r, e_z) of the turret frame
     cl = link.closures
     e_r = R[..., 0, :, 0]
     e_z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), e_r.shape)
-    basis = np.stack([e_r, e_z], -2)                                        # (..., 2, 3)
-    P = np.stack([o[..., c.a, :] + np.einsum('...ij,j->...i', R[..., c.a, :, :], c.point_a)
-                  for c in cl], -2) if cl else np.zeros(shape + (0, 3))
+    basis = np.stack([e_r, e_z], -2)  # (..., 2, 3)
+    P = (
+        np.stack(
+            [o[..., c.a, :] + np.einsum('...ij,j->...i', R[..., c.a, :, :], c.point_a) for c in cl],
+            -2,
+        )
+        if cl
+        else np.zeros(shape + (0, 3))
+    )
     # J_c^T columns: generalized force of a unit in-plane force on a at P (and its opposite on b)
-    sign = np.array([tree.subtree[jnode, c.a].astype(float) - tree.subtree[jnode, c.b]
-                     for c in cl]).reshape(len(cl), nj)                     # (k, nj)
-    lever = P[..., :, None, :] - o[..., None, jnode, :]                      # (..., k, nj, 3)
+    sign = np.array(
+        [tree.subtree[jnode, c.a].astype(float) - tree.subtree[jnode, c.b] for c in cl]
+    ).reshape(len(cl), nj)  # (k, nj)
+    lever = P[..., :, None, :] - o[..., None, jnode, :]  # (..., k, nj, 3)
     # J_c^T: generalized force at joint j of a unit force e_c on a at P_k, -e_c on b
     cross = np.cross(lever[..., :, :, None, :], basis[..., None, None, :, :])  # (..., k, nj, 2, 3)
     D = np.einsum('...jx,...kjcx,kj->...jkc', s[..., jnode, :], cross, sign)
-    JT = D.reshape(shape + (nj, 2 * len(cl)))                               # (..., nj, 2k)
+    JT = D.reshape(shape + (nj, 2 * len(cl)))  # (..., nj, 2k)
     unknowns = [JT]
     for k, j, c in link.couplings:  # an ideal joint coupling: a torque pair, see linkage
         col = np.zeros(nj)
@@ -357,11 +396,14 @@ def joint_loads(robot, q, qd, qdd, payload_mass=None):
         unknowns.append(np.broadcast_to(col[:, None], shape + (nj, 1)))
     A = np.concatenate(unknowns, -1)[..., tree.passive, :]
     if A.shape[-1] != A.shape[-2]:
-        raise ValueError(f'the linkage has {A.shape[-2]} passive joints for {A.shape[-1]} '
-                         'in-plane pin force components: the pin forces are not determined')
+        raise ValueError(
+            f'the linkage has {A.shape[-2]} passive joints for {A.shape[-1]} '
+            'in-plane pin force components: the pin forces are not determined'
+        )
     lam = np.linalg.solve(A, tau_tree[..., tree.passive, None])[..., 0]
-    pin = np.einsum('...kc,...cx->...kx', lam[..., :2 * len(cl)].reshape(shape + (len(cl), 2)),
-                    basis)                                                   # on a, from b
+    pin = np.einsum(
+        '...kc,...cx->...kx', lam[..., : 2 * len(cl)].reshape(shape + (len(cl), 2)), basis
+    )  # on a, from b
     # back-substitution: subtract the pin forces acting on each subtree
     for k, c in enumerate(cl):
         w = tree.subtree[:, c.a].astype(float) - tree.subtree[:, c.b]
@@ -394,7 +436,19 @@ def joint_loads(robot, q, qd, qdd, payload_mass=None):
     trans = np.stack(angles, -1) if angles else np.zeros(shape + (0,))
     motor = tau_tree @ link.G
     return JointLoads(
-        hinge_names(robot), tuple(nd.joint for nd in nodes) + ('pin',) * len(cl), point, axis,
-        force, moment, axial, radial, torque, bending,
-        tuple(nodes[i].name for i, _, _ in tree.rods), rod_axial,
-        tuple(_pin_name(link, c) for c in cl), trans, motor)
+        hinge_names(robot),
+        tuple(nd.joint for nd in nodes) + ('pin',) * len(cl),
+        point,
+        axis,
+        force,
+        moment,
+        axial,
+        radial,
+        torque,
+        bending,
+        tuple(nodes[i].name for i, _, _ in tree.rods),
+        rod_axial,
+        tuple(_pin_name(link, c) for c in cl),
+        trans,
+        motor,
+    )

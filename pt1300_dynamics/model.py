@@ -9,6 +9,7 @@ because every body frame origin is ``point + a u(q2) + b u(q3)`` and every body 
 q2, q3 or q4 only (see docs/MODEL.md). ``C_k`` (3 x 7) is computed here, once, from the YAML data;
 the algorithms in :mod:`pt1300_dynamics.dynamics` never look at body names again.
 """
+
 from __future__ import annotations
 
 import ast
@@ -23,8 +24,18 @@ import numpy as np
 import yaml
 
 __all__ = [
-    'Body', 'Drive', 'Geometry', 'JointLimits', 'Robot', 'ConfigError', 'load_robot',
-    'default_config_path', 'ORIENTATIONS', 'N_FEATURES', 'Payload', 'make_payload',
+    'Body',
+    'Drive',
+    'Geometry',
+    'JointLimits',
+    'Robot',
+    'ConfigError',
+    'load_robot',
+    'default_config_path',
+    'ORIENTATIONS',
+    'N_FEATURES',
+    'Payload',
+    'make_payload',
     'payload_from_moments',
 ]
 
@@ -39,8 +50,13 @@ class ConfigError(ValueError):
 
 # --------------------------------------------------------------------------------------------
 # Restricted arithmetic for YAML numbers such as "0.45*l1" or "-90*deg".
-_BINOPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
-           ast.Div: operator.truediv, ast.Pow: operator.pow}
+_BINOPS = {
+    ast.Add: operator.add,
+    ast.Sub: operator.sub,
+    ast.Mult: operator.mul,
+    ast.Div: operator.truediv,
+    ast.Pow: operator.pow,
+}
 _UNOPS = {ast.UAdd: operator.pos, ast.USub: operator.neg}
 
 
@@ -59,20 +75,26 @@ def _evaluate(value, symbols, where):
         def walk(node):
             if isinstance(node, ast.Expression):
                 return walk(node.body)
-            if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) \
-                    and not isinstance(node.value, bool):
+            if (
+                isinstance(node, ast.Constant)
+                and isinstance(node.value, (int, float))
+                and not isinstance(node.value, bool)
+            ):
                 return float(node.value)
             if isinstance(node, ast.Name):
                 if node.id not in symbols:
-                    raise ConfigError(f'{where}: unknown name {node.id!r} in {value!r} '
-                                      f'(known: {", ".join(sorted(symbols))})')
+                    raise ConfigError(
+                        f'{where}: unknown name {node.id!r} in {value!r} '
+                        f'(known: {", ".join(sorted(symbols))})'
+                    )
                 return symbols[node.id]
             if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
                 return _BINOPS[type(node.op)](walk(node.left), walk(node.right))
             if isinstance(node, ast.UnaryOp) and type(node.op) in _UNOPS:
                 return _UNOPS[type(node.op)](walk(node.operand))
-            raise ConfigError(f'{where}: only numbers, names and + - * / ** are allowed, '
-                              f'got {value!r}')
+            raise ConfigError(
+                f'{where}: only numbers, names and + - * / ** are allowed, got {value!r}'
+            )
 
         try:
             out = walk(tree)
@@ -93,10 +115,14 @@ def _vector(value, n, symbols, where):
 
 def _inertia(value, symbols, where):
     """Diagonal [Ixx, Iyy, Izz] or a symmetric 3x3 matrix; checked physically valid."""
-    if isinstance(value, (list, tuple)) and len(value) == 3 and all(
-            isinstance(row, (list, tuple)) for row in value):
-        inertia = np.array([_vector(row, 3, symbols, f'{where}[{i}]')
-                            for i, row in enumerate(value)])
+    if (
+        isinstance(value, (list, tuple))
+        and len(value) == 3
+        and all(isinstance(row, (list, tuple)) for row in value)
+    ):
+        inertia = np.array(
+            [_vector(row, 3, symbols, f'{where}[{i}]') for i, row in enumerate(value)]
+        )
     else:
         inertia = np.diag(_vector(value, 3, symbols, where))
     if not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12):
@@ -104,12 +130,16 @@ def _inertia(value, symbols, where):
     eig = np.linalg.eigvalsh(inertia)
     scale = max(1.0, float(np.max(np.abs(eig))))
     if eig[0] < -1e-12 * scale:
-        raise ConfigError(f'{where}: inertia is not positive semi-definite '
-                          f'(principal moments {np.round(eig, 6).tolist()})')
+        raise ConfigError(
+            f'{where}: inertia is not positive semi-definite '
+            f'(principal moments {np.round(eig, 6).tolist()})'
+        )
     a, b, c = np.sort(eig)
     if a + b < c - 1e-9 * scale:
-        raise ConfigError(f'{where}: principal moments {np.round(eig, 6).tolist()} violate the '
-                          'triangle inequality (no rigid body has them)')
+        raise ConfigError(
+            f'{where}: principal moments {np.round(eig, 6).tolist()} violate the '
+            'triangle inequality (no rigid body has them)'
+        )
     return inertia
 
 
@@ -173,11 +203,11 @@ class Body:
     name: str
     mass: float
     orientation: str
-    point: np.ndarray       # (2,) [r, z] in the turret frame
-    main_arm: float         # origin coefficient of u(q2), m
-    forearm: float          # origin coefficient of u(q3), m
-    com: np.ndarray         # (3,)
-    inertia: np.ndarray     # (3, 3) about the COM
+    point: np.ndarray  # (2,) [r, z] in the turret frame
+    main_arm: float  # origin coefficient of u(q2), m
+    forearm: float  # origin coefficient of u(q3), m
+    com: np.ndarray  # (3,)
+    inertia: np.ndarray  # (3, 3) about the COM
 
     def com_coefficients(self):
         """Return ``C`` (3 x 7) with ``p_com = C @ f(q)`` in turret components (e_r, e_t, e_z)."""
@@ -248,27 +278,58 @@ class Robot:
         """Return the same robot, payload included, with another body set (paper or full)."""
         pay = self.payload
         return _build(self._raw, model=model, source=self.source).with_payload(
-            mass=pay.mass, com=pay.com, inertia=pay.inertia)
+            mass=pay.mass, com=pay.com, inertia=pay.inertia
+        )
 
     def with_payload(self, mass=None, com=None, inertia=None):
         """Return the same robot with another payload (SI units, tool frame at the TCP)."""
         pay = self.payload
         mass = pay.mass if mass is None else _payload_mass(mass)
         com = pay.com if com is None else _payload_com(com)
-        inertia = pay.inertia if inertia is None else _inertia(
-            np.asarray(inertia, dtype=float).tolist(), {}, 'payload.inertia')
-        new = Body(pay.name, mass, pay.orientation, pay.point, pay.main_arm, pay.forearm,
-                   com.copy(), inertia.copy())
-        return Robot(self.name, self.gravity, self.geometry, self.joint_names, self.limits,
-                     self.model, self.bodies, new, self.source, self.available_models, self._raw,
-                     self.drive)
+        inertia = (
+            pay.inertia
+            if inertia is None
+            else _inertia(np.asarray(inertia, dtype=float).tolist(), {}, 'payload.inertia')
+        )
+        new = Body(
+            pay.name,
+            mass,
+            pay.orientation,
+            pay.point,
+            pay.main_arm,
+            pay.forearm,
+            com.copy(),
+            inertia.copy(),
+        )
+        return Robot(
+            self.name,
+            self.gravity,
+            self.geometry,
+            self.joint_names,
+            self.limits,
+            self.model,
+            self.bodies,
+            new,
+            self.source,
+            self.available_models,
+            self._raw,
+            self.drive,
+        )
 
     def all_bodies(self, payload_mass=None):
         """The body set plus the payload (with ``payload_mass`` if given), as a tuple."""
         pay = self.payload
         if payload_mass is not None:
-            pay = Body(pay.name, _payload_mass(payload_mass), pay.orientation, pay.point,
-                       pay.main_arm, pay.forearm, pay.com, pay.inertia)
+            pay = Body(
+                pay.name,
+                _payload_mass(payload_mass),
+                pay.orientation,
+                pay.point,
+                pay.main_arm,
+                pay.forearm,
+                pay.com,
+                pay.inertia,
+            )
         return self.bodies + (pay,)
 
 
@@ -309,8 +370,9 @@ def make_payload(mass, com=(0.0, 0.0, 0.0), inertia=(0.0, 0.0, 0.0)):
         raise ValueError(f'Expected payload inertia of shape (3,) or (3, 3), got {inertia.shape}')
     if not np.all(np.isfinite(inertia)):
         raise ValueError(f'payload inertia must be finite, got {inertia.tolist()}')
-    return Payload(_payload_mass(mass), _payload_com(com),
-                   _inertia(inertia.tolist(), {}, 'payload.inertia'))
+    return Payload(
+        _payload_mass(mass), _payload_com(com), _inertia(inertia.tolist(), {}, 'payload.inertia')
+    )
 
 
 def payload_from_moments(mass, com, ixx, ixy, ixz, iyy, iyz, izz):
@@ -355,8 +417,9 @@ def packaged_config(name):
     for path in candidates:
         if path.is_file():
             return path
-    raise FileNotFoundError(f'packaged config/{name} not found; looked in '
-                            + ', '.join(str(p) for p in candidates))
+    raise FileNotFoundError(
+        f'packaged config/{name} not found; looked in ' + ', '.join(str(p) for p in candidates)
+    )
 
 
 def load_robot(path=None, model=None):
@@ -418,14 +481,20 @@ def _build(raw, model, source):
 
     joints = _mapping(raw['joints'], 'joints')
     names = joints.get('names', ['joint_1', 'joint_2', 'joint_3', 'joint_4'])
-    if (not isinstance(names, list) or len(names) != 4 or len(set(names)) != 4
-            or not all(isinstance(n, str) and n for n in names)):
+    if (
+        not isinstance(names, list)
+        or len(names) != 4
+        or len(set(names)) != 4
+        or not all(isinstance(n, str) and n for n in names)
+    ):
         raise ConfigError(f'joints.names: expected 4 distinct names, got {names!r}')
     try:
         lower = _vector(joints['position_lower'], 4, symbols, 'joints.position_lower')
         upper = _vector(joints['position_upper'], 4, symbols, 'joints.position_upper')
-        elbow = (_evaluate(joints['elbow_lower'], symbols, 'joints.elbow_lower'),
-                 _evaluate(joints['elbow_upper'], symbols, 'joints.elbow_upper'))
+        elbow = (
+            _evaluate(joints['elbow_lower'], symbols, 'joints.elbow_lower'),
+            _evaluate(joints['elbow_upper'], symbols, 'joints.elbow_upper'),
+        )
         vel = _vector(joints['velocity'], 4, symbols, 'joints.velocity')
         eff = _vector(joints['effort'], 4, symbols, 'joints.effort')
     except KeyError as exc:
@@ -458,30 +527,55 @@ def _build(raw, model, source):
     except ValueError as exc:
         raise ConfigError(f'payload.mass: {exc}') from None
     payload = Body(
-        'payload', pay_mass, 'tool',
+        'payload',
+        pay_mass,
+        'tool',
         np.array([geometry.l0 + geometry.l3, geometry.d0 - geometry.d3 - geometry.d4]),
-        geometry.l1, geometry.l2,
+        geometry.l1,
+        geometry.l2,
         _vector(pay_raw.get('com', [0, 0, 0]), 3, symbols, 'payload.com'),
-        _inertia(pay_raw.get('inertia', [0, 0, 0]), symbols, 'payload.inertia'))
+        _inertia(pay_raw.get('inertia', [0, 0, 0]), symbols, 'payload.inertia'),
+    )
     drive = _drive(raw['drive'], symbols) if raw.get('drive') is not None else None
-    robot = Robot(str(raw.get('name', 'robot')), gravity, geometry, tuple(names), limits, model,
-                  tuple(bodies), payload, source, tuple(sets), raw, drive)
+    robot = Robot(
+        str(raw.get('name', 'robot')),
+        gravity,
+        geometry,
+        tuple(names),
+        limits,
+        model,
+        tuple(bodies),
+        payload,
+        source,
+        tuple(sets),
+        raw,
+        drive,
+    )
     if 'home_pose' in joints:
         from .kinematics import inverse_kinematics  # kinematics needs a Robot: import late
 
         home = _vector(joints['home_pose'], 4, symbols, 'joints.home_pose')
         ik = inverse_kinematics(robot, home)
         if not ik.success:
-            raise ConfigError(f'joints.home_pose {home.tolist()}: the geometry and limits cannot '
-                              f'reach it ({ik.reason})')
+            raise ConfigError(
+                f'joints.home_pose {home.tolist()}: the geometry and limits cannot '
+                f'reach it ({ik.reason})'
+            )
     return robot
 
 
 def _drive(data, symbols):
     data = _mapping(data, 'drive')
     vectors = {}
-    for key in ('gear_ratio', 'rotor_inertia', 'viscous', 'coulomb', 'motor_peak_torque',
-                'motor_rated_torque', 'motor_max_speed'):
+    for key in (
+        'gear_ratio',
+        'rotor_inertia',
+        'viscous',
+        'coulomb',
+        'motor_peak_torque',
+        'motor_rated_torque',
+        'motor_max_speed',
+    ):
         if key not in data:
             raise ConfigError(f'drive: missing {key!r}')
         vectors[key] = _vector(data[key], 4, symbols, f'drive.{key}')
@@ -507,8 +601,9 @@ def _body(name, data, symbols, where):
         raise ConfigError(f'{where}.mass: must be >= 0 kg, got {mass}')
     orientation = data['orientation']
     if orientation not in ORIENTATIONS:
-        raise ConfigError(f'{where}.orientation: expected one of {", ".join(ORIENTATIONS)}, '
-                          f'got {orientation!r}')
+        raise ConfigError(
+            f'{where}.orientation: expected one of {", ".join(ORIENTATIONS)}, got {orientation!r}'
+        )
     origin = _mapping(data['origin'], f'{where}.origin')
     unknown = set(origin) - {'point', 'main_arm', 'forearm'}
     if unknown:

@@ -5,6 +5,7 @@ normalised time ``tau = t / T``: a quarter-sine ramp on [0, 1/8], constant ``Ca`
 quarter-sine ramp down on [3/8, 1/2]; the second half mirrors it (``a(tau) = -a(1 - tau)``).
 ``Ca = 8 pi / (pi + 2)`` makes ``s(1) = 1``; the peak velocity is ``Cv = 2`` at ``tau = 1/2``.
 """
+
 from __future__ import annotations
 
 import math
@@ -19,18 +20,29 @@ from .kinematics import (
     joint_velocity,
 )
 
-__all__ = ['CA', 'CV', 'CJ', 'modified_trapezoid', 'MotionLaw', 'Trajectory', 'PlanningError',
-           'plan_linear_move', 'plan_joint_path', 'sample_times', 'linear_move_at',
-           'plan_joint_move']
+__all__ = [
+    'CA',
+    'CV',
+    'CJ',
+    'modified_trapezoid',
+    'MotionLaw',
+    'Trajectory',
+    'PlanningError',
+    'plan_linear_move',
+    'plan_joint_path',
+    'sample_times',
+    'linear_move_at',
+    'plan_joint_move',
+]
 
 CA = 8.0 * math.pi / (math.pi + 2.0)  # peak normalised acceleration, ~4.888
-CV = 2.0                              # peak normalised velocity
-CJ = 4.0 * math.pi * CA               # peak normalised jerk, ~61.4
+CV = 2.0  # peak normalised velocity
+CJ = 4.0 * math.pi * CA  # peak normalised jerk, ~61.4
 
-_W = 4.0 * math.pi                    # ramp angular rate: a quarter sine over 1/8
+_W = 4.0 * math.pi  # ramp angular rate: a quarter sine over 1/8
 _T1, _T2, _T3 = 0.125, 0.375, 0.5
-_V1 = CA / _W                         # v(1/8)
-_S1 = CA * (_T1 / _W - 1.0 / _W ** 2)
+_V1 = CA / _W  # v(1/8)
+_S1 = CA * (_T1 / _W - 1.0 / _W**2)
 _V2 = _V1 + CA * (_T2 - _T1)
 _S2 = _S1 + _V1 * (_T2 - _T1) + 0.5 * CA * (_T2 - _T1) ** 2
 
@@ -50,11 +62,20 @@ def _first_half(tau):
     x3 = tau - _T2
     seg1 = tau < _T1
     seg3 = tau >= _T2
-    s = np.where(seg1, CA * (x1 / _W - np.sin(_W * x1) / _W ** 2),
-                 np.where(seg3, _S2 + _V2 * x3 + CA * (1.0 - np.cos(_W * x3)) / _W ** 2,
-                          _S1 + _V1 * (tau - _T1) + 0.5 * CA * (tau - _T1) ** 2))
-    v = np.where(seg1, CA * (1.0 - np.cos(_W * x1)) / _W,
-                 np.where(seg3, _V2 + CA * np.sin(_W * x3) / _W, _V1 + CA * (tau - _T1)))
+    s = np.where(
+        seg1,
+        CA * (x1 / _W - np.sin(_W * x1) / _W**2),
+        np.where(
+            seg3,
+            _S2 + _V2 * x3 + CA * (1.0 - np.cos(_W * x3)) / _W**2,
+            _S1 + _V1 * (tau - _T1) + 0.5 * CA * (tau - _T1) ** 2,
+        ),
+    )
+    v = np.where(
+        seg1,
+        CA * (1.0 - np.cos(_W * x1)) / _W,
+        np.where(seg3, _V2 + CA * np.sin(_W * x3) / _W, _V1 + CA * (tau - _T1)),
+    )
     a = np.where(seg1, CA * np.sin(_W * x1), np.where(seg3, CA * np.cos(_W * x3), CA))
     j = np.where(seg1, CA * _W * np.cos(_W * x1), np.where(seg3, -CA * _W * np.sin(_W * x3), 0.0))
     return s, v, a, j
@@ -77,10 +98,10 @@ def modified_trapezoid(tau):
 class Trajectory(NamedTuple):
     """Samples of a move: rows are samples, columns are joints (SI units, rad)."""
 
-    t: np.ndarray     # (n,)
-    q: np.ndarray     # (n, 4)
-    qd: np.ndarray    # (n, 4)
-    qdd: np.ndarray   # (n, 4)
+    t: np.ndarray  # (n,)
+    q: np.ndarray  # (n, 4)
+    qd: np.ndarray  # (n, 4)
+    qdd: np.ndarray  # (n, 4)
     pose: np.ndarray  # (n, 4) TCP [x, y, z, yaw] on the path
 
 
@@ -108,8 +129,7 @@ def sample_times(duration, dt):
     return np.linspace(0.0, duration, n + 1)
 
 
-def plan_linear_move(robot, start, goal, duration, dt=0.001, branch='elbow_up',
-                     check_limits=True):
+def plan_linear_move(robot, start, goal, duration, dt=0.001, branch='elbow_up', check_limits=True):
     """A straight TCP line from ``start`` to ``goal`` timed by the modified trapezoid.
 
     ``x(t) = start + (goal - start) s(t / T)``; joint positions by closed-form IK at every sample,
@@ -133,8 +153,9 @@ def plan_linear_move(robot, start, goal, duration, dt=0.001, branch='elbow_up',
     PlanningError
         A sample is unreachable, singular or outside the limits.
     """
-    return linear_move_at(robot, start, goal, duration, sample_times(duration, dt), branch,
-                          check_limits)
+    return linear_move_at(
+        robot, start, goal, duration, sample_times(duration, dt), branch, check_limits
+    )
 
 
 def linear_move_at(robot, start, goal, duration, t, branch='elbow_up', check_limits=True):
@@ -153,21 +174,24 @@ def linear_move_at(robot, start, goal, duration, t, branch='elbow_up', check_lim
     delta = goal - start
     pose = start + law.s[:, None] * delta
     xd = (law.v / T)[:, None] * delta
-    xdd = (law.a / T ** 2)[:, None] * delta
+    xdd = (law.a / T**2)[:, None] * delta
     ik = inverse_kinematics(robot, pose, branch=branch, check_limits=check_limits)
     if not np.all(ik.success):
         i = int(np.flatnonzero(~ik.success)[0])
-        raise PlanningError(f'sample {i} at t = {t[i]:.4f} s, pose {np.round(pose[i], 6).tolist()}'
-                            f': {ik.reason[i]}')
+        raise PlanningError(
+            f'sample {i} at t = {t[i]:.4f} s, pose {np.round(pose[i], 6).tolist()}: {ik.reason[i]}'
+        )
     q = ik.q.copy()
     q[:, 3] = np.unwrap(q[:, 3])  # keep the wrist continuous across the yaw wrap
     lim = robot.limits
     outside = (q[:, 3] < lim.position_lower[3]) | (q[:, 3] > lim.position_upper[3])
     if check_limits and np.any(outside):  # continuity may carry q4 past a limit IK respected
         i = int(np.flatnonzero(outside)[0])
-        raise PlanningError(f'sample {i} at t = {t[i]:.4f} s: {robot.joint_names[3]} = '
-                            f'{np.degrees(q[i, 3]):.3f} deg outside its limits when kept '
-                            'continuous along the move')
+        raise PlanningError(
+            f'sample {i} at t = {t[i]:.4f} s: {robot.joint_names[3]} = '
+            f'{np.degrees(q[i, 3]):.3f} deg outside its limits when kept '
+            'continuous along the move'
+        )
     return plan_joint_path(robot, t, q, xd, xdd, pose, check_limits)
 
 
@@ -189,9 +213,9 @@ def plan_joint_path(robot, t, q, xd, xdd, pose, check_limits=True):
             i, j = np.argwhere(over)[0]
             raise PlanningError(
                 f'sample {i} at t = {t[i]:.4f} s: {robot.joint_names[j]} speed '
-                f'{abs(qd[i, j]):.4f} rad/s over the limit {robot.limits.velocity[j]:.4f} rad/s')
+                f'{abs(qd[i, j]):.4f} rad/s over the limit {robot.limits.velocity[j]:.4f} rad/s'
+            )
     return Trajectory(t, q, qd, qdd, pose)
-
 
 
 def plan_joint_move(robot, start, goal, duration, dt=0.001, branch='elbow_up'):
@@ -216,5 +240,6 @@ def plan_joint_move(robot, start, goal, duration, dt=0.001, branch='elbow_up'):
     T = float(duration)
     law = modified_trapezoid(t / T)
     q = q0 + law.s[:, None] * dq
-    return Trajectory(t, q, (law.v / T)[:, None] * dq, (law.a / T ** 2)[:, None] * dq,
-                      forward_kinematics(robot, q))
+    return Trajectory(
+        t, q, (law.v / T)[:, None] * dq, (law.a / T**2)[:, None] * dq, forward_kinematics(robot, q)
+    )

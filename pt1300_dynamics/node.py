@@ -26,6 +26,7 @@ stamp. A multi-point message is answered with the feedforward trajectory (on a w
 from its ``header.stamp`` (zero: now). QoS: reliable; joint_trajectory and the state outputs
 keep-last ``input_depth``, the rest keep-last 10 (docs/NODE.md says why).
 """
+
 from __future__ import annotations
 
 import os
@@ -48,8 +49,7 @@ from pt1300_dynamics.ros.runtime import EXECUTORS, FASTDDS_ENV, use_fastdds_prof
 from pt1300_dynamics.ros.validate import InputError
 from pt1300_dynamics.ros.worker import TrajectoryWorker
 
-__all__ = ['DynamicsNode', 'main', 'EXECUTORS', 'FASTDDS_ENV', 'INPUT_DEPTH',
-           'use_fastdds_profile']
+__all__ = ['DynamicsNode', 'main', 'EXECUTORS', 'FASTDDS_ENV', 'INPUT_DEPTH', 'use_fastdds_profile']
 
 NODE_NAME = 'dynamics_node'
 INPUT_DEPTH = parameters.by_name('input_depth').default
@@ -69,33 +69,59 @@ class DynamicsNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         p, robot = parameters.declare(self, pt.load_robot)
         names = tuple(p['joint_names'])
-        self.engine = engine.FeedforwardEngine(engine.Settings(
-            robot.with_payload(mass=p['payload_mass']), names, p['max_points'], p['ik_branch'],
-            p['resample_period']))
+        self.engine = engine.FeedforwardEngine(
+            engine.Settings(
+                robot.with_payload(mass=p['payload_mass']),
+                names,
+                p['max_points'],
+                p['ik_branch'],
+                p['resample_period'],
+            )
+        )
         self._payload_max = p['payload_mass_max']
-        self.accounting = Accounting(Thresholds(p['diagnostics_rejection_error'],
-                                                p['diagnostics_compute_warn_ms'],
-                                                p['diagnostics_compute_error_ms']),
-                                     log_period=_LOG_PERIOD)
+        self.accounting = Accounting(
+            Thresholds(
+                p['diagnostics_rejection_error'],
+                p['diagnostics_compute_warn_ms'],
+                p['diagnostics_compute_error_ms'],
+            ),
+            log_period=_LOG_PERIOD,
+        )
         self._gc = runtime.GcPauses()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        self.outputs = NodeOutputs(self, p, lambda: self.engine.robot, self.playback_tick,
-                                   self.accounting.messages_out)
+        self.outputs = NodeOutputs(
+            self, p, lambda: self.engine.robot, self.playback_tick, self.accounting.messages_out
+        )
         # raw=True: the bytes, parsed with numpy (ros/cdr.py), not one Python object per point
         self._joint_sub = self.create_subscription(
-            JointTrajectory, p['joint_trajectory_topic'], self.on_joint_trajectory,
-            qos(p['input_depth']), raw=True)
+            JointTrajectory,
+            p['joint_trajectory_topic'],
+            self.on_joint_trajectory,
+            qos(p['input_depth']),
+            raw=True,
+        )
         self._input_depth = p['input_depth']
-        self.create_subscription(MultiDOFJointTrajectory, p['cartesian_trajectory_topic'],
-                                 self.on_cartesian_trajectory, qos())
+        self.create_subscription(
+            MultiDOFJointTrajectory,
+            p['cartesian_trajectory_topic'],
+            self.on_cartesian_trajectory,
+            qos(),
+        )
         # name -> callback(request, response), what each ~/<name> service runs
-        self.service_callbacks = services.register(self, services.ServiceContext(
-            names=list(names), payload_max=self._payload_max,
-            max_plan_samples=p['max_plan_samples'], robot=lambda: self.engine.robot,
-            branch=lambda: self.engine.settings.branch,
-            frame_id=lambda: self.outputs.pose_frame_id,
-            stamp=lambda: self.get_clock().now().to_msg(), apply_payload=self._apply_payload))
+        self.service_callbacks = services.register(
+            self,
+            services.ServiceContext(
+                names=list(names),
+                payload_max=self._payload_max,
+                max_plan_samples=p['max_plan_samples'],
+                robot=lambda: self.engine.robot,
+                branch=lambda: self.engine.settings.branch,
+                frame_id=lambda: self.outputs.pose_frame_id,
+                stamp=lambda: self.get_clock().now().to_msg(),
+                apply_payload=self._apply_payload,
+            ),
+        )
         self.create_timer(p['diagnostics_period'], self.publish_diagnostics)
         self.dispatcher = Dispatcher(self.engine, self.accounting, self.outputs)
         self._worker = self._wake = None
@@ -118,9 +144,13 @@ class DynamicsNode(Node):
             wake = self._wake.reset
         else:
             wake = self.create_guard_condition(self._on_trajectories_done).trigger
-        return TrajectoryWorker(self.dispatcher.compute_trajectory, wake,
-                                max_waiting=self.engine.settings.max_points,
-                                refusals=(InputError,), name='pt1300-trajectories')
+        return TrajectoryWorker(
+            self.dispatcher.compute_trajectory,
+            wake,
+            max_waiting=self.engine.settings.max_points,
+            refusals=(InputError,),
+            name='pt1300-trajectories',
+        )
 
     # ---------------------------------------------------------------------------- parameters
     def _on_set_parameters(self, params):
@@ -148,8 +178,10 @@ class DynamicsNode(Node):
     def _apply_payload(self, payload):
         """``~/set_payload``: the whole payload from the next message on; payload_mass follows."""
         self.engine.set_payload(*payload)
-        self.get_logger().info(f'payload {payload.mass:g} kg, COM {payload.com.tolist()} m, '
-                               f'inertia {payload.inertia.tolist()} kg m^2')
+        self.get_logger().info(
+            f'payload {payload.mass:g} kg, COM {payload.com.tolist()} m, '
+            f'inertia {payload.inertia.tolist()} kg m^2'
+        )
         if self.get_parameter('payload_mass').value != payload.mass:
             self.set_parameters([Parameter('payload_mass', value=float(payload.mass))])
 
@@ -161,23 +193,23 @@ class DynamicsNode(Node):
         in one pass (ros/dispatch.py, "Backlog").
         """
         if isinstance(msg, bytes):
-            self._guarded(self.dispatcher.raw,
-                          [msg] + runtime.take_queued(self._joint_sub, self._input_depth))
+            self._guarded(
+                self.dispatcher.raw, [msg] + runtime.take_queued(self._joint_sub, self._input_depth)
+            )
         else:
-            self._guarded(self.dispatcher.message, validate.joint_trajectory, msg,
-                          len(msg.points))
+            self._guarded(self.dispatcher.message, validate.joint_trajectory, msg, len(msg.points))
 
     def on_cartesian_trajectory(self, msg):
-        self._guarded(self.dispatcher.message, validate.cartesian_trajectory, msg,
-                      len(msg.points))
+        self._guarded(self.dispatcher.message, validate.cartesian_trajectory, msg, len(msg.points))
 
     def _guarded(self, answer, *args):
         """A bug in answering a message is logged and counted; the node keeps serving."""
         try:
             answer(*args)
         except Exception as exc:  # raised out of a callback, it would end the process
-            self.get_logger().error('answering a message failed (a bug: please report it):\n'
-                                    + traceback.format_exc())
+            self.get_logger().error(
+                'answering a message failed (a bug: please report it):\n' + traceback.format_exc()
+            )
             self.dispatcher.reject('internal', f'{type(exc).__name__}: {exc}')
 
     def _on_trajectories_done(self):
@@ -212,14 +244,19 @@ class DynamicsNode(Node):
     def publish_diagnostics(self):
         robot = self.engine.robot
         report = self.accounting.report(
-            payload_mass=f'{robot.payload_mass:g}', model=robot.model,
+            payload_mass=f'{robot.payload_mass:g}',
+            model=robot.model,
             trajectories_waiting=self._worker.waiting if self._worker else 0,
             messages_per_pass_max=self.dispatcher.pass_max,
             gc_collections='/'.join(map(str, self._gc.count)),
-            gc_pause_ms_max='/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s))
+            gc_pause_ms_max='/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s),
+        )
         self.dispatcher.pass_max = 0
-        self.outputs.diagnostics(report, f'{self.get_fully_qualified_name()}: feedforward',
-                                 f'{robot.name} ({robot.source})')
+        self.outputs.diagnostics(
+            report,
+            f'{self.get_fully_qualified_name()}: feedforward',
+            f'{robot.name} ({robot.source})',
+        )
 
     def destroy_node(self):
         self._gc.close()

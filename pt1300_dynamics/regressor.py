@@ -21,6 +21,7 @@ fall apart into independent blocks) and one gather that writes every entry of ``
 of the time goes to writing ``Y`` itself, 4 x p doubles per point (488 for the packaged
 robot; docs/IDENTIFICATION.md, section 6).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -30,9 +31,18 @@ import numpy as np
 from . import compiled as _cmp
 from . import dynamics as _dyn
 
-__all__ = ['BODY_PARAMETERS', 'DRIVE_PARAMETERS', 'CompiledRegressor', 'compile_regressor',
-           'regressor', 'torque', 'parameter_names', 'standard_parameters', 'body_parameters',
-           'body_from_parameters']
+__all__ = [
+    'BODY_PARAMETERS',
+    'DRIVE_PARAMETERS',
+    'CompiledRegressor',
+    'compile_regressor',
+    'regressor',
+    'torque',
+    'parameter_names',
+    'standard_parameters',
+    'body_parameters',
+    'body_from_parameters',
+]
 
 BODY_PARAMETERS = ('m', 'mx', 'my', 'mz', 'Ixx', 'Ixy', 'Iyy', 'Ixz', 'Iyz', 'Izz')
 DRIVE_PARAMETERS = ('viscous', 'coulomb', 'rotor_inertia')
@@ -131,8 +141,10 @@ def standard_parameters(robot, payload_mass=None, drive=True):
 
 def _require_drive(robot):
     if robot.drive is None:
-        raise ValueError(f'{robot.source}: no `drive:` section, so no friction or rotor inertia '
-                         'columns; use drive=False')
+        raise ValueError(
+            f'{robot.source}: no `drive:` section, so no friction or rotor inertia '
+            'columns; use drive=False'
+        )
     return robot.drive
 
 
@@ -145,8 +157,16 @@ def _unit_lumps(body, gravity):
         return _cmp._lump(np.array([mass]), C[None], group, inertia, gravity)
 
     def coefficients(com):
-        return type(body)(body.name, 1.0, body.orientation, body.point, body.main_arm,
-                          body.forearm, np.asarray(com, dtype=float), zero_i[0]).com_coefficients()
+        return type(body)(
+            body.name,
+            1.0,
+            body.orientation,
+            body.point,
+            body.main_arm,
+            body.forearm,
+            np.asarray(com, dtype=float),
+            zero_i[0],
+        ).com_coefficients()
 
     C_o = coefficients(np.zeros(3))
     out = [lump(C_o)]
@@ -156,8 +176,11 @@ def _unit_lumps(body, gravity):
         both, alone = lump(C_o + E), lump(E)
         # the cross terms m c_i (L_o^T L_E + L_E^T L_o); m c_i c_j L_E^T L_E is the parallel
         # axis part of the origin inertia. Gravity is linear in C: its c_i part is lump(E).bg.
-        out.append(_cmp._Lump(both.A - base.A - alone.A, both.B - base.B - alone.B,
-                              alone.bg, np.zeros((4, 3, 3))))
+        out.append(
+            _cmp._Lump(
+                both.A - base.A - alone.A, both.B - base.B - alone.B, alone.bg, np.zeros((4, 3, 3))
+            )
+        )
     for i, j in _INERTIA_ENTRIES:
         unit = np.zeros((1, 3, 3))
         unit[0, i, j] = unit[0, j, i] = 1.0
@@ -184,7 +207,7 @@ def compile_regressor(robot):
         lumps = _unit_lumps(body, robot.gravity)
         origin = (body.orientation, body.point.tobytes(), body.main_arm, body.forearm)
         parts += [polys(origin, lumps[:4]), polys(body.orientation, lumps[4:])]
-    K = np.concatenate(parts, -1)                              # (420 rows, 4 joints, n_rigid)
+    K = np.concatenate(parts, -1)  # (420 rows, 4 joints, n_rigid)
     scale = np.max(np.abs(K), axis=(0, 1), keepdims=True)
     K = np.where(np.abs(K) > 1e-12 * np.maximum(scale, 1e-300), K, 0.0)  # polarization round-off
     used = np.flatnonzero(np.any(K != 0.0, axis=(1, 2)))
@@ -198,22 +221,30 @@ def compile_regressor(robot):
     n_distinct = len(cols)
     position = np.empty(n_distinct, dtype=int)
     position[cols] = np.arange(n_distinct)
-    columns = np.full(4 * p, n_distinct)                       # the zero, unless set below
+    columns = np.full(4 * p, n_distinct)  # the zero, unless set below
     columns[(target // n_rigid) * p + target % n_rigid] = position[source.ravel()]
     columns = columns.reshape(4, p)
     joint = np.arange(4)
-    for k in range(3):                                         # qd, tanh(qd / band), N^2 qdd
+    for k in range(3):  # qd, tanh(qd / band), N^2 qdd
         columns[joint, n_rigid + 4 * k + joint] = n_distinct + 1 + 4 * k + joint
-    terms = _cmp._Terms(tuple(fpairs.T), tuple(wpairs.T), (ta.ravel()[rows], tb.ravel()[rows]),
-                        None, None, None)
+    terms = _cmp._Terms(
+        tuple(fpairs.T), tuple(wpairs.T), (ta.ravel()[rows], tb.ravel()[rows]), None, None, None
+    )
     coefficients = distinct.T[rows][:, cols]
     drive = robot.drive
     return CompiledRegressor(
-        parameter_names(robot, drive is not None), n_rigid, n_distinct, terms,
-        tuple((r0, r1, c0, c1, np.ascontiguousarray(coefficients[r0:r1, c0:c1]))
-              for r0, r1, c0, c1 in blocks),
-        columns, None if drive is None else drive.gear_ratio.copy(),
-        None if drive is None else drive.friction_band)
+        parameter_names(robot, drive is not None),
+        n_rigid,
+        n_distinct,
+        terms,
+        tuple(
+            (r0, r1, c0, c1, np.ascontiguousarray(coefficients[r0:r1, c0:c1]))
+            for r0, r1, c0, c1 in blocks
+        ),
+        columns,
+        None if drive is None else drive.gear_ratio.copy(),
+        None if drive is None else drive.friction_band,
+    )
 
 
 def _blocks(nonzero):
@@ -226,18 +257,23 @@ def _blocks(nonzero):
     block in them.
     """
     link = nonzero.astype(float) @ nonzero.T.astype(float) > 0.0
-    while True:                                               # transitive closure
+    while True:  # transitive closure
         closed = link.astype(float) @ link.astype(float) > 0.0
         if np.array_equal(closed, link):
             break
         link = closed
-    parts = [(np.flatnonzero(r), np.flatnonzero(np.any(nonzero[r], axis=0)))
-             for r in np.unique(link, axis=0)]
+    parts = [
+        (np.flatnonzero(r), np.flatnonzero(np.any(nonzero[r], axis=0)))
+        for r in np.unique(link, axis=0)
+    ]
     parts.sort(key=lambda part: -len(part[0]) * len(part[1]))
     rows, cols, blocks = [], [], []
     for r, c in parts:
-        if blocks and (len(rows) + len(r) - blocks[-1][0]) * (
-                len(cols) + len(c) - blocks[-1][2]) <= _MERGED:
+        if (
+            blocks
+            and (len(rows) + len(r) - blocks[-1][0]) * (len(cols) + len(c) - blocks[-1][2])
+            <= _MERGED
+        ):
             blocks[-1] = (blocks[-1][0], len(rows) + len(r), blocks[-1][2], len(cols) + len(c))
         else:
             blocks.append((len(rows), len(rows) + len(r), len(cols), len(cols) + len(c)))
@@ -296,7 +332,7 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None, out=None):
         out = np.empty(shape + (4, len(index) // 4))
     else:
         _check_out(out, shape + (4, len(index) // 4))
-    Y = out.reshape(n, len(index))                          # a view: out is C-contiguous
+    Y = out.reshape(n, len(index))  # a view: out is C-contiguous
     values = np.empty((min(n, _CHUNK), nd + 13))  # per point: distinct entries, 0, drive values
     values[:, nd] = 0.0
     work = _workspace(comp.terms, min(n, _BLOCK))
@@ -304,15 +340,15 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None, out=None):
         e = min(s + _CHUNK, n)
         for i in range(s, e, _BLOCK):
             j = min(i + _BLOCK, e)
-            v = values[i - s:j - s]
+            v = values[i - s : j - s]
             prod = _products(comp.terms, q2[i:j], qd2[i:j], qdd2[i:j], work)
             for r0, r1, c0, c1, coefficients in comp.blocks:
                 np.matmul(prod[r0:r1].T, coefficients, out=v[:, c0:c1])
             if drive:
-                v[:, nd + 1:nd + 5] = qd2[i:j]
-                np.tanh(qd2[i:j] / comp.friction_band, out=v[:, nd + 5:nd + 9])
-                np.multiply(comp.gear_ratio ** 2, qdd2[i:j], out=v[:, nd + 9:])
-        np.take(values[:e - s], index, axis=1, out=Y[s:e], mode='clip')  # Y written once
+                v[:, nd + 1 : nd + 5] = qd2[i:j]
+                np.tanh(qd2[i:j] / comp.friction_band, out=v[:, nd + 5 : nd + 9])
+                np.multiply(comp.gear_ratio**2, qdd2[i:j], out=v[:, nd + 9 :])
+        np.take(values[: e - s], index, axis=1, out=Y[s:e], mode='clip')  # Y written once
     return out
 
 
@@ -320,14 +356,21 @@ def _check_out(out, shape):
     """Refuse an ``out`` that :func:`regressor` cannot write as one row per point."""
     if not isinstance(out, np.ndarray):
         got = type(out).__name__
-    elif (out.shape == shape and out.dtype == np.float64 and out.flags.c_contiguous
-          and out.flags.writeable):
+    elif (
+        out.shape == shape
+        and out.dtype == np.float64
+        and out.flags.c_contiguous
+        and out.flags.writeable
+    ):
         return
     else:
-        got = (f'{out.dtype} array of shape {out.shape}, C-contiguous {out.flags.c_contiguous}, '
-               f'writeable {out.flags.writeable}')
-    raise ValueError(f'Expected `out` to be a writeable C-contiguous float64 array of shape '
-                     f'{shape}, got {got}')
+        got = (
+            f'{out.dtype} array of shape {out.shape}, C-contiguous {out.flags.c_contiguous}, '
+            f'writeable {out.flags.writeable}'
+        )
+    raise ValueError(
+        f'Expected `out` to be a writeable C-contiguous float64 array of shape {shape}, got {got}'
+    )
 
 
 def _workspace(terms, n):

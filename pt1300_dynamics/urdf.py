@@ -35,6 +35,7 @@ mimic joint (robot_state_publisher ignores its limits, urdfdom requires a ``<lim
 revolute joint) carries its master's range times the multiplier and its master's velocity and
 effort.
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -78,8 +79,9 @@ def urdf_tree(robot):
     """
     link = build_single_motor_linkage(robot)
     if -1 in link.actuated:
-        raise ValueError(f'expected a joint per motor, got none for '
-                         f'{robot.joint_names[link.actuated.index(-1)]}')
+        raise ValueError(
+            f'expected a joint per motor, got none for {robot.joint_names[link.actuated.index(-1)]}'
+        )
     row = dict(zip(link.joints, link.G))
     actuated = {link.joints[k]: j for j, k in enumerate(link.actuated)}
     rotation = [np.eye(3)] * len(link.nodes)
@@ -88,32 +90,57 @@ def urdf_tree(robot):
     for i, n in enumerate(link.nodes):
         parent = 'base_link' if n.parent < 0 else link.nodes[n.parent].name
         Rp = np.eye(3) if n.parent < 0 else rotation[n.parent]
-        entry = dict(parent=parent, child=n.name, xyz=Rp.T @ n.offset,
-                     rotation=Rp.T @ rotation[i], body=n.body, mimic=None, motor=None,
-                     multiplier=1.0, axis=np.zeros(3))
+        entry = dict(
+            parent=parent,
+            child=n.name,
+            xyz=Rp.T @ n.offset,
+            rotation=Rp.T @ rotation[i],
+            body=n.body,
+            mimic=None,
+            motor=None,
+            multiplier=1.0,
+            axis=np.zeros(3),
+        )
         if n.joint == 'weld':
             entry.update(name=f'{parent}-{n.name}', type='fixed')
         else:
             j = int(np.flatnonzero(row[i])[0])
             master = robot.joint_names[j]
-            entry.update(type='revolute', motor=j, multiplier=float(row[i][j]),
-                         axis=rotation[i].T @ np.array(_AXIS[n.joint]))
+            entry.update(
+                type='revolute',
+                motor=j,
+                multiplier=float(row[i][j]),
+                axis=rotation[i].T @ np.array(_AXIS[n.joint]),
+            )
             if actuated.get(i) == j:
                 entry.update(name=master)
             else:
                 entry.update(name=f'{master}_mimic_{n.name}', mimic=master)
         joints.append(entry)
-    joints.append(dict(name='flange-tool0', type='fixed', parent='flange', child='tool0',
-                       xyz=FLANGE_ROTATION.T @ np.array([0.0, 0.0, -robot.geometry.d4]),
-                       rotation=FLANGE_ROTATION.T @ TOOL0_ROTATION, body=None, mimic=None,
-                       motor=None, multiplier=1.0, axis=np.zeros(3)))
+    joints.append(
+        dict(
+            name='flange-tool0',
+            type='fixed',
+            parent='flange',
+            child='tool0',
+            xyz=FLANGE_ROTATION.T @ np.array([0.0, 0.0, -robot.geometry.d4]),
+            rotation=FLANGE_ROTATION.T @ TOOL0_ROTATION,
+            body=None,
+            mimic=None,
+            motor=None,
+            multiplier=1.0,
+            axis=np.zeros(3),
+        )
+    )
     order = _parse_order(joints)
     seen = set()
     for e in order:
         if e['mimic'] is not None and e['mimic'] not in seen:
-            raise ValueError(f'joint {e["name"]!r} mimics {e["mimic"]!r}, which a URDF parser '
-                             'visits after it (child joints are visited in name order): expected '
-                             'the mimicked joint first; rename the joints in joints.names')
+            raise ValueError(
+                f'joint {e["name"]!r} mimics {e["mimic"]!r}, which a URDF parser '
+                'visits after it (child joints are visited in name order): expected '
+                'the mimicked joint first; rename the joints in joints.names'
+            )
         seen.add(e['name'])
     return order
 
@@ -185,9 +212,16 @@ def robot_urdf(robot):
             _origin(inertial, body.com, np.eye(3))
             ET.SubElement(inertial, 'mass', value=_num(body.mass))
             I = body.inertia  # noqa: E741 (the inertia tensor's usual name)
-            ET.SubElement(inertial, 'inertia', ixx=_num(I[0, 0]), ixy=_num(I[0, 1]),
-                          ixz=_num(I[0, 2]), iyy=_num(I[1, 1]), iyz=_num(I[1, 2]),
-                          izz=_num(I[2, 2]))
+            ET.SubElement(
+                inertial,
+                'inertia',
+                ixx=_num(I[0, 0]),
+                ixy=_num(I[0, 1]),
+                ixz=_num(I[0, 2]),
+                iyy=_num(I[1, 1]),
+                iyz=_num(I[1, 2]),
+                izz=_num(I[2, 2]),
+            )
     for e in order:
         el = ET.SubElement(root, 'joint', name=e['name'], type=e['type'])
         ET.SubElement(el, 'parent', link=e['parent'])
@@ -198,13 +232,21 @@ def robot_urdf(robot):
         j, m = e['motor'], e['multiplier']
         ET.SubElement(el, 'axis', xyz=_nums(e['axis']))
         lo, hi = sorted((m * lim.position_lower[j], m * lim.position_upper[j]))
-        ET.SubElement(el, 'limit', lower=_num(lo), upper=_num(hi),
-                      velocity=_num(lim.velocity[j]), effort=_num(lim.effort[j]))
+        ET.SubElement(
+            el,
+            'limit',
+            lower=_num(lo),
+            upper=_num(hi),
+            velocity=_num(lim.velocity[j]),
+            effort=_num(lim.effort[j]),
+        )
         if e['mimic'] is not None:
             ET.SubElement(el, 'mimic', joint=e['mimic'], multiplier=_num(m), offset='0.0')
     ET.indent(root, '  ')
     # No "--" in the comment: XML forbids it there (so no command-line options).
-    head = (f'<?xml version="1.0"?>\n<!-- {robot.name} robot description, body set '
-            f'"{robot.model}", generated from {Path(robot.source).name} by `pt1300 urdf`: do not '
-            'edit. Payload not included (a run-time parameter). -->\n')
+    head = (
+        f'<?xml version="1.0"?>\n<!-- {robot.name} robot description, body set '
+        f'"{robot.model}", generated from {Path(robot.source).name} by `pt1300 urdf`: do not '
+        'edit. Payload not included (a run-time parameter). -->\n'
+    )
     return head + ET.tostring(root, encoding='unicode') + '\n'

@@ -8,6 +8,7 @@ Modules that need this repository's venv-only tools (the reference engines, hypo
 skipped with a reason where a tool is missing, e.g. under ``colcon test`` on a ROS host that
 has none of them; ``make test`` installs them all.
 """
+
 import importlib.util
 
 import pytest
@@ -36,8 +37,9 @@ class _MissingTools(pytest.File):
 
 
 def pytest_pycollect_makemodule(module_path, parent):
-    missing = [m for m in VENV_ONLY.get(module_path.name, ())
-               if importlib.util.find_spec(m) is None]
+    missing = [
+        m for m in VENV_ONLY.get(module_path.name, ()) if importlib.util.find_spec(m) is None
+    ]
     if missing:
         item = _MissingTools.from_parent(parent, path=module_path)
         item.reason = f'needs {", ".join(missing)} (venv-only; make test installs it)'

@@ -15,6 +15,7 @@ Import from test modules (``from ros_fixtures import ...``); kept out of conftes
 
 Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a per-session ROS_DOMAIN_ID.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -59,8 +60,12 @@ requires_ros = pytest.mark.skipif(not ros_available(), reason=ros_missing() or '
 
 def _sourced_env(install, base_env):
     """The environment after ``. install/setup.sh`` on top of ``base_env``'s underlay."""
-    out = subprocess.run(['bash', '-c', f'. "{install}/setup.sh" && env -0'], env=base_env,
-                         check=True, capture_output=True).stdout
+    out = subprocess.run(
+        ['bash', '-c', f'. "{install}/setup.sh" && env -0'],
+        env=base_env,
+        check=True,
+        capture_output=True,
+    ).stdout
     return dict(item.split('=', 1) for item in out.decode().split('\0') if '=' in item)
 
 
@@ -74,6 +79,7 @@ def _import_built_interfaces(env, prefix):
     by searching LD_LIBRARY_PATH at run time, which os.environ does update.
     """
     import pt1300_dynamics
+
     for key in ('AMENT_PREFIX_PATH', 'LD_LIBRARY_PATH'):
         os.environ[key] = env.get(key, '')
     site = sorted(Path(prefix, 'lib').glob('python3*/site-packages'))
@@ -105,8 +111,13 @@ def colcon_build(ws, env=None):
     env = dict(os.environ if env is None else env)
     env.setdefault('CMAKE_PREFIX_PATH', env.get('AMENT_PREFIX_PATH', ''))
     env['PYTHONDONTWRITEBYTECODE'] = '1'
-    cmd = [shutil.which('colcon'), 'build', '--cmake-args',
-           f'-DCMAKE_PROJECT_INCLUDE={CMAKE_FIX}', f'-DPython3_EXECUTABLE={PYTHON}']
+    cmd = [
+        shutil.which('colcon'),
+        'build',
+        '--cmake-args',
+        f'-DCMAKE_PROJECT_INCLUDE={CMAKE_FIX}',
+        f'-DPython3_EXECUTABLE={PYTHON}',
+    ]
     return subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True)
 
 
@@ -128,8 +139,12 @@ def ros_workspace(tmp_path_factory):
     if proc.returncode != 0:
         raise RuntimeError(f'colcon build failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}')
     run_env = _sourced_env(ws / 'install', dict(os.environ))
-    run_env.update(ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-                   PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0')
+    run_env.update(
+        ROS_DOMAIN_ID=str(DOMAIN_ID),
+        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+        PYTHONUNBUFFERED='1',
+        RCUTILS_LOGGING_BUFFERED_STREAM='0',
+    )
     run_env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)  # let the node set its own libs
     prefix = ws / 'install' / 'pt1300_dynamics'
     _import_built_interfaces(run_env, prefix)
@@ -140,10 +155,13 @@ def ros_workspace(tmp_path_factory):
 
 def node_executable(env):
     """``<prefix>/lib/pt1300_dynamics/dynamics_node`` through the ament index, as ros2 run."""
-    code = ('from ament_index_python.packages import get_package_prefix; '
-            'print(get_package_prefix("pt1300_dynamics"))')
-    prefix = subprocess.run([str(PYTHON), '-c', code], env=env, check=True,
-                            capture_output=True, text=True).stdout.strip()
+    code = (
+        'from ament_index_python.packages import get_package_prefix; '
+        'print(get_package_prefix("pt1300_dynamics"))'
+    )
+    prefix = subprocess.run(
+        [str(PYTHON), '-c', code], env=env, check=True, capture_output=True, text=True
+    ).stdout.strip()
     exe = Path(prefix) / 'lib' / 'pt1300_dynamics' / 'dynamics_node'
     if not os.access(exe, os.X_OK):
         raise FileNotFoundError(f'no executable {exe}')
@@ -186,6 +204,7 @@ class Client:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
+
         self.context = Context()
         rclpy.init(context=self.context, domain_id=DOMAIN_ID)
         self.node = rclpy.create_node(name, context=self.context)
@@ -205,8 +224,9 @@ class Client:
         Wait for it before sending: a reliable volatile writer drops what it wrote before it
         matched, and the node answers a short trajectory within a fraction of a second.
         """
-        return (all(p.get_subscription_count() > 0 for p in publishers)
-                and all(s.get_publisher_count() > 0 for s in self.node.subscriptions))
+        return all(p.get_subscription_count() > 0 for p in publishers) and all(
+            s.get_publisher_count() > 0 for s in self.node.subscriptions
+        )
 
     def spin_until(self, predicate, timeout=10.0):
         end = time.monotonic() + timeout
@@ -255,6 +275,7 @@ class Client:
 
     def close(self):
         import rclpy
+
         self.executor.remove_node(self.node)
         self.executor.shutdown()
         self.node.destroy_node()
@@ -284,6 +305,7 @@ class InProcessNode:
         from rclpy.serialization import deserialize_message, serialize_message
 
         from pt1300_dynamics.node import DynamicsNode
+
         self.context = Context()
         rclpy.init(context=self.context, domain_id=DOMAIN_ID)
         overrides = [Parameter(k, value=v) for k, v in (params or {}).items()]
@@ -304,6 +326,7 @@ class InProcessNode:
             def capture(msg, publish=publish, record=record):
                 publish(msg)  # bytes (what the node serialised itself) or a message object
                 record(msg)
+
             pub.publish = capture
             records[pub] = record
         # Bytes the worker writes without the GIL go past pub.publish: record them there too.
@@ -318,6 +341,7 @@ class InProcessNode:
         def call(msg):
             callback(msg)
             assert self.node.finish_trajectories(timeout=60.0), 'trajectory worker stuck'
+
         return call
 
     def clear(self):
@@ -330,6 +354,7 @@ class InProcessNode:
 
     def close(self):
         import rclpy
+
         for pub in self._records:
             _RECORDS.pop(pub, None)
         self.node.destroy_node()
@@ -345,6 +370,7 @@ def _record_publish_serialized():
     (When it falls back to ``publisher.publish``, the capture there records it.)
     """
     from pt1300_dynamics.ros import runtime
+
     if getattr(runtime.publish_serialized, 'records', None) is _RECORDS:
         return
 
@@ -354,6 +380,7 @@ def _record_publish_serialized():
         if written and record is not None:
             record(data)
         return written
+
     publish_serialized.records = _RECORDS
     runtime.publish_serialized = publish_serialized
 

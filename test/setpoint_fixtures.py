@@ -3,6 +3,7 @@
 No rclpy: the bytes come from :func:`pt1300_dynamics.ros.cdr.build_joint_trajectory`, which
 test_cdr.py proves equal to ``serialize_message`` at every byte but the padding.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,8 +23,9 @@ def settings(max_points=MAX_POINTS, resample_period=0.0):
     return engine.Settings(ROBOT, NAMES, max_points, 'elbow_up', resample_period)
 
 
-def setpoint_bytes(q, qd=None, qdd=None, *, names=NAMES, frame_id='base', sec=1, nanosec=0,
-                   tfs=(0, 0), effort=None):
+def setpoint_bytes(
+    q, qd=None, qdd=None, *, names=NAMES, frame_id='base', sec=1, nanosec=0, tfs=(0, 0), effort=None
+):
     """One-point JointTrajectory bytes; ``q``, ``qd``, ``qdd`` in the node's joint order.
 
     ``names`` is the message's own order (a permutation of :data:`NAMES`, or any names: then
@@ -37,10 +39,18 @@ def setpoint_bytes(q, qd=None, qdd=None, *, names=NAMES, frame_id='base', sec=1,
     def row(v):
         return np.empty((1, 0)) if v is None else np.asarray(v, dtype=float)[order][None]
 
-    return cdr.build_joint_trajectory(sec, nanosec, frame_id, list(names), [tfs[0]], [tfs[1]],
-                                      row(q), row(qd), row(qdd),
-                                      np.empty((1, 0)) if effort is None else
-                                      np.asarray(effort, dtype=float)[None])
+    return cdr.build_joint_trajectory(
+        sec,
+        nanosec,
+        frame_id,
+        list(names),
+        [tfs[0]],
+        [tfs[1]],
+        row(q),
+        row(qd),
+        row(qdd),
+        np.empty((1, 0)) if effort is None else np.asarray(effort, dtype=float)[None],
+    )
 
 
 def trajectory_bytes(n=5, dt=0.05, sec=1, nanosec=0, frame_id='base'):
@@ -49,8 +59,9 @@ def trajectory_bytes(n=5, dt=0.05, sec=1, nanosec=0, frame_id='base'):
     q = Q_HOME + np.linspace(0.0, 1.0, n)[:, None] * np.array([0.1, 0.05, 0.05, 0.2])
     ns = np.round(t * 1e9).astype(np.int64)
     empty = np.empty((n, 0))
-    return cdr.build_joint_trajectory(sec, nanosec, frame_id, list(NAMES), ns // 10**9,
-                                      ns % 10**9, q, empty, empty, empty)
+    return cdr.build_joint_trajectory(
+        sec, nanosec, frame_id, list(NAMES), ns // 10**9, ns % 10**9, q, empty, empty, empty
+    )
 
 
 def near_home(rng, m, spread=0.05):

@@ -4,6 +4,7 @@ make reliability and make bench-node time each answer by its arrival in the clie
 (Fast DDS's reception timestamp) rather than by a Python callback per message: the latency
 goals depend on that timestamp being the arrival, on this machine's clock, of each message.
 """
+
 import sys
 import time
 from pathlib import Path
@@ -22,8 +23,9 @@ def test_arrival_recorder_times_each_answer_by_its_arrival():
     from sensor_msgs.msg import JointState
     from spin_client import ArrivalRecorder, stamp_key
 
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                     reliability=ReliabilityPolicy.RELIABLE)
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE
+    )
     context = Context()
     rclpy.init(context=context, domain_id=DOMAIN_ID)
     try:

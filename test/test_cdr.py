@@ -7,6 +7,7 @@ every byte that is not alignment padding (rclpy leaves padding uninitialised and
 after the message end, so those cannot be compared; ours are zero).
 Garbage: truncations, bit flips and random bytes raise CdrError or parse; never anything else.
 """
+
 from __future__ import annotations
 
 import struct
@@ -22,18 +23,21 @@ from pt1300_dynamics.ros import cdr
 pytestmark = requires_ros
 
 FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
-TEXT = st.text(st.characters(blacklist_categories=('Cs',), blacklist_characters='\x00'),
-               max_size=12)
-INT32 = st.integers(-2**31, 2**31 - 1)
+TEXT = st.text(
+    st.characters(blacklist_categories=('Cs',), blacklist_characters='\x00'), max_size=12
+)
+INT32 = st.integers(-(2**31), 2**31 - 1)
 UINT32 = st.integers(0, 2**32 - 1)
-CDR_SETTINGS = settings(max_examples=250, deadline=None,
-                        suppress_health_check=[HealthCheck.too_slow])
+CDR_SETTINGS = settings(
+    max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @st.composite
 def trajectories(draw, uniform=None):
     """A JointTrajectory message: uniform per-point lengths or mixed, 0..40 points."""
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory()
     msg.header.stamp.sec, msg.header.stamp.nanosec = draw(INT32), draw(UINT32)
     msg.header.frame_id = draw(TEXT)
@@ -67,8 +71,9 @@ def assert_parsed_equal(parsed, msg):
     for k, name in enumerate(cdr.FIELDS):
         values = parsed.field(k)
         got_widths = {len(getattr(p, name)) for p in msg.points}
-        want_width = (0 if not msg.points else
-                      next(iter(got_widths)) if len(got_widths) == 1 else None)
+        want_width = (
+            0 if not msg.points else next(iter(got_widths)) if len(got_widths) == 1 else None
+        )
         assert parsed.widths[k] == want_width, name
         for i, p in enumerate(msg.points):
             assert _same_floats(values[i], getattr(p, name)), (name, i)
@@ -83,7 +88,7 @@ def padding_mask(data):
     used[:4] = True
 
     def mark(offset, size):
-        used[4 + offset:4 + offset + size] = True
+        used[4 + offset : 4 + offset + size] = True
 
     mark(0, 8)
     pos = 8
@@ -117,7 +122,7 @@ def padding_mask(data):
         pos += -pos % 4
         mark(pos, 8)
         pos += 8
-    return ~used[:4 + pos], 4 + pos
+    return ~used[: 4 + pos], 4 + pos
 
 
 @CDR_SETTINGS
@@ -125,9 +130,11 @@ def padding_mask(data):
 def test_parse_equals_deserialize_message(msg):
     from rclpy.serialization import deserialize_message, serialize_message
     from trajectory_msgs.msg import JointTrajectory
+
     data = serialize_message(msg)
-    assert_parsed_equal(cdr.parse_joint_trajectory(data), deserialize_message(data,
-                                                                              JointTrajectory))
+    assert_parsed_equal(
+        cdr.parse_joint_trajectory(data), deserialize_message(data, JointTrajectory)
+    )
 
 
 @CDR_SETTINGS
@@ -135,27 +142,37 @@ def test_parse_equals_deserialize_message(msg):
 def test_build_equals_serialize_message_except_padding(msg):
     from rclpy.serialization import deserialize_message, serialize_message
     from trajectory_msgs.msg import JointTrajectory
+
     ref = serialize_message(msg)
     n = len(msg.points)
-    fields = [np.array([getattr(p, name) for p in msg.points], dtype=float).reshape(
-        n, len(getattr(msg.points[0], name)) if n else 0) for name in cdr.FIELDS]
+    fields = [
+        np.array([getattr(p, name) for p in msg.points], dtype=float).reshape(
+            n, len(getattr(msg.points[0], name)) if n else 0
+        )
+        for name in cdr.FIELDS
+    ]
     out = cdr.build_joint_trajectory(
-        msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id, msg.joint_names,
+        msg.header.stamp.sec,
+        msg.header.stamp.nanosec,
+        msg.header.frame_id,
+        msg.joint_names,
         [p.time_from_start.sec for p in msg.points],
-        [p.time_from_start.nanosec for p in msg.points], *fields)
+        [p.time_from_start.nanosec for p in msg.points],
+        *fields,
+    )
     pad, size = padding_mask(out)
     assert len(out) == size and len(ref) >= size
     ours, theirs = np.frombuffer(out, np.uint8), np.frombuffer(ref[:size], np.uint8)
     assert np.array_equal(ours[~pad], theirs[~pad])
     assert not ours[pad].any()
-    assert_parsed_equal(cdr.parse_joint_trajectory(out), deserialize_message(out,
-                                                                             JointTrajectory))
+    assert_parsed_equal(cdr.parse_joint_trajectory(out), deserialize_message(out, JointTrajectory))
 
 
 def test_uniform_and_walked_layouts_agree_on_a_long_message():
     """Above the walk threshold the layout is computed, not walked: both must agree."""
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     rng = np.random.default_rng(1)
     for widths in ([4, 4, 4, 0], [4, 0, 0, 0], [3, 1, 0, 5], [1, 2, 3, 4], [0, 0, 0, 0]):
         msg = JointTrajectory(joint_names=['a', 'bb', 'ccc'])
@@ -170,8 +187,9 @@ def test_uniform_and_walked_layouts_agree_on_a_long_message():
         data = serialize_message(msg)
         fast = cdr.parse_joint_trajectory(data)
         walked = _walked(data)
-        assert np.array_equal(fast.starts, walked.starts) and np.array_equal(fast.counts,
-                                                                             walked.counts)
+        assert np.array_equal(fast.starts, walked.starts) and np.array_equal(
+            fast.counts, walked.counts
+        )
         assert fast.widths == walked.widths == tuple(widths)
         assert_parsed_equal(fast, msg)
 
@@ -190,6 +208,7 @@ def test_mixed_lengths_after_uniform_start_fall_back_to_the_walk():
     """A message whose first points look uniform but a later one differs is walked."""
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory(joint_names=['a'])
     pts = [JointTrajectoryPoint(positions=[float(i)] * 4) for i in range(100)]
     pts[77].positions = [1.0, 2.0, 3.0]
@@ -202,10 +221,12 @@ def test_mixed_lengths_after_uniform_start_fall_back_to_the_walk():
 def _valid_bytes():
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory(joint_names=['joint_1', 'joint_2', 'joint_3', 'joint_4'])
     msg.header.frame_id = 'base_link'
-    msg.points = [JointTrajectoryPoint(positions=[0.1 * i] * 4, velocities=[0.0] * 4)
-                  for i in range(20)]
+    msg.points = [
+        JointTrajectoryPoint(positions=[0.1 * i] * 4, velocities=[0.0] * 4) for i in range(20)
+    ]
     return serialize_message(msg)
 
 
@@ -225,17 +246,29 @@ def test_too_many_points_refused_before_the_points_are_read():
     assert info.value.header == (0, 0, 'base_link')
 
 
-@pytest.mark.parametrize('data, match', [
-    (b'', 'not a little-endian'),
-    (b'\x00\x00\x00\x00' + bytes(40), 'not a little-endian'),  # big-endian CDR
-    (b'\x00\x01\x00\x00' + struct.pack('<iII', 0, 0, 5) + b'abcde' + bytes(12),
-     'not NUL-terminated'),
-    (b'\x00\x01\x00\x00' + struct.pack('<iII', 0, 0, 3) + b'\xff\xfe\x00' + bytes(12),
-     'not UTF-8'),
-    (b'\x00\x01\x00\x00' + struct.pack('<iII', 0, 0, 1) + b'\x00' * 4 +
-     struct.pack('<I', 2**31), 'joint_names'),  # huge name count, few bytes
-    (b'\x00\x01\x00\x00' + struct.pack('<iIIIII', 0, 0, 1, 0, 0, 2**32 - 1), 'points'),
-])
+@pytest.mark.parametrize(
+    'data, match',
+    [
+        (b'', 'not a little-endian'),
+        (b'\x00\x00\x00\x00' + bytes(40), 'not a little-endian'),  # big-endian CDR
+        (
+            b'\x00\x01\x00\x00' + struct.pack('<iII', 0, 0, 5) + b'abcde' + bytes(12),
+            'not NUL-terminated',
+        ),
+        (
+            b'\x00\x01\x00\x00' + struct.pack('<iII', 0, 0, 3) + b'\xff\xfe\x00' + bytes(12),
+            'not UTF-8',
+        ),
+        (
+            b'\x00\x01\x00\x00'
+            + struct.pack('<iII', 0, 0, 1)
+            + b'\x00' * 4
+            + struct.pack('<I', 2**31),
+            'joint_names',
+        ),  # huge name count, few bytes
+        (b'\x00\x01\x00\x00' + struct.pack('<iIIIII', 0, 0, 1, 0, 0, 2**32 - 1), 'points'),
+    ],
+)
 def test_malformed_bytes_name_the_fault(data, match):
     with pytest.raises(cdr.CdrError, match=match):
         cdr.parse_joint_trajectory(data)
@@ -247,6 +280,7 @@ def test_garbage_never_crashes_and_agrees_with_rclpy_when_rclpy_parses(data):
     """Random mutations of valid bytes: CdrError, or a parse equal to rclpy's when it has one."""
     from rclpy.serialization import deserialize_message
     from trajectory_msgs.msg import JointTrajectory
+
     raw = bytearray(_valid_bytes())
     how = data.draw(st.sampled_from(['flip', 'cut', 'random', 'splice']))
     if how == 'flip':
@@ -254,12 +288,12 @@ def test_garbage_never_crashes_and_agrees_with_rclpy_when_rclpy_parses(data):
             i = data.draw(st.integers(4, len(raw) - 1))
             raw[i] ^= 1 << data.draw(st.integers(0, 7))
     elif how == 'cut':
-        raw = raw[:data.draw(st.integers(0, len(raw)))]
+        raw = raw[: data.draw(st.integers(0, len(raw)))]
     elif how == 'random':
         raw = bytearray(b'\x00\x01\x00\x00' + data.draw(st.binary(max_size=200)))
     else:
         i = data.draw(st.integers(4, len(raw)))
-        raw[i:i + 4] = struct.pack('<I', data.draw(st.sampled_from([0, 1, 7, 2**16, 2**32 - 1])))
+        raw[i : i + 4] = struct.pack('<I', data.draw(st.sampled_from([0, 1, 7, 2**16, 2**32 - 1])))
     raw = bytes(raw)
     try:
         parsed = cdr.parse_joint_trajectory(raw, max_points=10**5)

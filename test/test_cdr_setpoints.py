@@ -9,6 +9,7 @@ flipped bytes agrees, and always when it hit a value, padding or trailing byte.
 ``MessageWriter``: its bytes deserialize (``deserialize_message``) to exactly the values given,
 for JointState, PoseStamped and EffortComponents, one row or fifty, odd-length text.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,8 +24,13 @@ from pt1300_dynamics.ros import cdr
 pytestmark = requires_ros
 
 NODE_NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-READ_SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
-                         suppress_health_check=[HealthCheck.too_slow])
+READ_SETTINGS = settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 
 def _bits(values):
@@ -40,6 +46,7 @@ def layouts(draw):
 
 def _message(layout, draw_values, points=1):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     frame_id, names, widths = layout
     msg = JointTrajectory(joint_names=names)
     msg.header.frame_id = frame_id
@@ -57,8 +64,12 @@ def _message(layout, draw_values, points=1):
 def _other_layouts(layout):
     """Layouts that differ from ``layout`` in exactly one thing each."""
     frame_id, names, widths = layout
-    out = [(frame_id + 'x', names, widths), (_last_changed(frame_id), names, widths),
-           (frame_id, names + ['joint_5'], widths), (frame_id, names[:-1], widths)]
+    out = [
+        (frame_id + 'x', names, widths),
+        (_last_changed(frame_id), names, widths),
+        (frame_id, names + ['joint_5'], widths),
+        (frame_id, names[:-1], widths),
+    ]
     if names:
         out.append((frame_id, [_last_changed(names[0])] + names[1:], widths))
     if len(set(names)) > 1:
@@ -66,7 +77,7 @@ def _other_layouts(layout):
     for k in range(4):
         for step in (-1, 1):
             if widths[k] + step >= 0:
-                out.append((frame_id, names, widths[:k] + [widths[k] + step] + widths[k + 1:]))
+                out.append((frame_id, names, widths[:k] + [widths[k] + step] + widths[k + 1 :]))
     return [lay for lay in out if lay != layout]
 
 
@@ -84,7 +95,7 @@ def _assert_read_equals_parse(got, i, parsed):
     for k, width in enumerate(got.widths):
         assert width == parsed.widths[k], cdr.FIELDS[k]
         if width:
-            assert _bits(row[col:col + width]) == _bits(parsed.field(k)[0]), cdr.FIELDS[k]
+            assert _bits(row[col : col + width]) == _bits(parsed.field(k)[0]), cdr.FIELDS[k]
         col += width
 
 
@@ -95,8 +106,8 @@ def _value_mask(data):
     mask = np.zeros(len(data), dtype=bool)
     mask[4:12] = True
     for start, count in zip(parsed.starts[0].tolist(), parsed.counts[0].tolist()):
-        mask[4 + start:4 + start + 8 * count] = True
-    mask[size - 8:size] = True
+        mask[4 + start : 4 + start + 8 * count] = True
+    mask[size - 8 : size] = True
     return mask
 
 
@@ -104,16 +115,18 @@ def _value_mask(data):
 @given(layouts(), st.integers(1, 6), st.data())
 def test_read_setpoints_equals_parse_bit_for_bit_and_reads_no_other_layout(layout, m, data):
     from rclpy.serialization import serialize_message
+
     same = [serialize_message(_message(layout, data.draw)) for _ in range(m)]
     first = cdr.parse_joint_trajectory(same[0])
     lay = cdr.setpoint_layout(first)
     assert (lay.frame_id, list(lay.joint_names), list(lay.widths)) == layout
     others = [serialize_message(_message(o, data.draw)) for o in _other_layouts(layout)]
     others += [serialize_message(_message(layout, data.draw, points=n)) for n in (0, 2)]
-    others += [same[0][:-1], same[0][:lay.size - 8], same[0] + bytes(8), same[0] + b'\x00']
+    others += [same[0][:-1], same[0][: lay.size - 8], same[0] + bytes(8), same[0] + b'\x00']
     # the stream with the others between its messages, every message twice
-    messages = [x for pair in zip(same, others) for x in pair] + same[len(others):] \
-        + others[len(same):]
+    messages = (
+        [x for pair in zip(same, others) for x in pair] + same[len(others) :] + others[len(same) :]
+    )
     messages = messages + messages
     got = cdr.read_setpoints(lay, messages)
     want = [i for i, x in enumerate(messages) if any(x is s for s in same)]
@@ -136,11 +149,15 @@ def test_every_bit_flip_is_read_only_as_its_parse_says():
     """Exhaustive: each bit of a message flipped in turn (header, text, counts, values, pad)."""
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory(joint_names=['joint_2', 'joint_1', 'joint_4', 'joint_3'])
     msg.header.frame_id = 'odd'  # 4 bytes with the NUL: the names start unpadded
     msg.header.stamp.sec, msg.header.stamp.nanosec = 17, 999
-    msg.points = [JointTrajectoryPoint(positions=[0.1, 1.2, -0.5, 3.0],
-                                       accelerations=[-0.0, 1e-310, 2.5, -7.0])]
+    msg.points = [
+        JointTrajectoryPoint(
+            positions=[0.1, 1.2, -0.5, 3.0], accelerations=[-0.0, 1e-310, 2.5, -7.0]
+        )
+    ]
     msg.points[0].time_from_start.nanosec = 1_000_000
     data = serialize_message(msg)
     base = cdr.parse_joint_trajectory(data)
@@ -167,8 +184,11 @@ def test_every_bit_flip_is_read_only_as_its_parse_says():
                 parsed = cdr.parse_joint_trajectory(flipped)
             except cdr.CdrError as exc:
                 pytest.fail(f'byte {i} bit {bit}: read as a setpoint, but the parse says {exc}')
-            assert (parsed.frame_id, parsed.joint_names, parsed.counts.tolist()) == \
-                (base.frame_id, base.joint_names, base.counts.tolist()), (i, bit)
+            assert (parsed.frame_id, parsed.joint_names, parsed.counts.tolist()) == (
+                base.frame_id,
+                base.joint_names,
+                base.counts.tolist(),
+            ), (i, bit)
             _assert_read_equals_parse(got, 0, parsed)
     assert read == 8 * int((free | values).sum())
 
@@ -176,8 +196,10 @@ def test_every_bit_flip_is_read_only_as_its_parse_says():
 def test_read_setpoints_none_when_nothing_matches():
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-    msg = JointTrajectory(joint_names=NODE_NAMES,
-                          points=[JointTrajectoryPoint(positions=[0.0, 1.0, -1.0, 0.0])])
+
+    msg = JointTrajectory(
+        joint_names=NODE_NAMES, points=[JointTrajectoryPoint(positions=[0.0, 1.0, -1.0, 0.0])]
+    )
     lay = cdr.setpoint_layout(cdr.parse_joint_trajectory(serialize_message(msg)))
     assert cdr.read_setpoints(lay, []) is None
     assert cdr.read_setpoints(lay, [b'', b'\x00\x01\x00\x00', bytes(lay.size)]) is None
@@ -198,8 +220,12 @@ def effort_components(request):
     return EffortComponents
 
 
-SPECIAL = np.concatenate([[np.nan, -np.inf, np.inf, -0.0, 5e-324, -1e308], np.frombuffer(
-    b'\x01\x00\x00\x00\x00\x00\xf8\x7f\x01\x00\x00\x00\x00\x00\xf0\xff', '<f8')])
+SPECIAL = np.concatenate(
+    [
+        [np.nan, -np.inf, np.inf, -0.0, 5e-324, -1e308],
+        np.frombuffer(b'\x01\x00\x00\x00\x00\x00\xf8\x7f\x01\x00\x00\x00\x00\x00\xf0\xff', '<f8'),
+    ]
+)
 FRAME_IDS = ['', 'a', 'ab', 'abc', 'base_link', 'odd_frame', '\u00fcber', 'x' * 13]
 NAME_SETS = [['j'], ['jo', 'joi', 'j', 'join'], ['\u00e4', 'bb', 'ccc'], []]
 
@@ -207,21 +233,24 @@ NAME_SETS = [['j'], ['jo', 'joi', 'j', 'join'], ['\u00e4', 'bb', 'ccc'], []]
 def _rows(rng, m, n):
     values = rng.normal(0.0, 10.0, (m, n))
     if values.size:  # special values at random places, NaN payloads included
-        values.flat[rng.choice(values.size, min(values.size, 5), replace=False)] = \
-            rng.choice(SPECIAL, min(values.size, 5))
+        values.flat[rng.choice(values.size, min(values.size, 5), replace=False)] = rng.choice(
+            SPECIAL, min(values.size, 5)
+        )
     return values
 
 
 def _write(writer, sec, nanosec, **values):
     """``writer.pack_rows`` from arrays: stamps (m,), every named part (m, n)."""
     m = len(sec)
-    return writer.pack_rows(np.asarray(sec).tolist(), np.asarray(nanosec).tolist(),
-                            [np.asarray(values[name], dtype=float).reshape(m, -1).tolist()
-                             for name in writer.names])
+    return writer.pack_rows(
+        np.asarray(sec).tolist(),
+        np.asarray(nanosec).tolist(),
+        [np.asarray(values[name], dtype=float).reshape(m, -1).tolist() for name in writer.names],
+    )
 
 
 def _stamps(rng, m):
-    sec = rng.integers(-2**31, 2**31, m)
+    sec = rng.integers(-(2**31), 2**31, m)
     sec[0] = -1
     nanosec = rng.integers(0, 2**32, m)
     nanosec[-1] = 2**32 - 1
@@ -236,9 +265,11 @@ def _check_header(msg, sec, nanosec, frame_id):
 @pytest.mark.parametrize('m', [1, 50])
 @pytest.mark.parametrize('frame_id', FRAME_IDS)
 def test_writer_joint_state_and_effort_components_deserialize_to_the_values(
-        m, frame_id, effort_components):
+    m, frame_id, effort_components
+):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
+
     rng = np.random.default_rng([m, len(frame_id)])
     for names in NAME_SETS:
         n = len(names)
@@ -246,12 +277,12 @@ def test_writer_joint_state_and_effort_components_deserialize_to_the_values(
         kinds = (
             (JointState, ('name', 'position', 'velocity', 'effort'), (n, 0, n)),
             (JointState, ('name', 'position', 'velocity', 'effort'), (n, n, n)),
-            (effort_components, ('name', 'total', 'inertial', 'coriolis', 'gravity'),
-             (n, n, n, n)),
+            (effort_components, ('name', 'total', 'inertial', 'coriolis', 'gravity'), (n, n, n, n)),
         )
         for msg_type, (strings, *fields), widths in kinds:
-            writer = cdr.MessageWriter(frame_id, [('strings', names)] + [
-                ('doubles', f, w) for f, w in zip(fields, widths)])
+            writer = cdr.MessageWriter(
+                frame_id, [('strings', names)] + [('doubles', f, w) for f, w in zip(fields, widths)]
+            )
             values = {f: _rows(rng, m, w) for f, w in zip(fields, widths) if w}
             out = _write(writer, sec, nanosec, **values)
             assert len(out) == m and all(isinstance(b, bytes) for b in out)
@@ -270,6 +301,7 @@ def test_writer_joint_state_and_effort_components_deserialize_to_the_values(
 def test_writer_pose_stamped_deserializes_to_the_values(m):
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import deserialize_message
+
     rng = np.random.default_rng(m)
     for frame_id in FRAME_IDS:
         sec, nanosec = _stamps(rng, m)

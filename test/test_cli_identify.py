@@ -1,4 +1,5 @@
 """pt1300 excite and pt1300 identify, end to end through files (issue 12)."""
+
 import csv
 import json
 
@@ -16,8 +17,22 @@ ROBOT = pt.load_robot()
 
 def test_excite_then_identify_round_trip(tmp_path, capsys):
     traj = tmp_path / 'excite.csv'
-    code = main(['excite', '--period', '8', '--harmonics', '3', '--periods', '4',
-                 '--maxiter', '5', '--out', str(traj), '--json'])
+    code = main(
+        [
+            'excite',
+            '--period',
+            '8',
+            '--harmonics',
+            '3',
+            '--periods',
+            '4',
+            '--maxiter',
+            '5',
+            '--out',
+            str(traj),
+            '--json',
+        ]
+    )
     assert code == 0
     report = json.loads(capsys.readouterr().out)
     assert min(report['margins'].values()) >= 0.0
@@ -34,8 +49,9 @@ def test_excite_then_identify_round_trip(tmp_path, capsys):
         w.writerow(header + [f'tau_{n}' for n in ROBOT.joint_names])
         w.writerows(np.column_stack([data, tau]).tolist())
     out, plot = tmp_path / 'identified.yaml', tmp_path / 'fit.png'
-    code = main(['identify', str(measured), '--payload', '50', '--out', str(out),
-                 '--plot', str(plot)])
+    code = main(
+        ['identify', str(measured), '--payload', '50', '--out', str(out), '--plot', str(plot)]
+    )
     text = capsys.readouterr().out
     assert code == 0 and 'condition number' in text and plot.stat().st_size > 0
     ident = pt.load_robot(out)

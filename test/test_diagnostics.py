@@ -1,4 +1,5 @@
 """The node's accounting and report levels (ros/diagnostics.py), without rclpy."""
+
 import pytest
 
 from pt1300_dynamics.ros.diagnostics import ERROR, OK, WARN, Accounting, Thresholds
@@ -37,8 +38,7 @@ def test_rejection_rate_sets_the_level(refused, level):
             acc.computed(1e-4)
     report = acc.report()
     assert report.level == level
-    assert f'rejected {refused} of 10' in report.message and 'time: header.stamp' in \
-        report.message
+    assert f'rejected {refused} of 10' in report.message and 'time: header.stamp' in report.message
     assert report.values['rejected_time'] == refused
 
 

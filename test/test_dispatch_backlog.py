@@ -8,6 +8,7 @@ messages with the same log lines and counts, and leave the same playback. That t
 computed in batches is checked too (a publish of more than one row), else the test would not
 test them.
 """
+
 from __future__ import annotations
 
 import math
@@ -41,8 +42,8 @@ class Outputs:
     """Records every call the dispatcher makes, the answers one row per entry."""
 
     def __init__(self):
-        self.states = []        # (sec, nanosec, frame_id, q, qd, Effort of (4,)) per row
-        self.publishes = []     # rows per publish_states call
+        self.states = []  # (sec, nanosec, frame_id, q, qd, Effort of (4,)) per row
+        self.publishes = []  # rows per publish_states call
         self.trajectories = []  # (header, points) of each feedforward trajectory
         self.started = 0
         self.lines = []
@@ -54,8 +55,16 @@ class Outputs:
         assert all(np.shape(e) == (m, 4) for e in effort)
         self.publishes.append(m)
         for i in range(m):
-            self.states.append((int(sec[i]), int(nanosec[i]), frame_id, np.array(q[i]),
-                                np.array(qd[i]), pt.Effort(*(np.array(e[i]) for e in effort))))
+            self.states.append(
+                (
+                    int(sec[i]),
+                    int(nanosec[i]),
+                    frame_id,
+                    np.array(q[i]),
+                    np.array(qd[i]),
+                    pt.Effort(*(np.array(e[i]) for e in effort)),
+                )
+            )
 
     def publish_trajectory(self, names, inp, answer):
         self.trajectories.append((inp.header, answer.points))
@@ -114,8 +123,13 @@ def _assert_same(a, b):
     assert len(oa.trajectories) == len(ob.trajectories) and oa.started == ob.started
     assert oa.failures == ob.failures == []
     aa, ab = a.accounting, b.accounting
-    assert (aa.received, aa.published, aa.rejected, aa.rejected_by_kind, aa.last_rejection) == \
-        (ab.received, ab.published, ab.rejected, ab.rejected_by_kind, ab.last_rejection)
+    assert (aa.received, aa.published, aa.rejected, aa.rejected_by_kind, aa.last_rejection) == (
+        ab.received,
+        ab.published,
+        ab.rejected,
+        ab.rejected_by_kind,
+        ab.last_rejection,
+    )
     pa, pb = a.engine.playback, b.engine.playback
     assert (pa is None) == (pb is None)
     if pa is not None:
@@ -141,16 +155,19 @@ class Stream:
     """Setpoints of several layouts, each message with a stamp of its own (or zero)."""
 
     # as many as the reader keeps (SetpointReader.KEEP): more would be read one by one
-    LAYOUTS = {'plain': {}, 'rated': {'rates': 'both'},
-               'velocities': {'names': PERMUTED, 'rates': 'qd'}, 'frame': {'frame_id': 'tool0'}}
+    LAYOUTS = {
+        'plain': {},
+        'rated': {'rates': 'both'},
+        'velocities': {'names': PERMUTED, 'rates': 'qd'},
+        'frame': {'frame_id': 'tool0'},
+    }
 
     def __init__(self, seed):
         self.rng = np.random.default_rng(seed)
         self.t = 10_000.0
         self.sent = []  # (sec, nanosec, frame_id, q, qd, qdd) of each valid setpoint
 
-    def message(self, layout='plain', zero_stamp=False, q=None, qd=None, qdd=None, sec=None,
-                **kw):
+    def message(self, layout='plain', zero_stamp=False, q=None, qd=None, qdd=None, sec=None, **kw):
         spec = self.LAYOUTS[layout]
         self.t += 1e-3
         stamp = (0, 0) if zero_stamp else divmod(int(round(self.t * 1e9)), 10**9)
@@ -161,8 +178,16 @@ class Stream:
         if spec.get('rates') == 'both':
             qdd = self.rng.normal(0.0, 2.0, 4) if qdd is None else qdd
         frame_id = spec.get('frame_id', 'base')
-        data = setpoint_bytes(q, qd, qdd, names=spec.get('names', NAMES), frame_id=frame_id,
-                              sec=sec, nanosec=nanosec, **kw)
+        data = setpoint_bytes(
+            q,
+            qd,
+            qdd,
+            names=spec.get('names', NAMES),
+            frame_id=frame_id,
+            sec=sec,
+            nanosec=nanosec,
+            **kw,
+        )
         return data, (sec, nanosec, frame_id, q, qd, qdd)
 
     def good(self, layout='plain', **kw):
@@ -184,8 +209,12 @@ def test_a_pass_answers_every_setpoint_once_in_order_as_one_by_one(seed):
     names = list(Stream.LAYOUTS)
     passes = [first]
     for size in (1, 2, 7, 40, 3, 120):  # layouts mixed at random, a few zero stamps
-        passes.append([stream.good(names[int(k)], zero_stamp=bool(rng.random() < 0.05))
-                       for k in rng.integers(0, len(names), size)])
+        passes.append(
+            [
+                stream.good(names[int(k)], zero_stamp=bool(rng.random() < 0.05))
+                for k in rng.integers(0, len(names), size)
+            ]
+        )
     runs = [stream.good('plain') for _ in range(30)] + [stream.good('rated') for _ in range(30)]
     passes.append(runs)
     by_pass = _dispatcher()
@@ -213,12 +242,24 @@ def _bad_messages(stream):
         (stream.message('rated', qd=np.full(4, 1e200))[0], 'not_finite'),  # torque overflows
         (setpoint_bytes(q, names=('joint_1', 'joint_2', 'joint_3', 'elbow')), 'joint_names'),
         (setpoint_bytes(q, names=('joint_1', 'joint_1', 'joint_3', 'joint_4')), 'joint_names'),
-        (cdr.build_joint_trajectory(1, 0, 'base', list(NAMES), [0], [0], q[None, :3], empty,
-                                    empty, empty), 'array_length'),
-        (cdr.build_joint_trajectory(1, 0, 'base', list(NAMES), [0], [0], q[None],
-                                    np.zeros((1, 3)), empty, empty), 'array_length'),
-        (cdr.build_joint_trajectory(1, 0, 'base', list(NAMES), [], [], np.empty((0, 4)),
-                                    *(np.empty((0, 0)),) * 3), 'empty'),
+        (
+            cdr.build_joint_trajectory(
+                1, 0, 'base', list(NAMES), [0], [0], q[None, :3], empty, empty, empty
+            ),
+            'array_length',
+        ),
+        (
+            cdr.build_joint_trajectory(
+                1, 0, 'base', list(NAMES), [0], [0], q[None], np.zeros((1, 3)), empty, empty
+            ),
+            'array_length',
+        ),
+        (
+            cdr.build_joint_trajectory(
+                1, 0, 'base', list(NAMES), [], [], np.empty((0, 4)), *(np.empty((0, 0)),) * 3
+            ),
+            'empty',
+        ),
         (trajectory_bytes(n=41), 'too_many_points'),
         (setpoint_bytes(q)[:30], 'malformed'),
         (setpoint_bytes(q)[:-1], 'malformed'),
@@ -250,8 +291,9 @@ def test_refusals_in_a_pass_are_counted_and_worded_as_one_by_one(seed):
     refused = by_pass.accounting.rejected_by_kind
     assert refused == {k: kinds.count(k) for k in set(kinds)}
     assert len(by_pass.outputs.lines) == len(kinds)
-    assert [line.split(')')[0] for line in by_pass.outputs.lines] == \
-        [f'rejected message ({kinds[i]}' for i in order]
+    assert [line.split(')')[0] for line in by_pass.outputs.lines] == [
+        f'rejected message ({kinds[i]}' for i in order
+    ]
     assert max(by_pass.outputs.publishes) > 1
 
 
@@ -383,8 +425,12 @@ def test_a_newer_layout_whose_rows_all_fail_does_not_hide_the_older_ones(where, 
     older = [stream.good('plain') for _ in range(4)]
     bad, _ = stream.message('frame', sec=-1)
     at = {'first': 0, 'middle': 2}[where]
-    passes.append(older[:at] + [bad] + older[at:]
-                  + ([trajectory_bytes(sec=3)] if tail == 'trajectory' else []))
+    passes.append(
+        older[:at]
+        + [bad]
+        + older[at:]
+        + ([trajectory_bytes(sec=3)] if tail == 'trajectory' else [])
+    )
     by_pass = _dispatcher()
     _feed(by_pass, passes)
     _check_answers(by_pass, stream.sent)

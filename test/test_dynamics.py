@@ -1,4 +1,5 @@
 """Kane inverse dynamics checked by identities: energy, Lagrange, virtual work, statics by hand."""
+
 import math
 
 import numpy as np
@@ -15,8 +16,14 @@ GRAV = FULL.gravity
 
 def states(seed, n=200):
     rng = np.random.default_rng(seed)
-    q = np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(0.5, 2.4, n),
-                         rng.uniform(-1.5, 0.8, n), rng.uniform(-np.pi, np.pi, n)])
+    q = np.column_stack(
+        [
+            rng.uniform(-np.pi, np.pi, n),
+            rng.uniform(0.5, 2.4, n),
+            rng.uniform(-1.5, 0.8, n),
+            rng.uniform(-np.pi, np.pi, n),
+        ]
+    )
     return q, rng.normal(scale=1.5, size=(n, 4)), rng.normal(scale=4.0, size=(n, 4))
 
 
@@ -61,10 +68,12 @@ def test_long_batches_are_evaluated_in_blocks_with_the_same_numbers():
     for x, y in zip(a, b):
         rel_close(x, y, 1e-11)
     edge = slice(block - 2, block + 2)
-    np.testing.assert_allclose(a.total[edge], pt.inverse_dynamics(FULL, q[edge], qd[edge],
-                                                                  qdd[edge]).total, rtol=1e-13)
-    shaped = pt.inverse_dynamics(FULL, q.reshape(n, 1, 4), qd.reshape(n, 1, 4),
-                                 qdd.reshape(n, 1, 4))
+    np.testing.assert_allclose(
+        a.total[edge], pt.inverse_dynamics(FULL, q[edge], qd[edge], qdd[edge]).total, rtol=1e-13
+    )
+    shaped = pt.inverse_dynamics(
+        FULL, q.reshape(n, 1, 4), qd.reshape(n, 1, 4), qdd.reshape(n, 1, 4)
+    )
     assert shaped.total.shape == (n, 1, 4)
     np.testing.assert_array_equal(shaped.total[:, 0], a.total)
 
@@ -76,13 +85,18 @@ def test_one_state_evaluator_sums_the_batch_monomials_to_rounding(robot):
     numpy batch's monomials times their coefficients, summed exactly (math.fsum), to within
     the rounding of a left-to-right sum; the batch's matmul is held to the same bound."""
     from pt1300_dynamics import compiled, dynamics
+
     terms = dynamics._terms(robot, None)
     q, qd, qdd = states(13, 300)
     q[0] = [0.0, np.pi / 2, -np.pi / 2, np.pi]  # exact angles too
-    products = compiled._products(terms, q, qd, qdd)            # (n_terms, n)
+    products = compiled._products(terms, q, qd, qdd)  # (n_terms, n)
     KT = terms.KT
-    exact = np.array([[math.fsum(k * p for k, p in zip(row, col)) for row in KT.tolist()]
-                      for col in products.T.tolist()])
+    exact = np.array(
+        [
+            [math.fsum(k * p for k, p in zip(row, col)) for row in KT.tolist()]
+            for col in products.T.tolist()
+        ]
+    )
     bound = 8 * np.finfo(float).eps * (np.abs(KT) @ np.abs(products)).T
     one = np.array([terms.point(*(a[i].tolist() for a in (q, qd, qdd))) for i in range(len(q))])
     assert np.all(np.abs(one - exact) <= bound)
@@ -98,8 +112,9 @@ def test_rows_are_inverse_dynamics_bit_for_bit(robot, m):
     inverse_dynamics gives for the same rows, with the payload as configured or overridden."""
     q, qd, qdd = states(14, m)
     for mass in (None, 0.0, 123.4):
-        rows = pt.inverse_dynamics_rows(robot, q.tolist(), qd.tolist(), [tuple(r) for r in qdd],
-                                        payload_mass=mass)
+        rows = pt.inverse_dynamics_rows(
+            robot, q.tolist(), qd.tolist(), [tuple(r) for r in qdd], payload_mass=mass
+        )
         if m == 0:
             assert rows == pt.Effort([], [], [], [])
             continue
@@ -118,8 +133,9 @@ def test_rows_of_non_finite_states_are_those_of_the_array_path():
     qdd = np.zeros((3, 4))
     for i in range(3):
         with np.errstate(over='ignore', invalid='ignore'):
-            rows = pt.inverse_dynamics_rows(FULL, q[i:i + 1].tolist(), qd[i:i + 1].tolist(),
-                                            qdd[i:i + 1].tolist())
+            rows = pt.inverse_dynamics_rows(
+                FULL, q[i : i + 1].tolist(), qd[i : i + 1].tolist(), qdd[i : i + 1].tolist()
+            )
             want = pt.inverse_dynamics(FULL, q[i], qd[i], qdd[i]).total
         assert not np.all(np.isfinite(rows.total[0]))
         np.testing.assert_array_equal(np.isfinite(rows.total[0]), np.isfinite(want))
@@ -130,15 +146,20 @@ def test_rows_of_non_finite_states_are_those_of_the_array_path():
 
 
 def test_payload_with_offset_and_inertia_all_paths_agree():
-    robot = FULL.with_payload(mass=250.0, com=[0.12, -0.05, -0.3],
-                              inertia=[[9.0, 0.4, 0.2], [0.4, 7.0, -0.3], [0.2, -0.3, 5.0]])
+    robot = FULL.with_payload(
+        mass=250.0,
+        com=[0.12, -0.05, -0.3],
+        inertia=[[9.0, 0.4, 0.2], [0.4, 7.0, -0.3], [0.2, -0.3, 5.0]],
+    )
     q, qd, qdd = states(22)
     ref = pt.inverse_dynamics(robot, q, qd, qdd, method='bodies')
     for method in ('compiled', 'lumped'):
         rel_close(pt.inverse_dynamics(robot, q, qd, qdd, method=method).total, ref.total, 1e-11)
     h = 1e-5
-    dE = (total_energy(robot, q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
-          - total_energy(robot, q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)) / (2 * h)
+    dE = (
+        total_energy(robot, q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
+        - total_energy(robot, q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)
+    ) / (2 * h)
     power = np.sum(ref.total * qd, axis=-1)
     assert np.max(np.abs(dE - power) / np.maximum(np.sum(np.abs(ref.total * qd), -1), 1)) < 1e-6
 
@@ -159,8 +180,9 @@ def test_mass_matrix_is_the_inertial_part_and_symmetric(robot):
     q, qd, qdd = states(13)
     M = pt.mass_matrix(robot, q)
     np.testing.assert_allclose(M, np.swapaxes(M, -1, -2), atol=1e-10)
-    rel_close(np.einsum('nij,nj->ni', M, qdd), pt.inverse_dynamics(robot, q, qd, qdd).inertial,
-              1e-12)
+    rel_close(
+        np.einsum('nij,nj->ni', M, qdd), pt.inverse_dynamics(robot, q, qd, qdd).inertial, 1e-12
+    )
     # positive semi-definite; definite for the full set (every joint carries inertia)
     eig = np.linalg.eigvalsh(M)
     assert np.all(eig > -1e-9)
@@ -173,8 +195,10 @@ def test_power_balance_tau_qd_equals_dE_dt(robot):
     q, qd, qdd = states(14)
     h = 1e-5
     # along q(t) = q + t qd + t^2/2 qdd
-    dE = (total_energy(robot, q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
-          - total_energy(robot, q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)) / (2 * h)
+    dE = (
+        total_energy(robot, q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
+        - total_energy(robot, q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)
+    ) / (2 * h)
     power = np.sum(pt.inverse_dynamics(robot, q, qd, qdd).total * qd, axis=-1)
     scale = np.sum(np.abs(pt.inverse_dynamics(robot, q, qd, qdd).total * qd), axis=-1)
     assert np.max(np.abs(dE - power) / np.maximum(scale, 1.0)) < 1e-6
@@ -187,17 +211,36 @@ def test_lagrange_equations_from_energy_reproduce_kane(robot):
     eye = np.eye(4)
 
     def momentum(q, qd):  # dT/dqd; T is quadratic in qd, so a unit central step is exact
-        return np.stack([(pt.energy(robot, q, qd + e).kinetic
-                          - pt.energy(robot, q, qd - e).kinetic) / 2.0 for e in eye], -1)
+        return np.stack(
+            [
+                (pt.energy(robot, q, qd + e).kinetic - pt.energy(robot, q, qd - e).kinetic) / 2.0
+                for e in eye
+            ],
+            -1,
+        )
 
     h = 1e-5
-    dp_dt = (momentum(q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
-             - momentum(q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)) / (2 * h)
-    dL_dq = np.stack([((pt.energy(robot, q + h * e, qd).kinetic
-                        - pt.energy(robot, q + h * e, qd).potential)
-                       - (pt.energy(robot, q - h * e, qd).kinetic
-                          - pt.energy(robot, q - h * e, qd).potential)) / (2 * h)
-                      for e in eye], -1)
+    dp_dt = (
+        momentum(q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
+        - momentum(q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)
+    ) / (2 * h)
+    dL_dq = np.stack(
+        [
+            (
+                (
+                    pt.energy(robot, q + h * e, qd).kinetic
+                    - pt.energy(robot, q + h * e, qd).potential
+                )
+                - (
+                    pt.energy(robot, q - h * e, qd).kinetic
+                    - pt.energy(robot, q - h * e, qd).potential
+                )
+            )
+            / (2 * h)
+            for e in eye
+        ],
+        -1,
+    )
     rel_close(dp_dt - dL_dq, pt.inverse_dynamics(robot, q, qd, qdd).total, 1e-6)
 
 
@@ -207,11 +250,14 @@ def test_payload_virtual_work(robot):
     q, qd, qdd = states(16)
     dm = 37.5
     m = robot.payload_mass
-    diff = (pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m + dm).total
-            - pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total)
+    diff = (
+        pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m + dm).total
+        - pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total
+    )
     J = pt.jacobian(robot, q)[:, :3, :]
-    a_tip = (np.einsum('nij,nj->ni', J, qdd)
-             + np.einsum('nij,nj->ni', pt.jacobian_dot(robot, q, qd)[:, :3, :], qd))
+    a_tip = np.einsum('nij,nj->ni', J, qdd) + np.einsum(
+        'nij,nj->ni', pt.jacobian_dot(robot, q, qd)[:, :3, :], qd
+    )
     expect = dm * np.einsum('nji,nj->ni', J, a_tip + np.array([0.0, 0.0, GRAV]))
     rel_close(diff, expect, 1e-9)
 
@@ -228,7 +274,8 @@ def test_partial_velocities_are_derivatives_of_body_positions(robot):
     pv = pt.partial_velocities(robot, q)
     h = 1e-6
     fd = (pt.body_com_positions(robot, q + h * qd) - pt.body_com_positions(robot, q - h * qd)) / (
-        2 * h)
+        2 * h
+    )
     np.testing.assert_allclose(np.einsum('nbia,na->nbi', pv.linear, qd), fd, atol=1e-8)
     assert pv.names[-1] == 'payload' and len(pv.names) == len(robot.bodies) + 1
 
@@ -241,19 +288,29 @@ def test_static_torques_by_hand_paper_set():
     tau2 = g * (120 * 0.45 * l1 + 100 * l1 + 25 * 0.5 * l1 + 80 * l1 + pay * l1)
     # forearm, crank (0.5 r_c behind the shoulder), drive link (r_c behind), end effector, payload
     tau3 = g * (100 * 0.35 - 40 * 0.5 * rc - 25 * rc + 80 * l2 + pay * l2)
-    np.testing.assert_allclose(pt.gravity_torque(PAPER, np.zeros(4)), [0, tau2, tau3, 0],
-                               rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(
+        pt.gravity_torque(PAPER, np.zeros(4)), [0, tau2, tau3, 0], rtol=1e-12, atol=1e-9
+    )
 
 
 def test_static_torques_by_hand_full_set():
     g, l1, l2, rc = GRAV, 1.28, 1.35, 0.40
     pay = 300.0
-    tau2 = g * (120 * 0.45 * l1 + 100 * l1 + 25 * 0.5 * l1 + 12 * 0.5 * l1  # arm, fore, link, rod
-                + 20 * l1 + 12 * l1 + 60 * l1 + 80 * l1 + pay * l1)  # plate, rod, wrist, flange
-    tau3 = g * (100 * 0.35 - 40 * 0.5 * rc - 25 * rc + 12 * 0.5 * l2 + 60 * l2 + 80 * l2
-                + pay * l2)
-    np.testing.assert_allclose(pt.gravity_torque(FULL, np.zeros(4)), [0, tau2, tau3, 0],
-                               rtol=1e-12, atol=1e-9)
+    tau2 = g * (
+        120 * 0.45 * l1
+        + 100 * l1
+        + 25 * 0.5 * l1
+        + 12 * 0.5 * l1  # arm, fore, link, rod
+        + 20 * l1
+        + 12 * l1
+        + 60 * l1
+        + 80 * l1
+        + pay * l1
+    )  # plate, rod, wrist, flange
+    tau3 = g * (100 * 0.35 - 40 * 0.5 * rc - 25 * rc + 12 * 0.5 * l2 + 60 * l2 + 80 * l2 + pay * l2)
+    np.testing.assert_allclose(
+        pt.gravity_torque(FULL, np.zeros(4)), [0, tau2, tau3, 0], rtol=1e-12, atol=1e-9
+    )
 
 
 def test_waist_spin_by_hand_single_point_mass():
@@ -264,13 +321,13 @@ def test_waist_spin_by_hand_single_point_mass():
     zero = np.zeros(4)
     base = pt.inverse_dynamics(robot.with_payload(mass=0.0), q, [0, 0, 0, 0], [1.0, 0, 0, 0])
     eff = pt.inverse_dynamics(robot, q, zero, [1.0, 0, 0, 0])
-    assert eff.total[0] - base.total[0] == pytest.approx(50.0 * rho ** 2, rel=1e-12)
+    assert eff.total[0] - base.total[0] == pytest.approx(50.0 * rho**2, rel=1e-12)
     # spinning at w: the mass needs centripetal force m w^2 rho inward, tau2 = -J_rho^T m w^2 rho
     w = 0.8
     spin = pt.inverse_dynamics(robot, q, [w, 0, 0, 0], zero).coriolis
     spin0 = pt.inverse_dynamics(robot.with_payload(mass=0.0), q, [w, 0, 0, 0], zero).coriolis
     drho = np.array([-1.28 * np.sin(q[1]), -1.35 * np.sin(q[2])])
-    np.testing.assert_allclose((spin - spin0)[1:3], -50.0 * w ** 2 * rho * drho, rtol=1e-12)
+    np.testing.assert_allclose((spin - spin0)[1:3], -50.0 * w**2 * rho * drho, rtol=1e-12)
 
 
 @pytest.mark.parametrize('robot', ROBOTS)
@@ -328,7 +385,7 @@ def test_payload_mass_change_reuses_the_compilation_and_stays_exact():
     pt.inverse_dynamics(base, q, qd, qdd)
     light = base.with_payload(mass=75.0)
     compiled = pt.dynamics._cmp.compiled
-    assert compiled(light) is compiled(base)      # same bodies: no recompilation
+    assert compiled(light) is compiled(base)  # same bodies: no recompilation
     moved = base.with_payload(com=[0.1, 0.0, -0.2])
     assert compiled(moved) is not compiled(base)  # payload geometry changed: its own sums
     for robot in (light, moved):

@@ -1,4 +1,5 @@
 """The node's feedforward engine (ros/engine.py), no rclpy: answers, order, payload, playback."""
+
 import numpy as np
 import pytest
 
@@ -12,8 +13,9 @@ Q = pt.inverse_kinematics(ROBOT, [1.8, 0.0, 0.8, 0.0]).q
 
 
 def _engine(period=0.004, max_points=1000):
-    return engine.FeedforwardEngine(engine.Settings(ROBOT, ROBOT.joint_names, max_points,
-                                                    'elbow_up', period))
+    return engine.FeedforwardEngine(
+        engine.Settings(ROBOT, ROBOT.joint_names, max_points, 'elbow_up', period)
+    )
 
 
 def _row(x):
@@ -37,8 +39,9 @@ def test_setpoint_with_rates_is_the_core_and_stops_the_playback():
     seq, settings = eng.arrive()
     qd, qdd = np.array([0.1, 0.2, -0.1, 0.3]), np.array([1.0, -1.0, 2.0, 0.5])
     answer, replaced = eng.setpoint(seq, settings, _one(Q, qd, qdd), t=5.0)
-    np.testing.assert_allclose(answer.effort.total, pt.inverse_dynamics(ROBOT, Q, qd, qdd).total,
-                               rtol=1e-14)
+    np.testing.assert_allclose(
+        answer.effort.total, pt.inverse_dynamics(ROBOT, Q, qd, qdd).total, rtol=1e-14
+    )
     assert replaced is not None and eng.playback is None
 
 
@@ -50,8 +53,11 @@ def test_setpoints_without_rates_take_them_from_the_stream_and_a_refusal_changes
         seq, settings = eng.arrive()
         answer, _ = eng.setpoint(seq, settings, _one(Q + rate * (t - 10.0)), t)
     np.testing.assert_allclose(answer.qd, rate, rtol=1e-6)
-    np.testing.assert_allclose(answer.effort.total, pt.inverse_dynamics(
-        ROBOT, Q + rate * 3e-3, answer.qd, answer.qdd).total, rtol=1e-12)
+    np.testing.assert_allclose(
+        answer.effort.total,
+        pt.inverse_dynamics(ROBOT, Q + rate * 3e-3, answer.qd, answer.qdd).total,
+        rtol=1e-12,
+    )
     seq, settings = eng.arrive()
     with pytest.raises(InputError) as err:  # a refused setpoint leaves the stream as it was
         eng.setpoint(seq, settings, _one(Q + rate * 4e-3 + 1e150), t=10.004)
@@ -87,8 +93,9 @@ def test_payload_is_the_one_in_force_at_arrival_and_playback_keeps_its_own():
     eng.set_payload(mass=50.0)
     answer = engine.trajectory(settings, _line())
     t, q, qd, qdd = answer.knots
-    np.testing.assert_allclose(answer.effort.total, pt.inverse_dynamics(ROBOT, q, qd, qdd).total,
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        answer.effort.total, pt.inverse_dynamics(ROBOT, q, qd, qdd).total, rtol=1e-12
+    )
     eng.start_playback(seq, answer, 'h', 0)
     eng.set_payload(mass=900.0)
     sample = eng.sample(int(0.25e9))
@@ -112,8 +119,9 @@ def test_trajectory_is_resampled_keeping_its_points_with_kane_at_every_point():
     np.testing.assert_allclose(answer.points.q[::25], line.q, atol=1e-12)
     np.testing.assert_allclose(answer.points.qd[::25], qd, atol=1e-9)
     p = answer.points
-    np.testing.assert_allclose(answer.effort.total,
-                               pt.inverse_dynamics(ROBOT, p.q, p.qd, p.qdd).total, rtol=1e-12)
+    np.testing.assert_allclose(
+        answer.effort.total, pt.inverse_dynamics(ROBOT, p.q, p.qd, p.qdd).total, rtol=1e-12
+    )
     eng.configure(resample_period=0.0)
     _, settings = eng.arrive()
     plain = engine.trajectory(settings, line)

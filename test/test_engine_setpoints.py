@@ -6,6 +6,7 @@ replaced, and which older message may still start its playback afterwards are th
 with any non-finite torque is refused whole and leaves the engine as it was: the next setpoint
 is answered as by an engine that never saw the batch.
 """
+
 from __future__ import annotations
 
 import copy
@@ -40,7 +41,7 @@ def _stream_times(rng, m, start=100.0):
     dt = 1e-3 * (1.0 + 0.2 * rng.uniform(-1.0, 1.0, m))
     t = start + np.cumsum(dt)
     if m > 12:
-        t[6:] += 0.5   # a gap: the estimate restarts
+        t[6:] += 0.5  # a gap: the estimate restarts
         t[10:] -= 0.3  # back in time: restarts again
         t[12] = t[11]  # the same time twice: restarts
     return t
@@ -70,11 +71,16 @@ def _by_batches(eng, points, t, cuts):
 
 def _joined(answers, join):
     """One Setpoint of (m, 4) arrays from many (``join``: stack rows, or concatenate batches)."""
+
     def field(get):
         return join([get(a) for a in answers])
-    return engine.Setpoint(field(lambda a: a.q), field(lambda a: a.qd), field(lambda a: a.qdd),
-                           pt.Effort(*(field(lambda a, f=f: getattr(a.effort, f))
-                                       for f in pt.Effort._fields)))
+
+    return engine.Setpoint(
+        field(lambda a: a.q),
+        field(lambda a: a.qd),
+        field(lambda a: a.qdd),
+        pt.Effort(*(field(lambda a, f=f: getattr(a.effort, f)) for f in pt.Effort._fields)),
+    )
 
 
 def _assert_same_answers(a, b):
@@ -102,8 +108,11 @@ def _stream(rng, m, rates):
 
 
 @pytest.mark.parametrize('rates', RATES)
-@pytest.mark.parametrize('cuts', [[], [1], [5, 6, 13], list(range(1, 20))],
-                         ids=['one_batch', 'first_alone', 'mixed', 'all_alone'])
+@pytest.mark.parametrize(
+    'cuts',
+    [[], [1], [5, 6, 13], list(range(1, 20))],
+    ids=['one_batch', 'first_alone', 'mixed', 'all_alone'],
+)
 def test_batches_answer_as_row_by_row(rates, cuts):
     rng = np.random.default_rng([len(cuts), len(rates)])
     points, t = _stream(rng, 20, rates)
@@ -235,7 +244,7 @@ def test_setpoint_is_setpoints_with_one_row():
             seq, s = one.arrive()
             a, _ = one.setpoint(seq, s, row, t[i])
             seq, s = many.arrive()
-            b, _ = many.setpoints(seq, s, row, t[i:i + 1])
+            b, _ = many.setpoints(seq, s, row, t[i : i + 1])
             assert np.shape(a.q) == np.shape(a.qd) == np.shape(a.effort.total) == (4,)
             assert np.shape(b.q) == np.shape(b.effort.total) == (1, 4)
             assert all(type(v) is float for v in b.effort.total[0] + list(b.q[0]))  # rows

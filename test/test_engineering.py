@@ -1,4 +1,5 @@
 """Drive train, motor sizing, max payload, fastest move, cycle time, tracking simulation."""
+
 import json
 
 import numpy as np
@@ -15,8 +16,14 @@ START, GOAL = [1.8, 0.0, 0.8], [1.8, 0.0, 1.5]
 
 def states(seed, n=100):
     rng = np.random.default_rng(seed)
-    q = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(0.6, 2.3, n),
-                         rng.uniform(-1.4, 0.6, n), rng.uniform(-3, 3, n)])
+    q = np.column_stack(
+        [
+            rng.uniform(-3, 3, n),
+            rng.uniform(0.6, 2.3, n),
+            rng.uniform(-1.4, 0.6, n),
+            rng.uniform(-3, 3, n),
+        ]
+    )
     return q, rng.normal(size=(n, 4)), rng.normal(scale=3.0, size=(n, 4))
 
 
@@ -25,8 +32,9 @@ def test_drive_is_off_by_default_rigid_results_unchanged():
     eff = eng.drive_torques(ROBOT, q, qd, qdd)
     rigid = pt.inverse_dynamics(ROBOT, q, qd, qdd)
     np.testing.assert_array_equal(eff.rigid.total, rigid.total)
-    np.testing.assert_allclose(eff.inertial - rigid.inertial,
-                               DRIVE.gear_ratio ** 2 * DRIVE.rotor_inertia * qdd, rtol=1e-12)
+    np.testing.assert_allclose(
+        eff.inertial - rigid.inertial, DRIVE.gear_ratio**2 * DRIVE.rotor_inertia * qdd, rtol=1e-12
+    )
 
 
 def test_motor_side_is_joint_side_over_ratio_plus_rotor_terms():
@@ -50,8 +58,10 @@ def test_power_in_equals_power_out_plus_friction_loss():
         return e.kinetic + e.potential + rotor
 
     h = 1e-5
-    dE = (stored(q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
-          - stored(q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)) / (2 * h)
+    dE = (
+        stored(q + h * qd + 0.5 * h * h * qdd, qd + h * qdd)
+        - stored(q - h * qd + 0.5 * h * h * qdd, qd - h * qdd)
+    ) / (2 * h)
     loss = np.sum(eff.friction * qd, axis=-1)
     assert np.all(loss >= 0.0)
     scale = np.sum(np.abs(eff.motor * eff.motor_speed), axis=-1)
@@ -70,11 +80,17 @@ def test_motor_sizing_figures_from_the_torques():
     s = eng.motor_sizing(ROBOT, traj.t, traj.q, traj.qd, traj.qdd)
     eff = eng.drive_torques(ROBOT, traj.q, traj.qd, traj.qdd)
     np.testing.assert_allclose(s.peak_torque_motor, np.max(np.abs(eff.motor), axis=0))
-    np.testing.assert_allclose(s.margin_motor_peak, 1 - s.peak_torque_motor
-                               / DRIVE.motor_peak_torque)
+    np.testing.assert_allclose(
+        s.margin_motor_peak, 1 - s.peak_torque_motor / DRIVE.motor_peak_torque
+    )
     # a constant torque has RMS equal to itself: check the integrator on a flat signal
-    flat = eng.motor_sizing(ROBOT, traj.t, traj.q[:1].repeat(len(traj.t), 0),
-                            np.zeros_like(traj.q), np.zeros_like(traj.q))
+    flat = eng.motor_sizing(
+        ROBOT,
+        traj.t,
+        traj.q[:1].repeat(len(traj.t), 0),
+        np.zeros_like(traj.q),
+        np.zeros_like(traj.q),
+    )
     np.testing.assert_allclose(flat.rms_torque_joint, flat.peak_torque_joint, rtol=1e-12)
     # motoring energy >= net energy, and net = change of stored energy + friction loss
     assert np.all(s.energy_motoring >= s.energy_net - 1e-9)
@@ -96,8 +112,7 @@ def test_max_payload_along_a_move():
     res = eng.max_payload_along(ROBOT, traj)
     tau = pt.inverse_dynamics(ROBOT, traj.q, traj.qd, traj.qdd, payload_mass=res.mass).total
     assert np.max(np.abs(tau) / ROBOT.limits.effort) == pytest.approx(1.0, rel=1e-12)
-    tau = pt.inverse_dynamics(ROBOT, traj.q, traj.qd, traj.qdd,
-                              payload_mass=1.01 * res.mass).total
+    tau = pt.inverse_dynamics(ROBOT, traj.q, traj.qd, traj.qdd, payload_mass=1.01 * res.mass).total
     assert np.max(np.abs(tau) / ROBOT.limits.effort) > 1.0
     static = eng.max_payload(ROBOT, traj.q[0])
     assert res.mass < static.mass  # accelerating costs payload
@@ -111,8 +126,11 @@ def test_fastest_duration_touches_a_limit_and_shorter_violates(drive, payload):
 
     def worst(T):
         traj = pt.linear_move_at(ROBOT, START, GOAL, T, samples * T, check_limits=False)
-        tau = (eng.drive_torques(ROBOT, traj.q, traj.qd, traj.qdd, payload).total if drive
-               else pt.inverse_dynamics(ROBOT, traj.q, traj.qd, traj.qdd, payload).total)
+        tau = (
+            eng.drive_torques(ROBOT, traj.q, traj.qd, traj.qdd, payload).total
+            if drive
+            else pt.inverse_dynamics(ROBOT, traj.q, traj.qd, traj.qdd, payload).total
+        )
         use = np.max(np.abs(tau) / ROBOT.limits.effort)
         speed = np.max(np.abs(traj.qd) / ROBOT.limits.velocity)
         if drive:
@@ -149,19 +167,23 @@ def test_simulation_with_exact_feedforward_tracks_to_integration_error():
     pd_only = eng.simulate_tracking(ROBOT, START, GOAL, 1.0, feedforward=False, **kw)
     assert np.max(np.abs(pd_only.error)) > 1e-3  # PD alone sags under gravity and inertia
     halved = eng.simulate_tracking(ROBOT, START, GOAL, 1.0, **dict(kw, dt=1e-3))
-    assert np.max(np.abs(halved.error)) < np.max(np.abs(exact.error)) or np.max(
-        np.abs(exact.error)) < 1e-9
+    assert (
+        np.max(np.abs(halved.error)) < np.max(np.abs(exact.error))
+        or np.max(np.abs(exact.error)) < 1e-9
+    )
 
 
 def test_simulation_from_a_perturbed_start_converges():
-    sim = eng.simulate_tracking(ROBOT, START, GOAL, 1.0, kp=4e5, kd=2.4e4,
-                                q0_offset=[0.0, 0.01, -0.01, 0.0], dt=2e-3)
+    sim = eng.simulate_tracking(
+        ROBOT, START, GOAL, 1.0, kp=4e5, kd=2.4e4, q0_offset=[0.0, 0.01, -0.01, 0.0], dt=2e-3
+    )
     assert np.max(np.abs(sim.error[0])) == pytest.approx(0.01)
     assert np.max(np.abs(sim.error[-1])) < 1e-4
 
 
 def test_robot_without_drive_section_says_so(tmp_path):
     import yaml
+
     raw = yaml.safe_load(pt.default_config_path().read_text())
     raw.pop('drive')
     path = tmp_path / 'nodrive.yaml'
@@ -173,14 +195,35 @@ def test_robot_without_drive_section_says_so(tmp_path):
 
 def test_recorded_trajectory_csv_round_trip(tmp_path, capsys):
     path = tmp_path / 'move.csv'
-    assert main(['move', '--start', '1.8', '0', '0.8', '--goal', '1.8', '0', '1.5',
-                 '--duration', '1.0', '--dt', '0.002', '--csv', str(path)]) == 0
+    assert (
+        main(
+            [
+                'move',
+                '--start',
+                '1.8',
+                '0',
+                '0.8',
+                '--goal',
+                '1.8',
+                '0',
+                '1.5',
+                '--duration',
+                '1.0',
+                '--dt',
+                '0.002',
+                '--csv',
+                str(path),
+            ]
+        )
+        == 0
+    )
     t, q, qd, qdd = eng.read_trajectory_csv(path, ROBOT.joint_names)
     traj = pt.plan_linear_move(ROBOT, START, GOAL, 1.0, dt=0.002)
     np.testing.assert_allclose(q, traj.q)
     np.testing.assert_allclose(qdd, traj.qdd)
     # positions only: rates from the spline agree with the analytic ones inside the move
     import csv
+
     rows = list(csv.reader(open(path)))
     keep = [i for i, h in enumerate(rows[0]) if h == 't' or h.startswith('q_')]
     short = tmp_path / 'positions.csv'
@@ -192,26 +235,74 @@ def test_recorded_trajectory_csv_round_trip(tmp_path, capsys):
 
 def test_cli_engineering_subcommands(capsys, tmp_path):
     move = ['--start', '1.8', '0', '0.8', '--goal', '1.8', '0', '1.5']
-    assert main(['size', *move, '--duration', '1.0', '--dt', '0.005', '--csv',
-                 str(tmp_path / 's.csv'), '--plot', str(tmp_path / 's.png')]) == 0
+    assert (
+        main(
+            [
+                'size',
+                *move,
+                '--duration',
+                '1.0',
+                '--dt',
+                '0.005',
+                '--csv',
+                str(tmp_path / 's.csv'),
+                '--plot',
+                str(tmp_path / 's.png'),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert 'margin motor peak' in out and (tmp_path / 's.png').stat().st_size > 10_000
     assert main(['max-payload', '--q', '0', '1.3', '-0.8', '0', '--json']) == 0
     assert json.loads(capsys.readouterr().out)['mass'] == pytest.approx(
-        eng.max_payload(ROBOT, [0, 1.3, -0.8, 0]).mass)
+        eng.max_payload(ROBOT, [0, 1.3, -0.8, 0]).mass
+    )
     assert main(['max-payload', *move, '--duration', '1.0']) == 0
     assert 'along the move' in capsys.readouterr().out
     assert main(['fastest', *move, '--payload', '300', '--json']) == 0
     assert json.loads(capsys.readouterr().out)['duration'] == pytest.approx(
-        eng.fastest_duration(ROBOT, START, GOAL, payload_mass=300).duration)
+        eng.fastest_duration(ROBOT, START, GOAL, payload_mass=300).duration
+    )
     assert main(['cycle', '--payload', '300']) == 0
     assert 'cycles per hour' in capsys.readouterr().out
-    assert main(['simulate', *move, '--duration', '1.0', '--dt', '0.004', '--plot',
-                 str(tmp_path / 'sim.png')]) == 0
+    assert (
+        main(
+            [
+                'simulate',
+                *move,
+                '--duration',
+                '1.0',
+                '--dt',
+                '0.004',
+                '--plot',
+                str(tmp_path / 'sim.png'),
+            ]
+        )
+        == 0
+    )
     assert 'PD only' in capsys.readouterr().out
     assert main(['size']) == 2
-    assert main(['torque', '--q', '0', '1.3', '-0.8', '0', '--qd', '0', '0.5', '0', '0',
-                 '--drive', '--json']) == 0
+    assert (
+        main(
+            [
+                'torque',
+                '--q',
+                '0',
+                '1.3',
+                '-0.8',
+                '0',
+                '--qd',
+                '0',
+                '0.5',
+                '0',
+                '0',
+                '--drive',
+                '--json',
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     expect = eng.drive_torques(ROBOT, [0, 1.3, -0.8, 0], [0, 0.5, 0, 0], np.zeros(4))
     np.testing.assert_allclose(out['motor'], expect.motor)

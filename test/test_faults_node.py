@@ -5,6 +5,7 @@ the exit status and the message; run-time behaviour is driven in process (see te
 Longer faults (kill and restart, a subscriber that disappears, streaming under load) are in
 bench/reliability.py (``make reliability``).
 """
+
 import subprocess
 import sys
 import time
@@ -37,14 +38,19 @@ BAD_CONFIGS = {
     'malformed': (ROBOT_YAML + '\n  : [unclosed\n', ['not valid YAML']),
     'not_a_mapping': ('- just\n- a list\n', ['expected a mapping']),
     'negative_mass': (_edit('    mass: 700.0', '    mass: -700.0'), ['turret', 'mass']),
-    'not_positive_definite': (_edit('    inertia: [60.0, 60.0, 90.0]',
-                                    '    inertia: [60.0, 60.0, -90.0]'),
-                              ['turret', 'inertia']),
-    'unreachable_geometry': (_edit('  l1: 1.28', '  l1: 0.20').replace('  l2: 1.35', '  l2: 0.20'),
-                             ['joints.home_pose']),
+    'not_positive_definite': (
+        _edit('    inertia: [60.0, 60.0, 90.0]', '    inertia: [60.0, 60.0, -90.0]'),
+        ['turret', 'inertia'],
+    ),
+    'unreachable_geometry': (
+        _edit('  l1: 1.28', '  l1: 0.20').replace('  l2: 1.35', '  l2: 0.20'),
+        ['joints.home_pose'],
+    ),
     'bad_expression': (_edit('  l0: 0.30', '  l0: __import__("os")'), ['geometry.l0']),
-    'python_object_tag': (_edit('  l0: 0.30', '  l0: !!python/object/apply:os.getcwd []'),
-                          ['not valid YAML']),
+    'python_object_tag': (
+        _edit('  l0: 0.30', '  l0: !!python/object/apply:os.getcwd []'),
+        ['not valid YAML'],
+    ),
 }
 
 
@@ -59,8 +65,12 @@ def refusals(ros_workspace, tmp_path_factory):
         if text is not None:
             path.write_text(text)
         procs[name] = subprocess.Popen(
-            [exe, '--ros-args', '-p', f'robot_config:={path}'], env=ros_workspace['env'],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            [exe, '--ros-args', '-p', f'robot_config:={path}'],
+            env=ros_workspace['env'],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
     out = {}
     for name, proc in procs.items():
         try:
@@ -108,20 +118,24 @@ def inproc(ros_workspace):
 def _filled(points):
     """Checked points with their rates filled as the node fills them."""
     from pt1300_dynamics.interpolation import JointPoints, fill_rates
+
     return JointPoints(points.t, points.q, *fill_rates(*points))
 
 
 def _setpoint(q, qd, qdd, sec):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory(joint_names=NAMES)
     msg.header.stamp.sec = sec
-    msg.points = [JointTrajectoryPoint(positions=list(q), velocities=list(qd),
-                                       accelerations=list(qdd))]
+    msg.points = [
+        JointTrajectoryPoint(positions=list(q), velocities=list(qd), accelerations=list(qdd))
+    ]
     return msg
 
 
 def _trajectory(q0, n, sec):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory(joint_names=NAMES)
     msg.header.stamp.sec = sec
     for i in range(n):
@@ -140,6 +154,7 @@ def test_payload_change_applies_from_the_next_message_whole(inproc):
     from rclpy.parameter import Parameter
 
     from pt1300_dynamics.ros.validate import parse_joint_trajectory
+
     node = inproc.node
     robot = pt.load_robot()
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
@@ -159,30 +174,39 @@ def test_payload_change_applies_from_the_next_message_whole(inproc):
     pts = _filled(parse_joint_trajectory(msg, NAMES, 100))
     np.testing.assert_allclose(
         [p.effort for p in inproc.outbox['trajectory'][-1].points],
-        pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd, payload_mass=80.0).total, atol=1e-9)
+        pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd, payload_mass=80.0).total,
+        atol=1e-9,
+    )
     node.playback_tick()  # stamp far in the past: the last point, at the trajectory's mass
     last = inproc.outbox['state'][-1]
-    np.testing.assert_allclose(last.effort, pt.inverse_dynamics(
-        robot, pts.q[-1], pts.qd[-1], pts.qdd[-1], payload_mass=80.0).total, atol=1e-9)
+    np.testing.assert_allclose(
+        last.effort,
+        pt.inverse_dynamics(robot, pts.q[-1], pts.qd[-1], pts.qdd[-1], payload_mass=80.0).total,
+        atol=1e-9,
+    )
     # The next message uses the new mass.
     node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
-    np.testing.assert_allclose(inproc.outbox['state'][-1].effort, pt.inverse_dynamics(
-        robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total, atol=1e-9)
+    np.testing.assert_allclose(
+        inproc.outbox['state'][-1].effort,
+        pt.inverse_dynamics(robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total,
+        atol=1e-9,
+    )
 
 
 def test_refused_payload_changes_nothing(inproc):
     from rclpy.parameter import Parameter
+
     node = inproc.node
     for bad in (-1.0, float('inf'), 1e7):
         res = node.set_parameters([Parameter('payload_mass', value=bad)])[0]
         assert not res.successful and 'payload_mass' in res.reason
         assert node.engine.robot.payload_mass == 300.0
     # Two parameters in one call, one of them bad: neither is applied.
-    res = node.set_parameters_atomically([Parameter('payload_mass', value=10.0),
-                                          Parameter('ik_branch', value='sideways')])
+    res = node.set_parameters_atomically(
+        [Parameter('payload_mass', value=10.0), Parameter('ik_branch', value='sideways')]
+    )
     assert not res.successful
     assert node.engine.robot.payload_mass == 300.0 and node.engine.settings.branch == 'elbow_up'
-
 
 
 # ------------------------------------------------------------------- trajectories on the worker
@@ -195,6 +219,7 @@ def held(ros_workspace, monkeypatch):
     import threading
 
     from pt1300_dynamics.ros import engine
+
     gate, started = threading.Event(), threading.Event()
     real = engine.fill_rates
 
@@ -206,8 +231,11 @@ def held(ros_workspace, monkeypatch):
         return real(*args)
 
     monkeypatch.setattr(engine, 'fill_rates', gated)
-    node = InProcessNode({'payload_mass': 300.0, 'max_points': 30, 'resample_period': 0.0},
-                         name='pt1300_worker', settle=False)
+    node = InProcessNode(
+        {'payload_mass': 300.0, 'max_points': 30, 'resample_period': 0.0},
+        name='pt1300_worker',
+        settle=False,
+    )
     yield node, gate, started
     gate.set()
     node.close()
@@ -223,6 +251,7 @@ def test_setpoints_are_answered_while_a_trajectory_is_computed(held):
     from rclpy.parameter import Parameter
 
     from pt1300_dynamics.ros.validate import parse_joint_trajectory
+
     inproc, gate, started = held
     node, box = inproc.node, inproc.outbox
     robot, q = _q_home()
@@ -233,15 +262,20 @@ def test_setpoints_are_answered_while_a_trajectory_is_computed(held):
     assert node.set_parameters([Parameter('payload_mass', value=900.0)])[0].successful
     node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
     assert len(box['state']) == 1 and box['trajectory'] == []  # answered before the trajectory
-    np.testing.assert_allclose(box['state'][0].effort, pt.inverse_dynamics(
-        robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total, atol=1e-9)
+    np.testing.assert_allclose(
+        box['state'][0].effort,
+        pt.inverse_dynamics(robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total,
+        atol=1e-9,
+    )
     gate.set()
     assert node.finish_trajectories(30.0)
     assert len(box['trajectory']) == 1 and box['trajectory'][0].header.stamp.sec == 200
     pts = _filled(parse_joint_trajectory(traj, NAMES, 100))
-    np.testing.assert_allclose([p.effort for p in box['trajectory'][0].points],
-                               pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd,
-                                                   payload_mass=300.0).total, atol=1e-9)
+    np.testing.assert_allclose(
+        [p.effort for p in box['trajectory'][0].points],
+        pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd, payload_mass=300.0).total,
+        atol=1e-9,
+    )
     assert node.engine.playback is None  # the setpoint came later: no playback of the older message
     # With nothing after it, a trajectory plays back.
     node.on_joint_trajectory(_trajectory(q, 20, 400))
@@ -270,6 +304,7 @@ def test_waiting_trajectories_are_bounded_and_the_older_superseded(held):
 
 def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, monkeypatch):
     from pt1300_dynamics.ros import engine
+
     inproc, gate, _ = held
     gate.set()
     node, box = inproc.node, inproc.outbox
@@ -315,8 +350,12 @@ def test_large_buffers_go_back_to_the_os_with_the_fixed_mmap_threshold():
     size comes from the heap and stays resident once freed; main() fixes the threshold first."""
     grown = {}
     for mode in ('default', 'fixed'):
-        out = subprocess.run([sys.executable, '-c', _RSS_AFTER_FREES, mode], check=True,
-                             capture_output=True, text=True).stdout.split()
+        out = subprocess.run(
+            [sys.executable, '-c', _RSS_AFTER_FREES, mode],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.split()
         assert out[0] == str(mode == 'fixed'), out
         grown[mode] = float(out[1])
     assert grown['default'] > 6.0, grown  # one 8.4 MB buffer kept: what the fix is for
@@ -334,6 +373,7 @@ def test_a_large_answer_is_published_without_holding_the_gil():
     from trajectory_msgs.msg import JointTrajectory
 
     from pt1300_dynamics.ros import cdr, runtime
+
     n = 50_000
     t = np.arange(n) * 1e-3
     q = np.tile(np.array([0.1, 1.2, -0.4, 0.3]), (n, 1)) + t[:, None]
@@ -342,8 +382,9 @@ def test_a_large_answer_is_published_without_holding_the_gil():
     client = Client('pt1300_gil')
     try:
         got = []
-        client.node.create_subscription(JointTrajectory, 'pt1300_gil_test', got.append, 10,
-                                        raw=True)
+        client.node.create_subscription(
+            JointTrajectory, 'pt1300_gil_test', got.append, 10, raw=True
+        )
         pub = client.node.create_publisher(JointTrajectory, 'pt1300_gil_test', 10)
         assert client.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
 
@@ -373,8 +414,9 @@ def test_a_large_answer_is_published_without_holding_the_gil():
         assert others_progress(runtime.publish_serialized) > 0
         assert client.spin_until(lambda: got, 20.0), 'the answer did not arrive'
         assert got[0] == data
-        assert others_progress(lambda p, d: p.publish(d)) == 0, \
+        assert others_progress(lambda p, d: p.publish(d)) == 0, (
             "rclpy's publish lets go of the GIL now: runtime.publish_serialized can go"
+        )
         assert client.spin_until(lambda: len(got) == 2, 20.0)
     finally:
         client.close()
@@ -384,6 +426,7 @@ def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monk
     """malloc_trim runs (on the worker) once a long answer is collected and when its playback
     is replaced; short ones cost no trim."""
     from pt1300_dynamics.ros import runtime
+
     trims = []
     monkeypatch.setattr(runtime, 'trim_heap', lambda: trims.append(1))
     inproc = InProcessNode({'max_points': 20000}, name='pt1300_trim')
@@ -393,10 +436,11 @@ def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monk
         node.on_joint_trajectory(_trajectory(q, 50, 1))
         assert trims == []
         from trajectory_msgs.msg import JointTrajectoryPoint
+
         long = _trajectory(q, 0, 2)
         for i in range(runtime.TRIM_POINTS):  # 1 ms apart, at rest
             p = JointTrajectoryPoint(positions=list(q))
-            p.time_from_start.sec, p.time_from_start.nanosec = divmod(i * 1_000_000, 10 ** 9)
+            p.time_from_start.sec, p.time_from_start.nanosec = divmod(i * 1_000_000, 10**9)
             long.points.append(p)
         node.on_joint_trajectory(long)
         assert node.accounting.rejected == 0, node.accounting.last_rejection
@@ -411,6 +455,7 @@ def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monk
 def test_huge_rates_are_refused_without_numpy_warnings(inproc):
     """Finite rates so large that the torques overflow: refused as not_finite, stderr clean."""
     import warnings
+
     node = inproc.node
     _, q = _q_home()
     huge = np.full(4, 1e200)

@@ -13,6 +13,7 @@ accepted one must be answered with what the core computes. Any exception fails t
 Values are drawn by hypothesis as discrete choices (how many points, which names, which fault)
 plus a seed for numpy, so that 10^4 messages take seconds; derandomized, so CI is reproducible.
 """
+
 import functools
 import math
 import struct
@@ -33,12 +34,25 @@ MAX_POINTS = 12
 MAX_PLAN = 60
 PAYLOAD = 300.0
 PAYLOAD_MAX = 5000.0
-KINDS = ('empty', 'too_many_points', 'joint_names', 'array_length', 'not_finite', 'time',
-         'unreachable', 'limits')
+KINDS = (
+    'empty',
+    'too_many_points',
+    'joint_names',
+    'array_length',
+    'not_finite',
+    'time',
+    'unreachable',
+    'limits',
+)
 PER_EXAMPLE = 10
 EXAMPLES = 1000  # x PER_EXAMPLE = 10^4 messages per class
-FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
-                suppress_health_check=list(HealthCheck))
+FUZZ = settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=list(HealthCheck),
+)
 NASTY = (math.nan, math.inf, -math.inf, 1e300, -1e300, 1e-320, 1e16)
 
 
@@ -46,9 +60,15 @@ NASTY = (math.nan, math.inf, -math.inf, 1e300, -1e300, 1e-320, 1e16)
 def fuzz(ros_workspace):
     # resample_period 0: the oracle below checks the answer at the input's own points (the
     # resampled path is fuzzed side by side with the raw one, CDR_PARAMS)
-    node = InProcessNode({'max_points': MAX_POINTS, 'max_plan_samples': MAX_PLAN,
-                          'payload_mass': PAYLOAD, 'frame_id': 'fuzz_base',
-                          'resample_period': 0.0})
+    node = InProcessNode(
+        {
+            'max_points': MAX_POINTS,
+            'max_plan_samples': MAX_PLAN,
+            'payload_mass': PAYLOAD,
+            'frame_id': 'fuzz_base',
+            'resample_period': 0.0,
+        }
+    )
     yield node
     node.close()
 
@@ -65,8 +85,9 @@ def _q_home(robot):
 def _close(got, want, what):
     want = np.asarray(want, dtype=float)
     scale = max(1.0, float(np.max(np.abs(want)))) if want.size else 1.0
-    np.testing.assert_allclose(np.asarray(got, dtype=float), want, rtol=0, atol=1e-9 * scale,
-                               err_msg=what)
+    np.testing.assert_allclose(
+        np.asarray(got, dtype=float), want, rtol=0, atol=1e-9 * scale, err_msg=what
+    )
 
 
 def _rejection_checked(fuzz, before, kind_expected, what):
@@ -75,11 +96,13 @@ def _rejection_checked(fuzz, before, kind_expected, what):
     assert node.accounting.rejected == before['rejected'] + 1, f'{what}: not refused'
     assert fuzz.published() == before['published'], f'{what}: published although refused'
     kind, _, reason = node.accounting.last_rejection.partition(': ')
-    assert kind in KINDS and reason.strip(), \
+    assert kind in KINDS and reason.strip(), (
         f'{what}: no kind/reason: {node.accounting.last_rejection!r}'
+    )
     if kind_expected is not None:
-        assert kind == kind_expected, f'{what}: refused as {kind!r} ({reason}), expected ' \
-                                      f'{kind_expected!r}'
+        assert kind == kind_expected, (
+            f'{what}: refused as {kind!r} ({reason}), expected {kind_expected!r}'
+        )
 
 
 def _snapshot(fuzz):
@@ -94,14 +117,26 @@ def joint_message_specs(draw):
         # Each fault is one choice among mostly valid ones, so that about half the messages
         # are valid and the other half carry one or more faults.
         'n': draw(st.sampled_from([1] * 12 + [2, 3, 5, MAX_POINTS] + [0, MAX_POINTS + 1])),
-        'names': draw(st.sampled_from(['ok'] * 10 + ['shuffled'] * 8 + [
-            'duplicate', 'unknown', 'missing', 'extra', 'empty', 'unicode'])),
+        'names': draw(
+            st.sampled_from(
+                ['ok'] * 10
+                + ['shuffled'] * 8
+                + ['duplicate', 'unknown', 'missing', 'extra', 'empty', 'unicode']
+            )
+        ),
         'values': draw(st.sampled_from(['home'] * 12 + ['limits', 'wide', 'nasty'])),
-        'rates': draw(st.sampled_from(['both'] * 8 + ['none'] * 6 + ['vel', 'acc'] * 2 + [
-            'some', 'wrong_len', 'nasty', 'huge'])),
+        'rates': draw(
+            st.sampled_from(
+                ['both'] * 8
+                + ['none'] * 6
+                + ['vel', 'acc'] * 2
+                + ['some', 'wrong_len', 'nasty', 'huge']
+            )
+        ),
         'lengths': draw(st.sampled_from(['ok'] * 20 + ['short', 'long', 'empty'])),
-        'times': draw(st.sampled_from(['increasing'] * 16 + ['equal', 'decreasing', 'negative',
-                                                             'huge'])),
+        'times': draw(
+            st.sampled_from(['increasing'] * 16 + ['equal', 'decreasing', 'negative', 'huge'])
+        ),
         'stamp': draw(st.sampled_from(['past'] * 8 + ['stream'] * 8 + ['negative', 'max'])),
         'seed': draw(st.integers(0, 2**32 - 1)),
     }
@@ -131,7 +166,8 @@ def _values(kind, rng, n, width, q_home, lim):
         out = q_home + rng.normal(0.0, 0.05, (n, 4))
     elif kind == 'limits':
         out = lim.position_lower + rng.uniform(-0.1, 1.1, (n, 4)) * (
-            lim.position_upper - lim.position_lower)
+            lim.position_upper - lim.position_lower
+        )
     elif kind == 'wide':
         out = rng.uniform(-1e3, 1e3, (n, 4))
     else:
@@ -145,6 +181,7 @@ def _values(kind, rng, n, width, q_home, lim):
 
 def build_joint_message(spec, q_home, lim, clock):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     rng = np.random.default_rng(spec['seed'])
     msg = JointTrajectory()
     names = _names(spec['names'], rng)
@@ -160,8 +197,11 @@ def build_joint_message(spec, q_home, lim, clock):
     rates = {'velocities': None, 'accelerations': None}
     mode = spec['rates']
     for attr in rates:
-        want = mode in ('both', 'some', 'wrong_len', 'nasty', 'huge') or \
-            (mode == 'vel' and attr == 'velocities') or (mode == 'acc' and attr == 'accelerations')
+        want = (
+            mode in ('both', 'some', 'wrong_len', 'nasty', 'huge')
+            or (mode == 'vel' and attr == 'velocities')
+            or (mode == 'acc' and attr == 'accelerations')
+        )
         if want:
             r = rng.uniform(-2.0, 2.0, (n, width))
             if mode == 'nasty' and r.size:
@@ -216,6 +256,7 @@ def build_joint_message(spec, q_home, lim, clock):
 def expected_joint(msg, robot):
     """The oracle: ``(kind, None)`` for a refusal, ``(None, points)`` for an accepted message."""
     from pt1300_dynamics.interpolation import JointPoints
+
     pts = msg.points
     if msg.header.stamp.sec < 0:
         return 'time', None
@@ -227,8 +268,7 @@ def expected_joint(msg, robot):
     if len(names) != 4 or sorted(names) != sorted(NAMES):
         return 'joint_names', None
     fields = {}
-    for attr, optional in (('positions', False), ('velocities', True),
-                           ('accelerations', True)):
+    for attr, optional in (('positions', False), ('velocities', True), ('accelerations', True)):
         rows = [list(getattr(p, attr)) for p in pts]
         if optional and all(len(r) == 0 for r in rows):
             fields[attr] = None
@@ -245,16 +285,17 @@ def expected_joint(msg, robot):
     ok, _ = pt.check_joint_limits(robot, fields['positions'])
     if not np.all(ok):
         return 'limits', None
-    return None, JointPoints(t, fields['positions'], fields['velocities'],
-                             fields['accelerations'])
+    return None, JointPoints(t, fields['positions'], fields['velocities'], fields['accelerations'])
 
 
 def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
     """An accepted message: the outputs equal the core's numbers."""
     from pt1300_dynamics.interpolation import fill_rates
+
     node, box = fuzz.node, fuzz.outbox
-    assert node.accounting.rejected == before['rejected'], \
+    assert node.accounting.rejected == before['rejected'], (
         f'refused: {node.accounting.last_rejection}'
+    )
     if len(points.t) == 1:
         q = points.q[0]
         stamp = msg.header.stamp
@@ -293,6 +334,7 @@ def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
 @requires_ros
 def test_fuzz_joint_trajectory_stream(fuzz, robot):
     from pt1300_dynamics.interpolation import StreamDifferentiator
+
     q_home, lim = _q_home(robot), robot.limits
     clock = [1_000_000, 5_000.0]
     mirror = StreamDifferentiator()
@@ -311,8 +353,13 @@ def test_fuzz_joint_trajectory_stream(fuzz, robot):
             if kind is None:  # huge finite rates may still overflow the torque
                 qd, qdd = points.qd, points.qdd
                 with np.errstate(over='ignore', invalid='ignore'):  # what is probed here
-                    if qd is not None and not np.all(np.isfinite(pt.inverse_dynamics(
-                            robot, points.q, qd, np.zeros_like(qd) if qdd is None else qdd).total)):
+                    if qd is not None and not np.all(
+                        np.isfinite(
+                            pt.inverse_dynamics(
+                                robot, points.q, qd, np.zeros_like(qd) if qdd is None else qdd
+                            ).total
+                        )
+                    ):
                         kind = 'not_finite'
             before = _snapshot(fuzz)
             node.on_joint_trajectory(msg)
@@ -338,10 +385,10 @@ def test_fuzz_joint_trajectory_stream(fuzz, robot):
 def cartesian_specs(draw):
     return {
         'n': draw(st.sampled_from([1, 1, 1, 2, 4, 0, MAX_POINTS + 1])),
-        'where': draw(st.sampled_from(['inside', 'inside', 'inside', 'outside', 'nasty',
-                                       'below'])),
-        'rotation': draw(st.sampled_from(['yaw', 'yaw', 'yaw', 'scaled', 'tilted', 'zero',
-                                          'nasty'])),
+        'where': draw(st.sampled_from(['inside', 'inside', 'inside', 'outside', 'nasty', 'below'])),
+        'rotation': draw(
+            st.sampled_from(['yaw', 'yaw', 'yaw', 'scaled', 'tilted', 'zero', 'nasty'])
+        ),
         'transforms': draw(st.sampled_from([1] * 8 + [0, 2])),
         'names': draw(st.sampled_from([['tcp']] * 8 + [[], ['a', 'b']])),
         'twists': draw(st.sampled_from(['none', 'none', 'vel', 'both', 'nasty', 'partial'])),
@@ -353,6 +400,7 @@ def cartesian_specs(draw):
 def build_cartesian_message(spec, robot, q_home, clock):
     from geometry_msgs.msg import Transform, Twist
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
     rng = np.random.default_rng(spec['seed'])
     msg = MultiDOFJointTrajectory()
     msg.joint_names = spec['names']
@@ -409,10 +457,15 @@ def build_cartesian_message(spec, robot, q_home, clock):
 
 
 def _certainly_valid(spec):
-    return (spec['n'] in (1, 2, 4) and spec['where'] == 'inside'
-            and spec['rotation'] in ('yaw', 'scaled') and spec['transforms'] == 1
-            and spec['names'] == ['tcp'] and spec['twists'] == 'none'
-            and spec['times'] == 'increasing')
+    return (
+        spec['n'] in (1, 2, 4)
+        and spec['where'] == 'inside'
+        and spec['rotation'] in ('yaw', 'scaled')
+        and spec['transforms'] == 1
+        and spec['names'] == ['tcp']
+        and spec['twists'] == 'none'
+        and spec['times'] == 'increasing'
+    )
 
 
 def _certainly_invalid(spec):
@@ -425,8 +478,12 @@ def _certainly_invalid(spec):
         return 'joint_names'
     if spec['transforms'] != 1:
         return 'array_length'
-    if spec['where'] in ('outside', 'below') and spec['rotation'] in ('yaw', 'scaled') \
-            and spec['twists'] in ('none', 'vel', 'both') and spec['times'] == 'increasing':
+    if (
+        spec['where'] in ('outside', 'below')
+        and spec['rotation'] in ('yaw', 'scaled')
+        and spec['twists'] in ('none', 'vel', 'both')
+        and spec['times'] == 'increasing'
+    ):
         return 'unreachable'
     return None
 
@@ -436,8 +493,9 @@ def _ik_of(msg, robot):
     for p in msg.points:
         tf = p.transforms[0]
         r = tf.rotation
-        pose.append([tf.translation.x, tf.translation.y, tf.translation.z,
-                     2 * math.atan2(r.z, r.w)])
+        pose.append(
+            [tf.translation.x, tf.translation.y, tf.translation.z, 2 * math.atan2(r.z, r.w)]
+        )
     ik = pt.inverse_kinematics(robot, np.array(pose), branch='elbow_up')
     return ik
 
@@ -475,8 +533,9 @@ def test_fuzz_cartesian_trajectory(fuzz, robot):
                 _close(state.position, q[0], 'Cartesian setpoint: IK')
                 ok, _ = pt.check_joint_limits(robot, q[0])
                 assert ok
-                want = pt.inverse_dynamics(robot, q[0], np.array(state.velocity),
-                                           _qdd_from(fuzz, robot, q[0]))
+                want = pt.inverse_dynamics(
+                    robot, q[0], np.array(state.velocity), _qdd_from(fuzz, robot, q[0])
+                )
                 _close(state.effort, want.total, 'Cartesian setpoint: effort')
             else:
                 traj = fuzz.outbox['trajectory'][-1]
@@ -484,14 +543,24 @@ def test_fuzz_cartesian_trajectory(fuzz, robot):
                 got_qd = np.array([p.velocities for p in traj.points])
                 got_qdd = np.array([p.accelerations for p in traj.points])
                 if spec['twists'] in ('vel', 'both'):
-                    xd = np.array([[p.velocities[0].linear.x, p.velocities[0].linear.y,
-                                    p.velocities[0].linear.z, p.velocities[0].angular.z]
-                                   for p in msg.points])
+                    xd = np.array(
+                        [
+                            [
+                                p.velocities[0].linear.x,
+                                p.velocities[0].linear.y,
+                                p.velocities[0].linear.z,
+                                p.velocities[0].angular.z,
+                            ]
+                            for p in msg.points
+                        ]
+                    )
                     qd, _ = pt.joint_velocity(robot, q, xd)
                     _close(got_qd, qd, 'Cartesian trajectory: J^-1 xd')
-                _close([p.effort for p in traj.points],
-                       pt.inverse_dynamics(robot, q, got_qd, got_qdd).total,
-                       'Cartesian trajectory: effort')
+                _close(
+                    [p.effort for p in traj.points],
+                    pt.inverse_dynamics(robot, q, got_qd, got_qdd).total,
+                    'Cartesian trajectory: effort',
+                )
         fuzz.clear()
 
     run()
@@ -536,21 +605,28 @@ def test_cartesian_valid_by_construction_is_accepted(fuzz, robot):
 def service_specs(draw):
     return {
         'service': draw(st.sampled_from(['fk', 'ik', 'id', 'id', 'plan'])),
-        'names': draw(st.sampled_from(['ok', 'ok', 'shuffled', 'none', 'duplicate',
-                                       'unknown', 'missing'])),
+        'names': draw(
+            st.sampled_from(['ok', 'ok', 'shuffled', 'none', 'duplicate', 'unknown', 'missing'])
+        ),
         'values': draw(st.sampled_from(['home', 'home', 'limits', 'wide', 'nasty'])),
         'lengths': draw(st.sampled_from(['ok'] * 6 + ['short', 'empty_rates'])),
         'payload': draw(st.sampled_from(['none', 'none', 'ok', 'negative', 'nan', 'huge'])),
         'branch': draw(st.sampled_from(['', '', 'elbow_up', 'elbow_down', 'sideways'])),
-        'plan': draw(st.sampled_from(['ok', 'ok', 'far', 'zero', 'negative', 'nan',
-                                      'too_long', 'tiny_dt'])),
+        'plan': draw(
+            st.sampled_from(['ok', 'ok', 'far', 'zero', 'negative', 'nan', 'too_long', 'tiny_dt'])
+        ),
         'seed': draw(st.integers(0, 2**32 - 1)),
     }
 
 
 def _payload(spec):
-    return {'none': (False, 0.0), 'ok': (True, 120.0), 'negative': (True, -1.0),
-            'nan': (True, math.nan), 'huge': (True, 1e9)}[spec['payload']]
+    return {
+        'none': (False, 0.0),
+        'ok': (True, 120.0),
+        'negative': (True, -1.0),
+        'nan': (True, math.nan),
+        'huge': (True, 1e9),
+    }[spec['payload']]
 
 
 def _service_vector(spec, rng, q_home, lim):
@@ -574,6 +650,7 @@ def _vector_ok(spec, names, values):
 
 def _check_service(fuzz, robot, spec, q_home):
     from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+
     node, lim = fuzz.node, robot.limits
     rng = np.random.default_rng(spec['seed'])
     branch = spec['branch'] or 'elbow_up'
@@ -583,7 +660,8 @@ def _check_service(fuzz, robot, spec, q_home):
     if spec['service'] == 'fk':
         names, values, q = _service_vector(spec, rng, q_home, lim)
         res = node.service_callbacks['compute_fk'](
-            ComputeFK.Request(name=names, position=values.tolist()), ComputeFK.Response())
+            ComputeFK.Request(name=names, position=values.tolist()), ComputeFK.Response()
+        )
         with np.errstate(over='ignore', invalid='ignore'):  # the oracle, on huge angles too
             x = pt.forward_kinematics(robot, q)
         finite = _vector_ok(spec, names, values) and bool(np.all(np.isfinite(x)))
@@ -591,8 +669,11 @@ def _check_service(fuzz, robot, spec, q_home):
         if _vector_ok(spec, names, values) and not finite:  # a clear refusal, not a NaN pose
             assert 'not finite' in res.message, res.message
         if res.success:
-            _close([res.pose.position.x, res.pose.position.y, res.pose.position.z, res.yaw],
-                   x, 'FK service')
+            _close(
+                [res.pose.position.x, res.pose.position.y, res.pose.position.z, res.yaw],
+                x,
+                'FK service',
+            )
             ok, why = pt.check_joint_limits(robot, q)
             assert (res.message == '') == ok and (ok or why in res.message)
         return res
@@ -621,8 +702,11 @@ def _check_service(fuzz, robot, spec, q_home):
             qd[rng.integers(0, 4)] = 1e200
         req = InverseDynamics.Request(override_payload=override, payload_mass=mass)
         req.state.name, req.state.position = names, values.tolist()
-        order = ([names.index(nm) for nm in NAMES] if spec['names'] != 'none'
-                 and sorted(names) == sorted(NAMES) and len(names) == 4 else list(range(4)))
+        order = (
+            [names.index(nm) for nm in NAMES]
+            if spec['names'] != 'none' and sorted(names) == sorted(NAMES) and len(names) == 4
+            else list(range(4))
+        )
         msg_qd, msg_qdd = np.empty(4), np.empty(4)
         msg_qd[order], msg_qdd[order] = qd, qdd
         if spec['lengths'] != 'empty_rates':
@@ -633,8 +717,7 @@ def _check_service(fuzz, robot, spec, q_home):
         valid = _vector_ok(spec, names, values) and mass_ok
         want = None
         if valid:
-            want = pt.inverse_dynamics(robot, q, qd, qdd,
-                                       payload_mass=mass if override else None)
+            want = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=mass if override else None)
             valid = bool(np.all(np.isfinite(want.total)))
         assert res.success == valid, (spec, res.message)
         if valid:
@@ -645,15 +728,28 @@ def _check_service(fuzz, robot, spec, q_home):
     start = pt.forward_kinematics(robot, q_home + rng.normal(0, 0.05, 4))
     goal = pt.forward_kinematics(robot, q_home + rng.normal(0, 0.05, 4))
     duration, dt = float(rng.uniform(0.05, 0.5)), 0.0
-    dt = {'ok': duration / 20, 'too_long': duration / (2 * MAX_PLAN), 'tiny_dt': 1e-12,
-          'zero': 0.0, 'negative': -0.01, 'nan': math.nan, 'far': duration / 20}[spec['plan']]
+    dt = {
+        'ok': duration / 20,
+        'too_long': duration / (2 * MAX_PLAN),
+        'tiny_dt': 1e-12,
+        'zero': 0.0,
+        'negative': -0.01,
+        'nan': math.nan,
+        'far': duration / 20,
+    }[spec['plan']]
     if spec['plan'] == 'far':
         goal[0] = 9.0
     if spec['plan'] == 'zero':
         duration = 0.0
-    req = PlanMove.Request(duration=duration, sample_period=dt, start_yaw=float(start[3]),
-                           goal_yaw=float(goal[3]), branch=spec['branch'],
-                           override_payload=override, payload_mass=mass)
+    req = PlanMove.Request(
+        duration=duration,
+        sample_period=dt,
+        start_yaw=float(start[3]),
+        goal_yaw=float(goal[3]),
+        branch=spec['branch'],
+        override_payload=override,
+        payload_mass=mass,
+    )
     req.start.x, req.start.y, req.start.z = (float(v) for v in start[:3])
     req.goal.x, req.goal.y, req.goal.z = (float(v) for v in goal[:3])
     res = node.service_callbacks['plan_move'](req, PlanMove.Response())
@@ -662,9 +758,17 @@ def _check_service(fuzz, robot, spec, q_home):
     if must_fail:
         return res
     from pt1300_dynamics import analysis
+
     try:  # the oracle for a well-formed request: the core itself
-        move = analysis.plan_move(robot, start, goal, duration, dt=dt,
-                                  payload_mass=mass if override else None, branch=branch)
+        move = analysis.plan_move(
+            robot,
+            start,
+            goal,
+            duration,
+            dt=dt,
+            payload_mass=mass if override else None,
+            branch=branch,
+        )
     except ValueError as exc:
         assert not res.success and res.message == str(exc), (spec, res.message)
         return res
@@ -706,6 +810,7 @@ def test_fk_service_refuses_a_pose_that_is_not_finite(fuzz):
     import warnings
 
     from pt1300_dynamics.srv import ComputeFK
+
     call = fuzz.node.service_callbacks['compute_fk']
     with warnings.catch_warnings():
         warnings.simplefilter('error')
@@ -720,18 +825,20 @@ def test_fk_service_refuses_a_pose_that_is_not_finite(fuzz):
 def test_fuzz_payload_parameter(fuzz, robot):
     """payload_mass set at run time: accepted exactly when finite and in range."""
     from rclpy.parameter import Parameter
+
     node = fuzz.node
 
     @settings(max_examples=2000, deadline=None, derandomize=True, database=None)
-    @given(st.one_of(st.floats(), st.integers(-10**6, 10**6), st.text(max_size=5),
-                     st.booleans()))
+    @given(st.one_of(st.floats(), st.integers(-(10**6), 10**6), st.text(max_size=5), st.booleans()))
     def run(value):
         before = node.engine.robot.payload_mass
         try:
             res = node.set_parameters([Parameter('payload_mass', value=value)])[0]
         except Exception as exc:  # rclpy refuses a type change itself, before the node
-            assert type(exc).__name__ in ('InvalidParameterTypeException',
-                                          'InvalidParameterValueException'), repr(exc)
+            assert type(exc).__name__ in (
+                'InvalidParameterTypeException',
+                'InvalidParameterValueException',
+            ), repr(exc)
             assert node.engine.robot.payload_mass == before
             return
         ok = isinstance(value, float) and math.isfinite(value) and 0.0 <= value <= PAYLOAD_MAX
@@ -755,14 +862,19 @@ def test_fuzz_payload_parameter(fuzz, robot):
 # ros/cdr.py, read back by rclpy), with both the point walk and the computed uniform layout.
 # Here rather than in a module of its own: it reuses this module's colcon workspace.
 
-CDR_PARAMS = {'max_points': MAX_POINTS, 'max_plan_samples': MAX_PLAN, 'payload_mass': PAYLOAD,
-          'frame_id': 'fuzz_base'}
+CDR_PARAMS = {
+    'max_points': MAX_POINTS,
+    'max_plan_samples': MAX_PLAN,
+    'payload_mass': PAYLOAD,
+    'frame_id': 'fuzz_base',
+}
 
 
 def _capture_bytes(node):
     """Let ``node``'s trajectory publisher take bytes: publish them, keep rclpy's reading."""
     from rclpy.serialization import deserialize_message, serialize_message
     from trajectory_msgs.msg import JointTrajectory
+
     pub = node.node.outputs.publishers['trajectory']
     publish = type(pub).publish.__get__(pub)
     box = node.outbox['trajectory']
@@ -771,13 +883,16 @@ def _capture_bytes(node):
         publish(msg)
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
         box.append(deserialize_message(data, JointTrajectory))
+
     pub.publish = capture
 
 
 @pytest.fixture(scope='module')
 def pair(ros_workspace):
-    by_msg, by_cdr = InProcessNode(CDR_PARAMS, name='by_msg'), InProcessNode(CDR_PARAMS,
-                                                                           name='by_cdr')
+    by_msg, by_cdr = (
+        InProcessNode(CDR_PARAMS, name='by_msg'),
+        InProcessNode(CDR_PARAMS, name='by_cdr'),
+    )
     _capture_bytes(by_cdr)
     yield by_msg, by_cdr
     by_msg.close()
@@ -786,13 +901,20 @@ def pair(ros_workspace):
 
 def _state(node):
     a = node.node.accounting
-    return (a.received, a.published, a.rejected, a.last_rejection, dict(a.rejected_by_kind),
-            {k: len(v) for k, v in node.outbox.items() if k != 'diagnostics'})
+    return (
+        a.received,
+        a.published,
+        a.rejected,
+        a.last_rejection,
+        dict(a.rejected_by_kind),
+        {k: len(v) for k, v in node.outbox.items() if k != 'diagnostics'},
+    )
 
 
 @pytest.mark.parametrize('walk_below', [cdr._WALK_BELOW, 0], ids=['walked', 'uniform_layout'])
 def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monkeypatch):
     from rclpy.serialization import serialize_message
+
     monkeypatch.setattr(cdr, '_WALK_BELOW', walk_below)
     by_msg, by_cdr = pair
     robot = pt.load_robot(model='full').with_payload(mass=PAYLOAD)
@@ -829,6 +951,7 @@ def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monk
                 assert a.start_ns == b.start_ns and a.header == b.header
                 for x, y in zip(a.knots, b.knots):
                     assert np.array_equal(x, y)
+
     run()
     assert min(seen.values()) > 50, seen
 
@@ -837,6 +960,7 @@ def test_raw_path_refuses_and_answers_as_the_message_path(pair, walk_below, monk
 def _good_bytes(n=3):
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     robot = pt.load_robot(model='full')
     q = _q_home(robot)
     msg = JointTrajectory(joint_names=['joint_1', 'joint_2', 'joint_3', 'joint_4'])
@@ -855,10 +979,10 @@ def test_garbage_bytes_refused_as_malformed_then_a_good_message_answered(pair, d
     raw = bytearray(_good_bytes())
     how = data.draw(st.sampled_from(['cut', 'count', 'random']))
     if how == 'cut':
-        raw = raw[:data.draw(st.integers(0, 80))]
+        raw = raw[: data.draw(st.integers(0, 80))]
     elif how == 'count':  # a point count or array length far beyond the bytes
         at = data.draw(st.sampled_from([48, 72, 76]))  # a name, the points, positions
-        raw[at:at + 4] = struct.pack('<I', data.draw(st.sampled_from([5, 2**20, 2**32 - 1])))
+        raw[at : at + 4] = struct.pack('<I', data.draw(st.sampled_from([5, 2**20, 2**32 - 1])))
     else:
         raw = bytearray(data.draw(st.binary(max_size=120)))
     before = node.node.accounting.rejected, node.published()
@@ -877,6 +1001,7 @@ def test_garbage_bytes_refused_as_malformed_then_a_good_message_answered(pair, d
 
 def pt1300_kinds():
     from pt1300_dynamics.ros.validate import KINDS
+
     return KINDS
 
 

@@ -6,6 +6,7 @@ changed alike (seeded). Its torques come from MuJoCo (tau = G^T qfrc_inverse, lo
 equality constraints) plus the drive train (N^2 J_m qdd, viscous, smooth-sign Coulomb) and
 Gaussian noise of 1.5 % of each joint's peak. The identified model must predict *other* motions.
 """
+
 import numpy as np
 import pytest
 import yaml
@@ -21,9 +22,9 @@ pytest.importorskip('cvxpy')
 mujoco_model = pytest.importorskip('pt1300_dynamics.validation.mujoco_model')
 
 NOMINAL = pt.load_robot()
-FS = 200.0        # Hz, the measurement
-PERIODS = 6       # of the 10 s excitation: 60 s
-NOISE = 0.015     # of each joint's peak torque
+FS = 200.0  # Hz, the measurement
+PERIODS = 6  # of the 10 s excitation: 60 s
+NOISE = 0.015  # of each joint's peak torque
 
 
 def true_config(seed=7):
@@ -37,8 +38,10 @@ def true_config(seed=7):
     for body in NOMINAL.bodies:
         entry = raw['bodies'][body.name]
         entry['mass'] = float(body.mass * factor())
-        entry['com'] = [float(c * factor()) if abs(c) > 1e-9 else float(rng.uniform(-0.03, 0.03))
-                        for c in body.com]
+        entry['com'] = [
+            float(c * factor()) if abs(c) > 1e-9 else float(rng.uniform(-0.03, 0.03))
+            for c in body.com
+        ]
         while True:  # principal moments that a rigid body can have
             moments = np.diag(body.inertia) * factor(3)
             a, b, c = np.sort(moments)
@@ -56,8 +59,12 @@ def measured(robot, q, qd, qdd, payload_mass):
     """Joint torques of ``robot`` from MuJoCo plus its drive train (no noise)."""
     d = robot.drive
     rigid = mujoco_model.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
-    return (rigid + d.gear_ratio ** 2 * d.rotor_inertia * qdd + d.viscous * qd
-            + d.coulomb * np.tanh(qd / d.friction_band))
+    return (
+        rigid
+        + d.gear_ratio**2 * d.rotor_inertia * qdd
+        + d.viscous * qd
+        + d.coulomb * np.tanh(qd / d.friction_band)
+    )
 
 
 def rms_percent_of_peak(predicted, reference):
@@ -70,18 +77,27 @@ def palletizing_cycle(robot):
     p0 = np.array(STANDARD_CYCLE['pick'])
     up = p0 + [0.0, 0.0, STANDARD_CYCLE['lift']]
     over = up + np.array(STANDARD_CYCLE['across'])
-    legs = [(p0, up, 0.0, 0.0, 0.8), (up, over, 0.0, 1.2, 1.6), (over, over - [0, 0, 0.4], 1.2,
-                                                                   1.2, 0.8)]
-    parts = [pt.plan_linear_move(robot, np.append(a, ya), np.append(b, yb), T, dt=1.0 / FS)
-             for a, b, ya, yb, T in legs]
-    return tuple(np.concatenate([getattr(p, k)[(1 if i else 0):] for i, p in enumerate(parts)])
-                 for k in ('q', 'qd', 'qdd'))
+    legs = [
+        (p0, up, 0.0, 0.0, 0.8),
+        (up, over, 0.0, 1.2, 1.6),
+        (over, over - [0, 0, 0.4], 1.2, 1.2, 0.8),
+    ]
+    parts = [
+        pt.plan_linear_move(robot, np.append(a, ya), np.append(b, yb), T, dt=1.0 / FS)
+        for a, b, ya, yb, T in legs
+    ]
+    return tuple(
+        np.concatenate([getattr(p, k)[(1 if i else 0) :] for i, p in enumerate(parts)])
+        for k in ('q', 'qd', 'qdd')
+    )
 
 
 def held_out(robot):
     move = pt.plan_linear_move(robot, [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, dt=1.0 / FS)
-    return {'paper_move': (move.q, move.qd, move.qdd), 'palletizing_cycle':
-            palletizing_cycle(robot)}
+    return {
+        'paper_move': (move.q, move.qd, move.qdd),
+        'palletizing_cycle': palletizing_cycle(robot),
+    }
 
 
 @pytest.fixture(scope='module')
@@ -116,7 +132,7 @@ def identified(samples):
 def identified_from_positions(samples, tmp_path_factory):
     t, q, _, _, tau = samples
     path = tmp_path_factory.mktemp('ident') / 'positions_only.csv'
-    encoder = 1e-6 * np.random.default_rng(4).normal(size=q.shape)   # rad, joint side
+    encoder = 1e-6 * np.random.default_rng(4).normal(size=q.shape)  # rad, joint side
     idf.write_measurement_csv(path, NOMINAL.joint_names, t, q + encoder, tau)
     meas = idf.read_measurement_csv(path, NOMINAL.joint_names)
     assert 'filtfilt' in meas.filtered
@@ -139,8 +155,9 @@ def check_prediction(robot, true_robot, payload_mass, limit=1.0):
 
 
 @pytest.mark.parametrize('payload_mass', [0.0, 300.0])
-def test_identified_model_predicts_held_out_motion_within_1_percent(identified, true_robot,
-                                                                    payload_mass):
+def test_identified_model_predicts_held_out_motion_within_1_percent(
+    identified, true_robot, payload_mass
+):
     ident = check_prediction(identified.robot, true_robot, payload_mass)
     nominal = check_prediction(NOMINAL, true_robot, payload_mass)
     for name in ident:
@@ -163,23 +180,24 @@ def test_model_without_friction_visibly_fails(samples, true_robot):
     assert max(np.max(v) for v in worst.values()) > 3.0, worst
 
 
-def test_positions_only_data_identifies_through_the_filter(identified_from_positions,
-                                                           true_robot):
+def test_positions_only_data_identifies_through_the_filter(identified_from_positions, true_robot):
     for payload_mass in (0.0, 300.0):
         worst = check_prediction(identified_from_positions.robot, true_robot, payload_mass)
         for name, per_joint in worst.items():
             assert np.all(per_joint <= 1.0), (name, payload_mass, per_joint)
-    np.testing.assert_allclose(identified_from_positions.robot.drive.viscous,
-                               true_robot.drive.viscous, rtol=0.10)
-    np.testing.assert_allclose(identified_from_positions.robot.drive.coulomb,
-                               true_robot.drive.coulomb, rtol=0.10)
+    np.testing.assert_allclose(
+        identified_from_positions.robot.drive.viscous, true_robot.drive.viscous, rtol=0.10
+    )
+    np.testing.assert_allclose(
+        identified_from_positions.robot.drive.coulomb, true_robot.drive.coulomb, rtol=0.10
+    )
 
 
 def test_identified_parameters_are_physically_consistent(identified):
     nb = len(NOMINAL.bodies)
-    J = idf._parameters_to_pseudo(identified.standard[:10 * nb].reshape(nb, 10))
+    J = idf._parameters_to_pseudo(identified.standard[: 10 * nb].reshape(nb, 10))
     assert np.all(np.linalg.eigvalsh(J)[:, 0] > 0.0)
-    assert np.all(identified.standard[10 * (nb + 1):] >= 0.0)
+    assert np.all(identified.standard[10 * (nb + 1) :] >= 0.0)
     # the consistent fit keeps the data's fit: residuals near the noise level (1.5 % of peak)
     assert np.all(identified.relative_residual < 0.1)
     assert identified.condition < 1e3
@@ -189,19 +207,26 @@ def test_identified_parameters_are_physically_consistent(identified):
 def test_written_config_is_read_by_everything_downstream(identified, tmp_path):
     path = tmp_path / 'identified.yaml'
     robot = idf.write_identified_yaml(path, identified.config)
-    assert robot.payload_mass == NOMINAL.payload_mass      # the payload stays separate
+    assert robot.payload_mass == NOMINAL.payload_mass  # the payload stays separate
     q, qd, qdd = held_out(NOMINAL)['palletizing_cycle']
     for m in (None, 0.0, 250.0):
-        np.testing.assert_allclose(pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total,
-                                   pt.inverse_dynamics(identified.robot, q, qd, qdd,
-                                                       payload_mass=m).total, rtol=1e-9,
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total,
+            pt.inverse_dynamics(identified.robot, q, qd, qdd, payload_mass=m).total,
+            rtol=1e-9,
+            atol=1e-9,
+        )
     # payload_mass= adds a point mass at the TCP to the identified arm, as on the nominal one
-    add = (pt.gravity_torque(robot, q[:50], payload_mass=100.0)
-           - pt.gravity_torque(robot, q[:50], payload_mass=0.0))
-    np.testing.assert_allclose(add, pt.gravity_torque(NOMINAL, q[:50], payload_mass=100.0)
-                               - pt.gravity_torque(NOMINAL, q[:50], payload_mass=0.0),
-                               rtol=1e-9, atol=1e-9)
+    add = pt.gravity_torque(robot, q[:50], payload_mass=100.0) - pt.gravity_torque(
+        robot, q[:50], payload_mass=0.0
+    )
+    np.testing.assert_allclose(
+        add,
+        pt.gravity_torque(NOMINAL, q[:50], payload_mass=100.0)
+        - pt.gravity_torque(NOMINAL, q[:50], payload_mass=0.0),
+        rtol=1e-9,
+        atol=1e-9,
+    )
     assert np.all(np.linalg.eigvalsh(pt.mass_matrix(robot, q[::50])) > 0.0)
     e = pt.energy(robot, q[:5], qd[:5])
     assert np.all(e.kinetic >= 0.0)
@@ -212,6 +237,7 @@ def test_written_config_is_read_by_everything_downstream(identified, tmp_path):
     import pinocchio as pin
 
     from pt1300_dynamics.urdf import robot_urdf
+
     urdf = tmp_path / 'identified.urdf'
     urdf.write_text(robot_urdf(robot))
     model = pin.buildModelFromUrdf(str(urdf), mimic=True)
@@ -219,8 +245,12 @@ def test_written_config_is_read_by_everything_downstream(identified, tmp_path):
     data = model.createData()
     for k in range(0, len(q), 997):
         want = pt.inverse_dynamics(robot, q[k], qd[k], qdd[k], payload_mass=0.0).total
-        np.testing.assert_allclose(pin.rnea(model, data, q[k], qd[k], qdd[k]), want,
-                                   rtol=1e-9, atol=1e-9 * np.abs(want).max())
+        np.testing.assert_allclose(
+            pin.rnea(model, data, q[k], qd[k], qdd[k]),
+            want,
+            rtol=1e-9,
+            atol=1e-9 * np.abs(want).max(),
+        )
 
 
 def test_base_regressor_reproduces_the_dependent_columns_on_new_states():
@@ -233,8 +263,9 @@ def test_base_regressor_reproduces_the_dependent_columns_on_new_states():
     assert np.max(np.abs(Yi @ base.beta - Yd)) <= 1e-9 * np.max(np.abs(Y))
     # and tau = Y_base pi_base for the robot's own parameters
     pi = reg.standard_parameters(NOMINAL)[base.columns]
-    np.testing.assert_allclose(Yi @ (base.matrix() @ pi), Y @ pi, rtol=1e-9,
-                               atol=1e-9 * np.max(np.abs(Y @ pi)))
+    np.testing.assert_allclose(
+        Yi @ (base.matrix() @ pi), Y @ pi, rtol=1e-9, atol=1e-9 * np.max(np.abs(Y @ pi))
+    )
 
 
 def test_payload_and_flange_mass_are_one_base_parameter():
@@ -260,17 +291,20 @@ def test_filtered_rates_differentiate_a_sine():
 
 def test_reader_names_the_missing_columns(tmp_path):
     path = tmp_path / 'bad.csv'
-    path.write_text('t,q_joint_1,q_joint_2,q_joint_3,q_joint_4,tau_joint_1\n0,0,0,0,0,0\n'
-                    '1,0,0,0,0,0\n')
+    path.write_text(
+        't,q_joint_1,q_joint_2,q_joint_3,q_joint_4,tau_joint_1\n0,0,0,0,0,0\n1,0,0,0,0,0\n'
+    )
     with pytest.raises(ValueError, match='missing tau_joint_2, tau_joint_3, tau_joint_4'):
         idf.read_measurement_csv(path, NOMINAL.joint_names)
 
 
 def test_excitation_stays_inside_every_limit(excitation):
     assert min(excitation.margins.values()) >= 0.0
-    q, qd, qdd = ex.fourier_series(excitation.coefficients, excitation.period,
-                                   excitation.t + excitation.period)
-    np.testing.assert_allclose(q, excitation.q, atol=1e-9)    # periodic, rates included
+    q, qd, qdd = ex.fourier_series(
+        excitation.coefficients, excitation.period, excitation.t + excitation.period
+    )
+    np.testing.assert_allclose(q, excitation.q, atol=1e-9)  # periodic, rates included
     np.testing.assert_allclose(qd, excitation.qd, atol=1e-9)
-    np.testing.assert_allclose(np.gradient(excitation.q, excitation.t, axis=0)[2:-2],
-                               excitation.qd[2:-2], atol=1e-3)
+    np.testing.assert_allclose(
+        np.gradient(excitation.q, excitation.t, axis=0)[2:-2], excitation.qd[2:-2], atol=1e-3
+    )

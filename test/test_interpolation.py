@@ -1,4 +1,5 @@
 """Core interpolation (pt1300_dynamics.interpolation): splines, quintic playback, stream rates."""
+
 import numpy as np
 import pytest
 
@@ -31,8 +32,12 @@ def test_spline_system_solve_equals_a_dense_solve(n):
     rhs = rng.normal(size=(n - 2, 3))
     m = n - 2
     a = np.diag(2.0 * (h[:-1] + h[1:])) + np.diag(h[1:-1], 1) + np.diag(h[1:-1], -1)
-    np.testing.assert_allclose(interp._solve_spline_system(h, rhs), np.linalg.solve(a, rhs),
-                               rtol=1e-12, atol=1e-12 * np.abs(rhs).max() / h.min())
+    np.testing.assert_allclose(
+        interp._solve_spline_system(h, rhs),
+        np.linalg.solve(a, rhs),
+        rtol=1e-12,
+        atol=1e-12 * np.abs(rhs).max() / h.min(),
+    )
     assert a.shape == (m, m)
 
 
@@ -122,17 +127,18 @@ def test_jtc_sample_reproduces_polynomials_of_its_degree():
 def test_jtc_sample_effort_and_positions_only_are_linear_between_points():
     t, q, qd, qdd, effort = _knots(3)
     s = np.linspace(0.0, 1.0, 7, endpoint=False)
-    at = (t[1] + s * (t[2] - t[1]))
+    at = t[1] + s * (t[2] - t[1])
     got = interp.jtc_sample(t, q, None, None, effort, at)
-    np.testing.assert_allclose(got.effort, effort[1] + s[:, None] * (effort[2] - effort[1]),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        got.effort, effort[1] + s[:, None] * (effort[2] - effort[1]), atol=1e-12
+    )
     np.testing.assert_allclose(got.q, q[1] + s[:, None] * (q[2] - q[1]), atol=1e-12)
-    np.testing.assert_allclose(got.qd, np.tile((q[2] - q[1]) / (t[2] - t[1]), (7, 1)),
-                               rtol=1e-12)
+    np.testing.assert_allclose(got.qd, np.tile((q[2] - q[1]) / (t[2] - t[1]), (7, 1)), rtol=1e-12)
     np.testing.assert_array_equal(got.qdd, 0.0)
     # the quintic's effort is the same straight line: effort does not follow q's spline
-    np.testing.assert_allclose(interp.jtc_sample(t, q, qd, qdd, effort, at).effort, got.effort,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        interp.jtc_sample(t, q, qd, qdd, effort, at).effort, got.effort, atol=1e-12
+    )
 
 
 def test_jtc_sample_holds_the_last_point_and_starts_from_the_controller_state():
@@ -147,8 +153,13 @@ def test_jtc_sample_holds_the_last_point_and_starts_from_the_controller_state():
     np.testing.assert_allclose(got.q[0], q0)
     np.testing.assert_allclose(got.effort[1], 0.5 * effort[0])  # from zero effort
     # the segment from rest: the quintic with zero rates at the start
-    ref = sample_quintic(np.array([0.0, t[0]]), np.stack([q0, q[0]]),
-                         np.stack([np.zeros(4), qd[0]]), np.stack([np.zeros(4), qdd[0]]), mid)
+    ref = sample_quintic(
+        np.array([0.0, t[0]]),
+        np.stack([q0, q[0]]),
+        np.stack([np.zeros(4), qd[0]]),
+        np.stack([np.zeros(4), qdd[0]]),
+        mid,
+    )
     np.testing.assert_allclose(got.q[1], ref[0], atol=1e-12)
     with pytest.raises(ValueError, match='before the first point'):
         interp.jtc_sample(t, q, qd, qdd, effort, [0.0])
@@ -185,8 +196,9 @@ def test_knot_grid_keeps_every_knot_in_equal_steps_no_longer_than_the_period():
         inside = steps[(grid[:-1] >= a) & (grid[:-1] < b)]
         np.testing.assert_allclose(inside, inside[0], rtol=1e-12)
         assert len(inside) == max(1, int(np.ceil((b - a) / 0.02 - 1e-9)))
-    np.testing.assert_allclose(interp.knot_grid(np.array([0.0, 1.0]), 0.25),
-                               [0, 0.25, 0.5, 0.75, 1.0], atol=1e-15)
+    np.testing.assert_allclose(
+        interp.knot_grid(np.array([0.0, 1.0]), 0.25), [0, 0.25, 0.5, 0.75, 1.0], atol=1e-15
+    )
     with pytest.raises(ValueError, match='max_points'):
         interp.knot_grid(np.array([0.0, 1.0]), 0.001, max_points=1000)
     with pytest.raises(ValueError, match='period'):
@@ -226,12 +238,14 @@ def _goal_trajectories():
         at = np.append(np.arange(0.0, duration - 1e-9, dt), duration)
         return at, pt.linear_move_at(robot, start, goal, duration, at).q, None, None
 
-    return robot, {'paper': (paper.t, paper.q, paper.qd, paper.qdd),
-                   'paper at 0.1 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0),
-                   'swing at 0.1 s': planner(up, over, swing_time),
-                   # spacings no multiple of the period: the grid must keep the points
-                   'paper at 0.07 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 0.07),
-                   'paper at 0.13 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 0.13)}
+    return robot, {
+        'paper': (paper.t, paper.q, paper.qd, paper.qdd),
+        'paper at 0.1 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0),
+        'swing at 0.1 s': planner(up, over, swing_time),
+        # spacings no multiple of the period: the grid must keep the points
+        'paper at 0.07 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 0.07),
+        'paper at 0.13 s': planner([1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 0.13),
+    }
 
 
 def _jtc_error(robot, trajectory, period):

@@ -1,4 +1,5 @@
 """Kinematics: eq (4) FK, eq (5) IK round trips, limits, Jacobian and its derivative."""
+
 import numpy as np
 import pytest
 
@@ -31,8 +32,12 @@ def test_fk_matches_eq4_written_out():
     # eq (4) in D-H angles: theta2 = q2, theta3 = q3 - q2
     th2, th3 = q[1], q[2] - q[1]
     reach = G.l3 + G.l2 * np.cos(th2 + th3) + G.l1 * np.cos(th2) + G.l0
-    expect = [c1 * reach, s1 * reach,
-              -G.d3 - G.d4 + G.l2 * np.sin(th2 + th3) + G.l1 * np.sin(th2) + G.d0, q[0] + q[3]]
+    expect = [
+        c1 * reach,
+        s1 * reach,
+        -G.d3 - G.d4 + G.l2 * np.sin(th2 + th3) + G.l1 * np.sin(th2) + G.d0,
+        q[0] + q[3],
+    ]
     np.testing.assert_allclose(pt.forward_kinematics(ROBOT, q), expect, rtol=0, atol=1e-15)
 
 
@@ -72,8 +77,14 @@ def test_ik_round_trip_elbow_up_recovers_joints():
 
 def test_ik_round_trip_both_branches_without_limits():
     rng = np.random.default_rng(2)
-    q = np.column_stack([rng.uniform(-3, 3, 400), rng.uniform(-1, 2.5, 400),
-                         rng.uniform(-2, 1, 400), rng.uniform(-3, 3, 400)])
+    q = np.column_stack(
+        [
+            rng.uniform(-3, 3, 400),
+            rng.uniform(-1, 2.5, 400),
+            rng.uniform(-2, 1, 400),
+            rng.uniform(-3, 3, 400),
+        ]
+    )
     q = q[np.abs(np.sin(q[:, 2] - q[:, 1])) > 0.05]
     pose = pt.forward_kinematics(ROBOT, q)
     pose = pose[np.hypot(pose[:, 0], pose[:, 1]) > 0.05]
@@ -92,8 +103,8 @@ def test_ik_g_is_the_shoulder_circle_constant():
     pose = pt.forward_kinematics(ROBOT, q)
     a = np.hypot(pose[:, 0], pose[:, 1]) - G.l0 - G.l3
     b = pose[:, 2] - G.d0 + G.d3 + G.d4
-    g = G.l2 ** 2 - G.l1 ** 2 - a ** 2 - b ** 2
-    h = G.l1 ** 2 - G.l2 ** 2 - a ** 2 - b ** 2
+    g = G.l2**2 - G.l1**2 - a**2 - b**2
+    h = G.l1**2 - G.l2**2 - a**2 - b**2
     c, d, e, f = 2 * a * G.l1, 2 * b * G.l1, 2 * a * G.l2, 2 * b * G.l2
     np.testing.assert_allclose(c * np.cos(q[:, 1]) + d * np.sin(q[:, 1]), -g, atol=1e-12)
     np.testing.assert_allclose(e * np.cos(q[:, 2]) + f * np.sin(q[:, 2]), -h, atol=1e-12)
@@ -138,6 +149,7 @@ def test_ik_nan_pose_and_waist_axis_fail_with_reason():
 
 def test_ik_huge_and_infinite_targets_fail_quietly_with_the_right_reason():
     import warnings
+
     with warnings.catch_warnings():
         warnings.simplefilter('error')  # bad input is reported, not warned about
         res = pt.inverse_kinematics(ROBOT, [[1e200, 0, 1, 0], [np.inf, 0, 0, 0], [0, -1e155, 0, 0]])
@@ -178,7 +190,8 @@ def test_velocity_and_acceleration_maps_invert_the_forward_maps():
     J = pt.jacobian(ROBOT, q)
     xd = np.einsum('nij,nj->ni', J, qd)
     xdd = np.einsum('nij,nj->ni', J, qdd) + np.einsum(
-        'nij,nj->ni', pt.jacobian_dot(ROBOT, q, qd), qd)
+        'nij,nj->ni', pt.jacobian_dot(ROBOT, q, qd), qd
+    )
     qd2, sing = pt.joint_velocity(ROBOT, q, xd)
     assert not np.any(sing)
     np.testing.assert_allclose(qd2, qd, atol=1e-9)
@@ -188,7 +201,7 @@ def test_velocity_and_acceleration_maps_invert_the_forward_maps():
 
 
 def test_singularities_are_reported():
-    stretched = np.array([0.0, 0.5, 0.5, 0.0])   # elbow straight: sin(q3 - q2) = 0
+    stretched = np.array([0.0, 0.5, 0.5, 0.0])  # elbow straight: sin(q3 - q2) = 0
     folded = np.array([0.0, 1.0, 1.0 - np.pi, 0.0])
     qd, sing = pt.joint_velocity(ROBOT, np.stack([stretched, folded]), np.ones((2, 4)))
     assert np.all(sing) and np.all(np.isnan(qd))

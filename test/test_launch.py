@@ -3,6 +3,7 @@ importable, i.e. on a ROS host) the nodes each argument set starts.
 
 PyPI has no ``launch``/``launch_ros``: here only the static checks run.
 """
+
 import ast
 import importlib.util
 from pathlib import Path
@@ -11,8 +12,15 @@ import pytest
 from ros_fixtures import requires_ros
 
 LAUNCH = Path(__file__).resolve().parents[1] / 'launch' / 'dynamics.launch.py'
-REQUIRED = ('params_file', 'namespace', 'use_sim_time', 'log_level', 'description', 'rviz',
-            'fastdds_profile')
+REQUIRED = (
+    'params_file',
+    'namespace',
+    'use_sim_time',
+    'log_level',
+    'description',
+    'rviz',
+    'fastdds_profile',
+)
 
 
 def _arguments():
@@ -32,8 +40,12 @@ def test_launch_file_declares_and_documents_every_argument():
         assert f'{name}:=' in doc and text, f'{name} not in the usage line'
     assert args['params_file'][0] == 'config/pt1300_node.yaml'
     assert (LAUNCH.parents[1] / args['params_file'][0]).is_file()
-    for rel in ('urdf/pt1300.urdf', 'urdf/pt1300_paper.urdf', 'rviz/pt1300.rviz',
-                'config/fastdds_node.xml'):
+    for rel in (
+        'urdf/pt1300.urdf',
+        'urdf/pt1300_paper.urdf',
+        'rviz/pt1300.rviz',
+        'config/fastdds_node.xml',
+    ):
         assert (LAUNCH.parents[1] / rel).is_file(), rel
 
 
@@ -62,7 +74,8 @@ def test_launch_description_builds(ros_workspace, overrides):
     declared = [e for e in description.entities if isinstance(e, DeclareLaunchArgument)]
     for arg in declared:
         context.launch_configurations[arg.name] = overrides.get(
-            arg.name, arg.default_value[0].perform(context))
+            arg.name, arg.default_value[0].perform(context)
+        )
     (opaque,) = [e for e in description.entities if isinstance(e, OpaqueFunction)]
     nodes = opaque.execute(context)
     packages = [n.node_package for n in nodes]

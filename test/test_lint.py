@@ -1,4 +1,5 @@
 """The repository passes ruff (configuration in ruff.toml)."""
+
 import shutil
 import subprocess
 import sys

@@ -1,4 +1,5 @@
 """Constraint loads of the closed chain (issue 13): statics, free bodies, Kane, rods, payload."""
+
 import numpy as np
 import pytest
 
@@ -8,9 +9,9 @@ from pt1300_dynamics.loads import hinge_names, motor_hinges
 from pt1300_dynamics.validation.compare import random_states
 
 ROBOTS = {m: pt.load_robot(model=m) for m in ('full', 'paper')}
-OFFSET_PAYLOAD = pt.make_payload(250.0, [0.15, -0.1, -0.3], [[12.0, 1.0, -0.5],
-                                                             [1.0, 15.0, 0.8],
-                                                             [-0.5, 0.8, 20.0]])
+OFFSET_PAYLOAD = pt.make_payload(
+    250.0, [0.15, -0.1, -0.3], [[12.0, 1.0, -0.5], [1.0, 15.0, 0.8], [-0.5, 0.8, 20.0]]
+)
 
 
 def _rest(robot, n, seed):
@@ -30,16 +31,22 @@ def test_foundation_at_rest_carries_the_weight_and_its_moment(model, payload):
     w = pt.base_wrench(robot, q, qd, qdd, payload_mass=payload)
     m = _body_masses(robot, payload)
     weight = np.array([0.0, 0.0, -robot.gravity])
-    com = pt.body_com_positions(robot, q)                    # Kane's own body positions
+    com = pt.body_com_positions(robot, q)  # Kane's own body positions
     moment = np.einsum('b,...bi->...i', m, np.cross(com, weight))
-    np.testing.assert_allclose(w.force, np.broadcast_to(m.sum() * weight, w.force.shape),
-                               rtol=0, atol=1e-9 * m.sum() * robot.gravity)
+    np.testing.assert_allclose(
+        w.force,
+        np.broadcast_to(m.sum() * weight, w.force.shape),
+        rtol=0,
+        atol=1e-9 * m.sum() * robot.gravity,
+    )
     np.testing.assert_allclose(w.moment, moment, rtol=0, atol=1e-9 * np.abs(moment).max())
 
 
-@pytest.mark.parametrize('robot', [ROBOTS['full'], ROBOTS['paper'],
-                                   ROBOTS['full'].with_payload(*OFFSET_PAYLOAD)],
-                         ids=['full', 'paper', 'full-offset-payload'])
+@pytest.mark.parametrize(
+    'robot',
+    [ROBOTS['full'], ROBOTS['paper'], ROBOTS['full'].with_payload(*OFFSET_PAYLOAD)],
+    ids=['full', 'paper', 'full-offset-payload'],
+)
 def test_foundation_yaw_moment_is_minus_tau1_and_motors_equal_kane(robot):
     q, qd, qdd = random_states(robot, 200, seed=2)
     tau = pt.inverse_dynamics(robot, q, qd, qdd).total
@@ -55,12 +62,12 @@ def test_foundation_yaw_moment_is_minus_tau1_and_motors_equal_kane(robot):
 
 
 def test_motor_hinges_carry_the_kane_torques_and_passive_hinges_none():
-    robot = ROBOTS['full']   # no joint couplings: every passive hinge turns freely
+    robot = ROBOTS['full']  # no joint couplings: every passive hinge turns freely
     q, qd, qdd = random_states(robot, 100, seed=3)
     tau = pt.inverse_dynamics(robot, q, qd, qdd).total
     jl = pt.joint_loads(robot, q, qd, qdd)
     motors = [jl.names.index(h) for h in motor_hinges(robot)]
-    assert motor_hinges(robot)[2] == 'turret-drive_crank'   # q3 is driven through the crank
+    assert motor_hinges(robot)[2] == 'turret-drive_crank'  # q3 is driven through the crank
     np.testing.assert_allclose(jl.torque[..., motors], tau, atol=1e-9 * np.abs(tau).max())
     passive = [i for i, k in enumerate(jl.kinds) if k != 'weld' and i not in motors]
     assert np.max(np.abs(jl.torque[..., passive])) <= 1e-9 * np.abs(tau).max()
@@ -77,13 +84,13 @@ def test_every_body_is_in_equilibrium_at_rest_newtons_third_law_at_every_pin(mod
     bodies = {b.name: (k, b) for k, b in enumerate(robot.all_bodies())}
     g = np.array([0.0, 0.0, -robot.gravity])
     tree = [i for i, k in enumerate(jl.kinds) if k != 'pin']
-    for i in tree:   # every body hangs on exactly one tree hinge, named '<parent>-<body>'
+    for i in tree:  # every body hangs on exactly one tree hinge, named '<parent>-<body>'
         name = jl.names[i].split('-')[1]
         f_sum = np.zeros(q.shape[:-1] + (3,))
         m_sum = np.zeros_like(f_sum)
         if name in bodies:
             c, mass = com[..., bodies[name][0], :], bodies[name][1].mass
-        else:      # a massless carrier of the paper set
+        else:  # a massless carrier of the paper set
             c, mass = jl.point[..., i, :], 0.0
         for h, hinge in enumerate(jl.names):
             a, b = hinge.split('-')
@@ -104,8 +111,9 @@ def test_rod_end_forces_differ_by_the_rods_own_weight_at_rest():
     mass = {b.name: b.mass for b in robot.bodies}
     assert set(jl.rod_names) == {'drive_link', 'lower_levelling_rod', 'upper_levelling_rod'}
     for r, rod in enumerate(jl.rod_names):
-        tree_end = jl.names.index(next(n for n in jl.names[:len(jl.names) - len(jl.loop_names)]
-                                       if n.endswith('-' + rod)))
+        tree_end = jl.names.index(
+            next(n for n in jl.names[: len(jl.names) - len(jl.loop_names)] if n.endswith('-' + rod))
+        )
         pin = next(k for k, n in enumerate(jl.names) if rod in n.split('-') and k != tree_end)
         e = jl.point[..., pin, :] - jl.point[..., tree_end, :]
         e /= np.linalg.norm(e, axis=-1, keepdims=True)
@@ -119,8 +127,9 @@ def test_drive_loop_transmission_angle_is_the_folded_elbow_angle():
     q, qd, qdd = _rest(robot, 50, seed=6)
     jl = pt.joint_loads(robot, q, qd, qdd)
     k = jl.loop_names.index('drive_link-forearm')
-    np.testing.assert_allclose(jl.transmission_angle[..., k],
-                               np.arcsin(np.abs(np.sin(q[:, 2] - q[:, 1]))), atol=1e-12)
+    np.testing.assert_allclose(
+        jl.transmission_angle[..., k], np.arcsin(np.abs(np.sin(q[:, 2] - q[:, 1]))), atol=1e-12
+    )
 
 
 def test_pins_carry_no_out_of_plane_force_and_no_moment():
@@ -138,9 +147,10 @@ def test_pin_force_grows_without_bound_as_the_drive_parallelogram_closes():
     robot = ROBOTS['full']
     lim = robot.limits
     q2 = 1.2
-    elbow = np.linspace(-0.5 * np.pi, -np.pi + 1e-3, 40)       # toward a folded elbow
-    q = np.stack([np.zeros_like(elbow), np.full_like(elbow, q2), q2 + elbow,
-                  np.zeros_like(elbow)], -1)
+    elbow = np.linspace(-0.5 * np.pi, -np.pi + 1e-3, 40)  # toward a folded elbow
+    q = np.stack(
+        [np.zeros_like(elbow), np.full_like(elbow, q2), q2 + elbow, np.zeros_like(elbow)], -1
+    )
     z = np.zeros_like(q)
     jl = pt.joint_loads(robot, q, z, z)
     k = jl.names.index('drive_link-forearm')
@@ -149,7 +159,7 @@ def test_pin_force_grows_without_bound_as_the_drive_parallelogram_closes():
     assert mu[-1] < 2e-3 and force[-1] > 50.0 * force[0]
     # the lever of the pin force about the elbow shrinks as sin(mu): force * sin(mu) is bounded
     assert np.max(force * np.sin(mu)) < 2.0 * np.max(force[:5] * np.sin(mu[:5]))
-    assert lim.elbow_lower > elbow[-1]                  # the limit keeps the robot away from it
+    assert lim.elbow_lower > elbow[-1]  # the limit keeps the robot away from it
 
 
 def test_joint_loads_broadcast_and_shape_errors():
@@ -211,8 +221,11 @@ def test_horizontal_com_offset_is_carried_by_the_levelling_rods_not_motors_2_3()
     q, qd, qdd = _rest(robot, 20, seed=10)
     d = 0.4
     off = robot.with_payload(com=[d, 0.0, 0.0])
-    np.testing.assert_allclose(pt.inverse_dynamics(off, q, qd, qdd).total,
-                               pt.inverse_dynamics(robot, q, qd, qdd).total, atol=1e-8)
+    np.testing.assert_allclose(
+        pt.inverse_dynamics(off, q, qd, qdd).total,
+        pt.inverse_dynamics(robot, q, qd, qdd).total,
+        atol=1e-8,
+    )
     a, b = pt.joint_loads(robot, q, qd, qdd), pt.joint_loads(off, q, qd, qdd)
     # moment of the extra rod forces about the wrist = the offset's weight moment
     wrist = a.names.index('forearm-wrist_housing')
@@ -220,10 +233,11 @@ def test_horizontal_com_offset_is_carried_by_the_levelling_rods_not_motors_2_3()
     lever = a.point[:, pin] - a.point[:, wrist]
     e_t = np.stack([-np.sin(q[:, 0]), np.cos(q[:, 0]), np.zeros(len(q))], -1)
     extra = np.einsum('ni,ni->n', np.cross(lever, b.force[:, pin] - a.force[:, pin]), e_t)
-    arm = d * np.cos(q[:, 3])          # radial part of the offset (tool yaw q1 + q4 - q1)
+    arm = d * np.cos(q[:, 3])  # radial part of the offset (tool yaw q1 + q4 - q1)
     # weight m g at arm along e_r: moment about e_t is +m g arm (e_r x -e_z = +e_t)
-    np.testing.assert_allclose(extra, -robot.payload_mass * robot.gravity * arm, rtol=1e-9,
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        extra, -robot.payload_mass * robot.gravity * arm, rtol=1e-9, atol=1e-9
+    )
 
 
 def test_max_payload_with_a_com_offset_binds_exactly():
@@ -244,15 +258,21 @@ def test_max_payload_with_a_com_offset_binds_exactly():
 
 def test_fastest_move_with_a_full_payload_touches_a_limit():
     robot = ROBOTS['full']
-    start, goal = [1.8, -1.0, 1.0], [1.8, 1.0, 1.0]   # a swing: the waist binds
+    start, goal = [1.8, -1.0, 1.0], [1.8, 1.0, 1.0]  # a swing: the waist binds
     point = engineering.fastest_duration(robot, start, goal, payload_mass=OFFSET_PAYLOAD.mass)
     off = engineering.fastest_duration(robot, start, goal, payload=OFFSET_PAYLOAD)
     assert abs(off.check_margin) <= 1e-6
-    shorter = pt.linear_move_at(robot, start, goal, 0.99 * off.duration,
-                                np.linspace(0, 0.99 * off.duration, 2001), check_limits=False)
+    shorter = pt.linear_move_at(
+        robot,
+        start,
+        goal,
+        0.99 * off.duration,
+        np.linspace(0, 0.99 * off.duration, 2001),
+        check_limits=False,
+    )
     heavy = robot.with_payload(*OFFSET_PAYLOAD)
     tau = pt.inverse_dynamics(heavy, shorter.q, shorter.qd, shorter.qdd).total
     over_torque = np.any(np.abs(tau) > robot.limits.effort)
     over_speed = np.any(np.abs(shorter.qd) > robot.limits.velocity)
     assert over_torque or over_speed
-    assert off.duration > point.duration   # the offset adds waist inertia on the swing
+    assert off.duration > point.duration  # the offset adds waist inertia on the swing

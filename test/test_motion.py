@@ -1,4 +1,5 @@
 """Modified trapezoidal law and straight-line moves."""
+
 import math
 
 import numpy as np
@@ -30,8 +31,9 @@ def test_mt_boundary_values():
 def test_mt_segments_b_c_d():
     # quarter-sine ramps on [0, 1/8], constant on [1/8, 3/8], ramp down to 0 at 1/2
     law = pt.modified_trapezoid(np.array([1 / 16, 1 / 8, 0.25, 3 / 8, 7 / 16]))
-    np.testing.assert_allclose(law.a, pt.CA * np.array([np.sin(np.pi / 4), 1, 1, 1,
-                                                        np.cos(np.pi / 4)]), rtol=1e-12)
+    np.testing.assert_allclose(
+        law.a, pt.CA * np.array([np.sin(np.pi / 4), 1, 1, 1, np.cos(np.pi / 4)]), rtol=1e-12
+    )
 
 
 def test_mt_continuity_and_derivatives():
@@ -40,8 +42,9 @@ def test_mt_continuity_and_derivatives():
     d = tau[1] - tau[0]
     # every curve is the derivative of the one before (central differences)
     for f, df in ((law.s, law.v), (law.v, law.a), (law.a, law.j)):
-        np.testing.assert_allclose(np.gradient(f, d)[1:-1], df[1:-1], atol=2e-3 * np.max(
-            np.abs(df)))
+        np.testing.assert_allclose(
+            np.gradient(f, d)[1:-1], df[1:-1], atol=2e-3 * np.max(np.abs(df))
+        )
     # continuity at the breakpoints: no jumps in s, v, a
     for k in (0.125, 0.375, 0.5, 0.625, 0.875):
         left, right = pt.modified_trapezoid(k - 1e-12), pt.modified_trapezoid(k + 1e-12)
@@ -66,12 +69,10 @@ def test_linear_move_samples_and_line():
 
 
 def test_linear_move_rates_are_analytic_derivatives():
-    traj = pt.plan_linear_move(ROBOT, [1.6, 0.4, 0.9, 0.2], [1.2, -1.0, 1.4, -0.5], 1.5,
-                               dt=1e-4)
+    traj = pt.plan_linear_move(ROBOT, [1.6, 0.4, 0.9, 0.2], [1.2, -1.0, 1.4, -0.5], 1.5, dt=1e-4)
     dt = traj.t[1] - traj.t[0]
     np.testing.assert_allclose(np.gradient(traj.q, dt, axis=0)[1:-1], traj.qd[1:-1], atol=1e-5)
-    np.testing.assert_allclose(np.gradient(traj.qd, dt, axis=0)[2:-2], traj.qdd[2:-2],
-                               atol=2e-3)
+    np.testing.assert_allclose(np.gradient(traj.qd, dt, axis=0)[2:-2], traj.qdd[2:-2], atol=2e-3)
 
 
 def test_linear_move_unreachable_raises_with_sample():

@@ -3,6 +3,7 @@
 Numbers are checked against the core called directly; no timing assertions except a loose check
 that playback arrives at the configured rate (what the issue asks to prove).
 """
+
 import math
 
 import numpy as np
@@ -27,9 +28,13 @@ dynamics_node:
     frame_id: test_base
     resample_period: 0.0   # answers at the input's points (resampling: test_ros_user.py)
 """
-STATE, POSE, EFFORT, TRAJ, DIAG = ('feedforward/joint_states', 'feedforward/pose',
-                                   'feedforward/effort_components', 'feedforward/trajectory',
-                                   'diagnostics')
+STATE, POSE, EFFORT, TRAJ, DIAG = (
+    'feedforward/joint_states',
+    'feedforward/pose',
+    'feedforward/effort_components',
+    'feedforward/trajectory',
+    'diagnostics',
+)
 
 
 @pytest.fixture(scope='module')
@@ -56,8 +61,13 @@ def session(ros_workspace, tmp_path_factory, q_home):
     params.write_text(PARAMS)
     node = NodeProcess(ros_workspace['env'], params_file=params, log_path=tmp / 'node.log')
     client = Client()
-    for msg_type, topic in ((JointState, STATE), (PoseStamped, POSE), (EffortComponents, EFFORT),
-                            (JointTrajectory, TRAJ), (DiagnosticArray, DIAG)):
+    for msg_type, topic in (
+        (JointState, STATE),
+        (PoseStamped, POSE),
+        (EffortComponents, EFFORT),
+        (JointTrajectory, TRAJ),
+        (DiagnosticArray, DIAG),
+    ):
         client.listen(msg_type, topic, qos=200)  # as deep as the node's state outputs
     pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
     cpub = client.node.create_publisher(MultiDOFJointTrajectory, 'cartesian_trajectory', 10)
@@ -66,8 +76,9 @@ def session(ros_workspace, tmp_path_factory, q_home):
     # The trajectory answers come from the node's own writer participant: one answered proves
     # it has matched this client too (Client.publish_until). Then a clean inbox.
     hello = joint_msg(NAMES, [q_home, q_home + 0.01], times=[0.0, 0.01])
-    assert client.publish_until(pub, hello, lambda: answered(client, TRAJ, hello.header.stamp)), \
+    assert client.publish_until(pub, hello, lambda: answered(client, TRAJ, hello.header.stamp)), (
         f'no feedforward trajectory; node log:\n{node.log()}'
+    )
     client.spin_for(0.5)  # its playback (stamped in the past) is over at once
     for box in client.inbox.values():
         box.clear()
@@ -87,12 +98,14 @@ def unique_stamp():
     playback stamps (start + time_from_start) of one never equal another's stamp.
     """
     from builtin_interfaces.msg import Time
+
     _stamp_counter[0] += 1
     return Time(sec=1_000_000 + 1000 * _stamp_counter[0], nanosec=123)
 
 
 def joint_msg(names, rows, times=None, stamp=None, velocities=None, accelerations=None):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory()
     msg.header.stamp = stamp if stamp is not None else unique_stamp()
     msg.joint_names = list(names)
@@ -120,8 +133,9 @@ def answered(client, topic, stamp):
 
 def wait_answer(session, topic, stamp, timeout=10.0):
     client = session['client']
-    assert client.spin_until(lambda: answered(client, topic, stamp), timeout), \
+    assert client.spin_until(lambda: answered(client, topic, stamp), timeout), (
         f'no answer on {topic}; node log:\n{session["node"].log()}'
+    )
     return answered(client, topic, stamp)[0]
 
 
@@ -131,8 +145,9 @@ def test_streaming_effort_pose_equal_core(session, robot, q_home):
     q = q_home + np.array([0.2, 0.1, -0.1, 0.3])
     qd, qdd = rng.uniform(-1, 1, 4), rng.uniform(-3, 3, 4)
     order = [2, 0, 3, 1]  # joints matched by name in any order
-    msg = joint_msg([NAMES[i] for i in order], [q[order]], velocities=[qd[order]],
-                    accelerations=[qdd[order]])
+    msg = joint_msg(
+        [NAMES[i] for i in order], [q[order]], velocities=[qd[order]], accelerations=[qdd[order]]
+    )
     session['pub'].publish(msg)
     state = wait_answer(session, STATE, msg.header.stamp)
     pose = wait_answer(session, POSE, msg.header.stamp)
@@ -154,6 +169,7 @@ def test_streaming_effort_pose_equal_core(session, robot, q_home):
 def test_streaming_positions_only_differentiates_the_stream(session, robot, q_home):
     """Positions-only setpoints at 1 kHz: velocity from the stream, not zero."""
     from builtin_interfaces.msg import Time
+
     rate = np.array([0.1, 0.2, -0.1, 0.0])
     stamps = []
     for k in range(3):
@@ -162,8 +178,11 @@ def test_streaming_positions_only_differentiates_the_stream(session, robot, q_ho
         session['pub'].publish(joint_msg(NAMES, [q_home + rate * 0.001 * k], stamp=stamps[-1]))
     last = wait_answer(session, STATE, stamps[-1])
     np.testing.assert_allclose(last.velocity, rate, atol=1e-6)
-    np.testing.assert_allclose(last.effort, pt.inverse_dynamics(
-        robot, last.position, last.velocity, np.zeros(4)).total, atol=1e-6)
+    np.testing.assert_allclose(
+        last.effort,
+        pt.inverse_dynamics(robot, last.position, last.velocity, np.zeros(4)).total,
+        atol=1e-6,
+    )
 
 
 # ------------------------------------------------------------------------------ trajectory
@@ -183,17 +202,26 @@ def test_trajectory_feedforward_and_playback(session, robot, q_home):
     fqdd = np.array([p.accelerations for p in ff.points])
     np.testing.assert_allclose(fq, q, atol=1e-12)
     assert np.max(np.abs(fqd[len(t) // 2])) > 0.1  # from the spline, not zero
-    np.testing.assert_allclose(np.array([p.effort for p in ff.points]),
-                               pt.inverse_dynamics(robot, fq, fqd, fqdd).total, atol=1e-9)
+    np.testing.assert_allclose(
+        np.array([p.effort for p in ff.points]),
+        pt.inverse_dynamics(robot, fq, fqd, fqdd).total,
+        atol=1e-9,
+    )
     # Playback: JointState along the trajectory at publish_rate, stamped start + t.
     start = now.nanoseconds
     end = start + int(t[-1] * 1e9)
 
     def played():
-        return [m for m in client.inbox[STATE]
-                if start <= m.header.stamp.sec * 10**9 + m.header.stamp.nanosec <= end]
-    client.spin_until(lambda: any(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == end
-                                  for m in played()), 5.0)
+        return [
+            m
+            for m in client.inbox[STATE]
+            if start <= m.header.stamp.sec * 10**9 + m.header.stamp.nanosec <= end
+        ]
+
+    client.spin_until(
+        lambda: any(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == end for m in played()),
+        5.0,
+    )
     samples = played()
     assert samples, session['node'].log()
     stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in samples])
@@ -233,21 +261,27 @@ def test_new_trajectory_replaces_running_one(session, q_home):
     session['pub'].publish(second)
     wait_answer(session, TRAJ, second.header.stamp)
     client.spin_for(0.6)
-    after = [m for m in client.inbox[STATE]
-             if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec > second_start.nanoseconds]
+    after = [
+        m
+        for m in client.inbox[STATE]
+        if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec > second_start.nanoseconds
+    ]
     assert after
     first_start = first.header.stamp.sec * 10**9 + first.header.stamp.nanosec
-    late_first = [m for m in client.inbox[STATE]
-                  if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-                  > second_start.nanoseconds + 300_000_000
-                  and m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-                  <= first_start + 2 * 10**9]
+    late_first = [
+        m
+        for m in client.inbox[STATE]
+        if m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        > second_start.nanoseconds + 300_000_000
+        and m.header.stamp.sec * 10**9 + m.header.stamp.nanosec <= first_start + 2 * 10**9
+    ]
     assert not late_first  # the first trajectory's playback stopped
 
 
 def test_cartesian_paper_move_equals_plan_move(session, robot):
     from geometry_msgs.msg import Transform, Twist
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
     move = analysis.plan_move(robot, [1.8, 0, 0.8], [1.8, 0, 1.5], 1.0, dt=0.01)
     tr = move.trajectory
     delta = np.array([0.0, 0.0, 0.7, 0.0])
@@ -271,17 +305,23 @@ def test_cartesian_paper_move_equals_plan_move(session, robot):
     session['cpub'].publish(msg)
     ff = wait_answer(session, TRAJ, msg.header.stamp)
     np.testing.assert_allclose(np.array([p.positions for p in ff.points]), tr.q, atol=1e-9)
-    np.testing.assert_allclose(np.array([p.effort for p in ff.points]), move.effort.total,
-                               atol=1e-9 * max(1.0, np.max(np.abs(move.effort.total))))
+    np.testing.assert_allclose(
+        np.array([p.effort for p in ff.points]),
+        move.effort.total,
+        atol=1e-9 * max(1.0, np.max(np.abs(move.effort.total))),
+    )
 
 
 # ------------------------------------------------------------------------------ services
 def test_services_answer(session, robot, q_home):
     from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+
     client = session['client']
     node = client.node
-    fk = client.call(node.create_client(ComputeFK, '/dynamics_node/compute_fk'),
-                     ComputeFK.Request(name=NAMES, position=list(q_home)))
+    fk = client.call(
+        node.create_client(ComputeFK, '/dynamics_node/compute_fk'),
+        ComputeFK.Request(name=NAMES, position=list(q_home)),
+    )
     assert fk.success, fk.message
     np.testing.assert_allclose([fk.pose.position.x, fk.pose.position.z], [1.8, 0.8], atol=1e-12)
 
@@ -297,8 +337,7 @@ def test_services_answer(session, robot, q_home):
 
     id_cli = node.create_client(InverseDynamics, '/dynamics_node/inverse_dynamics')
     qd, qdd = np.array([0.1, -0.2, 0.3, 0.4]), np.array([1.0, 2.0, -1.0, 0.5])
-    req = InverseDynamics.Request(acceleration=list(qdd), override_payload=True,
-                                  payload_mass=120.0)
+    req = InverseDynamics.Request(acceleration=list(qdd), override_payload=True, payload_mass=120.0)
     req.state.name, req.state.position, req.state.velocity = NAMES, list(q_home), list(qd)
     res = client.call(id_cli, req)
     assert res.success, res.message
@@ -328,16 +367,24 @@ def test_services_answer(session, robot, q_home):
 def test_parameters_from_yaml_and_bad_payload_refused(session, robot, q_home):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
+
     client = session['client']
-    get = client.call(client.node.create_client(GetParameters, '/dynamics_node/get_parameters'),
-                      GetParameters.Request(names=['max_points', 'frame_id', 'payload_mass']))
-    assert [get.values[0].integer_value, get.values[1].string_value,
-            get.values[2].double_value] == [MAX_POINTS, 'test_base', PAYLOAD]
+    get = client.call(
+        client.node.create_client(GetParameters, '/dynamics_node/get_parameters'),
+        GetParameters.Request(names=['max_points', 'frame_id', 'payload_mass']),
+    )
+    assert [
+        get.values[0].integer_value,
+        get.values[1].string_value,
+        get.values[2].double_value,
+    ] == [MAX_POINTS, 'test_base', PAYLOAD]
     set_cli = client.node.create_client(SetParameters, '/dynamics_node/set_parameters')
 
     def set_mass(value):
-        p = Parameter(name='payload_mass', value=ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        p = Parameter(
+            name='payload_mass',
+            value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value),
+        )
         return client.call(set_cli, SetParameters.Request(parameters=[p])).results[0]
 
     for bad in (-5.0, 1e9, float('nan')):
@@ -348,8 +395,11 @@ def test_parameters_from_yaml_and_bad_payload_refused(session, robot, q_home):
         msg = joint_msg(NAMES, [q_home], velocities=[np.zeros(4)], accelerations=[np.zeros(4)])
         session['pub'].publish(msg)
         state = wait_answer(session, STATE, msg.header.stamp)
-        np.testing.assert_allclose(state.effort, pt.inverse_dynamics(
-            robot, q_home, np.zeros(4), np.zeros(4), payload_mass=150.0).total, atol=1e-9)
+        np.testing.assert_allclose(
+            state.effort,
+            pt.inverse_dynamics(robot, q_home, np.zeros(4), np.zeros(4), payload_mass=150.0).total,
+            atol=1e-9,
+        )
     finally:
         assert set_mass(PAYLOAD).successful
 
@@ -367,23 +417,37 @@ def _bad_inputs(q_home):
         'wrong_length': joint_msg(NAMES, [q[:3]]),
         'wrong_velocity_length': joint_msg(NAMES, [q], velocities=[[0.0, 0.0]]),
         'nan': joint_msg(NAMES, [[q[0], float('nan'), q[2], q[3]]]),
-        'inf_velocity': joint_msg(NAMES, two, times=[0, 0.1],
-                                  velocities=[[0, 0, 0, 0], [0, float('inf'), 0, 0]]),
+        'inf_velocity': joint_msg(
+            NAMES, two, times=[0, 0.1], velocities=[[0, 0, 0, 0], [0, float('inf'), 0, 0]]
+        ),
         'non_monotonic_time': joint_msg(NAMES, [q, q, q], times=[0.0, 0.2, 0.1]),
         'out_of_limits': joint_msg(NAMES, [out_of_limits]),
-        'too_many_points': joint_msg(NAMES, [q] * (MAX_POINTS + 1),
-                                     times=np.arange(MAX_POINTS + 1) * 1e-3),
+        'too_many_points': joint_msg(
+            NAMES, [q] * (MAX_POINTS + 1), times=np.arange(MAX_POINTS + 1) * 1e-3
+        ),
     }
 
 
-BAD_KINDS = ['empty', 'unknown_name', 'duplicate_name', 'wrong_length', 'wrong_velocity_length',
-             'nan', 'inf_velocity', 'non_monotonic_time', 'out_of_limits', 'too_many_points',
-             'unreachable_cartesian', 'tilted_cartesian']
+BAD_KINDS = [
+    'empty',
+    'unknown_name',
+    'duplicate_name',
+    'wrong_length',
+    'wrong_velocity_length',
+    'nan',
+    'inf_velocity',
+    'non_monotonic_time',
+    'out_of_limits',
+    'too_many_points',
+    'unreachable_cartesian',
+    'tilted_cartesian',
+]
 
 
 def _cartesian(x, rotation=(0.0, 0.0, 0.0, 1.0)):
     from geometry_msgs.msg import Transform
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
     msg = MultiDOFJointTrajectory()
     msg.header.stamp = unique_stamp()
     msg.joint_names = ['tcp']
@@ -431,11 +495,14 @@ def test_diagnostics_count_rejections(session):
     assert float(values['compute_ms_max']) >= float(values['compute_ms_median'])
     # a period with a refusal is WARN or ERROR (the rule is tested in test_diagnostics.py)
     from diagnostic_msgs.msg import DiagnosticStatus
+
     def period_rejected(status):
         return int({kv.key: kv.value for kv in status.values}['period_rejected'])
+
     warned = [m.status[0] for m in box if period_rejected(m.status[0])]
-    assert warned and all(s.level in (DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
-                          for s in warned)
+    assert warned and all(
+        s.level in (DiagnosticStatus.WARN, DiagnosticStatus.ERROR) for s in warned
+    )
 
 
 def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
@@ -448,6 +515,7 @@ def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
     from pt1300_dynamics.srv import ComputeFK
 
     from pt1300_dynamics.node import use_fastdds_profile
+
     client = session['client']
     logs = []
     for opt_in in (False, True):
@@ -455,13 +523,16 @@ def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
         if opt_in:
             assert use_fastdds_profile(env)
         ns = f'/profile_check_{"on" if opt_in else "off"}'  # not the first node's endpoints
-        node = NodeProcess(env, log_path=tmp_path / f'node_{opt_in}.log',
-                           ros_args=['-r', f'__ns:={ns}'])
+        node = NodeProcess(
+            env, log_path=tmp_path / f'node_{opt_in}.log', ros_args=['-r', f'__ns:={ns}']
+        )
         fk = client.node.create_client(ComputeFK, f'{ns}/dynamics_node/compute_fk')
         served = False
         try:  # answered: the node is serving (a SIGINT during start-up would be another test)
-            served = fk.wait_for_service(timeout_sec=20.0) and \
-                client.call(fk, ComputeFK.Request(position=[0.0, 1.2, -0.3, 0.0])).success
+            served = (
+                fk.wait_for_service(timeout_sec=20.0)
+                and client.call(fk, ComputeFK.Request(position=[0.0, 1.2, -0.3, 0.0])).success
+            )
         except AssertionError:
             pass  # no answer: reported below with the node's log
         finally:
@@ -478,11 +549,15 @@ def test_fastdds_profile_only_where_nothing_else_configures_fast_dds():
     import xml.etree.ElementTree as ET
 
     from pt1300_dynamics.node import FASTDDS_ENV, use_fastdds_profile
+
     env = {}
     path = use_fastdds_profile(env)
     assert path and path.endswith('fastdds_node.xml')
-    assert env == {'FASTRTPS_DEFAULT_PROFILES_FILE': path, 'FASTDDS_DEFAULT_PROFILES_FILE': path,
-                   'RMW_FASTRTPS_USE_QOS_FROM_XML': '1'}
+    assert env == {
+        'FASTRTPS_DEFAULT_PROFILES_FILE': path,
+        'FASTDDS_DEFAULT_PROFILES_FILE': path,
+        'RMW_FASTRTPS_USE_QOS_FROM_XML': '1',
+    }
     ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
     root = ET.parse(path).getroot()
     for kind in ('data_writer', 'data_reader'):

@@ -9,6 +9,7 @@ sent (what a keep-last queue of that depth keeps, at least) are all answered, wi
 positions and velocities sent and the core's torques at the node's payload; the diagnostics
 report a pass of more than one message. No timing is asserted (a shared 2-core machine).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,7 +25,7 @@ pytestmark = requires_ros
 NS = '/backlog'
 INPUT_DEPTH = parameters.by_name('input_depth').default
 BURST = INPUT_DEPTH + 100  # more than the queue keeps
-HOLD_POINTS = 20_000       # the trajectory that holds the executor (~0.1 s of work)
+HOLD_POINTS = 20_000  # the trajectory that holds the executor (~0.1 s of work)
 PERMUTED = ['joint_2', 'joint_4', 'joint_1', 'joint_3']
 PARAMS = f"""\
 dynamics_node:
@@ -37,8 +38,7 @@ dynamics_node:
     diagnostics_period: 0.2
     frame_id: backlog_base
 """
-STATE, EFFORT, DIAG = 'feedforward/joint_states', 'feedforward/effort_components', \
-    '/diagnostics'
+STATE, EFFORT, DIAG = 'feedforward/joint_states', 'feedforward/effort_components', '/diagnostics'
 
 
 @pytest.fixture(scope='module')
@@ -51,8 +51,12 @@ def session(ros_workspace, tmp_path_factory):
     tmp = tmp_path_factory.mktemp('backlog')
     params = tmp / 'params.yaml'
     params.write_text(PARAMS)
-    node = NodeProcess(ros_workspace['env'], params_file=params, log_path=tmp / 'node.log',
-                       ros_args=['-r', f'__ns:={NS}'])
+    node = NodeProcess(
+        ros_workspace['env'],
+        params_file=params,
+        log_path=tmp / 'node.log',
+        ros_args=['-r', f'__ns:={NS}'],
+    )
     client = Client('pt1300_backlog_client')
     for msg_type, topic in ((JointState, STATE), (EffortComponents, EFFORT)):
         client.listen(msg_type, f'{NS}/{topic}', qos=4 * BURST)
@@ -76,9 +80,18 @@ def _stamp(msg):
 def _setpoint(q, qd, qdd, sec, nanosec=0):
     """Bytes as a controller sends them, the joints in its own order (PERMUTED)."""
     order = [NAMES.index(n) for n in PERMUTED]
-    return cdr.build_joint_trajectory(sec, nanosec, 'controller', PERMUTED, [0], [0],
-                                      q[None, order], qd[None, order], qdd[None, order],
-                                      np.empty((1, 0)))
+    return cdr.build_joint_trajectory(
+        sec,
+        nanosec,
+        'controller',
+        PERMUTED,
+        [0],
+        [0],
+        q[None, order],
+        qd[None, order],
+        qdd[None, order],
+        np.empty((1, 0)),
+    )
 
 
 def _hold(client):
@@ -88,13 +101,17 @@ def _hold(client):
     q = near_home(np.random.default_rng(1), 1)[0] + 0.05 * np.sin(t)[:, None]
     ns = np.round(t * 1e9).astype(np.int64)
     empty = np.empty((HOLD_POINTS, 0))
-    return cdr.build_joint_trajectory(now + 100_000, 0, 'hold', list(NAMES), ns // 10**9,
-                                      ns % 10**9, q, empty, empty, empty)
+    return cdr.build_joint_trajectory(
+        now + 100_000, 0, 'hold', list(NAMES), ns // 10**9, ns % 10**9, q, empty, empty, empty
+    )
 
 
 def _values(box):
-    return [{kv.key: kv.value for kv in m.status[0].values} for m in box
-            if m.status and m.status[0].name.startswith(NS)]
+    return [
+        {kv.key: kv.value for kv in m.status[0].values}
+        for m in box
+        if m.status and m.status[0].name.startswith(NS)
+    ]
 
 
 def test_a_burst_is_answered_in_passes_each_setpoint_once(session):
@@ -105,10 +122,14 @@ def test_a_burst_is_answered_in_passes_each_setpoint_once(session):
     # one setpoint first: answered one by one, its layout learned
     q0 = near_home(rng, 1)[0]
     pub.publish(_setpoint(q0, np.zeros(4), np.zeros(4), sec=7))
-    assert client.spin_until(lambda: any(_stamp(m) == (7, 0) for m in states), 20.0), \
-        session['node'].log()
-    q, qd, qdd = near_home(rng, BURST), rng.normal(0.0, 0.5, (BURST, 4)), \
-        rng.normal(0.0, 2.0, (BURST, 4))
+    assert client.spin_until(lambda: any(_stamp(m) == (7, 0) for m in states), 20.0), session[
+        'node'
+    ].log()
+    q, qd, qdd = (
+        near_home(rng, BURST),
+        rng.normal(0.0, 0.5, (BURST, 4)),
+        rng.normal(0.0, 2.0, (BURST, 4)),
+    )
     stamps = [(1_000_000 + i, 1000 * i + 1) for i in range(BURST)]
     burst = [_setpoint(q[i], qd[i], qdd[i], *stamps[i]) for i in range(BURST)]
     pub.publish(_hold(client))
@@ -121,8 +142,10 @@ def test_a_burst_is_answered_in_passes_each_setpoint_once(session):
         return {_stamp(m) for m in box} & last == last
 
     ok = client.spin_until(lambda: answered(states) and answered(efforts), 120.0)
-    assert ok, f'{len(last - {_stamp(m) for m in states})} of the last {INPUT_DEPTH} ' \
-               f'not answered; node log:\n{session["node"].log()}'
+    assert ok, (
+        f'{len(last - {_stamp(m) for m in states})} of the last {INPUT_DEPTH} '
+        f'not answered; node log:\n{session["node"].log()}'
+    )
     reports = len(_values(diag))
     client.spin_until(lambda: len(_values(diag)) >= reports + 2, 10.0)  # and any late copies
     for box, what in ((states, 'joint_states'), (efforts, 'effort_components')):
@@ -141,12 +164,14 @@ def test_a_burst_is_answered_in_passes_each_setpoint_once(session):
         effort = by_stamp[_stamp(state)]
         assert list(effort.name) == list(NAMES)
         want = pt.inverse_dynamics(ROBOT, q[i], qd[i], qdd[i])
-        assert_effort_close(pt.Effort(*(np.asarray(getattr(effort, f), dtype=float)
-                                        for f in pt.Effort._fields)), want, f'setpoint {i}')
+        assert_effort_close(
+            pt.Effort(*(np.asarray(getattr(effort, f), dtype=float) for f in pt.Effort._fields)),
+            want,
+            f'setpoint {i}',
+        )
         np.testing.assert_array_equal(state.effort, effort.total)
     kept = len({_stamp(m) for m in states} & set(index))
     values = _values(diag)
     pass_max = max((int(v['messages_per_pass_max']) for v in values), default=0)
-    assert pass_max > 1, f'no pass of more than one message ({kept} answered): ' \
-                                f'{values[-3:]}'
+    assert pass_max > 1, f'no pass of more than one message ({kept} answered): {values[-3:]}'
     assert values and int(values[-1]['rejected']) == 0, values[-1]

@@ -7,6 +7,7 @@ differ from the packaged ones by 10-40 % (masses, COMs, full inertia matrices, f
 inverse_dynamics service, payload change) must equal the core on that file, and differ from the
 packaged robot's: so the node really reads the identified dynamics.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -58,10 +59,12 @@ def node(identified, ros_workspace):
 def _setpoint_bytes(q, qd, qdd, sec):
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     msg = JointTrajectory(joint_names=NAMES)
     msg.header.stamp.sec = sec
-    msg.points = [JointTrajectoryPoint(positions=list(q), velocities=list(qd),
-                                       accelerations=list(qdd))]
+    msg.points = [
+        JointTrajectoryPoint(positions=list(q), velocities=list(qd), accelerations=list(qdd))
+    ]
     return serialize_message(msg)
 
 
@@ -73,18 +76,22 @@ def test_node_serves_the_identified_dynamics(identified, node):
     # two setpoints: the second one is read by the layout learned from the first (one pass)
     node.node.on_joint_trajectory(_setpoint_bytes(q, qd, qdd, 7))
     node.node.on_joint_trajectory(_setpoint_bytes(q + 0.01, qd, qdd, 8))
-    want = [pt.inverse_dynamics(robot, q + dq, qd, qdd, payload_mass=PAYLOAD).total
-            for dq in (0.0, 0.01)]
+    want = [
+        pt.inverse_dynamics(robot, q + dq, qd, qdd, payload_mass=PAYLOAD).total
+        for dq in (0.0, 0.01)
+    ]
     got = [np.array(m.effort) for m in node.outbox['state'][-2:]]
     for g, w in zip(got, want):
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-9)
     packaged = pt.inverse_dynamics(nominal, q, qd, qdd, payload_mass=PAYLOAD).total
-    assert np.max(np.abs(got[0] - packaged)) > 0.01 * np.max(np.abs(packaged)), \
+    assert np.max(np.abs(got[0] - packaged)) > 0.01 * np.max(np.abs(packaged)), (
         'the node answers as the packaged robot: the identified config was not used'
+    )
 
 
 def test_inverse_dynamics_service_and_payload_change_on_the_identified_robot(identified, node):
     from pt1300_dynamics.srv import InverseDynamics
+
     _, robot, _ = identified
     q = pt.inverse_kinematics(robot, [2.0, 0.5, 0.9, 0.0]).q
     req = InverseDynamics.Request()
@@ -94,20 +101,18 @@ def test_inverse_dynamics_service_and_payload_change_on_the_identified_robot(ide
     req.acceleration = [0.5, -1.0, 1.0, 0.0]
     res = node.node.service_callbacks['inverse_dynamics'](req, InverseDynamics.Response())
     assert res.success, res.message
-    want = pt.inverse_dynamics(robot, q, req.state.velocity, req.acceleration,
-                               payload_mass=PAYLOAD)
+    want = pt.inverse_dynamics(robot, q, req.state.velocity, req.acceleration, payload_mass=PAYLOAD)
     np.testing.assert_allclose(res.effort.total, want.total, rtol=1e-12, atol=1e-9)
     # the payload stays a separate point mass at the TCP on the identified bodies
     from rclpy.parameter import Parameter
+
     assert node.node.set_parameters([Parameter('payload_mass', value=800.0)])[0].successful
     res = node.node.service_callbacks['inverse_dynamics'](req, InverseDynamics.Response())
-    want = pt.inverse_dynamics(robot, q, req.state.velocity, req.acceleration,
-                               payload_mass=800.0)
+    want = pt.inverse_dynamics(robot, q, req.state.velocity, req.acceleration, payload_mass=800.0)
     np.testing.assert_allclose(res.effort.total, want.total, rtol=1e-12, atol=1e-9)
 
 
-def test_a_bug_while_answering_is_logged_and_counted_and_the_node_keeps_serving(identified,
-                                                                               node):
+def test_a_bug_while_answering_is_logged_and_counted_and_the_node_keeps_serving(identified, node):
     """An exception out of the answer path must not leave the executor (it ends the process)."""
     _, robot, _ = identified
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 1.0, 0.0]).q
@@ -118,6 +123,7 @@ def test_a_bug_while_answering_is_logged_and_counted_and_the_node_keeps_serving(
 
     def broken(messages):
         raise RuntimeError('injected')
+
     dispatcher.raw = broken
     try:
         node.node.on_joint_trajectory(_setpoint_bytes(q, z, z, 20))
@@ -129,7 +135,9 @@ def test_a_bug_while_answering_is_logged_and_counted_and_the_node_keeps_serving(
     count = len(node.outbox['state'])
     node.node.on_joint_trajectory(_setpoint_bytes(q, z, z, 21))
     assert len(node.outbox['state']) == count + 1
-    np.testing.assert_allclose(node.outbox['state'][-1].effort,
-                               pt.inverse_dynamics(robot, q, z, z, payload_mass=node.node.engine.
-                                                   robot.payload_mass).total,
-                               rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(
+        node.outbox['state'][-1].effort,
+        pt.inverse_dynamics(robot, q, z, z, payload_mass=node.node.engine.robot.payload_mass).total,
+        rtol=1e-12,
+        atol=1e-9,
+    )

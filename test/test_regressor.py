@@ -1,4 +1,5 @@
 """The torque regressor: tau = Y pi for every parameter, against the Kane core and Pinocchio."""
+
 import numpy as np
 import pytest
 
@@ -12,8 +13,14 @@ PAPER = pt.load_robot(model='paper')
 
 def states(seed, n=300):
     rng = np.random.default_rng(seed)
-    q = np.column_stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(0.5, 2.4, n),
-                         rng.uniform(-1.5, 0.8, n), rng.uniform(-np.pi, np.pi, n)])
+    q = np.column_stack(
+        [
+            rng.uniform(-np.pi, np.pi, n),
+            rng.uniform(0.5, 2.4, n),
+            rng.uniform(-1.5, 0.8, n),
+            rng.uniform(-np.pi, np.pi, n),
+        ]
+    )
     return q, rng.normal(scale=1.5, size=(n, 4)), rng.normal(scale=4.0, size=(n, 4))
 
 
@@ -32,8 +39,11 @@ def test_regressor_times_parameters_is_the_kane_torque(robot, payload):
 
 
 def test_regressor_with_drive_columns_is_drive_torques():
-    robot = FULL.with_payload(mass=250.0, com=[0.12, -0.05, -0.3],
-                              inertia=[[9.0, 0.4, 0.2], [0.4, 7.0, -0.3], [0.2, -0.3, 5.0]])
+    robot = FULL.with_payload(
+        mass=250.0,
+        com=[0.12, -0.05, -0.3],
+        inertia=[[9.0, 0.4, 0.2], [0.4, 7.0, -0.3], [0.2, -0.3, 5.0]],
+    )
     q, qd, qdd = states(2)
     qd[:5] = 1e-3 * qd[:5]  # inside the friction band, where tanh is not yet +-1
     Y = reg.regressor(robot, q, qd, qdd)
@@ -57,8 +67,12 @@ def test_regressor_broadcasts_batch_shapes_and_names_bad_shapes():
     shaped = reg.regressor(FULL, q.reshape(2, 3, 4), qd.reshape(2, 3, 4), qdd.reshape(2, 3, 4))
     assert shaped.shape == (2, 3, 4, flat.shape[-1])
     np.testing.assert_array_equal(shaped.reshape(flat.shape), flat)
-    np.testing.assert_allclose(reg.regressor(FULL, q[0], qd[0], qdd[0]), flat[0], rtol=1e-13,
-                               atol=1e-13 * np.max(np.abs(flat[0])))
+    np.testing.assert_allclose(
+        reg.regressor(FULL, q[0], qd[0], qdd[0]),
+        flat[0],
+        rtol=1e-13,
+        atol=1e-13 * np.max(np.abs(flat[0])),
+    )
     with pytest.raises(ValueError, match=r'Expected `qd` to have shape \(\.\.\., 4\), got \(3,\)'):
         reg.regressor(FULL, q[0], [0.0, 0.0, 0.0], qdd[0])
 
@@ -69,8 +83,12 @@ def test_regressor_past_one_block_and_chunk_keeps_every_point():
     Y = reg.regressor(FULL, q, qd, qdd)
     for at in (reg._BLOCK, reg._CHUNK):
         edge = slice(at - 2, at + 2)
-        np.testing.assert_allclose(Y[edge], reg.regressor(FULL, q[edge], qd[edge], qdd[edge]),
-                                   rtol=1e-13, atol=1e-13 * np.max(np.abs(Y[edge])))
+        np.testing.assert_allclose(
+            Y[edge],
+            reg.regressor(FULL, q[edge], qd[edge], qdd[edge]),
+            rtol=1e-13,
+            atol=1e-13 * np.max(np.abs(Y[edge])),
+        )
 
 
 @pytest.mark.parametrize('robot', [FULL, PAPER], ids=['full', 'paper'])
@@ -91,14 +109,20 @@ def test_regressor_refuses_an_out_it_cannot_fill():
     p = len(reg.parameter_names(FULL))
     frozen = np.empty((3, 4, p))
     frozen.flags.writeable = False
-    for bad, got in [(np.empty((3, 4, p - 12)), rf'float64 array of shape \(3, 4, {p - 12}\)'),
-                     (np.empty((3, 4, p), dtype=np.float32), 'float32 array'),
-                     (np.empty((p, 4, 3)).T, 'C-contiguous False'),
-                     (frozen, 'writeable False'),
-                     (np.empty((3, 4, p)).tolist(), 'list')]:
-        with pytest.raises(ValueError, match=r'Expected `out` to be a writeable C-contiguous '
-                           rf'float64 array of shape \(3, 4, {p}\), got .*{got}'):
+    for bad, got in [
+        (np.empty((3, 4, p - 12)), rf'float64 array of shape \(3, 4, {p - 12}\)'),
+        (np.empty((3, 4, p), dtype=np.float32), 'float32 array'),
+        (np.empty((p, 4, 3)).T, 'C-contiguous False'),
+        (frozen, 'writeable False'),
+        (np.empty((3, 4, p)).tolist(), 'list'),
+    ]:
+        with pytest.raises(
+            ValueError,
+            match=r'Expected `out` to be a writeable C-contiguous '
+            rf'float64 array of shape \(3, 4, {p}\), got .*{got}',
+        ):
             reg.regressor(FULL, q, qd, qdd, out=bad)
+
 
 def _pinocchio_map(tree):
     """Matrix from our standard parameters (bodies + payload) to Pinocchio's per joint ones.
@@ -125,11 +149,16 @@ def _pinocchio_map(tree):
             origin = np.zeros((3, 3))
             for c, (a, b) in enumerate(reg._INERTIA_ENTRIES):
                 origin[a, b] = origin[b, a] = unit[4 + c]
-            moved = (origin + m * (o @ o * np.eye(3) - np.outer(o, o))
-                     + 2.0 * (o @ h) * np.eye(3) - np.outer(o, h) - np.outer(h, o))
+            moved = (
+                origin
+                + m * (o @ o * np.eye(3) - np.outer(o, o))
+                + 2.0 * (o @ h) * np.eye(3)
+                - np.outer(o, h)
+                - np.outer(h, o)
+            )
             col = np.concatenate([[m], h + m * o, [moved[a, b] for a, b in reg._INERTIA_ENTRIES]])
             j = joint_of[i] - 1
-            T[10 * j:10 * j + 10, 10 * k + e] = col
+            T[10 * j : 10 * j + 10, 10 * k + e] = col
     return T
 
 
@@ -149,7 +178,9 @@ def test_regressor_equals_pinocchio_joint_torque_regressor_projected_by_G():
         ref = tree.linkage.G.T @ Yp @ T
         assert np.max(np.abs(Y[k] - ref)) <= 1e-9 * np.max(np.abs(ref))
     # the map is what Pinocchio holds: its inertias' parameters are T pi
-    pi_pin = np.concatenate([tree.model.inertias[j].toDynamicParameters()
-                             for j in range(1, tree.model.njoints)])
-    np.testing.assert_allclose(T @ reg.standard_parameters(FULL, drive=False), pi_pin,
-                               rtol=1e-12, atol=1e-9)
+    pi_pin = np.concatenate(
+        [tree.model.inertias[j].toDynamicParameters() for j in range(1, tree.model.njoints)]
+    )
+    np.testing.assert_allclose(
+        T @ reg.standard_parameters(FULL, drive=False), pi_pin, rtol=1e-12, atol=1e-9
+    )

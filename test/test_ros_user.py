@@ -8,6 +8,7 @@ as ``ros2 launch ... namespace:=cell_a`` starts it. There is no ros2 CLI on PyPI
 what that command does (the ament index lookup of ros2run/ros2pkg, the service and topic calls
 of ros2service/ros2topic/ros2param).
 """
+
 import os
 
 import numpy as np
@@ -24,8 +25,9 @@ def user(ros_workspace, tmp_path_factory):
     """``ros2 run pt1300_dynamics dynamics_node`` (no arguments) and a client."""
     tmp = tmp_path_factory.mktemp('user')
     node = NodeProcess(ros_workspace['env'], log_path=tmp / 'node.log')
-    ns_node = NodeProcess(ros_workspace['env'], log_path=tmp / 'cell_a.log',
-                          ros_args=['-r', '__ns:=/cell_a'])
+    ns_node = NodeProcess(
+        ros_workspace['env'], log_path=tmp / 'cell_a.log', ros_args=['-r', '__ns:=/cell_a']
+    )
     client = Client('pt1300_user')
     yield {'node': node, 'ns_node': ns_node, 'client': client}
     client.close()
@@ -36,6 +38,7 @@ def user(ros_workspace, tmp_path_factory):
 
 def test_ros2_pkg_executables_lists_the_node_and_the_cli(ros_workspace):
     from ament_index_python.packages import get_package_prefix
+
     os.environ['AMENT_PREFIX_PATH'] = ros_workspace['env']['AMENT_PREFIX_PATH']
     lib = os.path.join(get_package_prefix('pt1300_dynamics'), 'lib', 'pt1300_dynamics')
     exes = sorted(f for f in os.listdir(lib) if os.access(os.path.join(lib, f), os.X_OK))
@@ -44,21 +47,24 @@ def test_ros2_pkg_executables_lists_the_node_and_the_cli(ros_workspace):
 
 def test_ros2_run_with_no_arguments_serves_fk_and_ik(user):
     from pt1300_dynamics.srv import ComputeFK, ComputeIK
+
     client, robot = user['client'], pt.load_robot()
     fk_cli = client.node.create_client(ComputeFK, '/dynamics_node/compute_fk')
     q = [0.0, 1.3, -0.8, 0.0]
     fk = client.call(fk_cli, ComputeFK.Request(position=q), timeout=30.0)
     assert fk.success, user['node'].log()
     want = pt.forward_kinematics(robot, q)
-    np.testing.assert_allclose([fk.pose.position.x, fk.pose.position.y, fk.pose.position.z,
-                                fk.yaw], want, atol=1e-12)
+    np.testing.assert_allclose(
+        [fk.pose.position.x, fk.pose.position.y, fk.pose.position.z, fk.yaw], want, atol=1e-12
+    )
     ik_cli = client.node.create_client(ComputeIK, '/dynamics_node/compute_ik')
     req = ComputeIK.Request()
     req.position.x, req.position.z = 1.8, 0.8
     ik = client.call(ik_cli, req)
     assert ik.success and list(ik.name) == list(robot.joint_names)
-    np.testing.assert_allclose(pt.forward_kinematics(robot, ik.position)[:3], [1.8, 0, 0.8],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        pt.forward_kinematics(robot, ik.position)[:3], [1.8, 0, 0.8], atol=1e-12
+    )
     req.position.x = 4.0
     far = client.call(ik_cli, req)
     assert not far.success and 'out of reach' in far.message, far.message
@@ -67,22 +73,26 @@ def test_ros2_run_with_no_arguments_serves_fk_and_ik(user):
 def test_ros2_topic_pub_one_point_in_any_joint_order_is_answered_with_effort(user):
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     client = user['client']
     box = client.listen(JointState, 'feedforward/joint_states')
     pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
     assert client.spin_until(lambda: client.matched(pub), 20.0)
     q = {'joint_1': 0.1, 'joint_2': 1.3, 'joint_3': -0.8, 'joint_4': 0.2}
     order = ['joint_3', 'joint_1', 'joint_4', 'joint_2']
-    msg = JointTrajectory(joint_names=order,
-                          points=[JointTrajectoryPoint(positions=[q[n] for n in order])])
+    msg = JointTrajectory(
+        joint_names=order, points=[JointTrajectoryPoint(positions=[q[n] for n in order])]
+    )
     msg.header.stamp.sec = 42
     pub.publish(msg)
-    assert client.spin_until(lambda: any(m.header.stamp.sec == 42 for m in box), 10.0), \
-        user['node'].log()
+    assert client.spin_until(lambda: any(m.header.stamp.sec == 42 for m in box), 10.0), user[
+        'node'
+    ].log()
     state = next(m for m in box if m.header.stamp.sec == 42)
     robot = pt.load_robot()  # the packaged defaults: the YAML's payload
-    want = pt.inverse_dynamics(robot, [q[n] for n in robot.joint_names], np.zeros(4),
-                               np.zeros(4)).total
+    want = pt.inverse_dynamics(
+        robot, [q[n] for n in robot.joint_names], np.zeros(4), np.zeros(4)
+    ).total
     assert list(state.name) == list(robot.joint_names)
     np.testing.assert_allclose(state.effort, want, rtol=1e-12, atol=1e-9)
 
@@ -90,10 +100,12 @@ def test_ros2_topic_pub_one_point_in_any_joint_order_is_answered_with_effort(use
 def test_ros2_param_describe_and_set_payload_mass(user):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import DescribeParameters, SetParameters
+
     client = user['client']
-    desc = client.call(client.node.create_client(
-        DescribeParameters, '/dynamics_node/describe_parameters'),
-        DescribeParameters.Request(names=['payload_mass', 'model', 'max_points']))
+    desc = client.call(
+        client.node.create_client(DescribeParameters, '/dynamics_node/describe_parameters'),
+        DescribeParameters.Request(names=['payload_mass', 'model', 'max_points']),
+    )
     mass, model, points = desc.descriptors
     assert not mass.read_only and mass.floating_point_range[0].from_value == 0.0
     assert mass.floating_point_range[0].to_value == 5000.0
@@ -102,8 +114,10 @@ def test_ros2_param_describe_and_set_payload_mass(user):
     set_cli = client.node.create_client(SetParameters, '/dynamics_node/set_parameters')
 
     def set_mass(value):
-        p = Parameter(name='payload_mass', value=ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        p = Parameter(
+            name='payload_mass',
+            value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value),
+        )
         return client.call(set_cli, SetParameters.Request(parameters=[p])).results[0]
 
     refused = set_mass(-5.0)
@@ -114,13 +128,19 @@ def test_ros2_param_describe_and_set_payload_mass(user):
 
 def test_namespace_as_ros2_launch_namespace_cell_a(user):
     from pt1300_dynamics.srv import ComputeFK
+
     client = user['client']
-    fk = client.call(client.node.create_client(ComputeFK, '/cell_a/dynamics_node/compute_fk'),
-                     ComputeFK.Request(position=[0.0, 1.3, -0.8, 0.0]), timeout=30.0)
+    fk = client.call(
+        client.node.create_client(ComputeFK, '/cell_a/dynamics_node/compute_fk'),
+        ComputeFK.Request(position=[0.0, 1.3, -0.8, 0.0]),
+        timeout=30.0,
+    )
     assert fk.success, user['ns_node'].log()
     names = dict(client.node.get_topic_names_and_types())
-    assert client.spin_until(lambda: '/cell_a/feedforward/joint_states' in dict(
-        client.node.get_topic_names_and_types()), 10.0), names
+    assert client.spin_until(
+        lambda: '/cell_a/feedforward/joint_states' in dict(client.node.get_topic_names_and_types()),
+        10.0,
+    ), names
     assert '/cell_a/joint_trajectory' in dict(client.node.get_topic_names_and_types())
 
 
@@ -133,9 +153,16 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from pt1300_dynamics.feedforward import feedforward_trajectory, jtc_effort_error
+
     client = user['client']
-    mass = client.call(client.node.create_client(GetParameters, '/dynamics_node/get_parameters'),
-                       GetParameters.Request(names=['payload_mass'])).values[0].double_value
+    mass = (
+        client.call(
+            client.node.create_client(GetParameters, '/dynamics_node/get_parameters'),
+            GetParameters.Request(names=['payload_mass']),
+        )
+        .values[0]
+        .double_value
+    )
     robot = pt.load_robot().with_payload(mass=mass)  # as set by the param test above
     box = client.listen(JointTrajectory, 'feedforward/trajectory')
     pub = client.node.create_publisher(JointTrajectory, 'joint_trajectory', 10)
@@ -146,14 +173,20 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
     msg.header.stamp.sec = 77
     for ti, qi in zip(t, q):
         ns = int(round(ti * 1e9))
-        msg.points.append(JointTrajectoryPoint(positions=list(qi), time_from_start=Duration(
-            sec=ns // 10**9, nanosec=ns % 10**9)))
-    assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 77 for m in box)), \
-        user['node'].log()
+        msg.points.append(
+            JointTrajectoryPoint(
+                positions=list(qi), time_from_start=Duration(sec=ns // 10**9, nanosec=ns % 10**9)
+            )
+        )
+    assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 77 for m in box)), user[
+        'node'
+    ].log()
     out = next(m for m in box if m.header.stamp.sec == 77)
     tt = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in out.points])
-    qq, qd, qdd, tau = (np.array([getattr(p, f) for p in out.points])
-                        for f in ('positions', 'velocities', 'accelerations', 'effort'))
+    qq, qd, qdd, tau = (
+        np.array([getattr(p, f) for p in out.points])
+        for f in ('positions', 'velocities', 'accelerations', 'effort')
+    )
     want = feedforward_trajectory(robot, t, q)  # the node's defaults: 4 ms
     assert len(out.points) == len(want.points.t) == 251
     np.testing.assert_allclose(tt, want.points.t, atol=1e-9)
@@ -169,10 +202,16 @@ def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace,
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-    node = NodeProcess(ros_workspace['env'], log_path=tmp_path / 'node.log',
-                       ros_args=['-r', '__ns:=/cell_e'],
-                       params=[('effort_command_topic', '/cell_e/effort_controller/commands'),
-                               ('effort_command_joints', '[joint_4,joint_3,joint_2,joint_1]')])
+
+    node = NodeProcess(
+        ros_workspace['env'],
+        log_path=tmp_path / 'node.log',
+        ros_args=['-r', '__ns:=/cell_e'],
+        params=[
+            ('effort_command_topic', '/cell_e/effort_controller/commands'),
+            ('effort_command_joints', '[joint_4,joint_3,joint_2,joint_1]'),
+        ],
+    )
     client = Client('pt1300_effort_client')
     try:
         commands = client.listen(Float64MultiArray, '/cell_e/effort_controller/commands')
@@ -187,8 +226,9 @@ def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace,
             p.time_from_start.nanosec = 150_000_000 * k
             msg.points.append(p)
         pub.publish(msg)
-        assert client.spin_until(lambda: len(commands) >= 20 and len(states) >= 20, 20.0), \
+        assert client.spin_until(lambda: len(commands) >= 20 and len(states) >= 20, 20.0), (
             node.log()
+        )
         client.spin_for(0.5)
         n = min(len(commands), len(states))
         got = np.array([c.data for c in commands[:n]])
@@ -198,7 +238,6 @@ def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace,
         client.close()
         log = node.stop()
     assert node.proc.returncode == 0, log
-
 
 
 JTC_TOPIC = '/cell_j/arm_controller/joint_trajectory'
@@ -211,12 +250,22 @@ def test_feedforward_trajectory_remapped_onto_a_jtc_topic(ros_workspace, tmp_pat
     resolves the name as the node does; the unremapped topic has no publisher. With
     ``trajectory_participant:=false`` the node itself publishes it."""
     from pt1300_dynamics.ros.runtime import WriterParticipant
-    for own, writer in ((True, 'dynamics_node' + WriterParticipant.SUFFIX),
-                        (False, 'dynamics_node')):
-        node = NodeProcess(ros_workspace['env'], log_path=tmp_path / f'node_{own}.log',
-                           ros_args=['-r', '__ns:=/cell_j', '-r',
-                                     f'dynamics_node:feedforward/trajectory:={JTC_TOPIC}'],
-                           params=[('trajectory_participant', str(own).lower())])
+
+    for own, writer in (
+        (True, 'dynamics_node' + WriterParticipant.SUFFIX),
+        (False, 'dynamics_node'),
+    ):
+        node = NodeProcess(
+            ros_workspace['env'],
+            log_path=tmp_path / f'node_{own}.log',
+            ros_args=[
+                '-r',
+                '__ns:=/cell_j',
+                '-r',
+                f'dynamics_node:feedforward/trajectory:={JTC_TOPIC}',
+            ],
+            params=[('trajectory_participant', str(own).lower())],
+        )
         client = Client(f'pt1300_jtc_client_{own}')
         try:
             _answered_on_jtc_topic(client, node, writer)
@@ -229,6 +278,7 @@ def test_feedforward_trajectory_remapped_onto_a_jtc_topic(ros_workspace, tmp_pat
 
 def _answered_on_jtc_topic(client, node, writer):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
     robot = pt.load_robot()
     q0 = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
     box = client.listen(JointTrajectory, JTC_TOPIC)
@@ -240,13 +290,17 @@ def _answered_on_jtc_topic(client, node, writer):
         p = JointTrajectoryPoint(positions=list(q0 + [0.05 * k, 0.01 * k, 0.0, 0.0]))
         p.time_from_start.nanosec = 100_000_000 * k
         msg.points.append(p)
-    assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 91 for m in box)), \
+    assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 91 for m in box)), (
         node.log()
+    )
     assert all(len(p.effort) == 4 for p in box[-1].points)
 
     def publishers():
-        return [(i.node_namespace, i.node_name)
-                for i in client.node.get_publishers_info_by_topic(JTC_TOPIC)]
+        return [
+            (i.node_namespace, i.node_name)
+            for i in client.node.get_publishers_info_by_topic(JTC_TOPIC)
+        ]
+
     # The node names arrive on ros_discovery_info, which can trail the DDS endpoints: until
     # then the graph says _NODE_NAME_UNKNOWN_.
     client.spin_until(lambda: all(n != '_NODE_NAME_UNKNOWN_' for _, n in publishers()), 10.0)

@@ -1,4 +1,5 @@
 """The shipped RViz config (issue 10 item 4): it parses and shows what the node and RSP publish."""
+
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -9,8 +10,9 @@ RVIZ = ROOT / 'rviz' / 'pt1300.rviz'
 
 
 def _params():
-    return yaml.safe_load((ROOT / 'config' / 'pt1300_node.yaml').read_text(
-        encoding='utf-8'))['dynamics_node']['ros__parameters']
+    return yaml.safe_load((ROOT / 'config' / 'pt1300_node.yaml').read_text(encoding='utf-8'))[
+        'dynamics_node'
+    ]['ros__parameters']
 
 
 def _displays():

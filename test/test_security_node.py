@@ -5,6 +5,7 @@ The node opens one file: the robot config named at start-up, through the core's 
 a path; ``robot_config`` is read-only once the node runs. File opens are observed with a Python
 audit hook (``sys.addaudithook``: the ``open`` event of every Python-level open and import).
 """
+
 import sys
 
 import numpy as np
@@ -17,8 +18,15 @@ import pt1300_dynamics as pt
 pytestmark = requires_ros
 
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-HOSTILE = ['/etc/passwd', '../../../../etc/shadow', 'file:///etc/hosts', '~/.ssh/id_rsa',
-           '$(touch /tmp/x)', '\x00', 'C:\\Windows\\win.ini']
+HOSTILE = [
+    '/etc/passwd',
+    '../../../../etc/shadow',
+    'file:///etc/hosts',
+    '~/.ssh/id_rsa',
+    '$(touch /tmp/x)',
+    '\x00',
+    'C:\\Windows\\win.ini',
+]
 
 
 class _Opens:
@@ -46,8 +54,9 @@ class _WatchOpens:
         _Opens.active = False
 
 
-def test_start_up_loads_the_config_through_the_core_safe_loader(ros_workspace, tmp_path,
-                                                                monkeypatch):
+def test_start_up_loads_the_config_through_the_core_safe_loader(
+    ros_workspace, tmp_path, monkeypatch
+):
     config = tmp_path / 'robot.yaml'
     config.write_text((REPO / 'config' / 'pt1300.yaml').read_text())
     calls = []
@@ -90,8 +99,11 @@ def test_start_up_loads_the_config_through_the_core_safe_loader(ros_workspace, t
 def test_python_object_tag_is_refused_by_the_loader(tmp_path):
     marker = tmp_path / 'ran'
     evil = tmp_path / 'evil.yaml'
-    evil.write_text((REPO / 'config' / 'pt1300.yaml').read_text().replace(
-        '  l0: 0.30', f'  l0: !!python/object/apply:os.system ["touch {marker}"]', 1))
+    evil.write_text(
+        (REPO / 'config' / 'pt1300.yaml')
+        .read_text()
+        .replace('  l0: 0.30', f'  l0: !!python/object/apply:os.system ["touch {marker}"]', 1)
+    )
     with pytest.raises(pt.ConfigError, match='not valid YAML'):
         pt.load_robot(evil)
     assert not marker.exists()
@@ -106,6 +118,7 @@ def secure(ros_workspace):
 
 def test_robot_config_is_read_only_at_run_time_and_opens_nothing(secure, tmp_path):
     from rclpy.parameter import Parameter
+
     other = tmp_path / 'other.yaml'
     other.write_text((REPO / 'config' / 'pt1300.yaml').read_text())
     source = secure.node.engine.robot.source
@@ -127,6 +140,7 @@ def _messages(q):
         MultiDOFJointTrajectory,
         MultiDOFJointTrajectoryPoint,
     )
+
     out = []
     for i, text in enumerate(HOSTILE):
         good = JointTrajectory(joint_names=NAMES)
@@ -146,6 +160,7 @@ def _messages(q):
 
 def _requests(q, text):
     from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
+
     fk = ComputeFK.Request(name=NAMES[:3] + [text], position=list(q))
     ik = ComputeIK.Request(branch=text)
     ik.position.x, ik.position.z = 1.8, 0.8
@@ -154,18 +169,28 @@ def _requests(q, text):
     idr.state.name, idr.state.position = NAMES, list(q)
     plan = PlanMove.Request(duration=0.2, sample_period=0.01, branch=text)
     plan.start.x, plan.start.z, plan.goal.x, plan.goal.z = 1.8, 0.8, 1.8, 0.9
-    return [(secure_handler, req) for secure_handler, req in
-            (('compute_fk', fk), ('compute_ik', ik), ('inverse_dynamics', idr),
-             ('plan_move', plan))]
+    return [
+        (secure_handler, req)
+        for secure_handler, req in (
+            ('compute_fk', fk),
+            ('compute_ik', ik),
+            ('inverse_dynamics', idr),
+            ('plan_move', plan),
+        )
+    ]
 
 
 def test_no_file_is_opened_from_messages_requests_or_parameters(secure):
     from pt1300_dynamics.srv import ComputeFK, ComputeIK, InverseDynamics, PlanMove
     from rclpy.parameter import Parameter
+
     node = secure.node
-    responses = {'compute_fk': ComputeFK.Response, 'compute_ik': ComputeIK.Response,
-                 'inverse_dynamics': InverseDynamics.Response,
-                 'plan_move': PlanMove.Response}
+    responses = {
+        'compute_fk': ComputeFK.Response,
+        'compute_ik': ComputeIK.Response,
+        'inverse_dynamics': InverseDynamics.Response,
+        'plan_move': PlanMove.Response,
+    }
     q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
 
     def everything():

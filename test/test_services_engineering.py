@@ -2,6 +2,7 @@
 
 The answers must equal the library functions (pt1300 max-payload / pt1300 fastest use the same).
 """
+
 import math
 
 import numpy as np
@@ -25,6 +26,7 @@ def robot():
 @pytest.fixture(scope='module')
 def session(ros_workspace, tmp_path_factory):
     from pt1300_dynamics.srv import FastestMove, MaxPayload
+
     tmp = tmp_path_factory.mktemp('eng')
     params = tmp / 'params.yaml'
     params.write_text(f'dynamics_node:\n  ros__parameters:\n    payload_mass: {PAYLOAD}\n')
@@ -42,9 +44,10 @@ def session(ros_workspace, tmp_path_factory):
 
 def test_max_payload_service_equals_the_library(session, robot):
     from pt1300_dynamics.srv import MaxPayload
+
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
     req = MaxPayload.Request()
-    req.state.name = NAMES[::-1]                      # any order, matched by name
+    req.state.name = NAMES[::-1]  # any order, matched by name
     req.state.position = list(q[::-1])
     res = session['client'].call(session['mp'], req)
     want = engineering.max_payload(robot, q)
@@ -61,6 +64,7 @@ def test_max_payload_service_equals_the_library(session, robot):
 
 def test_max_payload_service_refuses_bad_requests_and_keeps_serving(session, robot):
     from pt1300_dynamics.srv import MaxPayload
+
     req = MaxPayload.Request()
     req.state.name, req.state.position = NAMES, [0.0, math.nan, 0.0, 0.0]
     res = session['client'].call(session['mp'], req)
@@ -74,6 +78,7 @@ def test_max_payload_service_refuses_bad_requests_and_keeps_serving(session, rob
 
 def test_fastest_move_service_equals_the_library(session, robot):
     from pt1300_dynamics.srv import FastestMove
+
     req = FastestMove.Request(override_payload=True, payload_mass=300.0)
     req.start.x, req.start.z, req.goal.x, req.goal.z = 1.8, 0.8, 1.8, 1.5
     res = session['client'].call(session['fm'], req)
@@ -81,7 +86,7 @@ def test_fastest_move_service_equals_the_library(session, robot):
     assert res.success, res.message
     assert res.duration == pytest.approx(want.duration, rel=1e-12)
     assert (res.binding_joint, res.binding_limit) == (NAMES[want.joint], want.limit)
-    req = FastestMove.Request(include_drive=True)          # the node's payload parameter
+    req = FastestMove.Request(include_drive=True)  # the node's payload parameter
     req.start.x, req.start.z, req.goal.x, req.goal.z = 1.8, 0.8, 1.8, 1.5
     res = session['client'].call(session['fm'], req)
     want = engineering.fastest_duration(robot, [1.8, 0, 0.8], [1.8, 0, 1.5], drive=True)
@@ -90,6 +95,7 @@ def test_fastest_move_service_equals_the_library(session, robot):
 
 def test_fastest_move_service_refuses_infeasible_and_bad_requests(session):
     from pt1300_dynamics.srv import FastestMove
+
     req = FastestMove.Request()
     req.start.x, req.start.z, req.goal.x, req.goal.z = 1.8, 0.8, 6.0, 0.8
     res = session['client'].call(session['fm'], req)
@@ -100,22 +106,29 @@ def test_fastest_move_service_refuses_infeasible_and_bad_requests(session):
     req.branch, req.override_payload = 'sideways', False
     res = session['client'].call(session['fm'], req)
     assert not res.success and 'branch' in res.message
-    assert np.isfinite(session['client'].call(session['fm'], FastestMove.Request(
-        start=req.start, goal=type(req.goal)(x=1.8, z=1.5))).duration)
+    assert np.isfinite(
+        session['client']
+        .call(
+            session['fm'], FastestMove.Request(start=req.start, goal=type(req.goal)(x=1.8, z=1.5))
+        )
+        .duration
+    )
 
 
 # ------------------------------------------------------------------------------ issue 13
 def _loads_client(session):
     from pt1300_dynamics.srv import JointLoads
+
     return session['client'].node.create_client(JointLoads, '/dynamics_node/joint_loads')
 
 
 def test_joint_loads_service_equals_the_library(session, robot):
     from pt1300_dynamics.srv import JointLoads
+
     q = np.array([0.3, 1.3, -0.8, 0.2])
     qd, qdd = np.array([0.2, 0.4, -0.3, 0.5]), np.array([1.0, -2.0, 3.0, 0.5])
     req = JointLoads.Request(acceleration=list(qdd[::-1]))
-    req.state.name = NAMES[::-1]                      # any order, matched by name
+    req.state.name = NAMES[::-1]  # any order, matched by name
     req.state.position, req.state.velocity = list(q[::-1]), list(qd[::-1])
     res = session['client'].call(_loads_client(session), req)
     assert res.success, res.message
@@ -140,6 +153,7 @@ def test_joint_loads_service_equals_the_library(session, robot):
 def test_set_payload_service_applies_the_whole_payload(session, robot):
     from pt1300_dynamics.srv import InverseDynamics, SetPayload
     from rcl_interfaces.srv import GetParameters
+
     client = session['client']
     setter = client.node.create_client(SetPayload, '/dynamics_node/set_payload')
     idyn = client.node.create_client(InverseDynamics, '/dynamics_node/inverse_dynamics')
@@ -154,12 +168,14 @@ def test_set_payload_service_applies_the_whole_payload(session, robot):
         ireq = InverseDynamics.Request(acceleration=qdd)
         ireq.state.name, ireq.state.position, ireq.state.velocity = NAMES, q, qd
         res = client.call(idyn, ireq)
-        full = robot.with_payload(180.0, [0.3, 0.0, -0.2],
-                                  [[12.0, 1.5, 0.0], [1.5, 15.0, 0.0], [0.0, 0.0, 20.0]])
-        np.testing.assert_allclose(res.effort.total, pt.inverse_dynamics(full, q, qd, qdd).total,
-                                   rtol=1e-12)
+        full = robot.with_payload(
+            180.0, [0.3, 0.0, -0.2], [[12.0, 1.5, 0.0], [1.5, 15.0, 0.0], [0.0, 0.0, 20.0]]
+        )
+        np.testing.assert_allclose(
+            res.effort.total, pt.inverse_dynamics(full, q, qd, qdd).total, rtol=1e-12
+        )
         mass = client.call(getter, GetParameters.Request(names=['payload_mass']))
-        assert mass.values[0].double_value == 180.0   # the parameter follows the service
+        assert mass.values[0].double_value == 180.0  # the parameter follows the service
         bad = SetPayload.Request()
         bad.payload.m, bad.payload.ixx, bad.payload.iyy, bad.payload.izz = 10.0, 1.0, 1.0, 5.0
         res = client.call(setter, bad)

@@ -6,6 +6,7 @@ with the same values, bit for bit, in the node's joint order; every row that fai
 is laid out like no learned message, is left out, and the others of the same list are still
 returned, whatever the mix of layouts.
 """
+
 from __future__ import annotations
 
 import math
@@ -45,8 +46,15 @@ def _returned(batches):
         p = b.points
         for j, r in enumerate(b.rows):
             assert r not in out, f'row {r} returned twice'
-            out[r] = (int(b.sec[j]), int(b.nanosec[j]), b.frame_id, float(p.t[j]), p.q[j],
-                      None if p.qd is None else p.qd[j], None if p.qdd is None else p.qdd[j])
+            out[r] = (
+                int(b.sec[j]),
+                int(b.nanosec[j]),
+                b.frame_id,
+                float(p.t[j]),
+                p.q[j],
+                None if p.qd is None else p.qd[j],
+                None if p.qdd is None else p.qdd[j],
+            )
     return out
 
 
@@ -59,8 +67,15 @@ def _one_by_one(data):
     p, h = inp.points, inp.header
     if len(p.t) != 1:
         return None, 'a trajectory'
-    return None, (h.sec, h.nanosec, h.frame_id, float(p.t[0]), p.q[0],
-                  None if p.qd is None else p.qd[0], None if p.qdd is None else p.qdd[0])
+    return None, (
+        h.sec,
+        h.nanosec,
+        h.frame_id,
+        float(p.t[0]),
+        p.q[0],
+        None if p.qd is None else p.qd[0],
+        None if p.qdd is None else p.qdd[0],
+    )
 
 
 def _assert_same(got, want, what):
@@ -96,9 +111,9 @@ def _faults():
     below[3] = LIM.position_lower[3] - 1e-9
     return [
         (setpoint_bytes(q, sec=-1), 'time'),
-        (setpoint_bytes(q, sec=-2**31, nanosec=5), 'time'),
+        (setpoint_bytes(q, sec=-(2**31), nanosec=5), 'time'),
         (setpoint_bytes(q, tfs=(-1, 999_999_999)), 'time'),
-        (setpoint_bytes(q, tfs=(-2**31, 0)), 'time'),
+        (setpoint_bytes(q, tfs=(-(2**31), 0)), 'time'),
         (setpoint_bytes([q[0], nan, q[2], q[3]]), 'not_finite'),
         (setpoint_bytes([q[0], q[1], -inf, q[3]]), 'not_finite'),
         (setpoint_bytes(q, [0.0, 0.0, 0.0, inf], np.zeros(4)), 'not_finite'),
@@ -114,15 +129,23 @@ def test_rows_failing_any_check_are_left_out_and_the_others_returned():
     faults = _faults()
     layouts = [{}, {'qd': True}, {'qd': True, 'qdd': True}]
     for lay in layouts:
+
         def msg(q, qd=ZERO, qdd=ZERO, lay=lay, **kw):
-            return setpoint_bytes(q, qd if lay.get('qd') else None,
-                                  qdd if lay.get('qdd') else None, **kw)
+            return setpoint_bytes(
+                q, qd if lay.get('qd') else None, qdd if lay.get('qdd') else None, **kw
+            )
+
         reader = _reader(msg(Q_HOME, sec=3))
         messages, refused = [], {}
         for q in near_home(rng, 12):
-            messages.append(msg(q, sec=int(rng.integers(0, 2**31)),
-                                nanosec=int(rng.integers(0, 2**32)),
-                                tfs=(int(rng.integers(0, 3)), int(rng.integers(0, 2**32)))))
+            messages.append(
+                msg(
+                    q,
+                    sec=int(rng.integers(0, 2**31)),
+                    nanosec=int(rng.integers(0, 2**32)),
+                    tfs=(int(rng.integers(0, 3)), int(rng.integers(0, 2**32))),
+                )
+            )
         # the faults, each rewritten in this layout where it has the fields
         for data, kind in faults:
             p = cdr.parse_joint_trajectory(data)
@@ -130,8 +153,17 @@ def test_rows_failing_any_check_are_left_out_and_the_others_returned():
             if (p.widths[1] and not lay.get('qd')) or (p.widths[2] and not lay.get('qdd')):
                 continue
             at = int(rng.integers(0, len(messages) + 1))
-            messages.insert(at, msg(q, qd, qdd, sec=p.stamp_sec, nanosec=p.stamp_nanosec,
-                                    tfs=(int(p.tfs_sec[0]), int(p.tfs_nanosec[0]))))
+            messages.insert(
+                at,
+                msg(
+                    q,
+                    qd,
+                    qdd,
+                    sec=p.stamp_sec,
+                    nanosec=p.stamp_nanosec,
+                    tfs=(int(p.tfs_sec[0]), int(p.tfs_nanosec[0])),
+                ),
+            )
             refused = {i + (i >= at): k for i, k in refused.items()}
             refused[at] = kind
         got = _check(reader, messages, refused)
@@ -168,12 +200,12 @@ def test_unknown_layouts_are_left_to_the_one_by_one_path():
     q = Q_HOME + 0.01
     messages = [
         setpoint_bytes(q, frame_id='base'),
-        setpoint_bytes(q, frame_id='basf'),           # another frame_id, the same length
-        setpoint_bytes(q, names=PERMUTED),             # another name order
-        setpoint_bytes(q, np.zeros(4)),                # another count (velocities)
-        setpoint_bytes(q, effort=np.ones(4)),          # effort given
-        setpoint_bytes(q) + bytes(8),                  # longer
-        trajectory_bytes(),                            # several points
+        setpoint_bytes(q, frame_id='basf'),  # another frame_id, the same length
+        setpoint_bytes(q, names=PERMUTED),  # another name order
+        setpoint_bytes(q, np.zeros(4)),  # another count (velocities)
+        setpoint_bytes(q, effort=np.ones(4)),  # effort given
+        setpoint_bytes(q) + bytes(8),  # longer
+        trajectory_bytes(),  # several points
         setpoint_bytes(q, frame_id='base'),
     ]
     _check(reader, messages, unread={1, 2, 3, 4, 5, 6})
@@ -182,8 +214,12 @@ def test_unknown_layouts_are_left_to_the_one_by_one_path():
 
 def test_every_learned_layout_is_read_in_one_list():
     rng = np.random.default_rng(5)
-    kinds = [dict(frame_id='a'), dict(frame_id='bb', names=PERMUTED),
-             dict(frame_id='ccc', qd=True), dict(frame_id='dddd', qd=True, qdd=True)]
+    kinds = [
+        dict(frame_id='a'),
+        dict(frame_id='bb', names=PERMUTED),
+        dict(frame_id='ccc', qd=True),
+        dict(frame_id='dddd', qd=True, qdd=True),
+    ]
 
     def msg(kind, q, **kw):
         rates = {k: rng.normal(size=4) for k in ('qd', 'qdd') if kind.get(k)}
@@ -207,8 +243,11 @@ def test_an_older_layout_is_read_when_every_row_of_a_newer_one_fails(fault, wher
     """
     old, new = dict(frame_id='old'), dict(frame_id='new')
     reader = _reader(setpoint_bytes(Q_HOME, **old), setpoint_bytes(Q_HOME, **new))
-    bad = {'time': dict(sec=-1), 'limits': dict(q=elbow_violation()),
-           'not_finite': dict(q=[math.nan] * 4)}[fault]
+    bad = {
+        'time': dict(sec=-1),
+        'limits': dict(q=elbow_violation()),
+        'not_finite': dict(q=[math.nan] * 4),
+    }[fault]
     q_bad = bad.pop('q', Q_HOME)
     rng = np.random.default_rng(3)
     good = [setpoint_bytes(q, **old, sec=10 + i) for i, q in enumerate(near_home(rng, 4))]
@@ -216,4 +255,3 @@ def test_an_older_layout_is_read_when_every_row_of_a_newer_one_fails(fault, wher
     at = {'first': 0, 'middle': 2, 'last': 4}[where]
     messages = good[:at] + [failing] + good[at:] + [trajectory_bytes()]
     _check(reader, messages, refused={at: fault}, unread={len(messages) - 1})
-

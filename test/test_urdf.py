@@ -3,6 +3,7 @@
 Proofs by other tools' reading of the file: Pinocchio's URDF parser with mimic joints (nq = 4,
 tool0, rnea) and a robot_state_publisher-style walk of the XML (every link frame).
 """
+
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -43,7 +44,8 @@ def pin_rnea(model, q, qd, qdd):
 def test_committed_urdf_is_generated_from_the_yaml(robots, model):
     assert FILES[model].read_text(encoding='utf-8') == robot_urdf(robots[model]), (
         f'{FILES[model].relative_to(ROOT)} is stale: run `pt1300 urdf --model {model} '
-        f'--out {FILES[model].relative_to(ROOT)}`')
+        f'--out {FILES[model].relative_to(ROOT)}`'
+    )
 
 
 @pytest.mark.parametrize('model', MODELS)
@@ -95,10 +97,14 @@ def test_urdf_of_a_heavier_forearm_disagrees(tmp_path, robots, model):
     path.write_text(robot_urdf(bent), encoding='utf-8')
     q, qd, qdd = random_states(robot, 50, seed=33)
     tau = pin_rnea(pin_model(path, bent), q, qd, qdd)
-    assert np.max(relative_error(tau, pt.inverse_dynamics(robot, q, qd, qdd,
-                                                          payload_mass=0).total)) > 1e-3
-    assert np.max(relative_error(tau, pt.inverse_dynamics(bent, q, qd, qdd,
-                                                          payload_mass=0).total)) <= 1e-9
+    assert (
+        np.max(relative_error(tau, pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=0).total))
+        > 1e-3
+    )
+    assert (
+        np.max(relative_error(tau, pt.inverse_dynamics(bent, q, qd, qdd, payload_mass=0).total))
+        <= 1e-9
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -126,8 +132,9 @@ def link_frames(root, positions):
         mimic = j.find('mimic')
         if mimic is None:
             return positions[j.get('name')]
-        return (float(mimic.get('multiplier', 1)) * value(joints[mimic.get('joint')])
-                + float(mimic.get('offset', 0)))
+        return float(mimic.get('multiplier', 1)) * value(joints[mimic.get('joint')]) + float(
+            mimic.get('offset', 0)
+        )
 
     frames = {'base_link': (np.eye(3), np.zeros(3))}
     pending = list(joints.values())
@@ -139,8 +146,7 @@ def link_frames(root, positions):
         R = Rp @ _rpy_matrix(*map(float, o.get('rpy').split()))
         p = pp + Rp @ np.array(o.get('xyz').split(), dtype=float)
         if j.get('type') == 'revolute':
-            R = R @ _axis_angle(np.array(j.find('axis').get('xyz').split(), dtype=float),
-                                value(j))
+            R = R @ _axis_angle(np.array(j.find('axis').get('xyz').split(), dtype=float), value(j))
         frames[j.find('child').get('link')] = (R, p)
     return frames
 
@@ -164,8 +170,11 @@ def test_every_link_frame_is_the_core_body_frame(robots, model):
             want = R_core[s, i] @ (FLANGE_ROTATION if n.name == 'flange' else np.eye(3))
             worst = max(worst, np.max(np.abs(R - want)), np.max(np.abs(p - p_core[s, i])))
         R, p = frames['tool0']
-        worst = max(worst, np.max(np.abs(p - fk[s, :3])),
-                    np.max(np.abs(R - linkage._rot_z(fk[s, 3]) @ TOOL0_ROTATION)))
+        worst = max(
+            worst,
+            np.max(np.abs(p - fk[s, :3])),
+            np.max(np.abs(R - linkage._rot_z(fk[s, 3]) @ TOOL0_ROTATION)),
+        )
     assert worst <= 1e-12
 
 
@@ -177,12 +186,17 @@ def test_every_body_is_a_link_with_its_mass_com_and_inertia(robots, model):
     for body in robot.bodies:
         el = inertial[body.name]
         assert float(el.find('mass').get('value')) == body.mass
-        assert np.array_equal(np.array(el.find('origin').get('xyz').split(), dtype=float),
-                              body.com)
+        assert np.array_equal(np.array(el.find('origin').get('xyz').split(), dtype=float), body.com)
         assert el.find('origin').get('rpy').split() == ['0.0'] * 3  # body axes
         i = {k: float(v) for k, v in el.find('inertia').attrib.items()}
-        assert np.array_equal([[i['ixx'], i['ixy'], i['ixz']], [i['ixy'], i['iyy'], i['iyz']],
-                               [i['ixz'], i['iyz'], i['izz']]], body.inertia)
+        assert np.array_equal(
+            [
+                [i['ixx'], i['ixy'], i['ixz']],
+                [i['ixy'], i['iyy'], i['iyz']],
+                [i['ixz'], i['iyz'], i['izz']],
+            ],
+            body.inertia,
+        )
     # nothing else has mass: no payload, carriers and frames massless
     massive = {name for name, el in inertial.items() if el is not None}
     assert massive == {b.name for b in robot.bodies}
@@ -199,8 +213,12 @@ def test_passive_joints_mimic_one_motor_joint(robots, model):
     assert [j.get('name') for j in actuated] == list(robot.joint_names)
     for k, j in enumerate(actuated):
         got = {a: float(v) for a, v in j.find('limit').attrib.items()}
-        assert got == dict(lower=lim.position_lower[k], upper=lim.position_upper[k],
-                           velocity=lim.velocity[k], effort=lim.effort[k])
+        assert got == dict(
+            lower=lim.position_lower[k],
+            upper=lim.position_upper[k],
+            velocity=lim.velocity[k],
+            effort=lim.effort[k],
+        )
     for j in revolute:
         mimic = j.find('mimic')
         if mimic is not None:

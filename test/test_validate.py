@@ -1,4 +1,5 @@
 """The node's input checks (pt1300_dynamics.ros.validate): no ROS needed."""
+
 import ast
 import math
 from pathlib import Path
@@ -26,9 +27,15 @@ def _dur(t):
 
 
 def _msg(names, rows, times, vel=None, acc=None):
-    pts = [Ns(positions=list(r), velocities=[] if vel is None else list(vel[i]),
-              accelerations=[] if acc is None else list(acc[i]), time_from_start=_dur(times[i]))
-           for i, r in enumerate(rows)]
+    pts = [
+        Ns(
+            positions=list(r),
+            velocities=[] if vel is None else list(vel[i]),
+            accelerations=[] if acc is None else list(acc[i]),
+            time_from_start=_dur(times[i]),
+        )
+        for i, r in enumerate(rows)
+    ]
     return Ns(joint_names=list(names), points=pts)
 
 
@@ -37,11 +44,14 @@ def test_joint_order_any_order():
     np.testing.assert_array_equal(np.array([30, 10, 40, 20])[idx], [10, 20, 30, 40])
 
 
-@pytest.mark.parametrize('names, match', [
-    (['joint_1', 'joint_1', 'joint_3', 'joint_4'], 'duplicate'),
-    (['joint_1', 'joint_2', 'joint_3', 'wrist'], 'unknown'),
-    (['joint_1', 'joint_2', 'joint_3'], 'missing'),
-])
+@pytest.mark.parametrize(
+    'names, match',
+    [
+        (['joint_1', 'joint_1', 'joint_3', 'joint_4'], 'duplicate'),
+        (['joint_1', 'joint_2', 'joint_3', 'wrist'], 'unknown'),
+        (['joint_1', 'joint_2', 'joint_3'], 'missing'),
+    ],
+)
 def test_joint_order_refuses(names, match):
     with pytest.raises(InputError, match=match) as err:
         joint_order(names, NAMES)
@@ -89,10 +99,13 @@ def test_yaw_from_quaternion():
 def test_core_import_does_not_pull_rclpy():
     import subprocess
     import sys
-    code = ('import sys, pt1300_dynamics, pt1300_dynamics.ros.validate, '
-            'pt1300_dynamics.ros.engine, pt1300_dynamics.ros.diagnostics, '
-            'pt1300_dynamics.ros.parameters; '
-            'sys.exit("rclpy" in sys.modules)')
+
+    code = (
+        'import sys, pt1300_dynamics, pt1300_dynamics.ros.validate, '
+        'pt1300_dynamics.ros.engine, pt1300_dynamics.ros.diagnostics, '
+        'pt1300_dynamics.ros.parameters; '
+        'sys.exit("rclpy" in sys.modules)'
+    )
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
@@ -102,6 +115,7 @@ def test_launch_file_parses_without_launch_installed():
 
 def test_node_yaml_top_key_is_the_node_name():
     import yaml
+
     data = yaml.safe_load((REPO / 'config' / 'pt1300_node.yaml').read_text())
     assert list(data) == ['dynamics_node']
     params = data['dynamics_node']['ros__parameters']

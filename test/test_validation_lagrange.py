@@ -11,11 +11,15 @@ from pt1300_dynamics.validation.compare import perturbed_robot, random_states, r
 def robots():
     return load_robots()
 
+
 LAGRANGE_CASES = [('paper', None), ('paper', 0.0), ('full', None), ('full', 0.0)]
 
 
-@pytest.mark.parametrize(('model', 'payload'), LAGRANGE_CASES,
-                         ids=['paper-payload', 'paper-empty', 'full-payload', 'full-empty'])
+@pytest.mark.parametrize(
+    ('model', 'payload'),
+    LAGRANGE_CASES,
+    ids=['paper-payload', 'paper-empty', 'full-payload', 'full-empty'],
+)
 def test_lagrange_matches_kane(robots, model, payload):
     robot = robots[model]
     q, qd, qdd = random_states(robot, 500, seed=31)
@@ -34,10 +38,13 @@ def test_lagrange_terms_match_kane_split(robots, payload):
     eff = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=payload)
     scale = np.max(np.abs(eff.total), axis=-1)
     M = lag.mass_matrix(q, m)
-    np.testing.assert_allclose(M, pt.mass_matrix(robot, q, payload_mass=payload), rtol=0,
-                               atol=TOL * np.max(np.abs(M)))
-    for got, want in ((lag.velocity_torque(q, qd, m), eff.coriolis),
-                      (lag.gravity_torque(q, m), eff.gravity)):
+    np.testing.assert_allclose(
+        M, pt.mass_matrix(robot, q, payload_mass=payload), rtol=0, atol=TOL * np.max(np.abs(M))
+    )
+    for got, want in (
+        (lag.velocity_torque(q, qd, m), eff.coriolis),
+        (lag.gravity_torque(q, m), eff.gravity),
+    ):
         assert np.max(np.max(np.abs(got - want), axis=-1) / scale) <= TOL
 
 

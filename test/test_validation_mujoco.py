@@ -74,8 +74,9 @@ def test_mjcf_is_generated_from_the_yaml_bodies(robots, model):
         if body.mass > 0.0:
             np.testing.assert_allclose(m.body_ipos[b.id], body.com, atol=1e-15)
             # principal moments of the MuJoCo body against the YAML tensor's
-            np.testing.assert_allclose(np.sort(m.body_inertia[b.id]),
-                                       np.linalg.eigvalsh(body.inertia) + extra, atol=1e-12)
+            np.testing.assert_allclose(
+                np.sort(m.body_inertia[b.id]), np.linalg.eigvalsh(body.inertia) + extra, atol=1e-12
+            )
     root = ET.fromstring(proto.xml)
     connects = root.findall('./equality/connect')
     assert len(connects) == {'full': 3, 'paper': 1}[model]
@@ -91,8 +92,9 @@ def test_mjcf_refuses_loop_solref_below_two_steps(robots):
 @pytest.fixture(scope='module')
 def paper_move(robots):
     robot = robots['full']
-    traj = pt.plan_linear_move(robot, PAPER_MOVE['start'], PAPER_MOVE['goal'],
-                               PAPER_MOVE['duration'], dt=SIM_DT)
+    traj = pt.plan_linear_move(
+        robot, PAPER_MOVE['start'], PAPER_MOVE['goal'], PAPER_MOVE['duration'], dt=SIM_DT
+    )
     return robot, traj
 
 
@@ -109,8 +111,10 @@ def test_forward_sim_exposes_a_wrong_feedforward(tmp_path, paper_move):
     # difference, and the applied torque leaves the 1e-3 band.
     robot, traj = paper_move
     light = perturbed_robot(tmp_path, 'main_arm', 0.97)
-    ff = pt.inverse_dynamics(light, traj.q, traj.qd, traj.qdd,
-                             payload_mass=PAPER_MOVE['payload_mass']).total
-    sim = mujoco_model.simulate_move(robot, traj, payload_mass=PAPER_MOVE['payload_mass'],
-                                     tau_ff=ff)
+    ff = pt.inverse_dynamics(
+        light, traj.q, traj.qd, traj.qdd, payload_mass=PAPER_MOVE['payload_mass']
+    ).total
+    sim = mujoco_model.simulate_move(
+        robot, traj, payload_mass=PAPER_MOVE['payload_mass'], tau_ff=ff
+    )
     assert sim.torque_error > 1e-3

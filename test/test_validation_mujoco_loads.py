@@ -9,6 +9,7 @@ library states), and the hinge reactions from ``cfrc_int`` after ``mj_rnePostCon
 the connect forces applied as ``xfrc_applied``. Kinematics, Jacobians, tree dynamics and the
 backward force pass are MuJoCo's; only the choice of which joints are motor-driven is shared.
 """
+
 import numpy as np
 import pytest
 from validation_fixtures import CASE_IDS, CASES, TOL, load_robots
@@ -18,10 +19,10 @@ from pt1300_dynamics.loads import motor_hinges
 from pt1300_dynamics.validation import mujoco_model
 from pt1300_dynamics.validation.compare import perturbed_robot, random_states
 
-LOAD_TOL = 1e-6   # the issue's goal, relative to the state's largest load
-OFFSET_PAYLOAD = pt.make_payload(250.0, [0.15, -0.1, -0.3], [[12.0, 1.0, -0.5],
-                                                             [1.0, 15.0, 0.8],
-                                                             [-0.5, 0.8, 20.0]])
+LOAD_TOL = 1e-6  # the issue's goal, relative to the state's largest load
+OFFSET_PAYLOAD = pt.make_payload(
+    250.0, [0.15, -0.1, -0.3], [[12.0, 1.0, -0.5], [1.0, 15.0, 0.8], [-0.5, 0.8, 20.0]]
+)
 
 
 @pytest.fixture(scope='module')
@@ -39,8 +40,14 @@ def _compare(robot, q, qd, qdd, payload_mass=None):
     """Largest per-state relative error of hinge forces, hinge moments and pin forces."""
     mj = mujoco_model.constraint_loads(robot, q, qd, qdd, _motor_joints(robot), payload_mass)
     jl = pt.joint_loads(robot, q, qd, qdd, payload_mass=payload_mass)
-    tree = [jl.names.index(next(n for n in jl.names if n.split('-')[1] == b and
-                                jl.kinds[jl.names.index(n)] != 'pin')) for b in mj.body_names]
+    tree = [
+        jl.names.index(
+            next(
+                n for n in jl.names if n.split('-')[1] == b and jl.kinds[jl.names.index(n)] != 'pin'
+            )
+        )
+        for b in mj.body_names
+    ]
     f_scale = np.abs(jl.force).max(axis=(-1, -2))
     m_scale = np.abs(jl.moment).max(axis=(-1, -2))
     err_f = np.abs(mj.force - jl.force[:, tree]).max(axis=(-1, -2)) / f_scale
@@ -68,8 +75,7 @@ def test_full_payload_loads_and_torques_match_mujoco_with_that_payload_body(robo
     assert np.max(err) <= TOL
     # and the offset and inertia matter: the point-mass Kane model is far from it
     point = pt.inverse_dynamics(robots['full'], q, qd, qdd, payload_mass=OFFSET_PAYLOAD.mass)
-    assert np.max(np.max(np.abs(tau - point.total), axis=-1) / np.max(np.abs(ref), axis=-1)) \
-        > 1e-3
+    assert np.max(np.max(np.abs(tau - point.total), axis=-1) / np.max(np.abs(ref), axis=-1)) > 1e-3
 
 
 def test_mujoco_loads_of_a_perturbed_linkage_disagree(tmp_path, robots):
@@ -81,4 +87,4 @@ def test_mujoco_loads_of_a_perturbed_linkage_disagree(tmp_path, robots):
     pins = [i for i, k in enumerate(jl.kinds) if k == 'pin']
     connects = [k for k, n in enumerate(mj.equality_names) if n.startswith('loop')]
     err = np.abs(mj.multiplier[:, connects] - jl.force[:, pins]).max() / np.abs(jl.force).max()
-    assert err > 100 * LOAD_TOL   # a 5 kg change stands far above the tolerance
+    assert err > 100 * LOAD_TOL  # a 5 kg change stands far above the tolerance

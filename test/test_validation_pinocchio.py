@@ -36,8 +36,9 @@ def test_pinocchio_accepts_batch_shapes(robots):
     robot = robots['full']
     q, qd, qdd = random_states(robot, 6, seed=13)
     flat = pinocchio_model.inverse_dynamics(robot, q, qd, qdd)
-    batch = pinocchio_model.inverse_dynamics(robot, q.reshape(2, 3, 4), qd.reshape(2, 3, 4),
-                                             qdd.reshape(2, 3, 4))
+    batch = pinocchio_model.inverse_dynamics(
+        robot, q.reshape(2, 3, 4), qd.reshape(2, 3, 4), qdd.reshape(2, 3, 4)
+    )
     single = pinocchio_model.inverse_dynamics(robot, q[4], qd[4], qdd[4])
     assert batch.shape == (2, 3, 4) and single.shape == (4,)
     np.testing.assert_array_equal(batch.reshape(6, 4), flat)
@@ -82,9 +83,11 @@ def test_linkage_has_the_physical_loops(robots):
     full = linkage.build_linkage(robots['full'])
     paper = linkage.build_linkage(robots['paper'])
     pairs = {frozenset((full.nodes[c.a].name, full.nodes[c.b].name)) for c in full.closures}
-    assert pairs == {frozenset(('drive_link', 'forearm')),
-                     frozenset(('lower_levelling_rod', 'levelling_plate')),
-                     frozenset(('upper_levelling_rod', 'wrist_housing'))}
+    assert pairs == {
+        frozenset(('drive_link', 'forearm')),
+        frozenset(('lower_levelling_rod', 'levelling_plate')),
+        frozenset(('upper_levelling_rod', 'wrist_housing')),
+    }
     assert full.couplings == ()
     assert len(paper.closures) == 1 and len(paper.couplings) == 1
     parent = {n.name: full.nodes[n.parent].name for n in full.nodes if n.parent >= 0}
@@ -96,7 +99,7 @@ def test_linkage_joint_map_is_the_loop_closure_kinematics(robots):
     # Every passive angle is a difference of absolute group angles (q2, q3, level 0, yaw q4).
     link = linkage.build_linkage(robots['full'])
     rows = dict(zip(link.joint_names(), link.G))
-    np.testing.assert_array_equal(rows['forearm_pitch'], [0, -1, 1, 0])    # D-H theta3
+    np.testing.assert_array_equal(rows['forearm_pitch'], [0, -1, 1, 0])  # D-H theta3
     np.testing.assert_array_equal(rows['drive_link_pitch'], [0, 1, -1, 0])
     np.testing.assert_array_equal(rows['wrist_housing_pitch'], [0, 0, -1, 0])
     np.testing.assert_array_equal(rows['levelling_plate_pitch'], [0, -1, 0, 0])

@@ -1,4 +1,5 @@
 """The node's trajectory worker thread (pt1300_dynamics.ros.worker), without ROS."""
+
 import threading
 
 import pytest
@@ -19,8 +20,9 @@ class Harness:
         self.started = threading.Event()
         self.ran = []
         self.woken = 0
-        self.worker = TrajectoryWorker(self.compute, self.wake, max_waiting,
-                                       refusals=(RefusedError,))
+        self.worker = TrajectoryWorker(
+            self.compute, self.wake, max_waiting, refusals=(RefusedError,)
+        )
 
     def compute(self, payload):
         self.started.set()
@@ -63,8 +65,12 @@ def test_jobs_run_in_arrival_order_and_their_results_are_collected_once(h):
     h.release()
     assert h.ran == ['held', 'a', 'b', 'c']
     results = h.worker.results()
-    assert [(r.seq, r.value, r.error) for r in results] == \
-        [(0, 'HELD', None), (1, 'A', None), (2, 'B', None), (3, 'C', None)]
+    assert [(r.seq, r.value, r.error) for r in results] == [
+        (0, 'HELD', None),
+        (1, 'A', None),
+        (2, 'B', None),
+        (3, 'C', None),
+    ]
     assert h.worker.results() == [] and not h.worker.busy
     assert h.woken == 4  # one wake-up per result
 
@@ -72,8 +78,8 @@ def test_jobs_run_in_arrival_order_and_their_results_are_collected_once(h):
 def test_waiting_jobs_are_bounded_by_points_and_the_oldest_superseded(h):
     h.hold()
     assert h.worker.submit(1, 4, 'a') == []
-    assert h.worker.submit(2, 4, 'b') == []      # 8 points wait, bound 10
-    assert h.worker.submit(3, 4, 'c') == [1]     # 12 > 10: the oldest goes
+    assert h.worker.submit(2, 4, 'b') == []  # 8 points wait, bound 10
+    assert h.worker.submit(3, 4, 'c') == [1]  # 12 > 10: the oldest goes
     assert h.worker.submit(4, 9, 'd') == [2, 3]  # the newest always stays
     assert h.worker.waiting == 1
     h.release()
@@ -83,7 +89,7 @@ def test_waiting_jobs_are_bounded_by_points_and_the_oldest_superseded(h):
 
 def test_a_job_over_the_bound_is_clipped_to_it_and_superseded_by_the_next(h):
     h.hold()
-    assert h.worker.submit(1, 10 ** 9, 'huge') == []   # cost clipped to the bound
+    assert h.worker.submit(1, 10**9, 'huge') == []  # cost clipped to the bound
     assert h.worker.submit(2, 1, 'small') == [1]
     h.release()
     assert h.ran == ['held', 'small']
@@ -105,7 +111,7 @@ def test_close_drops_waiting_jobs_and_refuses_new_ones(h):
     h.worker.submit(1, 1, 'a')
     h.worker.close(timeout=0.0)  # while 'held' runs: 'a' is dropped
     h.gate.set()
-    h.worker.close()             # the running job finishes, the thread ends
+    h.worker.close()  # the running job finishes, the thread ends
     assert h.ran == ['held']
     with pytest.raises(RuntimeError, match='closed'):
         h.worker.submit(2, 1, 'b')
@@ -138,6 +144,6 @@ def test_call_soon_runs_on_the_worker_thread_between_jobs(h):
     assert h.ran == ['held', 'a']
     assert len(threads) == 1 and threads[0] != threading.get_ident()
     h.worker.call_soon(lambda: threads.append(0))  # idle: runs at once
-    assert h.worker.wait_idle(10.0)                 # waits for calls too
+    assert h.worker.wait_idle(10.0)  # waits for calls too
     assert threads[-1] == 0
     assert len(h.worker.results()) == 2 and not h.worker.busy

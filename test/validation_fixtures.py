@@ -1,4 +1,5 @@
 """Shared set-up of the engine-comparison tests (issue 4)."""
+
 import pt1300_dynamics as pt
 
 # (body set, payload_mass): the configured 300 kg payload and none

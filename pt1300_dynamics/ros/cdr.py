@@ -25,6 +25,7 @@ For the node's setpoint streams: :func:`setpoint_layout` / :func:`read_setpoints
 one-point messages laid out like a known one with one ``struct`` call each, and
 :class:`MessageWriter` builds the streaming outputs (JointState, EffortComponents, PoseStamped).
 """
+
 from __future__ import annotations
 
 import operator
@@ -33,9 +34,20 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ['CdrError', 'TooManyPointsError', 'JointTrajectoryCdr', 'parse_joint_trajectory',
-           'build_joint_trajectory', 'SetpointLayout', 'setpoint_layout', 'SetpointValues',
-           'read_setpoints', 'MessageWriter', 'FIELDS', 'ENCAPSULATION']
+__all__ = [
+    'CdrError',
+    'TooManyPointsError',
+    'JointTrajectoryCdr',
+    'parse_joint_trajectory',
+    'build_joint_trajectory',
+    'SetpointLayout',
+    'setpoint_layout',
+    'SetpointValues',
+    'read_setpoints',
+    'MessageWriter',
+    'FIELDS',
+    'ENCAPSULATION',
+]
 
 ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR_LE, options 0
 FIELDS = ('positions', 'velocities', 'accelerations', 'effort')
@@ -64,11 +76,11 @@ class JointTrajectoryCdr(NamedTuple):
     stamp_nanosec: int
     frame_id: str
     joint_names: list
-    counts: np.ndarray        # (n, 4) int64
-    starts: np.ndarray        # (n, 4) int64, payload offsets
-    tfs_sec: np.ndarray       # (n,) int64, time_from_start.sec
-    tfs_nanosec: np.ndarray   # (n,) int64, time_from_start.nanosec
-    widths: tuple             # 4 x (int | None)
+    counts: np.ndarray  # (n, 4) int64
+    starts: np.ndarray  # (n, 4) int64, payload offsets
+    tfs_sec: np.ndarray  # (n,) int64, time_from_start.sec
+    tfs_nanosec: np.ndarray  # (n,) int64, time_from_start.nanosec
+    widths: tuple  # 4 x (int | None)
     data: bytes
 
     def __len__(self):
@@ -86,13 +98,16 @@ class JointTrajectoryCdr(NamedTuple):
         if width == 0:
             return np.empty((n, 0))
         if width is not None and n == 1:  # a setpoint: one contiguous run
-            return np.frombuffer(self.data, dtype='<f8', count=width,
-                                 offset=_HEAD + int(self.starts[0, k])).reshape(1, width)
+            return np.frombuffer(
+                self.data, dtype='<f8', count=width, offset=_HEAD + int(self.starts[0, k])
+            ).reshape(1, width)
         values = _doubles(self.data)
         if width is not None:
             return values[(self.starts[:, k] // 8)[:, None] + np.arange(width)]
-        return [values[s // 8:s // 8 + c].copy()
-                for s, c in zip(self.starts[:, k].tolist(), self.counts[:, k].tolist())]
+        return [
+            values[s // 8 : s // 8 + c].copy()
+            for s, c in zip(self.starts[:, k].tolist(), self.counts[:, k].tolist())
+        ]
 
 
 def _doubles(data):
@@ -115,8 +130,10 @@ class _Reader:
 
     def need(self, size, what):
         if self.pos + size > self.end:
-            raise CdrError(f'CDR: truncated in {what} (needs {size} bytes at payload offset '
-                           f'{self.pos}, {self.end - self.pos} left)')
+            raise CdrError(
+                f'CDR: truncated in {what} (needs {size} bytes at payload offset '
+                f'{self.pos}, {self.end - self.pos} left)'
+            )
 
     def align(self, size):
         self.pos += -self.pos % size
@@ -131,12 +148,12 @@ class _Reader:
     def string(self, what):
         n = self.u32(what)
         self.need(n, what)
-        raw = self.data[_HEAD + self.pos:_HEAD + self.pos + n]
+        raw = self.data[_HEAD + self.pos : _HEAD + self.pos + n]
         self.pos += n
         if n and raw[-1] != 0:
             raise CdrError(f'CDR: {what} is not NUL-terminated')
         try:  # a C string, as rclpy reads it: up to the first NUL
-            return raw[:raw.index(0)].decode('utf-8') if n else ''
+            return raw[: raw.index(0)].decode('utf-8') if n else ''
         except UnicodeDecodeError as exc:
             raise CdrError(f'CDR: {what} is not UTF-8 ({exc.reason})') from None
 
@@ -183,8 +200,13 @@ def _uniform_points(data, first, n, counts):
         times = _view(data, '<u4', start + time_off, m, stride, 2)
         sec[rows] = times[:, 0].view(np.int32)
         nsec[rows] = times[:, 1]
-    return np.broadcast_to(np.asarray(counts, dtype=np.int64), (n, 4)).copy(), starts, sec, \
-        nsec, tuple(counts)
+    return (
+        np.broadcast_to(np.asarray(counts, dtype=np.int64), (n, 4)).copy(),
+        starts,
+        sec,
+        nsec,
+        tuple(counts),
+    )
 
 
 def _walk_points(reader, n):
@@ -218,12 +240,20 @@ def _walk_points(reader, n):
         counts.append(row)
         starts.append(at)
     reader.pos = pos
-    widths = tuple(col[0] if col.count(col[0]) == n else None for col in zip(*counts)) \
-        if n else (0, 0, 0, 0)
+    widths = (
+        tuple(col[0] if col.count(col[0]) == n else None for col in zip(*counts))
+        if n
+        else (0, 0, 0, 0)
+    )
     shape = (n, 4)
     times = np.array(times, dtype=np.int64).reshape(n, 2)
-    return (np.array(counts, dtype=np.int64).reshape(shape),
-            np.array(starts, dtype=np.int64).reshape(shape), times[:, 0], times[:, 1], widths)
+    return (
+        np.array(counts, dtype=np.int64).reshape(shape),
+        np.array(starts, dtype=np.int64).reshape(shape),
+        times[:, 0],
+        times[:, 1],
+        widths,
+    )
 
 
 def parse_joint_trajectory(data, max_points=None):
@@ -310,8 +340,18 @@ def _string(text):
     return _U32.pack(len(raw)) + raw
 
 
-def build_joint_trajectory(stamp_sec, stamp_nanosec, frame_id, joint_names, tfs_sec,
-                           tfs_nanosec, positions, velocities, accelerations, effort):
+def build_joint_trajectory(
+    stamp_sec,
+    stamp_nanosec,
+    frame_id,
+    joint_names,
+    tfs_sec,
+    tfs_nanosec,
+    positions,
+    velocities,
+    accelerations,
+    effort,
+):
     """Serialized ``trajectory_msgs/JointTrajectory`` bytes, every point with the same widths.
 
     Parameters
@@ -356,16 +396,15 @@ def build_joint_trajectory(stamp_sec, stamp_nanosec, frame_id, joint_names, tfs_
     # (unaligned strided copies are ~3x slower).
     raw = np.zeros(_HEAD + end + 8, dtype=np.uint8)
     skip = (-(raw.ctypes.data + _HEAD)) % 8
-    buf = raw[skip:skip + _HEAD + end]
-    buf[:len(head)] = np.frombuffer(bytes(head), dtype=np.uint8)
+    buf = raw[skip : skip + _HEAD + end]
+    buf[: len(head)] = np.frombuffer(bytes(head), dtype=np.uint8)
     for rows, start, stride, layout in runs:
         count_offs, data_offs, time_off, _ = layout
         m = len(range(n)[rows])
         for k, f in enumerate(fields):
             _view(buf, '<u4', start + count_offs[k], m, stride, 1)[:, 0] = counts[k]
             if counts[k]:
-                _view(buf, '<f8', start + data_offs[k], m, stride, counts[k])[...] = \
-                    f[rows]
+                _view(buf, '<f8', start + data_offs[k], m, stride, counts[k])[...] = f[rows]
         times = _view(buf, '<u4', start + time_off, m, stride, 2)
         times[:, 0] = tfs_sec[rows].astype(np.int32).view(np.uint32)
         times[:, 1] = np.asarray(tfs_nanosec, dtype=np.int64)[rows].astype(np.uint32)
@@ -402,9 +441,13 @@ def _runs(first, n, counts):
 def _view(buf, dtype, offset, count, stride, width):
     """``count`` rows of ``width`` values at payload ``offset``, rows ``stride`` bytes apart."""
     dtype = np.dtype(dtype)
-    return np.ndarray((count, width), dtype=dtype, buffer=buf, offset=_HEAD + offset,
-                      strides=(stride, dtype.itemsize))
-
+    return np.ndarray(
+        (count, width),
+        dtype=dtype,
+        buffer=buf,
+        offset=_HEAD + offset,
+        strides=(stride, dtype.itemsize),
+    )
 
 
 # ------------------------------------------------------------------------ streams of setpoints
@@ -422,11 +465,11 @@ class SetpointLayout(NamedTuple):
     """
 
     size: int
-    unpack: object            # struct.Struct.unpack_from
-    fixed: object             # operator.itemgetter of the layout's bytes items
+    unpack: object  # struct.Struct.unpack_from
+    fixed: object  # operator.itemgetter of the layout's bytes items
     key: tuple
-    values: object            # operator.itemgetter of the numbers
-    widths: tuple             # each field's count
+    values: object  # operator.itemgetter of the numbers
+    widths: tuple  # each field's count
     frame_id: str
     joint_names: tuple
 
@@ -480,8 +523,16 @@ def setpoint_layout(parsed):
         pos = offset + size
     unpack = struct.Struct(''.join(fmt)).unpack_from
     fixed_of, values_of = operator.itemgetter(*fixed), operator.itemgetter(*values)
-    return SetpointLayout(len(data), unpack, fixed_of, fixed_of(unpack(data)), values_of,
-                          tuple(widths), parsed.frame_id, tuple(parsed.joint_names))
+    return SetpointLayout(
+        len(data),
+        unpack,
+        fixed_of,
+        fixed_of(unpack(data)),
+        values_of,
+        tuple(widths),
+        parsed.frame_id,
+        tuple(parsed.joint_names),
+    )
 
 
 class SetpointValues(NamedTuple):
@@ -492,7 +543,7 @@ class SetpointValues(NamedTuple):
     numbers: a caller checks the few rows of a pass without numpy's per-call overhead.
     """
 
-    rows: list                # indices into the messages given to read_setpoints
+    rows: list  # indices into the messages given to read_setpoints
     numbers: list
     widths: tuple
 
@@ -504,8 +555,13 @@ def read_setpoints(layout, messages):
     ``struct`` call per message; the values bit for bit as :func:`parse_joint_trajectory`
     reads them.
     """
-    size, unpack, fixed, key, values = (layout.size, layout.unpack, layout.fixed, layout.key,
-                                        layout.values)
+    size, unpack, fixed, key, values = (
+        layout.size,
+        layout.unpack,
+        layout.fixed,
+        layout.key,
+        layout.values,
+    )
     rows, numbers = [], []
     for i, data in enumerate(messages):
         if len(data) == size:

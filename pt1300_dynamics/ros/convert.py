@@ -3,6 +3,7 @@
 Float arrays go into messages as ``array.array('d')``: the generated setters take that without
 checking every element, which is most of the cost of a 2000-point trajectory.
 """
+
 from __future__ import annotations
 
 import array
@@ -19,9 +20,20 @@ from pt1300_dynamics.kinematics import as_rows
 from pt1300_dynamics.msg import EffortComponents
 from pt1300_dynamics.ros import cdr
 
-__all__ = ['f64', 'pose_msg', 'pose_stamped', 'joint_state', 'effort_components',
-           'joint_trajectory', 'duration_from_sec', 'split_seconds', 'feedforward_trajectory',
-           'diagnostics', 'startup_summary', 'StateMessages']
+__all__ = [
+    'f64',
+    'pose_msg',
+    'pose_stamped',
+    'joint_state',
+    'effort_components',
+    'joint_trajectory',
+    'duration_from_sec',
+    'split_seconds',
+    'feedforward_trajectory',
+    'diagnostics',
+    'startup_summary',
+    'StateMessages',
+]
 
 
 def f64(values):
@@ -91,8 +103,9 @@ def joint_trajectory(header, names, t, q, qd, qdd, tau, reuse_points=None):
     # One array.array per field, sliced per point: a slice is a C-level copy, cheaper than
     # building each point's arrays from numpy rows.
     width = len(names)
-    q_b, qd_b, qdd_b, tau_b = (array.array('d', np.ascontiguousarray(a, dtype=float).tobytes())
-                               for a in (q, qd, qdd, tau))
+    q_b, qd_b, qdd_b, tau_b = (
+        array.array('d', np.ascontiguousarray(a, dtype=float).tobytes()) for a in (q, qd, qdd, tau)
+    )
     points = []
     for i in range(len(t)):
         p = JointTrajectoryPoint() if reuse_points is None else reuse_points[i]
@@ -117,20 +130,26 @@ def feedforward_trajectory(names, inp, answer):
     h, p, tau = inp.header, answer.points, answer.effort.total
     if inp.msg is None and inp.tfs is not None:
         sec, nsec = split_seconds(p.t) if answer.resampled else inp.tfs
-        return cdr.build_joint_trajectory(h.sec, h.nanosec, h.frame_id, names, sec, nsec, p.q,
-                                          p.qd, p.qdd, tau)
+        return cdr.build_joint_trajectory(
+            h.sec, h.nanosec, h.frame_id, names, sec, nsec, p.q, p.qd, p.qdd, tau
+        )
     header = Header(frame_id=h.frame_id)
     header.stamp.sec, header.stamp.nanosec = h.sec, h.nanosec
-    reuse = inp.msg.points if isinstance(inp.msg, JointTrajectory) and not answer.resampled \
-        else None
+    reuse = (
+        inp.msg.points if isinstance(inp.msg, JointTrajectory) and not answer.resampled else None
+    )
     return joint_trajectory(header, names, p.t, p.q, p.qd, p.qdd, tau, reuse_points=reuse)
 
 
 def diagnostics(report, name, hardware_id, stamp):
     """``DiagnosticArray`` of one diagnostics ``Report`` (ros/diagnostics.py)."""
     status = DiagnosticStatus(
-        level=bytes([report.level]), name=name, message=report.message, hardware_id=hardware_id,
-        values=[KeyValue(key=k, value=str(v)) for k, v in report.values.items()])
+        level=bytes([report.level]),
+        name=name,
+        message=report.message,
+        hardware_id=hardware_id,
+        values=[KeyValue(key=k, value=str(v)) for k, v in report.values.items()],
+    )
     msg = DiagnosticArray(status=[status])
     msg.header.stamp = stamp
     return msg
@@ -138,14 +157,16 @@ def diagnostics(report, name, hardware_id, stamp):
 
 def startup_summary(robot, p):
     """The node's start-up log line: robot, topics, rates (``p``: its parameter values)."""
-    return (f'loaded {robot.source} (model {robot.model}, payload {p["payload_mass"]:g} kg, '
-            f'joints {",".join(p["joint_names"])}); in: {p["joint_trajectory_topic"]}, '
-            f'{p["cartesian_trajectory_topic"]}; out: {p["joint_states_topic"]}, '
-            f'{p["pose_topic"]}, {p["effort_components_topic"]}, {p["trajectory_topic"]} '
-            f'(resampled every {p["resample_period"]:g} s)'
-            + (f', {p["effort_command_topic"]}' if p['effort_command_topic'] else '')
-            + f'; playback {p["publish_rate"]:g} Hz, frame {p["frame_id"]}, '
-            f'executor {p["executor"]}')
+    return (
+        f'loaded {robot.source} (model {robot.model}, payload {p["payload_mass"]:g} kg, '
+        f'joints {",".join(p["joint_names"])}); in: {p["joint_trajectory_topic"]}, '
+        f'{p["cartesian_trajectory_topic"]}; out: {p["joint_states_topic"]}, '
+        f'{p["pose_topic"]}, {p["effort_components_topic"]}, {p["trajectory_topic"]} '
+        f'(resampled every {p["resample_period"]:g} s)'
+        + (f', {p["effort_command_topic"]}' if p['effort_command_topic'] else '')
+        + f'; playback {p["publish_rate"]:g} Hz, frame {p["frame_id"]}, '
+        f'executor {p["executor"]}'
+    )
 
 
 class StateMessages:
@@ -171,11 +192,13 @@ class StateMessages:
         if w is None:
             if len(self._writers) >= 3 * self.KEEP:
                 self._writers.clear()
-            parts = {'state': [('strings', self._names)] + [('doubles', f, len(self._names))
-                                                            for f in _STATE_FIELDS],
-                     'effort': [('strings', self._names)] + [('doubles', f, len(self._names))
-                                                             for f in _EFFORT_FIELDS],
-                     'pose': [('fixed', 'pose', 7)]}[kind]
+            parts = {
+                'state': [('strings', self._names)]
+                + [('doubles', f, len(self._names)) for f in _STATE_FIELDS],
+                'effort': [('strings', self._names)]
+                + [('doubles', f, len(self._names)) for f in _EFFORT_FIELDS],
+                'pose': [('fixed', 'pose', 7)],
+            }[kind]
             w = self._writers[key] = cdr.MessageWriter(frame_id, parts)
         return w
 
@@ -191,12 +214,14 @@ class StateMessages:
         """
         sec, nanosec, q, qd, x = (as_rows(v) for v in (sec, nanosec, q, qd, x))
         tau, inertial, coriolis, gravity = (as_rows(e) for e in effort)
-        pose = [[a, b, c, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)]
-                for a, b, c, yaw in x]
-        return (self._writer('state', frame_id).pack_rows(sec, nanosec, [q, qd, tau]),
-                self._writer('effort', frame_id).pack_rows(
-                    sec, nanosec, [tau, inertial, coriolis, gravity]),
-                self._writer('pose', pose_frame_id).pack_rows(sec, nanosec, [pose]))
+        pose = [[a, b, c, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)] for a, b, c, yaw in x]
+        return (
+            self._writer('state', frame_id).pack_rows(sec, nanosec, [q, qd, tau]),
+            self._writer('effort', frame_id).pack_rows(
+                sec, nanosec, [tau, inertial, coriolis, gravity]
+            ),
+            self._writer('pose', pose_frame_id).pack_rows(sec, nanosec, [pose]),
+        )
 
     def effort_command(self, tau):
         """``std_msgs/Float64MultiArray`` of the total torque in the controller's joint order."""

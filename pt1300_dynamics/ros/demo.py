@@ -6,6 +6,7 @@ accelerations, and records what comes back: the feedforward trajectory and the 5
 of EffortComponents. Saves ``out/demo_ros_torques.png`` (Fig-7 style, from the playback) and
 ``out/demo_ros_feedforward.csv`` (the feedforward trajectory).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,11 +29,12 @@ START, GOAL, DURATION, PAYLOAD, DT = [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 300.
 def _cartesian_move(stamp):
     from geometry_msgs.msg import Transform, Twist
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
     t = pt.sample_times(DURATION, DT)
     law = pt.modified_trapezoid(t / DURATION)
     delta = np.append(np.subtract(GOAL, START), 0.0)
     x = np.append(START, 0.0) + law.s[:, None] * delta
-    xd, xdd = (law.v / DURATION)[:, None] * delta, (law.a / DURATION ** 2)[:, None] * delta
+    xd, xdd = (law.v / DURATION)[:, None] * delta, (law.a / DURATION**2)[:, None] * delta
     msg = MultiDOFJointTrajectory()
     msg.header.stamp = stamp
     msg.joint_names = ['tcp']
@@ -63,15 +65,25 @@ def main(argv=None):
 
     from pt1300_dynamics.msg import EffortComponents
 
-    node_proc = subprocess.Popen([sys.executable, '-m', 'pt1300_dynamics.node', '--ros-args',
-                                  '--params-file', args.params_file,
-                                  '-p', f'payload_mass:={PAYLOAD}'])
+    node_proc = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'pt1300_dynamics.node',
+            '--ros-args',
+            '--params-file',
+            args.params_file,
+            '-p',
+            f'payload_mass:={PAYLOAD}',
+        ]
+    )
     rclpy.init()
     node = rclpy.create_node('pt1300_demo_client')
     got = {'traj': [], 'effort': [], 'state': []}
     node.create_subscription(JointTrajectory, 'feedforward/trajectory', got['traj'].append, 10)
-    node.create_subscription(EffortComponents, 'feedforward/effort_components',
-                             got['effort'].append, 100)
+    node.create_subscription(
+        EffortComponents, 'feedforward/effort_components', got['effort'].append, 100
+    )
     node.create_subscription(JointState, 'feedforward/joint_states', got['state'].append, 100)
     pub = node.create_publisher(MultiDOFJointTrajectory, 'cartesian_trajectory', 10)
 
@@ -81,8 +93,13 @@ def main(argv=None):
             rclpy.spin_once(node, timeout_sec=0.01)
 
     try:
-        spin(20.0, lambda: pub.get_subscription_count() > 0
-             and all(s.get_publisher_count() > 0 for s in node.subscriptions))
+        spin(
+            20.0,
+            lambda: (
+                pub.get_subscription_count() > 0
+                and all(s.get_publisher_count() > 0 for s in node.subscriptions)
+            ),
+        )
         start = node.get_clock().now() + rclpy.duration.Duration(seconds=0.5)
         pub.publish(_cartesian_move(start.to_msg()))
         spin(DURATION + 2.0)
@@ -102,28 +119,47 @@ def main(argv=None):
         names = list(ff.joint_names)
         w.writerow(['t'] + [f'{k}_{n}' for k in ('q', 'qd', 'qdd', 'tau') for n in names])
         for p in ff.points:
-            w.writerow([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
-                        *p.positions, *p.velocities, *p.accelerations, *p.effort])
+            w.writerow(
+                [
+                    p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
+                    *p.positions,
+                    *p.velocities,
+                    *p.accelerations,
+                    *p.effort,
+                ]
+            )
 
     # The playback stream, matched by stamp: JointState (q, qd) + EffortComponents (eq 7 split).
     t0 = start.nanoseconds
     states = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: m for m in got['state']}
-    rows = sorted((k, m) for m in got['effort']
-                  if (k := m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) in states)
+    rows = sorted(
+        (k, m)
+        for m in got['effort']
+        if (k := m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) in states
+    )
     t = np.array([(k - t0) * 1e-9 for k, _ in rows])
     q = np.array([states[k].position for k, _ in rows])
     qd = np.array([states[k].velocity for k, _ in rows])
-    eff = pt.Effort(*(np.array([getattr(m, part) for _, m in rows])
-                      for part in ('total', 'inertial', 'velocity', 'gravity')))
+    eff = pt.Effort(
+        *(
+            np.array([getattr(m, part) for _, m in rows])
+            for part in ('total', 'inertial', 'velocity', 'gravity')
+        )
+    )
     robot = pt.load_robot()
     traj = pt.Trajectory(t, q, qd, np.full_like(q, np.nan), pt.forward_kinematics(robot, q))
     move = analysis.Move(traj, eff, analysis.summarize_move(t, qd, eff.total), PAYLOAD)
-    analysis.plot_move(out / 'demo_ros_torques.png', move,
-                       title=f'PT1300 over ROS: {len(t)} playback samples, payload {PAYLOAD:g} kg')
+    analysis.plot_move(
+        out / 'demo_ros_torques.png',
+        move,
+        title=f'PT1300 over ROS: {len(t)} playback samples, payload {PAYLOAD:g} kg',
+    )
     s = move.summary
-    print(f'demo-ros: {len(ff.points)}-point feedforward trajectory, {len(t)} playback samples; '
-          f'peak |tau2| {s.peak_torque[1]:.0f} N m at {s.peak_time[1]:.3f} s, peak |tau3| '
-          f'{s.peak_torque[2]:.0f} N m at {s.peak_time[2]:.3f} s')
+    print(
+        f'demo-ros: {len(ff.points)}-point feedforward trajectory, {len(t)} playback samples; '
+        f'peak |tau2| {s.peak_torque[1]:.0f} N m at {s.peak_time[1]:.3f} s, peak |tau3| '
+        f'{s.peak_torque[2]:.0f} N m at {s.peak_time[2]:.3f} s'
+    )
     print(f'demo-ros: wrote {out / "demo_ros_torques.png"} and {out / "demo_ros_feedforward.csv"}')
     return 0
 

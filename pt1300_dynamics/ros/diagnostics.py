@@ -12,6 +12,7 @@ rules are testable without rclpy. Levels follow diagnostic_updater's meaning:
 The median is per period, so one long trajectory (0.1 s for 50 000 points) does not flag a
 period of setpoints; its time shows in ``compute_ms_max``.
 """
+
 from __future__ import annotations
 
 import math
@@ -58,14 +59,14 @@ class Accounting:
         self.thresholds = Thresholds() if thresholds is None else thresholds
         self.log_period = log_period
         self._clock = clock
-        self.received = 0         # input messages
-        self.published = 0        # output messages
-        self.rejected = 0         # input messages refused
+        self.received = 0  # input messages
+        self.published = 0  # output messages
+        self.rejected = 0  # input messages refused
         self.rejected_by_kind = {}
         self.last_rejection = ''  # 'kind: reason'
         self._period_in = self._period_rejected = 0
         self._period_times = []
-        self._all_times = []      # s per accepted message, the last 1000
+        self._all_times = []  # s per accepted message, the last 1000
         self._last_log = {}
         self._suppressed = {}
 
@@ -115,9 +116,12 @@ class Accounting:
             problems.append(f'median compute {median_ms:.3g} ms per message')
         times = np.array(self._all_times[-1000:])
         values = {
-            'messages_in': self.received, 'messages_out': self.published,
-            'rejected': self.rejected, 'last_rejection': self.last_rejection,
-            'period_messages_in': n_in, 'period_rejected': n_bad,
+            'messages_in': self.received,
+            'messages_out': self.published,
+            'rejected': self.rejected,
+            'last_rejection': self.last_rejection,
+            'period_messages_in': n_in,
+            'period_rejected': n_bad,
             'compute_ms_median': f'{1e3 * np.median(times):.4f}' if times.size else '',
             'compute_ms_max': f'{1e3 * times.max():.4f}' if times.size else '',
         }

@@ -18,6 +18,7 @@ setpoint ~50 us without subscribers, up to ~200 us with a reliable reader on eac
 time to recover from a burst no longer depends on how much faster than the stream the node is
 (docs/RELIABILITY.md). Every setpoint is still answered, with its own stamp.
 """
+
 from __future__ import annotations
 
 import time
@@ -88,8 +89,9 @@ class Dispatcher:
         lim = settings.robot.limits
         q = 0.5 * (lim.position_lower + lim.position_upper)
         validate.checked_torque_rows(settings.robot, [q.tolist()], [[0.0] * 4], [[0.0] * 4])
-        engine.trajectory(settings, JointPoints(np.array([0.0, 0.01]), np.stack([q, q]),
-                                                None, None))
+        engine.trajectory(
+            settings, JointPoints(np.array([0.0, 0.01]), np.stack([q, q]), None, None)
+        )
         pt.forward_kinematics(settings.robot, q)
         pt.check_joint_limits(settings.robot, q)
 
@@ -105,8 +107,11 @@ class Dispatcher:
         seq, settings = self.engine.arrive()
         if count >= 2 and self.worker is not None:
             for _ in self.worker.submit(seq, count, (check, msg, settings)):
-                self.reject('superseded', 'a newer trajectory arrived while this one waited '
-                                          'for the worker (at most max_points points wait)')
+                self.reject(
+                    'superseded',
+                    'a newer trajectory arrived while this one waited '
+                    'for the worker (at most max_points points wait)',
+                )
             return False
         try:
             inp = check(msg, settings)
@@ -122,12 +127,14 @@ class Dispatcher:
 
     def _setpoint(self, seq, settings, inp):
         h = inp.header
-        t = (self.outputs.now_ns() * 1e-9 if h.is_zero() else h.sec + h.nanosec * 1e-9) \
-            + float(inp.points.t[0])
+        t = (self.outputs.now_ns() * 1e-9 if h.is_zero() else h.sec + h.nanosec * 1e-9) + float(
+            inp.points.t[0]
+        )
         answer, replaced = self.engine.setpoints(seq, settings, inp.points, [t])
         self.ended(replaced)
-        self.outputs.publish_states([h.sec], [h.nanosec], h.frame_id, answer.q, answer.qd,
-                                    answer.effort)
+        self.outputs.publish_states(
+            [h.sec], [h.nanosec], h.frame_id, answer.q, answer.qd, answer.effort
+        )
 
     def raw(self, messages):
         """One pass: serialized JointTrajectory messages (bytes), answered in arrival order."""
@@ -152,8 +159,9 @@ class Dispatcher:
                     self._one_raw(data)
             else:
                 rows = batches[k].rows
-                self._setpoints(batches[k], [n for n, r in enumerate(rows) if i <= r < j],
-                                messages, start)
+                self._setpoints(
+                    batches[k], [n for n, r in enumerate(rows) if i <= r < j], messages, start
+                )
             i = j
 
     def _one_raw(self, data):
@@ -167,8 +175,12 @@ class Dispatcher:
             self.accounting.message_in()
             self.reject('malformed', str(exc))
             return
-        if self.message(lambda d, s: validate.joint_trajectory_bytes(d, s, small), data,
-                        len(small)) and len(small) == 1:
+        if (
+            self.message(
+                lambda d, s: validate.joint_trajectory_bytes(d, s, small), data, len(small)
+            )
+            and len(small) == 1
+        ):
             self.reader.learn(small)
 
     def _setpoints(self, batch, pick, messages, start):
@@ -199,8 +211,7 @@ class Dispatcher:
             return
         self.accounting.message_in(len(rows))
         self.ended(replaced)
-        self.outputs.publish_states(sec, nsec, batch.frame_id, answer.q, answer.qd,
-                                    answer.effort)
+        self.outputs.publish_states(sec, nsec, batch.frame_id, answer.q, answer.qd, answer.effort)
         self.accounting.computed(time.perf_counter() - start, len(rows))
 
     def reject(self, kind, reason):
@@ -226,8 +237,10 @@ class Dispatcher:
         large = False
         for result in results:
             if isinstance(result, Failed):
-                self.outputs.failed(f'trajectory computation failed (a bug: please report it); '
-                                    f'nothing published:\n{result.traceback}')
+                self.outputs.failed(
+                    f'trajectory computation failed (a bug: please report it); '
+                    f'nothing published:\n{result.traceback}'
+                )
                 self.reject('internal', result.traceback.strip().splitlines()[-1])
             elif result.error is not None:
                 self.reject(result.error.kind, str(result.error))
@@ -243,8 +256,11 @@ class Dispatcher:
         """A published answer: counted, and played back unless a newer message took effect."""
         header, answer, _ = computed
         self.accounting.messages_out(1)
-        start_ns = (self.outputs.now_ns() if header.is_zero()
-                    else header.sec * 1_000_000_000 + header.nanosec)
+        start_ns = (
+            self.outputs.now_ns()
+            if header.is_zero()
+            else header.sec * 1_000_000_000 + header.nanosec
+        )
         started, replaced = self.engine.start_playback(seq, answer, header, start_ns)
         if started:
             self.outputs.playback_started()
@@ -272,8 +288,14 @@ class Dispatcher:
         if sample is None:
             return None
         sec, nanosec = divmod(sample.stamp_ns, 1_000_000_000)
-        self.outputs.publish_states([sec], [nanosec], sample.header.frame_id, sample.q[None],
-                                    sample.qd[None], _one_row(sample.effort))
+        self.outputs.publish_states(
+            [sec],
+            [nanosec],
+            sample.header.frame_id,
+            sample.q[None],
+            sample.qd[None],
+            _one_row(sample.effort),
+        )
         if sample.finished is not None:
             self.ended(sample.finished)
         return sample

@@ -19,6 +19,7 @@ rules it keeps:
 - **Playback**: the trajectory's knots sampled when asked (quintic Hermite), torques with the
   trajectory's robot; the last point once, then it ends.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -36,18 +37,25 @@ from pt1300_dynamics.interpolation import (
 from pt1300_dynamics.kinematics import as_rows
 from pt1300_dynamics.ros.validate import InputError, checked_torque_rows, checked_torques
 
-__all__ = ['Settings', 'Setpoint', 'TrajectoryAnswer', 'Playback', 'PlaybackSample',
-           'FeedforwardEngine', 'trajectory']
+__all__ = [
+    'Settings',
+    'Setpoint',
+    'TrajectoryAnswer',
+    'Playback',
+    'PlaybackSample',
+    'FeedforwardEngine',
+    'trajectory',
+]
 
 
 class Settings(NamedTuple):
     """What a message is answered with, as it was when the message arrived."""
 
-    robot: object            # Robot, with the payload in force
-    names: tuple             # joint names in the node's order
+    robot: object  # Robot, with the payload in force
+    names: tuple  # joint names in the node's order
     max_points: int
-    branch: str              # IK branch for Cartesian input
-    resample_period: float   # s; 0 keeps the input's points
+    branch: str  # IK branch for Cartesian input
+    resample_period: float  # s; 0 keeps the input's points
 
 
 class Setpoint(NamedTuple):
@@ -113,8 +121,9 @@ def trajectory(settings, points):
     period = settings.resample_period
     try:
         with np.errstate(over='ignore', invalid='ignore'):
-            ff = feedforward_trajectory(settings.robot, t, q, qd, qdd, period=period,
-                                        max_points=settings.max_points)
+            ff = feedforward_trajectory(
+                settings.robot, t, q, qd, qdd, period=period, max_points=settings.max_points
+            )
     except ValueError as exc:  # the grid would be larger than max_points
         raise InputError('too_many_points', f'resampled every {period:g} s: {exc}') from None
     checked_torques(settings.robot, *ff.points[1:], effort=ff.effort)
@@ -133,8 +142,8 @@ class FeedforwardEngine:
 
     def __init__(self, settings):
         self._settings = settings
-        self._seq = 0          # arrival number of the latest input message
-        self._effective = 0    # arrival number of the latest one that took effect
+        self._seq = 0  # arrival number of the latest input message
+        self._effective = 0  # arrival number of the latest one that took effect
         self.stream = StreamDifferentiator()
         self.playback = None
 
@@ -170,8 +179,9 @@ class FeedforwardEngine:
         (:class:`InputError`) changes nothing. :meth:`setpoints` with one row.
         """
         answer, replaced = self.setpoints(seq, settings, points, [float(t)])
-        return Setpoint(answer.q[0], answer.qd[0], answer.qdd[0],
-                        pt.Effort(*(e[0] for e in answer.effort))), replaced
+        return Setpoint(
+            answer.q[0], answer.qd[0], answer.qdd[0], pt.Effort(*(e[0] for e in answer.effort))
+        ), replaced
 
     def setpoints(self, seq, settings, points, t):
         """Answer checked one-point messages, in arrival order, in one computation.
@@ -212,8 +222,10 @@ class FeedforwardEngine:
             return False, None
         self._effective = seq
         self.stream.reset()
-        replaced, self.playback = self.playback, Playback(header, answer.knots, int(start_ns),
-                                                          answer.robot)
+        replaced, self.playback = (
+            self.playback,
+            Playback(header, answer.knots, int(start_ns), answer.robot),
+        )
         return True, replaced
 
     def stop_playback(self):
@@ -240,5 +252,6 @@ class FeedforwardEngine:
         q, qd, qdd = sample_quintic(t, play.knots.q, play.knots.qd, play.knots.qdd, elapsed)
         with np.errstate(over='ignore', invalid='ignore'):
             effort = pt.inverse_dynamics(play.robot, q, qd, qdd)
-        return PlaybackSample(play.start_ns + int(round(elapsed * 1e9)), play.header, q, qd,
-                              effort, finished)
+        return PlaybackSample(
+            play.start_ns + int(round(elapsed * 1e9)), play.header, q, qd, effort, finished
+        )

@@ -5,6 +5,7 @@ the playback timer, and turns the dispatcher's answers into messages: the stream
 bytes built from templates (:class:`~pt1300_dynamics.ros.convert.StateMessages`), the rest as
 message objects (:mod:`~pt1300_dynamics.ros.convert`).
 """
+
 from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -20,8 +21,9 @@ __all__ = ['NodeOutputs', 'qos']
 
 def qos(depth=10):
     """Reliable, keep-last ``depth``: every topic of the node."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE
+    )
 
 
 class NodeOutputs:
@@ -56,7 +58,8 @@ class NodeOutputs:
         self.pose_frame_id = p['frame_id']
         self.messages_out = messages_out
         self._messages = convert.StateMessages(
-            names, [names.index(n) for n in p['effort_command_joints']])
+            names, [names.index(n) for n in p['effort_command_joints']]
+        )
         # The state answers as deep as the input: after a long block the node answers the
         # queued setpoints in a burst, and a reliable keep-last writer overwrites what a reader
         # has not acknowledged yet.
@@ -69,12 +72,14 @@ class NodeOutputs:
             'pose': make(convert.PoseStamped, p['pose_topic'], deep),
             'effort': make(convert.EffortComponents, p['effort_components_topic'], deep),
             'trajectory': (self._writer.create_publisher if self._writer else make)(
-                JointTrajectory, p['trajectory_topic'], qos()),
+                JointTrajectory, p['trajectory_topic'], qos()
+            ),
             'diagnostics': make(DiagnosticArray, p['diagnostics_topic'], qos()),
         }
         if p['effort_command_topic']:
-            self.publishers['effort_command'] = make(Float64MultiArray,
-                                                     p['effort_command_topic'], deep)
+            self.publishers['effort_command'] = make(
+                Float64MultiArray, p['effort_command_topic'], deep
+            )
         self._playback_timer = node.create_timer(1.0 / p['publish_rate'], on_playback_tick)
         self._playback_timer.cancel()
 
@@ -83,8 +88,15 @@ class NodeOutputs:
         """State, effort split and pose of m answers (m stamps, m rows of 4), as bytes."""
         pub = self.publishers
         states, splits, poses = self._messages.answers(
-            sec, nanosec, frame_id, self.pose_frame_id, q, qd, effort,
-            pt.forward_kinematics(self._robot(), q))
+            sec,
+            nanosec,
+            frame_id,
+            self.pose_frame_id,
+            q,
+            qd,
+            effort,
+            pt.forward_kinematics(self._robot(), q),
+        )
         # The torque a controller waits for first; the pose (FK, geometry only) after it.
         for state, split, pose in zip(states, splits, poses):
             pub['state'].publish(state)
@@ -94,8 +106,9 @@ class NodeOutputs:
 
     def publish_trajectory(self, names, inp, answer):
         # from the worker thread: bytes are written without the GIL (runtime.publish_serialized)
-        runtime.publish_serialized(self.publishers['trajectory'],
-                                   convert.feedforward_trajectory(names, inp, answer))
+        runtime.publish_serialized(
+            self.publishers['trajectory'], convert.feedforward_trajectory(names, inp, answer)
+        )
 
     def playback_started(self):
         self._playback_timer.reset()
@@ -121,8 +134,9 @@ class NodeOutputs:
         self._playback_timer.cancel()
 
     def diagnostics(self, report, name, hardware_id):
-        self.publishers['diagnostics'].publish(convert.diagnostics(
-            report, name, hardware_id, self._node.get_clock().now().to_msg()))
+        self.publishers['diagnostics'].publish(
+            convert.diagnostics(report, name, hardware_id, self._node.get_clock().now().to_msg())
+        )
 
     def close(self):
         """Destroy the trajectory's own participant (after the worker stopped publishing)."""

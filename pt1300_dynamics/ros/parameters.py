@@ -6,13 +6,23 @@ describe`` shows the constraints, and rclpy itself refuses out-of-range values) 
 validator, :func:`check`, used at start-up and by the node's on-set callback. ROS-free except
 :func:`descriptor`, which imports rcl_interfaces when called.
 """
+
 from __future__ import annotations
 
 import math
 from typing import NamedTuple
 
-__all__ = ['Param', 'TABLE', 'TOPICS', 'ENGINE_SETTINGS', 'by_name', 'check', 'refusal',
-           'descriptor', 'declare']
+__all__ = [
+    'Param',
+    'TABLE',
+    'TOPICS',
+    'ENGINE_SETTINGS',
+    'by_name',
+    'check',
+    'refusal',
+    'descriptor',
+    'declare',
+]
 
 
 class Param(NamedTuple):
@@ -48,67 +58,166 @@ TOPICS = {
 }
 
 # Run-time settable parameters that are a field of the engine's Settings (ros/engine.py).
-ENGINE_SETTINGS = {'max_points': 'max_points', 'ik_branch': 'branch',
-                   'resample_period': 'resample_period'}
+ENGINE_SETTINGS = {
+    'max_points': 'max_points',
+    'ik_branch': 'branch',
+    'resample_period': 'resample_period',
+}
 
 TABLE = (
-    Param('robot_config', '', 'Robot YAML (geometry, bodies, limits); empty: the packaged '
-          'config/pt1300.yaml. The only file a parameter or message can name'),
+    Param(
+        'robot_config',
+        '',
+        'Robot YAML (geometry, bodies, limits); empty: the packaged '
+        'config/pt1300.yaml. The only file a parameter or message can name',
+    ),
     Param('model', 'full', 'Body set of the robot YAML', choices=('full', 'paper')),
     Param('payload_mass_max', 5000.0, 'Largest payload_mass accepted, kg', low=0.0, high=1e5),
-    Param('payload_mass', None, 'Payload at the TCP, kg (default: the robot YAML); settable at '
-          'run time, applies whole from the next message; at most payload_mass_max',
-          read_only=False, low=0.0, high=1e5, kind=float),
-    Param('joint_names', None, 'Joint names in messages: waist, main arm, forearm, wrist '
-          '(default: the robot YAML)', kind=list),
-    Param('frame_id', 'base_link', 'frame_id of feedforward/pose (the robot base frame)',
-          read_only=False),
-    Param('publish_rate', 500.0, 'Playback rate of a multi-point trajectory on the state '
-          'topics, Hz', low=1.0, high=10000.0),
-    Param('max_points', 50000, 'Largest trajectory accepted, points; longer ones are refused '
-          'whole', read_only=False, low=1, high=10_000_000),
-    Param('max_plan_samples', 100000, 'Largest plan_move answer, samples (duration / '
-          'sample_period + 1); larger requests are refused before anything is allocated',
-          low=2, high=10_000_000),
-    Param('ik_branch', 'elbow_up', 'IK branch for cartesian_trajectory and the services',
-          read_only=False, choices=('elbow_up', 'elbow_down')),
-    Param('executor', 'events', 'rclpy executor driving the node: EventsExecutor in a '
-          'spin_once loop, or the wait-set SingleThreadedExecutor',
-          choices=('events', 'single_threaded')),
-    Param('input_depth', 200, 'Keep-last depth of the joint_trajectory subscription '
-          '(reliable): setpoints that may wait while the node is held up or slowed down; '
-          'beyond it the oldest are overwritten', low=1, high=10_000),
-    Param('trajectory_worker', True, 'Compute multi-point trajectories on a worker thread, so '
-          'that a long one does not hold up the setpoint stream; false: in the executor '
-          'thread'),
-    Param('trajectory_participant', True, 'Publish the feedforward trajectory from a DDS '
-          'participant of its own (a second rclpy context; node <name>_trajectory_writer, '
-          'the topic resolved by this node): Fast DDS makes the other writers of a participant '
-          'wait while it writes a large answer (a 50 000-point one held the setpoint answers up '
-          'for 94-179 ms here, docs/NODE.md); false: from this node'),
-    Param('diagnostics_period', 1.0, 'Period of the diagnostics message, s', low=0.01,
-          high=60.0),
-    Param('diagnostics_rejection_error', 0.5, 'Fraction of a period\'s input messages refused '
-          'from which diagnostics report ERROR (any refusal: WARN)', low=0.0, high=1.0),
-    Param('diagnostics_compute_warn_ms', 1.0, 'Median compute time per accepted message in a '
-          'period above which diagnostics report WARN, ms', low=0.0, high=1e6),
-    Param('diagnostics_compute_error_ms', 10.0, 'Median compute time per accepted message in '
-          'a period above which diagnostics report ERROR, ms', low=0.0, high=1e6),
-    Param('resample_period', 0.004, 'Largest step of the published feedforward trajectory, s: '
-          'each segment between input points is split into equal steps no longer than this '
-          '(the input points kept), with the Kane torque at every point, so a JTC\'s linear '
-          'effort interpolation stays within 0.1 % of the peak torque (docs/FEEDFORWARD.md); '
-          '0 publishes the input points only', read_only=False, low=0.0, high=1.0),
-    Param('effort_command_topic', '', 'std_msgs/Float64MultiArray of the playback torques at '
-          'publish_rate, for an effort controller (e.g. /effort_controller/commands); empty: '
-          'off. Feedforward only: the cell\'s feedback loop stays the controller\'s'),
-    Param('effort_command_joints', None, 'Joint order of effort_command_topic (the effort '
-          'controller\'s joints; default: joint_names)', kind=list),
-    Param('gc_freeze', True, 'Freeze the start-up heap for the garbage collector (gc.freeze) '
-          'before spinning: keeps full collections short; false only to measure the '
-          'difference'),
-) + tuple(Param(name, default, f'Topic name ({default} by default)')
-          for name, default in TOPICS.items())
+    Param(
+        'payload_mass',
+        None,
+        'Payload at the TCP, kg (default: the robot YAML); settable at '
+        'run time, applies whole from the next message; at most payload_mass_max',
+        read_only=False,
+        low=0.0,
+        high=1e5,
+        kind=float,
+    ),
+    Param(
+        'joint_names',
+        None,
+        'Joint names in messages: waist, main arm, forearm, wrist (default: the robot YAML)',
+        kind=list,
+    ),
+    Param(
+        'frame_id',
+        'base_link',
+        'frame_id of feedforward/pose (the robot base frame)',
+        read_only=False,
+    ),
+    Param(
+        'publish_rate',
+        500.0,
+        'Playback rate of a multi-point trajectory on the state topics, Hz',
+        low=1.0,
+        high=10000.0,
+    ),
+    Param(
+        'max_points',
+        50000,
+        'Largest trajectory accepted, points; longer ones are refused whole',
+        read_only=False,
+        low=1,
+        high=10_000_000,
+    ),
+    Param(
+        'max_plan_samples',
+        100000,
+        'Largest plan_move answer, samples (duration / '
+        'sample_period + 1); larger requests are refused before anything is allocated',
+        low=2,
+        high=10_000_000,
+    ),
+    Param(
+        'ik_branch',
+        'elbow_up',
+        'IK branch for cartesian_trajectory and the services',
+        read_only=False,
+        choices=('elbow_up', 'elbow_down'),
+    ),
+    Param(
+        'executor',
+        'events',
+        'rclpy executor driving the node: EventsExecutor in a '
+        'spin_once loop, or the wait-set SingleThreadedExecutor',
+        choices=('events', 'single_threaded'),
+    ),
+    Param(
+        'input_depth',
+        200,
+        'Keep-last depth of the joint_trajectory subscription '
+        '(reliable): setpoints that may wait while the node is held up or slowed down; '
+        'beyond it the oldest are overwritten',
+        low=1,
+        high=10_000,
+    ),
+    Param(
+        'trajectory_worker',
+        True,
+        'Compute multi-point trajectories on a worker thread, so '
+        'that a long one does not hold up the setpoint stream; false: in the executor '
+        'thread',
+    ),
+    Param(
+        'trajectory_participant',
+        True,
+        'Publish the feedforward trajectory from a DDS '
+        'participant of its own (a second rclpy context; node <name>_trajectory_writer, '
+        'the topic resolved by this node): Fast DDS makes the other writers of a participant '
+        'wait while it writes a large answer (a 50 000-point one held the setpoint answers up '
+        'for 94-179 ms here, docs/NODE.md); false: from this node',
+    ),
+    Param('diagnostics_period', 1.0, 'Period of the diagnostics message, s', low=0.01, high=60.0),
+    Param(
+        'diagnostics_rejection_error',
+        0.5,
+        "Fraction of a period's input messages refused "
+        'from which diagnostics report ERROR (any refusal: WARN)',
+        low=0.0,
+        high=1.0,
+    ),
+    Param(
+        'diagnostics_compute_warn_ms',
+        1.0,
+        'Median compute time per accepted message in a '
+        'period above which diagnostics report WARN, ms',
+        low=0.0,
+        high=1e6,
+    ),
+    Param(
+        'diagnostics_compute_error_ms',
+        10.0,
+        'Median compute time per accepted message in '
+        'a period above which diagnostics report ERROR, ms',
+        low=0.0,
+        high=1e6,
+    ),
+    Param(
+        'resample_period',
+        0.004,
+        'Largest step of the published feedforward trajectory, s: '
+        'each segment between input points is split into equal steps no longer than this '
+        "(the input points kept), with the Kane torque at every point, so a JTC's linear "
+        'effort interpolation stays within 0.1 % of the peak torque (docs/FEEDFORWARD.md); '
+        '0 publishes the input points only',
+        read_only=False,
+        low=0.0,
+        high=1.0,
+    ),
+    Param(
+        'effort_command_topic',
+        '',
+        'std_msgs/Float64MultiArray of the playback torques at '
+        'publish_rate, for an effort controller (e.g. /effort_controller/commands); empty: '
+        "off. Feedforward only: the cell's feedback loop stays the controller's",
+    ),
+    Param(
+        'effort_command_joints',
+        None,
+        'Joint order of effort_command_topic (the effort '
+        "controller's joints; default: joint_names)",
+        kind=list,
+    ),
+    Param(
+        'gc_freeze',
+        True,
+        'Freeze the start-up heap for the garbage collector (gc.freeze) '
+        'before spinning: keeps full collections short; false only to measure the '
+        'difference',
+    ),
+) + tuple(
+    Param(name, default, f'Topic name ({default} by default)') for name, default in TOPICS.items()
+)
 
 _BY_NAME = {p.name: p for p in TABLE}
 
@@ -127,21 +236,30 @@ def check(name, value, high=None):
         return ''
     high = p.high if high is None else high
     if p.type is float and isinstance(value, (int, float)) and not isinstance(value, bool):
-        if not math.isfinite(value) or (p.low is not None and value < p.low) or \
-                (high is not None and value > high):
+        if (
+            not math.isfinite(value)
+            or (p.low is not None and value < p.low)
+            or (high is not None and value > high)
+        ):
             return f'{name} must be a finite number in [{p.low:g}, {high:g}], got {value!r}'
     elif p.type is int and isinstance(value, int) and not isinstance(value, bool):
         if (p.low is not None and value < p.low) or (high is not None and value > high):
             return f'{name} must be an integer in [{p.low}, {high}], got {value!r}'
     elif p.type is list and isinstance(value, (list, tuple)):
-        if name == 'joint_names' and (len(value) != 4 or len(set(value)) != 4
-                                      or not all(isinstance(v, str) and v for v in value)):
+        if name == 'joint_names' and (
+            len(value) != 4
+            or len(set(value)) != 4
+            or not all(isinstance(v, str) and v for v in value)
+        ):
             return f'joint_names: expected 4 distinct non-empty names, got {list(value)!r}'
         if name == 'effort_command_joints' and (
-                not 1 <= len(value) <= 4 or len(set(value)) != len(value)
-                or not all(isinstance(v, str) and v for v in value)):
-            return f'effort_command_joints: expected 1 to 4 distinct joint names, got ' \
-                   f'{list(value)!r}'
+            not 1 <= len(value) <= 4
+            or len(set(value)) != len(value)
+            or not all(isinstance(v, str) and v for v in value)
+        ):
+            return (
+                f'effort_command_joints: expected 1 to 4 distinct joint names, got {list(value)!r}'
+            )
     elif not isinstance(value, p.type) or (p.type is not bool and isinstance(value, bool)):
         return f'{name} must be a {p.type.__name__}, got {value!r}'
     if p.choices and value not in p.choices:
@@ -171,15 +289,20 @@ def descriptor(p, high=None):
         ParameterDescriptor,
         ParameterType,
     )
-    types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
-             list: ParameterType.PARAMETER_STRING_ARRAY}
-    d = ParameterDescriptor(name=p.name, type=types[p.type], description=p.description,
-                            read_only=p.read_only)
+
+    types = {
+        bool: ParameterType.PARAMETER_BOOL,
+        int: ParameterType.PARAMETER_INTEGER,
+        float: ParameterType.PARAMETER_DOUBLE,
+        str: ParameterType.PARAMETER_STRING,
+        list: ParameterType.PARAMETER_STRING_ARRAY,
+    }
+    d = ParameterDescriptor(
+        name=p.name, type=types[p.type], description=p.description, read_only=p.read_only
+    )
     high = p.high if high is None else high
     if p.type is float and p.low is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(p.low),
-                                                     to_value=float(high))]
+        d.floating_point_range = [FloatingPointRange(from_value=float(p.low), to_value=float(high))]
     elif p.type is int and p.low is not None:
         d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(high), step=1)]
     if p.choices:
@@ -194,9 +317,11 @@ def declare(node, load_robot):
     robot, ``load_robot(path_or_None, model)``: called between the two passes. A value the
     table refuses raises ValueError naming the parameter (start-up stops).
     """
+
     def one(p, default=None, high=None):
-        value = node.declare_parameter(p.name, p.default if default is None else default,
-                                       descriptor(p, high=high)).value
+        value = node.declare_parameter(
+            p.name, p.default if default is None else default, descriptor(p, high=high)
+        ).value
         reason = check(p.name, value, high=high)
         if reason:
             raise ValueError(f'parameter {reason}')
@@ -204,13 +329,15 @@ def declare(node, load_robot):
 
     out = {p.name: one(p) for p in TABLE if p.default is not None}
     robot = load_robot(out['robot_config'] or None, model=out['model'])
-    out['payload_mass'] = one(_BY_NAME['payload_mass'], float(robot.payload_mass),
-                              high=out['payload_mass_max'])
+    out['payload_mass'] = one(
+        _BY_NAME['payload_mass'], float(robot.payload_mass), high=out['payload_mass_max']
+    )
     out['joint_names'] = one(_BY_NAME['joint_names'], list(robot.joint_names))
-    out['effort_command_joints'] = one(_BY_NAME['effort_command_joints'],
-                                       list(out['joint_names']))
+    out['effort_command_joints'] = one(_BY_NAME['effort_command_joints'], list(out['joint_names']))
     unknown = [n for n in out['effort_command_joints'] if n not in out['joint_names']]
     if unknown:
-        raise ValueError(f'parameter effort_command_joints: unknown joint(s) {unknown}; the '
-                         f'joints are {list(out["joint_names"])}')
+        raise ValueError(
+            f'parameter effort_command_joints: unknown joint(s) {unknown}; the '
+            f'joints are {list(out["joint_names"])}'
+        )
     return out, robot

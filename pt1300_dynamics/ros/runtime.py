@@ -2,6 +2,7 @@
 
 None of it changes an answer; each measured reason is in docs/NODE.md ("Latency", "Memory").
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -10,9 +11,21 @@ import time
 
 from pt1300_dynamics import model
 
-__all__ = ['EXECUTORS', 'SWITCH_INTERVAL', 'TRIM_POINTS', 'MMAP_THRESHOLD', 'FASTDDS_ENV',
-           'GcPauses', 'fix_mmap_threshold', 'settle_heap', 'trim_heap', 'spin', 'take_queued',
-           'publish_serialized', 'use_fastdds_profile']
+__all__ = [
+    'EXECUTORS',
+    'SWITCH_INTERVAL',
+    'TRIM_POINTS',
+    'MMAP_THRESHOLD',
+    'FASTDDS_ENV',
+    'GcPauses',
+    'fix_mmap_threshold',
+    'settle_heap',
+    'trim_heap',
+    'spin',
+    'take_queued',
+    'publish_serialized',
+    'use_fastdds_profile',
+]
 
 EXECUTORS = ('events', 'single_threaded')
 # Python switches threads every 5 ms by default: while the worker runs Python code, a message
@@ -24,8 +37,11 @@ TRIM_POINTS = 10_000  # trim the heap after trajectories at least this long (~1 
 # 1.6 MB arrays, 8.4 MB out) go back to the OS whichever thread frees them, and when.
 MMAP_THRESHOLD = 1 << 20
 # Set, any of these means the user configures Fast DDS: the node's profile is then not used.
-FASTDDS_ENV = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
-               'RMW_FASTRTPS_USE_QOS_FROM_XML')
+FASTDDS_ENV = (
+    'FASTRTPS_DEFAULT_PROFILES_FILE',
+    'FASTDDS_DEFAULT_PROFILES_FILE',
+    'RMW_FASTRTPS_USE_QOS_FROM_XML',
+)
 
 
 class GcPauses:
@@ -108,6 +124,7 @@ def trim_heap():
 
 def _load_libc():
     import ctypes
+
     try:
         return [ctypes.CDLL(None)]
     except OSError:
@@ -126,8 +143,10 @@ def spin(node, executor_name):
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+
     if executor_name == 'events':
         from rclpy.experimental import EventsExecutor
+
         executor = EventsExecutor(context=node.context)
     else:
         executor = SingleThreadedExecutor(context=node.context)
@@ -176,25 +195,32 @@ class WriterParticipant:
     def __init__(self, node):
         import rclpy
         from rclpy.context import Context
+
         self._main = node
         self.context = Context()
         rclpy.init(args=[], context=self.context, domain_id=node.context.get_domain_id())
         try:
             self.node = rclpy.create_node(
-                node.get_name() + self.SUFFIX, namespace=node.get_namespace(),
-                context=self.context, use_global_arguments=False,
-                start_parameter_services=False, enable_rosout=False)
+                node.get_name() + self.SUFFIX,
+                namespace=node.get_namespace(),
+                context=self.context,
+                use_global_arguments=False,
+                start_parameter_services=False,
+                enable_rosout=False,
+            )
         except BaseException:
             rclpy.try_shutdown(context=self.context)
             raise
 
     def create_publisher(self, msg_type, topic, qos_profile):
         """A publisher on ``topic`` as the main node resolves it (remapped, namespaced)."""
-        return self.node.create_publisher(msg_type, self._main.resolve_topic_name(topic),
-                                          qos_profile)
+        return self.node.create_publisher(
+            msg_type, self._main.resolve_topic_name(topic), qos_profile
+        )
 
     def close(self):
         import rclpy
+
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
@@ -215,11 +241,13 @@ def publish_serialized(publisher, data):
     """
     if _RCL and isinstance(data, bytes):
         rcl, message_type = _RCL
-        message = message_type(ctypes.cast(ctypes.c_char_p(data), ctypes.c_void_p), len(data),
-                               len(data))
+        message = message_type(
+            ctypes.cast(ctypes.c_char_p(data), ctypes.c_void_p), len(data), len(data)
+        )
         with publisher.handle:
-            ret = rcl.rcl_publish_serialized_message(ctypes.c_void_p(publisher.handle.pointer),
-                                                     ctypes.byref(message), None)
+            ret = rcl.rcl_publish_serialized_message(
+                ctypes.c_void_p(publisher.handle.pointer), ctypes.byref(message), None
+            )
         if ret == 0:
             return True
         rcl.rcutils_reset_error()
@@ -229,20 +257,33 @@ def publish_serialized(publisher, data):
 
 def _load_rcl():
     """Librcl's ``rcl_publish_serialized_message`` and ``rcl_serialized_message_t``, or ()."""
+
     class Allocator(ctypes.Structure):  # rcutils_allocator_t
-        _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p),
-                    ('reallocate', ctypes.c_void_p), ('zero_allocate', ctypes.c_void_p),
-                    ('state', ctypes.c_void_p)]
+        _fields_ = [
+            ('allocate', ctypes.c_void_p),
+            ('deallocate', ctypes.c_void_p),
+            ('reallocate', ctypes.c_void_p),
+            ('zero_allocate', ctypes.c_void_p),
+            ('state', ctypes.c_void_p),
+        ]
 
     class SerializedMessage(ctypes.Structure):  # rcutils_uint8_array_t
-        _fields_ = [('buffer', ctypes.c_void_p), ('buffer_length', ctypes.c_size_t),
-                    ('buffer_capacity', ctypes.c_size_t), ('allocator', Allocator)]
+        _fields_ = [
+            ('buffer', ctypes.c_void_p),
+            ('buffer_length', ctypes.c_size_t),
+            ('buffer_capacity', ctypes.c_size_t),
+            ('allocator', Allocator),
+        ]
 
     try:
         import rclpy.impl.implementation_singleton  # noqa: F401  (loads librcl)
+
         rcl = ctypes.CDLL('librcl.so')
         rcl.rcl_publish_serialized_message.argtypes = [
-            ctypes.c_void_p, ctypes.POINTER(SerializedMessage), ctypes.c_void_p]
+            ctypes.c_void_p,
+            ctypes.POINTER(SerializedMessage),
+            ctypes.c_void_p,
+        ]
         rcl.rcl_publish_serialized_message.restype = ctypes.c_int32
         rcl.rcutils_reset_error.argtypes, rcl.rcutils_reset_error.restype = [], None
     except (ImportError, OSError, AttributeError):
@@ -263,13 +304,17 @@ def use_fastdds_profile(environ):
     participant reads the profile when it is created). The profile frees large samples when
     they leave the DDS histories (see the file and docs/NODE.md).
     """
-    if environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp' or \
-            any(name in environ for name in FASTDDS_ENV):
+    if environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp' or any(
+        name in environ for name in FASTDDS_ENV
+    ):
         return None
     try:
         path = str(model.packaged_config('fastdds_node.xml'))
     except FileNotFoundError:
         return None
-    environ.update(FASTRTPS_DEFAULT_PROFILES_FILE=path, FASTDDS_DEFAULT_PROFILES_FILE=path,
-                   RMW_FASTRTPS_USE_QOS_FROM_XML='1')
+    environ.update(
+        FASTRTPS_DEFAULT_PROFILES_FILE=path,
+        FASTDDS_DEFAULT_PROFILES_FILE=path,
+        RMW_FASTRTPS_USE_QOS_FROM_XML='1',
+    )
     return path

@@ -9,6 +9,7 @@ reason; FK/ID/loads outside the joint limits answer with a warning.
 The handlers read the node's state only through :class:`ServiceContext`, which the node
 creates and keeps current; nothing here reaches into the node.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -61,13 +62,18 @@ def register(node, ctx):
         PlanMove,
         SetPayload,
     )
+
     callbacks = {}
     for srv, name, handler in (
-            (ComputeFK, 'compute_fk', compute_fk), (ComputeIK, 'compute_ik', compute_ik),
-            (InverseDynamics, 'inverse_dynamics', inverse_dynamics),
-            (PlanMove, 'plan_move', plan_move), (MaxPayload, 'max_payload', max_payload),
-            (FastestMove, 'fastest_move', fastest_move),
-            (JointLoads, 'joint_loads', joint_loads), (SetPayload, 'set_payload', set_payload)):
+        (ComputeFK, 'compute_fk', compute_fk),
+        (ComputeIK, 'compute_ik', compute_ik),
+        (InverseDynamics, 'inverse_dynamics', inverse_dynamics),
+        (PlanMove, 'plan_move', plan_move),
+        (MaxPayload, 'max_payload', max_payload),
+        (FastestMove, 'fastest_move', fastest_move),
+        (JointLoads, 'joint_loads', joint_loads),
+        (SetPayload, 'set_payload', set_payload),
+    ):
         callbacks[name] = _answering(ctx, handler)
         node.create_service(srv, f'~/{name}', callbacks[name])
     return callbacks
@@ -75,12 +81,14 @@ def register(node, ctx):
 
 def _answering(ctx, handler):
     """A service callback: refusals (InputError, ValueError) become success=false + reason."""
+
     def callback(request, response):
         try:
             handler(ctx, request, response)
         except (InputError, ValueError) as exc:  # ConfigError, PlanningError are ValueErrors
             response.success, response.message = False, str(exc)
         return response
+
     return callback
 
 
@@ -90,8 +98,9 @@ def _state(ctx, request):
 
 
 def _payload(ctx, request):
-    return validate.payload_override(request.override_payload, request.payload_mass,
-                                     ctx.payload_max)
+    return validate.payload_override(
+        request.override_payload, request.payload_mass, ctx.payload_max
+    )
 
 
 def _line(ctx, request):
@@ -118,8 +127,11 @@ def compute_fk(ctx, request, response):
 
 def compute_ik(ctx, request, response):
     p = request.position
-    ik = pt.inverse_kinematics(ctx.robot(), [p.x, p.y, p.z, request.yaw],
-                               branch=validate.branch_of(request.branch, ctx.branch()))
+    ik = pt.inverse_kinematics(
+        ctx.robot(),
+        [p.x, p.y, p.z, request.yaw],
+        branch=validate.branch_of(request.branch, ctx.branch()),
+    )
     response.name = list(ctx.names)
     response.success, response.message = bool(ik.success), str(ik.reason)
     if ik.success:
@@ -139,12 +151,14 @@ def plan_move(ctx, request, response):
     start, goal, branch, mass = _line(ctx, request)
     dt = request.sample_period or 0.001
     validate.check_plan_size(request.duration, dt, ctx.max_plan_samples)
-    move = analysis.plan_move(ctx.robot(), start, goal, request.duration, dt=dt,
-                              payload_mass=mass, branch=branch)
+    move = analysis.plan_move(
+        ctx.robot(), start, goal, request.duration, dt=dt, payload_mass=mass, branch=branch
+    )
     traj, summary = move.trajectory, move.summary
     header = Header(frame_id=ctx.frame_id(), stamp=ctx.stamp())
     response.trajectory = convert.joint_trajectory(
-        header, ctx.names, traj.t, traj.q, traj.qd, traj.qdd, move.effort.total)
+        header, ctx.names, traj.t, traj.q, traj.qd, traj.qdd, move.effort.total
+    )
     response.peak_effort = convert.f64(summary.peak_torque)
     response.peak_effort_time = convert.f64(summary.peak_time)
     response.rms_effort = convert.f64(summary.rms_torque)
@@ -167,8 +181,9 @@ def max_payload(ctx, request, response):
 
 def fastest_move(ctx, request, response):
     start, goal, branch, mass = _line(ctx, request)
-    res = engineering.fastest_duration(ctx.robot(), start, goal, payload_mass=mass,
-                                       drive=request.include_drive, branch=branch)
+    res = engineering.fastest_duration(
+        ctx.robot(), start, goal, payload_mass=mass, drive=request.include_drive, branch=branch
+    )
     response.duration = res.duration
     response.binding_joint = ctx.names[res.joint]
     response.binding_limit = res.limit
@@ -187,8 +202,9 @@ def joint_loads(ctx, request, response):
         jl = pt.joint_loads(robot, q, qd, qdd, payload_mass=mass)
         wrench = pt.base_wrench(robot, q, qd, qdd, payload_mass=mass)
     if not (np.all(np.isfinite(jl.force)) and np.all(np.isfinite(jl.moment))):
-        raise InputError('not_finite', 'the loads are not finite (velocities or accelerations '
-                                       'too large)')
+        raise InputError(
+            'not_finite', 'the loads are not finite (velocities or accelerations too large)'
+        )
     bearing = pt.slewing_bearing_loads(wrench)
     response.hinge_names, response.hinge_kinds = list(jl.names), list(jl.kinds)
     response.hinge_point = _vectors(jl.point, Point)
@@ -202,8 +218,7 @@ def joint_loads(ctx, request, response):
     response.transmission_angle = convert.f64(jl.transmission_angle)
     response.foundation.force = _vectors([wrench.force], Vector3)[0]
     response.foundation.torque = _vectors([wrench.moment], Vector3)[0]
-    response.bearing_axial, response.bearing_radial = float(bearing.axial), \
-        float(bearing.radial)
+    response.bearing_axial, response.bearing_radial = float(bearing.axial), float(bearing.radial)
     response.bearing_tilting, response.bearing_yaw = float(bearing.tilting), float(bearing.yaw)
     response.success, response.message = True, _limit_warning(robot, q)
 
@@ -213,7 +228,8 @@ def set_payload(ctx, request, response):
     reason = parameters.check('payload_mass', float(p.m), high=ctx.payload_max)
     if reason:
         raise InputError('payload', reason)
-    payload = model.payload_from_moments(p.m, [p.com.x, p.com.y, p.com.z], p.ixx, p.ixy,
-                                         p.ixz, p.iyy, p.iyz, p.izz)
+    payload = model.payload_from_moments(
+        p.m, [p.com.x, p.com.y, p.com.z], p.ixx, p.ixy, p.ixz, p.iyy, p.iyz, p.izz
+    )
     ctx.apply_payload(payload)
     response.success, response.message = True, ''

@@ -26,6 +26,7 @@ A service request: joint vectors by name (empty names: node order) with matching
 finite values, a payload override inside [0, payload_mass_max], a known IK branch, a plan that
 fits ``max_plan_samples``.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,17 +39,47 @@ import pt1300_dynamics as pt
 from pt1300_dynamics.interpolation import JointPoints
 from pt1300_dynamics.ros import cdr, parameters
 
-__all__ = ['InputError', 'KINDS', 'Header', 'Input', 'joint_order', 'joint_trajectory',
-           'joint_trajectory_bytes', 'cartesian_trajectory', 'parse_joint_trajectory',
-           'parse_joint_trajectory_cdr', 'parse_cartesian_trajectory', 'check_positions',
-           'checked_torques', 'checked_torque_rows', 'joint_vector', 'request_state',
-           'payload_override', 'branch_of', 'line_request', 'check_plan_size',
-           'yaw_from_quaternion', 'duration_to_sec',
-           'Setpoints', 'SetpointReader']
+__all__ = [
+    'InputError',
+    'KINDS',
+    'Header',
+    'Input',
+    'joint_order',
+    'joint_trajectory',
+    'joint_trajectory_bytes',
+    'cartesian_trajectory',
+    'parse_joint_trajectory',
+    'parse_joint_trajectory_cdr',
+    'parse_cartesian_trajectory',
+    'check_positions',
+    'checked_torques',
+    'checked_torque_rows',
+    'joint_vector',
+    'request_state',
+    'payload_override',
+    'branch_of',
+    'line_request',
+    'check_plan_size',
+    'yaw_from_quaternion',
+    'duration_to_sec',
+    'Setpoints',
+    'SetpointReader',
+]
 
 # Input fault classes, as counted in the node's diagnostics.
-KINDS = ('empty', 'too_many_points', 'joint_names', 'array_length', 'not_finite', 'time',
-         'unreachable', 'limits', 'malformed', 'payload', 'branch')
+KINDS = (
+    'empty',
+    'too_many_points',
+    'joint_names',
+    'array_length',
+    'not_finite',
+    'time',
+    'unreachable',
+    'limits',
+    'malformed',
+    'payload',
+    'branch',
+)
 
 
 class InputError(ValueError):
@@ -92,8 +123,9 @@ def _joint_order(names, expected):
         raise InputError('joint_names', f'duplicate joint name(s) {dup}')
     unknown = [n for n in names if n not in expected]
     if unknown:
-        raise InputError('joint_names',
-                         f'unknown joint name(s) {unknown}; expected {list(expected)}')
+        raise InputError(
+            'joint_names', f'unknown joint name(s) {unknown}; expected {list(expected)}'
+        )
     missing = [n for n in expected if n not in names]
     if missing:
         raise InputError('joint_names', f'missing joint(s) {missing}; got {names}')
@@ -105,14 +137,16 @@ def _check_count(points, max_points):
     if n == 0:
         raise InputError('empty', 'trajectory has no points')
     if n > max_points:
-        raise InputError('too_many_points',
-                         f'trajectory has {n} points, max_points is {max_points}')
+        raise InputError(
+            'too_many_points', f'trajectory has {n} points, max_points is {max_points}'
+        )
     return n
 
 
 def _times(points):
-    return _check_times(np.fromiter((duration_to_sec(p.time_from_start) for p in points), float,
-                                    len(points)))
+    return _check_times(
+        np.fromiter((duration_to_sec(p.time_from_start) for p in points), float, len(points))
+    )
 
 
 def _check_times(t):
@@ -122,8 +156,11 @@ def _check_times(t):
         steps = np.diff(t)
         if not np.all(steps > 0.0):
             i = int(np.flatnonzero(~(steps > 0.0))[0])
-            raise InputError('time', f'time_from_start not strictly increasing at point {i + 1}: '
-                                     f'{t[i + 1]:.9f} s after {t[i]:.9f} s')
+            raise InputError(
+                'time',
+                f'time_from_start not strictly increasing at point {i + 1}: '
+                f'{t[i + 1]:.9f} s after {t[i]:.9f} s',
+            )
     return t
 
 
@@ -144,9 +181,12 @@ def _field(points, attr, width, optional):
 
 
 def _length_error(i, attr, got, width, optional):
-    raise InputError('array_length', f'point {i}: {attr} has {got} '
-                                     f'values, expected {width} (one per joint name)'
-                     + (' or none in every point' if optional else ''))
+    raise InputError(
+        'array_length',
+        f'point {i}: {attr} has {got} '
+        f'values, expected {width} (one per joint name)'
+        + (' or none in every point' if optional else ''),
+    )
 
 
 def _check_finite(out, attr):
@@ -170,8 +210,9 @@ def parse_joint_trajectory(msg, expected_names, max_points):
     qd = _field(points, 'velocities', width, optional=True)
     qdd = _field(points, 'accelerations', width, optional=True)
     t = _times(points)
-    return JointPoints(t, q, None if qd is None else qd[:, idx],
-                       None if qdd is None else qdd[:, idx])
+    return JointPoints(
+        t, q, None if qd is None else qd[:, idx], None if qdd is None else qdd[:, idx]
+    )
 
 
 def _cdr_field(traj, k, width, optional):
@@ -199,8 +240,9 @@ def parse_joint_trajectory_cdr(traj, expected_names, max_points):
     qd = _cdr_field(traj, 1, width, optional=True)
     qdd = _cdr_field(traj, 2, width, optional=True)
     t = _check_times(traj.tfs_sec + traj.tfs_nanosec * 1e-9)
-    return JointPoints(t, q, None if qd is None else qd[:, idx],
-                       None if qdd is None else qdd[:, idx])
+    return JointPoints(
+        t, q, None if qd is None else qd[:, idx], None if qdd is None else qdd[:, idx]
+    )
 
 
 def yaw_from_quaternion(x, y, z, w, tilt_tol=1e-6):
@@ -213,8 +255,9 @@ def yaw_from_quaternion(x, y, z, w, tilt_tol=1e-6):
         raise InputError('not_finite', f'rotation is not a quaternion: {[x, y, z, w]}')
     x, y, z, w = x / norm, y / norm, z / norm, w / norm
     if math.hypot(x, y) > tilt_tol:
-        raise InputError('unreachable', 'rotation tilts the tool (roll/pitch); the PT1300 TCP '
-                                        'only yaws about z')
+        raise InputError(
+            'unreachable', 'rotation tilts the tool (roll/pitch); the PT1300 TCP only yaws about z'
+        )
     return 2.0 * math.atan2(z, w)
 
 
@@ -228,12 +271,14 @@ def parse_cartesian_trajectory(robot, msg, max_points, branch):
     points = msg.points
     n = _check_count(points, max_points)
     if len(msg.joint_names) != 1:
-        raise InputError('joint_names', f'expected one joint name (the TCP), got '
-                                        f'{list(msg.joint_names)}')
+        raise InputError(
+            'joint_names', f'expected one joint name (the TCP), got {list(msg.joint_names)}'
+        )
     for i, p in enumerate(points):
         if len(p.transforms) != 1:
-            raise InputError('array_length', f'point {i}: {len(p.transforms)} transforms, '
-                                             'expected 1')
+            raise InputError(
+                'array_length', f'point {i}: {len(p.transforms)} transforms, expected 1'
+            )
     pose = np.empty((n, 4))
     for i, p in enumerate(points):
         tr = p.transforms[0].translation
@@ -251,8 +296,9 @@ def parse_cartesian_trajectory(robot, msg, max_points, branch):
     ik = pt.inverse_kinematics(robot, pose, branch=branch)
     if not np.all(ik.success):
         i = int(np.flatnonzero(~ik.success)[0])
-        raise InputError('unreachable', f'point {i} {np.round(pose[i], 6).tolist()}: '
-                                        f'{ik.reason[i]}')
+        raise InputError(
+            'unreachable', f'point {i} {np.round(pose[i], 6).tolist()}: {ik.reason[i]}'
+        )
     q = ik.q
     q[:, 3] = np.unwrap(q[:, 3])  # the wrist stays continuous across the yaw wrap
     qd = qdd = None
@@ -273,10 +319,17 @@ def _twists(points, attr):
         return None
     if lengths != {1}:
         i = next(i for i, p in enumerate(points) if len(getattr(p, attr)) != 1)
-        raise InputError('array_length', f'point {i}: {len(getattr(points[i], attr))} {attr}, '
-                                         'expected 1 in every point or none')
-    out = np.array([[tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z]
-                    for tw in (getattr(p, attr)[0] for p in points)], dtype=float)
+        raise InputError(
+            'array_length',
+            f'point {i}: {len(getattr(points[i], attr))} {attr}, expected 1 in every point or none',
+        )
+    out = np.array(
+        [
+            [tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z]
+            for tw in (getattr(p, attr)[0] for p in points)
+        ],
+        dtype=float,
+    )
     if not np.all(np.isfinite(out)):
         i = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
         raise InputError('not_finite', f'point {i}: {attr} has NaN or inf')
@@ -292,8 +345,11 @@ def check_positions(robot, q):
     """
     lim = robot.limits
     elbow = q[..., 2] - q[..., 1]
-    inside = ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1) \
-        & (elbow >= lim.elbow_lower) & (elbow <= lim.elbow_upper)
+    inside = (
+        ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1)
+        & (elbow >= lim.elbow_lower)
+        & (elbow <= lim.elbow_upper)
+    )
     if inside.all():
         return
     ok, reason = pt.check_joint_limits(robot, q)
@@ -357,15 +413,20 @@ def joint_trajectory_bytes(data, settings, parsed=None):
             parsed = cdr.parse_joint_trajectory(data, settings.max_points)
         except cdr.TooManyPointsError as exc:
             _check_stamp(exc.header[0])
-            raise InputError('too_many_points', f'trajectory has {exc.count} points, '
-                                                f'max_points is {settings.max_points}') from None
+            raise InputError(
+                'too_many_points',
+                f'trajectory has {exc.count} points, max_points is {settings.max_points}',
+            ) from None
         except cdr.CdrError as exc:
             raise InputError('malformed', str(exc)) from None
     _check_stamp(parsed.stamp_sec)
     points = parse_joint_trajectory_cdr(parsed, settings.names, settings.max_points)
     check_positions(settings.robot, points.q)
-    return Input(Header(parsed.stamp_sec, parsed.stamp_nanosec, parsed.frame_id), points,
-                 (parsed.tfs_sec, parsed.tfs_nanosec))
+    return Input(
+        Header(parsed.stamp_sec, parsed.stamp_nanosec, parsed.frame_id),
+        points,
+        (parsed.tfs_sec, parsed.tfs_nanosec),
+    )
 
 
 class Setpoints(NamedTuple):
@@ -405,10 +466,11 @@ class SetpointReader:
 
     def learn(self, parsed):
         """Remember the layout of ``parsed`` (a :class:`cdr.JointTrajectoryCdr`, accepted)."""
-        if len(parsed) != 1 or any(cdr.read_setpoints(lay, [parsed.data])
-                                   for lay, _ in self._layouts):
+        if len(parsed) != 1 or any(
+            cdr.read_setpoints(lay, [parsed.data]) for lay, _ in self._layouts
+        ):
             return
-        self._layouts = [(cdr.setpoint_layout(parsed), {})] + self._layouts[:self.KEEP - 1]
+        self._layouts = [(cdr.setpoint_layout(parsed), {})] + self._layouts[: self.KEEP - 1]
 
     def read(self, messages, settings):
         """The messages (bytes) that pass, as a list of :class:`Setpoints` (one per layout)."""
@@ -434,8 +496,9 @@ class SetpointReader:
                 checks['for'] = (settings.names, lim)
             passed = checks['check'](got.numbers)
             if passed is not None:
-                out.append(passed._replace(rows=[rows[r] for r in passed.rows],
-                                           frame_id=lay.frame_id))
+                out.append(
+                    passed._replace(rows=[rows[r] for r in passed.rows], frame_id=lay.frame_id)
+                )
             if not left:
                 break
         return out
@@ -463,9 +526,13 @@ def _row_check(layout, settings):
     finite = math.isfinite
 
     def passes(row):
-        return (row[0] >= 0 and row[n_cols - 2] >= 0 and all(map(finite, row))
-                and all(lo <= row[c] <= hi for c, lo, hi in bounds)
-                and e_lo <= row[q3] - row[q2] <= e_hi)
+        return (
+            row[0] >= 0
+            and row[n_cols - 2] >= 0
+            and all(map(finite, row))
+            and all(lo <= row[c] <= hi for c, lo, hi in bounds)
+            and e_lo <= row[q3] - row[q2] <= e_hi
+        )
 
     q_of = operator.itemgetter(*q_cols)
     rates_of = [None if c is None else operator.itemgetter(*c) for c in rate_cols]
@@ -475,19 +542,25 @@ def _row_check(layout, settings):
         if not keep:
             return None
         rows = numbers if len(keep) == len(numbers) else [numbers[i] for i in keep]
-        return Setpoints(keep, [row[0] for row in rows], [row[1] for row in rows], '',
-                         JointPoints([row[n_cols - 2] + row[n_cols - 1] * 1e-9 for row in rows],
-                                     [q_of(row) for row in rows],
-                                     *(None if get is None else [get(row) for row in rows]
-                                       for get in rates_of)))
+        return Setpoints(
+            keep,
+            [row[0] for row in rows],
+            [row[1] for row in rows],
+            '',
+            JointPoints(
+                [row[n_cols - 2] + row[n_cols - 1] * 1e-9 for row in rows],
+                [q_of(row) for row in rows],
+                *(None if get is None else [get(row) for row in rows] for get in rates_of),
+            ),
+        )
+
     return check
 
 
 def cartesian_trajectory(msg, settings):
     """Checks 2-9 of a ``MultiDOFJointTrajectory`` of the TCP; returns :class:`Input`."""
     _check_stamp(msg.header.stamp.sec)
-    points = parse_cartesian_trajectory(settings.robot, msg, settings.max_points,
-                                        settings.branch)
+    points = parse_cartesian_trajectory(settings.robot, msg, settings.max_points, settings.branch)
     check_positions(settings.robot, points.q)
     return Input(Header.of(msg.header), points)
 
@@ -504,8 +577,9 @@ def checked_torque_rows(robot, q, qd, qdd):
 
 
 def _not_finite(i):
-    return InputError('not_finite', f'point {i}: the torque is not finite (velocities or '
-                                    'accelerations too large)')
+    return InputError(
+        'not_finite', f'point {i}: the torque is not finite (velocities or accelerations too large)'
+    )
 
 
 def checked_torques(robot, q, qd, qdd, payload_mass=None, effort=None):
@@ -530,14 +604,15 @@ def joint_vector(names, values, expected, what):
     values = np.asarray(values, dtype=float)
     if len(names) == 0:
         if values.shape != (4,):
-            raise InputError('array_length', f'{what}: expected 4 values in the order '
-                                             f'{list(expected)}, got {values.size}')
+            raise InputError(
+                'array_length',
+                f'{what}: expected 4 values in the order {list(expected)}, got {values.size}',
+            )
         out = values
     else:
         idx = joint_order(names, expected)
         if values.shape != (len(names),):
-            raise InputError('array_length', f'{what}: {values.size} values for '
-                                             f'{len(names)} names')
+            raise InputError('array_length', f'{what}: {values.size} values for {len(names)} names')
         out = values[idx]
     if not np.all(np.isfinite(out)):
         raise InputError('not_finite', f'{what} has NaN or inf')
@@ -550,10 +625,16 @@ def request_state(state, acceleration, expected):
     Empty velocity or acceleration arrays mean zero (a static request).
     """
     q = joint_vector(state.name, state.position, expected, 'state.position')
-    qd = (np.zeros(4) if len(state.velocity) == 0 else
-          joint_vector(state.name, state.velocity, expected, 'state.velocity'))
-    qdd = (np.zeros(4) if len(acceleration) == 0 else
-           joint_vector(state.name, acceleration, expected, 'acceleration'))
+    qd = (
+        np.zeros(4)
+        if len(state.velocity) == 0
+        else joint_vector(state.name, state.velocity, expected, 'state.velocity')
+    )
+    qdd = (
+        np.zeros(4)
+        if len(acceleration) == 0
+        else joint_vector(state.name, acceleration, expected, 'acceleration')
+    )
     return q, qd, qdd
 
 
@@ -578,9 +659,12 @@ def branch_of(branch, default):
 def line_request(request, default_branch, payload_max):
     """Start and goal poses, IK branch and payload of a PlanMove or FastestMove request."""
     s, g = request.start, request.goal
-    return ([s.x, s.y, s.z, request.start_yaw], [g.x, g.y, g.z, request.goal_yaw],
-            branch_of(request.branch, default_branch),
-            payload_override(request.override_payload, request.payload_mass, payload_max))
+    return (
+        [s.x, s.y, s.z, request.start_yaw],
+        [g.x, g.y, g.z, request.goal_yaw],
+        branch_of(request.branch, default_branch),
+        payload_override(request.override_payload, request.payload_mass, payload_max),
+    )
 
 
 def check_plan_size(duration, dt, max_plan_samples):
@@ -588,6 +672,9 @@ def check_plan_size(duration, dt, max_plan_samples):
     if math.isfinite(duration) and math.isfinite(dt) and duration > 0.0 and dt > 0.0:
         n = duration / dt + 1.0
         if n > max_plan_samples:
-            raise InputError('too_many_points', f'duration {duration:g} s at sample_period '
-                                                f'{dt:g} s gives ~{n:.3g} samples, more than '
-                                                f'max_plan_samples {max_plan_samples}')
+            raise InputError(
+                'too_many_points',
+                f'duration {duration:g} s at sample_period '
+                f'{dt:g} s gives ~{n:.3g} samples, more than '
+                f'max_plan_samples {max_plan_samples}',
+            )

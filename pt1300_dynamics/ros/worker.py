@@ -18,6 +18,7 @@ Order and bounds:
 * ``compute`` should raise only the errors it means as refusals; anything else is caught and
   handed back as a :class:`Failed` result with its traceback, and the worker keeps serving.
 """
+
 from __future__ import annotations
 
 import threading
@@ -68,8 +69,14 @@ class TrajectoryWorker:
         The thread's name.
     """
 
-    def __init__(self, compute: Callable[[Any], Any], wake: Callable[[], None], max_waiting: int,
-                 refusals=(ValueError,), name='trajectory-worker'):
+    def __init__(
+        self,
+        compute: Callable[[Any], Any],
+        wake: Callable[[], None],
+        max_waiting: int,
+        refusals=(ValueError,),
+        name='trajectory-worker',
+    ):
         self._compute = compute
         self._wake = wake
         self.max_waiting = int(max_waiting)
@@ -140,7 +147,8 @@ class TrajectoryWorker:
         """Block until no job or call runs or waits; False on timeout (results may be pending)."""
         with self._cond:
             return self._cond.wait_for(
-                lambda: self._running is None and not self._waiting and not self._calls, timeout)
+                lambda: self._running is None and not self._waiting and not self._calls, timeout
+            )
 
     def close(self, timeout=5.0):
         """Stop taking jobs, drop the waiting ones, let the running one finish, join."""

@@ -1,4 +1,5 @@
 """Shared pieces of the engine comparisons: seeded states, the error measure, perturbed models."""
+
 from __future__ import annotations
 
 from pathlib import Path

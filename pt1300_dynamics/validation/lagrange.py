@@ -14,6 +14,7 @@ and Lagrange's equations ``d/dt dT/dqd - dT/dq + dV/dq = tau`` give
 The payload mass is a symbol, so one compiled model serves every ``payload_mass``. Nothing here
 uses the core's lumped coefficients, partial velocities or the validation spanning tree.
 """
+
 from __future__ import annotations
 
 import weakref
@@ -96,8 +97,13 @@ def build_lagrange(robot):
         R = _rotation(body.orientation, q)
         r_c, z_c = (_exact(v) for v in body.point)
         a, b = _exact(body.main_arm), _exact(body.forearm)
-        origin_turret = sp.Matrix([r_c + a * sp.cos(q[1]) + b * sp.cos(q[2]), 0,
-                                   z_c + a * sp.sin(q[1]) + b * sp.sin(q[2])])
+        origin_turret = sp.Matrix(
+            [
+                r_c + a * sp.cos(q[1]) + b * sp.cos(q[2]),
+                0,
+                z_c + a * sp.sin(q[1]) + b * sp.sin(q[2]),
+            ]
+        )
         origin = _rotation('level', q) * origin_turret
         p = origin + R * sp.Matrix([_exact(c) for c in body.com])
         v = p.jacobian(sp.Matrix(q)) * sp.Matrix(qd)
@@ -129,11 +135,13 @@ def build_lagrange(robot):
 
     def gravity_torque(q_, payload_mass):
         q_ = as_joint_array(q_)
-        return _stack(G_f(tuple(np.moveaxis(q_, -1, 0)), payload_mass), q_.shape[:-1],
-                      (4, 1))[..., 0]
+        return _stack(G_f(tuple(np.moveaxis(q_, -1, 0)), payload_mass), q_.shape[:-1], (4, 1))[
+            ..., 0
+        ]
 
-    model = LagrangeModel(mass_matrix, velocity_torque, gravity_torque, robot.payload_mass,
-                          robot.model)
+    model = LagrangeModel(
+        mass_matrix, velocity_torque, gravity_torque, robot.payload_mass, robot.model
+    )
     _CACHE[robot] = model
     return model
 
@@ -152,8 +160,12 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None):
     """``tau = M(q) qdd + C(q, qd) qd + G(q)`` from the Lagrangian (N*m), shape (..., 4)."""
     lag = build_lagrange(robot)
     m = robot.payload_mass if payload_mass is None else float(payload_mass)
-    q, qd, qdd = np.broadcast_arrays(as_joint_array(q), as_joint_array(qd, 'qd'),
-                                     as_joint_array(qdd, 'qdd'))
+    q, qd, qdd = np.broadcast_arrays(
+        as_joint_array(q), as_joint_array(qd, 'qd'), as_joint_array(qdd, 'qdd')
+    )
     M = lag.mass_matrix(q, m)
-    return (np.einsum('...ij,...j->...i', M, qdd) + lag.velocity_torque(q, qd, m)
-            + lag.gravity_torque(q, m))
+    return (
+        np.einsum('...ij,...j->...i', M, qdd)
+        + lag.velocity_torque(q, qd, m)
+        + lag.gravity_torque(q, m)
+    )

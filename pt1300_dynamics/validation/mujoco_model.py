@@ -23,6 +23,7 @@ massless carrier (the ``paper`` set's turret and wrist) or a point mass on its o
 ``EPS_INERTIA`` = 1e-12 (kg, kg*m^2) added; the change in torque is of that order (far below the
 1e-9 goals). The ``full`` set with its payload welded to the gripper needs none.
 """
+
 from __future__ import annotations
 
 import weakref
@@ -34,9 +35,19 @@ import numpy as np
 from ..kinematics import as_joint_array
 from ..linkage import build_linkage, joint_positions
 
-__all__ = ['EPS_INERTIA', 'MujocoPrototype', 'ForwardSim', 'mjcf', 'build_model',
-           'inverse_dynamics', 'direct_inverse_dynamics', 'mass_matrix', 'simulate_move',
-           'ConstraintLoads', 'constraint_loads']
+__all__ = [
+    'EPS_INERTIA',
+    'MujocoPrototype',
+    'ForwardSim',
+    'mjcf',
+    'build_model',
+    'inverse_dynamics',
+    'direct_inverse_dynamics',
+    'mass_matrix',
+    'simulate_move',
+    'ConstraintLoads',
+    'constraint_loads',
+]
 
 EPS_INERTIA = 1e-12
 _MJMINVAL = 1e-15
@@ -90,8 +101,10 @@ def mjcf(robot, payload_mass=None, timestep=1e-4, solref=None, solimp=(0.9999, 0
     link = build_linkage(robot, payload_mass)
     solref = (2.0 * timestep, 1.0) if solref is None else solref
     if solref[0] < 2.0 * timestep:
-        raise ValueError(f'solref timeconst {solref[0]} s is below 2 * timestep = '
-                         f'{2.0 * timestep} s: MuJoCo would not resolve the loop constraints')
+        raise ValueError(
+            f'solref timeconst {solref[0]} s is below 2 * timestep = '
+            f'{2.0 * timestep} s: MuJoCo would not resolve the loop constraints'
+        )
     children = {i: [] for i in range(len(link.nodes))}
     for i, n in enumerate(link.nodes):
         if n.parent >= 0:
@@ -102,13 +115,17 @@ def mjcf(robot, payload_mass=None, timestep=1e-4, solref=None, solimp=(0.9999, 0
         na, nb = link.nodes[c.a].name, link.nodes[c.b].name
         sites[c.a].append((f'loop{k}_{na}', c.point_a))
         sites[c.b].append((f'loop{k}_{nb}', c.point_b))
-        equality.append(f'<connect name="loop{k}_{na}_{nb}" site1="loop{k}_{na}" '
-                        f'site2="loop{k}_{nb}" solref="{_vec(solref)}" solimp="{_vec(solimp)}"/>')
+        equality.append(
+            f'<connect name="loop{k}_{na}_{nb}" site1="loop{k}_{na}" '
+            f'site2="loop{k}_{nb}" solref="{_vec(solref)}" solimp="{_vec(solimp)}"/>'
+        )
     names = link.joint_names()
     for k, j, c in link.couplings:
-        equality.append(f'<joint name="couple_{names[k]}" joint1="{names[k]}" '
-                        f'joint2="{names[link.actuated[j]]}" polycoef="0 {_f(c)} 0 0 0" '
-                        f'solref="{_vec(solref)}" solimp="{_vec(solimp)}"/>')
+        equality.append(
+            f'<joint name="couple_{names[k]}" joint1="{names[k]}" '
+            f'joint2="{names[link.actuated[j]]}" polycoef="0 {_f(c)} 0 0 0" '
+            f'solref="{_vec(solref)}" solimp="{_vec(solimp)}"/>'
+        )
     regularized = []
 
     def body_xml(i, indent):
@@ -128,11 +145,22 @@ def mjcf(robot, payload_mass=None, timestep=1e-4, solref=None, solimp=(0.9999, 0
                 mass += EPS_INERTIA if mass < 1e3 * _MJMINVAL else 0.0
                 inertia = inertia + EPS_INERTIA * np.eye(3)
         if mass > 0.0 or np.any(inertia != 0.0):
-            full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
-                    inertia[1, 2]]
-            lines.append(f'{pad}  <inertial pos="{_vec(com)}" mass="{_f(mass)}" '
-                         + (f'fullinertia="{_vec(full)}"/>' if np.any(inertia != 0.0)
-                            else 'diaginertia="0 0 0"/>'))
+            full = [
+                inertia[0, 0],
+                inertia[1, 1],
+                inertia[2, 2],
+                inertia[0, 1],
+                inertia[0, 2],
+                inertia[1, 2],
+            ]
+            lines.append(
+                f'{pad}  <inertial pos="{_vec(com)}" mass="{_f(mass)}" '
+                + (
+                    f'fullinertia="{_vec(full)}"/>'
+                    if np.any(inertia != 0.0)
+                    else 'diaginertia="0 0 0"/>'
+                )
+            )
         for name, p in sites[i]:
             lines.append(f'{pad}  <site name="{name}" pos="{_vec(p)}" size="0.02"/>')
         for k in children[i]:
@@ -169,8 +197,11 @@ def build_model(robot, payload_mass=None, timestep=1e-4, **kwargs):
     -------
     MujocoPrototype
     """
-    key = (None if payload_mass is None else float(payload_mass), float(timestep),
-           tuple(sorted(kwargs.items())))
+    key = (
+        None if payload_mass is None else float(payload_mass),
+        float(timestep),
+        tuple(sorted(kwargs.items())),
+    )
     per_robot = _CACHE.setdefault(robot, {})
     if key not in per_robot:
         xml, regularized = mjcf(robot, payload_mass, timestep, **kwargs)
@@ -186,8 +217,9 @@ def build_model(robot, payload_mass=None, timestep=1e-4, **kwargs):
 
 
 def _rows(q, qd, qdd):
-    q, qd, qdd = np.broadcast_arrays(as_joint_array(q), as_joint_array(qd, 'qd'),
-                                     as_joint_array(qdd, 'qdd'))
+    q, qd, qdd = np.broadcast_arrays(
+        as_joint_array(q), as_joint_array(qd, 'qd'), as_joint_array(qdd, 'qdd')
+    )
     return q.shape[:-1], q.reshape(-1, 4), qd.reshape(-1, 4), qdd.reshape(-1, 4)
 
 
@@ -271,8 +303,16 @@ class ForwardSim(NamedTuple):
         return float(np.max(num / np.max(np.abs(self.tau_ff), axis=-1)))
 
 
-def simulate_move(robot, trajectory, payload_mass=None, bandwidth=150.0, damping_ratio=1.0,
-                  tau_ff=None, settle=0.05, solimp=(0.9999, 0.9999, 0.001)):
+def simulate_move(
+    robot,
+    trajectory,
+    payload_mass=None,
+    bandwidth=150.0,
+    damping_ratio=1.0,
+    tau_ff=None,
+    settle=0.05,
+    solimp=(0.9999, 0.9999, 0.001),
+):
     """Drive the prototype along ``trajectory`` with the Kane feedforward plus a stiff PD.
 
     The motors act on the motor joints of the linkage (``qfrc_applied``); every other joint moves
@@ -312,18 +352,22 @@ def simulate_move(robot, trajectory, payload_mass=None, bandwidth=150.0, damping
     m = proto.model
     d = mujoco.MjData(m)
     q_ref, qd_ref = trajectory.q, trajectory.qd
-    ff = (kane(robot, q_ref, qd_ref, trajectory.qdd, payload_mass).total
-          if tau_ff is None else np.asarray(tau_ff, dtype=float))
+    ff = (
+        kane(robot, q_ref, qd_ref, trajectory.qdd, payload_mass).total
+        if tau_ff is None
+        else np.asarray(tau_ff, dtype=float)
+    )
     Mjj = np.diagonal(kane_mass(robot, q_ref[0], payload_mass)).copy()
-    kp, kd = bandwidth ** 2 * Mjj, 2.0 * damping_ratio * bandwidth * Mjj
+    kp, kd = bandwidth**2 * Mjj, 2.0 * damping_ratio * bandwidth * Mjj
     motor = proto.dof_index[np.array(link.actuated)]
     motor_q = proto.qpos_index[np.array(link.actuated)]
     d.qpos[proto.qpos_index] = joint_positions(link, q_ref[0])
     d.qvel[proto.dof_index] = joint_positions(link, qd_ref[0])
     mujoco.mj_forward(m, d)
-    site_pairs = [(m.site(f'loop{k}_{link.nodes[c.a].name}').id,
-                   m.site(f'loop{k}_{link.nodes[c.b].name}').id)
-                  for k, c in enumerate(link.closures)]
+    site_pairs = [
+        (m.site(f'loop{k}_{link.nodes[c.a].name}').id, m.site(f'loop{k}_{link.nodes[c.b].name}').id)
+        for k, c in enumerate(link.closures)
+    ]
     n = len(t)
     n_settle = int(round(settle / dt))
     q_meas = np.empty((n, 4))
@@ -340,8 +384,9 @@ def simulate_move(robot, trajectory, payload_mass=None, bandwidth=150.0, damping
             continue
         q_meas[k] = q_now
         applied[k] = tau
-        gap[k] = max((np.linalg.norm(d.site_xpos[a] - d.site_xpos[b]) for a, b in site_pairs),
-                     default=0.0)
+        gap[k] = max(
+            (np.linalg.norm(d.site_xpos[a] - d.site_xpos[b]) for a, b in site_pairs), default=0.0
+        )
         if k < n - 1:
             mujoco.mj_step(m, d)
     return ForwardSim(t, q_meas, q_ref, ff, applied, gap)
@@ -407,9 +452,14 @@ def constraint_loads(robot, q, qd, qdd, motors, payload_mass=None):
         d.qacc[proto.dof_index] = qdd_all[i]
         m.opt.disableflags &= ~equality_bit
         mujoco.mj_fwdPosition(m, d)
-        J = d.efc_J[:d.nefc * m.nv].reshape(d.nefc, m.nv).copy()
-        rows = [np.flatnonzero((d.efc_type[:d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-                               & (d.efc_id[:d.nefc] == k)) for k in range(m.neq)]
+        J = d.efc_J[: d.nefc * m.nv].reshape(d.nefc, m.nv).copy()
+        rows = [
+            np.flatnonzero(
+                (d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+                & (d.efc_id[: d.nefc] == k)
+            )
+            for k in range(m.neq)
+        ]
         m.opt.disableflags |= equality_bit
         mujoco.mj_inverse(m, d)
         tree = d.qfrc_inverse.copy()
@@ -419,15 +469,16 @@ def constraint_loads(robot, q, qd, qdd, motors, payload_mass=None):
         start = 0
         for k in range(m.neq):
             size = len(rows[k])
-            mult[i, k, :size] = lam[start:start + size]
+            mult[i, k, :size] = lam[start : start + size]
             start += size
             if is_connect[k]:
                 f = mult[i, k]
                 for site, sign in ((site1[k], 1.0), (site2[k], -1.0)):
                     body = m.site_bodyid[site]
                     d.xfrc_applied[body, :3] += sign * f
-                    d.xfrc_applied[body, 3:] += np.cross(d.site_xpos[site] - d.xipos[body],
-                                                         sign * f)
+                    d.xfrc_applied[body, 3:] += np.cross(
+                        d.site_xpos[site] - d.xipos[body], sign * f
+                    )
         mujoco.mj_rnePostConstraint(m, d)
         for b in range(1, m.nbody):
             ref = d.subtree_com[m.body_rootid[b]]

@@ -11,6 +11,7 @@ virtual-work projection
 exact because ``G = dq_all/dq`` spans the closures' null space: the cut joints' constraint forces
 do no work on the admissible motions.
 """
+
 from __future__ import annotations
 
 import weakref
@@ -22,8 +23,13 @@ import pinocchio as pin
 from ..kinematics import as_joint_array
 from ..linkage import build_linkage, joint_positions
 
-__all__ = ['PinocchioTree', 'build_model', 'inverse_dynamics', 'tree_inverse_dynamics',
-           'mass_matrix']
+__all__ = [
+    'PinocchioTree',
+    'build_model',
+    'inverse_dynamics',
+    'tree_inverse_dynamics',
+    'mass_matrix',
+]
 
 
 class PinocchioTree(NamedTuple):
@@ -65,14 +71,20 @@ def _build(link):
         if n.joint == 'weld':
             support[i] = (parent_joint, place)
         else:
-            jmodel = (pin.JointModelRevoluteUnaligned(np.array([0.0, -1.0, 0.0]))
-                      if n.joint == 'pitch' else pin.JointModelRZ())
+            jmodel = (
+                pin.JointModelRevoluteUnaligned(np.array([0.0, -1.0, 0.0]))
+                if n.joint == 'pitch'
+                else pin.JointModelRZ()
+            )
             jid = model.addJoint(parent_joint, jmodel, place, f'{n.name}_{n.joint}')
             support[i] = (jid, pin.SE3.Identity())
         if n.body is not None:
             jid, place = support[i]
-            inertia = pin.Inertia(float(n.body.mass), np.asarray(n.body.com, dtype=float),
-                                  np.asarray(n.body.inertia, dtype=float))
+            inertia = pin.Inertia(
+                float(n.body.mass),
+                np.asarray(n.body.com, dtype=float),
+                np.asarray(n.body.inertia, dtype=float),
+            )
             model.appendBodyToJoint(jid, inertia, place)
     if model.nv != len(link.joints):
         raise RuntimeError(f'Pinocchio tree has nv = {model.nv}, expected {len(link.joints)}')
@@ -90,8 +102,9 @@ def tree_inverse_dynamics(tree, q_all, qd_all, qdd_all):
 
 def inverse_dynamics(robot, q, qd, qdd, payload_mass=None):
     """Closed-chain motor torques ``tau = G^T rnea(G q, G qd, G qdd)`` (N*m), shape (..., 4)."""
-    q, qd, qdd = np.broadcast_arrays(as_joint_array(q), as_joint_array(qd, 'qd'),
-                                     as_joint_array(qdd, 'qdd'))
+    q, qd, qdd = np.broadcast_arrays(
+        as_joint_array(q), as_joint_array(qd, 'qd'), as_joint_array(qdd, 'qdd')
+    )
     tree = build_model(robot, payload_mass)
     q_all, qd_all, qdd_all = joint_positions(tree.linkage, q, qd, qdd)
     return tree_inverse_dynamics(tree, q_all, qd_all, qdd_all) @ tree.linkage.G
