@@ -26,10 +26,10 @@ import numpy as np
 import yaml
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import excitation as ex
-from pt1300_dynamics import identification as idf
-from pt1300_dynamics import regressor as reg
-from pt1300_dynamics.engineering import drive_torques
+from pt1300_dynamics.core.drive import drive_torques
+from pt1300_dynamics.ident import excitation as ex
+from pt1300_dynamics.ident import identification as idf
+from pt1300_dynamics.ident import regressor as reg
 
 
 def median_times(fns, repeat):
@@ -105,7 +105,7 @@ def main():
     try:
         import pinocchio as pin
 
-        from pt1300_dynamics.linkage import joint_positions
+        from pt1300_dynamics.core.linkage import joint_positions
         from pt1300_dynamics.validation import pinocchio_model
 
         tree = pinocchio_model.build_model(robot)

@@ -246,7 +246,7 @@ def _start(kind, executor, params_file, env, gc_freeze=True):
         cmd = [
             sys.executable,
             '-m',
-            'pt1300_dynamics.node',
+            'pt1300_dynamics.ros.node',
             '--ros-args',
             '--params-file',
             params_file,

@@ -373,7 +373,7 @@ def _start_node(params, env, extra=()):
     cmd = [
         sys.executable,
         '-m',
-        'pt1300_dynamics.node',
+        'pt1300_dynamics.ros.node',
         '--ros-args',
         '--params-file',
         str(params),
@@ -1022,7 +1022,7 @@ def main():
         return run_listener()
     import yaml
 
-    from pt1300_dynamics.node import INPUT_DEPTH
+    from pt1300_dynamics.ros.node import INPUT_DEPTH
 
     params = yaml.safe_load(Path(args.params_file).read_text())
     node_params = params['dynamics_node']['ros__parameters']
@@ -1031,7 +1031,7 @@ def main():
     args.depth = int(node_params.get('input_depth', INPUT_DEPTH))
     env = dict(os.environ, RELIABILITY_DEPTH=str(args.depth))
     if args.fastdds_profile:
-        from pt1300_dynamics.node import use_fastdds_profile
+        from pt1300_dynamics.ros.node import use_fastdds_profile
 
         if use_fastdds_profile(env) is None:
             raise SystemExit(

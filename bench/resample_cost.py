@@ -14,8 +14,8 @@ import time
 import numpy as np
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.feedforward import RESAMPLE_PERIOD
-from pt1300_dynamics.interpolation import fill_rates, resample_uniform
+from pt1300_dynamics.control.feedforward import RESAMPLE_PERIOD
+from pt1300_dynamics.core.interpolation import fill_rates, resample_uniform
 
 
 def median_time(fn, repeat):

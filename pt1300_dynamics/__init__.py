@@ -1,6 +1,6 @@
 """PT1300 palletizing robot: kinematics and closed-chain inverse dynamics by Kane's method.
 
-The core is numpy (and pyyaml) only; the ROS 2 node lives in :mod:`pt1300_dynamics.node`.
+The core is numpy (and pyyaml) only; the ROS 2 node lives in :mod:`pt1300_dynamics.ros.node`.
 
 >>> import pt1300_dynamics as pt
 >>> robot = pt.load_robot()
@@ -12,7 +12,7 @@ The core is numpy (and pyyaml) only; the ROS 2 node lives in :mod:`pt1300_dynami
 # installed copy of this package; a source checkout earlier on the path finds them there.
 __path__ = __import__('pkgutil').extend_path(__path__, __name__)
 
-from .dynamics import (
+from .core.dynamics import (
     Effort,
     Energy,
     PartialVelocities,
@@ -25,7 +25,7 @@ from .dynamics import (
     mass_matrix,
     partial_velocities,
 )
-from .kinematics import (
+from .core.kinematics import (
     BRANCHES,
     IKResult,
     check_joint_limits,
@@ -36,7 +36,7 @@ from .kinematics import (
     joint_acceleration,
     joint_velocity,
 )
-from .loads import (
+from .core.loads import (
     BearingLoads,
     JointLoads,
     Wrench,
@@ -44,7 +44,7 @@ from .loads import (
     joint_loads,
     slewing_bearing_loads,
 )
-from .model import (
+from .core.model import (
     Body,
     ConfigError,
     Drive,
@@ -57,7 +57,7 @@ from .model import (
     make_payload,
     payload_from_moments,
 )
-from .motion import (
+from .core.motion import (
     CA,
     CJ,
     CV,
@@ -70,7 +70,7 @@ from .motion import (
     plan_linear_move,
     sample_times,
 )
-from .urdf import robot_urdf
+from .core.urdf import robot_urdf
 
 __version__ = '0.1.0'
 

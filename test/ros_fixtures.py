@@ -304,7 +304,7 @@ class InProcessNode:
         from rclpy.parameter import Parameter
         from rclpy.serialization import deserialize_message, serialize_message
 
-        from pt1300_dynamics.node import DynamicsNode
+        from pt1300_dynamics.ros.node import DynamicsNode
 
         self.context = Context()
         rclpy.init(context=self.context, domain_id=DOMAIN_ID)

@@ -82,9 +82,9 @@ def elbow_violation():
 def assert_effort_close(got, want, what=''):
     """Torques of the same rows computed in batches of other sizes: equal to rounding.
 
-    The core evaluates a batch as one matrix product (pt1300_dynamics.compiled): a matrix-vector
-    product for one row and a matrix-matrix one for many round differently (BLAS), by an ulp or
-    two of the largest term. Allowed: 1e-13 of the row's largest torque, each part.
+    The core evaluates a batch as one matrix product (pt1300_dynamics.core.compiled): a
+    matrix-vector product for one row and a matrix-matrix one for many round differently (BLAS), by
+    an ulp or two of the largest term. Allowed: 1e-13 of the row's largest torque, each part.
     """
     for part in ('total', 'inertial', 'coriolis', 'gravity'):
         a, b = np.asarray(getattr(got, part)), np.asarray(getattr(want, part))

@@ -120,7 +120,7 @@ def test_validate_subcommand_passes_its_options(tmp_path):
 
 
 def test_urdf_to_stdout_and_to_a_file(capsys, tmp_path):
-    from pt1300_dynamics.urdf import robot_urdf
+    from pt1300_dynamics.core.urdf import robot_urdf
 
     code, out, _ = run(capsys, 'urdf', '--model', 'paper')
     assert code == 0 and out == robot_urdf(ROBOT.with_model('paper'))

@@ -8,7 +8,7 @@ import pytest
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.cli import main
-from pt1300_dynamics.engineering import drive_torques
+from pt1300_dynamics.core.drive import drive_torques
 
 pytest.importorskip('scipy')
 pytest.importorskip('cvxpy')

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.compiled import POINTWISE
+from pt1300_dynamics.core import compiled as cmp
+from pt1300_dynamics.core.compiled import BLOCK, POINTWISE
 
 FULL = pt.load_robot(model='full')
 PAPER = pt.load_robot(model='paper')
@@ -58,9 +59,9 @@ def test_fast_paths_equal_body_by_body_eq6(robot, method):
 
 
 def test_long_batches_are_evaluated_in_blocks_with_the_same_numbers():
-    """Past one block (pt.dynamics._BLOCK points) the compiled path works block by block: every
+    """Past one block (compiled.BLOCK points) the compiled path works block by block: every
     point as in the lumped path, the (..., 4) shape kept, block edges included."""
-    block = pt.dynamics._BLOCK
+    block = BLOCK
     n = 2 * block + 3
     q, qd, qdd = states(12, n)
     a = pt.inverse_dynamics(FULL, q, qd, qdd)
@@ -84,12 +85,12 @@ def test_one_state_evaluator_sums_the_batch_monomials_to_rounding(robot):
     compiled._point_factory generates, the node's setpoint path). Its 12 numbers are the
     numpy batch's monomials times their coefficients, summed exactly (math.fsum), to within
     the rounding of a left-to-right sum; the batch's matmul is held to the same bound."""
-    from pt1300_dynamics import compiled, dynamics
+    from pt1300_dynamics.core import compiled, dynamics
 
     terms = dynamics._terms(robot, None)
     q, qd, qdd = states(13, 300)
     q[0] = [0.0, np.pi / 2, -np.pi / 2, np.pi]  # exact angles too
-    products = compiled._products(terms, q, qd, qdd)  # (n_terms, n)
+    products = compiled.term_products(terms, q, qd, qdd)  # (n_terms, n)
     KT = terms.KT
     exact = np.array(
         [
@@ -384,7 +385,7 @@ def test_payload_mass_change_reuses_the_compilation_and_stays_exact():
     base = FULL.with_payload(mass=300.0)
     pt.inverse_dynamics(base, q, qd, qdd)
     light = base.with_payload(mass=75.0)
-    compiled = pt.dynamics._cmp.compiled
+    compiled = cmp.compiled
     assert compiled(light) is compiled(base)  # same bodies: no recompilation
     moved = base.with_payload(com=[0.1, 0.0, -0.2])
     assert compiled(moved) is not compiled(base)  # payload geometry changed: its own sums

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.interpolation import JointPoints, fill_rates, knot_grid, sample_quintic
+from pt1300_dynamics.core.interpolation import JointPoints, fill_rates, knot_grid, sample_quintic
 from pt1300_dynamics.ros import engine
 from pt1300_dynamics.ros.validate import InputError
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import engineering as eng
 from pt1300_dynamics.cli import main
+from pt1300_dynamics.design import engineering as eng
 
 ROBOT = pt.load_robot()
 DRIVE = ROBOT.drive

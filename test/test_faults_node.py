@@ -117,7 +117,7 @@ def inproc(ros_workspace):
 
 def _filled(points):
     """Checked points with their rates filled as the node fills them."""
-    from pt1300_dynamics.interpolation import JointPoints, fill_rates
+    from pt1300_dynamics.core.interpolation import JointPoints, fill_rates
 
     return JointPoints(points.t, points.q, *fill_rates(*points))
 

@@ -255,7 +255,7 @@ def build_joint_message(spec, q_home, lim, clock):
 
 def expected_joint(msg, robot):
     """The oracle: ``(kind, None)`` for a refusal, ``(None, points)`` for an accepted message."""
-    from pt1300_dynamics.interpolation import JointPoints
+    from pt1300_dynamics.core.interpolation import JointPoints
 
     pts = msg.points
     if msg.header.stamp.sec < 0:
@@ -290,7 +290,7 @@ def expected_joint(msg, robot):
 
 def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
     """An accepted message: the outputs equal the core's numbers."""
-    from pt1300_dynamics.interpolation import fill_rates
+    from pt1300_dynamics.core.interpolation import fill_rates
 
     node, box = fuzz.node, fuzz.outbox
     assert node.accounting.rejected == before['rejected'], (
@@ -333,7 +333,7 @@ def _check_joint_answer(fuzz, msg, points, robot, mirror, before):
 
 @requires_ros
 def test_fuzz_joint_trajectory_stream(fuzz, robot):
-    from pt1300_dynamics.interpolation import StreamDifferentiator
+    from pt1300_dynamics.control.stream import StreamDifferentiator
 
     q_home, lim = _q_home(robot), robot.limits
     clock = [1_000_000, 5_000.0]
@@ -757,7 +757,7 @@ def _check_service(fuzz, robot, spec, q_home):
     assert not (must_fail and res.success), (spec, 'planned although invalid')
     if must_fail:
         return res
-    from pt1300_dynamics import analysis
+    from pt1300_dynamics.design import analysis
 
     try:  # the oracle for a well-formed request: the core itself
         move = analysis.plan_move(

@@ -12,10 +12,11 @@ import pytest
 import yaml
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import excitation as ex
-from pt1300_dynamics import identification as idf
-from pt1300_dynamics import regressor as reg
-from pt1300_dynamics.engineering import STANDARD_CYCLE, drive_torques, motor_sizing
+from pt1300_dynamics.core.drive import drive_torques
+from pt1300_dynamics.design.engineering import STANDARD_CYCLE, motor_sizing
+from pt1300_dynamics.ident import excitation as ex
+from pt1300_dynamics.ident import identification as idf
+from pt1300_dynamics.ident import regressor as reg
 
 pytest.importorskip('scipy')
 pytest.importorskip('cvxpy')
@@ -236,7 +237,7 @@ def test_written_config_is_read_by_everything_downstream(identified, tmp_path):
     # ... and the URDF generated from it carries the identified dynamics (Pinocchio's rnea)
     import pinocchio as pin
 
-    from pt1300_dynamics.urdf import robot_urdf
+    from pt1300_dynamics.core.urdf import robot_urdf
 
     urdf = tmp_path / 'identified.urdf'
     urdf.write_text(robot_urdf(robot))

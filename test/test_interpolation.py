@@ -1,11 +1,11 @@
-"""Core interpolation (pt1300_dynamics.interpolation): splines, quintic playback, stream rates."""
+"""Splines, quintic playback, knot grids (pt1300_dynamics.core) and stream rates (control)."""
 
 import numpy as np
 import pytest
 
-from pt1300_dynamics import interpolation as interp
-from pt1300_dynamics.interpolation import (
-    StreamDifferentiator,
+from pt1300_dynamics.control.stream import StreamDifferentiator
+from pt1300_dynamics.core import interpolation as interp
+from pt1300_dynamics.core.interpolation import (
     fill_rates,
     sample_quintic,
     spline_derivatives,
@@ -225,7 +225,7 @@ def test_resample_keeps_the_trajectory_it_samples():
 # --- the goal: JTC's linear effort within 0.1 % of the peak at the default period -------------
 def _goal_trajectories():
     import pt1300_dynamics as pt
-    from pt1300_dynamics import engineering
+    from pt1300_dynamics.design import engineering
 
     robot = pt.load_robot().with_payload(mass=300)
     paper = pt.plan_linear_move(robot, [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, dt=0.05)
@@ -249,7 +249,7 @@ def _goal_trajectories():
 
 
 def _jtc_error(robot, trajectory, period):
-    from pt1300_dynamics.feedforward import feedforward_trajectory, jtc_effort_error
+    from pt1300_dynamics.control.feedforward import feedforward_trajectory, jtc_effort_error
 
     ff = feedforward_trajectory(robot, *trajectory, period=period)
     p = ff.points
@@ -257,7 +257,7 @@ def _jtc_error(robot, trajectory, period):
 
 
 def test_default_period_keeps_jtc_effort_within_a_thousandth_of_the_peak():
-    from pt1300_dynamics.feedforward import RESAMPLE_PERIOD
+    from pt1300_dynamics.control.feedforward import RESAMPLE_PERIOD
 
     robot, trajectories = _goal_trajectories()
     for name, trajectory in trajectories.items():

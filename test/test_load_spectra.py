@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import cli, engineering, load_spectra
-from pt1300_dynamics.motion import plan_joint_move
+from pt1300_dynamics import cli
+from pt1300_dynamics.core.motion import plan_joint_move
+from pt1300_dynamics.design import engineering, load_spectra
 
 ROBOT = pt.load_robot()
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import engineering, load_spectra
-from pt1300_dynamics.loads import hinge_names, motor_hinges
+from pt1300_dynamics.core.loads import hinge_names, motor_hinges
+from pt1300_dynamics.design import engineering, load_spectra
 from pt1300_dynamics.validation.compare import random_states
 
 ROBOTS = {m: pt.load_robot(model=m) for m in ('full', 'paper')}

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.model import default_config_path
+from pt1300_dynamics.core.model import default_config_path
 
 RAW = yaml.safe_load(default_config_path().read_text())
 

@@ -11,7 +11,7 @@ import pytest
 from ros_fixtures import Client, NodeProcess, requires_ros
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import analysis
+from pt1300_dynamics.design import analysis
 
 pytestmark = requires_ros
 
@@ -514,7 +514,7 @@ def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
     """
     from pt1300_dynamics.srv import ComputeFK
 
-    from pt1300_dynamics.node import use_fastdds_profile
+    from pt1300_dynamics.ros.node import use_fastdds_profile
 
     client = session['client']
     logs = []
@@ -548,7 +548,7 @@ def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
 def test_fastdds_profile_only_where_nothing_else_configures_fast_dds():
     import xml.etree.ElementTree as ET
 
-    from pt1300_dynamics.node import FASTDDS_ENV, use_fastdds_profile
+    from pt1300_dynamics.ros.node import FASTDDS_ENV, use_fastdds_profile
 
     env = {}
     path = use_fastdds_profile(env)

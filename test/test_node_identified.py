@@ -15,8 +15,8 @@ import pytest
 from ros_fixtures import InProcessNode, requires_ros
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import identification as idf
-from pt1300_dynamics import regressor as reg
+from pt1300_dynamics.ident import identification as idf
+from pt1300_dynamics.ident import regressor as reg
 
 pytestmark = requires_ros
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']

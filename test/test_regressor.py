@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import regressor as reg
-from pt1300_dynamics.engineering import drive_torques
+from pt1300_dynamics.core.drive import drive_torques
+from pt1300_dynamics.ident import regressor as reg
 
 FULL = pt.load_robot(model='full')
 PAPER = pt.load_robot(model='paper')
@@ -147,7 +147,7 @@ def _pinocchio_map(tree):
             unit = np.eye(10)[e]
             m, h, o = unit[0], unit[1:4], offset[i]
             origin = np.zeros((3, 3))
-            for c, (a, b) in enumerate(reg._INERTIA_ENTRIES):
+            for c, (a, b) in enumerate(reg.INERTIA_ENTRIES):
                 origin[a, b] = origin[b, a] = unit[4 + c]
             moved = (
                 origin
@@ -156,7 +156,7 @@ def _pinocchio_map(tree):
                 - np.outer(o, h)
                 - np.outer(h, o)
             )
-            col = np.concatenate([[m], h + m * o, [moved[a, b] for a, b in reg._INERTIA_ENTRIES]])
+            col = np.concatenate([[m], h + m * o, [moved[a, b] for a, b in reg.INERTIA_ENTRIES]])
             j = joint_of[i] - 1
             T[10 * j : 10 * j + 10, 10 * k + e] = col
     return T
@@ -164,7 +164,7 @@ def _pinocchio_map(tree):
 
 def test_regressor_equals_pinocchio_joint_torque_regressor_projected_by_G():
     pin = pytest.importorskip('pinocchio')
-    from pt1300_dynamics.linkage import joint_positions
+    from pt1300_dynamics.core.linkage import joint_positions
     from pt1300_dynamics.validation import pinocchio_model
 
     tree = pinocchio_model.build_model(FULL)

@@ -152,7 +152,7 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
     from rcl_interfaces.srv import GetParameters
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from pt1300_dynamics.feedforward import feedforward_trajectory, jtc_effort_error
+    from pt1300_dynamics.control.feedforward import feedforward_trajectory, jtc_effort_error
 
     client = user['client']
     mass = (

@@ -10,7 +10,7 @@ import pytest
 from ros_fixtures import Client, NodeProcess, requires_ros
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import engineering
+from pt1300_dynamics.design import engineering
 
 pytestmark = requires_ros
 

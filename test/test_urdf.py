@@ -13,8 +13,8 @@ import pytest
 import yaml
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import linkage
-from pt1300_dynamics.urdf import FLANGE_ROTATION, TOOL0_ROTATION, robot_urdf
+from pt1300_dynamics.core import linkage
+from pt1300_dynamics.core.urdf import FLANGE_ROTATION, TOOL0_ROTATION, robot_urdf
 from pt1300_dynamics.validation.compare import perturbed_robot, random_states, relative_error
 
 ROOT = Path(__file__).resolve().parents[1]

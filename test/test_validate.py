@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import interpolation
+from pt1300_dynamics.core import interpolation
 from pt1300_dynamics.ros.validate import (
     InputError,
     joint_order,

@@ -15,7 +15,7 @@ import pytest
 from validation_fixtures import CASE_IDS, CASES, TOL, load_robots
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.loads import motor_hinges
+from pt1300_dynamics.core.loads import motor_hinges
 from pt1300_dynamics.validation import mujoco_model
 from pt1300_dynamics.validation.compare import perturbed_robot, random_states
 

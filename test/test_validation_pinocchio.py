@@ -3,7 +3,7 @@ import pytest
 from validation_fixtures import CASE_IDS, CASES, TOL, load_robots
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import linkage
+from pt1300_dynamics.core import linkage
 from pt1300_dynamics.validation import pinocchio_model
 from pt1300_dynamics.validation.compare import perturbed_robot, random_states, relative_error
 

@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pt1300_dynamics.kinematics import as_rows
+from pt1300_dynamics.core.kinematics import as_rows
 from pt1300_dynamics.msg import EffortComponents
 from pt1300_dynamics.ros import cdr
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import analysis
+from pt1300_dynamics.design import analysis
 
 START, GOAL, DURATION, PAYLOAD, DT = [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 300.0, 0.002
 
@@ -69,7 +69,7 @@ def main(argv=None):
         [
             sys.executable,
             '-m',
-            'pt1300_dynamics.node',
+            'pt1300_dynamics.ros.node',
             '--ros-args',
             '--params-file',
             args.params_file,

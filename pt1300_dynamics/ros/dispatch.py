@@ -27,7 +27,7 @@ from typing import Protocol
 import numpy as np
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.interpolation import JointPoints
+from pt1300_dynamics.core.interpolation import JointPoints
 from pt1300_dynamics.ros import cdr, engine, runtime, validate
 from pt1300_dynamics.ros.validate import InputError
 from pt1300_dynamics.ros.worker import Failed

@@ -14,8 +14,9 @@ rules it keeps:
 - **Setpoints**: rates as given, or estimated from the stream (:class:`~pt1300_dynamics.
   interpolation.StreamDifferentiator`); torques checked finite; a setpoint stops a playback.
 - **Trajectories** (:func:`trajectory`, any thread): rates filled by the node's splines, the
-  feedforward resampled for JTC (:func:`~pt1300_dynamics.feedforward.feedforward_trajectory`,
-  ``resample_period``; 0 keeps the points), Kane torques at every published point, checked.
+  feedforward resampled for JTC
+  (:func:`~pt1300_dynamics.control.feedforward.feedforward_trajectory`, ``resample_period``; 0 keeps
+  the points), Kane torques at every published point, checked.
 - **Playback**: the trajectory's knots sampled when asked (quintic Hermite), torques with the
   trajectory's robot; the last point once, then it ends.
 """
@@ -27,14 +28,14 @@ from typing import NamedTuple
 import numpy as np
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.feedforward import feedforward_trajectory
-from pt1300_dynamics.interpolation import (
+from pt1300_dynamics.control.feedforward import feedforward_trajectory
+from pt1300_dynamics.control.stream import StreamDifferentiator
+from pt1300_dynamics.core.interpolation import (
     JointPoints,
-    StreamDifferentiator,
     fill_rates,
     sample_quintic,
 )
-from pt1300_dynamics.kinematics import as_rows
+from pt1300_dynamics.core.kinematics import as_rows
 from pt1300_dynamics.ros.validate import InputError, checked_torque_rows, checked_torques
 
 __all__ = [

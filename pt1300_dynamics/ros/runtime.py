@@ -9,7 +9,7 @@ import ctypes
 import gc
 import time
 
-from pt1300_dynamics import model
+from pt1300_dynamics.core import model
 
 __all__ = [
     'EXECUTORS',

@@ -20,7 +20,8 @@ from geometry_msgs.msg import Point, Vector3
 from std_msgs.msg import Header
 
 import pt1300_dynamics as pt
-from pt1300_dynamics import analysis, engineering, model
+from pt1300_dynamics.core import model
+from pt1300_dynamics.design import analysis, engineering
 from pt1300_dynamics.ros import convert, parameters, validate
 from pt1300_dynamics.ros.validate import InputError
 
@@ -33,7 +34,7 @@ class ServiceContext:
 
     ``robot()`` is the robot with the payload in force; ``branch()``/``frame_id()`` the current
     parameter values; ``stamp()`` the node clock's now as a message; ``apply_payload(p)`` makes a
-    :class:`~pt1300_dynamics.model.Payload` the node's payload from the next message on.
+    :class:`~pt1300_dynamics.core.model.Payload` the node's payload from the next message on.
     """
 
     names: list

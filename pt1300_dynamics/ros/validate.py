@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.interpolation import JointPoints
+from pt1300_dynamics.core.interpolation import JointPoints
 from pt1300_dynamics.ros import cdr, parameters
 
 __all__ = [

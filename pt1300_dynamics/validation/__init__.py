@@ -3,7 +3,7 @@
 Each engine is built from the same robot YAML as the core and is compared with
 :func:`pt1300_dynamics.inverse_dynamics` in the tests and in ``make validate``:
 
-- :mod:`pt1300_dynamics.linkage` (core) turns the YAML bodies into the physical spanning tree
+- :mod:`pt1300_dynamics.core.linkage` (core) turns the YAML bodies into the physical spanning tree
   (hinges at the body origins, loops found from the bodies' common points) and the constant map
   ``G = dq_all/dq``;
 - :mod:`.mujoco_model` writes that tree as MJCF with the loops closed by ``<equality><connect>``;

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..model import load_robot
+from ..core.model import load_robot
 
 __all__ = ['random_states', 'relative_error', 'perturbed_robot', 'PAPER_MOVE']
 

@@ -1,7 +1,7 @@
 """A symbolic Lagrangian of a body set (sympy), compiled to numpy with ``lambdify``.
 
-An independent derivation of the equations of motion the core gets from Kane's method, eq (6):
-from the bodies' data alone (YAML via :class:`~pt1300_dynamics.model.Body`), each body's rotation
+An independent derivation of the equations of motion the core gets from Kane's method, eq (6): from
+the bodies' data alone (YAML via :class:`~pt1300_dynamics.core.model.Body`), each body's rotation
 ``R_k(q)`` and COM position ``p_k(q)`` are written symbolically in the base frame, then
 
     T = sum_k 1/2 m_k |dp_k/dt|^2 + 1/2 w_k . I_k w_k,   [w_k]x = R_k^T dR_k/dt (body axes)
@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 import sympy as sp
 
-from ..kinematics import as_joint_array
+from ..core.kinematics import as_joint_array
 
 __all__ = ['LagrangeModel', 'build_lagrange', 'inverse_dynamics']
 

@@ -1,6 +1,6 @@
 """A MuJoCo virtual prototype generated from the robot YAML, loops closed by equality constraints.
 
-The MJCF is written from :func:`~pt1300_dynamics.linkage.build_linkage`: one MuJoCo body
+The MJCF is written from :func:`~pt1300_dynamics.core.linkage.build_linkage`: one MuJoCo body
 per YAML body (same mass, COM, inertia; frames as the YAML header defines them), a hinge wherever
 the linkage has one, and an ``<equality><connect>`` between two sites for every loop closure
 (the forearm-drive parallelogram and, in the ``full`` set, both levelling parallelograms).
@@ -32,8 +32,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from ..kinematics import as_joint_array
-from ..linkage import build_linkage, joint_positions
+from ..core.kinematics import as_joint_array
+from ..core.linkage import build_linkage, joint_positions
 
 __all__ = [
     'EPS_INERTIA',
@@ -338,8 +338,8 @@ def simulate_move(
     -------
     ForwardSim
     """
-    from ..dynamics import inverse_dynamics as kane
-    from ..dynamics import mass_matrix as kane_mass
+    from ..core.dynamics import inverse_dynamics as kane
+    from ..core.dynamics import mass_matrix as kane_mass
 
     t = np.asarray(trajectory.t, dtype=float)
     dt = float(t[1] - t[0])

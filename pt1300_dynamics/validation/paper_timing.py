@@ -13,10 +13,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..analysis import summarize_move
-from ..dynamics import inverse_dynamics
-from ..model import load_robot
-from ..motion import linear_move_at, plan_joint_move
+from ..core.dynamics import inverse_dynamics
+from ..core.model import load_robot
+from ..core.motion import linear_move_at, plan_joint_move
+from ..design.analysis import summarize_move
 from .compare import PAPER_MOVE
 
 __all__ = ['PeakTimes', 'peak_times', 'main']

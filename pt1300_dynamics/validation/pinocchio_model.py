@@ -1,7 +1,7 @@
 """Pinocchio spanning-tree model of a body set, built programmatically from the robot YAML.
 
 Pinocchio's MJCF parser keeps only the first ``<worldbody>`` child, so the model is assembled with
-``addJoint``/``appendBodyToJoint`` from :func:`~pt1300_dynamics.linkage.build_linkage`
+``addJoint``/``appendBodyToJoint`` from :func:`~pt1300_dynamics.core.linkage.build_linkage`
 instead: one joint per tree hinge, welded bodies appended to their parent joint. The loops are cut
 (Pinocchio's tree knows nothing of them); the closed-chain torques of the four motors are the
 virtual-work projection
@@ -20,8 +20,8 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from ..kinematics import as_joint_array
-from ..linkage import build_linkage, joint_positions
+from ..core.kinematics import as_joint_array
+from ..core.linkage import build_linkage, joint_positions
 
 __all__ = [
     'PinocchioTree',

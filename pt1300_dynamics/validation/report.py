@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dynamics import inverse_dynamics as kane
-from ..model import load_robot
-from ..motion import plan_linear_move
+from ..core.dynamics import inverse_dynamics as kane
+from ..core.model import load_robot
+from ..core.motion import plan_linear_move
 from .compare import PAPER_MOVE, random_states, relative_error
 
 __all__ = ['add_arguments', 'main', 'run']
@@ -71,7 +71,7 @@ def _stats(tau, ref):
 
 def run(config=None, states=1000, seed=2013, sim_dt=1e-4):
     """Compute every comparison; returns a dict the writers below format."""
-    from .. import linkage
+    from ..core import linkage
     from . import mujoco_model
 
     base = load_robot(config)

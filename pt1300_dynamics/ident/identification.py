@@ -3,8 +3,8 @@
 The pipeline, as practitioners run it (Gautier & Khalil; Swevers et al. 1997 for the excitation):
 
 1. :func:`base_parameters` - the identifiable combinations of the standard parameters of
-   :mod:`pt1300_dynamics.regressor`, by QR with column pivoting of the regressor stacked on random
-   states (the structure depends on the geometry only, not on the data).
+   :mod:`pt1300_dynamics.ident.regressor`, by QR with column pivoting of the regressor stacked on
+   random states (the structure depends on the geometry only, not on the data).
 2. :func:`read_measurement_csv` / :func:`filtered_rates` - the measured samples; missing rates come
    from a zero-phase Butterworth low-pass (``filtfilt``) of the positions and central differences.
 3. :func:`identify` - weighted least squares of the base parameters (per-joint noise from an
@@ -27,9 +27,9 @@ from typing import NamedTuple
 import numpy as np
 import yaml
 
+from ..core.model import load_robot
+from ..io.tables import read_joint_csv
 from . import regressor as reg
-from .analysis import read_joint_csv
-from .model import load_robot
 
 __all__ = [
     'BaseParameters',
@@ -57,7 +57,7 @@ class BaseParameters(NamedTuple):
     """The identifiable combinations of standard parameters.
 
     ``pi_base = pi[independent] + beta @ pi[dependent]`` for the columns ``columns`` of the
-    regressor (indices into :func:`~pt1300_dynamics.regressor.parameter_names`);
+    regressor (indices into :func:`~pt1300_dynamics.ident.regressor.parameter_names`);
     ``unidentifiable`` are columns that are identically zero (no torque at all).
     ``Y[..., columns][..., independent_pos]`` is the base regressor.
     """
@@ -116,7 +116,8 @@ def base_parameters(robot, columns=None, samples=400, seed=0):
     ----------
     robot : Robot
     columns : array_like of int, optional
-        Indices into :func:`~pt1300_dynamics.regressor.parameter_names` (with the drive columns).
+        Indices into :func:`~pt1300_dynamics.ident.regressor.parameter_names` (with the drive
+        columns).
     samples : int
         Random states stacked (rows ``4 samples``); far more than the rank needs.
     seed : int
@@ -127,7 +128,7 @@ def base_parameters(robot, columns=None, samples=400, seed=0):
     """
     names = reg.parameter_names(robot)
     if columns is None:
-        columns = _unknown_columns(robot)
+        columns = unknown_columns(robot)
     columns = np.asarray(columns, dtype=int)
     rng = np.random.default_rng(seed)
     W = reg.regressor(robot, *_random_states(robot, samples, rng))[..., columns]
@@ -153,7 +154,7 @@ def _preference(name):
     return {'m': 2, 'mx': 1, 'my': 1, 'mz': 1, 'drive': 3}.get(part, 0)
 
 
-def _unknown_columns(robot, friction=True):
+def unknown_columns(robot, friction=True):
     """The regressor columns identified: every body but the payload, and the drive's."""
     n_rigid = reg.N_BODY * len(robot.bodies)
     n_pay = reg.N_BODY
@@ -345,14 +346,14 @@ def _pseudo_to_parameters(J):
     """
     S = J[..., :3, :3]
     inertia = np.trace(S, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - S
-    entries = [inertia[..., i, j] for i, j in reg._INERTIA_ENTRIES]
+    entries = [inertia[..., i, j] for i, j in reg.INERTIA_ENTRIES]
     return np.concatenate([J[..., 3:, 3], J[..., :3, 3]] + [e[..., None] for e in entries], -1)
 
 
 def _parameters_to_pseudo(pi):
     m, h = pi[..., 0], pi[..., 1:4]
     inertia = np.empty(pi.shape[:-1] + (3, 3))
-    for k, (i, j) in enumerate(reg._INERTIA_ENTRIES):
+    for k, (i, j) in enumerate(reg.INERTIA_ENTRIES):
         inertia[..., i, j] = inertia[..., j, i] = pi[..., 4 + k]
     S = 0.5 * np.trace(inertia, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - inertia
     J = np.zeros(pi.shape[:-1] + (4, 4))
@@ -392,7 +393,7 @@ def identify(robot, measurement, payload_mass=0.0, friction=True, prior_weight=1
     meas = measurement
     n = len(meas.t)
     names = reg.parameter_names(robot)
-    cols = _unknown_columns(robot, friction)
+    cols = unknown_columns(robot, friction)
     base = base_parameters(robot, cols, seed=seed)
     Y = reg.regressor(robot, meas.q, meas.qd, meas.qdd)
     nominal = reg.standard_parameters(robot, payload_mass=payload_mass)
@@ -500,7 +501,7 @@ def identified_config(robot, standard, note=''):
     """The robot YAML (a dict) with the identified bodies and drive.
 
     Bodies of the active set get the mass, COM and full inertia about the COM of ``standard``
-    (:func:`~pt1300_dynamics.regressor.parameter_names` order) in their own frames; ``drive:``
+    (:func:`~pt1300_dynamics.ident.regressor.parameter_names` order) in their own frames; ``drive:``
     gets ``viscous``, ``coulomb`` and ``rotor_inertia``. The payload, the
     geometry, limits and every other entry are kept.
     """
@@ -524,9 +525,9 @@ def identified_config(robot, standard, note=''):
 
 
 def _robot_from_config(config, robot):
-    from .model import _build
+    from ..core.model import build_robot
 
-    return _build(config, model=robot.model, source=f'identified from {robot.source}')
+    return build_robot(config, model=robot.model, source=f'identified from {robot.source}')
 
 
 def write_identified_yaml(path, config):
@@ -543,7 +544,7 @@ def write_identified_yaml(path, config):
 
 def plot_identification(path, result, title=None):
     """Measured vs predicted joint torques, one panel per joint, and the residual."""
-    from .analysis import pyplot, save_figure
+    from ..io.plots import pyplot, save_figure
 
     plt = pyplot()
     meas = result.measurement

@@ -1,9 +1,9 @@
 """A feedforward trajectory ready for joint_trajectory_controller (JTC), and what JTC makes of it.
 
 JTC interpolates positions and rates by splines between the points it is sent, but effort
-linearly (:func:`~pt1300_dynamics.interpolation.jtc_sample`). Between points 100 ms apart the
+linearly (:func:`~pt1300_dynamics.core.interpolation.jtc_sample`). Between points 100 ms apart the
 Kane torque is far from linear, so the feedforward trajectory is resampled in steps of at most
-:data:`RESAMPLE_PERIOD`, keeping the input's points (:func:`~pt1300_dynamics.interpolation.
+:data:`RESAMPLE_PERIOD`, keeping the input's points (:func:`~pt1300_dynamics.core.interpolation.
 knot_grid`), with the Kane torque at every sample (:func:`feedforward_trajectory`);
 :func:`jtc_effort_error` measures the gap. Measurements and the bound: docs/FEEDFORWARD.md.
 """
@@ -14,8 +14,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .dynamics import Effort, inverse_dynamics
-from .interpolation import JointPoints, fill_rates, jtc_sample, resample_uniform, uniform_times
+from ..core.dynamics import Effort, inverse_dynamics
+from ..core.interpolation import (
+    JointPoints,
+    fill_rates,
+    jtc_sample,
+    resample_uniform,
+    uniform_times,
+)
 
 __all__ = [
     'RESAMPLE_PERIOD',
@@ -51,10 +57,10 @@ def feedforward_trajectory(
     q : ndarray (n, 4)
         Positions, rad.
     qd, qdd : ndarray (n, 4) or None
-        Rates (rad/s, rad/s^2); missing ones from :func:`~pt1300_dynamics.interpolation.
+        Rates (rad/s, rad/s^2); missing ones from :func:`~pt1300_dynamics.core.interpolation.
         fill_rates` (the node's splines).
     period : float
-        Largest grid step, s (:func:`~pt1300_dynamics.interpolation.knot_grid`); 0, or input
+        Largest grid step, s (:func:`~pt1300_dynamics.core.interpolation.knot_grid`); 0, or input
         points already at most ``period`` apart, keep the input points as they are.
     max_points : int
         Largest resampled trajectory accepted.
@@ -85,7 +91,7 @@ def jtc_effort_error(robot, t, q, qd, qdd, effort, rate=1000.0):
     """Sample a published trajectory as JTC does at ``rate`` Hz and compare its effort with Kane.
 
     JTC's commanded state at every tick from ``t[0]`` to ``t[-1]`` (positions and rates by its
-    splines, effort linear between the points, :func:`~pt1300_dynamics.interpolation.
+    splines, effort linear between the points, :func:`~pt1300_dynamics.core.interpolation.
     jtc_sample`) against ``inverse_dynamics`` of that state: the feedforward error a
     controller sees although every published point is exact.
 

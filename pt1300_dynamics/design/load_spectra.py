@@ -16,12 +16,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .analysis import pyplot, save_figure
-from .dynamics import inverse_dynamics
+from ..core.dynamics import inverse_dynamics
+from ..core.loads import base_wrench, joint_loads, slewing_bearing_loads
+from ..core.model import Payload, make_payload
+from ..core.motion import linear_move_at
+from ..io.plots import pyplot, save_figure
 from .engineering import STANDARD_CYCLE, fastest_duration
-from .loads import base_wrench, joint_loads, slewing_bearing_loads
-from .model import Payload, make_payload
-from .motion import linear_move_at
 
 __all__ = [
     'LoadSpectrum',
@@ -61,7 +61,7 @@ def load_channels(robot, q, qd, qdd, payload_mass=None):
     """Every load of the chain at rows of states (n, 4) as named channels.
 
     Channels: per hinge its radial (in-plane) force; per tree hinge its axial force and bending
-    moment (a loop pin carries neither, see :mod:`pt1300_dynamics.loads`); per rod the axial
+    moment (a loop pin carries neither, see :mod:`pt1300_dynamics.core.loads`); per rod the axial
     force at both ends (tension > 0); per loop the transmission angle; the foundation's axial
     force, radial force, tilting moment and yaw torque.
 
@@ -151,12 +151,12 @@ def cycle_legs(
 ):
     """The six legs of the standard cycle as ``(trajectory, robot)`` pairs, fastest feasible.
 
-    The legs of :func:`~pt1300_dynamics.engineering.cycle_time` (lift, swing, lower loaded; the
-    same back unloaded), each a modified-trapezoid line at its
-    :func:`~pt1300_dynamics.engineering.fastest_duration` on ``samples + 1`` points, with the
-    robot carrying ``payload`` (default the configured one) on the loaded legs and nothing on
-    the unloaded ones. ``swing_yaw`` (rad) turns the tool during the swing (a layer turned for
-    the pallet pattern), and back on the return; 0 (the standard cycle) keeps it fixed.
+    The legs of :func:`~pt1300_dynamics.design.engineering.cycle_time` (lift, swing, lower loaded;
+    the same back unloaded), each a modified-trapezoid line at its
+    :func:`~pt1300_dynamics.design.engineering.fastest_duration` on ``samples + 1`` points, with the
+    robot carrying ``payload`` (default the configured one) on the loaded legs and nothing on the
+    unloaded ones. ``swing_yaw`` (rad) turns the tool during the swing (a layer turned for the
+    pallet pattern), and back on the return; 0 (the standard cycle) keeps it fixed.
     """
     loaded = robot if payload is None else robot.with_payload(*payload)
     empty = robot.with_payload(0.0, np.zeros(3), np.zeros(3))
@@ -288,11 +288,11 @@ def load_diagram(
     ``offsets`` (m, default 0 to 0.8 in 17 steps), ``inertias`` (Izz, kg*m^2, default 0 to 400).
 
     The standard cycle's legs (:func:`cycle_legs`, ``swing_yaw`` included) are timed once for
-    ``reference`` (default the configured payload), then kept; for every COM offset or inertia
-    the largest mass keeping every joint torque within its limit on the loaded legs is exact.
-    With COM and inertia held the torques are affine in the mass (as in
-    :func:`~pt1300_dynamics.engineering.max_payload_along`); the per-kg torque is quadratic in
-    the COM offset along a fixed direction and the massless part affine in the inertia, so three
+    ``reference`` (default the configured payload), then kept; for every COM offset or inertia the
+    largest mass keeping every joint torque within its limit on the loaded legs is exact. With COM
+    and inertia held the torques are affine in the mass (as in
+    :func:`~pt1300_dynamics.design.engineering.max_payload_along`); the per-kg torque is quadratic
+    in the COM offset along a fixed direction and the massless part affine in the inertia, so three
     offsets per direction and two inertias give every point of the diagram exactly.
     """
     offsets = np.linspace(0.0, 0.8, 17) if offsets is None else offsets

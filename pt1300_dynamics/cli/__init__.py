@@ -14,11 +14,12 @@ import sys
 
 import numpy as np
 
-from . import analysis, engineering
-from .dynamics import inverse_dynamics
-from .kinematics import BRANCHES, forward_kinematics, inverse_kinematics
-from .model import ConfigError, load_robot, make_payload, payload_from_moments
-from .motion import PlanningError, plan_linear_move
+from ..core.drive import drive_torques
+from ..core.dynamics import inverse_dynamics
+from ..core.kinematics import BRANCHES, forward_kinematics, inverse_kinematics
+from ..core.model import ConfigError, load_robot, make_payload, payload_from_moments
+from ..core.motion import PlanningError, plan_linear_move
+from ..design import analysis, engineering
 
 __all__ = ['main', 'build_parser']
 
@@ -78,7 +79,7 @@ def cmd_torque(args):
     qd = _angles_in(args.qd, args.deg)
     qdd = _angles_in(args.qdd, args.deg)
     if args.drive:
-        eff = engineering.drive_torques(robot, q, qd, qdd, payload_mass=args.payload)
+        eff = drive_torques(robot, q, qd, qdd, payload_mass=args.payload)
         cols = ('total', 'inertial', 'coriolis', 'gravity', 'friction', 'motor')
     else:
         eff = inverse_dynamics(robot, q, qd, qdd, payload_mass=args.payload)
@@ -145,7 +146,7 @@ def cmd_move(args):
 
 def _move_trajectory(args, robot):
     if args.trajectory:
-        from .engineering import read_trajectory_csv
+        from ..design.engineering import read_trajectory_csv
 
         return read_trajectory_csv(args.trajectory, robot.joint_names)
     if not (args.start and args.goal and args.duration):
@@ -306,7 +307,7 @@ def cmd_simulate(args):
 
 
 def cmd_urdf(args):
-    from .urdf import robot_urdf
+    from ..core.urdf import robot_urdf
 
     text = robot_urdf(_robot(args))
     if args.out:
@@ -371,8 +372,8 @@ def _print_state_loads(robot, jl, bearing):
 
 
 def cmd_loads(args):
-    from . import load_spectra
-    from .loads import base_wrench, joint_loads, slewing_bearing_loads
+    from ..core.loads import base_wrench, joint_loads, slewing_bearing_loads
+    from ..design import load_spectra
 
     robot, mass = _full_payload(args, _robot(args))
     if args.q is not None:
@@ -432,7 +433,7 @@ def cmd_loads(args):
 
 
 def cmd_load_diagram(args):
-    from . import load_spectra
+    from ..design import load_spectra
 
     robot, mass = _full_payload(args, _robot(args))
     if mass is not None:
@@ -482,7 +483,7 @@ def cmd_load_diagram(args):
 
 
 def cmd_excite(args):
-    from . import excitation
+    from ..ident import excitation
 
     robot = _robot(args)
     exc = excitation.design_excitation(
@@ -519,7 +520,7 @@ def cmd_excite(args):
 
 
 def cmd_identify(args):
-    from . import identification
+    from ..ident import identification
 
     robot = _robot(args)
     meas = identification.read_measurement_csv(args.measured, robot.joint_names, cutoff=args.cutoff)
@@ -551,7 +552,7 @@ def cmd_identify(args):
 
 
 def cmd_validate(args):
-    from .validation import report
+    from ..validation import report
 
     return report.main(args.validate_args)
 

@@ -7,7 +7,7 @@ sin q3, cos q4, sin q4]``, in turret-frame components ``(e_r, e_t, e_z)``::
 
 because every body frame origin is ``point + a u(q2) + b u(q3)`` and every body frame is turned by
 q2, q3 or q4 only (see docs/MODEL.md). ``C_k`` (3 x 7) is computed here, once, from the YAML data;
-the algorithms in :mod:`pt1300_dynamics.dynamics` never look at body names again.
+the algorithms in :mod:`pt1300_dynamics.core.dynamics` never look at body names again.
 """
 
 from __future__ import annotations
@@ -277,7 +277,7 @@ class Robot:
     def with_model(self, model):
         """Return the same robot, payload included, with another body set (paper or full)."""
         pay = self.payload
-        return _build(self._raw, model=model, source=self.source).with_payload(
+        return build_robot(self._raw, model=model, source=self.source).with_payload(
             mass=pay.mass, com=pay.com, inertia=pay.inertia
         )
 
@@ -408,7 +408,7 @@ def default_config_path():
 
 def packaged_config(name):
     """Locate the packaged ``config/<name>`` (source tree, pip/colcon install or ament)."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the pt1300_dynamics package directory
     candidates = [here.parent / 'config' / name]
     # <prefix>/lib/pythonX.Y/site-packages/pt1300_dynamics -> <prefix>/share/pt1300_dynamics
     for prefix in (here.parents[3] if len(here.parents) > 3 else None, Path(sys.prefix)):
@@ -452,10 +452,15 @@ def load_robot(path=None, model=None):
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f'{path}: not valid YAML: {exc}') from None
-    return _build(raw, model=model, source=str(path))
+    return build_robot(raw, model=model, source=str(path))
 
 
-def _build(raw, model, source):
+def build_robot(raw, model, source):
+    """A :class:`Robot` from a parsed robot YAML (a mapping), as :func:`load_robot` reads it.
+
+    ``model`` picks the body set (None: the mapping's own); ``source`` names where the
+    mapping came from in error messages. Raises :class:`ConfigError` naming the field.
+    """
     raw = _mapping(raw, source)
     for key in ('geometry', 'joints', 'bodies', 'body_sets', 'payload'):
         if key not in raw:

@@ -1,6 +1,6 @@
 """The robot description (URDF) of a body set, generated from the robot YAML.
 
-The URDF is the hinge tree of :func:`~pt1300_dynamics.linkage.build_single_motor_linkage`: one
+The URDF is the hinge tree of :func:`~pt1300_dynamics.core.linkage.build_single_motor_linkage`: one
 link per YAML body (its mass, COM and inertia), massless level carriers where the linkage needs
 them, ``base_link`` at the root, a massless ``flange`` and a fixed ``tool0`` at the TCP. Every
 tree joint turns by ``+-`` one motor angle, so the four actuated joints take the YAML's
@@ -19,7 +19,7 @@ Frames (ROS-Industrial style):
   the waist and the wrist about ``z``.
 - ``flange``: on the yaw axis ``d4`` above the TCP, ``x`` out of the flange (down),
   ``z = e_r`` turned by the yaw: the tool frame times ``Ry(pi/2)``.
-- ``tool0``: at the TCP of :func:`~pt1300_dynamics.kinematics.forward_kinematics`, ``z`` out of
+- ``tool0``: at the TCP of :func:`~pt1300_dynamics.core.kinematics.forward_kinematics`, ``z`` out of
   the flange (down): rotation ``Rz(q1 + q4) @ Ry(pi)``, i.e. ``x = -e_r(yaw)``, ``y = e_t(yaw)``,
   ``z = -e_z``; ``flange -> tool0`` is ``rpy = 0 pi/2 0`` as in ROS-I.
 
@@ -69,7 +69,7 @@ def urdf_tree(robot):
         child link frame in the parent's, ``axis`` (3,) in the child frame, ``motor`` (index
         0..3 of the motor the joint follows, ``None`` if fixed), ``multiplier`` (+-1),
         ``mimic`` (name of the joint it follows, ``None`` for actuated and fixed joints), and
-        for bodies ``body`` (the YAML :class:`~pt1300_dynamics.model.Body`, else ``None``).
+        for bodies ``body`` (the YAML :class:`~pt1300_dynamics.core.model.Body`, else ``None``).
 
     Raises
     ------

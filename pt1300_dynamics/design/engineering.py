@@ -1,7 +1,5 @@
 """Answers for a palletizing-cell designer, from the same Kane core (issue 6).
 
-* :func:`drive_torques` - joint- and motor-side torques with the drive train (gear ratio, reflected
-  rotor inertia ``N^2 J_m`` in the inertial part, viscous + smooth-sign Coulomb friction).
 * :func:`motor_sizing` - per-axis peak/RMS torque (joint and motor side), speeds, power, energy
   per cycle, and the margin to every limit, for a move or a recorded trajectory.
 * :func:`max_payload` / :func:`max_payload_along` - the largest payload within the joint torque
@@ -22,15 +20,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .analysis import pyplot, read_joint_csv, save_figure
-from .dynamics import Effort, forward_dynamics, inverse_dynamics
-from .interpolation import fill_rates
-from .kinematics import as_joint_array
-from .motion import PlanningError, linear_move_at
+from ..core.drive import drive_torques, require_drive
+from ..core.dynamics import forward_dynamics, inverse_dynamics
+from ..core.interpolation import fill_rates
+from ..core.kinematics import as_joint_array
+from ..core.motion import PlanningError, linear_move_at
+from ..io.plots import pyplot, save_figure
+from ..io.tables import read_joint_csv
 
 __all__ = [
-    'DriveEffort',
-    'drive_torques',
     'Sizing',
     'motor_sizing',
     'read_trajectory_csv',
@@ -48,56 +46,6 @@ __all__ = [
     'plot_sizing',
     'plot_tracking',
 ]
-
-
-def _drive(robot):
-    if robot.drive is None:
-        raise ValueError(f'{robot.source}: no `drive:` section, the drive train is not modelled')
-    return robot.drive
-
-
-class DriveEffort(NamedTuple):
-    """Torques with the drive train, each (..., 4).
-
-    Joint side: ``total = inertial + coriolis + gravity + friction``, where ``inertial``
-    includes the reflected rotor inertia ``N^2 J_m qdd``. Motor side: ``motor = total / N``
-    (equivalently ``(rigid + friction) / N + J_m N qdd``) at ``motor_speed = N qd``.
-    """
-
-    total: np.ndarray
-    inertial: np.ndarray
-    coriolis: np.ndarray
-    gravity: np.ndarray
-    friction: np.ndarray
-    rigid: Effort
-    motor: np.ndarray
-    motor_speed: np.ndarray
-
-
-def drive_torques(robot, q, qd, qdd, payload_mass=None):
-    """Joint- and motor-side torques of the arm with its drive train (see :class:`DriveEffort`).
-
-    Coulomb friction is ``F_c tanh(qd / band)``: continuous, within 1 % of ``F_c sign(qd)`` for
-    ``|qd| > 2.65 band`` (``drive.friction_band`` in the YAML, default 0.01 rad/s).
-    """
-    drive = _drive(robot)
-    rigid = inverse_dynamics(robot, q, qd, qdd, payload_mass=payload_mass)
-    qd = as_joint_array(qd, 'qd')
-    qdd = as_joint_array(qdd, 'qdd')
-    N = drive.gear_ratio
-    inertial = rigid.inertial + N**2 * drive.rotor_inertia * qdd
-    friction = drive.viscous * qd + drive.coulomb * np.tanh(qd / drive.friction_band)
-    total = inertial + rigid.coriolis + rigid.gravity + friction
-    return DriveEffort(
-        total,
-        inertial,
-        rigid.coriolis,
-        rigid.gravity,
-        friction,
-        rigid,
-        total / N,
-        np.broadcast_to(N * qd, total.shape),
-    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -129,7 +77,7 @@ def _trapz(y, t):
 
 def motor_sizing(robot, t, q, qd, qdd, payload_mass=None):
     """Motor sizing report of a sampled trajectory (rows = samples), drive train included."""
-    drive = _drive(robot)
+    drive = require_drive(robot)
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0.0):
         raise ValueError(f'Expected `t` strictly increasing with >= 2 samples, got {t.shape}')
@@ -168,7 +116,7 @@ def read_trajectory_csv(path, joint_names):
     """Read a recorded trajectory: columns ``t`` and ``q_<joint>`` (``pt1300 move --csv``).
 
     ``qd_<joint>`` and ``qdd_<joint>`` are used when present; missing ones come from
-    :func:`~pt1300_dynamics.interpolation.fill_rates`, as the node fills messages without them
+    :func:`~pt1300_dynamics.core.interpolation.fill_rates`, as the node fills messages without them
     (spline through the positions; with velocities only, the derivative of the spline through
     the velocities).
     Returns ``(t, q, qd, qdd)``.
@@ -230,7 +178,7 @@ def max_payload(robot, q, qd=None, qdd=None, drive=False, payload=None):
 
     At rest by default (static); give ``qd``/``qdd`` for a moving state. The counterpart of
     MoveIt's ``getMaxPayload`` for the closed chain. ``drive=True`` adds the drive train.
-    ``payload`` (a :class:`~pt1300_dynamics.model.Payload`) gives the COM offset and inertia
+    ``payload`` (a :class:`~pt1300_dynamics.core.model.Payload`) gives the COM offset and inertia
     the payload has whatever its mass (its own mass is ignored); default the configured ones
     (a point mass). Torques stay affine in the mass with COM and inertia held.
     """
@@ -271,7 +219,7 @@ def _normalised_path(robot, start, goal, samples, branch):
 
 
 def _check_positions(robot, traj):
-    from .kinematics import check_joint_limits
+    from ..core.kinematics import check_joint_limits
 
     ok, why = check_joint_limits(robot, traj.q)
     if not np.all(ok):
@@ -317,7 +265,7 @@ def fastest_duration(
     by bisection only if the smooth sign makes the closed form miss.
 
     The returned duration is checked by evaluating the move at T on the same samples.
-    ``payload`` (a :class:`~pt1300_dynamics.model.Payload`) replaces the configured payload
+    ``payload`` (a :class:`~pt1300_dynamics.core.model.Payload`) replaces the configured payload
     whole (mass, COM offset, inertia); ``payload_mass``, if also given, overrides its mass.
     """
     if payload is not None:
@@ -332,7 +280,7 @@ def fastest_duration(
     b = np.zeros_like(g)  # coefficient of 1/T
     vmax = robot.limits.velocity
     if drive:
-        dr = _drive(robot)
+        dr = require_drive(robot)
         g = g + dr.coulomb * np.sign(path.qd)
         b = dr.viscous * path.qd
         d = d + dr.gear_ratio**2 * dr.rotor_inertia * path.qdd
@@ -422,8 +370,8 @@ def cycle_time(
     Loaded: lift ``lift`` m, move ``across`` (m, straight line), lower; unloaded: the same back.
     Each segment is a modified-trapezoid line at its :func:`fastest_duration`; ``dwell`` (s) is
     added at the pick and at the place (gripper time). ``payload`` (a
-    :class:`~pt1300_dynamics.model.Payload`) replaces the configured payload whole on the loaded
-    legs; the unloaded legs carry no payload at all (no mass, no inertia).
+    :class:`~pt1300_dynamics.core.model.Payload`) replaces the configured payload whole on the
+    loaded legs; the unloaded legs carry no payload at all (no mass, no inertia).
     """
     if payload is not None:
         robot = robot.with_payload(*payload)
@@ -531,7 +479,7 @@ def plot_sizing(path, robot, sizing, title=None):
     """Motor torque/speed operating points over each motor's limit envelope (PNG)."""
     plt = pyplot()
 
-    d = _drive(robot)
+    d = require_drive(robot)
     fig, axes = plt.subplots(2, 2, figsize=(10, 8))
     for j, ax in enumerate(axes.ravel()):
         rpm = 30.0 / math.pi

@@ -12,11 +12,11 @@ give the joint torques, split as eq (7) into inertial (M qdd), coriolis (centrif
 and gravity parts.
 
 This module is the public API. The constants derived from a robot (lumped body sums and their
-expansion into monomials) and their evaluator are :mod:`pt1300_dynamics.compiled` (the model/data
-split: the frozen robot holds no cache); the literal body-by-body eq (6) is
-:mod:`pt1300_dynamics.kane_reference`. The default ``method='compiled'`` evaluates the monomials in
-one gather-multiply-matmul; ``method='lumped'`` and the body-by-body ``method='bodies'`` are kept,
-and the tests hold all three equal.
+expansion into monomials) and their evaluator are :mod:`pt1300_dynamics.core.compiled` (the
+model/data split: the frozen robot holds no cache); the literal body-by-body eq (6) is
+:mod:`pt1300_dynamics.core.kane_reference`. The default ``method='compiled'`` evaluates the
+monomials in one gather-multiply-matmul; ``method='lumped'`` and the body-by-body
+``method='bodies'`` are kept, and the tests hold all three equal.
 """
 
 from __future__ import annotations
@@ -28,8 +28,7 @@ import numpy as np
 
 from . import compiled as _cmp
 from . import kane_reference as _ref
-from .compiled import _BLOCK  # noqa: F401  (the block size, read by the tests)
-from .kinematics import as_joint_array
+from .kinematics import as_joint_array, broadcast_joint_arrays
 
 __all__ = [
     'Effort',
@@ -92,19 +91,6 @@ def _check_mass(m):
     return m
 
 
-def _broadcast(*arrays, names=('q', 'qd', 'qdd')):
-    arrs = [as_joint_array(a, n) for a, n in zip(arrays, names)]
-    if all(a.shape == arrs[0].shape for a in arrs):
-        return arrs
-    try:
-        return np.broadcast_arrays(*arrs)
-    except ValueError:
-        raise ValueError(
-            f'Expected `{"`, `".join(names[: len(arrs)])}` to broadcast together, '
-            'got shapes ' + ', '.join(str(a.shape) for a in arrs)
-        ) from None
-
-
 # --------------------------------------------------------------------------------------------
 def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     """Joint torques of the closed chain by Kane's method, eq (6)-(7).
@@ -126,7 +112,7 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     Effort
         ``total, inertial, coriolis, gravity``, N*m, each (..., 4). No limit checks.
     """
-    q, qd, qdd = _broadcast(q, qd, qdd)
+    q, qd, qdd = broadcast_joint_arrays(q, qd, qdd)
     if method == 'compiled':
         parts = _cmp.evaluate_terms(_terms(robot, payload_mass), q, qd, qdd)
         inertial, velocity, gravity = parts[..., 0:4], parts[..., 4:8], parts[..., 8:12]
@@ -138,8 +124,8 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
         return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
     if method != 'lumped':
         raise ValueError(f"unknown method {method!r}; expected 'compiled', 'lumped' or 'bodies'")
-    f = _cmp._features(q)[0]
-    inertial, velocity, gravity = _cmp._eval_lumped(
+    f = _cmp.trig_features(q)[0]
+    inertial, velocity, gravity = _cmp.eval_lumped(
         f, qd, qdd, _cmp.lumps(_cmp.compiled(robot), _payload(robot, payload_mass))
     )
     return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
@@ -150,7 +136,7 @@ def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
 
     For callers that answer one or a few states at a time and hold them as Python numbers
     (the node's setpoints, packed into messages): no array is built for up to
-    :data:`~pt1300_dynamics.compiled.POINTWISE` finite states, each evaluated by the compiled
+    :data:`~pt1300_dynamics.core.compiled.POINTWISE` finite states, each evaluated by the compiled
     model's one-state function: ~15 us for one state, where :func:`inverse_dynamics` costs
     ~30 us (``make bench``, this VM).
     The numbers are those :func:`inverse_dynamics` gives for the same m rows, bit for bit.
@@ -191,13 +177,15 @@ def mass_matrix(robot, q, payload_mass=None):
     ``M qdd`` is the inertial part of :func:`inverse_dynamics`.
     """
     q = as_joint_array(q)
-    return (_cmp._monomials(q) @ _terms(robot, payload_mass).MM).reshape(q.shape[:-1] + (4, 4))
+    return (_cmp.monomial_features(q) @ _terms(robot, payload_mass).MM).reshape(
+        q.shape[:-1] + (4, 4)
+    )
 
 
 def gravity_torque(robot, q, payload_mass=None):
     """Gravity torques (N*m), shape (..., 4); equivalent to ``inverse_dynamics(q, 0, 0).total``."""
     q = as_joint_array(q)
-    return _cmp._monomials(q) @ _terms(robot, payload_mass).KG
+    return _cmp.monomial_features(q) @ _terms(robot, payload_mass).KG
 
 
 def forward_dynamics(robot, q, qd, tau, payload_mass=None):
@@ -209,7 +197,7 @@ def forward_dynamics(robot, q, qd, tau, payload_mass=None):
         When a joint has no inertia in the body set (e.g. joint 4 in the ``paper`` set, which
         ignores the wrist), so that its acceleration is undetermined.
     """
-    q, qd, tau = _broadcast(q, qd, tau, names=('q', 'qd', 'tau'))
+    q, qd, tau = broadcast_joint_arrays(q, qd, tau, names=('q', 'qd', 'tau'))
     M = mass_matrix(robot, q, payload_mass)
     bias = inverse_dynamics(robot, q, qd, np.zeros_like(q), payload_mass).total
     diag = np.diagonal(M, axis1=-2, axis2=-1)
@@ -238,7 +226,7 @@ def body_com_positions(robot, q):
     """COM of every body (the payload last) in the base frame, shape (..., B, 3), m."""
     q = as_joint_array(q)
     comp = _cmp.compiled(robot)
-    f, _, _, _ = _cmp._features(q)
+    f, _, _, _ = _cmp.trig_features(q)
     p = np.einsum('bix,...x->...bi', comp.C, f)[..., None]
     return _ref.to_base(q, p)[..., 0]
 
@@ -249,7 +237,7 @@ def energy(robot, q, qd, payload_mass=None):
     ``T = sum 1/2 m |v|^2 + 1/2 omega . I omega``, ``V = sum m g z_com`` (J). Computed without the
     mass matrix, so that it can check :func:`inverse_dynamics` (power balance, Lagrange).
     """
-    q, qd = _broadcast(q, qd)
+    q, qd = broadcast_joint_arrays(q, qd)
     comp = _cmp.compiled(robot)
     mass, f, _, v, W, _, I_t = _ref.body_terms(comp, _payload(robot, payload_mass), q, qd)
     vel = np.einsum('...bia,...a->...bi', v, qd)

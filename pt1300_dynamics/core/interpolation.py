@@ -1,8 +1,8 @@
 """Interpolation of joint trajectories: spline rates, quintic Hermite playback, stream rates.
 
 Numpy only, shared by the node (:mod:`pt1300_dynamics.ros.engine`),
-the engineering tools (:func:`~pt1300_dynamics.engineering.read_trajectory_csv`) and the
-feedforward measurements (:mod:`pt1300_dynamics.feedforward`). Arrays are rows = time steps,
+the engineering tools (:func:`~pt1300_dynamics.design.engineering.read_trajectory_csv`) and the
+feedforward measurements (:mod:`pt1300_dynamics.control.feedforward`). Arrays are rows = time steps,
 columns = joints; times in s, positions in rad, rates in rad/s and rad/s^2.
 """
 
@@ -23,7 +23,6 @@ __all__ = [
     'resample_uniform',
     'JtcSample',
     'jtc_sample',
-    'StreamDifferentiator',
 ]
 
 
@@ -124,9 +123,9 @@ def fill_rates(t, q, qd=None, qdd=None):
     """Velocities and accelerations at the knots, missing ones from natural cubic splines.
 
     No velocities: the first and second derivatives of the spline through the positions (given
-    accelerations are kept). Velocities but no accelerations: the derivative of the spline
-    through the velocities. Given arrays are returned as they are. A single point gets zeros
-    (a stream estimates its rates with :class:`StreamDifferentiator` instead).
+    accelerations are kept). Velocities but no accelerations: the derivative of the spline through
+    the velocities. Given arrays are returned as they are. A single point gets zeros (a stream
+    estimates its rates with :class:`~pt1300_dynamics.control.stream.StreamDifferentiator` instead).
 
     Parameters
     ----------
@@ -453,62 +452,3 @@ def _hermite(ends, i, h, s):
     vel = np.sum(k[1:] * coef[1:] * power[:-1], axis=0)
     acc = np.sum(k[2:] * (k[2:] - 1) * coef[2:] * power[:-2], axis=0)  # 0 for a line
     return pos, vel / h, acc / (h * h)
-
-
-class StreamDifferentiator:
-    """Velocity and acceleration of a setpoint stream that carries positions only.
-
-    The parabola through the last three setpoints (by their time), differentiated at the newest:
-    a smooth estimate, not zero. Two setpoints give a backward difference; a gap longer than
-    ``max_gap`` s or a time going backwards restarts the estimate.
-    """
-
-    def __init__(self, max_gap=0.1):
-        self.max_gap = max_gap
-        self._t = []
-        self._q = []
-
-    def reset(self):
-        self._t.clear()
-        self._q.clear()
-
-    def state(self):
-        """The window (to :meth:`restore` after a tentative run of updates)."""
-        return list(self._t), list(self._q)
-
-    def restore(self, state):
-        """Put back a window taken by :meth:`state`."""
-        self._t, self._q = list(state[0]), list(state[1])
-
-    def update(self, t, q):
-        """Add the setpoint ``q`` at time ``t`` (s); return ``(qd, qdd)`` at ``t``."""
-        ts, qs = self._window(t, q)
-        self._t, self._q = ts, qs
-        return self._estimate(ts, qs)
-
-    def estimate(self, t, q):
-        """``(qd, qdd)`` that :meth:`update` would return, without adding the setpoint.
-
-        (The node's engine updates row by row and :meth:`restore` s the window when the run of
-        setpoints is refused, so a refused setpoint leaves no trace in the stream.)
-        """
-        return self._estimate(*self._window(t, q))
-
-    def _window(self, t, q):
-        if self._t and not (0.0 < t - self._t[-1] <= self.max_gap):
-            ts, qs = [], []
-        else:
-            ts, qs = self._t[-2:], self._q[-2:]
-        return ts + [t], qs + [np.asarray(q, dtype=float)]
-
-    @staticmethod
-    def _estimate(ts, qs):
-        if len(ts) == 1:
-            return np.zeros(4), np.zeros(4)
-        if len(ts) == 2:
-            return (qs[1] - qs[0]) / (ts[1] - ts[0]), np.zeros(4)
-        (t0, t1, t2), (q0, q1, q2) = ts, qs
-        h1, h2 = t1 - t0, t2 - t1
-        s1, s2 = (q1 - q0) / h1, (q2 - q1) / h2
-        qdd = 2.0 * (s2 - s1) / (h1 + h2)
-        return s2 + 0.5 * h2 * qdd, qdd

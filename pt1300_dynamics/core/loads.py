@@ -1,8 +1,8 @@
 """Constraint forces of the closed chain: foundation wrench, hinge, pin and rod loads (issue 13).
 
-Kane's method (:mod:`pt1300_dynamics.dynamics`) never solves for a constraint force. The loads a
-mechanical designer needs come from Newton-Euler on the hinge tree of
-:func:`~pt1300_dynamics.linkage.build_linkage` with the loops cut at their closure pins:
+Kane's method (:mod:`pt1300_dynamics.core.dynamics`) never solves for a constraint force. The loads
+a mechanical designer needs come from Newton-Euler on the hinge tree of
+:func:`~pt1300_dynamics.core.linkage.build_linkage` with the loops cut at their closure pins:
 
 1. Tree kinematics from the exact joint map: ``qd_all = G qd``, ``qdd_all = G qdd``.
 2. Every body's inertial wrench ``(m (a_c - g), I alpha + omega x I omega)``.
@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .dynamics import _broadcast
+from .kinematics import broadcast_joint_arrays
 from .linkage import build_linkage, node_frames
 
 __all__ = [
@@ -311,7 +311,7 @@ def base_wrench(robot, q, qd, qdd, payload_mass=None):
     Wrench
         ``force`` (N) and ``moment`` (N*m), each (..., 3).
     """
-    q, qd, qdd = _broadcast(q, qd, qdd)
+    q, qd, qdd = broadcast_joint_arrays(q, qd, qdd)
     _, _, _, F, M = _inertial(robot, _tree(robot), q, qd, qdd, payload_mass)
     return Wrench(-F.sum(axis=-2), -M.sum(axis=-2))
 
@@ -351,7 +351,7 @@ def joint_loads(robot, q, qd, qdd, payload_mass=None):
     ValueError
         Bad shapes, or a linkage whose passive joints do not determine its in-plane pin forces.
     """
-    q, qd, qdd = _broadcast(q, qd, qdd)
+    q, qd, qdd = broadcast_joint_arrays(q, qd, qdd)
     tree = _tree(robot)
     link = tree.link
     R, o, s, F, M = _inertial(robot, tree, q, qd, qdd, payload_mass)

@@ -1,15 +1,15 @@
 """The compiled Kane dynamics: constants derived once from a robot, and their evaluator.
 
-Pinocchio's Model/Data split, made explicit. A :class:`~pt1300_dynamics.model.Robot` is the
+Pinocchio's Model/Data split, made explicit. A :class:`~pt1300_dynamics.core.model.Robot` is the
 description only (frozen, read from YAML). :func:`compile_dynamics` derives from it a
-:class:`CompiledDynamics`: the per-body constants, the lumped body sums of eq (6) (``_lump``) and
-their exact expansion into monomials of the kinematic features (``_polarize``). None of it depends
-on the payload *mass*, which enters linearly at evaluation, so robots made by
-``with_payload(mass=...)`` share one compilation. :func:`compiled` returns it from a bounded
-cache keyed by the robot (then by the description's content), not from a field of the robot.
+:class:`CompiledDynamics`: the per-body constants, the lumped body sums of eq (6) (``make_lump``)
+and their exact expansion into monomials of the kinematic features (``polarize``). None of it
+depends on the payload *mass*, which enters linearly at evaluation, so robots made by
+``with_payload(mass=...)`` share one compilation. :func:`compiled` returns it from a bounded cache
+keyed by the robot (then by the description's content), not from a field of the robot.
 
-The public functions are in :mod:`pt1300_dynamics.dynamics`; the literal body-by-body eq (6)
-they are checked against in :mod:`pt1300_dynamics.kane_reference`.
+The public functions are in :mod:`pt1300_dynamics.core.dynamics`; the literal body-by-body eq (6)
+they are checked against in :mod:`pt1300_dynamics.core.kane_reference`.
 
 In turret-frame components a body COM is ``p_k = C_k f(q)``, so ``v_k = L_k H(q)`` with
 ``L_k = [S C_k, C_k]`` (``S = e_z x``) and ``H`` built from ``f`` and its derivatives; the body
@@ -40,14 +40,14 @@ __all__ = [
     'evaluate_points',
 ]
 
-_S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # e_z x (turret frame)
+S_Z = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # e_z x (turret frame)
 _EZ = np.array([0.0, 0.0, 1.0])
-_GROUP = {name: i for i, name in enumerate(ORIENTATIONS)}  # main_arm, forearm, level, tool
+GROUP = {name: i for i, name in enumerate(ORIENTATIONS)}  # main_arm, forearm, level, tool
 
 
 # --------------------------------------------------------------------------------------------
 # Kinematic features: f = [1, c2, s2, c3, s3, c4, s4]
-def _features(q):
+def trig_features(q):
     """``f(q)`` (..., 7) and the derived terms of :func:`_derivatives`."""
     f = _cos_sin(q)
     return (f,) + _derivatives(f)
@@ -67,7 +67,7 @@ def _derivatives(f):
     return df, c, s
 
 
-def _velocity_features(f, qd):
+def velocity_features(f, qd):
     """``f_vv = sum_j d2f/dq_j2 qd_j^2`` (each feature depends on one joint only)."""
     w2 = qd[..., 1:] ** 2
     return -f * np.concatenate(
@@ -84,7 +84,7 @@ def _velocity_features(f, qd):
     )
 
 
-def _h_matrix(f, df):
+def h_matrix(f, df):
     """``H`` (..., 14, 4): partial velocities are ``v_k = L_k H`` with ``L_k = [S C_k, C_k]``."""
     H = np.zeros(f.shape[:-1] + (14, 4))
     H[..., :7, 0] = f  # j = 1: e_z x p, the waist turns the whole turret frame
@@ -92,7 +92,7 @@ def _h_matrix(f, df):
     return H
 
 
-def _rot_terms(c, s, qd):
+def rot_terms(c, s, qd):
     """Partial angular velocities and velocity-part angular accelerations per group, body axes.
 
     Returns ``Wb`` (..., 4 groups, 3, 4) and ``alpha_v`` (..., 4, 3) for the groups main_arm,
@@ -118,7 +118,7 @@ def _rot_terms(c, s, qd):
     return Wb, alpha
 
 
-def _group_rotations(c, s):
+def group_rotations(c, s):
     """Body -> turret rotation of each group, (..., 4, 3, 3)."""
     shape = c.shape[:-1]
     R = np.zeros(shape + (4, 3, 3))
@@ -138,7 +138,7 @@ def _group_rotations(c, s):
 
 
 # --------------------------------------------------------------------------------------------
-class _Lump(NamedTuple):
+class Lump(NamedTuple):
     A: np.ndarray  # (14, 14)  sum m L^T L
     B: np.ndarray  # (14, 21)  sum m L^T N,   N = [C, 2 S C, S S C]
     bg: np.ndarray  # (14,)     g sum m L^T e_z
@@ -160,7 +160,7 @@ class _Poly(NamedTuple):
     MM: np.ndarray  # (28, 16)      mass matrix: phi -> M (row-major 4 x 4)
 
 
-class _Terms(NamedTuple):
+class Terms(NamedTuple):
     """The nonzero monomials of a :class:`_Poly`, factored for a few gathers and multiplies.
 
     With ``f`` (7) and ``w = [1, qd, qdd]`` (9), the products ``F = f[fi] f[fj]`` and
@@ -189,24 +189,24 @@ class CompiledDynamics(NamedTuple):
     C: np.ndarray  # (B, 3, 7)
     group: np.ndarray  # (B,) int
     inertia: np.ndarray  # (B, 3, 3)
-    bodies: _Lump  # the body set, plus the payload's own (unscaled) inertia
-    payload_unit: _Lump  # the payload's translational terms per kg
+    bodies: Lump  # the body set, plus the payload's own (unscaled) inertia
+    payload_unit: Lump  # the payload's translational terms per kg
     poly_bodies: _Poly
     poly_payload_unit: _Poly
     structure: tuple  # (index, rows): the monomials nonzero for any payload mass
     point_factory: object  # KT -> its one-state evaluator (_point_factory)
-    poly_by_mass: dict  # payload mass -> _Terms, a small bounded cache
+    poly_by_mass: dict  # payload mass -> Terms, a small bounded cache
 
 
-def _lump(mass, C, group, inertia, gravity):
-    L = np.concatenate([_S @ C, C], axis=-1)  # (B, 3, 14)
-    N = np.concatenate([C, 2.0 * (_S @ C), _S @ _S @ C], axis=-1)  # (B, 3, 21)
+def make_lump(mass, C, group, inertia, gravity):
+    L = np.concatenate([S_Z @ C, C], axis=-1)  # (B, 3, 14)
+    N = np.concatenate([C, 2.0 * (S_Z @ C), S_Z @ S_Z @ C], axis=-1)  # (B, 3, 21)
     A = np.einsum('b,bia,bic->ac', mass, L, L)
     Bm = np.einsum('b,bia,bic->ac', mass, L, N)
     bg = gravity * np.einsum('b,bia,i->a', mass, L, _EZ)
     inert = np.zeros((4, 3, 3))
     np.add.at(inert, group, inertia)
-    return _Lump(A, Bm, bg, inert)
+    return Lump(A, Bm, bg, inert)
 
 
 # Monomials phi_k = f_i f_j (i <= j) and speed products psi_k = qd_b qd_c (b <= c).
@@ -214,7 +214,7 @@ _PHI_I, _PHI_J = np.triu_indices(7)
 _PSI_I, _PSI_J = np.triu_indices(4)
 
 
-def _polarize(lump):
+def polarize(lump):
     """Exact coefficients of the lumped eq (6) in the monomials, by polarization.
 
     The lumped terms are evaluated with the features ``f`` as free variables at the 28 points
@@ -261,7 +261,7 @@ def _polarize(lump):
     )
     probe_qdd = np.concatenate([eye, np.zeros((11, 4))])
     shape = (len(probe_qd), n, 4)
-    inertial, velocity, gravity = _eval_lumped(
+    inertial, velocity, gravity = eval_lumped(
         np.broadcast_to(f, (len(probe_qd),) + f.shape).reshape(-1, 7),
         np.broadcast_to(probe_qd[:, None], shape).reshape(-1, 4),
         np.broadcast_to(probe_qdd[:, None], shape).reshape(-1, 4),
@@ -293,24 +293,24 @@ def compile_dynamics(robot):
     pay = robot.payload
     mass = np.array([b.mass for b in bodies])
     C = np.array([b.com_coefficients() for b in bodies]).reshape(len(bodies), 3, 7)
-    group = np.array([_GROUP[b.orientation] for b in bodies], dtype=int)
+    group = np.array([GROUP[b.orientation] for b in bodies], dtype=int)
     inertia = np.array([b.inertia for b in bodies]).reshape(len(bodies), 3, 3)
     pC = pay.com_coefficients()[None]
-    pg = np.array([_GROUP[pay.orientation]])
+    pg = np.array([GROUP[pay.orientation]])
     # the payload's inertia does not scale with a payload_mass override: keep it with the
     # bodies, and only its translational terms per kg apart
-    lump_b = _lump(
+    lump_b = make_lump(
         np.append(mass, 0.0),
         np.concatenate([C, pC]),
         np.append(group, pg),
         np.concatenate([inertia, pay.inertia[None]]),
         robot.gravity,
     )
-    lump_p = _lump(np.ones(1), pC, pg, np.zeros((1, 3, 3)), robot.gravity)
-    poly_b, poly_p = _polarize(lump_b), _polarize(lump_p)
+    lump_p = make_lump(np.ones(1), pC, pg, np.zeros((1, 3, 3)), robot.gravity)
+    poly_b, poly_p = polarize(lump_b), polarize(lump_p)
     structure = _structure(poly_b, poly_p)
     rows = structure[1]
-    pattern = ((_stacked(poly_b)[rows] != 0.0) | (_stacked(poly_p)[rows] != 0.0)).T
+    pattern = ((stacked_poly(poly_b)[rows] != 0.0) | (stacked_poly(poly_p)[rows] != 0.0)).T
     return CompiledDynamics(
         tuple(b.name for b in bodies) + (pay.name,),
         np.append(mass, pay.mass),
@@ -376,10 +376,10 @@ def compiled(robot):
 def lumps(comp, m):
     """The lumped sums with a payload of ``m`` kg."""
     b, p = comp.bodies, comp.payload_unit
-    return _Lump(b.A + m * p.A, b.B + m * p.B, b.bg + m * p.bg, b.inertia)
+    return Lump(b.A + m * p.A, b.B + m * p.B, b.bg + m * p.bg, b.inertia)
 
 
-# The rows of _stacked: one block per part of eq (7), each monomial phi (N_PHI) times the
+# The rows of stacked_poly: one block per part of eq (7), each monomial phi (N_PHI) times the
 # inertial w products (qdd, N_QDD), the velocity ones (qd qd, N_PSI) or 1 (gravity).
 N_PHI = len(_PHI_I)  # 28 monomials f_i f_j, i <= j
 N_PSI = len(_PSI_I)  # 10 speed products qd_b qd_c, b <= c
@@ -393,7 +393,7 @@ INERTIAL, VELOCITY, GRAVITY = slice(0, 4), slice(4, 8), slice(8, 12)
 W_ONE, W_QD, W_QDD = 0, 1, 5
 
 
-def _stacked(poly):
+def stacked_poly(poly):
     """All coefficients of a _Poly as rows (term) x 12 columns [inertial, velocity, gravity]."""
     K = np.zeros((GRAVITY_ROWS.stop, 12))
     K[INERTIAL_ROWS, INERTIAL] = poly.KM
@@ -402,14 +402,14 @@ def _stacked(poly):
     return K
 
 
-# Rows of _stacked as (f pair, w pair)
-_TERM_F = np.column_stack(
+# Rows of stacked_poly as (f pair, w pair)
+TERM_F = np.column_stack(
     [
         np.concatenate([np.repeat(_PHI_I, N_QDD), np.repeat(_PHI_I, N_PSI), _PHI_I]),
         np.concatenate([np.repeat(_PHI_J, N_QDD), np.repeat(_PHI_J, N_PSI), _PHI_J]),
     ]
 )
-_TERM_W = np.column_stack(
+TERM_W = np.column_stack(
     [
         np.concatenate(
             [
@@ -430,23 +430,23 @@ def _structure(poly_b, poly_p):
 
     Polarization leaves round-off of ~1e-16 relative where a coefficient is exactly zero.
     """
-    Kb, Kp = _stacked(poly_b), _stacked(poly_p)
+    Kb, Kp = stacked_poly(poly_b), stacked_poly(poly_p)
     scale = np.maximum(np.max(np.abs(Kb), axis=0), np.max(np.abs(Kp), axis=0))
     tol = 1e-12 * np.maximum(scale, 1e-300)
     rows = np.flatnonzero(np.any((np.abs(Kb) > tol) | (np.abs(Kp) > tol), axis=1))
-    fpairs, ta = np.unique(_TERM_F[rows], axis=0, return_inverse=True)
-    wpairs, tb = np.unique(_TERM_W[rows], axis=0, return_inverse=True)
+    fpairs, ta = np.unique(TERM_F[rows], axis=0, return_inverse=True)
+    wpairs, tb = np.unique(TERM_W[rows], axis=0, return_inverse=True)
     return (tuple(fpairs.T), tuple(wpairs.T), (ta.ravel(), tb.ravel())), rows
 
 
 def terms(comp, m):
-    """The monomial coefficients (:class:`_Terms`) with a payload of ``m`` kg, memoized."""
+    """The monomial coefficients (:class:`Terms`) with a payload of ``m`` kg, memoized."""
     out = comp.poly_by_mass.get(m)
     if out is None:
         b, p = comp.poly_bodies, comp.poly_payload_unit
         (fpair, wpair, term), rows = comp.structure
-        KT = np.ascontiguousarray((_stacked(b) + m * _stacked(p))[rows].T)
-        out = _Terms(
+        KT = np.ascontiguousarray((stacked_poly(b) + m * stacked_poly(p))[rows].T)
+        out = Terms(
             fpair, wpair, term, KT, b.MM + m * p.MM, b.KG + m * p.KG, comp.point_factory(KT)
         )
         if len(comp.poly_by_mass) >= 64:  # a node may see many payload changes: stay bounded
@@ -459,18 +459,18 @@ def terms(comp, m):
 # blocks of 2048 they stay in cache (~1.6 MB) and are reused by the allocator, instead of
 # ~40 MB of fresh pages for 50 000 points (2-3x slower, page faults, and a heap high-water
 # mark that stays; bench/core_speed.py).
-_BLOCK = 2048
+BLOCK = 2048
 
 
 def evaluate_terms(terms, q, qd, qdd):
-    """``[inertial, velocity, gravity]`` (..., 12), in blocks of :data:`_BLOCK` points."""
+    """``[inertial, velocity, gravity]`` (..., 12), in blocks of :data:`BLOCK` points."""
     n = q.size // 4
     q, qd, qdd, shape = q.reshape(n, 4), qd.reshape(n, 4), qdd.reshape(n, 4), q.shape[:-1]
-    if n <= _BLOCK:
+    if n <= BLOCK:
         return _evaluate_block(terms, q, qd, qdd).reshape(shape + (12,))
     out = np.empty((n, 12))
-    for i in range(0, n, _BLOCK):
-        j = i + _BLOCK
+    for i in range(0, n, BLOCK):
+        j = i + BLOCK
         out[i:j] = _evaluate_block(terms, q[i:j], qd[i:j], qdd[i:j])
     return out.reshape(shape + (12,))
 
@@ -488,7 +488,7 @@ def _evaluate_block(terms, q, qd, qdd):
         rows = evaluate_points(terms, q.tolist(), qd.tolist(), qdd.tolist())
         if rows is not None:
             return np.array(rows)
-    return (terms.KT @ _products(terms, q, qd, qdd)).T
+    return (terms.KT @ term_products(terms, q, qd, qdd)).T
 
 
 def evaluate_points(terms, q, qd, qdd):
@@ -510,7 +510,7 @@ def _point_factory(index, pattern):
     """``make(KT) -> point``: one state's 12 numbers of :func:`_evaluate_block`, in Python.
 
     ``point(q, qd, qdd)`` (lists of 4 floats) returns ``[inertial, velocity, gravity]`` as a
-    list of 12 floats: the products of :func:`_products` in the same order (the same numbers
+    list of 12 floats: the products of :func:`term_products` in the same order (the same numbers
     bit for bit; ``math`` and numpy's cos/sin agree), each torque the sum of its few nonzero
     coefficients times them, left to right (a matmul may sum in another order: the torques
     agree to rounding). ``index`` is the monomials' ``(fpair, wpair, term)``, ``pattern`` the
@@ -560,7 +560,7 @@ def _point_factory(index, pattern):
         + ['        return [' + ', '.join(sums) + ']', '    return point']
     )
     namespace = {'cos': math.cos, 'sin': math.sin}
-    exec(compile(source, '<pt1300_dynamics.compiled._point_factory>', 'exec'), namespace)
+    exec(compile(source, '<pt1300_dynamics.core.compiled._point_factory>', 'exec'), namespace)
     make = namespace['make']
     pattern = np.asarray(pattern, dtype=bool)
 
@@ -570,7 +570,7 @@ def _point_factory(index, pattern):
     return point_of
 
 
-def _products(terms, q, qd, qdd):
+def term_products(terms, q, qd, qdd):
     """The nonzero monomials of ``terms`` (n_terms, n) for (n, 4) inputs."""
     n = len(q)
     qT = q.T
@@ -596,19 +596,19 @@ def _cos_sin(q):
     return np.cos(q[..., _F_JOINT] * _F_GAIN - _F_PHASE)
 
 
-def _monomials(q):
+def monomial_features(q):
     f = _cos_sin(q)
     return f[..., _PHI_I] * f[..., _PHI_J]
 
 
-def _eval_lumped(f, qd, qdd, lump):
+def eval_lumped(f, qd, qdd, lump):
     """Inertial, velocity and gravity torques from the lumped sums; a polynomial in ``f``."""
     df, c, s = _derivatives(f)
-    H = _h_matrix(f, df)
+    H = h_matrix(f, df)
     HT = np.swapaxes(H, -1, -2)
     fd = np.einsum('...ij,...j->...i', df, qd)
     w1 = qd[..., :1]
-    z = np.concatenate([_velocity_features(f, qd), w1 * fd, w1 * w1 * f], -1)
+    z = np.concatenate([velocity_features(f, qd), w1 * fd, w1 * w1 * f], -1)
     M_r, vel_r = _rotational(c, s, qd, lump.inertia)
     M = HT @ lump.A @ H + M_r
     inertial = np.einsum('...ij,...j->...i', M, qdd)
@@ -619,7 +619,7 @@ def _eval_lumped(f, qd, qdd, lump):
 
 def _rotational(c, s, qd, Ig):
     """Rotational part of eq (6) per orientation group: mass matrix and velocity torques."""
-    Wb, alpha = _rot_terms(c, s, qd)
+    Wb, alpha = rot_terms(c, s, qd)
     IW = np.einsum('gij,...gjb->...gib', Ig, Wb)
     M = np.einsum('...gia,...gib->...ab', Wb, IW)
     omega = np.einsum('...gia,...a->...gi', Wb, qd)

@@ -2,7 +2,7 @@
 
 The Kane core never needs a joint tree: every body's frame is an explicit function of ``q``
 (``origin = point + main_arm u(q2) + forearm u(q3)``, orientation by group). A multibody engine
-does. This module derives one from the same :class:`~pt1300_dynamics.model.Body` data, with no
+does. This module derives one from the same :class:`~pt1300_dynamics.core.model.Body` data, with no
 parameter typed twice:
 
 - **Hinges.** A body hangs on an already placed body (its *parent*) when its own origin is a point
@@ -64,7 +64,7 @@ class Node:
     group : str
         Orientation group (``main_arm``, ``forearm``, ``level``, ``tool``).
     point, main_arm, forearm :
-        The node frame origin, as for :class:`~pt1300_dynamics.model.Body`.
+        The node frame origin, as for :class:`~pt1300_dynamics.core.model.Body`.
     parent : int
         Index of the parent node, ``-1`` for the world.
     joint : {'waist', 'pitch', 'yaw', 'weld'}

@@ -9,17 +9,17 @@ and the drive train three per joint: viscous ``F_v`` (N*m*s/rad), Coulomb ``F_c`
 YAML's smooth sign ``tanh(qd / friction_band)``) and the motor-side rotor inertia ``J_m``
 (kg*m^2, reflected as ``N^2 J_m qdd``). The payload is the last body (``robot.all_bodies()``).
 
-Why it is exact and cheap. The core's lumped sums (:mod:`pt1300_dynamics.dynamics`) are linear in
-the per-body constants: the mass, the products of mass with the COM coefficients, and the
+Why it is exact and cheap. The core's lumped sums (:mod:`pt1300_dynamics.core.dynamics`) are linear
+in the per-body constants: the mass, the products of mass with the COM coefficients, and the
 body-frame inertia per orientation group. Written about the body origin they are linear in the
-standard parameters (the ``m c c^T`` translational terms of a COM offset are the parallel-axis
-part of ``I``). So each standard parameter has its own polynomial in the kinematic monomials,
-found once by the same polarization as the compiled inverse dynamics: the closed chain's ``G^T``
-projection is built in (no cut joints, as for the Kane torques). ``Y`` is evaluated as the
-monomials that any parameter uses, a few small matmuls to its distinct entries (the coefficients
-fall apart into independent blocks) and one gather that writes every entry of ``Y`` once; most
-of the time goes to writing ``Y`` itself, 4 x p doubles per point (488 for the packaged
-robot; docs/IDENTIFICATION.md, section 6).
+standard parameters (the ``m c c^T`` translational terms of a COM offset are the parallel-axis part
+of ``I``). So each standard parameter has its own polynomial in the kinematic monomials, found once
+by the same polarization as the compiled inverse dynamics: the closed chain's ``G^T`` projection is
+built in (no cut joints, as for the Kane torques). ``Y`` is evaluated as the monomials that any
+parameter uses, a few small matmuls to its distinct entries (the coefficients fall apart into
+independent blocks) and one gather that writes every entry of ``Y`` once; most of the time goes to
+writing ``Y`` itself, 4 x p doubles per point (488 for the packaged robot; docs/IDENTIFICATION.md,
+section 6).
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import compiled as _cmp
-from . import dynamics as _dyn
+from ..core import compiled as _cmp
+from ..core.kinematics import broadcast_joint_arrays
 
 __all__ = [
     'BODY_PARAMETERS',
@@ -48,7 +48,7 @@ BODY_PARAMETERS = ('m', 'mx', 'my', 'mz', 'Ixx', 'Ixy', 'Iyy', 'Ixz', 'Iyz', 'Iz
 DRIVE_PARAMETERS = ('viscous', 'coulomb', 'rotor_inertia')
 N_BODY = len(BODY_PARAMETERS)
 # (row, column) of the symmetric inertia entries in the order of BODY_PARAMETERS[4:]
-_INERTIA_ENTRIES = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
+INERTIA_ENTRIES = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
 # Points per block of monomial products and matmuls: their temporaries (~140 rows x 512) stay in
 # L2, and every matmul stays below OpenBLAS's threading threshold (m n k <= 262 144), whose thread
 # hand-off costs more than the product on a loaded 2-core machine. A chunk's values (~100 per
@@ -94,7 +94,7 @@ def body_parameters(mass, com, inertia):
     c = np.asarray(com, dtype=float).reshape(3)
     inertia = np.asarray(inertia, dtype=float).reshape(3, 3)
     origin = inertia + mass * (c @ c * np.eye(3) - np.outer(c, c))
-    return np.concatenate([[mass], mass * c, [origin[i, j] for i, j in _INERTIA_ENTRIES]])
+    return np.concatenate([[mass], mass * c, [origin[i, j] for i, j in INERTIA_ENTRIES]])
 
 
 def body_from_parameters(pi):
@@ -106,7 +106,7 @@ def body_from_parameters(pi):
     m = pi[..., 0]
     com = pi[..., 1:4] / m[..., None]
     origin = np.empty(pi.shape[:-1] + (3, 3))
-    for k, (i, j) in enumerate(_INERTIA_ENTRIES):
+    for k, (i, j) in enumerate(INERTIA_ENTRIES):
         origin[..., i, j] = origin[..., j, i] = pi[..., 4 + k]
     cc = np.einsum('...i,...i->...', com, com)[..., None, None] * np.eye(3)
     return m, com, origin - m[..., None, None] * (cc - np.einsum('...i,...j->...ij', com, com))
@@ -128,7 +128,7 @@ def standard_parameters(robot, payload_mass=None, drive=True):
     """The robot's own parameter vector ``pi`` (p,), in :func:`parameter_names` order.
 
     ``regressor(robot, q, qd, qdd) @ pi`` is the joint torque of
-    :func:`pt1300_dynamics.engineering.drive_torques` (``drive=True``) or
+    :func:`pt1300_dynamics.core.drive.drive_torques` (``drive=True``) or
     :func:`pt1300_dynamics.inverse_dynamics` (``drive=False``). ``payload_mass`` overrides the
     payload mass as there (its inertia about its COM stays).
     """
@@ -149,12 +149,12 @@ def _require_drive(robot):
 
 
 def _unit_lumps(body, gravity):
-    """The 10 lumps (compiled._Lump) of one body, one per standard parameter at value 1."""
-    group = np.array([_cmp._GROUP[body.orientation]])
+    """The 10 lumps (compiled.Lump) of one body, one per standard parameter at value 1."""
+    group = np.array([_cmp.GROUP[body.orientation]])
     zero_i = np.zeros((1, 3, 3))
 
     def lump(C, mass=1.0, inertia=zero_i):
-        return _cmp._lump(np.array([mass]), C[None], group, inertia, gravity)
+        return _cmp.make_lump(np.array([mass]), C[None], group, inertia, gravity)
 
     def coefficients(com):
         return type(body)(
@@ -177,11 +177,11 @@ def _unit_lumps(body, gravity):
         # the cross terms m c_i (L_o^T L_E + L_E^T L_o); m c_i c_j L_E^T L_E is the parallel
         # axis part of the origin inertia. Gravity is linear in C: its c_i part is lump(E).bg.
         out.append(
-            _cmp._Lump(
+            _cmp.Lump(
                 both.A - base.A - alone.A, both.B - base.B - alone.B, alone.bg, np.zeros((4, 3, 3))
             )
         )
-    for i, j in _INERTIA_ENTRIES:
+    for i, j in INERTIA_ENTRIES:
         unit = np.zeros((1, 3, 3))
         unit[0, i, j] = unit[0, j, i] = 1.0
         out.append(lump(C_o, mass=0.0, inertia=unit))
@@ -199,7 +199,7 @@ def compile_regressor(robot):
 
     def polys(key, lumps):
         if key not in cache:
-            cache[key] = np.stack([_total(_cmp._stacked(_cmp._polarize(x))) for x in lumps], -1)
+            cache[key] = np.stack([_total(_cmp.stacked_poly(_cmp.polarize(x))) for x in lumps], -1)
         return cache[key]
 
     parts = []
@@ -211,8 +211,8 @@ def compile_regressor(robot):
     scale = np.max(np.abs(K), axis=(0, 1), keepdims=True)
     K = np.where(np.abs(K) > 1e-12 * np.maximum(scale, 1e-300), K, 0.0)  # polarization round-off
     used = np.flatnonzero(np.any(K != 0.0, axis=(1, 2)))
-    fpairs, ta = np.unique(_cmp._TERM_F[used], axis=0, return_inverse=True)
-    wpairs, tb = np.unique(_cmp._TERM_W[used], axis=0, return_inverse=True)
+    fpairs, ta = np.unique(_cmp.TERM_F[used], axis=0, return_inverse=True)
+    wpairs, tb = np.unique(_cmp.TERM_W[used], axis=0, return_inverse=True)
     n_rigid, p = K.shape[-1], K.shape[-1] + 12
     KT = K[used].reshape(len(used), 4 * n_rigid).T
     target = np.flatnonzero(np.any(KT != 0.0, axis=1))
@@ -227,7 +227,7 @@ def compile_regressor(robot):
     joint = np.arange(4)
     for k in range(3):  # qd, tanh(qd / band), N^2 qdd
         columns[joint, n_rigid + 4 * k + joint] = n_distinct + 1 + 4 * k + joint
-    terms = _cmp._Terms(
+    terms = _cmp.Terms(
         tuple(fpairs.T), tuple(wpairs.T), (ta.ravel()[rows], tb.ravel()[rows]), None, None, None
     )
     coefficients = distinct.T[rows][:, cols]
@@ -306,7 +306,7 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None, out=None):
         YAML's ``drive:`` section (gear ratios and friction band).
     compiled : CompiledRegressor, optional
         From :func:`compile_regressor`; by default built on first use
-        (:func:`pt1300_dynamics.compiled.cached`).
+        (:func:`pt1300_dynamics.core.compiled.cached`).
     out : ndarray, optional
         A writeable C-contiguous float64 array of the result's shape, written fully and
         returned. Reusing one spares the kernel zeroing fresh pages for every call (a quarter
@@ -319,7 +319,7 @@ def regressor(robot, q, qd, qdd, drive=True, compiled=None, out=None):
         ``Y @ standard_parameters(robot)`` equals ``drive_torques(...).total`` (or
         ``inverse_dynamics(...).total`` with ``drive=False``). ``out`` if given.
     """
-    q, qd, qdd = _dyn._broadcast(q, qd, qdd)
+    q, qd, qdd = broadcast_joint_arrays(q, qd, qdd)
     comp = _compiled(robot) if compiled is None else compiled
     if drive and comp.gear_ratio is None:
         _require_drive(robot)
@@ -381,7 +381,7 @@ def _workspace(terms, n):
 
 
 def _products(terms, q, qd, qdd, work):
-    """:func:`pt1300_dynamics.compiled._products` into the rows of :func:`_workspace`.
+    """:func:`pt1300_dynamics.core.compiled.term_products` into the rows of :func:`_workspace`.
 
     The same numbers; reusing the rows block after block spares allocating and faulting in
     ~1 MB of temporaries per block, and ``np.take`` copies whole rows faster than indexing.

@@ -74,7 +74,7 @@ def excitation_margins(robot, q, qd, qdd, payload_mass=0.0, max_acceleration=6.0
     the nominal model with its drive train and ``payload_mass``; left out with
     ``torque=False``), each divided by its limit (positions and the elbow by the range).
     """
-    from .engineering import drive_torques
+    from ..core.drive import drive_torques
 
     L = _limits(robot, max_acceleration)
     span = L['upper'] - L['lower']
@@ -164,13 +164,13 @@ def design_excitation(
     """
     from scipy.optimize import minimize
 
-    from .identification import _unknown_columns, base_parameters
+    from .identification import base_parameters, unknown_columns
 
     if period <= 0.0 or harmonics < 1 or dt <= 0.0:
         raise ValueError(
             f'expected period > 0 s, harmonics >= 1, dt > 0 s; got {period}, {harmonics}, {dt}'
         )
-    base = base_parameters(robot, _unknown_columns(robot, friction), seed=seed)
+    base = base_parameters(robot, unknown_columns(robot, friction), seed=seed)
     L = _limits(robot, max_acceleration)
     rng = np.random.default_rng(seed)
     N = int(harmonics)

@@ -12,8 +12,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .dynamics import Effort, inverse_dynamics
-from .motion import Trajectory, plan_linear_move
+from ..core.dynamics import Effort, inverse_dynamics
+from ..core.motion import Trajectory, plan_linear_move
+from ..io.plots import pyplot, save_figure
 
 __all__ = [
     'Move',
@@ -21,7 +22,6 @@ __all__ = [
     'plan_move',
     'summarize_move',
     'write_move_csv',
-    'read_joint_csv',
     'plot_move',
 ]
 
@@ -74,7 +74,7 @@ def summarize_move(t, qd, torque):
 def plan_move(robot, start, goal, duration, dt=0.001, payload_mass=None, branch='elbow_up'):
     """Plan the modified-trapezoid line ``start -> goal`` and its Kane feedforward.
 
-    Parameters are those of :func:`~pt1300_dynamics.motion.plan_linear_move`; ``payload_mass``
+    Parameters are those of :func:`~pt1300_dynamics.core.motion.plan_linear_move`; ``payload_mass``
     (kg) overrides the configured payload. Raises ``PlanningError`` for an infeasible move.
     """
     traj = plan_linear_move(robot, start, goal, duration, dt=dt, branch=branch)
@@ -106,50 +106,6 @@ def write_move_csv(path, move, joint_names):
         writer.writerows(data.tolist())
 
 
-def read_joint_csv(path, joint_names, required=('q',)):
-    """Read a CSV whose header is ``t`` and ``<prefix>_<joint>`` columns (as written above).
-
-    Returns ``(t, columns)``: ``t`` (n,) in s and ``columns(prefix)`` the (n, 4) array of
-    ``<prefix>_<joint>`` in ``joint_names`` order, or None when any of them is missing.
-
-    Raises
-    ------
-    ValueError
-        Naming the file: fewer than 2 samples, a non-numeric value, no ``t`` column, a column of
-        a ``required`` prefix missing (named), a value that is not finite, or times that do not
-        increase.
-    """
-    with open(path, newline='') as fh:
-        rows = list(csv.reader(fh))
-    if len(rows) < 3:
-        raise ValueError(f'{path}: need a header and at least 2 samples, got {len(rows)} rows')
-    header = [h.strip() for h in rows[0]]
-    try:
-        data = np.array(rows[1:], dtype=float)
-    except ValueError:
-        raise ValueError(f'{path}: non-numeric value in the samples') from None
-
-    def columns(prefix):
-        names = [f'{prefix}_{n}' for n in joint_names]
-        if not all(n in header for n in names):
-            return None
-        return data[:, [header.index(n) for n in names]]
-
-    if 't' not in header:
-        raise ValueError(f'{path}: expected a column t (s), got {", ".join(header)}')
-    missing = [f'{p}_{n}' for p in required for n in joint_names if f'{p}_{n}' not in header]
-    if missing:
-        raise ValueError(
-            f'{path}: expected columns t, '
-            + ', '.join(f'{p}_<joint>...' for p in required)
-            + f' for joints {", ".join(joint_names)}; missing {", ".join(missing)}'
-        )
-    t = data[:, header.index('t')]
-    if not np.all(np.isfinite(data)) or not np.all(np.diff(t) > 0.0):
-        raise ValueError(f'{path}: times must increase and values be finite')
-    return t, columns
-
-
 def plot_move(path, move, title=None, paper_peaks=(0.12, 0.36)):
     """Fig-7-style plot: tau2 (main arm) and tau3 (forearm) and their eq (7) parts vs time."""
     plt = pyplot()
@@ -170,22 +126,3 @@ def plot_move(path, move, title=None, paper_peaks=(0.12, 0.36)):
         ax.legend(fontsize=8, loc='best')
     axes[-1].set_xlabel('t [s]')
     save_figure(fig, path, title)
-
-
-def pyplot():
-    """matplotlib.pyplot on the non-interactive Agg backend (files only, no display needed)."""
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def save_figure(fig, path, title=None, dpi=120):
-    """Title, lay out, write ``path`` and free the figure."""
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    pyplot().close(fig)

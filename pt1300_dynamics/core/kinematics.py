@@ -24,6 +24,8 @@ __all__ = [
     'joint_acceleration',
     'check_joint_limits',
     'as_joint_array',
+    'as_rows',
+    'broadcast_joint_arrays',
 ]
 
 BRANCHES = ('elbow_up', 'elbow_down')
@@ -36,6 +38,20 @@ def as_joint_array(value, name='q', n=4):
     if arr.ndim == 0 or arr.shape[-1] != n:
         raise ValueError(f'Expected `{name}` to have shape (..., {n}), got {arr.shape}')
     return arr
+
+
+def broadcast_joint_arrays(*arrays, names=('q', 'qd', 'qdd')):
+    """Joint arrays (..., 4) broadcast together; ValueError naming them when they cannot."""
+    arrs = [as_joint_array(a, n) for a, n in zip(arrays, names)]
+    if all(a.shape == arrs[0].shape for a in arrs):
+        return arrs
+    try:
+        return np.broadcast_arrays(*arrs)
+    except ValueError:
+        raise ValueError(
+            f'Expected `{"`, `".join(names[: len(arrs)])}` to broadcast together, '
+            'got shapes ' + ', '.join(str(a.shape) for a in arrs)
+        ) from None
 
 
 def as_rows(values):

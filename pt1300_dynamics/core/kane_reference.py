@@ -4,20 +4,20 @@ Kane's equations ``tau_j = sum_k m_k v_kj . (a_k - g) + w_kj . (I_k alpha_k + om
 omega_k)`` with every body's partial velocities formed explicitly (see docs/MODEL.md). Used by
 ``inverse_dynamics(..., method='bodies')``, :func:`~pt1300_dynamics.energy` and the partial
 velocities; it reads the per-body constants of a
-:class:`~pt1300_dynamics.compiled.CompiledDynamics`, never the lumped sums.
+:class:`~pt1300_dynamics.core.compiled.CompiledDynamics`, never the lumped sums.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .compiled import _S, _features, _group_rotations, _h_matrix, _rot_terms, _velocity_features
+from .compiled import S_Z, group_rotations, h_matrix, rot_terms, trig_features, velocity_features
 
 __all__ = ['body_terms', 'inverse_dynamics', 'to_base']
 
 
 def body_terms(comp, payload_mass, q, qd):
-    """Per-body Kane kinematics of a :class:`~pt1300_dynamics.compiled.CompiledDynamics`.
+    """Per-body Kane kinematics of a :class:`~pt1300_dynamics.core.compiled.CompiledDynamics`.
 
     Returns ``mass`` (B,) with the payload's last, the features ``f`` and ``df``, partial
     velocities ``v`` and partial angular velocities ``W`` (turret components, (..., B, 3, 4)),
@@ -26,12 +26,12 @@ def body_terms(comp, payload_mass, q, qd):
     """
     mass = comp.mass.copy()
     mass[-1] = payload_mass
-    f, df, c, s = _features(q)
-    H = _h_matrix(f, df)
-    L = np.concatenate([_S @ comp.C, comp.C], axis=-1)  # (B, 3, 14)
+    f, df, c, s = trig_features(q)
+    H = h_matrix(f, df)
+    L = np.concatenate([S_Z @ comp.C, comp.C], axis=-1)  # (B, 3, 14)
     v = np.einsum('bix,...xa->...bia', L, H)  # turret components
-    Wb, alpha_b = _rot_terms(c, s, qd)
-    R = _group_rotations(c, s)
+    Wb, alpha_b = rot_terms(c, s, qd)
+    R = group_rotations(c, s)
     Rk = R[..., comp.group, :, :]  # (..., B, 3, 3)
     W = (R @ Wb)[..., comp.group, :, :]  # turret components
     alpha_v = np.einsum('...bij,...bj->...bi', Rk, alpha_b[..., comp.group, :])
@@ -48,9 +48,9 @@ def inverse_dynamics(comp, payload_mass, gravity, q, qd, qdd):
     w1 = qd[..., None, :1]
     # a = v qdd + C f_vv + 2 q1' e_z x p' + q1'^2 e_z x (e_z x p)
     a_v = (
-        np.einsum('bix,...x->...bi', comp.C, _velocity_features(f, qd))
-        + 2.0 * w1 * (pd @ _S.T)
-        + w1 * w1 * (p @ (_S @ _S).T)
+        np.einsum('bix,...x->...bi', comp.C, velocity_features(f, qd))
+        + 2.0 * w1 * (pd @ S_Z.T)
+        + w1 * w1 * (p @ (S_Z @ S_Z).T)
     )
     a_q = np.einsum('...bia,...a->...bi', v, qdd)
     omega = np.einsum('...bia,...a->...bi', W, qd)

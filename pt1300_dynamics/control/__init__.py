@@ -1,0 +1,1 @@
+"""What a controller consumes or does, ROS-free (numpy): JTC-ready feedforward, stream rates."""

@@ -1,0 +1,1 @@
+"""Answers for the cell designer from the core: motor sizing, payload, cycle time, load spectra."""

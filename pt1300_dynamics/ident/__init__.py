@@ -1,0 +1,1 @@
+"""Identifying the robot's dynamic parameters from measured torques: regressor, fit, excitation."""
