@@ -44,6 +44,7 @@ __all__ = [
     'node_frames',
     'tree_frames',
     'joint_positions',
+    'motor_joints',
 ]
 
 _TOL = 1e-9  # m: two points coincide / a coefficient is zero
@@ -483,6 +484,25 @@ def joint_positions(link, q, qd=None, qdd=None):
         if x is not None
     ]
     return out[0] if len(out) == 1 else tuple(out)
+
+
+def motor_joints(link):
+    """Index into ``q_all`` of the joint each motor drives, nearest the base (motors sit there).
+
+    Of the joints turned by one motor alone (``G`` row a unit vector) the one nearest the base;
+    ``-1`` where no joint is. :attr:`Linkage.actuated` takes the first such joint in tree order,
+    which for q3 of the ``full`` set is the upper levelling rod's hinge on the plate: the same
+    torques on a rigid chain, not the same loads, nor the same place for a drive train.
+    """
+
+    def depth(i):
+        return 0 if i < 0 else 1 + depth(link.nodes[i].parent)
+
+    out = []
+    for j in range(4):
+        hits = [k for k in range(len(link.joints)) if np.array_equal(link.G[k], np.eye(4)[j])]
+        out.append(min(hits, key=lambda k: depth(link.joints[k])) if hits else -1)
+    return tuple(out)
 
 
 def _ancestors(link, i):

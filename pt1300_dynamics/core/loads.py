@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .kinematics import broadcast_joint_arrays
-from .linkage import build_linkage, node_frames
+from .linkage import build_linkage, motor_joints, node_frames
 
 __all__ = [
     'Wrench',
@@ -171,7 +171,7 @@ def _tree(robot):
                 subtree[i, j] = True
                 i = nodes[i].parent
         pay = [i for i, nd in enumerate(nodes) if nd.body is robot.payload]
-        act = set(_motor_joints(link))
+        act = set(motor_joints(link))
         passive = np.array([k for k in range(len(link.joints)) if k not in act], dtype=int)
         rods = []
         for i, nd in enumerate(nodes):
@@ -200,31 +200,10 @@ def _tree(robot):
     return tree
 
 
-def _motor_joints(link):
-    """Index into ``q_all`` of the joint each motor drives, nearest the base (motors sit there).
-
-    Of the joints turned by one motor alone (``G`` row a unit vector) the one nearest the base.
-
-    ``Linkage.actuated`` takes the first such joint in tree order, which for q3 of the ``full``
-    set is the upper levelling rod's hinge on the plate: the same torques, not the same loads.
-    """
-
-    def depth(i):
-        return 0 if i < 0 else 1 + depth(link.nodes[i].parent)
-
-    out = []
-    for j in range(4):
-        hits = [k for k in range(len(link.joints)) if np.array_equal(link.G[k], np.eye(4)[j])]
-        out.append(min(hits, key=lambda k: depth(link.joints[k])) if hits else -1)
-    return tuple(out)
-
-
 def motor_hinges(robot):
     """Names (as in :func:`hinge_names`) of the hinges driven by motors 1..4 (``''`` if none)."""
     tree = _tree(robot)
-    return tuple(
-        tree.names[tree.link.joints[k]] if k >= 0 else '' for k in _motor_joints(tree.link)
-    )
+    return tuple(tree.names[tree.link.joints[k]] if k >= 0 else '' for k in motor_joints(tree.link))
 
 
 def hinge_names(robot):
