@@ -2,7 +2,7 @@
 
 The "true" robot is the packaged YAML with every body's mass, COM and principal moments changed
 by 10-40 % (and its principal axes turned by a few degrees), and friction and rotor inertia
-changed alike (seeded). Its torques come from MuJoCo (tau = G^T qfrc_inverse, loops closed by
+changed alike (seeded: :func:`pt1300_dynamics.sim.truth.perturbed_config`). Its torques come from MuJoCo (tau = G^T qfrc_inverse, loops closed by
 equality constraints) plus the drive train (N^2 J_m qdd, viscous, smooth-sign Coulomb) and
 Gaussian noise of 1.5 % of each joint's peak. The identified model must predict *other* motions.
 """
@@ -17,6 +17,7 @@ from pt1300_dynamics.design.engineering import STANDARD_CYCLE, motor_sizing
 from pt1300_dynamics.ident import excitation as ex
 from pt1300_dynamics.ident import identification as idf
 from pt1300_dynamics.ident import regressor as reg
+from pt1300_dynamics.sim.truth import perturbed_config
 
 pytest.importorskip('scipy')
 pytest.importorskip('cvxpy')
@@ -26,34 +27,6 @@ NOMINAL = pt.load_robot()
 FS = 200.0  # Hz, the measurement
 PERIODS = 6  # of the 10 s excitation: 60 s
 NOISE = 0.015  # of each joint's peak torque
-
-
-def true_config(seed=7):
-    """The packaged YAML with masses, COMs, inertias and drive perturbed by 10-40 %."""
-    rng = np.random.default_rng(seed)
-
-    def factor(n=None):
-        return 1.0 + rng.choice([-1.0, 1.0], n) * rng.uniform(0.1, 0.4, n)
-
-    raw = yaml.safe_load(open(NOMINAL.source, encoding='utf-8'))
-    for body in NOMINAL.bodies:
-        entry = raw['bodies'][body.name]
-        entry['mass'] = float(body.mass * factor())
-        entry['com'] = [
-            float(c * factor()) if abs(c) > 1e-9 else float(rng.uniform(-0.03, 0.03))
-            for c in body.com
-        ]
-        while True:  # principal moments that a rigid body can have
-            moments = np.diag(body.inertia) * factor(3)
-            a, b, c = np.sort(moments)
-            if a + b >= 1.02 * c:
-                break
-        turn, _ = np.linalg.qr(np.eye(3) + np.cross(np.eye(3), rng.normal(scale=0.08, size=3)))
-        inertia = turn @ np.diag(moments) @ turn.T
-        entry['inertia'] = [[float(x) for x in row] for row in 0.5 * (inertia + inertia.T)]
-    for key in ('viscous', 'coulomb', 'rotor_inertia'):
-        raw['drive'][key] = [float(x) for x in getattr(NOMINAL.drive, key) * factor(4)]
-    return raw
 
 
 def measured(robot, q, qd, qdd, payload_mass):
@@ -104,7 +77,9 @@ def held_out(robot):
 @pytest.fixture(scope='module')
 def true_robot(tmp_path_factory):
     path = tmp_path_factory.mktemp('ident') / 'true.yaml'
-    path.write_text(yaml.safe_dump(true_config(), sort_keys=False), encoding='utf-8')
+    path.write_text(
+        yaml.safe_dump(perturbed_config(NOMINAL, seed=7), sort_keys=False), encoding='utf-8'
+    )
     return pt.load_robot(path)
 
 

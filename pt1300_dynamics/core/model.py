@@ -13,6 +13,7 @@ the algorithms in :mod:`pt1300_dynamics.core.dynamics` never look at body names 
 from __future__ import annotations
 
 import ast
+import copy
 import math
 import operator
 import sys
@@ -267,6 +268,14 @@ class Robot:
     @property
     def payload_mass(self):
         return self.payload.mass
+
+    def raw_config(self):
+        """A deep copy of the parsed YAML mapping the robot was built from.
+
+        As read: expressions unevaluated, every body set, the payload as loaded (not a later
+        :meth:`with_payload`).
+        """
+        return copy.deepcopy(self._raw)
 
     @property
     def payload_spec(self):
