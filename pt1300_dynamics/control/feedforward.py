@@ -1,7 +1,7 @@
 """A feedforward trajectory ready for joint_trajectory_controller (JTC), and what JTC makes of it.
 
 JTC interpolates positions and rates by splines between the points it is sent, but effort
-linearly (:func:`~pt1300_dynamics.core.interpolation.jtc_sample`). Between points 100 ms apart the
+linearly (:func:`~pt1300_dynamics.control.jtc.jtc_sample`). Between points 100 ms apart the
 Kane torque is far from linear, so the feedforward trajectory is resampled in steps of at most
 :data:`RESAMPLE_PERIOD`, keeping the input's points (:func:`~pt1300_dynamics.core.interpolation.
 knot_grid`), with the Kane torque at every sample (:func:`feedforward_trajectory`);
@@ -18,10 +18,10 @@ from ..core.dynamics import Effort, inverse_dynamics
 from ..core.interpolation import (
     JointPoints,
     fill_rates,
-    jtc_sample,
     resample_uniform,
     uniform_times,
 )
+from .jtc import jtc_sample
 
 __all__ = [
     'RESAMPLE_PERIOD',
@@ -91,7 +91,7 @@ def jtc_effort_error(robot, t, q, qd, qdd, effort, rate=1000.0):
     """Sample a published trajectory as JTC does at ``rate`` Hz and compare its effort with Kane.
 
     JTC's commanded state at every tick from ``t[0]`` to ``t[-1]`` (positions and rates by its
-    splines, effort linear between the points, :func:`~pt1300_dynamics.core.interpolation.
+    splines, effort linear between the points, :func:`~pt1300_dynamics.control.jtc.
     jtc_sample`) against ``inverse_dynamics`` of that state: the feedforward error a
     controller sees although every published point is exact.
 
