@@ -38,6 +38,8 @@ __all__ = [
     'terms',
     'evaluate_terms',
     'evaluate_points',
+    'monomial_features',
+    'monomial_derivatives',
 ]
 
 S_Z = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # e_z x (turret frame)
@@ -175,6 +177,7 @@ class Terms(NamedTuple):
     MM: np.ndarray  # (28, 16) mass matrix from the monomials
     KG: np.ndarray  # (28, 4) gravity from the monomials
     point: object = None  # one state in Python floats -> the 12 numbers (_point_factory)
+    momentum: object = None  # one state (q, qd) -> [M qd, dT/dq, g] (_momentum_factory)
 
 
 class CompiledDynamics(NamedTuple):
@@ -195,6 +198,7 @@ class CompiledDynamics(NamedTuple):
     poly_payload_unit: _Poly
     structure: tuple  # (index, rows): the monomials nonzero for any payload mass
     point_factory: object  # KT -> its one-state evaluator (_point_factory)
+    momentum_factory: object  # (MM, KG) -> its one-state evaluator (_momentum_factory)
     poly_by_mass: dict  # payload mass -> Terms, a small bounded cache
 
 
@@ -323,6 +327,9 @@ def compile_dynamics(robot):
         poly_p,
         structure,
         _point_factory(structure[0], pattern),
+        _momentum_factory(
+            _nonzero(poly_b.MM, poly_p.MM).reshape(N_PHI, 4, 4), _nonzero(poly_b.KG, poly_p.KG)
+        ),
         {},
     )
 
@@ -425,6 +432,15 @@ TERM_W = np.column_stack(
 )
 
 
+def _nonzero(*coefficients):
+    """Where any of the coefficient arrays is nonzero beyond polarization's round-off."""
+    out = np.zeros(coefficients[0].shape, dtype=bool)
+    for K in coefficients:
+        scale = max(float(np.max(np.abs(K))), 1e-300)
+        out |= np.abs(K) > 1e-12 * scale
+    return out
+
+
 def _structure(poly_b, poly_p):
     """Keep the monomials that are nonzero for the bodies or the payload.
 
@@ -446,8 +462,16 @@ def terms(comp, m):
         b, p = comp.poly_bodies, comp.poly_payload_unit
         (fpair, wpair, term), rows = comp.structure
         KT = np.ascontiguousarray((stacked_poly(b) + m * stacked_poly(p))[rows].T)
+        MM, KG = b.MM + m * p.MM, b.KG + m * p.KG
         out = Terms(
-            fpair, wpair, term, KT, b.MM + m * p.MM, b.KG + m * p.KG, comp.point_factory(KT)
+            fpair,
+            wpair,
+            term,
+            KT,
+            MM,
+            KG,
+            comp.point_factory(KT),
+            comp.momentum_factory(MM, KG),
         )
         if len(comp.poly_by_mass) >= 64:  # a node may see many payload changes: stay bounded
             comp.poly_by_mass.pop(next(iter(comp.poly_by_mass)))
@@ -570,6 +594,116 @@ def _point_factory(index, pattern):
     return point_of
 
 
+def _momentum_factory(mm_pattern, kg_pattern):
+    """``make(MM, KG) -> momentum``: one state's ``[M qd, dT/dq, g]`` in Python floats.
+
+    ``momentum(q, qd)`` (sequences of 4 floats) returns 12 floats: the generalized momentum
+    ``M(q) qd``, the kinetic energy's gradient ``dT/dq = 1/2 qd^T (dM/dq) qd`` (its first entry
+    is 0.0: nothing depends on q1) and the gravity torques ``g(q)``. ``M`` is the monomial sum
+    ``phi(q) MM`` of :func:`~pt1300_dynamics.core.dynamics.mass_matrix`; ``dM/dq`` differentiates
+    each monomial analytically (as :func:`monomial_derivatives`) with the same coefficients.
+    ``mm_pattern`` (28, 4, 4) and ``kg_pattern`` (28, 4) mark the coefficients that may be
+    nonzero for some payload mass; the others are left out of the generated code. The upper
+    triangle of ``M`` is evaluated and mirrored (the two triangles' coefficients, equal to
+    rounding, are averaged). Generated once per compilation, like :func:`_point_factory`.
+    """
+    mm_pattern = np.asarray(mm_pattern, dtype=bool)
+    kg_pattern = np.asarray(kg_pattern, dtype=bool)
+    upper = [(i, j) for i in range(4) for j in range(i, 4)]
+    used_mm = {(i, j): np.flatnonzero(mm_pattern[:, i, j] | mm_pattern[:, j, i]) for i, j in upper}
+    used_kg = [np.flatnonzero(kg_pattern[:, i]) for i in range(4)]
+    monomials = sorted(set(np.concatenate(list(used_mm.values()) + used_kg).tolist()))
+    f_name = ['1.0', 'c2', 's2', 'c3', 's3', 'c4', 's4']
+    f_joint = [None, 2, 2, 3, 3, 4, 4]  # the joint each feature depends on
+    f_deriv = [None, '-s2', 'c2', '-s3', 'c3', '-s4', 'c4']  # d f / d q of that joint
+
+    def times(x, y):  # x, y: expressions or '1.0'
+        return x if y == '1.0' else (y if x == '1.0' else f'{x} * {y}')
+
+    def total(parts):
+        return ' + '.join(parts).replace('+ -', '- ') if parts else None
+
+    body = [
+        '_, q2, q3, q4 = q',
+        'v1, v2, v3, v4 = qd',
+        'c2, s2, c3, s3, c4, s4 = cos(q2), sin(q2), cos(q3), sin(q3), cos(q4), sin(q4)',
+    ]
+    phi, dphi = {}, {}  # monomial -> its name; (monomial, joint) -> its derivative's name
+    for m in monomials:
+        i, j = int(_PHI_I[m]), int(_PHI_J[m])
+        phi[m] = times(f_name[i], f_name[j])
+        if phi[m] not in f_name:
+            body.append(f'P{m} = {phi[m]}')
+            phi[m] = f'P{m}'
+        for a in (2, 3, 4):
+            if i == j and f_joint[i] == a:  # d f^2 = 2 f df
+                expr = f'2.0 * {f_name[i]} * {f_deriv[i]}'
+            else:
+                parts = [times(f_deriv[i], f_name[j])] if f_joint[i] == a else []
+                parts += [times(f_name[i], f_deriv[j])] if f_joint[j] == a else []
+                expr = total(parts)
+            if expr is not None:
+                body.append(f'D{m}_{a} = {expr}')
+                dphi[m, a] = f'D{m}_{a}'
+    n_k = 0
+    mass, dmass = {}, {}  # nonzero entries of M and dM/dq_a, by (i, j) and (i, j, a)
+    for i, j in upper:
+        ks = [(f'k{n_k + n}', m) for n, m in enumerate(used_mm[i, j].tolist())]
+        n_k += len(ks)
+        expr = total([times(k, phi[m]) for k, m in ks])
+        if expr is not None:
+            body.append(f'M{i}{j} = {expr}')
+            mass[i, j] = mass[j, i] = f'M{i}{j}'
+        for a in (2, 3, 4):
+            expr = total([f'{k} * {dphi[m, a]}' for k, m in ks if (m, a) in dphi])
+            if expr is not None:
+                body.append(f'dM{i}{j}_{a} = {expr}')
+                dmass[i, j, a] = f'dM{i}{j}_{a}'
+    gravity = []
+    for i in range(4):
+        ks = [(f'k{n_k + n}', m) for n, m in enumerate(used_kg[i].tolist())]
+        n_k += len(ks)
+        gravity.append(total([times(k, phi[m]) for k, m in ks]) or '0.0')
+    v = ['v1', 'v2', 'v3', 'v4']
+    momentum = [
+        total([f'{mass[i, j]} * {v[j]}' for j in range(4) if (i, j) in mass]) or '0.0'
+        for i in range(4)
+    ]
+    gradient = ['0.0']
+    for a in (2, 3, 4):
+        diag = [f'{dmass[i, i, a]} * {v[i]} * {v[i]}' for i in range(4) if (i, i, a) in dmass]
+        off = [
+            f'{dmass[i, j, a]} * {v[i]} * {v[j]}' for i, j in upper if i < j and (i, j, a) in dmass
+        ]
+        parts = ([f'0.5 * ({total(diag)})'] if diag else []) + off
+        gradient.append(total(parts) or '0.0')
+    coefficients = ', '.join(f'k{i}' for i in range(n_k))
+    source = '\n'.join(
+        [
+            'def make(k):',
+            f'    {coefficients}{"," if n_k == 1 else ""} = k',
+            '    def momentum(q, qd):',
+        ]
+        + [f'        {line}' for line in body]
+        + [
+            '        return [' + ', '.join(momentum + gradient + gravity) + ']',
+            '    return momentum',
+        ]
+    )
+    namespace = {'cos': math.cos, 'sin': math.sin}
+    exec(compile(source, '<pt1300_dynamics.core.compiled._momentum_factory>', 'exec'), namespace)
+    make = namespace['make']
+
+    def momentum_of(MM, KG):
+        MM = np.asarray(MM).reshape(N_PHI, 4, 4)
+        sym = 0.5 * (MM + np.swapaxes(MM, 1, 2))
+        k = [float(sym[m, i, j]) for i, j in upper for m in used_mm[i, j]]
+        k += [float(KG[m, i]) for i in range(4) for m in used_kg[i]]
+        return make(k)
+
+    return momentum_of
+
+
 def term_products(terms, q, qd, qdd):
     """The nonzero monomials of ``terms`` (n_terms, n) for (n, 4) inputs."""
     n = len(q)
@@ -597,8 +731,19 @@ def _cos_sin(q):
 
 
 def monomial_features(q):
+    """The 28 monomials ``phi_m = f_i f_j`` (i <= j) of the features, (..., 28)."""
     f = _cos_sin(q)
     return f[..., _PHI_I] * f[..., _PHI_J]
+
+
+def monomial_derivatives(q):
+    """``d phi_m / d q_k`` (..., 28, 4) of :func:`monomial_features`, analytically.
+
+    ``d(f_i f_j) = df_i f_j + f_i df_j`` with ``d cos q = -sin q dq``, ``d sin q = cos q dq``.
+    """
+    f = _cos_sin(q)
+    df = _derivatives(f)[0]  # (..., 7, 4)
+    return df[..., _PHI_I, :] * f[..., _PHI_J, None] + f[..., _PHI_I, None] * df[..., _PHI_J, :]
 
 
 def eval_lumped(f, qd, qdd, lump):

@@ -22,6 +22,7 @@ monomials in one gather-multiply-matmul; ``method='lumped'`` and the body-by-bod
 from __future__ import annotations
 
 import itertools
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -33,10 +34,17 @@ from .kinematics import as_joint_array, broadcast_joint_arrays
 __all__ = [
     'Effort',
     'Energy',
+    'MomentumTerms',
     'PartialVelocities',
     'inverse_dynamics',
     'inverse_dynamics_rows',
     'mass_matrix',
+    'mass_matrix_derivative',
+    'kinetic_energy_gradient',
+    'coriolis_matrix',
+    'momentum_terms',
+    'momentum_evaluator',
+    'momentum_terms_rows',
     'gravity_torque',
     'energy',
     'forward_dynamics',
@@ -62,6 +70,18 @@ class Energy(NamedTuple):
 
     kinetic: np.ndarray
     potential: np.ndarray
+
+
+class MomentumTerms(NamedTuple):
+    """What a momentum balance ``dp/dt = tau + dT/dq - g`` needs, each (..., 4).
+
+    ``momentum = M(q) qd`` (N*m*s), ``kinetic_gradient = dT/dq = C(q, qd)^T qd`` (N*m, with
+    the Christoffel ``C`` of :func:`coriolis_matrix`), ``gravity = g(q)`` (N*m).
+    """
+
+    momentum: np.ndarray
+    kinetic_gradient: np.ndarray
+    gravity: np.ndarray
 
 
 class PartialVelocities(NamedTuple):
@@ -180,6 +200,108 @@ def mass_matrix(robot, q, payload_mass=None):
     return (_cmp.monomial_features(q) @ _terms(robot, payload_mass).MM).reshape(
         q.shape[:-1] + (4, 4)
     )
+
+
+def mass_matrix_derivative(robot, q, payload_mass=None):
+    """Partial derivatives of the mass matrix, ``dM[..., i, j, k] = dM_ij / dq_k`` (kg*m^2/rad).
+
+    Exact: :func:`mass_matrix` is a sum of monomials of cosines and sines of q2, q3, q4 with
+    constant coefficients, and each monomial is differentiated analytically. Shape
+    (..., 4, 4, 4); ``dM[..., 0]`` is zero (nothing depends on the waist angle q1).
+    """
+    q = as_joint_array(q)
+    MM = _terms(robot, payload_mass).MM.reshape(_cmp.N_PHI, 4, 4)
+    return np.einsum('...mk,mij->...ijk', _cmp.monomial_derivatives(q), MM)
+
+
+def kinetic_energy_gradient(robot, q, qd, payload_mass=None):
+    """``dT/dq``, the kinetic energy's gradient at constant ``qd`` (N*m), shape (..., 4).
+
+    ``(dT/dq)_k = 1/2 qd^T (dM/dq_k) qd``; it equals ``C(q, qd)^T qd`` with the Christoffel
+    :func:`coriolis_matrix` and ``Mdot qd - C qd``: the term a momentum observer integrates
+    (``dp/dt = tau + C^T qd - g`` for ``p = M qd``), which needs no acceleration.
+    """
+    q, qd = broadcast_joint_arrays(q, qd)
+    MM = _terms(robot, payload_mass).MM.reshape(_cmp.N_PHI, 4, 4)
+    quad = 0.5 * np.einsum('mij,...i,...j->...m', MM, qd, qd)  # 1/2 qd^T M_m qd per monomial
+    return np.einsum('...mk,...m->...k', _cmp.monomial_derivatives(q), quad)
+
+
+def coriolis_matrix(robot, q, qd, payload_mass=None):
+    """The Coriolis matrix ``C(q, qd)`` from the Christoffel symbols (N*m*s/rad), (..., 4, 4).
+
+    ``C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k``: ``C qd`` is the
+    ``coriolis`` part of :func:`inverse_dynamics` and ``Mdot - 2 C`` is skew-symmetric, the
+    factorization the momentum observer and passivity-based laws rely on.
+    """
+    q, qd = broadcast_joint_arrays(q, qd)
+    dM = mass_matrix_derivative(robot, q, payload_mass)
+    gamma = 0.5 * (dM + np.swapaxes(dM, -1, -2) - np.moveaxis(dM, -1, -3))
+    return np.einsum('...ijk,...k->...ij', gamma, qd)
+
+
+def momentum_terms(robot, q, qd, payload_mass=None):
+    """``M(q) qd``, ``dT/dq`` and ``g(q)`` of each state (see :class:`MomentumTerms`)."""
+    q, qd = broadcast_joint_arrays(q, qd)
+    M = mass_matrix(robot, q, payload_mass)
+    return MomentumTerms(
+        np.einsum('...ij,...j->...i', M, qd),
+        kinetic_energy_gradient(robot, q, qd, payload_mass),
+        gravity_torque(robot, q, payload_mass),
+    )
+
+
+def momentum_evaluator(robot, payload_mass=None):
+    """The one-state function behind :func:`momentum_terms_rows`, bound once.
+
+    For a caller that evaluates one state per message at a high rate (a momentum observer on
+    ``/joint_states`` at 1 kHz) and should not look the compiled model up each time.
+
+    Returns
+    -------
+    callable
+        ``evaluate(q, qd) -> list`` of 12 floats ``[M qd (4), dT/dq (4), g (4)]`` for ``q``,
+        ``qd`` sequences of 4 floats (rad, rad/s): a straight-line function of Python floats
+        generated from the compiled monomials (~10 us; numpy is not called). It raises
+        ValueError for an infinite position (``math.cos``) and returns NaN for a NaN. The
+        robot's payload mass, or ``payload_mass``, is bound; torques are affine in it, so
+        ``e0 + m (e1 - e0)`` with the evaluators at 0 and 1 kg gives any mass ``m``.
+    """
+    return _terms(robot, payload_mass).momentum
+
+
+def momentum_terms_rows(robot, q, qd, payload_mass=None):
+    """:func:`momentum_terms` of m states given as rows of Python floats, returned as rows.
+
+    No array is built: each state is evaluated by :func:`momentum_evaluator`'s function. The
+    numbers agree with :func:`momentum_terms` to rounding (~1e-15 relative).
+
+    Parameters
+    ----------
+    robot : Robot
+    q, qd : sequences of m rows of 4 floats (rad, rad/s)
+    payload_mass : float, optional
+
+    Returns
+    -------
+    MomentumTerms
+        Each field a list of m lists of 4 floats; NaN where a position is infinite.
+    """
+    if len(qd) != len(q):
+        raise ValueError(f'Expected as many rows of `q` and `qd`, got {len(q)}, {len(qd)}')
+    if not all(len(r) == 4 for r in itertools.chain(q, qd)):
+        raise ValueError('Expected rows of 4 joint values in `q` and `qd`')
+    evaluate = momentum_evaluator(robot, payload_mass)
+    momentum, gradient, gravity = [], [], []
+    for a, b in zip(q, qd):
+        try:
+            v = evaluate(a, b)
+        except ValueError:  # math.cos(inf); the array path gives NaN there
+            v = [math.nan] * 12
+        momentum.append(v[0:4])
+        gradient.append(v[4:8])
+        gravity.append(v[8:12])
+    return MomentumTerms(momentum, gradient, gravity)
 
 
 def gravity_torque(robot, q, payload_mass=None):
