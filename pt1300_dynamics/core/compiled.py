@@ -198,7 +198,7 @@ class CompiledDynamics(NamedTuple):
     poly_payload_unit: _Poly
     structure: tuple  # (index, rows): the monomials nonzero for any payload mass
     point_factory: object  # KT -> its one-state evaluator (_point_factory)
-    momentum_factory: object  # (MM, KG) -> its one-state evaluator (_momentum_factory)
+    momentum_factory: object  # (MM, KG) sets -> their one-state evaluator (_momentum_factory)
     poly_by_mass: dict  # payload mass -> Terms, a small bounded cache
 
 
@@ -471,7 +471,7 @@ def terms(comp, m):
             MM,
             KG,
             comp.point_factory(KT),
-            comp.momentum_factory(MM, KG),
+            comp.momentum_factory((MM, KG)),
         )
         if len(comp.poly_by_mass) >= 64:  # a node may see many payload changes: stay bounded
             comp.poly_by_mass.pop(next(iter(comp.poly_by_mass)))
@@ -595,17 +595,20 @@ def _point_factory(index, pattern):
 
 
 def _momentum_factory(mm_pattern, kg_pattern):
-    """``make(MM, KG) -> momentum``: one state's ``[M qd, dT/dq, g]`` in Python floats.
+    """``momentum_of(*sets) -> momentum``: one state's ``[M qd, dT/dq, g]`` in Python floats.
 
-    ``momentum(q, qd)`` (sequences of 4 floats) returns 12 floats: the generalized momentum
-    ``M(q) qd``, the kinetic energy's gradient ``dT/dq = 1/2 qd^T (dM/dq) qd`` (its first entry
-    is 0.0: nothing depends on q1) and the gravity torques ``g(q)``. ``M`` is the monomial sum
-    ``phi(q) MM`` of :func:`~pt1300_dynamics.core.dynamics.mass_matrix`; ``dM/dq`` differentiates
-    each monomial analytically (as :func:`monomial_derivatives`) with the same coefficients.
+    ``sets`` are ``(MM, KG)`` coefficient pairs (e.g. a payload mass's, and the payload's per
+    kg); ``momentum(q, qd)`` (sequences of 4 floats) returns 12 floats per set: the generalized
+    momentum ``M(q) qd``, the kinetic energy's gradient ``dT/dq = 1/2 qd^T (dM/dq) qd`` (its
+    first entry is 0.0: nothing depends on q1) and the gravity torques ``g(q)``. ``M`` is the
+    monomial sum ``phi(q) MM`` of :func:`~pt1300_dynamics.core.dynamics.mass_matrix`;
+    ``dM/dq`` differentiates each monomial analytically (as :func:`monomial_derivatives`) with
+    the same coefficients. The sets share the trigonometry and the monomials.
     ``mm_pattern`` (28, 4, 4) and ``kg_pattern`` (28, 4) mark the coefficients that may be
     nonzero for some payload mass; the others are left out of the generated code. The upper
     triangle of ``M`` is evaluated and mirrored (the two triangles' coefficients, equal to
-    rounding, are averaged). Generated once per compilation, like :func:`_point_factory`.
+    rounding, are averaged). The source is generated once per compilation and number of sets,
+    like :func:`_point_factory`.
     """
     mm_pattern = np.asarray(mm_pattern, dtype=bool)
     kg_pattern = np.asarray(kg_pattern, dtype=bool)
@@ -616,6 +619,7 @@ def _momentum_factory(mm_pattern, kg_pattern):
     f_name = ['1.0', 'c2', 's2', 'c3', 's3', 'c4', 's4']
     f_joint = [None, 2, 2, 3, 3, 4, 4]  # the joint each feature depends on
     f_deriv = [None, '-s2', 'c2', '-s3', 'c3', '-s4', 'c4']  # d f / d q of that joint
+    v = ['v1', 'v2', 'v3', 'v4']
 
     def times(x, y):  # x, y: expressions or '1.0'
         return x if y == '1.0' else (y if x == '1.0' else f'{x} * {y}')
@@ -623,7 +627,7 @@ def _momentum_factory(mm_pattern, kg_pattern):
     def total(parts):
         return ' + '.join(parts).replace('+ -', '- ') if parts else None
 
-    body = [
+    shared = [
         '_, q2, q3, q4 = q',
         'v1, v2, v3, v4 = qd',
         'c2, s2, c3, s3, c4, s4 = cos(q2), sin(q2), cos(q3), sin(q3), cos(q4), sin(q4)',
@@ -633,7 +637,7 @@ def _momentum_factory(mm_pattern, kg_pattern):
         i, j = int(_PHI_I[m]), int(_PHI_J[m])
         phi[m] = times(f_name[i], f_name[j])
         if phi[m] not in f_name:
-            body.append(f'P{m} = {phi[m]}')
+            shared.append(f'P{m} = {phi[m]}')
             phi[m] = f'P{m}'
         for a in (2, 3, 4):
             if i == j and f_joint[i] == a:  # d f^2 = 2 f df
@@ -643,63 +647,74 @@ def _momentum_factory(mm_pattern, kg_pattern):
                 parts += [times(f_name[i], f_deriv[j])] if f_joint[j] == a else []
                 expr = total(parts)
             if expr is not None:
-                body.append(f'D{m}_{a} = {expr}')
+                shared.append(f'D{m}_{a} = {expr}')
                 dphi[m, a] = f'D{m}_{a}'
-    n_k = 0
-    mass, dmass = {}, {}  # nonzero entries of M and dM/dq_a, by (i, j) and (i, j, a)
-    for i, j in upper:
-        ks = [(f'k{n_k + n}', m) for n, m in enumerate(used_mm[i, j].tolist())]
-        n_k += len(ks)
-        expr = total([times(k, phi[m]) for k, m in ks])
-        if expr is not None:
-            body.append(f'M{i}{j} = {expr}')
-            mass[i, j] = mass[j, i] = f'M{i}{j}'
-        for a in (2, 3, 4):
-            expr = total([f'{k} * {dphi[m, a]}' for k, m in ks if (m, a) in dphi])
-            if expr is not None:
-                body.append(f'dM{i}{j}_{a} = {expr}')
-                dmass[i, j, a] = f'dM{i}{j}_{a}'
-    gravity = []
-    for i in range(4):
-        ks = [(f'k{n_k + n}', m) for n, m in enumerate(used_kg[i].tolist())]
-        n_k += len(ks)
-        gravity.append(total([times(k, phi[m]) for k, m in ks]) or '0.0')
-    v = ['v1', 'v2', 'v3', 'v4']
-    momentum = [
-        total([f'{mass[i, j]} * {v[j]}' for j in range(4) if (i, j) in mass]) or '0.0'
-        for i in range(4)
-    ]
-    gradient = ['0.0']
-    for a in (2, 3, 4):
-        diag = [f'{dmass[i, i, a]} * {v[i]} * {v[i]}' for i in range(4) if (i, i, a) in dmass]
-        off = [
-            f'{dmass[i, j, a]} * {v[i]} * {v[j]}' for i, j in upper if i < j and (i, j, a) in dmass
-        ]
-        parts = ([f'0.5 * ({total(diag)})'] if diag else []) + off
-        gradient.append(total(parts) or '0.0')
-    coefficients = ', '.join(f'k{i}' for i in range(n_k))
-    source = '\n'.join(
-        [
-            'def make(k):',
-            f'    {coefficients}{"," if n_k == 1 else ""} = k',
-            '    def momentum(q, qd):',
-        ]
-        + [f'        {line}' for line in body]
-        + [
-            '        return [' + ', '.join(momentum + gradient + gravity) + ']',
-            '    return momentum',
-        ]
-    )
-    namespace = {'cos': math.cos, 'sin': math.sin}
-    exec(compile(source, '<pt1300_dynamics.core.compiled._momentum_factory>', 'exec'), namespace)
-    make = namespace['make']
 
-    def momentum_of(MM, KG):
-        MM = np.asarray(MM).reshape(N_PHI, 4, 4)
+    def one_set(s, n_k):
+        """Lines and the 12 results of coefficient set ``s`` (names k{n_k}, ...)."""
+        lines, mass, dmass = [], {}, {}
+        for i, j in upper:
+            ks = [(f'k{n_k + n}', m) for n, m in enumerate(used_mm[i, j].tolist())]
+            n_k += len(ks)
+            expr = total([times(k, phi[m]) for k, m in ks])
+            if expr is not None:
+                lines.append(f'M{s}_{i}{j} = {expr}')
+                mass[i, j] = mass[j, i] = f'M{s}_{i}{j}'
+            for a in (2, 3, 4):
+                expr = total([f'{k} * {dphi[m, a]}' for k, m in ks if (m, a) in dphi])
+                if expr is not None:
+                    lines.append(f'dM{s}_{i}{j}_{a} = {expr}')
+                    dmass[i, j, a] = f'dM{s}_{i}{j}_{a}'
+        gravity = []
+        for i in range(4):
+            ks = [(f'k{n_k + n}', m) for n, m in enumerate(used_kg[i].tolist())]
+            n_k += len(ks)
+            gravity.append(total([times(k, phi[m]) for k, m in ks]) or '0.0')
+        momentum = [
+            total([f'{mass[i, j]} * {v[j]}' for j in range(4) if (i, j) in mass]) or '0.0'
+            for i in range(4)
+        ]
+        gradient = ['0.0']
+        for a in (2, 3, 4):
+            diag = [f'{dmass[i, i, a]} * w{i}{i}' for i in range(4) if (i, i, a) in dmass]
+            off = [f'{dmass[i, j, a]} * w{i}{j}' for i, j in upper if i < j and (i, j, a) in dmass]
+            gradient.append(total(([f'0.5 * ({total(diag)})'] if diag else []) + off) or '0.0')
+        return lines, momentum + gradient + gravity, n_k
+
+    def coefficients(MM, KG):
+        MM = np.asarray(MM, dtype=float).reshape(N_PHI, 4, 4)
         sym = 0.5 * (MM + np.swapaxes(MM, 1, 2))
         k = [float(sym[m, i, j]) for i, j in upper for m in used_mm[i, j]]
-        k += [float(KG[m, i]) for i in range(4) for m in used_kg[i]]
-        return make(k)
+        return k + [float(KG[m, i]) for i in range(4) for m in used_kg[i]]
+
+    makers = {}
+
+    def maker(n_sets):
+        if n_sets not in makers:
+            body, results, n_k = list(shared), [], 0
+            for s in range(n_sets):
+                lines, res, n_k = one_set(s, n_k)
+                body += lines
+                results += res
+            used = ', '.join(results)
+            body += [f'w{i}{j} = {v[i]} * {v[j]}' for i, j in upper if f'w{i}{j}' in used]
+            source = '\n'.join(
+                [
+                    'def make(k):',
+                    f'    {", ".join(f"k{i}" for i in range(n_k))}{"," if n_k == 1 else ""} = k',
+                    '    def momentum(q, qd):',
+                ]
+                + [f'        {line}' for line in body]
+                + ['        return [' + ', '.join(results) + ']', '    return momentum']
+            )
+            namespace = {'cos': math.cos, 'sin': math.sin}
+            name = '<pt1300_dynamics.core.compiled._momentum_factory>'
+            exec(compile(source, name, 'exec'), namespace)
+            makers[n_sets] = namespace['make']
+        return makers[n_sets]
+
+    def momentum_of(*sets):
+        return maker(len(sets))([k for MM, KG in sets for k in coefficients(MM, KG)])
 
     return momentum_of
 

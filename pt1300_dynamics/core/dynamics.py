@@ -251,23 +251,36 @@ def momentum_terms(robot, q, qd, payload_mass=None):
     )
 
 
-def momentum_evaluator(robot, payload_mass=None):
+def momentum_evaluator(robot, payload_mass=None, per_kg=False):
     """The one-state function behind :func:`momentum_terms_rows`, bound once.
 
     For a caller that evaluates one state per message at a high rate (a momentum observer on
     ``/joint_states`` at 1 kHz) and should not look the compiled model up each time.
 
+    Parameters
+    ----------
+    robot : Robot
+    payload_mass : float, optional
+        The payload mass bound into the function (kg); default the robot's.
+    per_kg : bool
+        Also return what each kg of payload adds (the derivative in the payload mass: the
+        torques are affine in it, so ``terms(m') = terms(m) + (m' - m) per_kg``).
+
     Returns
     -------
     callable
-        ``evaluate(q, qd) -> list`` of 12 floats ``[M qd (4), dT/dq (4), g (4)]`` for ``q``,
-        ``qd`` sequences of 4 floats (rad, rad/s): a straight-line function of Python floats
-        generated from the compiled monomials (~10 us; numpy is not called). It raises
-        ValueError for an infinite position (``math.cos``) and returns NaN for a NaN. The
-        robot's payload mass, or ``payload_mass``, is bound; torques are affine in it, so
-        ``e0 + m (e1 - e0)`` with the evaluators at 0 and 1 kg gives any mass ``m``.
+        ``evaluate(q, qd) -> list`` of 12 floats ``[M qd (4), dT/dq (4), g (4)]``, followed by
+        the 12 per-kg ones with ``per_kg``, for ``q``, ``qd`` sequences of 4 floats (rad,
+        rad/s): a straight-line function of Python floats generated from the compiled monomials
+        (~6 us, ~9 us with ``per_kg``; numpy is not called). It raises ValueError for an
+        infinite position (``math.cos``) and returns NaN for a NaN.
     """
-    return _terms(robot, payload_mass).momentum
+    terms = _terms(robot, payload_mass)
+    if not per_kg:
+        return terms.momentum
+    comp = _cmp.compiled(robot)
+    unit = comp.poly_payload_unit
+    return comp.momentum_factory((terms.MM, terms.KG), (unit.MM, unit.KG))
 
 
 def momentum_terms_rows(robot, q, qd, payload_mass=None):
