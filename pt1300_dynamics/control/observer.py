@@ -13,8 +13,10 @@ Three pieces, numpy only, fed one measurement at a time (a ``/joint_states`` mes
 
   obeys ``dr/dt = K (tau_ext - r)``: a first-order lag (time constant 1/K) of the external
   joint torque ``tau_ext`` in ``M_tot qdd + C qd + g + tau_f = tau_m + tau_ext``, with no
-  acceleration and no inverse of M. ``C^T qd = dT/dq`` (Christoffel C) comes from
-  :func:`pt1300_dynamics.core.dynamics.kinetic_energy_gradient`'s one-state evaluator.
+  acceleration and no inverse of M. ``C^T qd = dT/dq`` (Christoffel C,
+  :func:`~pt1300_dynamics.core.dynamics.kinetic_energy_gradient`), ``M qd`` and ``g`` come
+  from the core's one-state evaluator
+  (:func:`~pt1300_dynamics.core.dynamics.momentum_evaluator`).
 - :class:`CollisionDetector`: per joint a band ``constant + factor |commanded torque|``;
   collision when a residual leaves its band.
 - :class:`PayloadEstimator`: the payload mass by least squares on the same momentum balance,
@@ -143,6 +145,13 @@ class MomentumObserver:
 
     Notes
     -----
+    What it cannot see: a wrench at the tool enters as ``J^T [F, M_z]``, so moments about
+    horizontal axes (carried by the levelling linkage and the structure, not by a motor) leave
+    no residual, nor does a force along a direction ``J^T`` maps to zero at a singularity
+    (``det J = rho l1 l2 sin(q3 - q2)``). A payload change not announced is an external force
+    to it (``m g`` at the tool, at rest): :class:`PayloadEstimator` tells the two apart only
+    over its window.
+
     Cost: ~20-25 us per :meth:`update` (one straight-line evaluation in Python floats of
     ``M qd``, ``dT/dq``, ``g`` with no payload and per kg of payload, so that the payload mass
     can change and be estimated without another evaluation); ~50 us with a payload whose COM
