@@ -4,8 +4,8 @@ The simulation is the core's own closed-chain model with the drive (rotor inerti
 smooth Coulomb friction) integrated by RK4 at 1 kHz, with the Kane velocity torques C qd and a
 solve with M + N^2 J_m: the observer uses neither (it integrates C^T qd = dT/dq and never
 inverts M). The arm tracks a multi-sine with feedforward + PD; the torque is held over each
-step (a sampled drive: the observers here are told so, ``torque_hold=True``, but one test runs
-the default trapezoid rule on it). External forces act at the TCP as J^T F. Measurement noise
+step (a sampled drive: the observers here are told so, ``held_torque='starting'``, but one test
+runs the default trapezoid rule on it). External forces act at the TCP as J^T F. Measurement noise
 is added to the torques the observer reads, not to the dynamics.
 """
 
@@ -43,8 +43,8 @@ def desired(t, phase=0.0):
 
 
 def held_observer(robot=FULL, **kwargs):
-    """The observer as the simulated drive needs it: the torque held over each step."""
-    return MomentumObserver(robot, torque_hold=True, **kwargs)
+    """The observer as the simulated drive needs it: each torque held from its stamp on."""
+    return MomentumObserver(robot, held_torque='starting', **kwargs)
 
 
 def simulate(truth, duration, nominal=None, mass=None, force=None, batch=1, stamps=None):
@@ -167,6 +167,18 @@ def test_residual_stays_near_zero_without_push(free_run):
 
 def constant_push(t, q, start=0.3, F=(900.0, -600.0, 1200.0, 0.0)):
     return None if t < start else np.array([F])
+
+
+def test_a_torque_reported_for_the_period_ending_at_its_stamp_gives_the_same_residual(free_run):
+    """sim.plant's convention: the effort at t_k is what was held over [t_{k-1}, t_k]."""
+    starting, _, _ = run(free_run)
+    reported = np.concatenate([free_run['tau'][:1], free_run['tau'][:-1]])
+    ending, _, _ = run(
+        free_run, observer=MomentumObserver(FULL, held_torque='ending'), tau=reported
+    )
+    assert np.array_equal(starting, ending)
+    with pytest.raises(ValueError, match='held_torque'):
+        MomentumObserver(FULL, held_torque='before')
 
 
 @pytest.mark.parametrize('robot', [FULL, PAPER], ids=['full', 'paper'])
@@ -339,6 +351,10 @@ def test_hysteresis_holds_the_flag_until_the_residual_is_well_inside_the_band():
     )
     assert state.collision and state.joints == (0, 2)
     assert state.threshold == (15.0, 20.5, 30.0, 5.0)
+    detector.set_bands(constant=200.0)  # at run time: the flag follows the new band
+    assert not detector.check([150.0, 0, 0, 0]).collision
+    with pytest.raises(ValueError, match='factor'):
+        detector.set_bands(factor=[0.1, 0.1, -0.1, 0.1])
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,6 +430,8 @@ def test_announced_pick_keeps_the_residual_and_an_unannounced_drop_is_a_mismatch
     assert np.all(np.abs(residual[before]) < 0.5 * band[before])  # the announced pick: no jump
     after_pick = [e for e, tk in zip(estimates, t) if pick + 0.45 <= tk < drop]
     assert all(e.consistent and abs(e.mass - 300.0) < 5.0 for e in after_pick)
+    off = [tk for e, tk in zip(estimates, t) if pick <= tk < drop and not abs(e.mass - 300) < 5]
+    print(f'\nannounced pick of 300 kg: within 5 kg from {(off[-1] - pick) * 1e3:.0f} ms on')
     flagged = [tk for e, tk in zip(estimates, t) if tk >= drop and not e.consistent]
     assert flagged, 'the drop was never flagged'
     print(

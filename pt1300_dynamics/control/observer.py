@@ -38,8 +38,8 @@ After an announced pick or place call ``observer.set_payload_mass(m)`` and
 
 Discrete time. Between two measurements the balance gives the mean external torque over the
 interval, ``u = (Delta p - integral(tau_m - tau_f + C^T qd - g) dt) / dt`` (momentum
-difference exact, the integral by the trapezoid rule, or the measured torque held from the
-interval's start: ``torque_hold``), and the residual is the first-order lag solved exactly for
+difference exact, the integral by the trapezoid rule, or with the measured torque held over
+the interval: ``held_torque``), and the residual is the first-order lag solved exactly for
 a constant input over the interval, ``r <- e^(-K dt) r + (1 - e^(-K dt)) u``. That is the
 continuous observer as dt -> 0, and it stays stable for any dt, so irregular stamps are
 handled by the stamps themselves.
@@ -99,19 +99,19 @@ class MomentumIncrement(NamedTuple):
 
     ``impulse + m * impulse_per_kg`` is the external joint impulse ``integral tau_ext dt``
     (N*m*s) the model infers with a payload of ``m`` kg: ``impulse`` without payload,
-    ``impulse_per_kg`` what each kg of payload adds (``Delta p_1 - integral (dT/dq - g)_1 dt``,
-    the per-kg parts, i.e. minus the integrated torque one kg needs). ``friction_impulse`` is
+    ``impulse_per_kg`` what each kg adds, the integrated torque one kg of payload needs
+    (``Delta p_1 - integral (dT/dq - g)_1 dt`` of the per-kg parts). ``friction_impulse`` is
     the modelled friction's integral (0 with friction off); ``qd_start``, ``qd`` the joint
     speeds at the interval's ends (rad/s). Each field but ``t``, ``dt`` is a list of 4 floats.
     """
 
     t: float
     dt: float
-    impulse: tuple
-    impulse_per_kg: tuple
-    friction_impulse: tuple
-    qd_start: tuple
-    qd: tuple
+    impulse: list
+    impulse_per_kg: list
+    friction_impulse: list
+    qd_start: list
+    qd: list
 
 
 class MomentumObserver:
@@ -133,12 +133,15 @@ class MomentumObserver:
         Add the reflected rotor inertia ``N^2 J_m`` to the momentum (the motor-side torque,
         times N, still accelerates the rotor). Default: when the robot has a ``drive:``
         section. Turn both off for joint-side torque sensors.
-    torque_hold : bool
-        How the measured torque is integrated between two measurements. False (default): as a
-        sampled continuous signal, by the trapezoid rule. True: each measured torque is held
-        until the next one, as a drive (or a simulator) applies a command sampled and held;
-        the trapezoid rule would then misread every torque step by half of it (a residual error
-        of ``dt/2 |d tau/dt|`` along a smooth motion, and a kick of half a step at a jump).
+    held_torque : {None, 'ending', 'starting'}
+        How the measured torque is integrated between two measurements. None (default): a
+        sample of a continuous signal, by the trapezoid rule. ``'ending'``: each measurement is
+        the torque held over the period that ends at its stamp (what
+        :class:`pt1300_dynamics.sim.plant.Plant` reports, and drives that report the last
+        cycle's torque); ``'starting'``: held from its stamp to the next (a command applied
+        and held). On a torque held per period the trapezoid rule misreads every step by half
+        of it: a residual error of ``dt/2 |d tau/dt|`` along a smooth motion, and a kick of
+        half a step at a jump.
     max_gap : float
         A measurement more than ``max_gap`` s after the previous one restarts the observer
         (residual 0): the trapezoid integral over a long gap would be unreliable.
@@ -152,10 +155,11 @@ class MomentumObserver:
     to it (``m g`` at the tool, at rest): :class:`PayloadEstimator` tells the two apart only
     over its window.
 
-    Cost: ~20-25 us per :meth:`update` (one straight-line evaluation in Python floats of
-    ``M qd``, ``dT/dq``, ``g`` with no payload and per kg of payload, so that the payload mass
-    can change and be estimated without another evaluation); ~50 us with a payload whose COM
-    is off the tool axis (the wrist couples in).
+    Cost: per :meth:`update` about that of ``inverse_dynamics_rows`` for one state (~20 us;
+    ~45 us on a loaded 2-core VM): one straight-line evaluation in Python floats of ``M qd``,
+    ``dT/dq``, ``g`` with no payload and per kg of payload, so that the payload mass can change
+    and be estimated without another evaluation. A payload whose COM is off the tool axis
+    couples the wrist in and roughly doubles the evaluation.
     """
 
     def __init__(
@@ -165,7 +169,7 @@ class MomentumObserver:
         payload_mass=None,
         friction=None,
         rotor_inertia=None,
-        torque_hold=False,
+        held_torque=None,
         max_gap=0.05,
     ):
         drive = robot.drive
@@ -182,7 +186,13 @@ class MomentumObserver:
         if not max_gap > 0.0:
             raise ValueError(f'`max_gap` must be > 0 s, got {max_gap!r}')
         self.max_gap = float(max_gap)
-        self.torque_hold = bool(torque_hold)
+        weights = {None: (0.5, 0.5), 'ending': (1.0, 0.0), 'starting': (0.0, 1.0)}
+        if held_torque not in weights:
+            raise ValueError(
+                f"`held_torque` must be None, 'ending' or 'starting', got {held_torque!r}"
+            )
+        self.held_torque = held_torque
+        self._torque_weights = weights[held_torque]  # of the stamp's and the previous torque
         zero = [0.0] * 4
         self._viscous = drive.viscous.tolist() if friction else zero
         self._coulomb = drive.coulomb.tolist() if friction else zero
@@ -261,7 +271,7 @@ class MomentumObserver:
         restart = prev is None or not 0.0 < t - prev[0] <= self.max_gap
         if not restart:
             t_, p0_, p1_, b0_, b1_, fr_, qd_, tau_ = prev
-            hold = self.torque_hold
+            w_now, w_prev = self._torque_weights
             dt = t - t_
             half = 0.5 * dt
             if dt != self._dt:  # stamps at a steady rate reuse the decay
@@ -285,7 +295,7 @@ class MomentumObserver:
             b1.append(c1)
             fr.append(f)
             if not restart:
-                torque = dt * tau_[j] if hold else half * (tau[j] + tau_[j])
+                torque = dt * (w_now * tau[j] + w_prev * tau_[j])
                 e0 = a0 - p0_[j] - half * (c0 + b0_[j]) - torque
                 e1 = a1 - p1_[j] - half * (c1 + b1_[j])
                 i0.append(e0)
@@ -327,7 +337,7 @@ class CollisionDetector:
     model cannot know at any speed (friction's uncertainty, torque noise), the part
     proportional to the commanded torque the model's relative error (a 10 % mass error makes a
     residual of ~10 % of the rigid-body torque; see the tests). Both can be changed at run time
-    (attributes ``constant`` and ``factor``, 4 floats each).
+    (:meth:`set_bands`).
 
     Parameters
     ----------
@@ -344,12 +354,18 @@ class CollisionDetector:
     """
 
     def __init__(self, constant, factor=0.1, release=0.8):
-        self.constant = _joint_values(constant, 'constant')
-        self.factor = _joint_values(factor, 'factor')
+        self.set_bands(constant, factor)
         if not 0.0 < release <= 1.0:
             raise ValueError(f'`release` must be in (0, 1], got {release!r}')
         self.release = float(release)
         self.reset()
+
+    def set_bands(self, constant=None, factor=None):
+        """Change the bands' constant (N*m) and/or factor (each a scalar or 4 values, >= 0)."""
+        if constant is not None:
+            self.constant = _joint_values(constant, 'constant')
+        if factor is not None:
+            self.factor = _joint_values(factor, 'factor')
 
     def reset(self):
         """Clear the flags."""
@@ -406,8 +422,8 @@ class PayloadEstimator:
     the project's ``max_payload`` uses the same property). Over any interval, with no external
     force, ``impulse + m impulse_per_kg = 0`` per joint (:class:`MomentumIncrement`): the
     momentum balance integrated, so no acceleration is needed, and every interval's torque
-    noise enters once. The increments are summed into segments of ``segment`` s (which also
-    cancels the trapezoid's error on a sampled-and-held torque); each segment gives one
+    noise enters once. The increments are summed into segments of ``segment`` s (over which
+    the trapezoid's error on a held torque telescopes to half a step); each segment gives one
     equation per joint, and the fit uses the segments of the last ``window`` s.
 
     A joint whose speed is within ``rest_speed`` of zero (or reverses) during a segment has a
