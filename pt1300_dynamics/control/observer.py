@@ -155,11 +155,11 @@ class MomentumObserver:
     to it (``m g`` at the tool, at rest): :class:`PayloadEstimator` tells the two apart only
     over its window.
 
-    Cost: per :meth:`update` about that of ``inverse_dynamics_rows`` for one state (~20 us;
-    ~45 us on a loaded 2-core VM): one straight-line evaluation in Python floats of ``M qd``,
-    ``dT/dq``, ``g`` with no payload and per kg of payload, so that the payload mass can change
-    and be estimated without another evaluation. A payload whose COM is off the tool axis
-    couples the wrist in and roughly doubles the evaluation.
+    Cost: ~30 us per :meth:`update` on the project's 2-core VM, where ``inverse_dynamics_rows``
+    of one state costs ~19 us (best of 7 runs, loaded): one straight-line evaluation in Python
+    floats of ``M qd``, ``dT/dq``, ``g`` with no payload and per kg of payload, so that the
+    payload mass can change and be estimated without another evaluation. A payload whose COM
+    is off the tool axis couples the wrist in and roughly doubles the evaluation.
     """
 
     def __init__(

@@ -272,7 +272,7 @@ def momentum_evaluator(robot, payload_mass=None, per_kg=False):
         ``evaluate(q, qd) -> list`` of 12 floats ``[M qd (4), dT/dq (4), g (4)]``, followed by
         the 12 per-kg ones with ``per_kg``, for ``q``, ``qd`` sequences of 4 floats (rad,
         rad/s): a straight-line function of Python floats generated from the compiled monomials
-        (~6 us, ~9 us with ``per_kg``; numpy is not called). It raises ValueError for an
+        (~7 us, ~10 us with ``per_kg``; numpy is not called). It raises ValueError for an
         infinite position (``math.cos``) and returns NaN for a NaN.
     """
     terms = _terms(robot, payload_mass)
