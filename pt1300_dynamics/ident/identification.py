@@ -19,7 +19,6 @@ scipy is needed here only (imported inside the functions): the core stays numpy 
 
 from __future__ import annotations
 
-import copy
 import csv
 import warnings
 from typing import NamedTuple
@@ -505,7 +504,7 @@ def identified_config(robot, standard, note=''):
     gets ``viscous``, ``coulomb`` and ``rotor_inertia``. The payload, the
     geometry, limits and every other entry are kept.
     """
-    raw = copy.deepcopy(robot._raw)
+    raw = robot.raw_config()
     nb = _body_count(robot)
     for k, body in enumerate(robot.bodies):
         m, com, inertia = reg.body_from_parameters(standard[10 * k : 10 * k + 10])
