@@ -39,8 +39,11 @@ setup: $(SETUP)
 test: setup
 	$(ROS_UNDERLAY) && $(PY) -m pytest -q test
 
+# The same checks as test/test_lint.py; the import contracts are in .importlinter.
 lint: $(STAMPS)/core
 	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	$(VENV)/bin/lint-imports
 
 bench: setup
 	$(PY) bench/core_speed.py
@@ -56,4 +59,4 @@ demo: $(STAMPS)/core
 	@echo "wrote out/paper_move_{full,paper}.{csv,png}"
 
 clean:
-	rm -rf $(VENV) build install log out .pytest_cache .ruff_cache
+	rm -rf $(VENV) build install log out .pytest_cache .ruff_cache .import_linter_cache
