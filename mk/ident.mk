@@ -7,5 +7,5 @@ $(STAMPS)/ident: requirements/ident.txt requirements/constraints.txt | $(PY)
 SETUP += $(STAMPS)/ident
 
 .PHONY: bench-ident
-bench-ident: setup
+bench-ident: setup ## identification speed benchmark
 	$(PY) bench/identification_speed.py

@@ -33,21 +33,21 @@ SETUP += $(STAMPS)/ros-deps
 
 .PHONY: run demo-ros bench-node bench-dead-reader reliability
 # As `ros2 run pt1300_dynamics dynamics_node` runs it: the installed executable.
-run: $(STAMPS)/core $(STAMPS)/ros
+run: $(STAMPS)/core $(STAMPS)/ros ## build the ROS package and start the node
 	$(ROS_ENV) && exec $(ROS_WS)/install/pt1300_dynamics/lib/pt1300_dynamics/dynamics_node \
 		--ros-args --params-file $(NODE_PARAMS)
 
-demo-ros: $(STAMPS)/core $(STAMPS)/ros
+demo-ros: $(STAMPS)/core $(STAMPS)/ros ## the paper's move through the node over ROS, under out/
 	$(ROS_ENV) && $(PY) -m pt1300_dynamics.ros.demo --params-file $(NODE_PARAMS) --out out
 
-bench-node: $(STAMPS)/core $(STAMPS)/ros
+bench-node: $(STAMPS)/core $(STAMPS)/ros ## node latency benchmark against a bare echo
 	$(ROS_ENV) && $(PY) bench/node_latency.py --params-file $(NODE_PARAMS)
 
 # What a SIGKILLed subscriber costs a bare publisher until its DDS lease ends (~1 min).
-bench-dead-reader: $(STAMPS)/core $(STAMPS)/ros
+bench-dead-reader: $(STAMPS)/core $(STAMPS)/ros ## what a killed subscriber costs a publisher
 	$(ROS_ENV) && $(PY) bench/dead_reader.py
 
 # Load, bursts and faults (~2.5 min, not part of make test); writes docs/RELIABILITY.md.
 # RELIABILITY_ARGS=--fastdds-profile runs the node on config/fastdds_node.xml.
-reliability: $(STAMPS)/core $(STAMPS)/ros
+reliability: $(STAMPS)/core $(STAMPS)/ros ## load, bursts and faults (~2.5 min): docs/RELIABILITY.md
 	$(ROS_ENV) && $(PY) bench/reliability.py --params-file $(NODE_PARAMS) $(RELIABILITY_ARGS)

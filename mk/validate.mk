@@ -1,5 +1,5 @@
 # make validate: the MuJoCo, Pinocchio and sympy engines against the Kane core (issue 4);
 # writes docs/VALIDATION.md and docs/validation_fig7.png. Engines come from $(STAMPS)/validate.
 .PHONY: validate
-validate: setup
+validate: setup ## MuJoCo, Pinocchio and sympy against Kane: docs/VALIDATION.md
 	$(PY) -m pt1300_dynamics.validation.report

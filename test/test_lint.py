@@ -1,10 +1,11 @@
 """The repository passes its lint rules: ruff (ruff.toml), the import contracts (.importlinter).
 
 Also the rules no tool checks here: no module of the package uses another module's private
-name and the CLI loads without ROS.
+name, the CLI loads without ROS, and `make help` lists every target.
 """
 
 import ast
+import re
 import shutil
 import subprocess
 import sys
@@ -173,3 +174,27 @@ def test_the_cli_builds_its_parser_without_importing_ros():
     )
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def _make_targets():
+    """Every target named in a ``.PHONY:`` line of the Makefile and mk/*.mk."""
+    names = set()
+    for path in [ROOT / 'Makefile', *sorted((ROOT / 'mk').glob('*.mk'))]:
+        for line in path.read_text(encoding='utf-8').splitlines():
+            if line.startswith('.PHONY:'):
+                names.update(line.split(':', 1)[1].split())
+    return names
+
+
+def test_make_help_lists_every_target_once():
+    make = shutil.which('make')
+    if not make:
+        pytest.skip('make is not installed')
+    out = subprocess.run(
+        [make, '-s', '--no-print-directory', '-C', str(ROOT), 'help'],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    listed = [m.group(1) for m in re.finditer(r'^make (\S+) +\S', out.stdout, re.MULTILINE)]
+    assert sorted(listed) == sorted(_make_targets()), out.stdout
