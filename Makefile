@@ -38,7 +38,7 @@ setup: $(SETUP) ## create .venv and install everything the tests need (idempoten
 test: setup ## set up and run the whole test suite
 	$(ROS_UNDERLAY) && $(PY) -m pytest -q test
 
-# The same checks as test/test_lint.py; the import contracts are in .importlinter.
+# The same checks as test/test_lint.py and .pre-commit-config.yaml; contracts in .importlinter.
 lint: $(STAMPS)/core ## ruff check, ruff format --check and the import contracts (lint-imports)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .

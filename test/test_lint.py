@@ -198,3 +198,14 @@ def test_make_help_lists_every_target_once():
     assert out.returncode == 0, out.stderr
     listed = [m.group(1) for m in re.finditer(r'^make (\S+) +\S', out.stdout, re.MULTILINE)]
     assert sorted(listed) == sorted(_make_targets()), out.stdout
+
+
+def test_pre_commit_runs_the_ruff_of_the_constraints():
+    import yaml
+
+    config = yaml.safe_load((ROOT / '.pre-commit-config.yaml').read_text(encoding='utf-8'))
+    (ruff_repo,) = [r for r in config['repos'] if r['repo'].endswith('/ruff-pre-commit')]
+    pins = (ROOT / 'requirements' / 'constraints.txt').read_text(encoding='utf-8').splitlines()
+    (pinned,) = [line.split('==')[1] for line in pins if line.startswith('ruff==')]
+    assert ruff_repo['rev'] == f'v{pinned}'
+    assert {h['id'] for h in ruff_repo['hooks']} == {'ruff-check', 'ruff-format'}
