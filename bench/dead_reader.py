@@ -29,6 +29,7 @@ import sys
 import time
 from pathlib import Path
 
+from domain_ids import pick_domain_id
 from spin_client import cpu_seconds
 
 REPO = Path(__file__).resolve().parents[1]
@@ -124,7 +125,7 @@ def main():
     from pt1300_dynamics.ros.runtime import use_fastdds_profile
 
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 80))
+    os.environ['ROS_DOMAIN_ID'] = str(pick_domain_id())  # never the caller's: a live cell's
     import rclpy
 
     rclpy.init()

@@ -37,6 +37,7 @@ import sys
 import time
 
 import numpy as np
+from domain_ids import pick_domain_id
 from spin_client import (
     ArrivalRecorder,
     RawSetpoints,
@@ -281,7 +282,7 @@ def main():
 
     env = dict(os.environ)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    env['ROS_DOMAIN_ID'] = str(pick_domain_id())  # never the caller's: a live cell's
     os.environ.update(
         ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
         ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'],

@@ -13,7 +13,11 @@ Import from test modules (``from ros_fixtures import ...``); kept out of conftes
 * :class:`Client`: an rclpy node in this process, in its own context, spun by spin_once loops
   (spin_until_future_complete degrades in this rclpy, see ROS2_ON_PYPI.md).
 
-Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a per-session ROS_DOMAIN_ID.
+Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a per-session ROS_DOMAIN_ID from a range
+reserved for tests, 200-229 unless PT1300_TEST_DOMAIN_IDS=a-b says otherwise (within 0-232, the
+ids Fast DDS's ports allow on Linux), never the caller's ROS_DOMAIN_ID: on a cell PC that is the
+live cell's domain. The session's id starts from its pid and skips ids in use on this host
+(bench/domain_ids.py, shared with the benchmarks).
 """
 
 from __future__ import annotations
@@ -34,8 +38,19 @@ PYTHON = Path(sys.executable)
 # The PyPI wheels' export files name a non-existent /opt/python include dir; this CMake file
 # drops such dirs from imported targets (a no-op on a ROS host). See the file.
 CMAKE_FIX = REPO / 'cmake' / 'drop_missing_include_dirs.cmake'
-# Per-session domain (Fast DDS accepts 0..232; stay low to keep ports in range).
-DOMAIN_ID = 1 + os.getpid() % 100
+
+
+def _session_domain_id():
+    """This session's domain id, from the reserved range of bench/domain_ids.py."""
+    bench = str(REPO / 'bench')
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    from domain_ids import pick_domain_id
+
+    return pick_domain_id()
+
+
+DOMAIN_ID = _session_domain_id()
 
 
 def ros_missing():
