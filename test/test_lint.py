@@ -209,3 +209,25 @@ def test_pre_commit_runs_the_ruff_of_the_constraints():
     (pinned,) = [line.split('==')[1] for line in pins if line.startswith('ruff==')]
     assert ruff_repo['rev'] == f'v{pinned}'
     assert {h['id'] for h in ruff_repo['hooks']} == {'ruff-check', 'ruff-format'}
+
+
+def readme_layout_modules():
+    """The module paths of README.md's layout tree (a package's line stands for its __init__)."""
+    text = (ROOT / 'README.md').read_text(encoding='utf-8')
+    section = text.split('\n## Layout\n', 1)[1].split('\n## ', 1)[0]
+    tree = section.split('```text\n', 1)[1].split('```', 1)[0]
+    paths, folders = [], []
+    for line in tree.splitlines():
+        depth = (len(line) - len(line.lstrip(' '))) // 2
+        name = line.split()[0]
+        folders[depth:] = [name.rstrip('/')] if name.endswith('/') else []
+        paths.append('/'.join(folders + ([] if name.endswith('/') else [name])))
+        if name.endswith('/'):
+            paths[-1] += '/__init__.py'
+    return paths
+
+
+def test_readme_layout_lists_every_module_once():
+    modules = sorted(str(p.relative_to(ROOT)) for p in PACKAGE.rglob('*.py'))
+    listed = readme_layout_modules()
+    assert sorted(listed) == modules
