@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import math
 import weakref
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from .model import ORIENTATIONS
+from .model import ORIENTATIONS, Robot
 
 __all__ = [
     'CompiledDynamics',
@@ -49,7 +50,7 @@ GROUP = {name: i for i, name in enumerate(ORIENTATIONS)}  # main_arm, forearm, l
 
 # --------------------------------------------------------------------------------------------
 # Kinematic features: f = [1, c2, s2, c3, s3, c4, s4]
-def trig_features(q):
+def trig_features(q: np.ndarray) -> tuple[np.ndarray, ...]:
     """``f(q)`` (..., 7) and the derived terms of :func:`_derivatives`."""
     f = _cos_sin(q)
     return (f,) + _derivatives(f)
@@ -69,7 +70,7 @@ def _derivatives(f):
     return df, c, s
 
 
-def velocity_features(f, qd):
+def velocity_features(f: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``f_vv = sum_j d2f/dq_j2 qd_j^2`` (each feature depends on one joint only)."""
     w2 = qd[..., 1:] ** 2
     return -f * np.concatenate(
@@ -86,7 +87,7 @@ def velocity_features(f, qd):
     )
 
 
-def h_matrix(f, df):
+def h_matrix(f: np.ndarray, df: np.ndarray) -> np.ndarray:
     """``H`` (..., 14, 4): partial velocities are ``v_k = L_k H`` with ``L_k = [S C_k, C_k]``."""
     H = np.zeros(f.shape[:-1] + (14, 4))
     H[..., :7, 0] = f  # j = 1: e_z x p, the waist turns the whole turret frame
@@ -94,7 +95,7 @@ def h_matrix(f, df):
     return H
 
 
-def rot_terms(c, s, qd):
+def rot_terms(c: np.ndarray, s: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Partial angular velocities and velocity-part angular accelerations per group, body axes.
 
     Returns ``Wb`` (..., 4 groups, 3, 4) and ``alpha_v`` (..., 4, 3) for the groups main_arm,
@@ -120,7 +121,7 @@ def rot_terms(c, s, qd):
     return Wb, alpha
 
 
-def group_rotations(c, s):
+def group_rotations(c: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Body -> turret rotation of each group, (..., 4, 3, 3)."""
     shape = c.shape[:-1]
     R = np.zeros(shape + (4, 3, 3))
@@ -202,7 +203,9 @@ class CompiledDynamics(NamedTuple):
     poly_by_mass: dict  # payload mass -> Terms, a small bounded cache
 
 
-def make_lump(mass, C, group, inertia, gravity):
+def make_lump(
+    mass: np.ndarray, C: np.ndarray, group: np.ndarray, inertia: np.ndarray, gravity: float
+) -> Lump:
     L = np.concatenate([S_Z @ C, C], axis=-1)  # (B, 3, 14)
     N = np.concatenate([C, 2.0 * (S_Z @ C), S_Z @ S_Z @ C], axis=-1)  # (B, 3, 21)
     A = np.einsum('b,bia,bic->ac', mass, L, L)
@@ -218,7 +221,7 @@ _PHI_I, _PHI_J = np.triu_indices(7)
 _PSI_I, _PSI_J = np.triu_indices(4)
 
 
-def polarize(lump):
+def polarize(lump: Lump) -> _Poly:
     """Exact coefficients of the lumped eq (6) in the monomials, by polarization.
 
     The lumped terms are evaluated with the features ``f`` as free variables at the 28 points
@@ -287,7 +290,7 @@ def polarize(lump):
     return _Poly(KM.reshape(28 * 4, 4), KV.reshape(28 * 10, 4), KG, MM)
 
 
-def compile_dynamics(robot):
+def compile_dynamics(robot: Robot) -> CompiledDynamics:
     """Derive the compiled dynamics of ``robot`` (~20 ms): see :class:`CompiledDynamics`.
 
     Nothing here depends on the payload *mass* (it enters linearly at evaluation): robots made by
@@ -341,7 +344,7 @@ _BY_CONTENT = {}
 _MAX_CONTENT = 32
 
 
-def description_key(robot):
+def description_key(robot: Robot) -> tuple:
     """What a compilation depends on: gravity, the bodies, the payload's shape (not its mass)."""
 
     def body(b, with_mass=True):
@@ -358,7 +361,7 @@ def description_key(robot):
     return (robot.gravity, tuple(body(b) for b in robot.bodies), body(robot.payload, False))
 
 
-def cached(robot, kind, build):
+def cached(robot: Robot, kind: str, build: Callable[[Robot], Any]) -> Any:
     """``build(robot)`` once per robot description and ``kind`` (bounded; see above)."""
     per_robot = _BY_ROBOT.get(robot)
     if per_robot is None:
@@ -375,12 +378,12 @@ def cached(robot, kind, build):
     return out
 
 
-def compiled(robot):
+def compiled(robot: Robot) -> CompiledDynamics:
     """The robot's :class:`CompiledDynamics`, compiled on first use (see :func:`cached`)."""
     return cached(robot, 'dynamics', compile_dynamics)
 
 
-def lumps(comp, m):
+def lumps(comp: CompiledDynamics, m: float) -> Lump:
     """The lumped sums with a payload of ``m`` kg."""
     b, p = comp.bodies, comp.payload_unit
     return Lump(b.A + m * p.A, b.B + m * p.B, b.bg + m * p.bg, b.inertia)
@@ -400,7 +403,7 @@ INERTIAL, VELOCITY, GRAVITY = slice(0, 4), slice(4, 8), slice(8, 12)
 W_ONE, W_QD, W_QDD = 0, 1, 5
 
 
-def stacked_poly(poly):
+def stacked_poly(poly: _Poly) -> np.ndarray:
     """All coefficients of a _Poly as rows (term) x 12 columns [inertial, velocity, gravity]."""
     K = np.zeros((GRAVITY_ROWS.stop, 12))
     K[INERTIAL_ROWS, INERTIAL] = poly.KM
@@ -455,7 +458,7 @@ def _structure(poly_b, poly_p):
     return (tuple(fpairs.T), tuple(wpairs.T), (ta.ravel(), tb.ravel())), rows
 
 
-def terms(comp, m):
+def terms(comp: CompiledDynamics, m: float) -> Terms:
     """The monomial coefficients (:class:`Terms`) with a payload of ``m`` kg, memoized."""
     out = comp.poly_by_mass.get(m)
     if out is None:
@@ -486,7 +489,7 @@ def terms(comp, m):
 BLOCK = 2048
 
 
-def evaluate_terms(terms, q, qd, qdd):
+def evaluate_terms(terms: Terms, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """``[inertial, velocity, gravity]`` (..., 12), in blocks of :data:`BLOCK` points."""
     n = q.size // 4
     q, qd, qdd, shape = q.reshape(n, 4), qd.reshape(n, 4), qdd.reshape(n, 4), q.shape[:-1]
@@ -515,7 +518,9 @@ def _evaluate_block(terms, q, qd, qdd):
     return (terms.KT @ term_products(terms, q, qd, qdd)).T
 
 
-def evaluate_points(terms, q, qd, qdd):
+def evaluate_points(
+    terms: Terms, q: Sequence, qd: Sequence, qdd: Sequence
+) -> list[list[float]] | None:
     """``[inertial, velocity, gravity]`` of each state (rows of 4 floats), by ``terms.point``.
 
     A list of 12-float lists; None where the one-state function cannot answer (no function,
@@ -719,7 +724,7 @@ def _momentum_factory(mm_pattern, kg_pattern):
     return momentum_of
 
 
-def term_products(terms, q, qd, qdd):
+def term_products(terms: Terms, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """The nonzero monomials of ``terms`` (n_terms, n) for (n, 4) inputs."""
     n = len(q)
     qT = q.T
@@ -745,7 +750,7 @@ def _cos_sin(q):
     return np.cos(q[..., _F_JOINT] * _F_GAIN - _F_PHASE)
 
 
-def monomial_features(q):
+def monomial_features(q: np.ndarray) -> np.ndarray:
     """The 28 monomials ``phi_m = f_i f_j`` (i <= j) of the features, (..., 28)."""
     f = _cos_sin(q)
     return f[..., _PHI_I] * f[..., _PHI_J]
@@ -761,7 +766,9 @@ def monomial_derivatives(q):
     return df[..., _PHI_I, :] * f[..., _PHI_J, None] + f[..., _PHI_I, None] * df[..., _PHI_J, :]
 
 
-def eval_lumped(f, qd, qdd, lump):
+def eval_lumped(
+    f: np.ndarray, qd: np.ndarray, qdd: np.ndarray, lump: Lump
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inertial, velocity and gravity torques from the lumped sums; a polynomial in ``f``."""
     df, c, s = _derivatives(f)
     H = h_matrix(f, df)

@@ -9,14 +9,16 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from .dynamics import Effort, inverse_dynamics
 from .kinematics import as_joint_array
+from .model import Drive, Robot
 
 __all__ = ['DriveEffort', 'drive_torques', 'require_drive']
 
 
-def require_drive(robot):
+def require_drive(robot: Robot) -> Drive:
     """The robot's :class:`~pt1300_dynamics.core.model.Drive`; ValueError if it has none."""
     if robot.drive is None:
         raise ValueError(f'{robot.source}: no `drive:` section, the drive train is not modelled')
@@ -41,7 +43,13 @@ class DriveEffort(NamedTuple):
     motor_speed: np.ndarray
 
 
-def drive_torques(robot, q, qd, qdd, payload_mass=None):
+def drive_torques(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> DriveEffort:
     """Joint- and motor-side torques of the arm with its drive train (see :class:`DriveEffort`).
 
     Coulomb friction is ``F_c tanh(qd / band)``: continuous, within 1 % of ``F_c sign(qd)`` for

@@ -26,10 +26,12 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from . import compiled as _cmp
 from . import kane_reference as _ref
 from .kinematics import as_joint_array, broadcast_joint_arrays
+from .model import Robot
 
 __all__ = [
     'Effort',
@@ -112,7 +114,14 @@ def _check_mass(m):
 
 
 # --------------------------------------------------------------------------------------------
-def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
+def inverse_dynamics(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+    method: str = 'compiled',
+) -> Effort:
     """Joint torques of the closed chain by Kane's method, eq (6)-(7).
 
     Parameters
@@ -151,7 +160,13 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
 
 
-def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
+def inverse_dynamics_rows(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> Effort:
     """:func:`inverse_dynamics` of m states given as rows of Python floats, returned as rows.
 
     For callers that answer one or a few states at a time and hold them as Python numbers
@@ -191,7 +206,7 @@ def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
     return Effort(*(e.tolist() for e in inverse_dynamics(robot, q, qd, qdd, payload_mass)))
 
 
-def mass_matrix(robot, q, payload_mass=None):
+def mass_matrix(robot: Robot, q: npt.ArrayLike, payload_mass: float | None = None) -> np.ndarray:
     """Generalized inertia matrix ``M(q)`` (kg*m^2), shape (..., 4, 4).
 
     ``M qdd`` is the inertial part of :func:`inverse_dynamics`.
@@ -317,13 +332,19 @@ def momentum_terms_rows(robot, q, qd, payload_mass=None):
     return MomentumTerms(momentum, gradient, gravity)
 
 
-def gravity_torque(robot, q, payload_mass=None):
+def gravity_torque(robot: Robot, q: npt.ArrayLike, payload_mass: float | None = None) -> np.ndarray:
     """Gravity torques (N*m), shape (..., 4); equivalent to ``inverse_dynamics(q, 0, 0).total``."""
     q = as_joint_array(q)
     return _cmp.monomial_features(q) @ _terms(robot, payload_mass).KG
 
 
-def forward_dynamics(robot, q, qd, tau, payload_mass=None):
+def forward_dynamics(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    tau: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> np.ndarray:
     """Joint accelerations from torques: ``qdd = M^-1 (tau - coriolis - gravity)``.
 
     Raises
@@ -346,7 +367,9 @@ def forward_dynamics(robot, q, qd, tau, payload_mass=None):
     return np.linalg.solve(M, (tau - bias)[..., None])[..., 0]
 
 
-def partial_velocities(robot, q, payload_mass=None):
+def partial_velocities(
+    robot: Robot, q: npt.ArrayLike, payload_mass: float | None = None
+) -> PartialVelocities:
     """Kane's partial velocities and partial angular velocities of every body, base frame.
 
     The last body is the payload. See :class:`PartialVelocities`.
@@ -357,7 +380,7 @@ def partial_velocities(robot, q, payload_mass=None):
     return PartialVelocities(comp.names, _ref.to_base(q, v), _ref.to_base(q, W))
 
 
-def body_com_positions(robot, q):
+def body_com_positions(robot: Robot, q: npt.ArrayLike) -> np.ndarray:
     """COM of every body (the payload last) in the base frame, shape (..., B, 3), m."""
     q = as_joint_array(q)
     comp = _cmp.compiled(robot)
@@ -366,7 +389,9 @@ def body_com_positions(robot, q):
     return _ref.to_base(q, p)[..., 0]
 
 
-def energy(robot, q, qd, payload_mass=None):
+def energy(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> Energy:
     """Kinetic and potential energy, summed body by body from COM and angular velocities.
 
     ``T = sum 1/2 m |v|^2 + 1/2 omega . I omega``, ``V = sum m g z_com`` (J). Computed without the

@@ -12,6 +12,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = [
     'JointPoints',
@@ -37,7 +38,7 @@ class JointPoints(NamedTuple):
     qdd: np.ndarray | None  # (n, 4) rad/s^2
 
 
-def spline_derivatives(t, y):
+def spline_derivatives(t: npt.ArrayLike, y: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """First and second derivatives at the knots of the natural cubic spline through ``y(t)``.
 
     Parameters
@@ -117,7 +118,9 @@ def _cyclic_reduction(a, d, c, r):
     return x[:m]
 
 
-def fill_rates(t, q, qd=None, qdd=None):
+def fill_rates(
+    t: np.ndarray, q: np.ndarray, qd: np.ndarray | None = None, qdd: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Velocities and accelerations at the knots, missing ones from natural cubic splines.
 
     No velocities: the first and second derivatives of the spline through the positions (given
@@ -148,7 +151,9 @@ def fill_rates(t, q, qd=None, qdd=None):
     return qd, qdd
 
 
-def sample_quintic(t, q, qd, qdd, at):
+def sample_quintic(
+    t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, at: float | npt.ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions, velocities and accelerations at time(s) ``at`` between the knots.
 
     Quintic Hermite per segment (matches position, velocity and acceleration at both knots, as
@@ -206,7 +211,9 @@ def _quintic(h, dt, q0, qd0, qdd0, q1, qd1, qdd1):
     return pos, vel / h, acc / (h * h)
 
 
-def uniform_times(start, stop, period, max_points=100_000):
+def uniform_times(
+    start: float, stop: float, period: float, max_points: int = 100_000
+) -> np.ndarray:
     """Sample times from ``start`` to ``stop`` (s) every ``period`` s, ``stop`` exactly included.
 
     The rule: ``start + k * period`` for ``k = 0, 1, ...`` while before ``stop``, then ``stop``
@@ -235,7 +242,7 @@ def uniform_times(start, stop, period, max_points=100_000):
     return np.append(start + period * np.arange(k), stop)
 
 
-def knot_grid(t, period, max_points=100_000):
+def knot_grid(t: npt.ArrayLike, period: float, max_points: int = 100_000) -> np.ndarray:
     """Sample times that keep every knot: each segment split into equal steps <= ``period``.
 
     Segment ``[t[i], t[i+1]]`` of length ``h`` gets ``ceil(h / period)`` equal steps (a step
@@ -272,7 +279,14 @@ def knot_grid(t, period, max_points=100_000):
     return np.append(t[seg] + h[seg] * (k / steps[seg]), t[-1])
 
 
-def resample_uniform(t, q, qd, qdd, period, max_points=100_000):
+def resample_uniform(
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    period: float,
+    max_points: int = 100_000,
+) -> JointPoints:
     """The trajectory through the knots resampled every ``period`` s or less (quintic Hermite).
 
     The grid is :func:`knot_grid`: every knot kept, each segment split in equal steps <=

@@ -11,12 +11,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from .compiled import S_Z, group_rotations, h_matrix, rot_terms, trig_features, velocity_features
+from .compiled import (
+    S_Z,
+    CompiledDynamics,
+    group_rotations,
+    h_matrix,
+    rot_terms,
+    trig_features,
+    velocity_features,
+)
 
 __all__ = ['body_terms', 'inverse_dynamics', 'to_base']
 
 
-def body_terms(comp, payload_mass, q, qd):
+def body_terms(
+    comp: CompiledDynamics, payload_mass: float, q: np.ndarray, qd: np.ndarray
+) -> tuple[np.ndarray, ...]:
     """Per-body Kane kinematics of a :class:`~pt1300_dynamics.core.compiled.CompiledDynamics`.
 
     Returns ``mass`` (B,) with the payload's last, the features ``f`` and ``df``, partial
@@ -39,7 +49,14 @@ def body_terms(comp, payload_mass, q, qd):
     return mass, f, df, v, W, alpha_v, I_t
 
 
-def inverse_dynamics(comp, payload_mass, gravity, q, qd, qdd):
+def inverse_dynamics(
+    comp: CompiledDynamics,
+    payload_mass: float,
+    gravity: float,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq (6) body by body: ``(inertial, velocity, gravity)`` torques (N*m), each (..., 4)."""
     mass, f, df, v, W, alpha_v, I_t = body_terms(comp, payload_mass, q, qd)
     fd = np.einsum('...ij,...j->...i', df, qd)
@@ -71,7 +88,7 @@ def inverse_dynamics(comp, payload_mass, gravity, q, qd, qdd):
     return inertial, velocity, weight
 
 
-def to_base(q, vec):
+def to_base(q: np.ndarray, vec: np.ndarray) -> np.ndarray:
     """Rotate turret-frame components (..., B, 3, n) to the base frame."""
     c1, s1 = np.cos(q[..., 0]), np.sin(q[..., 0])
     Rz = np.zeros(q.shape[:-1] + (1, 3, 3))

@@ -12,6 +12,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
+
+from .model import Robot
 
 __all__ = [
     'IKResult',
@@ -32,7 +35,7 @@ BRANCHES = ('elbow_up', 'elbow_down')
 _FK_TOL = 1e-9  # m: an IK solution whose FK misses the target by more is a numerical failure
 
 
-def as_joint_array(value, name='q', n=4):
+def as_joint_array(value: npt.ArrayLike, name: str = 'q', n: int = 4) -> np.ndarray:
     """Return ``value`` as a float array of shape (..., n); a ValueError names a wrong shape."""
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != n:
@@ -40,7 +43,9 @@ def as_joint_array(value, name='q', n=4):
     return arr
 
 
-def broadcast_joint_arrays(*arrays, names=('q', 'qd', 'qdd')):
+def broadcast_joint_arrays(
+    *arrays: npt.ArrayLike, names: tuple[str, ...] = ('q', 'qd', 'qdd')
+) -> list[np.ndarray] | tuple[np.ndarray, ...]:
     """Joint arrays (..., 4) broadcast together; ValueError naming them when they cannot."""
     arrs = [as_joint_array(a, n) for a, n in zip(arrays, names)]
     if all(a.shape == arrs[0].shape for a in arrs):
@@ -54,7 +59,7 @@ def broadcast_joint_arrays(*arrays, names=('q', 'qd', 'qdd')):
         ) from None
 
 
-def as_rows(values):
+def as_rows(values: npt.ArrayLike | None) -> list | tuple | None:
     """Rows of Python numbers: an array as (nested) lists; lists, tuples and None as they are.
 
     For the callers that answer one or a few states at a time in Python floats
@@ -71,7 +76,7 @@ def _arm_plane(geometry, q2, q3, trig=np):
     return rho, z
 
 
-def forward_kinematics(robot, q):
+def forward_kinematics(robot: Robot, q: npt.ArrayLike) -> np.ndarray:
     """TCP pose ``[x, y, z, yaw]`` from joint positions, paper eq (4).
 
     Parameters
@@ -113,7 +118,9 @@ class IKResult(NamedTuple):
     reason: np.ndarray
 
 
-def check_joint_limits(robot, q):
+def check_joint_limits(
+    robot: Robot, q: npt.ArrayLike
+) -> tuple[np.ndarray, np.ndarray] | tuple[bool, str]:
     """Check positions against the joint and elbow (q3 - q2) limits.
 
     Returns
@@ -147,7 +154,9 @@ def check_joint_limits(robot, q):
     return ok, reason
 
 
-def inverse_kinematics(robot, pose, branch='elbow_up', check_limits=True):
+def inverse_kinematics(
+    robot: Robot, pose: npt.ArrayLike, branch: str = 'elbow_up', check_limits: bool = True
+) -> IKResult:
     """Closed-form inverse kinematics, paper eq (5).
 
     With ``a = sqrt(x^2 + y^2) - l0 - l3`` and ``b = z - d0 + d3 + d4`` the wrist centre must
@@ -246,7 +255,7 @@ def _wrap(angle):
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def jacobian(robot, q):
+def jacobian(robot: Robot, q: npt.ArrayLike) -> np.ndarray:
     """Analytic Jacobian ``d[x, y, z, yaw]/dq``, shape (..., 4, 4)."""
     q = as_joint_array(q)
     g = robot.geometry
@@ -268,7 +277,7 @@ def jacobian(robot, q):
     return J
 
 
-def jacobian_dot(robot, q, qd):
+def jacobian_dot(robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike) -> np.ndarray:
     """Time derivative of :func:`jacobian` along ``qd``, shape (..., 4, 4)."""
     q = as_joint_array(q)
     qd = as_joint_array(qd, 'qd')
@@ -320,7 +329,9 @@ def _solve_quiet(robot, q, rhs, singular_tol):
         return _solve(robot, q, rhs, singular_tol)
 
 
-def joint_velocity(robot, q, xd, singular_tol=1e-6):
+def joint_velocity(
+    robot: Robot, q: npt.ArrayLike, xd: npt.ArrayLike, singular_tol: float = 1e-6
+) -> tuple[np.ndarray, np.ndarray]:
     """Joint velocities from a TCP twist: ``qd = J^-1 xd``.
 
     Returns
@@ -335,7 +346,13 @@ def joint_velocity(robot, q, xd, singular_tol=1e-6):
     return _solve_quiet(robot, q, xd, singular_tol)
 
 
-def joint_acceleration(robot, q, qd, xdd, singular_tol=1e-6):
+def joint_acceleration(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    xdd: npt.ArrayLike,
+    singular_tol: float = 1e-6,
+) -> tuple[np.ndarray, np.ndarray]:
     """Joint accelerations from TCP accelerations: ``qdd = J^-1 (xdd - Jdot qd)``.
 
     Returns ``(qdd, singular)`` as :func:`joint_velocity`.

@@ -32,8 +32,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+import numpy.typing as npt
 
 from .kinematics import as_joint_array
+from .model import Robot
 
 __all__ = [
     'Node',
@@ -128,7 +130,7 @@ class Linkage:
     couplings: tuple
     gravity: float
 
-    def joint_names(self):
+    def joint_names(self) -> tuple[str, ...]:
         """Names of the tree joints, ``<node>_<joint type>``, in ``q_all`` order."""
         return tuple(f'{self.nodes[i].name}_{self.nodes[i].joint}' for i in self.joints)
 
@@ -187,7 +189,7 @@ def _spec(name, body=None, group=None, point=None, main_arm=None, forearm=None):
     )
 
 
-def build_linkage(robot, payload_mass=None):
+def build_linkage(robot: Robot, payload_mass: float | None = None) -> Linkage:
     """Spanning tree, ``G`` and closures of ``robot``'s body set plus its payload.
 
     Parameters
@@ -210,7 +212,7 @@ def build_linkage(robot, payload_mass=None):
     return _build_tree(robot, specs, single_motor=False)
 
 
-def build_single_motor_linkage(robot):
+def build_single_motor_linkage(robot: Robot) -> Linkage:
     """The tree of the robot description: every joint follows one motor, no payload, a flange.
 
     As :func:`build_linkage` with three differences, all for a URDF whose passive joints are
@@ -423,7 +425,7 @@ def _rot_z(theta):
     return R
 
 
-def node_frames(link, q):
+def node_frames(link: Linkage, q: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Node frames from the core's body definition: rotation (..., N, 3, 3), origin (..., N, 3).
 
     Base frame: turned by q1 about z, pitching groups by q2/q3 about ``-e_t``, tool by q4 about z.
@@ -446,7 +448,9 @@ def node_frames(link, q):
     return np.stack(Rs, -3), np.stack(orgs, -2)
 
 
-def tree_frames(link, q_all):
+def tree_frames(
+    link: Linkage, q_all: npt.ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Node frames through the tree for any joint angles ``q_all`` (n_joints,), loops ignored.
 
     Returns rotation (N, 3, 3), origin (N, 3), and for each joint its world axis and point.
@@ -472,7 +476,9 @@ def tree_frames(link, q_all):
     return np.array(Rs), np.array(orgs), np.array(axes), np.array(points)
 
 
-def joint_positions(link, q, qd=None, qdd=None):
+def joint_positions(
+    link: Linkage, q: np.ndarray, qd: np.ndarray | None = None, qdd: np.ndarray | None = None
+) -> np.ndarray | tuple[np.ndarray, ...]:
     """Tree joint positions, velocities, accelerations from the actuated ones: ``x_all = G x``.
 
     Exact, since every passive angle is linear in ``q``. Returns an array (..., n_joints), or a
@@ -486,7 +492,7 @@ def joint_positions(link, q, qd=None, qdd=None):
     return out[0] if len(out) == 1 else tuple(out)
 
 
-def motor_joints(link):
+def motor_joints(link: Linkage) -> tuple[int, ...]:
     """Index into ``q_all`` of the joint each motor drives, nearest the base (motors sit there).
 
     Of the joints turned by one motor alone (``G`` row a unit vector) the one nearest the base;
@@ -555,7 +561,7 @@ def _find_closures(nodes, joints, G):
     return found
 
 
-def constraint_jacobian(link, q):
+def constraint_jacobian(link: Linkage, q: npt.ArrayLike) -> np.ndarray:
     """Stacked closure Jacobians (3 per closure, n_joints) at the core's configuration ``q``."""
     frames = tree_frames(link, link.G @ as_joint_array(q))
     rows = [

@@ -31,9 +31,11 @@ import weakref
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from .kinematics import broadcast_joint_arrays
 from .linkage import build_linkage, motor_joints, node_frames
+from .model import Robot
 
 __all__ = [
     'Wrench',
@@ -200,13 +202,13 @@ def _tree(robot):
     return tree
 
 
-def motor_hinges(robot):
+def motor_hinges(robot: Robot) -> tuple[str, ...]:
     """Names (as in :func:`hinge_names`) of the hinges driven by motors 1..4 (``''`` if none)."""
     tree = _tree(robot)
     return tuple(tree.names[tree.link.joints[k]] if k >= 0 else '' for k in motor_joints(tree.link))
 
 
-def hinge_names(robot):
+def hinge_names(robot: Robot) -> tuple[str, ...]:
     """Names of the hinges :func:`joint_loads` reports, in its order (tree joints, then pins)."""
     tree = _tree(robot)
     return tree.names + tuple(_pin_name(tree.link, c) for c in tree.link.closures)
@@ -270,7 +272,13 @@ def _inertial(robot, tree, q, qd, qdd, payload_mass):
     return R, o, s, F, M
 
 
-def base_wrench(robot, q, qd, qdd, payload_mass=None):
+def base_wrench(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> Wrench:
     """What the robot exerts on its foundation, at the base frame origin, in base axes.
 
     The negated sum of every body's inertial wrench ``(m (a_c - g), I alpha + omega x I omega)``
@@ -295,7 +303,7 @@ def base_wrench(robot, q, qd, qdd, payload_mass=None):
     return Wrench(-F.sum(axis=-2), -M.sum(axis=-2))
 
 
-def slewing_bearing_loads(wrench):
+def slewing_bearing_loads(wrench: Wrench) -> BearingLoads:
     """Axial force, radial force, tilting moment and yaw torque of a foundation :class:`Wrench`.
 
     See :class:`BearingLoads`; moments are about the base origin on the waist axis.
@@ -306,7 +314,13 @@ def slewing_bearing_loads(wrench):
     )
 
 
-def joint_loads(robot, q, qd, qdd, payload_mass=None):
+def joint_loads(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> JointLoads:
     """Every hinge reaction, pin force, rod force and transmission angle of the closed chain.
 
     Newton-Euler back-substitution on the hinge tree with the loop-closure pin forces solved

@@ -17,11 +17,14 @@ import copy
 import math
 import operator
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from os import PathLike
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 import yaml
 
 __all__ = [
@@ -210,7 +213,7 @@ class Body:
     com: np.ndarray  # (3,)
     inertia: np.ndarray  # (3, 3) about the COM
 
-    def com_coefficients(self):
+    def com_coefficients(self) -> np.ndarray:
         """Return ``C`` (3 x 7) with ``p_com = C @ f(q)`` in turret components (e_r, e_t, e_z)."""
         cx, cy, cz = self.com
         a, b = self.main_arm, self.forearm
@@ -255,21 +258,21 @@ class Robot:
     name: str
     gravity: float
     geometry: Geometry
-    joint_names: tuple
+    joint_names: tuple[str, ...]
     limits: JointLimits
     model: str
-    bodies: tuple
+    bodies: tuple[Body, ...]
     payload: Body
     source: str
-    available_models: tuple = field(default=())
-    _raw: dict = field(default=None, repr=False)
-    drive: Drive = None  # None when the YAML has no `drive:` section
+    available_models: tuple[str, ...] = field(default=())
+    _raw: dict | None = field(default=None, repr=False)
+    drive: Drive | None = None  # None when the YAML has no `drive:` section
 
     @property
-    def payload_mass(self):
+    def payload_mass(self) -> float:
         return self.payload.mass
 
-    def raw_config(self):
+    def raw_config(self) -> dict:
         """A deep copy of the parsed YAML mapping the robot was built from.
 
         As read: expressions unevaluated, every body set, the payload as loaded (not a later
@@ -278,19 +281,24 @@ class Robot:
         return copy.deepcopy(self._raw)
 
     @property
-    def payload_spec(self):
+    def payload_spec(self) -> Payload:
         """The configured payload as a :class:`Payload` (mass, COM in the tool frame, inertia)."""
         pay = self.payload
         return Payload(pay.mass, pay.com.copy(), pay.inertia.copy())
 
-    def with_model(self, model):
+    def with_model(self, model: str) -> Robot:
         """Return the same robot, payload included, with another body set (paper or full)."""
         pay = self.payload
         return build_robot(self._raw, model=model, source=self.source).with_payload(
             mass=pay.mass, com=pay.com, inertia=pay.inertia
         )
 
-    def with_payload(self, mass=None, com=None, inertia=None):
+    def with_payload(
+        self,
+        mass: float | None = None,
+        com: npt.ArrayLike | None = None,
+        inertia: npt.ArrayLike | None = None,
+    ) -> Robot:
         """Return the same robot with another payload (SI units, tool frame at the TCP)."""
         pay = self.payload
         mass = pay.mass if mass is None else _payload_mass(mass)
@@ -325,7 +333,7 @@ class Robot:
             self.drive,
         )
 
-    def all_bodies(self, payload_mass=None):
+    def all_bodies(self, payload_mass: float | None = None) -> tuple[Body, ...]:
         """The body set plus the payload (with ``payload_mass`` if given), as a tuple."""
         pay = self.payload
         if payload_mass is not None:
@@ -356,7 +364,9 @@ class Payload(NamedTuple):
     inertia: np.ndarray
 
 
-def make_payload(mass, com=(0.0, 0.0, 0.0), inertia=(0.0, 0.0, 0.0)):
+def make_payload(
+    mass: float, com: npt.ArrayLike = (0.0, 0.0, 0.0), inertia: npt.ArrayLike = (0.0, 0.0, 0.0)
+) -> Payload:
     """A validated :class:`Payload`.
 
     Parameters
@@ -384,7 +394,16 @@ def make_payload(mass, com=(0.0, 0.0, 0.0), inertia=(0.0, 0.0, 0.0)):
     )
 
 
-def payload_from_moments(mass, com, ixx, ixy, ixz, iyy, iyz, izz):
+def payload_from_moments(
+    mass: float,
+    com: npt.ArrayLike,
+    ixx: float,
+    ixy: float,
+    ixz: float,
+    iyy: float,
+    iyz: float,
+    izz: float,
+) -> Payload:
     """A validated :class:`Payload` from the six inertia moments (as ``geometry_msgs/Inertia``)."""
     inertia = [[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]
     return make_payload(mass, com, inertia)
@@ -410,12 +429,12 @@ def _payload_mass(mass):
 
 
 # --------------------------------------------------------------------------------------------
-def default_config_path():
+def default_config_path() -> Path:
     """Locate the packaged ``config/pt1300.yaml`` (source tree, pip/colcon install or ament)."""
     return packaged_config('pt1300.yaml')
 
 
-def packaged_config(name):
+def packaged_config(name: str) -> Path:
     """Locate the packaged ``config/<name>`` (source tree, pip/colcon install or ament)."""
     here = Path(__file__).resolve().parents[1]  # the pt1300_dynamics package directory
     candidates = [here.parent / 'config' / name]
@@ -431,7 +450,7 @@ def packaged_config(name):
     )
 
 
-def load_robot(path=None, model=None):
+def load_robot(path: str | PathLike | None = None, model: str | None = None) -> Robot:
     """Load a robot description from YAML.
 
     Parameters
@@ -464,7 +483,7 @@ def load_robot(path=None, model=None):
     return build_robot(raw, model=model, source=str(path))
 
 
-def build_robot(raw, model, source):
+def build_robot(raw: Mapping, model: str | None, source: str) -> Robot:
     """A :class:`Robot` from a parsed robot YAML (a mapping), as :func:`load_robot` reads it.
 
     ``model`` picks the body set (None: the mapping's own); ``source`` names where the

@@ -12,6 +12,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from .kinematics import (
     forward_kinematics,
@@ -19,6 +20,7 @@ from .kinematics import (
     joint_acceleration,
     joint_velocity,
 )
+from .model import Robot
 
 __all__ = [
     'CA',
@@ -81,7 +83,7 @@ def _first_half(tau):
     return s, v, a, j
 
 
-def modified_trapezoid(tau):
+def modified_trapezoid(tau: npt.ArrayLike) -> MotionLaw:
     """The modified trapezoidal law at normalised times ``tau`` (clipped to [0, 1]).
 
     Returns
@@ -118,7 +120,7 @@ def _pose(p, where):
     return np.append(p, 0.0) if p.shape == (3,) else p
 
 
-def sample_times(duration, dt):
+def sample_times(duration: float, dt: float) -> np.ndarray:
     """Uniform sample times from 0 to ``duration`` inclusive, spacing at most ``dt``."""
     duration, dt = float(duration), float(dt)
     if not (math.isfinite(duration) and duration > 0.0):
@@ -129,7 +131,15 @@ def sample_times(duration, dt):
     return np.linspace(0.0, duration, n + 1)
 
 
-def plan_linear_move(robot, start, goal, duration, dt=0.001, branch='elbow_up', check_limits=True):
+def plan_linear_move(
+    robot: Robot,
+    start: npt.ArrayLike,
+    goal: npt.ArrayLike,
+    duration: float,
+    dt: float = 0.001,
+    branch: str = 'elbow_up',
+    check_limits: bool = True,
+) -> Trajectory:
     """A straight TCP line from ``start`` to ``goal`` timed by the modified trapezoid.
 
     ``x(t) = start + (goal - start) s(t / T)``; joint positions by closed-form IK at every sample,
@@ -158,7 +168,15 @@ def plan_linear_move(robot, start, goal, duration, dt=0.001, branch='elbow_up', 
     )
 
 
-def linear_move_at(robot, start, goal, duration, t, branch='elbow_up', check_limits=True):
+def linear_move_at(
+    robot: Robot,
+    start: npt.ArrayLike,
+    goal: npt.ArrayLike,
+    duration: float,
+    t: npt.ArrayLike,
+    branch: str = 'elbow_up',
+    check_limits: bool = True,
+) -> Trajectory:
     """The move of :func:`plan_linear_move` evaluated at given times ``t`` (s, increasing).
 
     Used where a reference is needed between samples (integrator stages).
@@ -195,7 +213,15 @@ def linear_move_at(robot, start, goal, duration, t, branch='elbow_up', check_lim
     return plan_joint_path(robot, t, q, xd, xdd, pose, check_limits)
 
 
-def plan_joint_path(robot, t, q, xd, xdd, pose, check_limits=True):
+def plan_joint_path(
+    robot: Robot,
+    t: np.ndarray,
+    q: np.ndarray,
+    xd: np.ndarray,
+    xdd: np.ndarray,
+    pose: np.ndarray,
+    check_limits: bool = True,
+) -> Trajectory:
     """Joint rates of a sampled Cartesian path: ``qd = J^-1 xd``, ``qdd = J^-1 (xdd - Jdot qd)``.
 
     Raises :class:`PlanningError` at the first singular sample or, with ``check_limits``, the
@@ -218,7 +244,14 @@ def plan_joint_path(robot, t, q, xd, xdd, pose, check_limits=True):
     return Trajectory(t, q, qd, qdd, pose)
 
 
-def plan_joint_move(robot, start, goal, duration, dt=0.001, branch='elbow_up'):
+def plan_joint_move(
+    robot: Robot,
+    start: npt.ArrayLike,
+    goal: npt.ArrayLike,
+    duration: float,
+    dt: float = 0.001,
+    branch: str = 'elbow_up',
+) -> Trajectory:
     """The modified trapezoid applied to the joints: ``q(t) = q_s + (q_g - q_s) s(t / T)``.
 
     The alternative to :func:`plan_linear_move` between the same end poses: every joint follows

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from .linkage import build_single_motor_linkage
+from .model import Robot
 
 __all__ = ['robot_urdf', 'urdf_tree', 'FLANGE_ROTATION', 'TOOL0_ROTATION']
 
@@ -54,7 +55,7 @@ TOOL0_ROTATION = np.diag([-1.0, 1.0, -1.0])
 _AXIS = {'waist': (0.0, 0.0, 1.0), 'yaw': (0.0, 0.0, 1.0), 'pitch': (0.0, -1.0, 0.0)}
 
 
-def urdf_tree(robot):
+def urdf_tree(robot: Robot) -> list:
     """The joints of the robot description, in the order a URDF parser visits them.
 
     Parameters
@@ -179,7 +180,7 @@ def _origin(parent, xyz, R):
     ET.SubElement(parent, 'origin', xyz=_nums(xyz), rpy=_nums(_rpy(R)))
 
 
-def robot_urdf(robot):
+def robot_urdf(robot: Robot) -> str:
     """URDF text of ``robot``'s body set (the payload is not in it).
 
     Parameters
