@@ -231,3 +231,40 @@ def test_readme_layout_lists_every_module_once():
     modules = sorted(str(p.relative_to(ROOT)) for p in PACKAGE.rglob('*.py'))
     listed = readme_layout_modules()
     assert sorted(listed) == modules
+
+
+def unannotated_public_functions(path):
+    """``name: what is missing`` for each public function or method of ``path`` without hints."""
+    missing = []
+
+    def check(node, name):
+        args = node.args
+        every = args.posonlyargs + args.args + args.kwonlyargs
+        every += [a for a in (args.vararg, args.kwarg) if a is not None]
+        bare = [a.arg for a in every if a.annotation is None and a.arg not in ('self', 'cls')]
+        if node.returns is None:
+            bare.append('return')
+        if bare:
+            missing.append(f'{name}: {", ".join(bare)}')
+
+    for node in ast.parse(path.read_text(encoding='utf-8')).body:
+        if isinstance(node, ast.FunctionDef) and not node.name.startswith('_'):
+            check(node, node.name)
+        elif isinstance(node, ast.ClassDef) and not node.name.startswith('_'):
+            for item in node.body:
+                if not isinstance(item, ast.FunctionDef):
+                    continue
+                if not item.name.startswith('_') or item.name == '__init__':
+                    check(item, f'{node.name}.{item.name}')
+    return missing
+
+
+@pytest.mark.parametrize('layer', ['core', 'control', 'design', 'ident'])
+def test_public_functions_have_type_hints(layer):
+    # the public API of pt1300_dynamics/__init__.py comes from core, so it is covered there
+    missing = [
+        f'{path.relative_to(ROOT)}: {entry}'
+        for path in sorted((PACKAGE / layer).glob('*.py'))
+        for entry in unannotated_public_functions(path)
+    ]
+    assert not missing, 'public functions without type hints:\n' + '\n'.join(missing)

@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.dynamics import Effort, inverse_dynamics
 from ..core.interpolation import (
@@ -21,6 +22,7 @@ from ..core.interpolation import (
     resample_uniform,
     uniform_times,
 )
+from ..core.model import Robot
 from .jtc import jtc_sample
 
 __all__ = [
@@ -44,8 +46,14 @@ class Feedforward(NamedTuple):
 
 
 def feedforward_trajectory(
-    robot, t, q, qd=None, qdd=None, period=RESAMPLE_PERIOD, max_points=100_000
-):
+    robot: Robot,
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike | None = None,
+    qdd: npt.ArrayLike | None = None,
+    period: float = RESAMPLE_PERIOD,
+    max_points: int = 100_000,
+) -> Feedforward:
     """Fill missing rates, resample every ``period`` s (0: keep the points), add Kane torques.
 
     Parameters
@@ -87,7 +95,15 @@ class EffortError(NamedTuple):
     peak: np.ndarray  # max |tau| of the sampled states, N*m
 
 
-def jtc_effort_error(robot, t, q, qd, qdd, effort, rate=1000.0):
+def jtc_effort_error(
+    robot: Robot,
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    effort: npt.ArrayLike,
+    rate: float = 1000.0,
+) -> EffortError:
     """Sample a published trajectory as JTC does at ``rate`` Hz and compare its effort with Kane.
 
     JTC's commanded state at every tick from ``t[0]`` to ``t[-1]`` (positions and rates by its

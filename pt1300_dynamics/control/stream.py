@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 __all__ = ['StreamDifferentiator']
@@ -15,30 +17,30 @@ class StreamDifferentiator:
     ``max_gap`` s or a time going backwards restarts the estimate.
     """
 
-    def __init__(self, max_gap=0.1):
+    def __init__(self, max_gap: float = 0.1) -> None:
         self.max_gap = max_gap
         self._t = []
         self._q = []
 
-    def reset(self):
+    def reset(self) -> None:
         self._t.clear()
         self._q.clear()
 
-    def state(self):
+    def state(self) -> tuple[list, list]:
         """The window (to :meth:`restore` after a tentative run of updates)."""
         return list(self._t), list(self._q)
 
-    def restore(self, state):
+    def restore(self, state: tuple[list, list]) -> None:
         """Put back a window taken by :meth:`state`."""
         self._t, self._q = list(state[0]), list(state[1])
 
-    def update(self, t, q):
+    def update(self, t: float, q: Sequence[float]) -> tuple:
         """Add the setpoint ``q`` at time ``t`` (s); return ``(qd, qdd)`` at ``t``."""
         ts, qs = self._window(t, q)
         self._t, self._q = ts, qs
         return self._estimate(ts, qs)
 
-    def estimate(self, t, q):
+    def estimate(self, t: float, q: Sequence[float]) -> tuple:
         """``(qd, qdd)`` that :meth:`update` would return, without adding the setpoint.
 
         (The node's engine updates row by row and :meth:`restore` s the window when the run of

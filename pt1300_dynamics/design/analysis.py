@@ -8,11 +8,15 @@ drive engineer reads off Fig 7 (peak |tau| and when, RMS tau, peak speed, peak p
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
+from os import PathLike
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.dynamics import Effort, inverse_dynamics
+from ..core.model import Robot
 from ..core.motion import Trajectory, plan_linear_move
 from ..io.plots import pyplot, save_figure
 
@@ -45,7 +49,7 @@ class Move(NamedTuple):
     payload_mass: float
 
 
-def summarize_move(t, qd, torque):
+def summarize_move(t: npt.ArrayLike, qd: npt.ArrayLike, torque: npt.ArrayLike) -> MoveSummary:
     """Per-axis peak and RMS figures of sampled torques ``torque`` (n, 4) at times ``t`` (n,)."""
     t = np.asarray(t, dtype=float)
     qd = np.asarray(qd, dtype=float)
@@ -71,7 +75,15 @@ def summarize_move(t, qd, torque):
     )
 
 
-def plan_move(robot, start, goal, duration, dt=0.001, payload_mass=None, branch='elbow_up'):
+def plan_move(
+    robot: Robot,
+    start: npt.ArrayLike,
+    goal: npt.ArrayLike,
+    duration: float,
+    dt: float = 0.001,
+    payload_mass: float | None = None,
+    branch: str = 'elbow_up',
+) -> Move:
     """Plan the modified-trapezoid line ``start -> goal`` and its Kane feedforward.
 
     Parameters are those of :func:`~pt1300_dynamics.core.motion.plan_linear_move`; ``payload_mass``
@@ -83,7 +95,7 @@ def plan_move(robot, start, goal, duration, dt=0.001, payload_mass=None, branch=
     return Move(traj, effort, summarize_move(traj.t, traj.qd, effort.total), mass)
 
 
-def write_move_csv(path, move, joint_names):
+def write_move_csv(path: str | PathLike, move: Move, joint_names: Sequence[str]) -> None:
     """Write one row per sample: t, pose, q, qd, qdd and the torque split per joint (SI units)."""
     traj, eff = move.trajectory, move.effort
     cols = ['t', 'x', 'y', 'z', 'yaw']
@@ -106,7 +118,12 @@ def write_move_csv(path, move, joint_names):
         writer.writerows(data.tolist())
 
 
-def plot_move(path, move, title=None, paper_peaks=(0.12, 0.36)):
+def plot_move(
+    path: str | PathLike,
+    move: Move,
+    title: str | None = None,
+    paper_peaks: tuple[float, float] = (0.12, 0.36),
+) -> None:
     """Fig-7-style plot: tau2 (main arm) and tau3 (forearm) and their eq (7) parts vs time."""
     plt = pyplot()
     t, eff, summ = move.trajectory.t, move.effort, move.summary

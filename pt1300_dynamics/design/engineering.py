@@ -16,15 +16,19 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
+from os import PathLike
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.drive import drive_torques, require_drive
 from ..core.dynamics import forward_dynamics, inverse_dynamics
 from ..core.interpolation import fill_rates
 from ..core.kinematics import as_joint_array
-from ..core.motion import PlanningError, linear_move_at
+from ..core.model import Payload, Robot
+from ..core.motion import PlanningError, Trajectory, linear_move_at
 from ..io.plots import pyplot, save_figure
 from ..io.tables import read_joint_csv
 
@@ -75,7 +79,14 @@ def _trapz(y, t):
     return np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)[:, None], axis=0)
 
 
-def motor_sizing(robot, t, q, qd, qdd, payload_mass=None):
+def motor_sizing(
+    robot: Robot,
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> Sizing:
     """Motor sizing report of a sampled trajectory (rows = samples), drive train included."""
     drive = require_drive(robot)
     t = np.asarray(t, dtype=float)
@@ -112,7 +123,9 @@ def motor_sizing(robot, t, q, qd, qdd, payload_mass=None):
     )
 
 
-def read_trajectory_csv(path, joint_names):
+def read_trajectory_csv(
+    path: str | PathLike, joint_names: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Read a recorded trajectory: columns ``t`` and ``q_<joint>`` (``pt1300 move --csv``).
 
     ``qd_<joint>`` and ``qdd_<joint>`` are used when present; missing ones come from
@@ -173,7 +186,14 @@ def _shaped(robot, payload):
     return robot.with_payload(com=payload.com, inertia=payload.inertia)
 
 
-def max_payload(robot, q, qd=None, qdd=None, drive=False, payload=None):
+def max_payload(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike | None = None,
+    qdd: npt.ArrayLike | None = None,
+    drive: bool = False,
+    payload: Payload | None = None,
+) -> PayloadLimit:
     """Largest payload mass at the TCP holding every joint within its torque limit.
 
     At rest by default (static); give ``qd``/``qdd`` for a moving state. The counterpart of
@@ -190,7 +210,9 @@ def max_payload(robot, q, qd=None, qdd=None, drive=False, payload=None):
     return _max_mass(robot, *_affine_in_mass(robot, q, qd, qdd, drive))
 
 
-def max_payload_along(robot, trajectory, drive=False, payload=None):
+def max_payload_along(
+    robot: Robot, trajectory: Trajectory, drive: bool = False, payload: Payload | None = None
+) -> PayloadLimit:
     """Largest payload such that every sample of ``trajectory`` stays within the torque limits.
 
     The path's q(t), qd, qdd do not depend on the payload, so the bound is exact per sample.
@@ -246,15 +268,15 @@ def _torques(robot, traj, payload_mass, drive):
 
 
 def fastest_duration(
-    robot,
-    start,
-    goal,
-    payload_mass=None,
-    drive=False,
-    samples=2000,
-    branch='elbow_up',
-    payload=None,
-):
+    robot: Robot,
+    start: npt.ArrayLike,
+    goal: npt.ArrayLike,
+    payload_mass: float | None = None,
+    drive: bool = False,
+    samples: int = 2000,
+    branch: str = 'elbow_up',
+    payload: Payload | None = None,
+) -> FastestMove:
     """Smallest T such that the modified-trapezoid line stays within every torque and speed limit.
 
     Rigid body: with the path evaluated once at T = 1 (gravity ``g``, dynamic part ``d`` at T =
@@ -356,15 +378,15 @@ class CycleTime(NamedTuple):
 
 
 def cycle_time(
-    robot,
-    payload_mass=None,
-    pick=STANDARD_CYCLE['pick'],
-    lift=STANDARD_CYCLE['lift'],
-    across=STANDARD_CYCLE['across'],
-    dwell=0.0,
-    drive=False,
-    payload=None,
-):
+    robot: Robot,
+    payload_mass: float | None = None,
+    pick: npt.ArrayLike = STANDARD_CYCLE['pick'],
+    lift: float = STANDARD_CYCLE['lift'],
+    across: npt.ArrayLike = STANDARD_CYCLE['across'],
+    dwell: float = 0.0,
+    drive: bool = False,
+    payload: Payload | None = None,
+) -> CycleTime:
     """Pick-lift-swing-place cycle at the fastest feasible speed of every segment.
 
     Loaded: lift ``lift`` m, move ``across`` (m, straight line), lower; unloaded: the same back.
@@ -410,17 +432,17 @@ class Tracking(NamedTuple):
 
 
 def simulate_tracking(
-    robot,
-    start,
-    goal,
-    duration,
-    kp,
-    kd,
-    feedforward=True,
-    q0_offset=None,
-    dt=1e-3,
-    payload_mass=None,
-):
+    robot: Robot,
+    start: npt.ArrayLike,
+    goal: npt.ArrayLike,
+    duration: float,
+    kp: npt.ArrayLike,
+    kd: npt.ArrayLike,
+    feedforward: bool = True,
+    q0_offset: npt.ArrayLike | None = None,
+    dt: float = 1e-3,
+    payload_mass: float | None = None,
+) -> Tracking:
     """Forward dynamics of the arm (classical RK4) under PD plus, optionally, Kane feedforward.
 
     ``tau = tau_ff(t) + kp (q_ref - q) + kd (qd_ref - qd)``, with ``tau_ff`` the inverse dynamics
@@ -465,7 +487,7 @@ def simulate_tracking(
 
 
 # --------------------------------------------------------------------------------------------
-def write_sizing_csv(path, robot, sizing):
+def write_sizing_csv(path: str | PathLike, robot: Robot, sizing: Sizing) -> None:
     """One row per joint with every figure of :class:`Sizing` (SI units; margins as fractions)."""
     fields = [f for f in Sizing._fields if f not in ('t', 'torque_motor', 'speed_motor')]
     with open(path, 'w', newline='') as fh:
@@ -475,7 +497,9 @@ def write_sizing_csv(path, robot, sizing):
             w.writerow([name] + [float(getattr(sizing, f)[j]) for f in fields])
 
 
-def plot_sizing(path, robot, sizing, title=None):
+def plot_sizing(
+    path: str | PathLike, robot: Robot, sizing: Sizing, title: str | None = None
+) -> None:
     """Motor torque/speed operating points over each motor's limit envelope (PNG)."""
     plt = pyplot()
 
@@ -504,7 +528,13 @@ def plot_sizing(path, robot, sizing, title=None):
     save_figure(fig, path, title, dpi=110)
 
 
-def plot_tracking(path, robot, with_ff, without_ff, title=None):
+def plot_tracking(
+    path: str | PathLike,
+    robot: Robot,
+    with_ff: Tracking,
+    without_ff: Tracking,
+    title: str | None = None,
+) -> None:
     """Tracking error of joints 2 and 3 with and without the feedforward (PNG)."""
     plt = pyplot()
 

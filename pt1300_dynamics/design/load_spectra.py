@@ -12,13 +12,15 @@
 from __future__ import annotations
 
 import csv
+from os import PathLike
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.dynamics import inverse_dynamics
 from ..core.loads import base_wrench, joint_loads, slewing_bearing_loads
-from ..core.model import Payload, make_payload
+from ..core.model import Payload, Robot, make_payload
 from ..core.motion import linear_move_at
 from ..io.plots import pyplot, save_figure
 from .engineering import STANDARD_CYCLE, fastest_duration
@@ -57,7 +59,13 @@ class LoadSpectrum(NamedTuple):
     maximum: np.ndarray
 
 
-def load_channels(robot, q, qd, qdd, payload_mass=None):
+def load_channels(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> tuple[tuple[str, ...], tuple[str, ...], np.ndarray]:
     """Every load of the chain at rows of states (n, 4) as named channels.
 
     Channels: per hinge its radial (in-plane) force; per tree hinge its axial force and bending
@@ -122,7 +130,14 @@ def _statistics(t, names, units, values):
     )
 
 
-def load_spectrum(robot, t, q, qd, qdd, payload_mass=None):
+def load_spectrum(
+    robot: Robot,
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> LoadSpectrum:
     """Peak, RMS and extremes of every load channel along a sampled trajectory.
 
     Parameters
@@ -141,14 +156,14 @@ def load_spectrum(robot, t, q, qd, qdd, payload_mass=None):
 
 
 def cycle_legs(
-    robot,
-    payload=None,
-    pick=STANDARD_CYCLE['pick'],
-    lift=STANDARD_CYCLE['lift'],
-    across=STANDARD_CYCLE['across'],
-    swing_yaw=0.0,
-    samples=2000,
-):
+    robot: Robot,
+    payload: Payload | None = None,
+    pick: npt.ArrayLike = STANDARD_CYCLE['pick'],
+    lift: float = STANDARD_CYCLE['lift'],
+    across: npt.ArrayLike = STANDARD_CYCLE['across'],
+    swing_yaw: float = 0.0,
+    samples: int = 2000,
+) -> list:
     """The six legs of the standard cycle as ``(trajectory, robot)`` pairs, fastest feasible.
 
     The legs of :func:`~pt1300_dynamics.design.engineering.cycle_time` (lift, swing, lower loaded;
@@ -179,7 +194,9 @@ def cycle_legs(
     return legs
 
 
-def cycle_load_spectrum(robot, payload=None, samples=400):
+def cycle_load_spectrum(
+    robot: Robot, payload: Payload | None = None, samples: int = 400
+) -> LoadSpectrum:
     """:func:`load_spectrum` along the standard cycle (legs joined end to end in time)."""
     ts, blocks, names, units = [], [], None, None
     t0 = 0.0
@@ -191,7 +208,7 @@ def cycle_load_spectrum(robot, payload=None, samples=400):
     return _statistics(np.concatenate(ts), names, units, np.concatenate(blocks))
 
 
-def write_spectrum_csv(path, spectrum):
+def write_spectrum_csv(path: str | PathLike, spectrum: LoadSpectrum) -> None:
     """One row per channel: name, unit, peak, time of peak, RMS, minimum, maximum (SI units)."""
     with open(path, 'w', newline='') as fh:
         w = csv.writer(fh)
@@ -210,7 +227,7 @@ def write_spectrum_csv(path, spectrum):
             )
 
 
-def plot_spectrum(path, spectrum, title=None):
+def plot_spectrum(path: str | PathLike, spectrum: LoadSpectrum, title: str | None = None) -> None:
     """Pin radial forces, rod axial forces and foundation loads against time (PNG)."""
     plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(10, 10), sharex=True)
@@ -281,8 +298,14 @@ def _largest_mass(robot, t0, t1):
 
 
 def load_diagram(
-    robot, offsets=None, inertias=None, directions=8, reference=None, swing_yaw=0.0, samples=2000
-):
+    robot: Robot,
+    offsets: npt.ArrayLike | None = None,
+    inertias: npt.ArrayLike | None = None,
+    directions: int = 8,
+    reference: Payload | None = None,
+    swing_yaw: float = 0.0,
+    samples: int = 2000,
+) -> LoadDiagram:
     """Allowed payload mass against COM offset and against payload inertia (see LoadDiagram).
 
     ``offsets`` (m, default 0 to 0.8 in 17 steps), ``inertias`` (Izz, kg*m^2, default 0 to 400).
@@ -332,7 +355,7 @@ def load_diagram(
     )
 
 
-def write_load_diagram_csv(path, robot, diagram):
+def write_load_diagram_csv(path: str | PathLike, robot: Robot, diagram: LoadDiagram) -> None:
     """The diagram as two tables in one CSV: by COM offset, then by inertia (SI units)."""
     names = robot.joint_names
     with open(path, 'w', newline='') as fh:
@@ -362,7 +385,9 @@ def write_load_diagram_csv(path, robot, diagram):
             w.writerow([float(J), float(diagram.by_inertia[k]), names[diagram.binding_inertia[k]]])
 
 
-def plot_load_diagram(path, robot, diagram, title=None):
+def plot_load_diagram(
+    path: str | PathLike, robot: Robot, diagram: LoadDiagram, title: str | None = None
+) -> None:
     """Datasheet-style load diagram: allowed mass against COM offset and against inertia (PNG)."""
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))

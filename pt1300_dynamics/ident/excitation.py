@@ -14,10 +14,13 @@ relative margin. scipy's SLSQP does the constrained minimization (imported here 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
+from ..core.model import Robot
 from . import regressor as reg
 
 __all__ = ['Excitation', 'fourier_series', 'design_excitation', 'excitation_margins']
@@ -42,7 +45,9 @@ class Excitation(NamedTuple):
     margins: dict
 
 
-def fourier_series(coefficients, period, t):
+def fourier_series(
+    coefficients: Sequence[npt.ArrayLike], period: float, t: npt.ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(q, qd, qdd)``, each (n, 4), of the finite Fourier series at times ``t`` (s)."""
     q0, a, b = (np.asarray(c, dtype=float) for c in coefficients)
     t = np.asarray(t, dtype=float)
@@ -67,7 +72,15 @@ def _limits(robot, max_acceleration):
     )
 
 
-def excitation_margins(robot, q, qd, qdd, payload_mass=0.0, max_acceleration=6.0, torque=True):
+def excitation_margins(
+    robot: Robot,
+    q: np.ndarray,
+    qd: np.ndarray,
+    qdd: np.ndarray,
+    payload_mass: float = 0.0,
+    max_acceleration: float = 6.0,
+    torque: bool = True,
+) -> np.ndarray:
     """Per-sample relative margins to every limit, (n, 34): >= 0 inside.
 
     Position (8: lower, upper), velocity (8), acceleration (8), elbow (2) and joint torque (8,
@@ -115,19 +128,19 @@ def _condition(robot, base, q, qd, qdd):
 
 
 def design_excitation(
-    robot,
-    period=10.0,
-    harmonics=5,
-    dt=0.005,
-    payload_mass=0.0,
-    max_acceleration=6.0,
-    margin=0.05,
-    samples=120,
-    seed=0,
-    maxiter=30,
-    restarts=1,
-    friction=True,
-):
+    robot: Robot,
+    period: float = 10.0,
+    harmonics: int = 5,
+    dt: float = 0.005,
+    payload_mass: float = 0.0,
+    max_acceleration: float = 6.0,
+    margin: float = 0.05,
+    samples: int = 120,
+    seed: int = 0,
+    maxiter: int = 30,
+    restarts: int = 1,
+    friction: bool = True,
+) -> Excitation:
     """Design a periodic excitation minimizing the base regressor's condition number.
 
     Parameters

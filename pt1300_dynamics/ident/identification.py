@@ -21,12 +21,15 @@ from __future__ import annotations
 
 import csv
 import warnings
+from collections.abc import Sequence
+from os import PathLike
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 import yaml
 
-from ..core.model import load_robot
+from ..core.model import Robot, load_robot
 from ..io.tables import read_joint_csv
 from . import regressor as reg
 
@@ -69,17 +72,17 @@ class BaseParameters(NamedTuple):
     unidentifiable: tuple
 
     @property
-    def rank(self):
+    def rank(self) -> int:
         return len(self.independent)
 
-    def matrix(self):
+    def matrix(self) -> np.ndarray:
         """``K`` (r, c) with ``pi_base = K @ pi[columns]``."""
         K = np.zeros((self.rank, len(self.columns)))
         K[np.arange(self.rank), self.independent] = 1.0
         K[:, self.dependent] = self.beta
         return K
 
-    def describe(self, digits=6):
+    def describe(self, digits: int = 6) -> list[str]:
         """One line per base parameter: ``name = standard + c * standard + ...``."""
         lines = []
         for i, k in enumerate(self.independent):
@@ -101,7 +104,9 @@ def _random_states(robot, n, rng):
     return q, qd, qdd
 
 
-def base_parameters(robot, columns=None, samples=400, seed=0):
+def base_parameters(
+    robot: Robot, columns: npt.ArrayLike | None = None, samples: int = 400, seed: int = 0
+) -> BaseParameters:
     """Base parameters of ``robot``'s regressor columns (default: all but the payload's).
 
     Gautier's numerical method: the regressor stacked on random states, columns scaled to unit
@@ -153,7 +158,7 @@ def _preference(name):
     return {'m': 2, 'mx': 1, 'my': 1, 'mz': 1, 'drive': 3}.get(part, 0)
 
 
-def unknown_columns(robot, friction=True):
+def unknown_columns(robot: Robot, friction: bool = True) -> np.ndarray:
     """The regressor columns identified: every body but the payload, and the drive's."""
     n_rigid = reg.N_BODY * len(robot.bodies)
     n_pay = reg.N_BODY
@@ -177,7 +182,15 @@ class Measurement(NamedTuple):
     filtered: str
 
 
-def write_measurement_csv(path, joint_names, t, q, tau, qd=None, qdd=None):
+def write_measurement_csv(
+    path: str | PathLike,
+    joint_names: Sequence[str],
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    tau: npt.ArrayLike,
+    qd: npt.ArrayLike | None = None,
+    qdd: npt.ArrayLike | None = None,
+) -> None:
     """Write ``t, q_<joint>..., [qd_<joint>..., qdd_<joint>...,] tau_<joint>...``."""
     cols = [np.asarray(t, dtype=float)[:, None], np.asarray(q, dtype=float)]
     header = ['t'] + [f'q_{n}' for n in joint_names]
@@ -192,7 +205,9 @@ def write_measurement_csv(path, joint_names, t, q, tau, qd=None, qdd=None):
         w.writerows(np.concatenate(cols, axis=1).tolist())
 
 
-def read_measurement_csv(path, joint_names, cutoff=None):
+def read_measurement_csv(
+    path: str | PathLike, joint_names: Sequence[str], cutoff: float | None = None
+) -> Measurement:
     """Read measured samples; missing rates come from :func:`filtered_rates`.
 
     Parameters
@@ -216,7 +231,9 @@ def read_measurement_csv(path, joint_names, cutoff=None):
     return filtered_rates(t, q, tau, **({} if cutoff is None else {'cutoff': cutoff}))
 
 
-def filtered_rates(t, q, tau, cutoff=5.0, trim=0.25):
+def filtered_rates(
+    t: npt.ArrayLike, q: npt.ArrayLike, tau: npt.ArrayLike, cutoff: float = 5.0, trim: float = 0.25
+) -> Measurement:
     """Rates from positions: zero-phase low-pass, then central differences.
 
     ``q`` goes through a Butterworth low-pass of order :data:`FILTER_ORDER` at ``cutoff`` Hz,
@@ -308,7 +325,7 @@ class Identification(NamedTuple):
     measurement: Measurement
     solver_status: str
 
-    def report(self):
+    def report(self) -> str:
         """A plain-text report: condition, per-joint residuals and noise, base parameters."""
         names = self.robot.joint_names
         lines = [
@@ -362,7 +379,14 @@ def _parameters_to_pseudo(pi):
     return J
 
 
-def identify(robot, measurement, payload_mass=0.0, friction=True, prior_weight=1e-4, seed=0):
+def identify(
+    robot: Robot,
+    measurement: Measurement,
+    payload_mass: float = 0.0,
+    friction: bool = True,
+    prior_weight: float = 1e-4,
+    seed: int = 0,
+) -> Identification:
     """Identify ``robot``'s dynamics from a measurement.
 
     Parameters
@@ -496,7 +520,7 @@ def _prior_scale(pi0, nb):
     return scale
 
 
-def identified_config(robot, standard, note=''):
+def identified_config(robot: Robot, standard: npt.ArrayLike, note: str = '') -> dict:
     """The robot YAML (a dict) with the identified bodies and drive.
 
     Bodies of the active set get the mass, COM and full inertia about the COM of ``standard``
@@ -529,7 +553,7 @@ def _robot_from_config(config, robot):
     return build_robot(config, model=robot.model, source=f'identified from {robot.source}')
 
 
-def write_identified_yaml(path, config):
+def write_identified_yaml(path: str | PathLike, config: dict) -> Robot:
     """Write an identified config; :func:`load_robot` reads it back unchanged."""
     header = (
         '# PT1300 dynamics IDENTIFIED from measured torques (pt1300 identify): bodies and\n'
@@ -541,7 +565,9 @@ def write_identified_yaml(path, config):
     return load_robot(path, model=config.get('model'))
 
 
-def plot_identification(path, result, title=None):
+def plot_identification(
+    path: str | PathLike, result: Identification, title: str | None = None
+) -> None:
     """Measured vs predicted joint torques, one panel per joint, and the residual."""
     from ..io.plots import pyplot, save_figure
 

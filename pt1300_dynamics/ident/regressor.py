@@ -27,9 +27,11 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core import compiled as _cmp
 from ..core.kinematics import broadcast_joint_arrays
+from ..core.model import Robot
 
 __all__ = [
     'BODY_PARAMETERS',
@@ -85,7 +87,7 @@ class CompiledRegressor(NamedTuple):
     friction_band: float
 
 
-def body_parameters(mass, com, inertia):
+def body_parameters(mass: float, com: npt.ArrayLike, inertia: npt.ArrayLike) -> np.ndarray:
     """Standard parameters (10,) of a body, in :data:`BODY_PARAMETERS` order.
 
     From its mass (kg), COM (3,) in m and inertia about the COM (3, 3) in kg*m^2, all in the
@@ -97,7 +99,7 @@ def body_parameters(mass, com, inertia):
     return np.concatenate([[mass], mass * c, [origin[i, j] for i, j in INERTIA_ENTRIES]])
 
 
-def body_from_parameters(pi):
+def body_from_parameters(pi: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(mass, com, inertia about the COM)`` from standard parameters (..., 10).
 
     The inverse of :func:`body_parameters` where the mass is > 0.
@@ -112,7 +114,7 @@ def body_from_parameters(pi):
     return m, com, origin - m[..., None, None] * (cc - np.einsum('...i,...j->...ij', com, com))
 
 
-def parameter_names(robot, drive=True):
+def parameter_names(robot: Robot, drive: bool = True) -> tuple[str, ...]:
     """Names of the columns of :func:`regressor`.
 
     ``<body>.<parameter>`` (payload last), then ``drive.<parameter>.<joint>`` (viscous, Coulomb,
@@ -124,7 +126,9 @@ def parameter_names(robot, drive=True):
     return names
 
 
-def standard_parameters(robot, payload_mass=None, drive=True):
+def standard_parameters(
+    robot: Robot, payload_mass: float | None = None, drive: bool = True
+) -> np.ndarray:
     """The robot's own parameter vector ``pi`` (p,), in :func:`parameter_names` order.
 
     ``regressor(robot, q, qd, qdd) @ pi`` is the joint torque of
@@ -188,7 +192,7 @@ def _unit_lumps(body, gravity):
     return out
 
 
-def compile_regressor(robot):
+def compile_regressor(robot: Robot) -> CompiledRegressor:
     """Build the regressor constants of ``robot`` (~0.1-0.3 s); see :class:`CompiledRegressor`.
 
     Depends on the body set's geometry and the payload's COM, not on any mass or inertia: one
@@ -293,7 +297,15 @@ def _compiled(robot):
     return _cmp.cached(robot, ('regressor', robot.joint_names, drive), compile_regressor)
 
 
-def regressor(robot, q, qd, qdd, drive=True, compiled=None, out=None):
+def regressor(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    drive: bool = True,
+    compiled: CompiledRegressor | None = None,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
     """Joint torque regressor ``Y`` with ``tau = Y @ pi`` (N*m per parameter unit).
 
     Parameters
@@ -409,7 +421,14 @@ def _check_parameters(pi, p):
     return pi
 
 
-def torque(robot, pi, q, qd, qdd, drive=True):
+def torque(
+    robot: Robot,
+    pi: npt.ArrayLike,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    drive: bool = True,
+) -> np.ndarray:
     """``Y(q, qd, qdd) @ pi`` (N*m), shape (..., 4): the torques of any parameter vector."""
     Y = regressor(robot, q, qd, qdd, drive=drive)
     return Y @ _check_parameters(pi, Y.shape[-1])
