@@ -34,13 +34,13 @@ class StreamDifferentiator:
         """Put back a window taken by :meth:`state`."""
         self._t, self._q = list(state[0]), list(state[1])
 
-    def update(self, t: float, q: Sequence[float]) -> tuple:
+    def update(self, t: float, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         """Add the setpoint ``q`` at time ``t`` (s); return ``(qd, qdd)`` at ``t``."""
         ts, qs = self._window(t, q)
         self._t, self._q = ts, qs
         return self._estimate(ts, qs)
 
-    def estimate(self, t: float, q: Sequence[float]) -> tuple:
+    def estimate(self, t: float, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         """``(qd, qdd)`` that :meth:`update` would return, without adding the setpoint.
 
         (The node's engine updates row by row and :meth:`restore` s the window when the run of

@@ -21,7 +21,7 @@ import numpy.typing as npt
 from ..core.dynamics import inverse_dynamics
 from ..core.loads import base_wrench, joint_loads, slewing_bearing_loads
 from ..core.model import Payload, Robot, make_payload
-from ..core.motion import linear_move_at
+from ..core.motion import Trajectory, linear_move_at
 from ..io.plots import pyplot, save_figure
 from .engineering import STANDARD_CYCLE, fastest_duration
 
@@ -163,7 +163,7 @@ def cycle_legs(
     across: npt.ArrayLike = STANDARD_CYCLE['across'],
     swing_yaw: float = 0.0,
     samples: int = 2000,
-) -> list:
+) -> list[tuple[Trajectory, Robot]]:
     """The six legs of the standard cycle as ``(trajectory, robot)`` pairs, fastest feasible.
 
     The legs of :func:`~pt1300_dynamics.design.engineering.cycle_time` (lift, swing, lower loaded;
