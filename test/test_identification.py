@@ -2,8 +2,9 @@
 
 The "true" robot is the packaged YAML with every body's mass, COM and principal moments changed
 by 10-40 % (and its principal axes turned by a few degrees), and friction and rotor inertia
-changed alike (seeded: :func:`pt1300_dynamics.sim.truth.perturbed_config`). Its torques come from MuJoCo (tau = G^T qfrc_inverse, loops closed by
-equality constraints) plus the drive train (N^2 J_m qdd, viscous, smooth-sign Coulomb) and
+changed alike (seeded: :func:`pt1300_dynamics.sim.truth.perturbed_config`). Its torques come
+from MuJoCo (tau = G^T qfrc_inverse, loops closed by equality constraints) plus the drive train
+(N^2 J_m qdd, viscous, smooth-sign Coulomb) and
 Gaussian noise of 1.5 % of each joint's peak. The identified model must predict *other* motions.
 """
 
