@@ -49,11 +49,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 
 from ..core.dynamics import momentum_evaluator
+from ..core.model import Robot
 
 __all__ = [
     'CollisionDetector',
@@ -164,14 +166,14 @@ class MomentumObserver:
 
     def __init__(
         self,
-        robot,
-        gain=100.0,
-        payload_mass=None,
-        friction=None,
-        rotor_inertia=None,
-        held_torque=None,
-        max_gap=0.05,
-    ):
+        robot: Robot,
+        gain: float | Sequence[float] = 100.0,
+        payload_mass: float | None = None,
+        friction: bool | None = None,
+        rotor_inertia: bool | None = None,
+        held_torque: str | None = None,
+        max_gap: float = 0.05,
+    ) -> None:
         drive = robot.drive
         friction = drive is not None if friction is None else bool(friction)
         rotor_inertia = drive is not None if rotor_inertia is None else bool(rotor_inertia)
@@ -207,7 +209,7 @@ class MomentumObserver:
         self.reset()
 
     # ----------------------------------------------------------------------------------------
-    def reset(self):
+    def reset(self) -> None:
         """Forget every measurement: the next :meth:`update` is a first sample (residual 0)."""
         self._prev = None  # (t, p0, p1, b0, b1, friction, qd, tau) of the previous sample
         self._r = [0.0] * 4
@@ -216,7 +218,7 @@ class MomentumObserver:
         self.increment = None
         self.samples = 0
 
-    def set_payload_mass(self, mass):
+    def set_payload_mass(self, mass: float) -> None:
         """Carry ``mass`` kg from the last measurement on (an announced pick or place).
 
         The momentum and the integrand are kept per kg, so the next interval is evaluated with
@@ -230,11 +232,13 @@ class MomentumObserver:
         self.payload_mass = mass
 
     @property
-    def residual(self):
+    def residual(self) -> np.ndarray:
         """The last residual, the estimated external joint torque (N*m), shape (4,)."""
         return np.array(self._r)
 
-    def update(self, t, q, qd, tau_measured):
+    def update(
+        self, t: float, q: Sequence[float], qd: Sequence[float], tau_measured: Sequence[float]
+    ) -> np.ndarray:
         """Take one measurement; return the residual (estimated external torque, N*m), (4,).
 
         Parameters
@@ -353,25 +357,36 @@ class CollisionDetector:
         observer is already a low-pass filter, a debounce would only add delay).
     """
 
-    def __init__(self, constant, factor=0.1, release=0.8):
+    def __init__(
+        self,
+        constant: float | Sequence[float],
+        factor: float | Sequence[float] = 0.1,
+        release: float = 0.8,
+    ) -> None:
         self.set_bands(constant, factor)
         if not 0.0 < release <= 1.0:
             raise ValueError(f'`release` must be in (0, 1], got {release!r}')
         self.release = float(release)
         self.reset()
 
-    def set_bands(self, constant=None, factor=None):
+    def set_bands(
+        self,
+        constant: float | Sequence[float] | None = None,
+        factor: float | Sequence[float] | None = None,
+    ) -> None:
         """Change the bands' constant (N*m) and/or factor (each a scalar or 4 values, >= 0)."""
         if constant is not None:
             self.constant = _joint_values(constant, 'constant')
         if factor is not None:
             self.factor = _joint_values(factor, 'factor')
 
-    def reset(self):
+    def reset(self) -> None:
         """Clear the flags."""
         self._flagged = [False] * 4
 
-    def check(self, residual, commanded_torque=None):
+    def check(
+        self, residual: Sequence[float], commanded_torque: Sequence[float] | None = None
+    ) -> CollisionState:
         """Compare ``residual`` (N*m, 4) with the bands at ``commanded_torque`` (N*m, 4).
 
         ``commanded_torque`` is the torque the controller asks for (e.g. the feedforward the
@@ -459,18 +474,18 @@ class PayloadEstimator:
 
     def __init__(
         self,
-        robot,
-        assumed_mass=None,
+        robot: Robot,
+        assumed_mass: float | None = None,
         *,
-        window=0.4,
-        segment=0.02,
-        threshold=20.0,
-        static_friction=None,
-        rest_speed=None,
-        weights=None,
-        confidence=3.0,
-        min_equations=4,
-    ):
+        window: float = 0.4,
+        segment: float = 0.02,
+        threshold: float = 20.0,
+        static_friction: float | Sequence[float] | None = None,
+        rest_speed: float | None = None,
+        weights: Sequence[float] | None = None,
+        confidence: float = 3.0,
+        min_equations: int = 4,
+    ) -> None:
         drive = robot.drive
         if static_friction is None:
             static_friction = drive.coulomb if drive is not None else 0.0
@@ -490,13 +505,13 @@ class PayloadEstimator:
         self.assumed_mass = robot.payload_mass if assumed_mass is None else float(assumed_mass)
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget every segment."""
         self._segments = deque()  # (t_end, i0, i1, friction at rest, rest time, rest flags)
         self._open()
         self._fit = None
 
-    def set_assumed_mass(self, mass):
+    def set_assumed_mass(self, mass: float) -> None:
         """A pick or place was announced: compare with ``mass`` and start a new window.
 
         The segments before the announcement carried another mass; keeping them would report
@@ -512,7 +527,7 @@ class PayloadEstimator:
         self._acc = [[0.0] * 4, [0.0] * 4, [0.0] * 4, [0.0] * 4, [False] * 4]
         self._acc_time = 0.0
 
-    def add(self, increment):
+    def add(self, increment: MomentumIncrement | None) -> None:
         """Take one :class:`MomentumIncrement` (``MomentumObserver.increment``); None is skipped."""
         if increment is None:
             return
@@ -535,7 +550,7 @@ class PayloadEstimator:
                 self._segments.popleft()
             self._fit = None
 
-    def estimate(self):
+    def estimate(self) -> PayloadEstimate:
         """The :class:`PayloadEstimate` of the segments in the window (cached per segment)."""
         if self._fit is None:
             self._fit = self._solve()

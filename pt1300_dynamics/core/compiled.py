@@ -756,7 +756,7 @@ def monomial_features(q: np.ndarray) -> np.ndarray:
     return f[..., _PHI_I] * f[..., _PHI_J]
 
 
-def monomial_derivatives(q):
+def monomial_derivatives(q: np.ndarray) -> np.ndarray:
     """``d phi_m / d q_k`` (..., 28, 4) of :func:`monomial_features`, analytically.
 
     ``d(f_i f_j) = df_i f_j + f_i df_j`` with ``d cos q = -sin q dq``, ``d sin q = cos q dq``.

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -217,7 +218,9 @@ def mass_matrix(robot: Robot, q: npt.ArrayLike, payload_mass: float | None = Non
     )
 
 
-def mass_matrix_derivative(robot, q, payload_mass=None):
+def mass_matrix_derivative(
+    robot: Robot, q: npt.ArrayLike, payload_mass: float | None = None
+) -> np.ndarray:
     """Partial derivatives of the mass matrix, ``dM[..., i, j, k] = dM_ij / dq_k`` (kg*m^2/rad).
 
     Exact: :func:`mass_matrix` is a sum of monomials of cosines and sines of q2, q3, q4 with
@@ -229,7 +232,9 @@ def mass_matrix_derivative(robot, q, payload_mass=None):
     return np.einsum('...mk,mij->...ijk', _cmp.monomial_derivatives(q), MM)
 
 
-def kinetic_energy_gradient(robot, q, qd, payload_mass=None):
+def kinetic_energy_gradient(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> np.ndarray:
     """``dT/dq``, the kinetic energy's gradient at constant ``qd`` (N*m), shape (..., 4).
 
     ``(dT/dq)_k = 1/2 qd^T (dM/dq_k) qd``; it equals ``C(q, qd)^T qd`` with the Christoffel
@@ -242,7 +247,9 @@ def kinetic_energy_gradient(robot, q, qd, payload_mass=None):
     return np.einsum('...mk,...m->...k', _cmp.monomial_derivatives(q), quad)
 
 
-def coriolis_matrix(robot, q, qd, payload_mass=None):
+def coriolis_matrix(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> np.ndarray:
     """The Coriolis matrix ``C(q, qd)`` from the Christoffel symbols (N*m*s/rad), (..., 4, 4).
 
     ``C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k``: ``C qd`` is the
@@ -255,7 +262,9 @@ def coriolis_matrix(robot, q, qd, payload_mass=None):
     return np.einsum('...ijk,...k->...ij', gamma, qd)
 
 
-def momentum_terms(robot, q, qd, payload_mass=None):
+def momentum_terms(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> MomentumTerms:
     """``M(q) qd``, ``dT/dq`` and ``g(q)`` of each state (see :class:`MomentumTerms`)."""
     q, qd = broadcast_joint_arrays(q, qd)
     M = mass_matrix(robot, q, payload_mass)
@@ -266,7 +275,9 @@ def momentum_terms(robot, q, qd, payload_mass=None):
     )
 
 
-def momentum_evaluator(robot, payload_mass=None, per_kg=False):
+def momentum_evaluator(
+    robot: Robot, payload_mass: float | None = None, per_kg: bool = False
+) -> Callable[[Sequence[float], Sequence[float]], list[float]]:
     """The one-state function behind :func:`momentum_terms_rows`, bound once.
 
     For a caller that evaluates one state per message at a high rate (a momentum observer on
@@ -298,7 +309,9 @@ def momentum_evaluator(robot, payload_mass=None, per_kg=False):
     return comp.momentum_factory((terms.MM, terms.KG), (unit.MM, unit.KG))
 
 
-def momentum_terms_rows(robot, q, qd, payload_mass=None):
+def momentum_terms_rows(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> MomentumTerms:
     """:func:`momentum_terms` of m states given as rows of Python floats, returned as rows.
 
     No array is built: each state is evaluated by :func:`momentum_evaluator`'s function. The
