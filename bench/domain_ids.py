@@ -4,9 +4,9 @@ A shell on a cell PC exports the cell's ``ROS_DOMAIN_ID``; a test or a benchmark
 it would publish setpoints into the live cell. So they ignore ``ROS_DOMAIN_ID`` and take an id
 from a range no cell should use: 200-229 by default, or ``PT1300_TEST_DOMAIN_IDS=a-b`` (or ``=a``,
 inclusive), which must lie within 0-232, the ids for which Fast DDS's ports
-(7400 + 250 * id + offsets) stay below 65536 on Linux. Within the range, a session starts from
-its process id and skips ids that another process on this host already uses, so concurrent
-sessions get different domains.
+(7400 + 250 * id + offsets) stay below 65536 on Linux. Within the range, a run starts from its
+process id and skips ids that another process on this host already uses, so runs at the same
+time get different domains.
 
 Used by test/ros_fixtures.py and the ROS benchmarks (node_latency, reliability, dead_reader).
 """
@@ -60,7 +60,7 @@ def domain_in_use(domain_id):
 
 
 def pick_domain_id(environ=None, pid=None):
-    """A domain id of :func:`reserved_ids` for this session: from the pid on, the first unused.
+    """A domain id of :func:`reserved_ids` for this run: from the pid on, the first unused.
 
     When every id is in use the pid's own is returned (shared, as a plain pid modulo would).
     """

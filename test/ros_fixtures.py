@@ -16,7 +16,7 @@ Import from test modules (``from ros_fixtures import ...``); kept out of conftes
 Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a per-session ROS_DOMAIN_ID from a range
 reserved for tests, 200-229 unless PT1300_TEST_DOMAIN_IDS=a-b says otherwise (within 0-232, the
 ids Fast DDS's ports allow on Linux), never the caller's ROS_DOMAIN_ID: on a cell PC that is the
-live cell's domain. The session's id starts from its pid and skips ids in use on this host
+live cell's domain. The run's id starts from its pid and skips ids in use on this host
 (bench/domain_ids.py, shared with the benchmarks).
 """
 
@@ -40,8 +40,8 @@ PYTHON = Path(sys.executable)
 CMAKE_FIX = REPO / 'cmake' / 'drop_missing_include_dirs.cmake'
 
 
-def _session_domain_id():
-    """This session's domain id, from the reserved range of bench/domain_ids.py."""
+def _run_domain_id():
+    """This run's domain id, from the reserved range of bench/domain_ids.py."""
     bench = str(REPO / 'bench')
     if bench not in sys.path:
         sys.path.insert(0, bench)
@@ -50,7 +50,7 @@ def _session_domain_id():
     return pick_domain_id()
 
 
-DOMAIN_ID = _session_domain_id()
+DOMAIN_ID = _run_domain_id()
 
 
 def ros_missing():
