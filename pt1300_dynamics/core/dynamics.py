@@ -23,13 +23,16 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from . import compiled as _cmp
 from . import kane_reference as _ref
 from .kinematics import as_joint_array, broadcast_joint_arrays
+from .model import Robot
 
 __all__ = [
     'Effort',
@@ -112,7 +115,14 @@ def _check_mass(m):
 
 
 # --------------------------------------------------------------------------------------------
-def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
+def inverse_dynamics(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+    method: str = 'compiled',
+) -> Effort:
     """Joint torques of the closed chain by Kane's method, eq (6)-(7).
 
     Parameters
@@ -151,7 +161,13 @@ def inverse_dynamics(robot, q, qd, qdd, payload_mass=None, method='compiled'):
     return Effort(inertial + velocity + gravity, inertial, velocity, gravity)
 
 
-def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
+def inverse_dynamics_rows(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> Effort:
     """:func:`inverse_dynamics` of m states given as rows of Python floats, returned as rows.
 
     For callers that answer one or a few states at a time and hold them as Python numbers
@@ -191,7 +207,7 @@ def inverse_dynamics_rows(robot, q, qd, qdd, payload_mass=None):
     return Effort(*(e.tolist() for e in inverse_dynamics(robot, q, qd, qdd, payload_mass)))
 
 
-def mass_matrix(robot, q, payload_mass=None):
+def mass_matrix(robot: Robot, q: npt.ArrayLike, payload_mass: float | None = None) -> np.ndarray:
     """Generalized inertia matrix ``M(q)`` (kg*m^2), shape (..., 4, 4).
 
     ``M qdd`` is the inertial part of :func:`inverse_dynamics`.
@@ -202,7 +218,9 @@ def mass_matrix(robot, q, payload_mass=None):
     )
 
 
-def mass_matrix_derivative(robot, q, payload_mass=None):
+def mass_matrix_derivative(
+    robot: Robot, q: npt.ArrayLike, payload_mass: float | None = None
+) -> np.ndarray:
     """Partial derivatives of the mass matrix, ``dM[..., i, j, k] = dM_ij / dq_k`` (kg*m^2/rad).
 
     Exact: :func:`mass_matrix` is a sum of monomials of cosines and sines of q2, q3, q4 with
@@ -214,7 +232,9 @@ def mass_matrix_derivative(robot, q, payload_mass=None):
     return np.einsum('...mk,mij->...ijk', _cmp.monomial_derivatives(q), MM)
 
 
-def kinetic_energy_gradient(robot, q, qd, payload_mass=None):
+def kinetic_energy_gradient(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> np.ndarray:
     """``dT/dq``, the kinetic energy's gradient at constant ``qd`` (N*m), shape (..., 4).
 
     ``(dT/dq)_k = 1/2 qd^T (dM/dq_k) qd``; it equals ``C(q, qd)^T qd`` with the Christoffel
@@ -227,7 +247,9 @@ def kinetic_energy_gradient(robot, q, qd, payload_mass=None):
     return np.einsum('...mk,...m->...k', _cmp.monomial_derivatives(q), quad)
 
 
-def coriolis_matrix(robot, q, qd, payload_mass=None):
+def coriolis_matrix(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> np.ndarray:
     """The Coriolis matrix ``C(q, qd)`` from the Christoffel symbols (N*m*s/rad), (..., 4, 4).
 
     ``C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k``: ``C qd`` is the
@@ -240,7 +262,9 @@ def coriolis_matrix(robot, q, qd, payload_mass=None):
     return np.einsum('...ijk,...k->...ij', gamma, qd)
 
 
-def momentum_terms(robot, q, qd, payload_mass=None):
+def momentum_terms(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> MomentumTerms:
     """``M(q) qd``, ``dT/dq`` and ``g(q)`` of each state (see :class:`MomentumTerms`)."""
     q, qd = broadcast_joint_arrays(q, qd)
     M = mass_matrix(robot, q, payload_mass)
@@ -251,7 +275,9 @@ def momentum_terms(robot, q, qd, payload_mass=None):
     )
 
 
-def momentum_evaluator(robot, payload_mass=None, per_kg=False):
+def momentum_evaluator(
+    robot: Robot, payload_mass: float | None = None, per_kg: bool = False
+) -> Callable[[Sequence[float], Sequence[float]], list[float]]:
     """The one-state function behind :func:`momentum_terms_rows`, bound once.
 
     For a caller that evaluates one state per message at a high rate (a momentum observer on
@@ -283,7 +309,9 @@ def momentum_evaluator(robot, payload_mass=None, per_kg=False):
     return comp.momentum_factory((terms.MM, terms.KG), (unit.MM, unit.KG))
 
 
-def momentum_terms_rows(robot, q, qd, payload_mass=None):
+def momentum_terms_rows(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> MomentumTerms:
     """:func:`momentum_terms` of m states given as rows of Python floats, returned as rows.
 
     No array is built: each state is evaluated by :func:`momentum_evaluator`'s function. The
@@ -317,13 +345,19 @@ def momentum_terms_rows(robot, q, qd, payload_mass=None):
     return MomentumTerms(momentum, gradient, gravity)
 
 
-def gravity_torque(robot, q, payload_mass=None):
+def gravity_torque(robot: Robot, q: npt.ArrayLike, payload_mass: float | None = None) -> np.ndarray:
     """Gravity torques (N*m), shape (..., 4); equivalent to ``inverse_dynamics(q, 0, 0).total``."""
     q = as_joint_array(q)
     return _cmp.monomial_features(q) @ _terms(robot, payload_mass).KG
 
 
-def forward_dynamics(robot, q, qd, tau, payload_mass=None):
+def forward_dynamics(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    tau: npt.ArrayLike,
+    payload_mass: float | None = None,
+) -> np.ndarray:
     """Joint accelerations from torques: ``qdd = M^-1 (tau - coriolis - gravity)``.
 
     Raises
@@ -346,7 +380,9 @@ def forward_dynamics(robot, q, qd, tau, payload_mass=None):
     return np.linalg.solve(M, (tau - bias)[..., None])[..., 0]
 
 
-def partial_velocities(robot, q, payload_mass=None):
+def partial_velocities(
+    robot: Robot, q: npt.ArrayLike, payload_mass: float | None = None
+) -> PartialVelocities:
     """Kane's partial velocities and partial angular velocities of every body, base frame.
 
     The last body is the payload. See :class:`PartialVelocities`.
@@ -357,7 +393,7 @@ def partial_velocities(robot, q, payload_mass=None):
     return PartialVelocities(comp.names, _ref.to_base(q, v), _ref.to_base(q, W))
 
 
-def body_com_positions(robot, q):
+def body_com_positions(robot: Robot, q: npt.ArrayLike) -> np.ndarray:
     """COM of every body (the payload last) in the base frame, shape (..., B, 3), m."""
     q = as_joint_array(q)
     comp = _cmp.compiled(robot)
@@ -366,7 +402,9 @@ def body_com_positions(robot, q):
     return _ref.to_base(q, p)[..., 0]
 
 
-def energy(robot, q, qd, payload_mass=None):
+def energy(
+    robot: Robot, q: npt.ArrayLike, qd: npt.ArrayLike, payload_mass: float | None = None
+) -> Energy:
     """Kinetic and potential energy, summed body by body from COM and angular velocities.
 
     ``T = sum 1/2 m |v|^2 + 1/2 omega . I omega``, ``V = sum m g z_com`` (J). Computed without the
