@@ -24,6 +24,7 @@ VENV_ONLY = {
     'test_regressor.py': ('pinocchio',),
     'test_identification.py': ('mujoco', 'pinocchio', 'scipy', 'cvxpy', 'clarabel'),
     'test_cli_identify.py': ('scipy', 'cvxpy', 'clarabel'),
+    'test_filtered_rates.py': ('scipy',),
     'test_cdr.py': ('hypothesis',),
     'test_cdr_setpoints.py': ('hypothesis',),
     'test_fuzz_node.py': ('hypothesis',),

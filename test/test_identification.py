@@ -285,3 +285,49 @@ def test_excitation_stays_inside_every_limit(excitation):
     np.testing.assert_allclose(
         np.gradient(excitation.q, excitation.t, axis=0)[2:-2], excitation.qd[2:-2], atol=1e-3
     )
+
+
+@pytest.fixture(scope='module')
+def recorded(true_robot, excitation, tmp_path_factory):
+    """The same 60 s as a recorder writes it: each sample at its own jittered stamp, messages
+    dropped, a long gap, positions from an encoder; the torques' noise as in ``samples``."""
+    n = PERIODS * len(excitation.t)
+    rng = np.random.default_rng(5)
+    t = np.arange(n) / FS + rng.uniform(-2e-4, 2e-4, n)  # +-0.2 ms jitter at 200 Hz
+    q, qd, qdd = ex.fourier_series(excitation.coefficients, excitation.period, t)
+    tau = measured(true_robot, q, qd, qdd, 0.0)
+    tau += NOISE * np.max(np.abs(tau), axis=0) * np.random.default_rng(3).normal(size=tau.shape)
+    keep = rng.random(n) > 0.01  # 1 % of the messages lost one by one ...
+    for start in rng.choice(n, 5, replace=False):  # ... and five runs of 2-8 in a row
+        keep[start : start + rng.integers(2, 9)] = False
+    keep[int(30.0 * FS) : int(30.5 * FS)] = False  # 0.5 s without a message: two segments
+    counts = 2.0**20 * NOMINAL.drive.gear_ratio / (2.0 * np.pi)  # per rad, joint side
+    q = np.round(q * counts) / counts
+    path = tmp_path_factory.mktemp('ident') / 'recorded.csv'
+    idf.write_measurement_csv(path, NOMINAL.joint_names, t[keep], q[keep], tau[keep])
+    return path
+
+
+@pytest.fixture(scope='module')
+def identified_from_record(recorded):
+    meas = idf.read_measurement_csv(recorded, NOMINAL.joint_names)
+    assert '2 segments' in meas.filtered
+    return idf.identify(NOMINAL, meas)
+
+
+def test_jittered_gappy_quantized_record_identifies_as_well_as_the_clean_one(
+    identified_from_record, identified_from_positions, true_robot
+):
+    for payload_mass in (0.0, 300.0):
+        got = check_prediction(identified_from_record.robot, true_robot, payload_mass)
+        clean = check_prediction(identified_from_positions.robot, true_robot, payload_mass)
+        for name, per_joint in got.items():
+            assert np.all(per_joint <= 1.0), (name, payload_mass, per_joint)
+            # the same noise on 97 % of the samples: within a tenth of a point of the clean fit
+            assert np.all(per_joint <= clean[name] + 0.1), (name, payload_mass, per_joint)
+    np.testing.assert_allclose(
+        identified_from_record.robot.drive.viscous, true_robot.drive.viscous, rtol=0.10
+    )
+    np.testing.assert_allclose(
+        identified_from_record.robot.drive.coulomb, true_robot.drive.coulomb, rtol=0.10
+    )

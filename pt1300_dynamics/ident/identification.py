@@ -6,7 +6,8 @@ The pipeline, as practitioners run it (Gautier & Khalil; Swevers et al. 1997 for
    :mod:`pt1300_dynamics.ident.regressor`, by QR with column pivoting of the regressor stacked on
    random states (the structure depends on the geometry only, not on the data).
 2. :func:`read_measurement_csv` / :func:`filtered_rates` - the measured samples; missing rates come
-   from a zero-phase Butterworth low-pass (``filtfilt``) of the positions and central differences.
+   from a zero-phase Butterworth low-pass (``filtfilt``) of the positions and central differences,
+   on a uniform resampling of each run of samples, evaluated back at the samples' own stamps.
 3. :func:`identify` - weighted least squares of the base parameters (per-joint noise from an
    ordinary least-squares pass), then the physically consistent standard parameters closest to it
    in the estimate's own metric, each body's pseudo-inertia positive definite by a log-Cholesky
@@ -40,16 +41,20 @@ __all__ = [
     'read_measurement_csv',
     'write_measurement_csv',
     'filtered_rates',
+    'record_segments',
     'Identification',
     'identify',
     'identified_config',
     'write_identified_yaml',
     'plot_identification',
     'FILTER_ORDER',
+    'MAX_MISSING',
 ]
 
 # zero-phase low-pass for rates from positions: Butterworth of this order, run forward and back
 FILTER_ORDER = 4
+# rates from positions: runs of up to this many missing samples are bridged, longer gaps split
+MAX_MISSING = 10
 _RANK_TOL = 1e-9  # |R_ii| / |R_00| below this: a dependent column (exact zeros are ~1e-15)
 _ZERO_COLUMN = 1e-12  # column norm relative to the largest: the parameter has no effect at all
 _NOISE_FLOOR = 1e-4  # smallest per-joint noise estimate, relative to the RMS torque
@@ -206,7 +211,10 @@ def write_measurement_csv(
 
 
 def read_measurement_csv(
-    path: str | PathLike, joint_names: Sequence[str], cutoff: float | None = None
+    path: str | PathLike,
+    joint_names: Sequence[str],
+    cutoff: float | None = None,
+    max_missing: int | None = None,
 ) -> Measurement:
     """Read measured samples; missing rates come from :func:`filtered_rates`.
 
@@ -214,10 +222,14 @@ def read_measurement_csv(
     ----------
     path : str or Path
         CSV with header ``t, q_<joint>..., [qd_<joint>..., qdd_<joint>...,] tau_<joint>...``,
-        joint names from the robot YAML; uniform sampling when the rates are missing.
+        joint names from the robot YAML. ``t`` is each sample's own time stamp: jitter and
+        dropped samples are fine when the rates are derived (see :func:`filtered_rates`).
     joint_names : sequence of str
     cutoff : float, optional
         Low-pass cutoff (Hz) when rates are derived; default :func:`filtered_rates`'.
+    max_missing : int, optional
+        Longest run of missing samples bridged when rates are derived; default
+        :func:`filtered_rates`'.
 
     Returns
     -------
@@ -228,56 +240,147 @@ def read_measurement_csv(
     qd, qdd = columns('qd'), columns('qdd')
     if qd is not None and qdd is not None:
         return Measurement(t, q, qd, qdd, tau, '')
-    return filtered_rates(t, q, tau, **({} if cutoff is None else {'cutoff': cutoff}))
+    options = {'cutoff': cutoff, 'max_missing': max_missing}
+    return filtered_rates(t, q, tau, **{k: v for k, v in options.items() if v is not None})
+
+
+def record_segments(t: npt.ArrayLike, max_missing: int = MAX_MISSING) -> tuple[list, float]:
+    """Split sample times into the runs that :func:`filtered_rates` filters separately.
+
+    A spacing counts as a break when it exceeds ``(max_missing + 1.5) h``, ``h`` the median
+    spacing of the whole record: up to ``max_missing`` consecutive missing samples are bridged,
+    one more starts a new segment. The line lies half a spacing from both whole numbers of
+    spacings, so a jitter of less than ``h / 2`` never moves a gap across it.
+
+    Parameters
+    ----------
+    t : array_like (n,)
+        Strictly increasing sample times, s.
+    max_missing : int
+
+    Returns
+    -------
+    segments : list of slice
+        Index ranges into ``t``, in order, covering every sample.
+    h : float
+        The median spacing, s.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or len(t) < 2:
+        raise ValueError(f'need at least 2 sample times, got shape {t.shape}')
+    dt = np.diff(t)
+    if not np.all(np.isfinite(t)) or not np.all(dt > 0.0):
+        k = int(np.argmax(~(dt > 0.0))) if np.all(np.isfinite(t)) else -1
+        where = f' (samples {k} and {k + 1}: {t[k]!r}, {t[k + 1]!r} s)' if k >= 0 else ''
+        raise ValueError(f'sample times must be finite and strictly increasing{where}')
+    if int(max_missing) != max_missing or max_missing < 0:
+        raise ValueError(f'max_missing must be a whole number >= 0, got {max_missing}')
+    h = float(np.median(dt))
+    breaks = np.flatnonzero(dt > (max_missing + 1.5) * h) + 1
+    edges = np.concatenate([[0], breaks, [len(t)]])
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])], h
 
 
 def filtered_rates(
-    t: npt.ArrayLike, q: npt.ArrayLike, tau: npt.ArrayLike, cutoff: float = 5.0, trim: float = 0.25
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    tau: npt.ArrayLike,
+    cutoff: float = 5.0,
+    trim: float = 0.25,
+    max_missing: int = MAX_MISSING,
 ) -> Measurement:
-    """Rates from positions: zero-phase low-pass, then central differences.
+    """Rates from positions sampled at their own stamps: zero-phase low-pass, then differences.
 
-    ``q`` goes through a Butterworth low-pass of order :data:`FILTER_ORDER` at ``cutoff`` Hz,
-    run forward and backward (``scipy.signal.filtfilt``: no phase lag, the magnitude squared);
-    ``qd`` and ``qdd`` are second-order central differences of the filtered positions
-    (``numpy.gradient``). The torques are *not* filtered: their noise is white and least
-    squares averages it, while a low-pass would smear the Coulomb steps at velocity reversals
-    that the model, ``tanh(qd / band)`` of the (accurate) filtered rate, keeps sharp. ``trim``
-    seconds are dropped at both ends (the filter's edge transients). The cutoff must lie above
-    the motion's content (an excitation's highest harmonic) and below the encoder noise.
+    Samples as recorded: jittered stamps, a few dropped samples, and longer gaps. The record is
+    split into segments where more than ``max_missing`` consecutive samples are missing
+    (:func:`record_segments`); each segment separately:
+
+    1. its positions, interpolated by a cubic spline through the samples (not-a-knot), are
+       resampled on a uniform grid from its first to its last stamp with a step as close to the
+       record's median spacing as a whole number of steps allows (a uniform record's grid *is*
+       its stamps);
+    2. on the grid, a Butterworth low-pass of order :data:`FILTER_ORDER` at ``cutoff`` Hz runs
+       forward and backward (``scipy.signal.filtfilt``, odd extension over 1 s: no phase lag,
+       the magnitude squared), and ``qd`` and ``qdd`` are second-order central differences of
+       the filtered positions (``numpy.gradient``);
+    3. filtered ``q``, ``qd`` and ``qdd`` are evaluated back at the original stamps by cubic
+       splines through the grid values, so each state pairs with the torque measured at the
+       same instant; ``trim`` seconds at both ends of the segment are dropped (the filter's
+       edge transients; a sample within half a spacing of the line is kept).
+
+    The torques are *not* filtered nor resampled: their noise is white and least squares
+    averages it, while a low-pass or an interpolation would smear the Coulomb steps at velocity
+    reversals that the model, ``tanh(qd / band)`` of the (accurate) filtered rate, keeps sharp.
+    The cutoff must lie above the motion's content (an excitation's highest harmonic) and below
+    the encoder noise. Segments too short to keep 10 samples after trimming are left out.
+
+    Parameters
+    ----------
+    t : array_like (n,)
+        Sample stamps, s, strictly increasing.
+    q : array_like (n, 4)
+        Joint positions, rad.
+    tau : array_like (n, 4)
+        Joint torques, N*m.
+    cutoff : float
+        Low-pass cutoff, Hz; below the Nyquist frequency of the median spacing.
+    trim : float
+        Seconds dropped at both ends of every segment.
+    max_missing : int
+        Longest run of missing samples bridged inside a segment.
 
     Returns
     -------
     Measurement
+        At the kept original stamps.
     """
+    from scipy.interpolate import CubicSpline
     from scipy.signal import butter, filtfilt
 
     t = np.asarray(t, dtype=float)
-    dt = np.diff(t)
-    if not np.allclose(dt, dt[0], rtol=1e-6, atol=0.0):
-        raise ValueError(
-            'rates from positions need uniform sampling; got sample spacings from '
-            f'{dt.min():.6g} to {dt.max():.6g} s'
-        )
-    fs = 1.0 / dt[0]
+    q = np.asarray(q, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    segments, h = record_segments(t, max_missing)
+    fs = 1.0 / h
     if not 0.0 < cutoff < 0.5 * fs:
         raise ValueError(
             f'cutoff must be in (0, {0.5 * fs:g}) Hz (Nyquist at {fs:g} Hz sampling), got {cutoff}'
         )
-    b, a = butter(FILTER_ORDER, cutoff / (0.5 * fs))
-    # odd extension over 1 s (the default 15 samples leave edge transients of ~1 / cutoff)
-    qf = filtfilt(b, a, np.asarray(q, dtype=float), axis=0, padlen=min(len(t) - 1, int(fs)))
-    tau = np.asarray(tau, dtype=float)
-    qd = np.gradient(qf, dt[0], axis=0)
-    qdd = np.gradient(qd, dt[0], axis=0)
-    k = int(round(trim * fs))
-    keep = slice(k, len(t) - k)
-    if len(t) - 2 * k < 10:
-        raise ValueError(f'{len(t)} samples are too few to trim {trim} s at both ends')
+    keep, parts = [], []
+    for seg in segments:
+        ts = t[seg]
+        span = ts[-1] - ts[0] if len(ts) > 1 else 0.0
+        kept = np.flatnonzero((ts - ts[0] >= trim - 0.5 * h) & (ts[-1] - ts >= trim - 0.5 * h))
+        if len(kept) < 10:
+            continue
+        steps = max(int(round(span / h)), 1)
+        grid = ts[0] + span * (np.arange(steps + 1) / steps)
+        grid[-1] = ts[-1]
+        step = span / steps
+        qg = CubicSpline(ts, q[seg], axis=0)(grid)
+        b, a = butter(FILTER_ORDER, cutoff * 2.0 * step)
+        # odd extension over 1 s (the default 15 samples leave edge transients of ~1 / cutoff)
+        qf = filtfilt(b, a, qg, axis=0, padlen=min(steps, int(round(1.0 / step))))
+        qd = np.gradient(qf, step, axis=0)
+        qdd = np.gradient(qd, step, axis=0)
+        at = ts[kept]
+        parts.append([CubicSpline(grid, x, axis=0)(at) for x in (qf, qd, qdd)])
+        keep.append(np.arange(seg.start, seg.stop)[kept])
+    if not parts:
+        raise ValueError(
+            f'{len(t)} samples are too few to trim {trim} s at both ends of every segment '
+            f'({len(segments)} after splitting at gaps of more than {max_missing} samples)'
+        )
+    keep = np.concatenate(keep)
+    qf, qd, qdd = (np.concatenate([p[k] for p in parts]) for k in range(3))
+    short = len(segments) - len(parts)
     name = (
-        f'Butterworth order {FILTER_ORDER}, {cutoff:g} Hz, zero-phase (filtfilt); '
-        'central differences'
+        f'Butterworth order {FILTER_ORDER}, {cutoff:g} Hz, zero-phase (filtfilt) on a cubic '
+        f'resampling at {fs:.6g} Hz; central differences; {len(parts)} segment'
+        + ('s' if len(parts) > 1 else '')
+        + (f' ({short} more too short, left out)' if short else '')
     )
-    return Measurement(t[keep], qf[keep], qd[keep], qdd[keep], tau[keep], name)
+    return Measurement(t[keep], qf, qd, qdd, tau[keep], name)
 
 
 # --------------------------------------------------------------------------------------------
