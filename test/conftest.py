@@ -26,6 +26,7 @@ VENV_ONLY = {
     'test_cli_identify.py': ('scipy', 'cvxpy', 'clarabel'),
     'test_filtered_rates.py': ('scipy',),
     'test_bag.py': ('rosbags',),
+    'test_excitation_fade.py': ('scipy',),
     'test_cdr.py': ('hypothesis',),
     'test_cdr_setpoints.py': ('hypothesis',),
     'test_fuzz_node.py': ('hypothesis',),

@@ -255,3 +255,135 @@ def design_excitation(
     return Excitation(
         t, q, qd, qdd, float(period), unpack(x), float(_condition(robot, base, q, qd, qdd)), margins
     )
+
+
+# Playing an excitation on a robot at rest: faded in and out (ROS-free; ros/ sends it).
+__all__ += ['FadedExcitation', 'fade_window', 'faded_excitation']
+
+
+class FadedExcitation(NamedTuple):
+    """An excitation played from rest to rest: see :func:`faded_excitation`.
+
+    ``t`` (n,) s from 0; ``q``, ``qd``, ``qdd`` (n, 4); ``start`` (4,) the pose it starts and
+    ends at, at rest; ``fade`` s; ``periods``; ``margins`` the smallest relative margin to each
+    limit kind (as :attr:`Excitation.margins`, >= 0 inside).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    start: np.ndarray
+    fade: float
+    periods: int
+    margins: dict
+
+
+def fade_window(s):
+    """The quintic smoothstep ``10 s^3 - 15 s^4 + 6 s^5`` and its first two derivatives in ``s``.
+
+    0 at ``s <= 0`` and 1 at ``s >= 1`` with zero slope and curvature at both ends, so a
+    trajectory multiplied by it starts at rest (velocity and acceleration zero) and joins the
+    unfaded one with continuous velocity and acceleration.
+    """
+    s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
+    w = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+    dw = 30.0 * s**2 * (1.0 - s) ** 2
+    ddw = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s)
+    return w, dw, ddw
+
+
+def faded_excitation(
+    robot,
+    excitation,
+    periods=1,
+    fade=None,
+    dt=None,
+    payload_mass=0.0,
+    max_acceleration=6.0,
+):
+    """The excitation's ``periods`` whole periods, faded in from rest and out to rest.
+
+    The Fourier amplitudes are windowed, ``q(t) = q0 + w(t) (q_exc(t - fade) - q0)``, with ``w``
+    the smoothstep :func:`fade_window` rising over the first ``fade`` seconds and falling over
+    the last, and 1 between: the trajectory starts and ends at rest at ``q0`` (the series'
+    offset, the middle of the joint ranges), and for ``fade <= t <= fade + periods T`` it *is*
+    the excitation from its phase 0 (all rates included). Positions and the elbow stay inside
+    their limits by construction (each sample lies between ``q0`` and the excitation's); the
+    window's own rates add to velocity, acceleration and torque, so every sample is checked
+    against every limit (no margin required) and a fade too short is refused.
+
+    Parameters
+    ----------
+    robot : Robot
+        The nominal model the excitation was designed on (limits, torques).
+    excitation : Excitation
+    periods : int
+        Whole periods at full amplitude, >= 1.
+    fade : float, optional
+        Seconds of each fade; default one period.
+    dt : float, optional
+        Sample spacing, s; default the excitation's.
+    payload_mass, max_acceleration
+        As given to :func:`design_excitation` (torque and acceleration limits).
+
+    Returns
+    -------
+    FadedExcitation
+
+    Raises
+    ------
+    ValueError
+        A fade that leaves a limit, naming the limit and the shortest fade (of 1.25x steps)
+        that keeps all of them.
+    """
+    T = excitation.period
+    fade = T if fade is None else float(fade)
+    dt = float(excitation.t[1] - excitation.t[0]) if dt is None else float(dt)
+    if int(periods) != periods or periods < 1 or not fade > 0.0 or not dt > 0.0:
+        raise ValueError(
+            f'expected whole periods >= 1, fade > 0 s, dt > 0 s; got {periods}, {fade}, {dt}'
+        )
+    periods = int(periods)
+
+    def build(fade):
+        total = 2.0 * fade + periods * T
+        n = int(np.ceil(total / dt - 1e-9))
+        t = np.append(np.arange(n) * dt, total)  # the last sample at the end, at rest
+        q0 = np.asarray(excitation.coefficients[0], dtype=float)
+        q, qd, qdd = fourier_series(excitation.coefficients, T, t - fade)
+        p = q - q0
+        rise, drise, ddrise = fade_window(t / fade)
+        fall, dfall, ddfall = fade_window((total - t) / fade)
+        w = (rise * fall)[:, None]  # one of them is 1 wherever the other is not
+        dw = ((drise * fall - rise * dfall) / fade)[:, None]
+        ddw = ((ddrise * fall - 2.0 * drise * dfall + rise * ddfall) / fade**2)[:, None]
+        return (
+            t,
+            q0 + w * p,
+            w * qd + dw * p,
+            w * qdd + 2.0 * dw * qd + ddw * p,
+            q0,
+        )
+
+    def margins(traj):
+        m = excitation_margins(robot, *traj[1:4], payload_mass, max_acceleration)
+        return {k: float(np.min(m[:, s])) for k, s in _KINDS}
+
+    traj = build(fade)
+    got = margins(traj)
+    if min(got.values()) < 0.0:
+        worst = min(got, key=got.get)
+        longer = fade
+        for _ in range(20):
+            longer *= 1.25
+            if min(margins(build(longer)).values()) >= 0.0:
+                break
+        else:
+            longer = None
+        hint = f'; {longer:.3g} s keeps every limit' if longer else ''
+        raise ValueError(
+            f'a fade of {fade:g} s leaves the {worst} limit by {-100.0 * got[worst]:.2f} %{hint}'
+        )
+    t, q, qd, qdd, q0 = traj
+    return FadedExcitation(t, q, qd, qdd, q0, fade, periods, got)
