@@ -190,7 +190,7 @@ def recording():
     rng = np.random.default_rng(11)
     lim = ROBOT.limits
     q0 = 0.5 * (lim.position_lower + lim.position_upper)
-    q0[2] = q0[1] + 0.3
+    q0[2] = q0[1] + 0.5 * (lim.elbow_lower + lim.elbow_upper)
     coefficients = (q0, 0.25 * rng.normal(size=(4, 3)), 0.25 * rng.normal(size=(4, 3)))
     t = stamps(int(24 * FS), seed=4)
     keep = rng.random(len(t)) > 0.01

@@ -1,0 +1,101 @@
+"""Send a joint trajectory to a controller's trajectory topic (``pt1300 excite --send``).
+
+One ``trajectory_msgs/JointTrajectory`` with positions, velocities and accelerations per point
+(effort left empty: no feedforward) and a zero ``header.stamp`` (a joint_trajectory_controller
+starts it on receipt), published once on a reliable, volatile topic after a subscriber matched,
+and acknowledged before the publisher goes away.
+"""
+
+from __future__ import annotations
+
+import array
+import time
+
+import numpy as np
+
+__all__ = ['joint_trajectory_message', 'send_trajectory']
+
+
+def joint_trajectory_message(names, t, q, qd=None, qdd=None):
+    """A ``JointTrajectory`` of ``t`` (n,) s from start and ``q``, ``qd``, ``qdd`` (n, j).
+
+    ``qd`` / ``qdd`` None leave that field empty in every point; ``header.stamp`` is zero.
+    """
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    t = np.asarray(t, dtype=float)
+    width = len(names)
+    fields = {}
+    for key, value in (('positions', q), ('velocities', qd), ('accelerations', qdd)):
+        if value is None:
+            continue
+        a = np.ascontiguousarray(value, dtype=float)
+        if a.shape != (len(t), width):
+            raise ValueError(f'{key} must have shape ({len(t)}, {width}), got {a.shape}')
+        # one array.array per field, sliced per point: a C-level copy per point
+        fields[key] = array.array('d', a.tobytes())
+    msg = JointTrajectory()
+    msg.joint_names = list(names)
+    ns = np.round(t * 1e9).astype(np.int64)  # time_from_start to the nanosecond
+    points = []
+    for i in range(len(t)):
+        p = JointTrajectoryPoint()
+        for key, buf in fields.items():
+            setattr(p, key, buf[width * i : width * (i + 1)])
+        p.time_from_start.sec, p.time_from_start.nanosec = divmod(int(ns[i]), 1_000_000_000)
+        points.append(p)
+    msg.points = points
+    return msg
+
+
+def send_trajectory(topic, msg, wait=10.0, node_name='pt1300_send'):
+    """Publish ``msg`` once on ``topic`` when a subscriber has matched; returns the match count.
+
+    Parameters
+    ----------
+    topic : str
+        E.g. ``/arm_controller/joint_trajectory``.
+    msg : trajectory_msgs.msg.JointTrajectory
+    wait : float
+        Seconds to wait for a subscriber, and then for its acknowledgement.
+    node_name : str
+
+    Raises
+    ------
+    TimeoutError
+        No subscriber within ``wait`` seconds, or none acknowledged the message.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import JointTrajectory
+
+    context = Context()
+    rclpy.init(args=[], context=context)
+    node = rclpy.create_node(node_name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    try:
+        pub = node.create_publisher(JointTrajectory, topic, qos)
+        end = time.monotonic() + wait
+        while pub.get_subscription_count() == 0:
+            if time.monotonic() > end:
+                raise TimeoutError(f'no subscriber on {topic} within {wait:g} s')
+            executor.spin_once(timeout_sec=0.05)
+        pub.publish(msg)
+        if not pub.wait_for_all_acked(Duration(seconds=wait)):
+            raise TimeoutError(f'the trajectory on {topic} was not acknowledged within {wait:g} s')
+        return pub.get_subscription_count()
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
