@@ -220,3 +220,20 @@ def test_identification_from_a_bag_equals_identification_from_the_csv(recording,
     np.testing.assert_allclose(b.base_wls, a.base_wls, rtol=1e-9, atol=0.0)
     # and the fit is a fit: residuals at the noise level (1 % of the peak)
     assert np.all(a.relative_residual < 0.05), a.relative_residual
+
+
+def test_replay_of_the_true_model_leaves_the_noise_and_a_wrong_payload_shows(recording, tmp_path):
+    from pt1300_dynamics.ident.replay import plot_replay, replay
+
+    t, q, tau = recording
+    bag.write_joint_states(tmp_path / 'bag', '/joint_states', t, NAMES, q, None, tau)
+    meas = bag.read_measurement_bag(tmp_path / 'bag', NAMES)
+    right = replay(ROBOT, meas, payload_mass=50.0)
+    np.testing.assert_array_equal(right.peak, np.max(np.abs(meas.tau), axis=0))
+    # the noise is 1 % of each joint's peak over the whole record, before trimming
+    noise = 1.0 * np.max(np.abs(tau), axis=0) / right.peak
+    np.testing.assert_allclose(right.rms_percent, noise, rtol=0.05)
+    wrong = replay(ROBOT, meas, payload_mass=0.0)
+    assert np.all(wrong.rms[1:3] > 3.0 * right.rms[1:3])  # shoulder and elbow carry the mass
+    plot_replay(tmp_path / 'replay.png', right, NAMES)
+    assert (tmp_path / 'replay.png').stat().st_size > 0
