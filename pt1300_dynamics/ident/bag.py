@@ -18,10 +18,16 @@ record is read here:
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
+from os import PathLike
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from .identification import Measurement
 
 __all__ = [
     'JOINT_STATE',
@@ -56,13 +62,13 @@ def _rosbags():
 
 
 @functools.lru_cache(maxsize=1)
-def typestore():
+def typestore() -> Any:
     """The ``rosbags`` typestore of ROS 2 Jazzy's standard message definitions."""
     _, typesys = _rosbags()
     return typesys.get_typestore(typesys.Stores.ROS2_JAZZY)
 
 
-def default_qos():
+def default_qos() -> Any:
     """The profile ``ros2 bag record`` notes for a default publisher: reliable, volatile.
 
     History and depth are not part of what a publisher offers on the graph (``UNKNOWN``, 0) and
@@ -91,7 +97,7 @@ def default_qos():
     )
 
 
-def stamp_seconds(sec, nanosec):
+def stamp_seconds(sec: npt.ArrayLike, nanosec: npt.ArrayLike) -> np.ndarray:
     """A ``builtin_interfaces/Time`` as seconds: ``sec + nanosec * 1e-9`` (float64).
 
     Exact to the nanosecond below 2^22 s (48 days: sim time, a clock from boot); an epoch stamp
@@ -101,7 +107,7 @@ def stamp_seconds(sec, nanosec):
     return np.asarray(sec, dtype=float) + np.asarray(nanosec, dtype=float) * 1e-9
 
 
-def seconds_stamp(t):
+def seconds_stamp(t: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Seconds as ``(sec, nanosec)`` integer arrays, ``nanosec`` in [0, 1e9), rounded to 1 ns."""
     t = np.asarray(t, dtype=float)
     sec = np.floor(t)
@@ -134,7 +140,7 @@ class BagWriter:
         ``mcap`` is what Jazzy's ``ros2 bag record`` writes by default.
     """
 
-    def __init__(self, bag_dir, storage='mcap'):
+    def __init__(self, bag_dir: str | PathLike, storage: str = 'mcap') -> None:
         rosbag2, _ = _rosbags()
         if storage not in STORAGES:
             raise ValueError(f'storage must be one of {", ".join(STORAGES)}, got {storage!r}')
@@ -148,7 +154,7 @@ class BagWriter:
         self._writer.open()
         self.count = 0
 
-    def add_topic(self, topic, msgtype, offered_qos=None):
+    def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence | None = None) -> Any:
         """Register ``topic`` of ``msgtype`` (e.g. ``sensor_msgs/msg/JointState``).
 
         The message definition and its type hash (RIHS01) come from :func:`typestore`, as a
@@ -164,7 +170,7 @@ class BagWriter:
             topic, msgtype, typestore=store, offered_qos_profiles=qos
         )
 
-    def write(self, connection, receive_ns, data):
+    def write(self, connection: Any, receive_ns: int, data: bytes | memoryview) -> None:
         """Write one serialized message (CDR with its encapsulation header).
 
         ``receive_ns`` (int, ns) is the bag's own time of it, what ``ros2 bag record`` takes
@@ -173,23 +179,31 @@ class BagWriter:
         self._writer.write(connection, int(receive_ns), bytes(data))
         self.count += 1
 
-    def close(self):
+    def close(self) -> None:
         """Write the index and ``metadata.yaml``."""
         if self._writer is not None:
             self._writer.close()
             self._writer = None
 
-    def __enter__(self):
+    def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> bool:
         self.close()
         return False
 
 
 def write_joint_states(
-    bag_dir, topic, t, names, q, qd=None, tau=None, storage='mcap', received=None
-):
+    bag_dir: str | PathLike,
+    topic: str,
+    t: npt.ArrayLike,
+    names: Sequence[str],
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike | None = None,
+    tau: npt.ArrayLike | None = None,
+    storage: str = 'mcap',
+    received: npt.ArrayLike | None = None,
+) -> Path:
     """Write joint-state samples into a new bag, one ``sensor_msgs/msg/JointState`` per sample.
 
     Parameters
@@ -231,6 +245,8 @@ def write_joint_states(
     sec, nsec = seconds_stamp(t)
     rec_sec, rec_nsec = (sec, nsec) if received is None else seconds_stamp(received)
     rec_ns = rec_sec * 1_000_000_000 + rec_nsec
+    if n and rec_ns.min() < 0:
+        raise ValueError("a bag's own times are nanoseconds since the epoch, >= 0: shift them")
     with BagWriter(bag_dir, storage) as writer:
         conn = writer.add_topic(topic, JOINT_STATE)
         for k in range(n):
@@ -264,7 +280,11 @@ def _messages(bag_dir, topic):
             yield k, store.deserialize_cdr(raw, conn.msgtype)
 
 
-def read_joint_states(bag_dir, topic='/joint_states', joint_names=None):
+def read_joint_states(
+    bag_dir: str | PathLike,
+    topic: str = '/joint_states',
+    joint_names: Sequence[str] | None = None,
+) -> JointStates:
     """Joint states from a bag at their ``header.stamp``, joints matched by name.
 
     Parameters
@@ -352,8 +372,12 @@ def read_joint_states(bag_dir, topic='/joint_states', joint_names=None):
 
 
 def read_measurement_bag(
-    bag_dir, joint_names, topic='/joint_states', cutoff=None, max_missing=None
-):
+    bag_dir: str | PathLike,
+    joint_names: Sequence[str],
+    topic: str = '/joint_states',
+    cutoff: float | None = None,
+    max_missing: int | None = None,
+) -> Measurement:
     """The measured samples of a bag, as :func:`~.identification.read_measurement_csv` reads them.
 
     Positions and efforts at each message's ``header.stamp``; the rates always come from the

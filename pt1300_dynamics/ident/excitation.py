@@ -279,7 +279,7 @@ class FadedExcitation(NamedTuple):
     margins: dict
 
 
-def fade_window(s):
+def fade_window(s: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The quintic smoothstep ``10 s^3 - 15 s^4 + 6 s^5`` and its first two derivatives in ``s``.
 
     0 at ``s <= 0`` and 1 at ``s >= 1`` with zero slope and curvature at both ends, so a
@@ -294,14 +294,14 @@ def fade_window(s):
 
 
 def faded_excitation(
-    robot,
-    excitation,
-    periods=1,
-    fade=None,
-    dt=None,
-    payload_mass=0.0,
-    max_acceleration=6.0,
-):
+    robot: Robot,
+    excitation: Excitation,
+    periods: int = 1,
+    fade: float | None = None,
+    dt: float | None = None,
+    payload_mass: float = 0.0,
+    max_acceleration: npt.ArrayLike = 6.0,
+) -> FadedExcitation:
     """The excitation's ``periods`` whole periods, faded in from rest and out to rest.
 
     The Fourier amplitudes are windowed, ``q(t) = q0 + w(t) (q_exc(t - fade) - q0)``, with ``w``

@@ -8,11 +8,15 @@ recording it was not fitted to.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from os import PathLike
 from typing import NamedTuple
 
 import numpy as np
 
 from ..core.drive import drive_torques
+from ..core.model import Robot
+from .identification import Measurement
 
 __all__ = ['Replay', 'replay', 'plot_replay']
 
@@ -25,14 +29,14 @@ class Replay(NamedTuple):
     ``100 rms / peak``; ``measurement`` the input.
     """
 
-    measurement: object
+    measurement: Measurement
     predicted: np.ndarray
     rms: np.ndarray
     peak: np.ndarray
     rms_percent: np.ndarray
 
 
-def replay(robot, measurement, payload_mass=0.0):
+def replay(robot: Robot, measurement: Measurement, payload_mass: float = 0.0) -> Replay:
     """The torques ``robot`` predicts for ``measurement`` and the per-joint residual RMS.
 
     Parameters
@@ -57,7 +61,9 @@ def replay(robot, measurement, payload_mass=0.0):
     return Replay(m, predicted, rms, peak, percent)
 
 
-def plot_replay(path, result, joint_names, title=None):
+def plot_replay(
+    path: str | PathLike, result: Replay, joint_names: Sequence[str], title: str | None = None
+) -> None:
     """Measured vs predicted joint torques, one panel per joint, and the residual."""
     from ..io.plots import pyplot, save_figure
 

@@ -13,8 +13,10 @@ from __future__ import annotations
 import importlib
 import threading
 import time
+from collections.abc import Sequence
+from os import PathLike
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from ..ident.bag import BagWriter
 
@@ -36,7 +38,7 @@ def _message_class(msgtype):
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
-def offered_qos(infos):
+def offered_qos(infos: Sequence[Any]) -> list:
     """The publishers' QoS profiles (``rclpy`` endpoint infos) as ``rosbags`` profiles."""
     from rosbags.interfaces import (
         Qos,
@@ -84,16 +86,16 @@ def _requested_qos(infos):
 
 
 def record(
-    topic,
-    out,
-    duration=None,
-    storage='mcap',
-    wait=10.0,
-    use_sim_time=False,
-    stop=None,
-    ready=None,
-    node_name='pt1300_record',
-):
+    topic: str,
+    out: str | PathLike,
+    duration: float | None = None,
+    storage: str = 'mcap',
+    wait: float | None = 10.0,
+    use_sim_time: bool = False,
+    stop: threading.Event | None = None,
+    ready: threading.Event | None = None,
+    node_name: str = 'pt1300_record',
+) -> Recording:
     """Record ``topic`` into the new bag directory ``out`` until ``duration`` or ``stop``.
 
     Parameters

@@ -10,13 +10,22 @@ from __future__ import annotations
 
 import array
 import time
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ['joint_trajectory_message', 'send_trajectory']
 
 
-def joint_trajectory_message(names, t, q, qd=None, qdd=None):
+def joint_trajectory_message(
+    names: Sequence[str],
+    t: npt.ArrayLike,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike | None = None,
+    qdd: npt.ArrayLike | None = None,
+) -> Any:
     """A ``JointTrajectory`` of ``t`` (n,) s from start and ``q``, ``qd``, ``qdd`` (n, j).
 
     ``qd`` / ``qdd`` None leave that field empty in every point; ``header.stamp`` is zero.
@@ -48,7 +57,9 @@ def joint_trajectory_message(names, t, q, qd=None, qdd=None):
     return msg
 
 
-def send_trajectory(topic, msg, wait=10.0, node_name='pt1300_send'):
+def send_trajectory(
+    topic: str, msg: Any, wait: float = 10.0, node_name: str = 'pt1300_send'
+) -> int:
     """Publish ``msg`` once on ``topic`` when a subscriber has matched; returns the match count.
 
     Parameters
