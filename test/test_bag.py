@@ -203,8 +203,8 @@ def recording():
     return t, np.round(q * counts) / counts, tau
 
 
-def test_identification_from_a_bag_equals_identification_from_the_csv(recording, tmp_path):
-    pytest.importorskip('cvxpy')
+def test_a_bag_gives_the_measurement_the_csv_of_the_same_samples_gives(recording, tmp_path):
+    # identical arrays, so identify gives identical parameters (test_cli_bag.py: to 1e-9)
     t, q, tau = recording
     csv_path = tmp_path / 'measured.csv'
     idf.write_measurement_csv(csv_path, NAMES, t, q, tau)
@@ -214,20 +214,13 @@ def test_identification_from_a_bag_equals_identification_from_the_csv(recording,
     assert from_bag.filtered == from_csv.filtered and 'filtfilt' in from_bag.filtered
     for a, b in zip(from_csv[:5], from_bag[:5]):
         np.testing.assert_array_equal(a, b)
-    a = idf.identify(ROBOT, from_csv, payload_mass=50.0)
-    b = idf.identify(ROBOT, from_bag, payload_mass=50.0)
-    np.testing.assert_allclose(b.standard, a.standard, rtol=1e-9, atol=0.0)
-    np.testing.assert_allclose(b.base_wls, a.base_wls, rtol=1e-9, atol=0.0)
-    # and the fit is a fit: residuals at the noise level (1 % of the peak)
-    assert np.all(a.relative_residual < 0.05), a.relative_residual
 
 
-def test_replay_of_the_true_model_leaves_the_noise_and_a_wrong_payload_shows(recording, tmp_path):
-    from pt1300_dynamics.ident.replay import plot_replay, replay
+def test_replay_of_the_true_model_leaves_the_noise_and_a_wrong_payload_shows(recording):
+    from pt1300_dynamics.ident.replay import replay
 
     t, q, tau = recording
-    bag.write_joint_states(tmp_path / 'bag', '/joint_states', t, NAMES, q, None, tau)
-    meas = bag.read_measurement_bag(tmp_path / 'bag', NAMES)
+    meas = idf.filtered_rates(t, q, tau)
     right = replay(ROBOT, meas, payload_mass=50.0)
     np.testing.assert_array_equal(right.peak, np.max(np.abs(meas.tau), axis=0))
     # the noise is 1 % of each joint's peak over the whole record, before trimming
@@ -235,5 +228,3 @@ def test_replay_of_the_true_model_leaves_the_noise_and_a_wrong_payload_shows(rec
     np.testing.assert_allclose(right.rms_percent, noise, rtol=0.05)
     wrong = replay(ROBOT, meas, payload_mass=0.0)
     assert np.all(wrong.rms[1:3] > 3.0 * right.rms[1:3])  # shoulder and elbow carry the mass
-    plot_replay(tmp_path / 'replay.png', right, NAMES)
-    assert (tmp_path / 'replay.png').stat().st_size > 0

@@ -144,3 +144,60 @@ def test_send_publishes_the_faded_excitation_as_a_trajectory_jtc_accepts(client)
         joints=NAMES, command_interfaces=('effort',), state_interfaces=('position', 'velocity')
     )
     assert validate_trajectory(view, config, now_ns=10**18) is None
+
+
+def test_pt1300_record_and_excite_send_on_the_command_line(client, tmp_path, capsys):
+    import json
+
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pt1300_dynamics.cli import main
+
+    # pt1300 record --duration: the messages of a publisher that runs all along
+    pub = client.node.create_publisher(JointState, '/cli/joint_states', 10)
+    out = tmp_path / 'rec'
+    argv = ['record', '--topic', '/cli/joint_states', '--out', str(out), '--duration', '1.5']
+    thread, box = in_thread(main, argv=argv + ['--storage', 'sqlite3', '--json'])
+    k = 0
+    while thread.is_alive() and k < 2000:
+        msg = JointState(name=NAMES, position=[0.1 * k] * 4, effort=[1.0] * 4)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 7, 1_000_000 * k
+        pub.publish(msg)
+        client.spin_for(0.005)
+        k += 1
+    thread.join(10.0)
+    assert box.get('result') == 0, (box, capsys.readouterr().err)
+    report = json.loads(capsys.readouterr().out)
+    assert report['type'] == 'sensor_msgs/msg/JointState' and report['storage'] == 'sqlite3'
+    got = bag.read_joint_states(out, '/cli/joint_states', NAMES)
+    assert len(got.t) == report['messages'] > 10
+    first = int(round((got.t[0] - 7.0) * 1e3))  # the publisher's k of the first one recorded
+    np.testing.assert_allclose(got.t, 7.0 + 1e-3 * (first + np.arange(len(got.t))), atol=1e-9)
+    np.testing.assert_allclose(got.q[:, 0], 0.1 * (first + np.arange(len(got.t))), atol=1e-12)
+
+    # pt1300 excite --send: the trajectory written to --out is the one the controller receives
+    topic = '/cli_controller/joint_trajectory'
+    inbox = client.listen(JointTrajectory, topic)
+    csv_path = tmp_path / 'excite.csv'
+    argv = ['excite', '--period', '4', '--harmonics', '2', '--maxiter', '1', '--periods', '1']
+    argv += ['--fade', '4', '--send', topic, '--out', str(csv_path), '--json']
+    thread, box = in_thread(main, argv=argv)
+    assert client.spin_until(lambda: inbox or not thread.is_alive(), 60.0), box
+    thread.join(10.0)
+    assert box.get('result') == 0, (box, capsys.readouterr().err)
+    report = json.loads(capsys.readouterr().out)
+    assert report['sent'] == topic and report['fade'] == 4.0
+    data = np.loadtxt(csv_path, delimiter=',', skiprows=1)
+    msg = inbox[0]
+    assert len(msg.points) == len(data) == report['samples']
+    np.testing.assert_allclose(data[0, 1:5], report['start'], atol=1e-12)
+    for k in (0, len(data) // 2, len(data) - 1):
+        p = msg.points[k]
+        assert p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec == pytest.approx(
+            data[k, 0], abs=1e-9
+        )
+        np.testing.assert_allclose(p.positions, data[k, 1:5], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(p.velocities, data[k, 5:9], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(p.accelerations, data[k, 9:13], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(msg.points[-1].velocities, np.zeros(4))

@@ -26,6 +26,7 @@ GROUPS = (
     'urdf',
     'loads',  # loads, load-diagram
     'ident',  # excite, identify
+    'bag',  # record, replay
     'validate',
 )
 
