@@ -121,7 +121,9 @@ _KINDS = (
 def _condition(robot, base, q, qd, qdd):
     Y = reg.regressor(robot, q, qd, qdd)[..., base.columns][..., base.independent]
     A = Y.reshape(-1, Y.shape[-1])
-    gram = A.T @ A
+    # einsum, not BLAS: this Gram is above OpenBLAS's threading threshold, whose thread hand-off
+    # costs ~100x the product on a loaded 2-core machine (and SLSQP asks for it ~50x an iteration)
+    gram = np.einsum('ij,ik->jk', A, A)
     d = 1.0 / np.sqrt(np.maximum(np.diag(gram), 1e-300))  # unit-norm columns
     ev = np.linalg.eigvalsh(gram * d[:, None] * d[None, :])
     return float(np.sqrt(ev[-1] / max(ev[0], 1e-300 * ev[-1])))
