@@ -35,7 +35,7 @@ def test_excite_then_identify_round_trip(tmp_path, capsys):
     )
     assert code == 0
     report = json.loads(capsys.readouterr().out)
-    assert min(report['margins'].values()) >= 0.0
+    assert min(report['margins'].values()) >= 0.05  # the default margin
     with open(traj, newline='') as fh:
         rows = list(csv.reader(fh))
     header, data = rows[0], np.array(rows[1:], dtype=float)
@@ -58,6 +58,28 @@ def test_excite_then_identify_round_trip(tmp_path, capsys):
     pred = drive_torques(ident, q, qd, qdd, payload_mass=50.0).total
     err = np.sqrt(np.mean((pred - tau) ** 2, axis=0)) / np.max(np.abs(tau), axis=0)
     assert np.all(err < 1e-3), err
+
+
+def test_excite_warns_when_it_returns_its_start(tmp_path, capsys):
+    code = main(
+        [
+            'excite',
+            '--period',
+            '8',
+            '--harmonics',
+            '3',
+            '--periods',
+            '1',
+            '--maxiter',
+            '0',
+            '--out',
+            str(tmp_path / 'excite.csv'),
+            '--json',
+        ]
+    )
+    out, err = capsys.readouterr()
+    assert code == 0 and 'warning: no design better than the start' in err
+    assert json.loads(out)['improved'] is False
 
 
 def test_identify_reports_a_missing_file_and_bad_columns(tmp_path, capsys):

@@ -86,7 +86,8 @@ def true_robot(tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def excitation():
-    return ex.design_excitation(NOMINAL, period=10.0, harmonics=5, dt=1.0 / FS, maxiter=15)
+    # what `pt1300 excite --period 10 --harmonics 5` designs (its defaults are these)
+    return ex.design_excitation(NOMINAL, period=10.0, harmonics=5, dt=1.0 / FS)
 
 
 @pytest.fixture(scope='module')
@@ -276,7 +277,11 @@ def test_reader_names_the_missing_columns(tmp_path):
 
 
 def test_excitation_stays_inside_every_limit(excitation):
-    assert min(excitation.margins.values()) >= 0.0
+    # on every returned sample, with the margin asked for (5 %), recomputed from the samples
+    m = ex.excitation_margins(NOMINAL, excitation.q, excitation.qd, excitation.qdd)
+    assert np.min(m) >= 0.05
+    assert min(excitation.margins.values()) >= 0.05
+    assert excitation.improved, excitation.message
     q, qd, qdd = ex.fourier_series(
         excitation.coefficients, excitation.period, excitation.t + excitation.period
     )
@@ -331,3 +336,17 @@ def test_jittered_gappy_quantized_record_identifies_as_well_as_the_clean_one(
     np.testing.assert_allclose(
         identified_from_record.robot.drive.coulomb, true_robot.drive.coulomb, rtol=0.10
     )
+
+
+def test_excitation_without_iterations_says_it_returns_its_start():
+    exc = ex.design_excitation(NOMINAL, period=8.0, harmonics=3, maxiter=0)
+    assert not exc.improved and 'no design better than the start' in exc.message
+    assert min(exc.margins.values()) >= 0.05
+
+
+def test_excitation_margins_hold_on_a_grid_finer_than_the_optimization_one():
+    """The optimization checks 120 samples a period; the design is brought inside on its own."""
+    exc = ex.design_excitation(NOMINAL, period=8.0, harmonics=3, dt=0.001, margin=0.1, maxiter=5)
+    m = ex.excitation_margins(NOMINAL, exc.q, exc.qd, exc.qdd)
+    assert len(exc.t) == 8000 and np.min(m) >= 0.1
+    assert min(exc.margins.values()) >= 0.1

@@ -67,7 +67,15 @@ def cmd_excite(args):
         except TimeoutError as err:
             print(f'pt1300 excite: {err}', file=sys.stderr)
             return 1
-    report = {'condition': exc.condition, 'margins': margins, 'samples': len(t)}
+    if not exc.improved:
+        print(f'warning: {exc.message}', file=sys.stderr)
+    report = {
+        'condition': exc.condition,
+        'margins': margins,
+        'samples': len(t),
+        'improved': exc.improved,
+        'message': exc.message,
+    }
     if start is not None:
         report.update(fade=fade, duration=float(t[-1]), start=start.tolist())
     if args.send:

@@ -9,7 +9,10 @@ measurements can be averaged over periods and a trajectory can be repeated witho
 coefficients minimize the condition number of the base regressor (unit-norm columns, so units
 do not weigh in) on the sampled period, inside the position, velocity, acceleration, elbow
 (``q3 - q2``) and joint torque limits of the nominal model (drive train included), each with a
-relative margin. scipy's SLSQP does the constrained minimization (imported here only).
+relative margin. scipy's SLSQP does the constrained minimization (imported here only) on a
+coarse grid; every iterate is a candidate, brought inside the limits on the returned grid by
+scaling its amplitudes about its centre, and the best of them by the returned grid's own
+condition number is the design (SLSQP's iterates need not be feasible, nor its last one).
 """
 
 from __future__ import annotations
@@ -31,8 +34,10 @@ class Excitation(NamedTuple):
 
     ``coefficients`` are ``(q0 (4,), a (4, N), b (4, N))`` of :func:`fourier_series`;
     ``condition`` the condition number of the base regressor on the samples; ``margins`` the
-    smallest relative margin to each limit kind (position, velocity, acceleration, elbow,
-    torque), >= 0 when every sample is inside.
+    smallest relative margin of these samples to each limit kind (position, velocity,
+    acceleration, elbow, torque), never below the margin asked for. ``improved`` is False when
+    the optimization found nothing clearly better than its (feasible) start, which is then what
+    is returned; ``message`` says what was found, in words.
     """
 
     t: np.ndarray
@@ -43,6 +48,8 @@ class Excitation(NamedTuple):
     coefficients: tuple
     condition: float
     margins: dict
+    improved: bool
+    message: str
 
 
 def fourier_series(
@@ -129,6 +136,14 @@ def _condition(robot, base, q, qd, qdd):
     return float(np.sqrt(ev[-1] / max(ev[0], 1e-300 * ev[-1])))
 
 
+# A design counts as improved when its condition number is below this fraction of the start's
+# (smaller gains are within what the returned grid alone moves it by)
+_IMPROVED = 0.99
+# How far past the asked margin (relative to a limit) the amplitude scale that brings a
+# candidate inside aims, so that the exact check after it is never decided by rounding
+_INSIDE = 1e-6
+
+
 def design_excitation(
     robot: Robot,
     period: float = 10.0,
@@ -145,6 +160,14 @@ def design_excitation(
 ) -> Excitation:
     """Design a periodic excitation minimizing the base regressor's condition number.
 
+    SLSQP minimizes the condition number on ``samples`` points per period, within the limits
+    there. Its iterates are not always feasible, and it may end far outside the limits when it
+    runs out of iterations, so every iterate (and the start) is a candidate: its amplitudes
+    about its centre ``q0`` are scaled down until every sample of the returned grid (spacing
+    ``dt``) keeps ``margin`` to every limit (positions, rates and the elbow shrink linearly with
+    the scale; the torque is checked), and the candidate with the smallest condition number on
+    the returned grid is the design.
+
     Parameters
     ----------
     robot : Robot
@@ -154,7 +177,8 @@ def design_excitation(
     harmonics : int
         N, harmonics per joint (4 (2N + 1) coefficients).
     dt : float
-        Sample spacing of the returned period, s.
+        Sample spacing of the returned period, s: the design's limits and condition number are
+        those of these samples.
     payload_mass : float
         The mass held during the measurement, kg (torque limit).
     max_acceleration : float or array_like (4,)
@@ -169,27 +193,36 @@ def design_excitation(
     maxiter : int
         SLSQP iterations per start.
     restarts : int
-        Random starts (the best is kept).
+        Random starts (the best design over all is kept).
     friction : bool
         Include the friction columns in the base regressor.
 
     Returns
     -------
     Excitation
+        ``improved`` is False, and ``message`` says so, when no candidate has a condition number
+        clearly below the start's; the (feasible) start is returned then.
+
+    Raises
+    ------
+    ValueError
+        Bad arguments, or no random start fits inside the limits with ``margin``.
     """
     from scipy.optimize import minimize
 
     from .identification import base_parameters, unknown_columns
 
-    if period <= 0.0 or harmonics < 1 or dt <= 0.0:
+    if period <= 0.0 or harmonics < 1 or dt <= 0.0 or restarts < 1:
         raise ValueError(
-            f'expected period > 0 s, harmonics >= 1, dt > 0 s; got {period}, {harmonics}, {dt}'
+            f'expected period > 0 s, harmonics >= 1, dt > 0 s, restarts >= 1; got '
+            f'{period}, {harmonics}, {dt}, {restarts}'
         )
     base = base_parameters(robot, unknown_columns(robot, friction), seed=seed)
     L = _limits(robot, max_acceleration)
     rng = np.random.default_rng(seed)
     N = int(harmonics)
     ts = np.arange(samples) * period / samples
+    t = np.arange(int(round(period / dt))) * dt  # the returned grid
     centre = 0.5 * (L['lower'] + L['upper'])
     elbow_mid = 0.5 * (L['elbow'][0] + L['elbow'][1])
     centre[2] = np.clip(centre[1] + elbow_mid, L['lower'][2], L['upper'][2])
@@ -232,30 +265,104 @@ def design_excitation(
             x[4:] *= 0.9
         return None
 
-    best = None
-    for attempt in range(4):
+    def scaled(x, s):
+        y = x.copy()
+        y[4:] *= s
+        return y
+
+    def inside(x):
+        return (
+            np.min(
+                excitation_margins(
+                    robot, *fourier_series(unpack(x), period, t), payload_mass, max_acceleration
+                )
+            )
+            >= margin
+        )
+
+    def brought_inside(x):
+        # x with its amplitudes scaled by the largest s in [0, 1] found for which the returned
+        # grid keeps the margin; None when not even its centre (s = 0) does
+        if inside(x):
+            return x
+        # position, velocity, acceleration and elbow margins are affine in s: c + s (m1 - c)
+        rest = np.zeros((1, 4))
+        c = excitation_margins(
+            robot, x[None, :4], rest, rest, payload_mass, max_acceleration, torque=False
+        )
+        d = (
+            excitation_margins(
+                robot,
+                *fourier_series(unpack(x), period, t),
+                payload_mass,
+                max_acceleration,
+                torque=False,
+            )
+            - c
+        )
+        with np.errstate(divide='ignore', invalid='ignore'):
+            bound = np.where(d < 0.0, (margin + _INSIDE - c) / d, np.inf)
+        hi = float(np.clip(np.min(bound), 0.0, 1.0))
+        if inside(scaled(x, hi)):
+            return scaled(x, hi)
+        if not inside(scaled(x, 0.0)):
+            return None
+        lo = 0.0  # the torque binds, not monotone in s: bisection, lo always checked inside
+        for _ in range(20):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if inside(scaled(x, mid)) else (lo, mid)
+        return scaled(x, lo)
+
+    # SLSQP: one dense QP per iteration suits a few dozen unknowns under thousands of smooth
+    # constraints; that its iterates may leave the limits is what the candidates below absorb
+    starts, iterates = [], []
+    for _ in range(4 * restarts):
         x0 = fill(np.concatenate([centre, rng.normal(size=8 * N)]))
         if x0 is None:
             continue
+        starts.append(x0)
         res = minimize(
             objective,
             x0,
             method='SLSQP',
             constraints=[{'type': 'ineq', 'fun': constraints}],
+            callback=lambda xk: iterates.append(np.array(xk, dtype=float)),
             options={'maxiter': maxiter, 'ftol': 1e-6},
         )
-        x = res.x if np.min(constraints(res.x)) >= -1e-9 else x0
-        if best is None or objective(x) < best[0]:
-            best = (objective(x), x)
-        if attempt + 1 >= restarts:
+        iterates.append(np.asarray(res.x, dtype=float))
+        if len(starts) == restarts:
             break
-    x = best[1]
-    t = np.arange(int(round(period / dt))) * dt
+    candidates = {x.tobytes(): x for x in starts + iterates}
+
+    def design(x):  # (condition on the returned grid, coefficients) of x brought inside
+        y = brought_inside(x)
+        if y is None:
+            return None
+        return _condition(robot, base, *fourier_series(unpack(y), period, t)), y
+
+    scored = {key: design(x) for key, x in candidates.items()}
+    from_starts = [scored[x.tobytes()] for x in starts if scored[x.tobytes()] is not None]
+    if not from_starts:
+        raise ValueError(
+            f'no random start fits inside the limits with a margin of {margin:g} '
+            f'(period {period:g} s, {N} harmonics, payload {payload_mass:g} kg)'
+        )
+    condition, x = min((s for s in scored.values() if s is not None), key=lambda s: s[0])
+    start = min(s[0] for s in from_starts)
+    improved = condition < _IMPROVED * start
+    if improved:
+        message = f'condition number {condition:.4g}, from {start:.4g} at the start'
+    else:
+        message = (
+            f'no design better than the start found ({maxiter} SLSQP iterations, '
+            f"{len(starts)} start(s)): condition number {condition:.4g}, the start's "
+            f'{start:.4g}; more iterations, restarts or another seed may find one'
+        )
     q, qd, qdd = fourier_series(unpack(x), period, t)
     m = excitation_margins(robot, q, qd, qdd, payload_mass, max_acceleration)
     margins = {k: float(np.min(m[:, s])) for k, s in _KINDS}
     return Excitation(
-        t, q, qd, qdd, float(period), unpack(x), float(_condition(robot, base, q, qd, qdd)), margins
+        t, q, qd, qdd, float(period), unpack(x), float(condition), margins, bool(improved), message
     )
 
 
