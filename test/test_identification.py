@@ -238,12 +238,24 @@ def test_base_regressor_reproduces_the_dependent_columns_on_new_states():
     q, qd, qdd = idf._random_states(NOMINAL, 50, rng)
     Y = reg.regressor(NOMINAL, q, qd, qdd)[..., base.columns].reshape(-1, len(base.columns))
     Yi, Yd = Y[:, base.independent], Y[:, base.dependent]
-    assert np.max(np.abs(Yi @ base.beta - Yd)) <= 1e-9 * np.max(np.abs(Y))
+    # each to 1e-9 of its own size (column norms span seven decades: masses to rotor inertias)
+    residual = np.linalg.norm(Yi @ base.beta - Yd, axis=0)
+    assert np.all(residual <= 1e-9 * np.linalg.norm(Yd, axis=0)), residual
     # and tau = Y_base pi_base for the robot's own parameters
     pi = reg.standard_parameters(NOMINAL)[base.columns]
     np.testing.assert_allclose(
         Yi @ (base.matrix() @ pi), Y @ pi, rtol=1e-9, atol=1e-9 * np.max(np.abs(Y @ pi))
     )
+
+
+@pytest.mark.parametrize('columns', ['identified', 'all'])
+def test_base_parameters_are_the_geometry_s_not_the_random_states(columns):
+    """Other random states give the same regrouping: no coefficient is rounding."""
+    cols = None if columns == 'identified' else np.arange(len(reg.parameter_names(NOMINAL)))
+    first, *others = (idf.base_parameters(NOMINAL, cols, seed=seed) for seed in (0, 1, 2))
+    for other in others:
+        assert other.describe() == first.describe()
+        np.testing.assert_allclose(other.beta, first.beta, rtol=1e-9, atol=0.0)
 
 
 def test_payload_and_flange_mass_are_one_base_parameter():

@@ -55,7 +55,9 @@ __all__ = [
 FILTER_ORDER = 4
 # rates from positions: runs of up to this many missing samples are bridged, longer gaps split
 MAX_MISSING = 10
-_RANK_TOL = 1e-9  # |R_ii| / |R_00| below this: a dependent column (exact zeros are ~1e-15)
+# |R_ii| / |R_00| below this: a dependent column (measured: dependent ones ~3e-15, independent
+# ones >= 1e-2); a regrouping coefficient below it, with unit-norm columns, is rounding too
+_RANK_TOL = 1e-9
 _ZERO_COLUMN = 1e-12  # column norm relative to the largest: the parameter has no effect at all
 _NOISE_FLOOR = 1e-4  # smallest per-joint noise estimate, relative to the RMS torque
 
@@ -93,9 +95,10 @@ class BaseParameters(NamedTuple):
         for i, k in enumerate(self.independent):
             terms = [self.names[self.columns[k]]]
             for c, d in zip(self.beta[i], self.dependent):
-                if abs(c) > 1e-9:
+                if c != 0.0:  # base_parameters zeroes what is rounding
                     sign = '+' if c > 0 else '-'
-                    mag = '' if abs(abs(c) - 1.0) < 1e-12 else f'{abs(c):.{digits}g} '
+                    mag = f'{abs(c):.{digits}g}'
+                    mag = '' if mag == '1' else mag + ' '
                     terms.append(f'{sign} {mag}{self.names[self.columns[d]]}')
             lines.append(' '.join(terms))
         return lines
@@ -152,8 +155,13 @@ def base_parameters(
     keep = diag > _RANK_TOL * np.max(diag)
     independent = np.sort(order[keep])
     dependent = np.concatenate([np.sort(order[~keep]), np.flatnonzero(~live)])
-    beta = np.linalg.lstsq(W[:, independent], W[:, dependent], rcond=None)[0]
-    beta[np.abs(beta) < 1e-10] = 0.0
+    # solved with unit-norm columns: the raw norms span seven decades (masses to rotor inertias),
+    # and a raw solve leaves rounding of up to 4e-8 in coefficients that are zero
+    unit_i = norms[independent]
+    unit_d = np.where(live[dependent], norms[dependent], 1.0)
+    beta = np.linalg.lstsq(W[:, independent] / unit_i, W[:, dependent] / unit_d, rcond=None)[0]
+    beta[np.abs(beta) < _RANK_TOL] = 0.0  # rounding is ~1e-12 here, a real coefficient >= 0.1
+    beta *= unit_d / unit_i[:, None]
     return BaseParameters(names, columns, independent, dependent, beta, dead)
 
 
