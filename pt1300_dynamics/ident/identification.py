@@ -615,7 +615,10 @@ def _consistent_fit(A, b, pi0, scale, prior_weight, nb):
         problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-6, tol_gap_rel=1e-6)
     if x.value is None or problem.status not in ('optimal', 'optimal_inaccurate'):
         raise RuntimeError(f'physically consistent fit failed: solver status {problem.status}')
-    return np.asarray(x.value, dtype=float), f'Clarabel: {problem.status}'
+    pi = np.asarray(x.value, dtype=float)
+    # the drive's >= 0 holds to the solver's tolerance only, and load_robot checks it exactly
+    pi[10 * nb :] = np.maximum(pi[10 * nb :], 0.0)
+    return pi, f'Clarabel: {problem.status}'
 
 
 def _prior_scale(pi0, nb):
