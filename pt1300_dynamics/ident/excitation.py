@@ -97,6 +97,11 @@ def excitation_margins(
     from ..core.drive import drive_torques
 
     L = _limits(robot, max_acceleration)
+    tau = drive_torques(robot, q, qd, qdd, payload_mass=payload_mass).total if torque else None
+    return _relative_margins(L, q, qd, qdd, tau)
+
+
+def _relative_margins(L, q, qd, qdd, tau):
     span = L['upper'] - L['lower']
     elbow = q[:, 2] - q[:, 1]
     e_span = L['elbow'][1] - L['elbow'][0]
@@ -110,8 +115,7 @@ def excitation_margins(
         ((elbow - L['elbow'][0]) / e_span)[:, None],
         ((L['elbow'][1] - elbow) / e_span)[:, None],
     ]
-    if torque:
-        tau = drive_torques(robot, q, qd, qdd, payload_mass=payload_mass).total
+    if tau is not None:
         parts += [1.0 - tau / L['effort'], 1.0 + tau / L['effort']]
     return np.concatenate(parts, axis=1)
 
@@ -126,7 +130,11 @@ _KINDS = (
 
 
 def _condition(robot, base, q, qd, qdd):
-    Y = reg.regressor(robot, q, qd, qdd)[..., base.columns][..., base.independent]
+    return _condition_of(reg.regressor(robot, q, qd, qdd), base)
+
+
+def _condition_of(Y, base):
+    Y = Y[..., base.columns][..., base.independent]
     A = Y.reshape(-1, Y.shape[-1])
     # einsum, not BLAS: this Gram is above OpenBLAS's threading threshold, whose thread hand-off
     # costs ~100x the product on a loaded 2-core machine (and SLSQP asks for it ~50x an iteration)
@@ -233,13 +241,25 @@ def design_excitation(
     def states(x):
         return fourier_series(unpack(x), period, ts)
 
+    pi = reg.standard_parameters(robot, payload_mass)  # Y @ pi: the torques of drive_torques
+    memo = {}
+
+    def evaluated(x):  # SLSQP asks the objective and the constraints at the same points
+        key = x.tobytes()
+        if key not in memo:
+            if len(memo) >= 256:
+                memo.clear()
+            q, qd, qdd = states(x)
+            Y = reg.regressor(robot, q, qd, qdd)
+            memo[key] = (q, qd, qdd, np.log(_condition_of(Y, base)), Y @ pi)
+        return memo[key]
+
     def objective(x):
-        return np.log(_condition(robot, base, *states(x)))
+        return evaluated(x)[3]
 
     def constraints(x):
-        return (
-            excitation_margins(robot, *states(x), payload_mass, max_acceleration).ravel() - margin
-        )
+        q, qd, qdd, _, tau = evaluated(x)
+        return _relative_margins(L, q, qd, qdd, tau).ravel() - margin
 
     def joint_margin(x, j):  # the limits of joint j alone: position, velocity, acceleration
         q, qd, qdd = states(x)
