@@ -36,8 +36,8 @@ class Excitation(NamedTuple):
     ``condition`` the condition number of the base regressor on the samples; ``margins`` the
     smallest relative margin of these samples to each limit kind (position, velocity,
     acceleration, elbow, torque), never below the margin asked for. ``improved`` is False when
-    the optimization found nothing clearly better than its (feasible) start, which is then what
-    is returned; ``message`` says what was found, in words.
+    the optimization found nothing clearly (1 %) better than its feasible start, so that the
+    design is the start or as good as it; ``message`` says what was found, in words.
     """
 
     t: np.ndarray
@@ -209,7 +209,7 @@ def design_excitation(
     -------
     Excitation
         ``improved`` is False, and ``message`` says so, when no candidate has a condition number
-        clearly below the start's; the (feasible) start is returned then.
+        clearly (1 %) below the start's: the design is then the start or as good as it.
 
     Raises
     ------
