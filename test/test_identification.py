@@ -86,7 +86,8 @@ def true_robot(tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def excitation():
-    return ex.design_excitation(NOMINAL, period=10.0, harmonics=5, dt=1.0 / FS, maxiter=15)
+    # what `pt1300 excite --period 10 --harmonics 5` designs (its defaults are these)
+    return ex.design_excitation(NOMINAL, period=10.0, harmonics=5, dt=1.0 / FS)
 
 
 @pytest.fixture(scope='module')
@@ -143,10 +144,22 @@ def test_identified_model_predicts_held_out_motion_within_1_percent(
     assert max(np.max(v) for v in nominal.values()) > 3.0, nominal
 
 
-def test_identified_friction_within_10_percent(identified, true_robot):
-    got, want = identified.robot.drive, true_robot.drive
-    np.testing.assert_allclose(got.viscous, want.viscous, rtol=0.10)
-    np.testing.assert_allclose(got.coulomb, want.coulomb, rtol=0.10)
+def check_friction(result, true_robot):
+    """Each friction coefficient is identified to 10 % (one standard error) and its estimate is
+    within 4 standard errors of the truth: a claim about the data, not about one noise draw
+    (joints 1-2's viscous standard errors are 4-5.5 %, so 10 % of error would be ~2 of them)."""
+    names = [result.base.names[result.base.columns[k]] for k in result.base.independent]
+    for kind in ('viscous', 'coulomb'):
+        got, want = getattr(result.robot.drive, kind), getattr(true_robot.drive, kind)
+        sigma = np.array(
+            [result.std_error[names.index(f'drive.{kind}.{n}')] for n in NOMINAL.joint_names]
+        )
+        assert np.all(sigma <= 0.10 * want), (kind, sigma / want)
+        assert np.all(np.abs(got - want) <= 4.0 * sigma), (kind, (got - want) / sigma)
+
+
+def test_identified_friction_within_4_standard_errors(identified, true_robot):
+    check_friction(identified, true_robot)
 
 
 def test_model_without_friction_visibly_fails(samples, true_robot):
@@ -162,12 +175,7 @@ def test_positions_only_data_identifies_through_the_filter(identified_from_posit
         worst = check_prediction(identified_from_positions.robot, true_robot, payload_mass)
         for name, per_joint in worst.items():
             assert np.all(per_joint <= 1.0), (name, payload_mass, per_joint)
-    np.testing.assert_allclose(
-        identified_from_positions.robot.drive.viscous, true_robot.drive.viscous, rtol=0.10
-    )
-    np.testing.assert_allclose(
-        identified_from_positions.robot.drive.coulomb, true_robot.drive.coulomb, rtol=0.10
-    )
+    check_friction(identified_from_positions, true_robot)
 
 
 def test_identified_parameters_are_physically_consistent(identified):
@@ -237,12 +245,24 @@ def test_base_regressor_reproduces_the_dependent_columns_on_new_states():
     q, qd, qdd = idf._random_states(NOMINAL, 50, rng)
     Y = reg.regressor(NOMINAL, q, qd, qdd)[..., base.columns].reshape(-1, len(base.columns))
     Yi, Yd = Y[:, base.independent], Y[:, base.dependent]
-    assert np.max(np.abs(Yi @ base.beta - Yd)) <= 1e-9 * np.max(np.abs(Y))
+    # each to 1e-9 of its own size (column norms span seven decades: masses to rotor inertias)
+    residual = np.linalg.norm(Yi @ base.beta - Yd, axis=0)
+    assert np.all(residual <= 1e-9 * np.linalg.norm(Yd, axis=0)), residual
     # and tau = Y_base pi_base for the robot's own parameters
     pi = reg.standard_parameters(NOMINAL)[base.columns]
     np.testing.assert_allclose(
         Yi @ (base.matrix() @ pi), Y @ pi, rtol=1e-9, atol=1e-9 * np.max(np.abs(Y @ pi))
     )
+
+
+@pytest.mark.parametrize('columns', ['identified', 'all'])
+def test_base_parameters_are_the_geometry_s_not_the_random_states(columns):
+    """Other random states give the same regrouping: no coefficient is rounding."""
+    cols = None if columns == 'identified' else np.arange(len(reg.parameter_names(NOMINAL)))
+    first, *others = (idf.base_parameters(NOMINAL, cols, seed=seed) for seed in (0, 1, 2))
+    for other in others:
+        assert other.describe() == first.describe()
+        np.testing.assert_allclose(other.beta, first.beta, rtol=1e-9, atol=0.0)
 
 
 def test_payload_and_flange_mass_are_one_base_parameter():
@@ -276,7 +296,11 @@ def test_reader_names_the_missing_columns(tmp_path):
 
 
 def test_excitation_stays_inside_every_limit(excitation):
-    assert min(excitation.margins.values()) >= 0.0
+    # on every returned sample, with the margin asked for (5 %), recomputed from the samples
+    m = ex.excitation_margins(NOMINAL, excitation.q, excitation.qd, excitation.qdd)
+    assert np.min(m) >= 0.05
+    assert min(excitation.margins.values()) >= 0.05
+    assert excitation.improved, excitation.message
     q, qd, qdd = ex.fourier_series(
         excitation.coefficients, excitation.period, excitation.t + excitation.period
     )
@@ -325,9 +349,18 @@ def test_jittered_gappy_quantized_record_identifies_as_well_as_the_clean_one(
             assert np.all(per_joint <= 1.0), (name, payload_mass, per_joint)
             # the same noise on 97 % of the samples: within a tenth of a point of the clean fit
             assert np.all(per_joint <= clean[name] + 0.1), (name, payload_mass, per_joint)
-    np.testing.assert_allclose(
-        identified_from_record.robot.drive.viscous, true_robot.drive.viscous, rtol=0.10
-    )
-    np.testing.assert_allclose(
-        identified_from_record.robot.drive.coulomb, true_robot.drive.coulomb, rtol=0.10
-    )
+    check_friction(identified_from_record, true_robot)
+
+
+def test_excitation_without_iterations_says_it_returns_its_start():
+    exc = ex.design_excitation(NOMINAL, period=8.0, harmonics=3, maxiter=0)
+    assert not exc.improved and 'no design better than the start' in exc.message
+    assert min(exc.margins.values()) >= 0.05
+
+
+def test_excitation_margins_hold_on_a_grid_finer_than_the_optimization_one():
+    """The optimization checks 120 samples a period; the design is brought inside on its own."""
+    exc = ex.design_excitation(NOMINAL, period=8.0, harmonics=3, dt=0.001, margin=0.1, maxiter=5)
+    m = ex.excitation_margins(NOMINAL, exc.q, exc.qd, exc.qdd)
+    assert len(exc.t) == 8000 and np.min(m) >= 0.1
+    assert min(exc.margins.values()) >= 0.1
