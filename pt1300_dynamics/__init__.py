@@ -42,6 +42,8 @@ from .core.kinematics import (
     jacobian_dot,
     joint_acceleration,
     joint_velocity,
+    tool0_quaternion,
+    tool0_yaw,
 )
 from .core.loads import (
     BearingLoads,
@@ -129,7 +131,8 @@ __all__ = [
     'plan_linear_move',
     'robot_urdf',
     'sample_times',
-    # issue 13: constraint loads and the full payload
+    'tool0_quaternion',
+    'tool0_yaw',
     'BearingLoads',
     'JointLoads',
     'Payload',

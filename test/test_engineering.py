@@ -7,6 +7,7 @@ import pytest
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.cli import main
+from pt1300_dynamics.core.drive import drive_torques
 from pt1300_dynamics.design import engineering as eng
 
 ROBOT = pt.load_robot()
@@ -29,7 +30,7 @@ def states(seed, n=100):
 
 def test_drive_is_off_by_default_rigid_results_unchanged():
     q, qd, qdd = states(1)
-    eff = eng.drive_torques(ROBOT, q, qd, qdd)
+    eff = drive_torques(ROBOT, q, qd, qdd)
     rigid = pt.inverse_dynamics(ROBOT, q, qd, qdd)
     np.testing.assert_array_equal(eff.rigid.total, rigid.total)
     np.testing.assert_allclose(
@@ -39,7 +40,7 @@ def test_drive_is_off_by_default_rigid_results_unchanged():
 
 def test_motor_side_is_joint_side_over_ratio_plus_rotor_terms():
     q, qd, qdd = states(2)
-    eff = eng.drive_torques(ROBOT, q, qd, qdd)
+    eff = drive_torques(ROBOT, q, qd, qdd)
     N = DRIVE.gear_ratio
     expect = (eff.rigid.total + eff.friction) / N + DRIVE.rotor_inertia * N * qdd
     np.testing.assert_allclose(eff.motor, expect, rtol=1e-12, atol=1e-12)
@@ -49,7 +50,7 @@ def test_motor_side_is_joint_side_over_ratio_plus_rotor_terms():
 def test_power_in_equals_power_out_plus_friction_loss():
     """tau_m w_m = d/dt (E_arm + E_rotors) + friction loss, and the loss is never negative."""
     q, qd, qdd = states(3)
-    eff = eng.drive_torques(ROBOT, q, qd, qdd)
+    eff = drive_torques(ROBOT, q, qd, qdd)
     power_in = np.sum(eff.motor * eff.motor_speed, axis=-1)
 
     def stored(q, qd):
@@ -71,14 +72,14 @@ def test_power_in_equals_power_out_plus_friction_loss():
 def test_friction_is_continuous_through_zero_speed():
     q = np.tile([0.0, 1.2, -0.4, 0.0], (3, 1))
     qd = np.array([[-1e-9] * 4, [0.0] * 4, [1e-9] * 4])
-    f = eng.drive_torques(ROBOT, q, qd, np.zeros_like(q)).friction
+    f = drive_torques(ROBOT, q, qd, np.zeros_like(q)).friction
     assert np.max(np.abs(f)) < 1e-4
 
 
 def test_motor_sizing_figures_from_the_torques():
     traj = pt.plan_linear_move(ROBOT, START, GOAL, 1.0, dt=0.002)
     s = eng.motor_sizing(ROBOT, traj.t, traj.q, traj.qd, traj.qdd)
-    eff = eng.drive_torques(ROBOT, traj.q, traj.qd, traj.qdd)
+    eff = drive_torques(ROBOT, traj.q, traj.qd, traj.qdd)
     np.testing.assert_allclose(s.peak_torque_motor, np.max(np.abs(eff.motor), axis=0))
     np.testing.assert_allclose(
         s.margin_motor_peak, 1 - s.peak_torque_motor / DRIVE.motor_peak_torque
@@ -127,7 +128,7 @@ def test_fastest_duration_touches_a_limit_and_shorter_violates(drive, payload):
     def worst(T):
         traj = pt.linear_move_at(ROBOT, START, GOAL, T, samples * T, check_limits=False)
         tau = (
-            eng.drive_torques(ROBOT, traj.q, traj.qd, traj.qdd, payload).total
+            drive_torques(ROBOT, traj.q, traj.qd, traj.qdd, payload).total
             if drive
             else pt.inverse_dynamics(ROBOT, traj.q, traj.qd, traj.qdd, payload).total
         )
@@ -190,7 +191,7 @@ def test_robot_without_drive_section_says_so(tmp_path):
     path.write_text(yaml.safe_dump(raw))
     robot = pt.load_robot(path)
     with pytest.raises(ValueError, match='no `drive:` section'):
-        eng.drive_torques(robot, np.zeros(4), np.zeros(4), np.zeros(4))
+        drive_torques(robot, np.zeros(4), np.zeros(4), np.zeros(4))
 
 
 def test_recorded_trajectory_csv_round_trip(tmp_path, capsys):
@@ -304,5 +305,5 @@ def test_cli_engineering_subcommands(capsys, tmp_path):
         == 0
     )
     out = json.loads(capsys.readouterr().out)
-    expect = eng.drive_torques(ROBOT, [0, 1.3, -0.8, 0], [0, 0.5, 0, 0], np.zeros(4))
+    expect = drive_torques(ROBOT, [0, 1.3, -0.8, 0], [0, 0.5, 0, 0], np.zeros(4))
     np.testing.assert_allclose(out['motor'], expect.motor)

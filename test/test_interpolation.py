@@ -188,3 +188,50 @@ def test_planner_points_as_sent_leave_jtc_effort_off_by_more_than_a_percent():
     for name in ('paper at 0.1 s', 'swing at 0.1 s'):
         err = _jtc_error(robot, trajectories[name], period=0.0)  # no resampling
         assert np.max(err.relative) > 1e-2, (name, err.relative)
+
+
+def test_clamped_spline_is_exact_on_a_cubic_with_its_end_slopes():
+    t = np.sort(np.random.default_rng(3).uniform(0.0, 2.0, 9))
+    c = np.array([[0.3, -1.0], [1.2, 0.4], [-0.7, 2.0], [0.25, -0.5]])  # y = sum c_k t^k
+    y = np.stack([np.polyval(c[::-1, j], t) for j in range(2)], axis=1)
+    dc = c[1:] * np.arange(1, 4)[:, None]
+    dy_true = np.stack([np.polyval(dc[::-1, j], t) for j in range(2)], axis=1)
+    ddc = dc[1:] * np.arange(1, 3)[:, None]
+    ddy_true = np.stack([np.polyval(ddc[::-1, j], t) for j in range(2)], axis=1)
+    dy, ddy = spline_derivatives(t, y, end_slopes=(dy_true[0], dy_true[-1]))
+    np.testing.assert_allclose(dy, dy_true, atol=1e-10)
+    np.testing.assert_allclose(ddy, ddy_true, atol=1e-9)
+
+
+def test_positions_only_completed_at_rest_start_and_end_at_rest_and_play_c2():
+    t = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    q = np.outer(0.5 - 0.5 * np.cos(np.pi * t / 0.6), [1.0, -0.5, 0.25, 2.0])
+    qd, qdd = fill_rates(t, q, at_rest=True)
+    np.testing.assert_array_equal(qd[[0, -1]], 0.0)
+    np.testing.assert_array_equal(qdd[[0, -1]], 0.0)
+    # the natural spline (the default) does not end at rest on the same points
+    assert np.max(np.abs(fill_rates(t, q)[0][-1])) > 1e-3
+    # the quintic playback through the completed knots: positions kept, rates continuous
+    eps = 1e-9
+    for tk in t[1:-1]:
+        before = sample_quintic(t, q, qd, qdd, np.array([tk - eps]))
+        after = sample_quintic(t, q, qd, qdd, np.array([tk + eps]))
+        for b, a in zip(before, after):
+            np.testing.assert_allclose(a, b, atol=1e-6)
+    # and close to the smooth motion it samples (the clamped spline interpolates it)
+    mid = sample_quintic(t, q, qd, qdd, np.array([0.25]))[0]
+    np.testing.assert_allclose(
+        mid[0],
+        np.outer(0.5 - 0.5 * np.cos(np.pi * 0.25 / 0.6), [1.0, -0.5, 0.25, 2.0])[0],
+        atol=2e-3,
+    )
+
+
+def test_velocities_given_ending_at_rest_get_zero_end_acceleration_at_rest():
+    t = np.array([0.0, 0.2, 0.4, 0.6])
+    q = np.zeros((4, 4))
+    qd = np.array([[0.0] * 4, [0.5] * 4, [0.5] * 4, [0.0] * 4])
+    _, qdd = fill_rates(t, q, qd, at_rest=True)
+    np.testing.assert_array_equal(qdd[[0, -1]], 0.0)
+    _, natural = fill_rates(t, q, qd)
+    assert np.max(np.abs(natural[-1])) > 0.1

@@ -210,3 +210,24 @@ def test_singularities_are_reported():
     q3 = -np.arccos(-(G.l0 + G.l3 + G.l1 * np.cos(q2)) / G.l2)
     _, sing = pt.joint_velocity(ROBOT, [0.0, q2, q3, 0.0], np.ones(4))
     assert sing
+
+
+def test_tool0_orientation_round_trips_and_a_z_up_frame_is_tilted_by_pi():
+    yaw = np.random.default_rng(5).uniform(-np.pi, np.pi, 200)
+    quat = pt.tool0_quaternion(yaw)
+    np.testing.assert_allclose(np.linalg.norm(quat, axis=-1), 1.0, rtol=1e-15)
+    got, tilt = pt.tool0_yaw(quat)
+    np.testing.assert_allclose(got, yaw, atol=1e-14)
+    np.testing.assert_allclose(tilt, 0.0, atol=1e-7)
+    got_neg, _ = pt.tool0_yaw(-3.0 * quat)  # the same rotation, any norm
+    np.testing.assert_allclose(got_neg, yaw, atol=1e-14)
+    half = 0.5 * yaw  # the z-up tool frame Rz(yaw): its z axis points the other way
+    z_up = np.stack([0 * yaw, 0 * yaw, np.sin(half), np.cos(half)], axis=-1)
+    np.testing.assert_allclose(pt.tool0_yaw(z_up)[1], np.pi, atol=1e-7)
+    # tilt = the angle between the frame's z axis and straight down, for any rotation
+    rng = np.random.default_rng(6)
+    for u in rng.normal(size=(50, 4)):
+        x, y, z, w = u / np.linalg.norm(u)
+        z_axis = [2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)]
+        want = np.arccos(np.clip(-z_axis[2], -1.0, 1.0))
+        np.testing.assert_allclose(pt.tool0_yaw(u)[1], want, atol=1e-7)

@@ -75,6 +75,13 @@ def test_tool0_is_forward_kinematics(robots, model):
         rot.append(data.oMf[frame].rotation.copy())
     assert np.max(np.abs(np.array(pos) - fk[:, :3])) <= 1e-12
     assert np.max(np.abs(np.array(rot) - linkage._rot_z(fk[:, 3]) @ TOOL0_ROTATION)) <= 1e-12
+    # the node's pose is this frame, as TF has it: tool0_quaternion of the FK yaw
+    quat = np.array([pin.Quaternion(R).coeffs() for R in rot])  # (x, y, z, w)
+    want = pt.tool0_quaternion(fk[:, 3])
+    assert np.max(np.abs(np.abs(np.sum(quat * want, axis=1)) - 1.0)) <= 1e-12
+    yaw, tilt = pt.tool0_yaw(quat)
+    assert np.max(np.abs(np.angle(np.exp(1j * (yaw - fk[:, 3]))))) <= 1e-12
+    assert np.max(tilt) <= 1e-6
 
 
 @pytest.mark.parametrize('model', MODELS)

@@ -38,18 +38,25 @@ class JointPoints(NamedTuple):
     qdd: np.ndarray | None  # (n, 4) rad/s^2
 
 
-def spline_derivatives(t: npt.ArrayLike, y: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """First and second derivatives at the knots of the natural cubic spline through ``y(t)``.
+def spline_derivatives(
+    t: npt.ArrayLike, y: npt.ArrayLike, end_slopes: tuple | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """First and second derivatives at the knots of the cubic spline through ``y(t)``.
+
+    The natural spline (zero curvature at both ends), or with ``end_slopes`` the clamped one
+    (the given first derivatives at both ends, e.g. zeros for a trajectory from rest to rest).
 
     Parameters
     ----------
     t : ndarray (n,), strictly increasing
     y : ndarray (n, m)
+    end_slopes : (array_like (m,), array_like (m,)), optional
+        ``dy`` at the first and at the last knot.
 
     Returns
     -------
     dy, ddy : ndarray (n, m)
-        Two points: the straight line (constant slope, zero curvature).
+        Two points, natural: the straight line (constant slope, zero curvature).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -59,11 +66,25 @@ def spline_derivatives(t: npt.ArrayLike, y: npt.ArrayLike) -> tuple[np.ndarray, 
     h = np.diff(t)
     slope = np.diff(y, axis=0) / h[:, None]
     M = np.zeros_like(y)  # second derivatives; natural ends M[0] = M[-1] = 0
-    if n > 2:
+    if end_slopes is not None:
+        v0, v1 = (np.broadcast_to(np.asarray(v, dtype=float), y.shape[1:]) for v in end_slopes)
+        rhs = np.concatenate(
+            [[6.0 * (slope[0] - v0)], 6.0 * (slope[1:] - slope[:-1]), [6.0 * (v1 - slope[-1])]]
+        )
+        # rows 0 and n-1 are the end conditions 2 h0 M0 + h0 M1 = 6 (s0 - v0) and likewise
+        M = _cyclic_reduction(
+            np.concatenate(([0.0], h)),
+            2.0 * np.concatenate(([h[0]], h[:-1] + h[1:], [h[-1]])),
+            np.concatenate((h, [0.0])),
+            rhs.reshape(n, -1),
+        ).reshape(y.shape)
+    elif n > 2:
         M[1:-1] = _solve_spline_system(h, 6.0 * (slope[1:] - slope[:-1]))
     dy = np.empty_like(y)
     dy[:-1] = slope - h[:, None] * (2.0 * M[:-1] + M[1:]) / 6.0
     dy[-1] = slope[-1] + h[-1] * (M[-2] + 2.0 * M[-1]) / 6.0
+    if end_slopes is not None:  # equal up to rounding; exact, as asked (e.g. 0 to be at rest)
+        dy[0], dy[-1] = v0, v1
     return dy, M
 
 
@@ -119,14 +140,23 @@ def _cyclic_reduction(a, d, c, r):
 
 
 def fill_rates(
-    t: np.ndarray, q: np.ndarray, qd: np.ndarray | None = None, qdd: np.ndarray | None = None
+    t: np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray | None = None,
+    qdd: np.ndarray | None = None,
+    at_rest: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Velocities and accelerations at the knots, missing ones from natural cubic splines.
+    """Velocities and accelerations at the knots, missing ones from cubic splines.
 
     No velocities: the first and second derivatives of the spline through the positions (given
-    accelerations are kept). Velocities but no accelerations: the derivative of the spline through
-    the velocities. Given arrays are returned as they are. A single point gets zeros (a stream
-    estimates its rates with :class:`~pt1300_dynamics.control.stream.StreamDifferentiator` instead).
+    accelerations are kept); with ``at_rest`` the spline clamped to zero velocity at both ends,
+    and the accelerations of the two end knots zero, so that the quintic Hermite through the
+    knots (:func:`sample_quintic`, and a joint_trajectory_controller given these rates) starts
+    and ends at rest. Velocities but no accelerations: the derivative of the natural spline
+    through the velocities; with ``at_rest`` the acceleration of an end knot at rest (all
+    velocities zero there) is zero. Given arrays are returned as they are. A single point gets
+    zeros (a stream estimates its rates with
+    :class:`~pt1300_dynamics.control.stream.StreamDifferentiator` instead).
 
     Parameters
     ----------
@@ -136,6 +166,8 @@ def fill_rates(
         Positions, rad.
     qd, qdd : ndarray (n, 4) or None
         Velocities (rad/s) and accelerations (rad/s^2), if known.
+    at_rest : bool
+        Complete missing rates so the trajectory starts and ends at rest (see above).
 
     Returns
     -------
@@ -144,10 +176,18 @@ def fill_rates(
     if len(t) < 2:
         return (np.zeros_like(q) if qd is None else qd, np.zeros_like(q) if qdd is None else qdd)
     if qd is None:
-        qd, curvature = spline_derivatives(t, q)
-        qdd = curvature if qdd is None else qdd
+        zero = np.zeros(np.shape(q)[1:])
+        qd, curvature = spline_derivatives(t, q, end_slopes=(zero, zero) if at_rest else None)
+        if qdd is None:
+            qdd = curvature
+            if at_rest:
+                qdd[[0, -1]] = 0.0
     elif qdd is None:
         qdd, _ = spline_derivatives(t, qd)
+        if at_rest:
+            for end in (0, -1):
+                if not np.any(qd[end]):
+                    qdd[end] = 0.0
     return qd, qdd
 
 

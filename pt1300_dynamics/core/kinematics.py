@@ -26,6 +26,8 @@ __all__ = [
     'joint_velocity',
     'joint_acceleration',
     'check_joint_limits',
+    'tool0_quaternion',
+    'tool0_yaw',
     'as_joint_array',
     'as_rows',
     'broadcast_joint_arrays',
@@ -103,6 +105,49 @@ def forward_kinematics(robot: Robot, q: npt.ArrayLike) -> np.ndarray:
     return np.stack(
         [rho * np.cos(q[..., 0]), rho * np.sin(q[..., 0]), z, q[..., 0] + q[..., 3]], axis=-1
     )
+
+
+def tool0_quaternion(yaw):
+    """Orientation of ``tool0`` in ``base_link`` for a TCP yaw, as TF has it from the URDF.
+
+    ``tool0`` is ``Rz(yaw) @ Ry(pi)`` (``z`` out of the flange, pointing down; ROS-I), so its
+    quaternion is ``(x, y, z, w) = (-sin(yaw / 2), cos(yaw / 2), 0, 0)``.
+
+    Parameters
+    ----------
+    yaw : float or array_like, shape (...)
+        ``q1 + q4`` (the last entry of :func:`forward_kinematics`), rad.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``[x, y, z, w]``.
+    """
+    half = 0.5 * np.asarray(yaw, dtype=float)
+    zero = np.zeros_like(half)
+    return np.stack([-np.sin(half), np.cos(half), zero, zero], axis=-1)
+
+
+def tool0_yaw(quaternion):
+    """TCP yaw (rad) and tilt (rad) of a ``tool0`` orientation ``[x, y, z, w]`` (any norm > 0).
+
+    The inverse of :func:`tool0_quaternion` (``q`` and ``-q`` alike): ``yaw = atan2(-2 x y,
+    y^2 - x^2)``, in (-pi, pi]. ``tilt`` is
+    the angle between the tool's ``z`` axis and straight down: the PT1300 keeps its flange
+    level, so only a tilt of (near) 0 is reachable; a quaternion written for a ``z``-up tool
+    frame has a tilt of pi.
+
+    Returns
+    -------
+    yaw, tilt : ndarray, shape (...)
+        NaN where the quaternion is not finite or has zero norm.
+    """
+    quat = as_joint_array(quaternion, 'quaternion')
+    with np.errstate(invalid='ignore', divide='ignore'):
+        u = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    x, y, z, w = np.moveaxis(u, -1, 0)
+    tilt = 2.0 * np.arcsin(np.minimum(1.0, np.hypot(z, w)))
+    return np.arctan2(-2.0 * x * y, y * y - x * x), tilt
 
 
 class IKResult(NamedTuple):
