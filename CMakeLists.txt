@@ -34,7 +34,20 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 )
 
 # rosidl_generator_py installs the generated pt1300_dynamics/{msg,srv} (and an empty __init__.py)
-# as the Python package of this name; the library's own modules join it there, after it.
+# as the Python package of this name; the library's own modules join it there, after it. A
+# module deleted from the source is removed from an earlier install first, so that nothing
+# imports it from there (the generated msg/ and srv/ stay).
+install(CODE "
+  set(_dst \"\${CMAKE_INSTALL_PREFIX}/${PYTHON_INSTALL_DIR}/${PROJECT_NAME}\")
+  file(GLOB_RECURSE _installed RELATIVE \"\${_dst}\" \"\${_dst}/*.py\")
+  foreach(_f IN LISTS _installed)
+    if(NOT _f MATCHES \"^(msg|srv)/\" AND
+       NOT EXISTS \"${CMAKE_CURRENT_SOURCE_DIR}/${PROJECT_NAME}/\${_f}\")
+      message(STATUS \"Removing (not in the source): \${_dst}/\${_f}\")
+      file(REMOVE \"\${_dst}/\${_f}\")
+    endif()
+  endforeach()
+")
 install(DIRECTORY ${PROJECT_NAME}/ DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}"
   PATTERN "__pycache__" EXCLUDE PATTERN "*.pyc" EXCLUDE)
 install(PROGRAMS scripts/dynamics_node scripts/pt1300 DESTINATION lib/${PROJECT_NAME})

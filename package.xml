@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>pt1300_dynamics</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>
     Kinematics and closed-chain inverse dynamics (Kane's method) of the PT1300 4-axis palletizing
     robot, served to controllers as feedforward torques over ROS 2: a numpy library and CLI, the

@@ -139,7 +139,7 @@ class RawSetpoints:
         from rclpy.serialization import serialize_message
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-        from pt1300_dynamics.ros import cdr
+        from pt1300_dynamics.io import cdr
 
         msg = JointTrajectory(joint_names=list(names))
         msg.points = [

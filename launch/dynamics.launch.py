@@ -3,18 +3,19 @@
     ros2 launch pt1300_dynamics dynamics.launch.py [params_file:=/path/to.yaml]
         [namespace:=cell_a] [use_sim_time:=false] [log_level:=info]
         [description:=false] [model:=full|paper] [joint_states_topic:=joint_states]
-        [rviz:=false] [fastdds_profile:=false]
+        [rviz:=false] [fastdds_profile:=true]
 
 - ``description:=true``: robot_state_publisher with ``share/pt1300_dynamics/urdf/`` (the URDF
   generated from config/pt1300.yaml; ``model`` picks the body set), fed by the cell's joint
   states (``joint_states_topic``, relative to the namespace), publishing TF.
 - ``rviz:=true``: RViz with ``share/pt1300_dynamics/rviz/pt1300.rviz`` (robot model and the
   feedforward pose); implies nothing else, so use it with ``description:=true``.
-- ``fastdds_profile:=true``: run the node on ``config/fastdds_node.xml`` (large samples freed
-  after use; a 3 s participant lease: docs/NODE.md says what each saves), and RViz too, which
-  reads the node's pose (a crashed reader stays matched, and dearer to publish to, for the
-  lease it announced), unless RMW_IMPLEMENTATION is not Fast DDS or a Fast DDS profile is
-  configured already (``pt1300_dynamics.ros.runtime.use_fastdds_profile``).
+- ``fastdds_profile`` (default true): the node runs on ``config/fastdds_node.xml`` (large
+  samples freed after use; a 3 s participant lease: docs/NODE.md says what each saves) unless
+  RMW_IMPLEMENTATION is not Fast DDS or a Fast DDS profile is configured already
+  (``pt1300_dynamics.ros.process.use_fastdds_profile``), and RViz, which reads the node's pose,
+  gets it too (a crashed reader stays matched, and dearer to publish to, for the lease it
+  announced); false: neither (``PT1300_FASTDDS_PROFILE=0`` for the node).
 """
 
 import os
@@ -43,7 +44,10 @@ ARGUMENTS = {
         "The cell's joint states, robot_state_publisher's input",
     ),
     'rviz': ('false', 'Start RViz with the packaged config (true|false)'),
-    'fastdds_profile': ('false', 'Run dynamics_node on config/fastdds_node.xml (true|false)'),
+    'fastdds_profile': (
+        'true',
+        'Run dynamics_node and RViz on config/fastdds_node.xml (true|false)',
+    ),
 }
 
 
@@ -62,13 +66,12 @@ def _nodes(context):
         params = _share(params)
     sim_time = {'use_sim_time': _truthy(arg['use_sim_time'])}
     ros_args = ['--log-level', arg['log_level']]
-    env = {}
-    if _truthy(arg['fastdds_profile']):  # the node's environment, as runtime.py decides it
-        from pt1300_dynamics.ros.runtime import FASTDDS_ENV, use_fastdds_profile
+    env = {'PT1300_FASTDDS_PROFILE': '0'}
+    if _truthy(arg['fastdds_profile']):  # RViz's environment, as the node decides its own
+        from pt1300_dynamics.ros.process import FASTDDS_ENV, use_fastdds_profile
 
         full = dict(os.environ)
-        if use_fastdds_profile(full):
-            env = {name: full[name] for name in FASTDDS_ENV}
+        env = {name: full[name] for name in FASTDDS_ENV} if use_fastdds_profile(full) else {}
     nodes = [
         Node(
             package=PACKAGE,

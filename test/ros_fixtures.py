@@ -88,19 +88,17 @@ def _import_built_interfaces(env, prefix):
     """Make the freshly built ``pt1300_dynamics.msg``/``.srv`` importable in this process.
 
     This process imported ``pt1300_dynamics`` from the source tree before the build; the
-    generated interface modules live in the installed copy, so its directory joins the package
-    path. The loader read LD_LIBRARY_PATH at start-up, so the generated extension's libraries
+    generated interface modules live in the installed copy, whose site-packages joins
+    ``sys.path`` (pt1300_dynamics/interface_finder.py takes msg/ and srv/ from there, nothing
+    else). The loader read LD_LIBRARY_PATH at start-up, so the generated extension's libraries
     are preloaded by path (RTLD_GLOBAL); rosidl_typesupport_c finds the typesupport libraries
     by searching LD_LIBRARY_PATH at run time, which os.environ does update.
     """
-    import pt1300_dynamics
-
     for key in ('AMENT_PREFIX_PATH', 'LD_LIBRARY_PATH'):
         os.environ[key] = env.get(key, '')
-    site = sorted(Path(prefix, 'lib').glob('python3*/site-packages'))
-    installed = str(site[0] / 'pt1300_dynamics')
-    if installed not in pt1300_dynamics.__path__:
-        pt1300_dynamics.__path__.append(installed)
+    site = str(sorted(Path(prefix, 'lib').glob('python3*/site-packages'))[0])
+    if site not in sys.path:
+        sys.path.append(site)
     libs = sorted(Path(prefix, 'lib').glob('libpt1300_dynamics__*.so'))
     pending = list(libs)
     for _ in range(len(libs)):  # load in dependency order by retrying
@@ -260,7 +258,7 @@ class Client:
         """Publish ``msg`` on ``pub``, again every ``period`` s, until ``predicate()``.
 
         For answers that come from another DDS participant than the one :meth:`matched` saw
-        match ``pub`` (the node's trajectory writer, runtime.WriterParticipant): this reader
+        match ``pub`` (the node's trajectory writer, process.trajectory_writer): this reader
         can see that writer before the writer has matched this reader, and a reliable volatile
         writer drops what it wrote before that. The node answers each message it receives.
         """
@@ -303,7 +301,7 @@ class InProcessNode:
     For tests that drive the callbacks and service handlers directly (fuzzing, faults): no
     executor, no discovery. Every publish goes through the real publisher (so a message that
     cannot be serialised fails the test; the worker's bytes through rcl, as
-    ``runtime.publish_serialized`` writes them) and a deserialised copy (of the bytes, where
+    ``process.publish_serialized`` writes them) and a deserialised copy (of the bytes, where
     the node publishes bytes) lands in ``outbox[key]``
     (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``); the node refills its
     streaming messages in place, so references would not do.
@@ -380,16 +378,16 @@ _RECORDS = {}  # publisher of a live InProcessNode -> its record(msg)
 
 
 def _record_publish_serialized():
-    """Wrap runtime.publish_serialized once: what rcl writes for a recorded publisher is recorded.
+    """Wrap process.publish_serialized once: what rcl writes for a recorded publisher is recorded.
 
     (When it falls back to ``publisher.publish``, the capture there records it.)
     """
-    from pt1300_dynamics.ros import runtime
+    from pt1300_dynamics.ros import process
 
-    if getattr(runtime.publish_serialized, 'records', None) is _RECORDS:
+    if getattr(process.publish_serialized, 'records', None) is _RECORDS:
         return
 
-    def publish_serialized(publisher, data, publish=runtime.publish_serialized):
+    def publish_serialized(publisher, data, publish=process.publish_serialized):
         written = publish(publisher, data)
         record = _RECORDS.get(publisher)
         if written and record is not None:
@@ -397,7 +395,7 @@ def _record_publish_serialized():
         return written
 
     publish_serialized.records = _RECORDS
-    runtime.publish_serialized = publish_serialized
+    process.publish_serialized = publish_serialized
 
 
 def shm_entries():

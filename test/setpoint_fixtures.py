@@ -1,6 +1,6 @@
-"""Shared set-up of the backlog tests: the robot, one-point JointTrajectory bytes, settings.
+"""Shared set-up of the server tests: the robot, JointTrajectory bytes, settings.
 
-No rclpy: the bytes come from :func:`pt1300_dynamics.ros.cdr.build_joint_trajectory`, which
+No rclpy: the bytes come from :func:`pt1300_dynamics.io.cdr.build_joint_trajectory`, which
 test_cdr.py proves equal to ``serialize_message`` at every byte but the padding.
 """
 
@@ -9,7 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.ros import cdr, engine
+from pt1300_dynamics.control.jtc import JtcConfig
+from pt1300_dynamics.control.server import Settings
+from pt1300_dynamics.io import cdr
 
 PAYLOAD = 300.0
 ROBOT = pt.load_robot(model='full').with_payload(mass=PAYLOAD)
@@ -19,8 +21,33 @@ Q_HOME = pt.inverse_kinematics(ROBOT, [1.8, 0.0, 0.8, 0.0]).q
 MAX_POINTS = 40
 
 
-def settings(max_points=MAX_POINTS, resample_period=0.0):
-    return engine.Settings(ROBOT, NAMES, max_points, 'elbow_up', resample_period)
+def controller(interfaces=('effort',), **kw):
+    """The consuming controller: a JTC with ``interfaces`` and JTC's defaults otherwise."""
+    return JtcConfig(
+        joints=NAMES, command_interfaces=interfaces, state_interfaces=('position', 'velocity'), **kw
+    )
+
+
+def settings(
+    max_points=MAX_POINTS,
+    resample_period=0.0,
+    drive=True,
+    interfaces=('effort',),
+    controller_period=0.001,
+    start_lead=0.1,
+    **jtc,
+):
+    return Settings(
+        ROBOT,
+        NAMES,
+        max_points,
+        'elbow_up',
+        resample_period,
+        drive,
+        controller(interfaces, **jtc),
+        controller_period,
+        start_lead,
+    )
 
 
 def setpoint_bytes(
@@ -79,14 +106,14 @@ def elbow_violation():
     return q
 
 
-def assert_effort_close(got, want, what=''):
+def assert_torques_close(got, want, what=''):
     """Torques of the same rows computed in batches of other sizes: equal to rounding.
 
     The core evaluates a batch as one matrix product (pt1300_dynamics.core.compiled): a
     matrix-vector product for one row and a matrix-matrix one for many round differently (BLAS), by
     an ulp or two of the largest term. Allowed: 1e-13 of the row's largest torque, each part.
     """
-    for part in ('total', 'inertial', 'coriolis', 'gravity'):
+    for part in want._fields:
         a, b = np.asarray(getattr(got, part)), np.asarray(getattr(want, part))
         assert a.shape == b.shape, (what, part)
         scale = np.maximum(1.0, np.abs(b).max(axis=-1, keepdims=True))

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from ros_fixtures import requires_ros
 
-from pt1300_dynamics.ros import cdr
+from pt1300_dynamics.io import cdr
 
 pytestmark = requires_ros
 

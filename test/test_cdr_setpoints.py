@@ -1,4 +1,4 @@
-"""The setpoint reader and the message writer of ros/cdr.py against rclpy (the oracle).
+"""The setpoint reader and the message writer of io/cdr.py against rclpy (the oracle).
 
 ``read_setpoints``: on randomized one-point messages that ``serialize_message`` wrote (widths
 0..6 per field, any frame_id and names, NaN payloads, negative stamps) every value equals
@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from ros_fixtures import requires_ros
 from test_cdr import FLOATS, INT32, TEXT, UINT32, padding_mask
 
-from pt1300_dynamics.ros import cdr
+from pt1300_dynamics.io import cdr
 
 pytestmark = requires_ros
 

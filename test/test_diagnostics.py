@@ -2,7 +2,7 @@
 
 import pytest
 
-from pt1300_dynamics.ros.diagnostics import ERROR, OK, WARN, Accounting, Thresholds
+from pt1300_dynamics.control.accounting import ERROR, OK, WARN, Accounting, Thresholds
 
 
 class Clock:

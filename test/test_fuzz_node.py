@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 from ros_fixtures import InProcessNode, requires_ros
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.ros import cdr
+from pt1300_dynamics.io import cdr
 
 pytestmark = requires_ros
 
@@ -855,11 +855,11 @@ def test_fuzz_payload_parameter(fuzz, robot):
 
 
 # ------------------------------------------------------------------------------ raw CDR input
-# The node subscribes joint_trajectory with raw=True (ros/cdr.py). Two in-process nodes get the
+# The node subscribes joint_trajectory with raw=True (io/cdr.py). Two in-process nodes get the
 # same generated sequence: one the message objects (the path the tests above drive), one their
 # serialized bytes (what the subscription delivers). Every refusal must have the same kind and
 # reason, every answer the same published messages (the feedforward trajectory: bytes built by
-# ros/cdr.py, read back by rclpy), with both the point walk and the computed uniform layout.
+# io/cdr.py, read back by rclpy), with both the point walk and the computed uniform layout.
 # Here rather than in a module of its own: it reuses this module's colcon workspace.
 
 CDR_PARAMS = {

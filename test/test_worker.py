@@ -1,10 +1,10 @@
-"""The node's trajectory worker thread (pt1300_dynamics.ros.worker), without ROS."""
+"""The node's trajectory worker thread (pt1300_dynamics.control.worker), without ROS."""
 
 import threading
 
 import pytest
 
-from pt1300_dynamics.ros.worker import Done, Failed, TrajectoryWorker
+from pt1300_dynamics.control.worker import Done, Failed, TrajectoryWorker
 
 
 class RefusedError(ValueError):

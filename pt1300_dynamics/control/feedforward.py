@@ -15,7 +15,8 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from ..core.dynamics import Effort, inverse_dynamics
+from ..core.drive import JointTorques, joint_torques
+from ..core.dynamics import inverse_dynamics
 from ..core.interpolation import (
     JointPoints,
     fill_rates,
@@ -39,10 +40,20 @@ RESAMPLE_PERIOD = 0.004
 
 
 class Feedforward(NamedTuple):
-    """The trajectory to publish: points (rates filled) and the Kane effort at every point."""
+    """The trajectory to publish and the torque each joint must deliver at every point.
 
+    ``knots``: the input points with every rate (missing ones completed); ``points``: the
+    published points, ``knots`` itself when not resampled; ``torques``: a
+    :class:`~pt1300_dynamics.core.drive.JointTorques` at ``points``.
+    """
+
+    knots: JointPoints
     points: JointPoints
-    effort: Effort
+    torques: JointTorques
+
+    @property
+    def resampled(self):
+        return self.points is not self.knots
 
 
 def feedforward_trajectory(
@@ -53,8 +64,10 @@ def feedforward_trajectory(
     qdd: npt.ArrayLike | None = None,
     period: float = RESAMPLE_PERIOD,
     max_points: int = 100_000,
+    drive: bool = False,
+    at_rest: bool = False,
 ) -> Feedforward:
-    """Fill missing rates, resample every ``period`` s (0: keep the points), add Kane torques.
+    """Fill missing rates, resample every ``period`` s (0: keep the points), add the torques.
 
     Parameters
     ----------
@@ -66,12 +79,16 @@ def feedforward_trajectory(
         Positions, rad.
     qd, qdd : ndarray (n, 4) or None
         Rates (rad/s, rad/s^2); missing ones from :func:`~pt1300_dynamics.core.interpolation.
-        fill_rates` (the node's splines).
+        fill_rates` (the node's splines; ``at_rest``: starting and ending at rest).
     period : float
         Largest grid step, s (:func:`~pt1300_dynamics.core.interpolation.knot_grid`); 0, or input
         points already at most ``period`` apart, keep the input points as they are.
     max_points : int
         Largest resampled trajectory accepted.
+    drive : bool
+        Torques with the drive train (:func:`~pt1300_dynamics.core.drive.joint_torques`).
+    at_rest : bool
+        Complete missing rates so the trajectory starts and ends at rest.
 
     Returns
     -------
@@ -79,12 +96,14 @@ def feedforward_trajectory(
     """
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
-    qd, qdd = fill_rates(t, q, qd, qdd)
-    points = JointPoints(t, q, qd, qdd)
+    qd, qdd = fill_rates(t, q, qd, qdd, at_rest=at_rest)
+    knots = points = JointPoints(t, q, qd, qdd)
     # resampled where a segment is longer than the period (knot_grid's rule); else as they are
     if period != 0 and not np.all(np.diff(t) <= period * (1.0 + 1e-9)):
         points = resample_uniform(t, q, qd, qdd, period, max_points)
-    return Feedforward(points, inverse_dynamics(robot, points.q, points.qd, points.qdd))
+    return Feedforward(
+        knots, points, joint_torques(robot, points.q, points.qd, points.qdd, drive=drive)
+    )
 
 
 class EffortError(NamedTuple):

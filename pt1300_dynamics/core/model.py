@@ -281,6 +281,12 @@ class Robot:
         return copy.deepcopy(self._raw)
 
     @property
+    def identified(self) -> dict | None:
+        """The ``identified:`` entry of an identified YAML (``pt1300 identify``), else None."""
+        entry = (self._raw or {}).get('identified')
+        return dict(entry) if isinstance(entry, dict) else None
+
+    @property
     def payload_spec(self) -> Payload:
         """The configured payload as a :class:`Payload` (mass, COM in the tool frame, inertia)."""
         pay = self.payload
@@ -434,20 +440,39 @@ def default_config_path() -> Path:
     return packaged_config('pt1300.yaml')
 
 
-def packaged_config(name: str) -> Path:
-    """Locate the packaged ``config/<name>`` (source tree, pip/colcon install or ament)."""
+def packaged_file(relative: str) -> Path:
+    """Locate a file the package installs under ``share/pt1300_dynamics`` (or the checkout's).
+
+    ``relative`` is its path there, e.g. ``config/pt1300.yaml`` or ``package.xml``: looked up in
+    the source tree, then ``<prefix>/share/pt1300_dynamics`` of a colcon or pip install.
+    """
     here = Path(__file__).resolve().parents[1]  # the pt1300_dynamics package directory
-    candidates = [here.parent / 'config' / name]
+    candidates = [here.parent / relative]
     # <prefix>/lib/pythonX.Y/site-packages/pt1300_dynamics -> <prefix>/share/pt1300_dynamics
     for prefix in (here.parents[3] if len(here.parents) > 3 else None, Path(sys.prefix)):
         if prefix is not None:
-            candidates.append(prefix / 'share' / 'pt1300_dynamics' / 'config' / name)
+            candidates.append(prefix / 'share' / 'pt1300_dynamics' / relative)
     for path in candidates:
         if path.is_file():
             return path
     raise FileNotFoundError(
-        f'packaged config/{name} not found; looked in ' + ', '.join(str(p) for p in candidates)
+        f'packaged {relative} not found; looked in ' + ', '.join(str(p) for p in candidates)
     )
+
+
+def packaged_config(name: str) -> Path:
+    """Locate the packaged ``config/<name>`` (source tree, pip/colcon install or ament)."""
+    return packaged_file(f'config/{name}')
+
+
+def package_version() -> str:
+    """The package's version: ``<version>`` of its ``package.xml``, the one source of it."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        return ET.parse(packaged_file('package.xml')).getroot().findtext('version', '').strip()
+    except (FileNotFoundError, ET.ParseError):
+        return '0+unknown'
 
 
 def load_robot(path: str | PathLike | None = None, model: str | None = None) -> Robot:

@@ -13,12 +13,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pt1300_dynamics.core.kinematics import as_rows
 from pt1300_dynamics.msg import EffortComponents
-from pt1300_dynamics.ros import cdr
 
 __all__ = [
     'f64',
@@ -29,10 +26,9 @@ __all__ = [
     'joint_trajectory',
     'duration_from_sec',
     'split_seconds',
-    'feedforward_trajectory',
     'diagnostics',
     'startup_summary',
-    'StateMessages',
+    'startup_notes',
 ]
 
 
@@ -42,11 +38,12 @@ def f64(values):
 
 
 def pose_msg(x):
-    """``geometry_msgs/Pose`` from ``[x, y, z, yaw]`` (the yaw as a rotation about z)."""
+    """``geometry_msgs/Pose`` of ``tool0`` from ``[x, y, z, yaw]``, as TF has it (z down)."""
     p = Pose()
     p.position.x, p.position.y, p.position.z = float(x[0]), float(x[1]), float(x[2])
     half = 0.5 * float(x[3])
-    p.orientation.z, p.orientation.w = math.sin(half), math.cos(half)
+    p.orientation.x, p.orientation.y = -math.sin(half), math.cos(half)
+    p.orientation.z = p.orientation.w = 0.0
     return p
 
 
@@ -68,13 +65,19 @@ def joint_state(header, names, q, qd, effort):
     return msg
 
 
-def effort_components(header, names, effort, index=None):
-    """``EffortComponents`` from a core ``Effort`` (optionally one row ``index`` of it)."""
+def effort_components(header, names, torques):
+    """``EffortComponents`` of one state's :class:`~pt1300_dynamics.core.drive.JointTorques`."""
     msg = EffortComponents()
     msg.header = header
     msg.name = names
-    parts = effort if index is None else [e[index] for e in effort]
-    msg.total, msg.inertial, msg.coriolis, msg.gravity = (f64(p) for p in parts)
+    (
+        msg.total,
+        msg.inertial,
+        msg.coriolis,
+        msg.gravity,
+        msg.rotor_inertia,
+        msg.friction,
+    ) = (f64(p) for p in torques)
     return msg
 
 
@@ -121,26 +124,6 @@ def joint_trajectory(header, names, t, q, qd, qdd, tau, reuse_points=None):
     return msg
 
 
-def feedforward_trajectory(names, inp, answer):
-    """The feedforward ``JointTrajectory`` of an engine answer to checked input ``inp``.
-
-    Bytes in, bytes out (published as they are, ``time_from_start`` bit for bit when not
-    resampled); a message in, a message out (its points reused when not resampled).
-    """
-    h, p, tau = inp.header, answer.points, answer.effort.total
-    if inp.msg is None and inp.tfs is not None:
-        sec, nsec = split_seconds(p.t) if answer.resampled else inp.tfs
-        return cdr.build_joint_trajectory(
-            h.sec, h.nanosec, h.frame_id, names, sec, nsec, p.q, p.qd, p.qdd, tau
-        )
-    header = Header(frame_id=h.frame_id)
-    header.stamp.sec, header.stamp.nanosec = h.sec, h.nanosec
-    reuse = (
-        inp.msg.points if isinstance(inp.msg, JointTrajectory) and not answer.resampled else None
-    )
-    return joint_trajectory(header, names, p.t, p.q, p.qd, p.qdd, tau, reuse_points=reuse)
-
-
 def diagnostics(report, name, hardware_id, stamp):
     """``DiagnosticArray`` of one diagnostics ``Report`` (ros/diagnostics.py)."""
     status = DiagnosticStatus(
@@ -169,66 +152,36 @@ def startup_summary(robot, p):
     )
 
 
-class StateMessages:
-    """The streaming outputs as serialized bytes, many at once (:class:`cdr.MessageWriter`).
-
-    A 1 kHz stream answers every setpoint with three messages: building and converting message
-    objects cost ~3x the publish itself (docs/NODE.md). The layouts depend on the frame_id and
-    the joint names only, so one writer per frame_id and kind (the last few) packs each message
-    with one ``struct`` call (:meth:`answers`; the parts in the order the writers list them).
-    """
-
-    KEEP = 8  # writers kept per kind (frame_ids seen lately)
-
-    def __init__(self, names, command_index=None):
-        self._names = list(names)
-        self._writers = {}
-        self._command = Float64MultiArray()
-        self._command_index = None if command_index is None else np.asarray(command_index)
-
-    def _writer(self, kind, frame_id):
-        key = (kind, frame_id)
-        w = self._writers.get(key)
-        if w is None:
-            if len(self._writers) >= 3 * self.KEEP:
-                self._writers.clear()
-            parts = {
-                'state': [('strings', self._names)]
-                + [('doubles', f, len(self._names)) for f in _STATE_FIELDS],
-                'effort': [('strings', self._names)]
-                + [('doubles', f, len(self._names)) for f in _EFFORT_FIELDS],
-                'pose': [('fixed', 'pose', 7)],
-            }[kind]
-            w = self._writers[key] = cdr.MessageWriter(frame_id, parts)
-        return w
-
-    def answers(self, sec, nanosec, frame_id, pose_frame_id, q, qd, effort, x):
-        """The state, effort split and pose messages of m answers: three lists of bytes.
-
-        ``sensor_msgs/JointState`` (position, velocity, effort = the total torque),
-        ``EffortComponents`` (an ``Effort``) and ``geometry_msgs/PoseStamped`` (``x``: ``[x, y,
-        z, yaw]``, the yaw about z, in ``pose_frame_id``). ``sec``, ``nanosec``: m ints each;
-        ``q``, ``qd``, ``x`` and the effort's fields: m rows of 4 floats (or (m, 4) arrays,
-        converted once). The yaw's quaternion is computed in Python: a pass usually answers one
-        or a few setpoints, where numpy's per-call overhead would cost more.
-        """
-        sec, nanosec, q, qd, x = (as_rows(v) for v in (sec, nanosec, q, qd, x))
-        tau, inertial, coriolis, gravity = (as_rows(e) for e in effort)
-        pose = [[a, b, c, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)] for a, b, c, yaw in x]
-        return (
-            self._writer('state', frame_id).pack_rows(sec, nanosec, [q, qd, tau]),
-            self._writer('effort', frame_id).pack_rows(
-                sec, nanosec, [tau, inertial, coriolis, gravity]
-            ),
-            self._writer('pose', pose_frame_id).pack_rows(sec, nanosec, [pose]),
+def startup_notes(robot, p):
+    """What the torques include and what the controller does with them: start-up log lines."""
+    lines = []
+    if not p['include_drive']:
+        lines.append(
+            'torques: rigid body only (include_drive false): rotor inertia and friction '
+            'are left to the drives'
         )
-
-    def effort_command(self, tau):
-        """``std_msgs/Float64MultiArray`` of the total torque in the controller's joint order."""
-        msg = self._command
-        msg.data = f64(tau[self._command_index])
-        return msg
-
-
-_STATE_FIELDS = ('position', 'velocity', 'effort')
-_EFFORT_FIELDS = ('total', 'inertial', 'coriolis', 'gravity')
+    elif robot.drive is None:
+        lines.append(f'torques: rigid body only: {robot.source} has no drive: section')
+    elif robot.identified is not None:
+        lines.append(
+            f'torques include the drive train identified from '
+            f'{robot.identified.get("from", "a recording")} (rotor inertia, friction)'
+        )
+    else:
+        lines.append(
+            f'torques include the drive train with the reference values of {robot.source} '
+            '(assumed, not identified: pt1300 identify measures them)'
+        )
+    interfaces = list(p['controller_command_interfaces'])
+    if 'effort' not in interfaces:
+        lines.append(
+            f'the controller has no effort interface ({interfaces}): '
+            'feedforward/trajectory carries no effort, so the feedforward is not applied'
+        )
+    elif 'position' in interfaces:
+        lines.append(
+            f'controller {interfaces}: the effort in feedforward/trajectory leads its '
+            f'point by controller_period ({p["controller_period"]:g} s), as JTC commands '
+            'the position of the next cycle with it'
+        )
+    return lines

@@ -1,30 +1,26 @@
-"""``dynamics_node``: PT1300 feedforward torques and TCP pose over ROS 2 (Jazzy).
+"""``dynamics_node``: PT1300 feedforward torques and tool0 pose over ROS 2 (Jazzy).
 
-Wiring only. Every input goes to the ROS-free :class:`~pt1300_dynamics.ros.dispatch.Dispatcher`
-(checked by :mod:`~pt1300_dynamics.ros.validate`, answered by the
-:class:`~pt1300_dynamics.ros.engine.FeedforwardEngine`), whose answers come back here to be
-published as built by :mod:`~pt1300_dynamics.ros.convert` / :mod:`~pt1300_dynamics.ros.cdr`.
-Parameters come from the table of :mod:`~pt1300_dynamics.ros.parameters`, services from
-:mod:`~pt1300_dynamics.ros.services`, diagnostics from :mod:`~pt1300_dynamics.ros.diagnostics`,
-process tuning from :mod:`~pt1300_dynamics.ros.runtime`.
+Wiring only: every message goes through the input table (:mod:`pt1300_dynamics.control.rules`)
+to the ROS-free :class:`~pt1300_dynamics.control.server.FeedforwardServer`, whose answers come
+back through :class:`~pt1300_dynamics.ros.outputs.NodeOutputs`. Parameters come from the table
+of :mod:`~pt1300_dynamics.ros.parameters`, services from :mod:`~pt1300_dynamics.ros.services`,
+process tuning from :mod:`~pt1300_dynamics.ros.process`.
 
 Topics (names are parameters; relative, so ``__ns`` remapping works)::
 
     in   joint_trajectory              trajectory_msgs/JointTrajectory (read as raw CDR)
-    in   cartesian_trajectory          trajectory_msgs/MultiDOFJointTrajectory (the TCP)
+    in   cartesian_trajectory          trajectory_msgs/MultiDOFJointTrajectory (tool0)
+    in   /joint_states                 sensor_msgs/JointState, the cell's measured state
     out  feedforward/joint_states      sensor_msgs/JointState (position, velocity, effort)
-    out  feedforward/pose              geometry_msgs/PoseStamped (FK of the TCP)
-    out  feedforward/effort_components pt1300_dynamics/msg/EffortComponents (eq (7) split)
-    out  feedforward/trajectory        trajectory_msgs/JointTrajectory, JTC-ready (effort in
-                                       every point, resampled every resample_period)
+    out  feedforward/pose              geometry_msgs/PoseStamped (tool0, as TF has it)
+    out  feedforward/effort_components pt1300_dynamics/msg/EffortComponents (by cause)
+    out  feedforward/trajectory        trajectory_msgs/JointTrajectory for the controller
     out  (effort_command_topic)        std_msgs/Float64MultiArray during playback, optional
     out  /diagnostics                  diagnostic_msgs/DiagnosticArray
 
 A one-point message is a setpoint, answered at once on the state topics with the input's
-stamp. A multi-point message is answered with the feedforward trajectory (on a worker thread,
-:mod:`~pt1300_dynamics.ros.worker`), then played back on the state topics at ``publish_rate``
-from its ``header.stamp`` (zero: now). QoS: reliable; joint_trajectory and the state outputs
-keep-last ``input_depth``, the rest keep-last 10 (docs/NODE.md says why).
+stamp. A multi-point message is answered with the feedforward trajectory (on a worker thread),
+then played back on the state topics at ``publish_rate`` from the answer's explicit start.
 """
 
 from __future__ import annotations
@@ -33,50 +29,78 @@ import os
 import sys
 import traceback
 
+import numpy as np
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
-import pt1300_dynamics as pt
-from pt1300_dynamics.ros import convert, engine, parameters, runtime, services, validate
-from pt1300_dynamics.ros.diagnostics import Accounting, Thresholds
-from pt1300_dynamics.ros.dispatch import Dispatcher
+from pt1300_dynamics.control import rules
+from pt1300_dynamics.control.accounting import Accounting, Thresholds
+from pt1300_dynamics.control.jtc import ConfigError as ControllerConfigError
+from pt1300_dynamics.control.jtc import JtcConfig
+from pt1300_dynamics.control.rules import InputError
+from pt1300_dynamics.control.server import FeedforwardServer, Settings, compute_trajectory
+from pt1300_dynamics.control.worker import TrajectoryWorker
+from pt1300_dynamics.core.interpolation import JointPoints
+from pt1300_dynamics.core.model import load_robot
+from pt1300_dynamics.io import cdr
+from pt1300_dynamics.ros import convert, parameters, process, services
 from pt1300_dynamics.ros.outputs import NodeOutputs, qos
-from pt1300_dynamics.ros.runtime import EXECUTORS, FASTDDS_ENV, use_fastdds_profile
-from pt1300_dynamics.ros.validate import InputError
-from pt1300_dynamics.ros.worker import TrajectoryWorker
 
-__all__ = ['DynamicsNode', 'main', 'EXECUTORS', 'FASTDDS_ENV', 'INPUT_DEPTH', 'use_fastdds_profile']
+__all__ = ['DynamicsNode', 'main', 'INPUT_DEPTH']
 
 NODE_NAME = 'dynamics_node'
 INPUT_DEPTH = parameters.by_name('input_depth').default
 _LOG_PERIOD = 1.0  # s between two log lines of the same refusal kind
+_SHUTDOWN_ACK_S = 0.15  # s the last hold torque may take to be acknowledged at shutdown
+
+
+def controller_config(p):
+    """The consuming controller (a JTC) as the node's parameters describe it."""
+    return JtcConfig(
+        joints=tuple(p['joint_names']),
+        command_interfaces=tuple(p['controller_command_interfaces']),
+        state_interfaces=('position', 'velocity'),
+        allow_partial_joints_goal=p['allow_partial_joints_goal'],
+        allow_nonzero_velocity_at_trajectory_end=p['allow_nonzero_velocity_at_trajectory_end'],
+        update_rate=max(1, round(1.0 / p['controller_period'])),
+    )
 
 
 class DynamicsNode(Node):
-    """Feedforward torques (Kane closed chain) and FK pose for trajectories and setpoints.
+    """Feedforward torques (Kane closed chain with the drive train) and tool0 pose.
 
-    Public seams (what tests and in-process callers use): :attr:`engine`, :attr:`dispatcher`,
-    :attr:`accounting`, :attr:`outputs` (its ``publishers``), :attr:`service_callbacks`,
-    :meth:`on_joint_trajectory`, :meth:`on_cartesian_trajectory`, :meth:`playback_tick`,
-    :meth:`finish_trajectories`, :meth:`publish_diagnostics`.
+    Public seams (what tests and in-process callers use): :attr:`server`, :attr:`accounting`,
+    :attr:`outputs` (its ``publishers``), :attr:`service_callbacks`,
+    :meth:`on_joint_trajectory`, :meth:`on_cartesian_trajectory`, :meth:`on_measured_state`,
+    :meth:`playback_tick`, :meth:`finish_trajectories`, :meth:`publish_diagnostics`,
+    :meth:`hold_on_shutdown`.
     """
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        p, robot = parameters.declare(self, pt.load_robot)
+        p, robot = parameters.declare(self, load_robot)
         names = tuple(p['joint_names'])
-        self.engine = engine.FeedforwardEngine(
-            engine.Settings(
-                robot.with_payload(mass=p['payload_mass']),
-                names,
-                p['max_points'],
-                p['ik_branch'],
-                p['resample_period'],
-            )
+        try:
+            controller = controller_config(p)
+        except ControllerConfigError as exc:
+            raise ValueError(f'parameter controller_command_interfaces: {exc}') from None
+        settings = Settings(
+            robot.with_payload(mass=p['payload_mass']),
+            names,
+            p['max_points'],
+            p['ik_branch'],
+            p['resample_period'],
+            p['include_drive'],
+            controller,
+            p['controller_period'],
+            p['start_lead'],
         )
         self._payload_max = p['payload_mass_max']
         self.accounting = Accounting(
@@ -87,13 +111,14 @@ class DynamicsNode(Node):
             ),
             log_period=_LOG_PERIOD,
         )
-        self._gc = runtime.GcPauses()
+        self._gc = process.GcPauses()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.outputs = NodeOutputs(
-            self, p, lambda: self.engine.robot, self.playback_tick, self.accounting.messages_out
+            self, p, lambda: self.server.robot, self.playback_tick, self.accounting.messages_out
         )
-        # raw=True: the bytes, parsed with numpy (ros/cdr.py), not one Python object per point
+        self.server = FeedforwardServer(settings, self.accounting, self.outputs)
+        # raw=True: the bytes, parsed with numpy (io/cdr.py), not one Python object per point
         self._joint_sub = self.create_subscription(
             JointTrajectory,
             p['joint_trajectory_topic'],
@@ -108,6 +133,9 @@ class DynamicsNode(Node):
             self.on_cartesian_trajectory,
             qos(),
         )
+        self.create_subscription(
+            JointState, p['measured_joint_states_topic'], self.on_measured_state, qos()
+        )
         # name -> callback(request, response), what each ~/<name> service runs
         self.service_callbacks = services.register(
             self,
@@ -115,28 +143,27 @@ class DynamicsNode(Node):
                 names=list(names),
                 payload_max=self._payload_max,
                 max_plan_samples=p['max_plan_samples'],
-                robot=lambda: self.engine.robot,
-                branch=lambda: self.engine.settings.branch,
+                settings=lambda: self.server.settings,
                 frame_id=lambda: self.outputs.pose_frame_id,
                 stamp=lambda: self.get_clock().now().to_msg(),
                 apply_payload=self._apply_payload,
             ),
         )
         self.create_timer(p['diagnostics_period'], self.publish_diagnostics)
-        self.dispatcher = Dispatcher(self.engine, self.accounting, self.outputs)
         self._worker = self._wake = None
         if p['trajectory_worker']:
-            self._worker = self.dispatcher.worker = self._start_worker(p['executor'])
-        self.dispatcher.warm_up()
-        self.get_logger().info(convert.startup_summary(robot, p))
-        # The first report at once: its first-use costs land in start-up, not in a stream.
-        self.publish_diagnostics()
+            self._worker = self.server.worker = self._start_worker(p['executor'])
+        self._warm_up()
+        log = self.get_logger()
+        log.info(convert.startup_summary(robot, p))
+        for line in convert.startup_notes(robot, p):
+            log.info(line)
+        self.publish_diagnostics()  # the first report at once: its first-use costs in start-up
 
     def _start_worker(self, executor):
         """The worker for multi-point messages; it wakes the executor when a result is ready.
 
         The EventsExecutor has no guard conditions: a timer reset is its thread-safe wake-up.
-        The wait-set executor wakes on a guard condition.
         """
         if executor == 'events':
             self._wake = self.create_timer(0.0, self._on_trajectories_done)
@@ -145,12 +172,24 @@ class DynamicsNode(Node):
         else:
             wake = self.create_guard_condition(self._on_trajectories_done).trigger
         return TrajectoryWorker(
-            self.dispatcher.compute_trajectory,
+            self.server.compute,
             wake,
-            max_waiting=self.engine.settings.max_points,
+            max_waiting=self.server.settings.max_points,
             refusals=(InputError,),
             name='pt1300-trajectories',
         )
+
+    def _warm_up(self):
+        """Run each per-message path once, so that the first message is not the slow one."""
+        s = self.server.settings
+        lim = s.robot.limits
+        q = 0.5 * (lim.position_lower + lim.position_upper)
+        data = cdr.build_joint_trajectory(
+            0, 0, '', s.names, [0], [0], [q], np.empty((1, 0)), np.empty((1, 0)), np.empty((1, 0))
+        )
+        rules.joint_trajectory(cdr.parse_joint_trajectory(data), s, 0)
+        two = JointPoints(np.array([0.0, 0.01]), np.stack([q, q]), None, None)
+        compute_trajectory(s, rules.Input(rules.Header(0, 0, ''), two), 0)
 
     # ---------------------------------------------------------------------------- parameters
     def _on_set_parameters(self, params):
@@ -166,18 +205,19 @@ class DynamicsNode(Node):
         """Apply an accepted set, from the next message on."""
         for param in params:
             if param.name == 'payload_mass':
-                self.engine.set_payload(mass=param.value)
                 self.get_logger().info(f'payload_mass = {param.value:g} kg')
+                if self.server.robot.payload_mass != param.value:
+                    self.server.set_payload(mass=param.value)
             elif param.name == 'frame_id':
                 self.outputs.pose_frame_id = param.value
             elif param.name in parameters.ENGINE_SETTINGS:
-                self.engine.configure(**{parameters.ENGINE_SETTINGS[param.name]: param.value})
+                self.server.configure(**{parameters.ENGINE_SETTINGS[param.name]: param.value})
             if param.name == 'max_points' and self._worker is not None:
                 self._worker.max_waiting = param.value
 
     def _apply_payload(self, payload):
         """``~/set_payload``: the whole payload from the next message on; payload_mass follows."""
-        self.engine.set_payload(*payload)
+        self.server.set_payload(*payload)
         self.get_logger().info(
             f'payload {payload.mass:g} kg, COM {payload.com.tolist()} m, '
             f'inertia {payload.inertia.tolist()} kg m^2'
@@ -187,20 +227,45 @@ class DynamicsNode(Node):
 
     # ---------------------------------------------------------------------------- inputs
     def on_joint_trajectory(self, msg):
-        """``joint_trajectory``: raw CDR bytes (the subscription) or a message object.
+        """``joint_trajectory``: raw CDR bytes (the subscription), or a message object.
 
-        Bytes: this message and whatever else waits in the subscription's queue are answered
-        in one pass (ros/dispatch.py, "Backlog").
+        This message and whatever else waits in the subscription's queue are answered in one
+        pass (:meth:`~pt1300_dynamics.control.server.FeedforwardServer.raw`).
         """
-        if isinstance(msg, bytes):
-            self._guarded(
-                self.dispatcher.raw, [msg] + runtime.take_queued(self._joint_sub, self._input_depth)
-            )
-        else:
-            self._guarded(self.dispatcher.message, validate.joint_trajectory, msg, len(msg.points))
+        self._guarded(self._joint_pass, msg)
+
+    def _joint_pass(self, msg):
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        self.server.raw([data] + process.take_queued(self._joint_sub, self._input_depth))
 
     def on_cartesian_trajectory(self, msg):
-        self._guarded(self.dispatcher.message, validate.cartesian_trajectory, msg, len(msg.points))
+        self._guarded(self._cartesian, msg)
+
+    def _cartesian(self, msg):
+        server = self.server
+        arrived = server.arrive()
+        if len(msg.points) >= 2:
+            server.trajectory(
+                _check_cartesian, msg, len(msg.points), arrived, self.outputs.now_ns()
+            )
+            return
+        try:
+            inp = rules.cartesian_trajectory(msg, arrived[1])
+        except InputError as exc:
+            server.reject(exc.kind, str(exc))
+            return
+        server.setpoints([inp], arrived)
+
+    def on_measured_state(self, msg):
+        """The cell's measured state (``measured_joint_states_topic``), for partial goals."""
+        names = list(self.server.settings.names)
+        try:
+            idx = [list(msg.name).index(n) for n in names]
+            q = np.asarray(msg.position, dtype=float)[idx]
+        except (ValueError, IndexError):
+            return  # a state of other joints (or without positions): not this robot's
+        if np.all(np.isfinite(q)):
+            self.server.measured = q
 
     def _guarded(self, answer, *args):
         """A bug in answering a message is logged and counted; the node keeps serving."""
@@ -210,13 +275,13 @@ class DynamicsNode(Node):
             self.get_logger().error(
                 'answering a message failed (a bug: please report it):\n' + traceback.format_exc()
             )
-            self.dispatcher.reject('internal', f'{type(exc).__name__}: {exc}')
+            self.server.reject('internal', f'{type(exc).__name__}: {exc}')
 
     def _on_trajectories_done(self):
         """Executor thread: collect the worker's results."""
         if self._wake is not None:
             self._wake.cancel()  # before collecting: a result after this wakes us again
-        self.dispatcher.collect(self._worker.results())
+        self.server.collect(self._worker.results())
 
     def finish_trajectories(self, timeout=30.0):
         """Wait for the worker, then collect its results here; False on timeout.
@@ -227,31 +292,39 @@ class DynamicsNode(Node):
             return True
         idle = self._worker.wait_idle(timeout)
         self._on_trajectories_done()
-        return idle and self._worker.wait_idle(timeout)  # and the housekeeping it queued
+        return idle
 
     def playback_tick(self):
         """The playback timer: publish the sample due now (state topics, effort command)."""
-        sample = self.dispatcher.playback(self.outputs.now_ns())
-        if sample is None:
-            if self.engine.playback is None:
-                self.outputs.playback_stopped()
-            return
-        self.outputs.effort_command(sample.effort.total)
-        if sample.finished is not None:
-            self.outputs.playback_stopped()
+        self.server.playback_tick()
+
+    def hold_on_shutdown(self, timeout=_SHUTDOWN_ACK_S):
+        """Publish the hold torque of the last commanded position and wait for its readers.
+
+        Called before the context shuts down (SIGINT, SIGTERM): an effort controller keeps the
+        last command it got, which must hold the arm against gravity, not push it. Returns
+        whether every reader acknowledged it in time (True if nothing was commanded).
+        """
+        self.server.stop_playback()
+        if self.server.hold() is None:
+            return True
+        return self.outputs.wait_for_acks(timeout)
 
     # ---------------------------------------------------------------------------- diagnostics
     def publish_diagnostics(self):
-        robot = self.engine.robot
+        server = self.server
+        robot = server.robot
         report = self.accounting.report(
             payload_mass=f'{robot.payload_mass:g}',
             model=robot.model,
+            include_drive=str(server.settings.drive).lower(),
             trajectories_waiting=self._worker.waiting if self._worker else 0,
-            messages_per_pass_max=self.dispatcher.pass_max,
+            trajectories_restamped=server.restamped,
+            messages_per_pass_max=server.pass_max,
             gc_collections='/'.join(map(str, self._gc.count)),
             gc_pause_ms_max='/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s),
         )
-        self.dispatcher.pass_max = 0
+        server.pass_max = 0
         self.outputs.diagnostics(
             report,
             f'{self.get_fully_qualified_name()}: feedforward',
@@ -266,20 +339,33 @@ class DynamicsNode(Node):
         return super().destroy_node()
 
 
+def _check_cartesian(msg, settings, now_ns):
+    return rules.cartesian_trajectory(msg, settings)
+
+
 def main(args=None):
-    runtime.fix_mmap_threshold()
-    rclpy.init(args=args)
+    process.fix_mmap_threshold()
+    profile = process.use_fastdds_profile(os.environ)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = process.Stop().install()
     node = None
     try:
         node = DynamicsNode()
-        profile = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
-        if profile:
-            node.get_logger().info(f'Fast DDS profile {profile}')
+        if profile or os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
+            node.get_logger().info(
+                f'Fast DDS profile {os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"]}'
+            )
         if node.get_parameter('gc_freeze').value:
-            runtime.settle_heap()
+            process.settle_heap()
         node._gc.reset()  # count what happens while serving, not the start-up collection
-        sys.setswitchinterval(runtime.SWITCH_INTERVAL)
-        runtime.spin(node, node.get_parameter('executor').value)
+        sys.setswitchinterval(process.SWITCH_INTERVAL)
+        process.spin(node, node.get_parameter('executor').value, stop)
+        if stop:
+            acked = node.hold_on_shutdown()
+            node.get_logger().info(
+                'stopping: published the hold torque of the last commanded position'
+                + ('' if acked else ' (not acknowledged by every reader in time)')
+            )
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, FileNotFoundError) as exc:  # ConfigError is a ValueError

@@ -53,16 +53,23 @@ TOPICS = {
     'pose_topic': 'feedforward/pose',
     'effort_components_topic': 'feedforward/effort_components',
     'trajectory_topic': 'feedforward/trajectory',
+    # the cell's measured state (joint_state_broadcaster publishes it there)
+    'measured_joint_states_topic': '/joint_states',
     # absolute, as diagnostic_updater publishes: the aggregator listens there
     'diagnostics_topic': '/diagnostics',
 }
 
-# Run-time settable parameters that are a field of the engine's Settings (ros/engine.py).
+# Run-time settable parameters that are a field of the server's Settings (control/server.py).
 ENGINE_SETTINGS = {
     'max_points': 'max_points',
     'ik_branch': 'branch',
     'resample_period': 'resample_period',
+    'include_drive': 'drive',
+    'start_lead': 'start_lead',
 }
+
+# The consuming controller's command interfaces as joint_trajectory_controller spells them.
+COMMAND_INTERFACES = ('position', 'velocity', 'acceleration', 'effort')
 
 TABLE = (
     Param(
@@ -195,6 +202,52 @@ TABLE = (
         high=1.0,
     ),
     Param(
+        'include_drive',
+        True,
+        'Torques include the drive train of the robot YAML (rotor inertia N^2 J_m qdd, viscous '
+        'and Coulomb friction): the torque the joint must deliver. False for drives that '
+        'compensate their own friction and inertia (then: the rigid-body Kane torque)',
+        read_only=False,
+    ),
+    Param(
+        'controller_command_interfaces',
+        ['effort'],
+        'Command interfaces of the controller that consumes feedforward/trajectory, as '
+        "joint_trajectory_controller's command_interfaces: effort fields are written only "
+        'when it has effort; with [position, effort] the effort leads by controller_period',
+        kind=list,
+    ),
+    Param(
+        'controller_period',
+        0.001,
+        "The consuming controller's update period, s (1 / the controller manager's update_rate)",
+        low=1e-5,
+        high=1.0,
+    ),
+    Param(
+        'allow_partial_joints_goal',
+        False,
+        "As the controller's parameter: a trajectory may name a subset of the joints; the "
+        'others are taken from the latest state on measured_joint_states_topic',
+    ),
+    Param(
+        'allow_nonzero_velocity_at_trajectory_end',
+        False,
+        "As the controller's parameter: a trajectory whose last point has a velocity is "
+        'accepted (false: refused, as the controller refuses it)',
+    ),
+    Param(
+        'start_lead',
+        0.1,
+        'A trajectory with a zero header.stamp is answered with the explicit start receipt + '
+        'start_lead, s: the controller and the node start it at the same instant. An answer '
+        'ready later than one controller period plus delivery before it is re-stamped '
+        '(counted in diagnostics: trajectories_restamped)',
+        read_only=False,
+        low=0.0,
+        high=60.0,
+    ),
+    Param(
         'effort_command_topic',
         '',
         'std_msgs/Float64MultiArray of the playback torques at '
@@ -259,6 +312,15 @@ def check(name, value, high=None):
         ):
             return (
                 f'effort_command_joints: expected 1 to 4 distinct joint names, got {list(value)!r}'
+            )
+        if name == 'controller_command_interfaces' and (
+            not value
+            or len(set(value)) != len(value)
+            or not all(v in COMMAND_INTERFACES for v in value)
+        ):
+            return (
+                f'controller_command_interfaces: expected distinct names of '
+                f'{", ".join(COMMAND_INTERFACES)}, got {list(value)!r}'
             )
     elif not isinstance(value, p.type) or (p.type is not bool and isinstance(value, bool)):
         return f'{name} must be a {p.type.__name__}, got {value!r}'

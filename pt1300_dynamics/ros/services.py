@@ -20,10 +20,11 @@ from geometry_msgs.msg import Point, Vector3
 from std_msgs.msg import Header
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.core import model
+from pt1300_dynamics.control import rules
+from pt1300_dynamics.control.rules import InputError
+from pt1300_dynamics.core.drive import joint_torques
 from pt1300_dynamics.design import analysis, engineering
-from pt1300_dynamics.ros import convert, parameters, validate
-from pt1300_dynamics.ros.validate import InputError
+from pt1300_dynamics.ros import convert
 
 __all__ = ['ServiceContext', 'register']
 
@@ -32,19 +33,25 @@ __all__ = ['ServiceContext', 'register']
 class ServiceContext:
     """What the services need from the node.
 
-    ``robot()`` is the robot with the payload in force; ``branch()``/``frame_id()`` the current
-    parameter values; ``stamp()`` the node clock's now as a message; ``apply_payload(p)`` makes a
+    ``settings()`` are the server's settings in force (the robot with its payload, the IK
+    branch, whether torques include the drive train); ``frame_id()`` the pose frame;
+    ``stamp()`` the node clock's now as a message; ``apply_payload(p)`` makes a
     :class:`~pt1300_dynamics.core.model.Payload` the node's payload from the next message on.
     """
 
     names: list
     payload_max: float
     max_plan_samples: int
-    robot: Callable
-    branch: Callable
+    settings: Callable
     frame_id: Callable
     stamp: Callable
     apply_payload: Callable
+
+    def robot(self):
+        return self.settings().robot
+
+    def branch(self):
+        return self.settings().branch
 
 
 def register(node, ctx):
@@ -95,17 +102,15 @@ def _answering(ctx, handler):
 
 # ------------------------------------------------------------------------------ request checks
 def _state(ctx, request):
-    return validate.request_state(request.state, request.acceleration, ctx.names)
+    return rules.request_state(request.state, request.acceleration, ctx.names)
 
 
 def _payload(ctx, request):
-    return validate.payload_override(
-        request.override_payload, request.payload_mass, ctx.payload_max
-    )
+    return rules.payload_override(request.override_payload, request.payload_mass, ctx.payload_max)
 
 
 def _line(ctx, request):
-    return validate.line_request(request, ctx.branch(), ctx.payload_max)
+    return rules.line_request(request, ctx.branch(), ctx.payload_max)
 
 
 def _limit_warning(robot, q):
@@ -116,7 +121,7 @@ def _limit_warning(robot, q):
 # ------------------------------------------------------------------------------ handlers
 def compute_fk(ctx, request, response):
     robot = ctx.robot()
-    q = validate.joint_vector(request.name, request.position, ctx.names, 'position')
+    q = rules.joint_vector(request.name, request.position, ctx.names, 'position')
     with np.errstate(over='ignore', invalid='ignore'):
         pose = pt.forward_kinematics(robot, q)
     if not np.all(np.isfinite(pose)):
@@ -127,11 +132,14 @@ def compute_fk(ctx, request, response):
 
 
 def compute_ik(ctx, request, response):
-    p = request.position
+    p, o = request.position, request.orientation
+    yaw = request.yaw
+    if any((o.x, o.y, o.z, o.w)):  # tool0's orientation as TF has it (z down)
+        yaw = rules.tool0_yaw_of(o.x, o.y, o.z, o.w)
     ik = pt.inverse_kinematics(
         ctx.robot(),
-        [p.x, p.y, p.z, request.yaw],
-        branch=validate.branch_of(request.branch, ctx.branch()),
+        [p.x, p.y, p.z, yaw],
+        branch=rules.branch_of(request.branch, ctx.branch()),
     )
     response.name = list(ctx.names)
     response.success, response.message = bool(ik.success), str(ik.reason)
@@ -140,18 +148,22 @@ def compute_ik(ctx, request, response):
 
 
 def inverse_dynamics(ctx, request, response):
-    robot = ctx.robot()
+    """The torque each joint must deliver at a state (the drive train with include_drive)."""
+    settings = ctx.settings()
+    robot = settings.robot
     q, qd, qdd = _state(ctx, request)
     mass = _payload(ctx, request)
-    effort = validate.checked_torques(robot, q, qd, qdd, payload_mass=mass)
-    response.effort = convert.effort_components(request.state.header, ctx.names, effort)
+    with np.errstate(over='ignore', invalid='ignore'):
+        torques = joint_torques(robot, q, qd, qdd, payload_mass=mass, drive=settings.drive)
+    rules.checked_torque_rows([torques.total])
+    response.effort = convert.effort_components(request.state.header, ctx.names, torques)
     response.success, response.message = True, _limit_warning(robot, q)
 
 
 def plan_move(ctx, request, response):
     start, goal, branch, mass = _line(ctx, request)
     dt = request.sample_period or 0.001
-    validate.check_plan_size(request.duration, dt, ctx.max_plan_samples)
+    rules.check_plan_size(request.duration, dt, ctx.max_plan_samples)
     move = analysis.plan_move(
         ctx.robot(), start, goal, request.duration, dt=dt, payload_mass=mass, branch=branch
     )
@@ -225,12 +237,5 @@ def joint_loads(ctx, request, response):
 
 
 def set_payload(ctx, request, response):
-    p = request.payload
-    reason = parameters.check('payload_mass', float(p.m), high=ctx.payload_max)
-    if reason:
-        raise InputError('payload', reason)
-    payload = model.payload_from_moments(
-        p.m, [p.com.x, p.com.y, p.com.z], p.ixx, p.ixy, p.ixz, p.iyy, p.iyz, p.izz
-    )
-    ctx.apply_payload(payload)
+    ctx.apply_payload(rules.payload_request(request.payload, ctx.payload_max))
     response.success, response.message = True, ''

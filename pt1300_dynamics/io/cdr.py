@@ -21,14 +21,12 @@ four counts: when every point has the same counts (the common case), the start o
 follows from the first two, and each field is one gather over the whole buffer. Otherwise the
 points are walked one by one. Truncated or inconsistent bytes raise :class:`CdrError`.
 
-For the node's setpoint streams: :func:`setpoint_layout` / :func:`read_setpoints` read many
-one-point messages laid out like a known one with one ``struct`` call each, and
-:class:`MessageWriter` builds the streaming outputs (JointState, EffortComponents, PoseStamped).
+The node's streaming outputs are written by :class:`pt1300_dynamics.ros.outputs.MessageWriter`
+with the primitives here (:func:`string_bytes`, :data:`ENCAPSULATION`).
 """
 
 from __future__ import annotations
 
-import operator
 import struct
 from typing import NamedTuple
 
@@ -40,11 +38,8 @@ __all__ = [
     'JointTrajectoryCdr',
     'parse_joint_trajectory',
     'build_joint_trajectory',
-    'SetpointLayout',
-    'setpoint_layout',
-    'SetpointValues',
-    'read_setpoints',
-    'MessageWriter',
+    'with_stamp',
+    'string_bytes',
     'FIELDS',
     'ENCAPSULATION',
 ]
@@ -335,7 +330,8 @@ class TooManyPointsError(CdrError):
 
 
 # --------------------------------------------------------------------------------- building
-def _string(text):
+def string_bytes(text):
+    """A CDR string: its uint32 length (counting the NUL), the UTF-8 bytes, the NUL."""
     raw = text.encode('utf-8') + b'\x00'
     return _U32.pack(len(raw)) + raw
 
@@ -373,12 +369,12 @@ def build_joint_trajectory(
     """
     head = bytearray(ENCAPSULATION)
     head += _STAMP.pack(int(stamp_sec), int(stamp_nanosec))
-    head += _string(frame_id)
+    head += string_bytes(frame_id)
     head += b'\x00' * (-(len(head) - _HEAD) % 4)
     head += _U32.pack(len(joint_names))
     for name in joint_names:
         head += b'\x00' * (-(len(head) - _HEAD) % 4)
-        head += _string(name)
+        head += string_bytes(name)
     head += b'\x00' * (-(len(head) - _HEAD) % 4)
     tfs_sec = np.asarray(tfs_sec, dtype=np.int64)
     n = len(tfs_sec)
@@ -409,6 +405,11 @@ def build_joint_trajectory(
         times[:, 0] = tfs_sec[rows].astype(np.int32).view(np.uint32)
         times[:, 1] = np.asarray(tfs_nanosec, dtype=np.int64)[rows].astype(np.uint32)
     return buf.tobytes()
+
+
+def with_stamp(data, stamp_sec, stamp_nanosec):
+    """Serialized message bytes (any message starting with a ``std_msgs/Header``) restamped."""
+    return data[:_HEAD] + _STAMP.pack(int(stamp_sec), int(stamp_nanosec)) + data[_HEAD + 8 :]
 
 
 def _runs(first, n, counts):
@@ -448,206 +449,3 @@ def _view(buf, dtype, offset, count, stride, width):
         offset=_HEAD + offset,
         strides=(stride, dtype.itemsize),
     )
-
-
-# ------------------------------------------------------------------------ streams of setpoints
-class SetpointLayout(NamedTuple):
-    """Where the values of a one-point ``JointTrajectory`` sit, for every message laid out alike.
-
-    A setpoint stream repeats the same frame_id, joint names and array counts in every message:
-    only the stamp, the values and ``time_from_start`` change. ``unpack`` (one ``struct``
-    format for the whole message, padding skipped) reads a message of ``size`` bytes into a
-    tuple whose items ``fixed`` (an ``itemgetter``) must equal ``key`` (the counts, lengths and
-    text of the message it was learned from) and whose items ``values`` are, in order,
-    ``stamp.sec, stamp.nanosec``, the values of each field of nonzero ``widths`` (FIELDS
-    order) and ``time_from_start.sec, .nanosec``. One call per message (:func:`read_setpoints`)
-    instead of a parse.
-    """
-
-    size: int
-    unpack: object  # struct.Struct.unpack_from
-    fixed: object  # operator.itemgetter of the layout's bytes items
-    key: tuple
-    values: object  # operator.itemgetter of the numbers
-    widths: tuple  # each field's count
-    frame_id: str
-    joint_names: tuple
-
-
-def setpoint_layout(parsed):
-    """The :class:`SetpointLayout` of a parsed one-point message (:func:`parse_joint_trajectory`).
-
-    The bytes compared are the counts, lengths and text (not the padding, which
-    ``serialize_message`` leaves uninitialised).
-    """
-    if len(parsed) != 1:
-        raise ValueError(f'a setpoint layout needs a one-point message, got {len(parsed)} points')
-    data = parsed.data
-    # (data offset, struct code, size); 's' items are the key, from the encapsulation's
-    # representation on (its options, bytes 2-3, ignored as parse_joint_trajectory does)
-    items = [(0, '2s', 2), (_HEAD, 'iI', 8)]
-    r = _Reader(data)
-    r.pos = 8
-
-    def word():  # the next aligned uint32, part of the key
-        r.align(4)
-        items.append((_HEAD + r.pos, '4s', 4))
-        return r.u32('layout')
-
-    def text(n):
-        items.append((_HEAD + r.pos, f'{n}s', n))
-        r.pos += n
-
-    text(word())  # header.frame_id
-    for _ in range(word()):  # the joint names
-        text(word())
-    word()  # the point count (1)
-    widths = []
-    for _ in FIELDS:
-        width = word()
-        if width:
-            r.align(8)
-            items.append((_HEAD + r.pos, f'{width}d', 8 * width))
-        widths.append(width)
-        r.pos += 8 * width
-    r.align(4)
-    items.append((_HEAD + r.pos, 'iI', 8))
-    fmt, pos, fixed, values, k = ['<'], 0, [], [], 0
-    for offset, code, size in items:
-        if offset > pos:
-            fmt.append(f'{offset - pos}x')
-        fmt.append(code)
-        n = 1 if code.endswith('s') else (2 if code == 'iI' else int(code[:-1]))
-        (fixed if code.endswith('s') else values).extend(range(k, k + n))
-        k += n
-        pos = offset + size
-    unpack = struct.Struct(''.join(fmt)).unpack_from
-    fixed_of, values_of = operator.itemgetter(*fixed), operator.itemgetter(*values)
-    return SetpointLayout(
-        len(data),
-        unpack,
-        fixed_of,
-        fixed_of(unpack(data)),
-        values_of,
-        tuple(widths),
-        parsed.frame_id,
-        tuple(parsed.joint_names),
-    )
-
-
-class SetpointValues(NamedTuple):
-    """Messages read with a :class:`SetpointLayout`: one row per message that matched it.
-
-    ``numbers``: per message the tuple ``stamp.sec, stamp.nanosec``, each nonzero field's
-    values (FIELDS order, ``widths`` of them), ``time_from_start.sec, .nanosec``, as Python
-    numbers: a caller checks the few rows of a pass without numpy's per-call overhead.
-    """
-
-    rows: list  # indices into the messages given to read_setpoints
-    numbers: list
-    widths: tuple
-
-
-def read_setpoints(layout, messages):
-    """Read every message of ``messages`` (bytes) laid out as ``layout``; the others are skipped.
-
-    Returns :class:`SetpointValues` (``rows`` says which matched), or None if none did. One
-    ``struct`` call per message; the values bit for bit as :func:`parse_joint_trajectory`
-    reads them.
-    """
-    size, unpack, fixed, key, values = (
-        layout.size,
-        layout.unpack,
-        layout.fixed,
-        layout.key,
-        layout.values,
-    )
-    rows, numbers = [], []
-    for i, data in enumerate(messages):
-        if len(data) == size:
-            got = unpack(data)
-            if fixed(got) == key:
-                rows.append(i)
-                numbers.append(values(got))
-    if not rows:
-        return None
-    return SetpointValues(rows, numbers, layout.widths)
-
-
-class MessageWriter:
-    """Serialized bytes of a message whose layout is fixed once its strings are: many at once.
-
-    The message is a ``std_msgs/Header`` followed by ``parts``, each ``('strings', names)``
-    (a ``string[]``), ``('doubles', name, n)`` (a ``float64[]`` of ``n`` values) or
-    ``('fixed', name, n)`` (``n`` float64 fields in a row, e.g. a Pose). The template (frame_id,
-    strings, counts) is built once with one ``struct`` format for the whole message;
-    :meth:`pack_rows` packs each message with one call and returns one ``bytes`` per message,
-    what ``publisher.publish`` sends as is.
-    """
-
-    def __init__(self, frame_id, parts):
-        buf = bytearray(ENCAPSULATION) + bytes(8) + _string(frame_id)
-
-        def align(n):
-            buf.extend(bytes(-(len(buf) - _HEAD) % n))
-
-        offsets = {}
-        for part in parts:
-            if part[0] == 'strings':
-                align(4)
-                buf += _U32.pack(len(part[1]))
-                for text in part[1]:
-                    align(4)
-                    buf += _string(text)
-            elif part[0] == 'doubles':
-                _, name, n = part
-                align(4)
-                buf += _U32.pack(n)
-                if n:
-                    align(8)
-                offsets[name] = (len(buf), n)
-                buf += bytes(8 * n)
-            elif part[0] == 'fixed':
-                _, name, n = part
-                align(8)
-                offsets[name] = (len(buf), n)
-                buf += bytes(8 * n)
-            else:
-                raise ValueError(f'unknown message part {part[0]!r}')
-        self.frame_id = frame_id
-        self.size = len(buf)
-        # One struct for the whole message: the template's bytes between the stamp and the
-        # values as 's' items, so a message is one pack(chunk, sec, nanosec, chunk, values...).
-        cuts = sorted((o, n, name) for name, (o, n) in offsets.items() if n)
-        fmt, self._chunks, self._names = ['<4siI'], [bytes(buf[:_HEAD])], []
-        pos = _HEAD + 8
-        for offset, n, name in cuts:
-            fmt.append(f'{offset - pos}s{n}d')
-            self._chunks.append(bytes(buf[pos:offset]))
-            self._names.append(name)
-            pos = offset + 8 * n
-        fmt.append(f'{len(buf) - pos}s')
-        self._tail = bytes(buf[pos:])
-        self._pack = struct.Struct(''.join(fmt)).pack
-
-    @property
-    def names(self):
-        """The value parts in the order :meth:`pack_rows` takes their columns."""
-        return tuple(self._names)
-
-    def pack_rows(self, sec, nanosec, columns):
-        """One message per row, as a list of bytes.
-
-        ``sec``, ``nanosec``: the m stamps, lists of ints; ``columns``: per part of
-        :attr:`names`, its m rows (lists of n floats).
-        """
-        head, chunks, tail, pack = self._chunks[0], self._chunks[1:], self._tail, self._pack
-        out = []
-        for i in range(len(sec)):
-            args = [head, sec[i], nanosec[i]]
-            for chunk, column in zip(chunks, columns):
-                args.append(chunk)
-                args += column[i]
-            args.append(tail)
-            out.append(pack(*args))
-        return out

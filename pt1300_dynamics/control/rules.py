@@ -1,0 +1,512 @@
+"""Every check of the node's input, top to bottom: one table for trajectories, then requests.
+
+ROS-free: messages are read by attribute, so every rule is tested with plain objects.
+
+**Trajectories** (``trajectory_msgs/JointTrajectory``): one ordered table of :class:`Rule`
+rows, applied alike to a message object and to its wire bytes (both are read through a
+*trajectory view*: :func:`~pt1300_dynamics.control.jtc.trajectory_view` of a message, or
+:class:`pt1300_dynamics.io.cdr.JointTrajectoryCdr` of the bytes). First every refusal of the
+consuming controller (:data:`~pt1300_dynamics.control.jtc.JTC_RULES`, under its configured
+parameters: what a JTC would drop, the node drops too, with the same reason), then what a JTC
+accepts but executes badly (:data:`~pt1300_dynamics.control.jtc.EXTRA_RULES`), then the
+node's own (:data:`NODE_RULES`): rates in every point or none, every value finite, joint and
+elbow limits. Partial goals (``allow_partial_joints_goal``) take the missing joints from the
+latest measured state. After the table: the torques finite, the resampled trajectory within
+``max_points`` (while computing).
+
+**Cartesian trajectories** (``MultiDOFJointTrajectory`` of the TCP): counts, one name, one
+transform per point, finite values, time, the pose reachable and not tilted (``tool0`` as TF
+has it, z down), then the joint limits.
+
+Every refusal raises :class:`InputError`, whose ``kind`` (:data:`KINDS`) names the class of
+fault; the node counts refusals and rate-limits its log by kind. A refused message changes
+nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ..core.interpolation import JointPoints
+from ..core.kinematics import (
+    BRANCHES,
+    check_joint_limits,
+    inverse_kinematics,
+    joint_acceleration,
+    joint_velocity,
+    tool0_yaw,
+)
+from ..core.model import payload_from_moments
+from .jtc import EXTRA_RULES, JTC_RULES, Rule, fill_partial_goal, validate_trajectory
+from .jtc import KINDS as JTC_KINDS
+
+__all__ = [
+    'KINDS',
+    'InputError',
+    'Header',
+    'Input',
+    'NODE_RULES',
+    'trajectory_rules',
+    'joint_trajectory',
+    'cartesian_trajectory',
+    'check_positions',
+    'tool0_yaw_of',
+    'checked_torque_rows',
+    'joint_vector',
+    'request_state',
+    'payload_override',
+    'payload_request',
+    'branch_of',
+    'line_request',
+    'check_plan_size',
+]
+
+# Input fault classes, as counted in the node's diagnostics (JTC's first).
+KINDS = tuple(JTC_KINDS) + (
+    'malformed',
+    'too_many_points',
+    'not_finite',
+    'unreachable',
+    'limits',
+    'no_measured_state',
+    'payload',
+    'branch',
+    'superseded',
+    'internal',
+)
+NS = 1_000_000_000
+
+
+class InputError(ValueError):
+    """An input the node refuses as a whole; ``kind`` is one of :data:`KINDS`."""
+
+    def __init__(self, kind, message):
+        super().__init__(message)
+        self.kind = kind
+
+
+class Header(NamedTuple):
+    """An input message's header values (``std_msgs/Header`` without ROS)."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+
+    @property
+    def ns(self):
+        return self.sec * NS + self.nanosec
+
+    def is_zero(self):
+        return self.sec == 0 and self.nanosec == 0
+
+
+class Input(NamedTuple):
+    """A checked trajectory message.
+
+    ``points`` in the node's joint order (rates None where the message has none); ``tfs``: the
+    message's ``time_from_start`` (sec, nanosec) integer arrays, kept so that an answer at the
+    same points carries them bit for bit.
+    """
+
+    header: Header
+    points: JointPoints
+    tfs: tuple = None
+
+
+# ------------------------------------------------------------------------------ the node's rows
+def _rates_everywhere(traj, config, now_ns):
+    counts = np.asarray(traj.counts)
+    for k, name in ((1, 'velocities'), (2, 'accelerations')):
+        have = counts[:, k] != 0
+        if have.any() and not have.all():
+            i = int(np.flatnonzero(have != have[0])[0])
+            return i, (
+                f'point {i}: {name} in some points but not in all (the node fills missing '
+                'rates along the whole trajectory: give them in every point or in none)'
+            )
+    return None
+
+
+def _finite(traj, config, now_ns):
+    for k, name in enumerate(('positions', 'velocities', 'accelerations', 'effort')):
+        values = traj.field(k)
+        if isinstance(values, np.ndarray):
+            if values.size and not np.isfinite(values).all():
+                i = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
+                return i, f'point {i}: {name} has NaN or inf'
+        else:
+            for i, v in enumerate(values):
+                if not np.isfinite(v).all():
+                    return i, f'point {i}: {name} has NaN or inf'
+    return None
+
+
+NODE_RULES = (
+    Rule(
+        'array_length',
+        'velocities and accelerations each in every point or in none',
+        _rates_everywhere,
+        per_point=True,
+        jtc=False,
+    ),
+    Rule('not_finite', 'every value finite', _finite, per_point=True, jtc=False),
+)
+
+
+def trajectory_rules():
+    """The whole table for a JointTrajectory, in order (the joint limits follow it)."""
+    return JTC_RULES + EXTRA_RULES + NODE_RULES
+
+
+_TABLE = trajectory_rules()
+
+
+def _measured_positions(settings, measured, names):
+    if measured is None:
+        missing = [n for n in settings.names if n not in names]
+        raise InputError(
+            'no_measured_state',
+            f'partial goal without joint(s) {missing}: no measured joint state has arrived yet '
+            'to take them from (measured_joint_states_topic)',
+        )
+    return measured
+
+
+def joint_trajectory(traj, settings, now_ns, measured=None):
+    """The whole table on a trajectory view; returns :class:`Input` in the node's joint order.
+
+    Parameters
+    ----------
+    traj : trajectory view
+        A ``JointTrajectoryCdr`` of the bytes, or ``trajectory_view(msg)`` of a message.
+    settings : pt1300_dynamics.control.server.Settings
+        The robot (limits), names, max_points and the consuming controller.
+    now_ns : int
+        The node's clock at receipt (a non-zero stamp must not end before it).
+    measured : array_like (4,), optional
+        The latest measured joint positions in the node's order: what a partial goal's missing
+        joints take (refused while there is none).
+    """
+    n = len(traj.counts)
+    if n > settings.max_points:
+        raise InputError(
+            'too_many_points', f'trajectory has {n} points, max_points is {settings.max_points}'
+        )
+    refusal = validate_trajectory(traj, settings.controller, now_ns, rules=_TABLE)
+    if refusal is not None:
+        raise InputError(refusal.kind, str(refusal))
+    names = list(traj.joint_names)
+    if names == list(settings.names):
+        q, qd, qdd = (np.asarray(traj.field(k), dtype=float) for k in range(3))
+    else:  # another order, or a partial goal: JTC's fill and sort into the node's order
+        fill = np.full(4, np.nan)
+        if len(names) < len(settings.names):
+            fill = np.asarray(_measured_positions(settings, measured, names), dtype=float)
+        local = fill_partial_goal(traj, settings.names, fill)
+        q, qd, qdd = local.positions, local.velocities, local.accelerations
+        has = local.has
+        qd = qd if has[:, 1].any() else np.empty((n, 0))
+        qdd = qdd if has[:, 2].any() else np.empty((n, 0))
+    check_positions(settings.robot, q)
+    tfs_sec = np.asarray(traj.tfs_sec, dtype=np.int64)
+    tfs_nanosec = np.asarray(traj.tfs_nanosec, dtype=np.int64)
+    t = tfs_sec + tfs_nanosec * 1e-9
+    points = JointPoints(t, q, qd if qd.size else None, qdd if qdd.size else None)
+    header = Header(int(traj.stamp_sec), int(traj.stamp_nanosec), str(traj.frame_id))
+    return Input(header, points, (tfs_sec, tfs_nanosec))
+
+
+def check_positions(robot, q):
+    """Raise :class:`InputError` (``limits``) at the first point outside the joint limits.
+
+    The core's :func:`~pt1300_dynamics.core.kinematics.check_joint_limits` words the reason; a
+    vectorised comparison in front of it passes the common case without building the core's
+    per-point reason strings.
+    """
+    lim = robot.limits
+    elbow = q[..., 2] - q[..., 1]
+    inside = (
+        ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1)
+        & (elbow >= lim.elbow_lower)
+        & (elbow <= lim.elbow_upper)
+    )
+    if inside.all():
+        return
+    ok, reason = check_joint_limits(robot, q)
+    if not np.all(ok):
+        i = int(np.flatnonzero(~np.atleast_1d(ok))[0])
+        raise InputError('limits', f'point {i}: {np.atleast_1d(reason)[i]}')
+
+
+def checked_torque_rows(total):
+    """Raise :class:`InputError` (``not_finite``) at the first row of torques not finite.
+
+    ``total``: rows of 4 floats or an (n, 4) array. Finite but huge rates overflow the
+    dynamics: the refusal says so (callers compute under ``np.errstate``).
+    """
+    finite = math.isfinite
+    for i, row in enumerate(total):
+        if not all(map(finite, row)):
+            raise InputError(
+                'not_finite',
+                f'point {i}: the torque is not finite (velocities or accelerations too large)',
+            )
+
+
+# ------------------------------------------------------------------------------ Cartesian
+def _check_count(points, max_points):
+    n = len(points)
+    if n == 0:
+        raise InputError('empty', 'trajectory has no points')
+    if n > max_points:
+        raise InputError(
+            'too_many_points', f'trajectory has {n} points, max_points is {max_points}'
+        )
+    return n
+
+
+def _times(points):
+    t = np.fromiter(
+        (p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points),
+        float,
+        len(points),
+    )
+    if t[0] < 0.0:
+        raise InputError('time', f'time_from_start of point 0 is negative: {t[0]:.9f} s')
+    steps = np.diff(t)
+    if not np.all(steps > 0.0):
+        i = int(np.flatnonzero(~(steps > 0.0))[0])
+        raise InputError(
+            'time',
+            f'time_from_start not strictly increasing at point {i + 1}: '
+            f'{t[i + 1]:.9f} s after {t[i]:.9f} s',
+        )
+    return t
+
+
+def _twists(points, attr):
+    lengths = {len(getattr(p, attr)) for p in points}
+    if lengths == {0}:
+        return None
+    if lengths != {1}:
+        i = next(i for i, p in enumerate(points) if len(getattr(p, attr)) != 1)
+        raise InputError(
+            'array_length',
+            f'point {i}: {len(getattr(points[i], attr))} {attr}, expected 1 in every point or none',
+        )
+    out = np.array(
+        [
+            [tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z]
+            for tw in (getattr(p, attr)[0] for p in points)
+        ],
+        dtype=float,
+    )
+    if not np.all(np.isfinite(out)):
+        i = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
+        raise InputError('not_finite', f'point {i}: {attr} has NaN or inf')
+    return out
+
+
+def tool0_yaw_of(x, y, z, w, tilt_tol=1e-6):
+    """The TCP yaw of a ``tool0`` orientation (z out of the flange, down, as TF has it).
+
+    Raises :class:`InputError`: ``not_finite`` for something that is not a quaternion,
+    ``unreachable`` (with the tilt) when the tool's z axis is not straight down: the PT1300
+    keeps its flange level.
+    """
+    yaw, tilt = (float(v) for v in tool0_yaw([x, y, z, w]))
+    if not math.isfinite(yaw) or not math.isfinite(tilt):
+        raise InputError('not_finite', f'rotation is not a quaternion: {[x, y, z, w]}')
+    if tilt > tilt_tol:
+        hint = (
+            ' (a z-up tool frame: give tool0 as TF has it, z down, i.e. (-sin(yaw/2), '
+            'cos(yaw/2), 0, 0))'
+            if tilt > math.pi - 1e-3
+            else ''
+        )
+        raise InputError(
+            'unreachable',
+            f"rotation tilts tool0's z axis {math.degrees(tilt):.3g} deg from straight down"
+            f'{hint}; the PT1300 keeps its flange level and only yaws',
+        )
+    return yaw
+
+
+def cartesian_trajectory(msg, settings):
+    """Every check of a ``MultiDOFJointTrajectory`` of ``tool0``; returns :class:`Input`.
+
+    One transform per point (``joint_names`` has one entry, the TCP, any name). Translation and
+    yaw go through closed-form IK; twists (linear xyz, angular z) and accelerations, when every
+    point has them, through ``qd = J^-1 xd`` and ``qdd = J^-1 (xdd - Jdot qd)``.
+    """
+    if msg.header.stamp.sec < 0:
+        raise InputError('time', f'header.stamp is negative: {msg.header.stamp.sec} s')
+    points = msg.points
+    n = _check_count(points, settings.max_points)
+    if len(msg.joint_names) != 1:
+        raise InputError(
+            'joint_names', f'expected one joint name (the TCP), got {list(msg.joint_names)}'
+        )
+    for i, p in enumerate(points):
+        if len(p.transforms) != 1:
+            raise InputError(
+                'array_length', f'point {i}: {len(p.transforms)} transforms, expected 1'
+            )
+    pose = np.empty((n, 4))
+    for i, p in enumerate(points):
+        tr, r = p.transforms[0].translation, p.transforms[0].rotation
+        pose[i, :3] = tr.x, tr.y, tr.z
+        if not np.all(np.isfinite(pose[i, :3])):
+            raise InputError('not_finite', f'point {i}: translation has NaN or inf')
+        try:
+            pose[i, 3] = tool0_yaw_of(r.x, r.y, r.z, r.w)
+        except InputError as exc:
+            raise InputError(exc.kind, f'point {i}: {exc}') from None
+    xd, xdd = _twists(points, 'velocities'), _twists(points, 'accelerations')
+    t = _times(points)
+    robot = settings.robot
+    ik = inverse_kinematics(robot, pose, branch=settings.branch)
+    if not np.all(ik.success):
+        i = int(np.flatnonzero(~ik.success)[0])
+        raise InputError(
+            'unreachable', f'point {i} {np.round(pose[i], 6).tolist()}: {ik.reason[i]}'
+        )
+    q = ik.q
+    q[:, 3] = np.unwrap(q[:, 3])  # the wrist stays continuous across the yaw wrap
+    qd = qdd = None
+    if xd is not None:
+        qd, singular = joint_velocity(robot, q, xd)
+        if xdd is not None:
+            qdd, sing_a = joint_acceleration(robot, q, np.nan_to_num(qd), xdd)
+            singular = singular | sing_a
+        if np.any(singular):
+            i = int(np.flatnonzero(singular)[0])
+            raise InputError('unreachable', f'point {i}: at a kinematic singularity')
+    check_positions(robot, q)
+    h = msg.header
+    return Input(
+        Header(int(h.stamp.sec), int(h.stamp.nanosec), str(h.frame_id)), JointPoints(t, q, qd, qdd)
+    )
+
+
+# ------------------------------------------------------------------------------ service requests
+def _joint_order(names, expected):
+    names = list(names)
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise InputError('joint_names', f'duplicate joint name(s) {dup}')
+    unknown = [n for n in names if n not in expected]
+    if unknown:
+        raise InputError(
+            'joint_names', f'unknown joint name(s) {unknown}; expected {list(expected)}'
+        )
+    missing = [n for n in expected if n not in names]
+    if missing:
+        raise InputError('joint_names', f'missing joint(s) {missing}; got {names}')
+    return [names.index(n) for n in expected]
+
+
+def joint_vector(names, values, expected, what):
+    """Values in ``expected`` joint order from a (names, values) pair; empty names: that order."""
+    values = np.asarray(values, dtype=float)
+    if len(names) == 0:
+        if values.shape != (4,):
+            raise InputError(
+                'array_length',
+                f'{what}: expected 4 values in the order {list(expected)}, got {values.size}',
+            )
+        out = values
+    else:
+        idx = _joint_order(names, expected)
+        if values.shape != (len(names),):
+            raise InputError('array_length', f'{what}: {values.size} values for {len(names)} names')
+        out = values[idx]
+    if not np.all(np.isfinite(out)):
+        raise InputError('not_finite', f'{what} has NaN or inf')
+    return out
+
+
+def request_state(state, acceleration, expected):
+    """``q, qd, qdd`` in ``expected`` order from a request's JointState and accelerations.
+
+    Empty velocity or acceleration arrays mean zero (a static request).
+    """
+    q = joint_vector(state.name, state.position, expected, 'state.position')
+    qd = (
+        np.zeros(4)
+        if len(state.velocity) == 0
+        else joint_vector(state.name, state.velocity, expected, 'state.velocity')
+    )
+    qdd = (
+        np.zeros(4)
+        if len(acceleration) == 0
+        else joint_vector(state.name, acceleration, expected, 'acceleration')
+    )
+    return q, qd, qdd
+
+
+def _check_mass(mass, payload_max):
+    if not (math.isfinite(mass) and 0.0 <= mass <= payload_max):
+        raise InputError(
+            'payload',
+            f'payload_mass must be a finite number in [0, {payload_max:g}], got {mass!r}',
+        )
+    return mass
+
+
+def payload_override(override, mass, payload_max):
+    """The request's payload mass (kg) if it overrides the node's, else None."""
+    return _check_mass(float(mass), payload_max) if override else None
+
+
+def payload_request(inertia, payload_max):
+    """A :class:`~pt1300_dynamics.core.model.Payload` from a ``geometry_msgs/Inertia``."""
+    _check_mass(float(inertia.m), payload_max)
+    c = inertia.com
+    try:
+        return payload_from_moments(
+            inertia.m,
+            [c.x, c.y, c.z],
+            inertia.ixx,
+            inertia.ixy,
+            inertia.ixz,
+            inertia.iyy,
+            inertia.iyz,
+            inertia.izz,
+        )
+    except ValueError as exc:
+        raise InputError('payload', str(exc)) from None
+
+
+def branch_of(branch, default):
+    """The request's IK branch ('' -> ``default``)."""
+    branch = branch or default
+    if branch not in BRANCHES:
+        raise InputError('branch', f'branch must be one of {BRANCHES}, got {branch!r}')
+    return branch
+
+
+def line_request(request, default_branch, payload_max):
+    """Start and goal poses, IK branch and payload of a PlanMove or FastestMove request."""
+    s, g = request.start, request.goal
+    return (
+        [s.x, s.y, s.z, request.start_yaw],
+        [g.x, g.y, g.z, request.goal_yaw],
+        branch_of(request.branch, default_branch),
+        payload_override(request.override_payload, request.payload_mass, payload_max),
+    )
+
+
+def check_plan_size(duration, dt, max_plan_samples):
+    """Refuse a plan of more than ``max_plan_samples`` before the core allocates it."""
+    if math.isfinite(duration) and math.isfinite(dt) and duration > 0.0 and dt > 0.0:
+        n = duration / dt + 1.0
+        if n > max_plan_samples:
+            raise InputError(
+                'too_many_points',
+                f'duration {duration:g} s at sample_period {dt:g} s gives ~{n:.3g} samples, more '
+                f'than max_plan_samples {max_plan_samples}',
+            )

@@ -1,0 +1,189 @@
+"""The node's one table of input rules (control/rules.py), ROS-free: plain objects and bytes.
+
+Every rule is applied to a message object (the JTC port's view of it) and to the message's
+wire bytes (io.cdr): both must give the same verdict, with the same kind and reason.
+"""
+
+import ast
+import math
+from pathlib import Path
+from types import SimpleNamespace as Ns
+
+import numpy as np
+import pytest
+from setpoint_fixtures import NAMES, Q_HOME, settings
+
+from pt1300_dynamics.control import rules
+from pt1300_dynamics.control.jtc import trajectory_view
+from pt1300_dynamics.control.rules import InputError
+from pt1300_dynamics.io import cdr
+
+REPO = Path(__file__).resolve().parents[1]
+NOW = 1_700_000_000 * 10**9
+
+
+def _dur(t):
+    ns = int(round(t * 1e9))
+    return Ns(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def _msg(names, rows, times, vel=None, acc=None, effort=None, stamp=(0, 0)):
+    pts = [
+        Ns(
+            positions=list(r),
+            velocities=[] if vel is None else list(vel[i]),
+            accelerations=[] if acc is None else list(acc[i]),
+            effort=[] if effort is None else list(effort[i]),
+            time_from_start=_dur(times[i]),
+        )
+        for i, r in enumerate(rows)
+    ]
+    header = Ns(stamp=Ns(sec=stamp[0], nanosec=stamp[1]), frame_id='base')
+    return Ns(header=header, joint_names=list(names), points=pts)
+
+
+def _bytes(msg):
+    """The message's wire bytes, built field by field (points of unequal widths walked)."""
+    p = msg.points
+    n = len(p)
+    tfs = [pt.time_from_start for pt in p]
+    widths = [{len(getattr(x, f)) for x in p} for f in cdr.FIELDS]
+    if all(len(w) <= 1 for w in widths):
+        arrays = [
+            np.array([list(getattr(x, f)) for x in p], dtype=float).reshape(n, -1)
+            if n
+            else np.empty((0, 0))
+            for f in cdr.FIELDS
+        ]
+        return cdr.build_joint_trajectory(
+            msg.header.stamp.sec,
+            msg.header.stamp.nanosec,
+            msg.header.frame_id,
+            msg.joint_names,
+            [d.sec for d in tfs],
+            [d.nanosec for d in tfs],
+            *arrays,
+        )
+    pytest.skip('points of unequal widths: built by test_cdr')
+
+
+def both(msg, s=None, measured=None):
+    """The verdict of the table on the message object and on its bytes: equal, returned."""
+    s = settings(max_points=3) if s is None else s
+    out = []
+    for view in (trajectory_view(msg), cdr.parse_joint_trajectory(_bytes(msg))):
+        try:
+            out.append(rules.joint_trajectory(view, s, NOW, measured))
+        except InputError as exc:
+            out.append((exc.kind, str(exc)))
+    a, b = out
+    if isinstance(a, tuple):
+        assert a == b
+    else:
+        for x, y in zip(a.points, b.points):
+            if x is None:
+                assert y is None
+            else:
+                np.testing.assert_array_equal(x, y)
+    return a
+
+
+Q = list(Q_HOME)
+
+
+@pytest.mark.parametrize(
+    'msg, kind',
+    [
+        (_msg(NAMES, [], []), 'empty'),
+        (_msg(NAMES, [Q] * 4, [0, 1, 2, 3]), 'too_many_points'),
+        (_msg(NAMES, [Q[:3]], [0]), 'array_length'),
+        (_msg(NAMES, [Q], [0], vel=[[0.0]]), 'array_length'),
+        (_msg(NAMES, [[math.nan] + Q[1:]], [0]), 'not_finite'),
+        (_msg(NAMES, [Q, Q], [0.0, 0.0]), 'time'),
+        (_msg(['joint_1', 'joint_1', 'joint_3', 'joint_4'], [Q], [0]), 'joint_names'),
+        (_msg(['joint_1', 'joint_2', 'joint_3', 'wrist'], [Q], [0]), 'joint_names'),
+        (_msg(NAMES[:3], [Q[:3]], [0]), 'joint_names'),
+        (_msg([], [[]], [0]), 'joint_names'),
+        (_msg(NAMES, [Q], [0], vel=[[0.0, 0.0, 0.5, 0.0]]), 'not_at_rest'),
+        (_msg(NAMES, [Q], [0.5], stamp=(1000, 0)), 'stale_stamp'),
+        (_msg(NAMES, [Q], [0], acc=[[0.0] * 4]), 'array_length'),
+        (_msg(NAMES, [[Q[0], Q[1], Q[1] + 3.0, Q[3]]], [0]), 'limits'),
+    ],
+)
+def test_each_class_is_refused_alike_from_the_message_and_its_bytes(msg, kind):
+    got = both(msg)
+    assert isinstance(got, tuple) and got[0] == kind, got
+
+
+def test_effort_is_refused_unless_the_controller_takes_effort():
+    msg = _msg(NAMES, [Q], [0], effort=[[0.0] * 4])
+    got = both(msg, settings(max_points=3, interfaces=('position',)))
+    assert got[0] == 'effort_interface', got
+    assert not isinstance(both(msg, settings(max_points=3)), tuple)
+
+
+def test_the_joints_any_order_come_back_in_the_node_order():
+    perm = ['joint_2', 'joint_1', 'joint_4', 'joint_3']
+    row = [Q[1], Q[0], Q[3], Q[2]]
+    inp = both(_msg(perm, [row], [0], vel=[[2.0, 1.0, 4.0, 3.0]], acc=[[0.2, 0.1, 0.4, 0.3]]))
+    np.testing.assert_array_equal(inp.points.q, [Q])
+    np.testing.assert_array_equal(inp.points.qd, [[1.0, 2.0, 3.0, 4.0]])
+    np.testing.assert_array_equal(inp.points.qdd, [[0.1, 0.2, 0.3, 0.4]])
+
+
+def test_a_partial_goal_needs_a_measured_state_and_takes_its_missing_joints():
+    s = settings(max_points=3, allow_partial_joints_goal=True)
+    msg = _msg(['joint_3', 'joint_2'], [[Q[2], Q[1]]], [0])
+    assert both(msg, s)[0] == 'no_measured_state'
+    measured = np.array(Q) + [0.1, 0.0, 0.0, 0.2]
+    inp = both(msg, s, measured)
+    np.testing.assert_array_equal(inp.points.q, [[measured[0], Q[1], Q[2], measured[3]]])
+
+
+def test_rates_in_some_points_only_are_refused_by_the_node():
+    msg = _msg(NAMES, [Q, Q], [0, 1], vel=[[0.0] * 4, []])
+    msg.points[1].velocities = []
+    got = both(msg, settings(max_points=3))
+    assert got[0] == 'array_length' and 'every point' in got[1]
+
+
+def test_tool0_yaw_of_takes_tf_orientation_and_says_why_a_pose_is_tilted():
+    yaw = 0.8
+    assert math.isclose(rules.tool0_yaw_of(-math.sin(0.4), math.cos(0.4), 0.0, 0.0), yaw)
+    with pytest.raises(InputError, match='z-up tool frame') as err:
+        rules.tool0_yaw_of(0.0, 0.0, math.sin(0.4), math.cos(0.4))  # a z-up frame
+    assert err.value.kind == 'unreachable'
+    with pytest.raises(InputError, match='deg from straight down'):
+        rules.tool0_yaw_of(-0.2, 0.97, 0.1, 0.0)
+    with pytest.raises(InputError) as err:
+        rules.tool0_yaw_of(0.0, 0.0, 0.0, 0.0)
+    assert err.value.kind == 'not_finite'
+
+
+def test_core_import_does_not_pull_rclpy():
+    import subprocess
+    import sys
+
+    code = (
+        'import sys, pt1300_dynamics, pt1300_dynamics.control.rules, '
+        'pt1300_dynamics.control.server, pt1300_dynamics.control.accounting, '
+        'pt1300_dynamics.io.cdr, pt1300_dynamics.ros.parameters; '
+        'sys.exit("rclpy" in sys.modules)'
+    )
+    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
+
+
+def test_launch_file_parses_without_launch_installed():
+    ast.parse((REPO / 'launch' / 'dynamics.launch.py').read_text())
+
+
+def test_node_yaml_top_key_is_the_node_name():
+    import yaml
+
+    import pt1300_dynamics as pt
+
+    data = yaml.safe_load((REPO / 'config' / 'pt1300_node.yaml').read_text())
+    assert list(data) == ['dynamics_node']
+    params = data['dynamics_node']['ros__parameters']
+    assert params['publish_rate'] == 500.0
+    assert tuple(params['joint_names']) == pt.load_robot().joint_names
