@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+from pt1300_dynamics.ros.dispatch import Dispatcher
 from setpoint_fixtures import (
     LIM,
     NAMES,
@@ -29,10 +30,9 @@ from setpoint_fixtures import (
 )
 
 import pt1300_dynamics as pt
-from pt1300_dynamics.ros import cdr, engine
 from pt1300_dynamics.control.accounting import Accounting
-from pt1300_dynamics.ros.dispatch import Dispatcher
 from pt1300_dynamics.control.worker import TrajectoryWorker
+from pt1300_dynamics.ros import cdr, engine
 
 NOW_NS = 1_700_000_000_123_456_789
 PERMUTED = ('joint_4', 'joint_2', 'joint_1', 'joint_3')

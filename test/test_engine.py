@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from pt1300_dynamics.ros.validate import InputError
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.core.interpolation import JointPoints, fill_rates, knot_grid, sample_quintic
 from pt1300_dynamics.ros import engine
-from pt1300_dynamics.ros.validate import InputError
 
 ROBOT = pt.load_robot().with_payload(mass=300.0)
 Q = pt.inverse_kinematics(ROBOT, [1.8, 0.0, 0.8, 0.0]).q

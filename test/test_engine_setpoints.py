@@ -13,12 +13,12 @@ import copy
 
 import numpy as np
 import pytest
+from pt1300_dynamics.ros.validate import InputError
 from setpoint_fixtures import Q_HOME, ROBOT, assert_effort_close, near_home, settings
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.core.interpolation import JointPoints
 from pt1300_dynamics.ros import engine
-from pt1300_dynamics.ros.validate import InputError
 
 SETTINGS = settings()
 

@@ -151,9 +151,8 @@ def test_payload_change_applies_from_the_next_message_whole(inproc):
     Payload sets interleaved with setpoints and a trajectory: each answer uses one payload, the
     one in force when its message arrived; a running playback keeps the trajectory's.
     """
-    from rclpy.parameter import Parameter
-
     from pt1300_dynamics.ros.validate import parse_joint_trajectory
+    from rclpy.parameter import Parameter
 
     node = inproc.node
     robot = pt.load_robot()
@@ -248,9 +247,8 @@ def _q_home():
 
 def test_setpoints_are_answered_while_a_trajectory_is_computed(held):
     """The stream does not wait for a trajectory; the later setpoint wins the playback."""
-    from rclpy.parameter import Parameter
-
     from pt1300_dynamics.ros.validate import parse_joint_trajectory
+    from rclpy.parameter import Parameter
 
     inproc, gate, started = held
     node, box = inproc.node, inproc.outbox

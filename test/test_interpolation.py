@@ -165,20 +165,21 @@ def _goal_trajectories():
     }
 
 
-def _jtc_error(robot, trajectory, period):
+def _jtc_error(robot, trajectory, period, at_rest=True):
     from pt1300_dynamics.control.feedforward import feedforward_trajectory, jtc_effort_error
 
-    ff = feedforward_trajectory(robot, *trajectory, period=period)
+    ff = feedforward_trajectory(robot, *trajectory, period=period, at_rest=at_rest)
     p = ff.points
-    return jtc_effort_error(robot, p.t, p.q, p.qd, p.qdd, ff.effort.total)
+    return jtc_effort_error(robot, p.t, p.q, p.qd, p.qdd, ff.torques.total)
 
 
-def test_default_period_keeps_jtc_effort_within_a_thousandth_of_the_peak():
+@pytest.mark.parametrize('at_rest', [True, False])  # the node's completion, and the natural one
+def test_default_period_keeps_jtc_effort_within_a_thousandth_of_the_peak(at_rest):
     from pt1300_dynamics.control.feedforward import RESAMPLE_PERIOD
 
     robot, trajectories = _goal_trajectories()
     for name, trajectory in trajectories.items():
-        err = _jtc_error(robot, trajectory, RESAMPLE_PERIOD)
+        err = _jtc_error(robot, trajectory, RESAMPLE_PERIOD, at_rest)
         assert np.all(err.relative <= 1e-3), (name, err.relative)
         assert np.max(err.peak) > 1000.0  # a loaded move, not a trivial one
 
@@ -203,35 +204,56 @@ def test_clamped_spline_is_exact_on_a_cubic_with_its_end_slopes():
     np.testing.assert_allclose(ddy, ddy_true, atol=1e-9)
 
 
-def test_positions_only_completed_at_rest_start_and_end_at_rest_and_play_c2():
-    t = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
-    q = np.outer(0.5 - 0.5 * np.cos(np.pi * t / 0.6), [1.0, -0.5, 0.25, 2.0])
-    qd, qdd = fill_rates(t, q, at_rest=True)
-    np.testing.assert_array_equal(qd[[0, -1]], 0.0)
-    np.testing.assert_array_equal(qdd[[0, -1]], 0.0)
-    # the natural spline (the default) does not end at rest on the same points
-    assert np.max(np.abs(fill_rates(t, q)[0][-1])) > 1e-3
-    # the quintic playback through the completed knots: positions kept, rates continuous
-    eps = 1e-9
-    for tk in t[1:-1]:
-        before = sample_quintic(t, q, qd, qdd, np.array([tk - eps]))
-        after = sample_quintic(t, q, qd, qdd, np.array([tk + eps]))
-        for b, a in zip(before, after):
-            np.testing.assert_allclose(a, b, atol=1e-6)
-    # and close to the smooth motion it samples (the clamped spline interpolates it)
-    mid = sample_quintic(t, q, qd, qdd, np.array([0.25]))[0]
-    np.testing.assert_allclose(
-        mid[0],
-        np.outer(0.5 - 0.5 * np.cos(np.pi * 0.25 / 0.6), [1.0, -0.5, 0.25, 2.0])[0],
-        atol=2e-3,
-    )
+@pytest.mark.parametrize('n', [2, 3, 7, 40])
+def test_the_rest_to_rest_spline_keeps_every_point_and_starts_and_ends_at_rest(n):
+    t = np.sort(np.random.default_rng(n).uniform(0.0, 0.1 * n, n))
+    t -= t[0]
+    q = np.outer(0.5 - 0.5 * np.cos(np.pi * t / t[-1]), [1.0, -0.5, 0.25, 2.0])
+    k = interp.rest_to_rest_spline(t, q)
+    assert len(k.t) == n + 2 and np.all(np.diff(k.t) > 0)
+    kept = np.isin(k.t, t)
+    np.testing.assert_array_equal(k.t[kept], t)
+    np.testing.assert_array_equal(k.q[kept], q)  # every given point, bit for bit
+    for v in (k.qd, k.qdd):  # at rest at both ends, exactly
+        np.testing.assert_array_equal(v[[0, -1]], 0.0)
+    # a C2 cubic spline: the cubic of each segment from its end positions and curvatures has
+    # the knots' slopes, and the slopes agree from both sides of every knot
+    h = np.diff(k.t)[:, None]
+    dq, M = np.diff(k.q, axis=0), k.qdd
+    left = dq / h - h * (2 * M[:-1] + M[1:]) / 6.0  # slope at a segment's start
+    right = dq / h + h * (M[:-1] + 2 * M[1:]) / 6.0  # slope at its end
+    scale = np.max(np.abs(k.qd)) + 1e-12
+    np.testing.assert_allclose(left, k.qd[:-1], atol=1e-12 * scale)
+    np.testing.assert_allclose(right, k.qd[1:], atol=1e-12 * scale)
+    # the quintic through the knots is that spline: its jerk is constant within a segment
+    mid = 0.5 * (k.t[:-1] + k.t[1:])
+    for lo, hi in ((0.25, 0.75),):
+        a = k.t[:-1] + lo * np.diff(k.t)
+        b = k.t[:-1] + hi * np.diff(k.t)
+        acc_a = sample_quintic(k.t, k.q, k.qd, k.qdd, a)[2]
+        acc_b = sample_quintic(k.t, k.q, k.qd, k.qdd, b)[2]
+        acc_m = sample_quintic(k.t, k.q, k.qd, k.qdd, mid)[2]
+        np.testing.assert_allclose(acc_m, 0.5 * (acc_a + acc_b), atol=1e-9 * np.abs(M).max())
 
 
-def test_velocities_given_ending_at_rest_get_zero_end_acceleration_at_rest():
-    t = np.array([0.0, 0.2, 0.4, 0.6])
-    q = np.zeros((4, 4))
-    qd = np.array([[0.0] * 4, [0.5] * 4, [0.5] * 4, [0.0] * 4])
-    _, qdd = fill_rates(t, q, qd, at_rest=True)
-    np.testing.assert_array_equal(qdd[[0, -1]], 0.0)
-    _, natural = fill_rates(t, q, qd)
-    assert np.max(np.abs(natural[-1])) > 0.1
+def test_the_rest_to_rest_spline_of_a_motion_from_rest_to_rest_converges_to_it():
+    def smoothstep(x):  # at rest at both ends in velocity and acceleration
+        return 10 * x**3 - 15 * x**4 + 6 * x**5
+
+    amplitude = np.array([1.0, 2.0, -1.0, 0.5])
+    at = np.linspace(0.0, 1.0, 1001)
+    errors = []
+    for n in (11, 21, 41):
+        t = np.linspace(0.0, 1.0, n)
+        k = interp.rest_to_rest_spline(t, np.outer(smoothstep(t), amplitude))
+        pos = sample_quintic(k.t, k.q, k.qd, k.qdd, at)[0]
+        errors.append(np.max(np.abs(pos - np.outer(smoothstep(at), amplitude))))
+    assert errors[0] < 2e-3 and errors[1] < errors[0] / 4 and errors[2] < errors[1] / 4
+
+
+def test_a_two_point_rest_to_rest_spline_is_a_smooth_step():
+    k = interp.rest_to_rest_spline(np.array([0.0, 1.0]), np.array([[0.0], [1.0]]))
+    at = np.linspace(0.0, 1.0, 201)
+    pos, vel, _ = sample_quintic(k.t, k.q, k.qd, k.qdd, at)
+    assert np.all(np.diff(pos[:, 0]) >= -1e-15) and np.all(vel >= -1e-12)
+    np.testing.assert_allclose(pos[[0, -1], 0], [0.0, 1.0], atol=1e-15)

@@ -36,7 +36,7 @@ from pt1300_dynamics.control.jtc import (
 from pt1300_dynamics.control.jtc.pid import AntiWindup
 from pt1300_dynamics.control.jtc.trajectory import LocalTrajectory, Trajectory
 from pt1300_dynamics.core.interpolation import sample_quintic
-from pt1300_dynamics.ros import cdr
+from pt1300_dynamics.io import cdr
 
 J3 = ['joint1', 'joint2', 'joint3']
 J4 = ['joint_1', 'joint_2', 'joint_3', 'joint_4']

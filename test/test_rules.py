@@ -8,6 +8,7 @@ import ast
 import math
 from pathlib import Path
 from types import SimpleNamespace as Ns
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -67,6 +68,11 @@ def _bytes(msg):
     pytest.skip('points of unequal widths: built by test_cdr')
 
 
+class Refused(NamedTuple):
+    kind: str
+    reason: str
+
+
 def both(msg, s=None, measured=None):
     """The verdict of the table on the message object and on its bytes: equal, returned."""
     s = settings(max_points=3) if s is None else s
@@ -75,9 +81,9 @@ def both(msg, s=None, measured=None):
         try:
             out.append(rules.joint_trajectory(view, s, NOW, measured))
         except InputError as exc:
-            out.append((exc.kind, str(exc)))
+            out.append(Refused(exc.kind, str(exc)))
     a, b = out
-    if isinstance(a, tuple):
+    if isinstance(a, Refused) or isinstance(b, Refused):
         assert a == b
     else:
         for x, y in zip(a.points, b.points):
@@ -104,22 +110,32 @@ Q = list(Q_HOME)
         (_msg(['joint_1', 'joint_2', 'joint_3', 'wrist'], [Q], [0]), 'joint_names'),
         (_msg(NAMES[:3], [Q[:3]], [0]), 'joint_names'),
         (_msg([], [[]], [0]), 'joint_names'),
-        (_msg(NAMES, [Q], [0], vel=[[0.0, 0.0, 0.5, 0.0]]), 'not_at_rest'),
-        (_msg(NAMES, [Q], [0.5], stamp=(1000, 0)), 'stale_stamp'),
+        (_msg(NAMES, [Q, Q], [0, 1], vel=[[0.0] * 4, [0.0, 0.0, 0.5, 0.0]]), 'not_at_rest'),
+        (_msg(NAMES, [Q, Q], [0, 0.5], stamp=(1000, 0)), 'stale_stamp'),
         (_msg(NAMES, [Q], [0], acc=[[0.0] * 4]), 'array_length'),
         (_msg(NAMES, [[Q[0], Q[1], Q[1] + 3.0, Q[3]]], [0]), 'limits'),
     ],
 )
 def test_each_class_is_refused_alike_from_the_message_and_its_bytes(msg, kind):
     got = both(msg)
-    assert isinstance(got, tuple) and got[0] == kind, got
+    assert isinstance(got, Refused) and got[0] == kind, got
+
+
+def test_a_setpoint_is_not_held_to_what_only_the_controller_refuses():
+    # a stream's stamps lie in the past by their latency, and its setpoints move
+    for msg in (
+        _msg(NAMES, [Q], [0], vel=[[0.0, 0.0, 0.5, 0.0]]),
+        _msg(NAMES, [Q], [0.5], stamp=(1000, 0)),
+        _msg(NAMES, [Q], [0], effort=[[0.0] * 4]),
+    ):
+        assert not isinstance(both(msg, settings(max_points=3, interfaces=('position',))), Refused)
 
 
 def test_effort_is_refused_unless_the_controller_takes_effort():
-    msg = _msg(NAMES, [Q], [0], effort=[[0.0] * 4])
+    msg = _msg(NAMES, [Q, Q], [0, 1], effort=[[0.0] * 4] * 2)
     got = both(msg, settings(max_points=3, interfaces=('position',)))
     assert got[0] == 'effort_interface', got
-    assert not isinstance(both(msg, settings(max_points=3)), tuple)
+    assert not isinstance(both(msg, settings(max_points=3)), Refused)
 
 
 def test_the_joints_any_order_come_back_in_the_node_order():

@@ -19,7 +19,6 @@ from setpoint_fixtures import (
     near_home,
     setpoint_bytes,
     settings,
-    trajectory_bytes,
 )
 
 import pt1300_dynamics as pt
@@ -27,7 +26,8 @@ from pt1300_dynamics.control.accounting import Accounting
 from pt1300_dynamics.control.jtc import validate_trajectory
 from pt1300_dynamics.control.server import FeedforwardServer, hold_torques
 from pt1300_dynamics.control.worker import TrajectoryWorker
-from pt1300_dynamics.core.drive import joint_torques
+from pt1300_dynamics.core.drive import drive_torques, joint_torques
+from pt1300_dynamics.core.interpolation import sample_quintic
 from pt1300_dynamics.io import cdr
 
 NS = 1_000_000_000
@@ -56,14 +56,12 @@ class Outputs:
             )
 
     def build_trajectory(self, names, answer):
-        from pt1300_dynamics.control.server import NS as ns
-
         p = answer.points
         if answer.tfs is not None:
             sec, nsec = answer.tfs
         else:
             t = np.round(p.t * 1e9).astype(np.int64)
-            sec, nsec = t // ns, t % ns
+            sec, nsec = t // NS, t % NS
         effort = np.empty((len(p.t), 0)) if answer.effort is None else answer.effort
         self.now += self.build_delay
         return cdr.build_joint_trajectory(
@@ -96,6 +94,7 @@ class Outputs:
 
 
 def server(worker=False, **kw):
+    kw.setdefault('max_points', 50_000)
     s = FeedforwardServer(settings(**kw), Accounting(log_period=0.0, clock=lambda: 0.0), Outputs())
     if worker:
         s.worker = TrajectoryWorker(s.compute, lambda: None, max_waiting=100)
@@ -156,9 +155,7 @@ def test_a_setpoint_is_answered_with_the_torque_the_joint_must_deliver(drive):
     want = joint_torques(ROBOT, q, qd, qdd, drive=drive)
     np.testing.assert_allclose(torques.total, want.total, rtol=0, atol=1e-9)
     if drive:  # the drive train is in: rotor inertia and friction, by the core's drive model
-        np.testing.assert_allclose(
-            torques.total, pt.core.drive.drive_torques(ROBOT, q, qd, qdd).total, atol=1e-9
-        )
+        np.testing.assert_allclose(torques.total, drive_torques(ROBOT, q, qd, qdd).total, atol=1e-9)
         assert np.all(np.abs(torques.friction) > 0) and np.all(np.abs(torques.rotor_inertia) > 0)
     else:
         np.testing.assert_allclose(
@@ -247,8 +244,9 @@ def test_a_positions_only_answer_is_accepted_by_a_default_jtc(interfaces, dt):
         np.testing.assert_array_equal(values[[0, -1]], 0.0)
 
 
-def test_the_last_effort_of_a_positions_only_answer_is_the_hold_torque():
-    s = server(resample_period=0.004)
+@pytest.mark.parametrize('interfaces', [('effort',), ('position', 'effort')])
+def test_the_last_effort_of_a_positions_only_answer_is_the_hold_torque(interfaces):
+    s = server(resample_period=0.004, interfaces=interfaces)
     s.raw([planner_bytes(0.1)])
     _, traj = published(s)
     last_q = traj.field(0)[-1]
@@ -257,20 +255,30 @@ def test_the_last_effort_of_a_positions_only_answer_is_the_hold_torque():
     )
 
 
-def test_position_effort_controllers_get_the_effort_of_one_period_later():
+@pytest.mark.parametrize('interfaces, sign', [(('position', 'effort'), 1), (('effort',), -1)])
+def test_the_effort_is_the_torque_of_the_state_the_controller_commands_with_it(interfaces, sign):
+    # [position, effort]: JTC sends the position of t + period with the effort of t;
+    # [effort]: the effort of t + period with the PID on the error at t (control/jtc)
     period = 0.004
-    s = server(interfaces=('position', 'effort'), resample_period=0.002, controller_period=period)
+    s = server(interfaces=interfaces, resample_period=0.002, controller_period=period)
     s.raw([planner_bytes(0.1, rates=True)])
     ans = s.playback.answer
     _, traj = published(s)
     t = ans.points.t
-    q, qd, qdd = pt.core.interpolation.sample_quintic(
-        ans.knots.t, ans.knots.q, ans.knots.qd, ans.knots.qdd, np.minimum(t + period, t[-1])
-    )
+    at = np.clip(t + sign * period, t[0], t[-1])
+    at[-1] = t[-1]  # the last point's own: what JTC keeps commanding after the end
+    q, qd, qdd = sample_quintic(ans.knots.t, ans.knots.q, ans.knots.qd, ans.knots.qdd, at)
     want = joint_torques(ROBOT, q, qd, qdd).total
     np.testing.assert_allclose(traj.field(3), want, rtol=0, atol=1e-9)
-    # and not the torque of the point itself, which [effort] controllers get
-    assert np.max(np.abs(traj.field(3) - ans.torques.total)) > 1.0
+    assert np.max(np.abs(traj.field(3) - ans.torques.total)) > 1.0  # not the point's own
+    # what JTC then commands as effort at t is the torque of the state at t (its PID error)
+    jtc_t = np.linspace(0.05, 0.75, 50)
+    sampled = np.interp(jtc_t + (period if sign < 0 else 0.0), t, traj.field(3)[:, 1])
+    q, qd, qdd = sample_quintic(
+        ans.knots.t, ans.knots.q, ans.knots.qd, ans.knots.qdd, jtc_t + (0.0 if sign < 0 else period)
+    )
+    ideal = joint_torques(ROBOT, q, qd, qdd).total[:, 1]
+    assert np.max(np.abs(sampled - ideal)) < 1e-3 * np.max(np.abs(ideal))
 
 
 def test_an_input_the_controller_would_refuse_is_refused_with_its_reason():
@@ -389,7 +397,7 @@ def test_a_payload_change_while_holding_sends_the_new_hold_torque():
     np.testing.assert_allclose(traj.field(3)[0], want, rtol=0, atol=1e-9)
     np.testing.assert_allclose(s.outputs.commands[-1], want, rtol=0, atol=1e-9)
     before = hold_torques(ROBOT, [Q_HOME.tolist()]).total[0]
-    assert np.max(np.abs(want - before)) > 100.0  # 300 kg less on the arm
+    assert np.max(np.abs(np.subtract(want, before))) > 100.0  # 300 kg less on the arm
 
 
 def test_a_payload_change_during_playback_sends_nothing_and_the_playback_keeps_its_own():

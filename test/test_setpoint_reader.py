@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from pt1300_dynamics.ros.validate import InputError
 from setpoint_fixtures import (
     LIM,
     Q_HOME,
@@ -24,7 +25,6 @@ from setpoint_fixtures import (
 )
 
 from pt1300_dynamics.ros import cdr, validate
-from pt1300_dynamics.ros.validate import InputError
 
 SETTINGS = settings()
 PERMUTED = ('joint_3', 'joint_1', 'joint_4', 'joint_2')

@@ -21,6 +21,7 @@ from ..core.interpolation import (
     JointPoints,
     fill_rates,
     resample_uniform,
+    rest_to_rest_spline,
     uniform_times,
 )
 from ..core.model import Robot
@@ -79,7 +80,7 @@ def feedforward_trajectory(
         Positions, rad.
     qd, qdd : ndarray (n, 4) or None
         Rates (rad/s, rad/s^2); missing ones from :func:`~pt1300_dynamics.core.interpolation.
-        fill_rates` (the node's splines; ``at_rest``: starting and ending at rest).
+        fill_rates` (the node's splines).
     period : float
         Largest grid step, s (:func:`~pt1300_dynamics.core.interpolation.knot_grid`); 0, or input
         points already at most ``period`` apart, keep the input points as they are.
@@ -88,7 +89,9 @@ def feedforward_trajectory(
     drive : bool
         Torques with the drive train (:func:`~pt1300_dynamics.core.drive.joint_torques`).
     at_rest : bool
-        Complete missing rates so the trajectory starts and ends at rest.
+        Positions only: the spline that starts and ends at rest
+        (:func:`~pt1300_dynamics.core.interpolation.rest_to_rest_spline`; it adds a knot inside
+        the first and the last segment).
 
     Returns
     -------
@@ -96,8 +99,11 @@ def feedforward_trajectory(
     """
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
-    qd, qdd = fill_rates(t, q, qd, qdd, at_rest=at_rest)
-    knots = points = JointPoints(t, q, qd, qdd)
+    if at_rest and qd is None and qdd is None and len(t) >= 2:
+        knots = points = rest_to_rest_spline(t, q)
+    else:
+        knots = points = JointPoints(t, q, *fill_rates(t, q, qd, qdd))
+    t, q, qd, qdd = knots
     # resampled where a segment is longer than the period (knot_grid's rule); else as they are
     if period != 0 and not np.all(np.diff(t) <= period * (1.0 + 1e-9)):
         points = resample_uniform(t, q, qd, qdd, period, max_points)

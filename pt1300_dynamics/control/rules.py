@@ -49,6 +49,7 @@ __all__ = [
     'Header',
     'Input',
     'NODE_RULES',
+    'CONTROLLER_ONLY',
     'trajectory_rules',
     'joint_trajectory',
     'cartesian_trajectory',
@@ -156,12 +157,22 @@ NODE_RULES = (
 )
 
 
-def trajectory_rules():
-    """The whole table for a JointTrajectory, in order (the joint limits follow it)."""
-    return JTC_RULES + EXTRA_RULES + NODE_RULES
+# What the controller refuses of a trajectory it is to execute, not of a message's form: a
+# setpoint (one point, answered on the state topics) is never sent to it.
+CONTROLLER_ONLY = ('not_at_rest', 'stale_stamp', 'effort_interface')
 
 
-_TABLE = trajectory_rules()
+def trajectory_rules(setpoint=False):
+    """The whole table for a JointTrajectory, in order (the joint limits follow it).
+
+    A setpoint's table leaves out :data:`CONTROLLER_ONLY`: its answer goes to the state
+    topics, not to the controller (a stream's stamps lie in the past by their latency).
+    """
+    table = JTC_RULES + EXTRA_RULES + NODE_RULES
+    return tuple(r for r in table if r.kind not in CONTROLLER_ONLY) if setpoint else table
+
+
+_TABLES = {False: trajectory_rules(False), True: trajectory_rules(True)}
 
 
 def _measured_positions(settings, measured, names):
@@ -195,7 +206,8 @@ def joint_trajectory(traj, settings, now_ns, measured=None):
         raise InputError(
             'too_many_points', f'trajectory has {n} points, max_points is {settings.max_points}'
         )
-    refusal = validate_trajectory(traj, settings.controller, now_ns, rules=_TABLE)
+    table = _TABLES[n == 1]
+    refusal = validate_trajectory(traj, settings.controller, now_ns, rules=table)
     if refusal is not None:
         raise InputError(refusal.kind, str(refusal))
     names = list(traj.joint_names)

@@ -14,8 +14,8 @@ to a :class:`FeedforwardServer` and publishes what it gives back through an :cla
   friction with ``drive``); rates as given or estimated from the stream.
 - **Trajectories**: rates completed at rest (positions only), resampled for the controller
   (:func:`~pt1300_dynamics.control.feedforward.feedforward_trajectory`), effort in every point
-  when the controller has an effort interface (advanced by one controller period for
-  ``[position, effort]``, whose position command leads its effort by a cycle), answered with an
+  when the controller has an effort interface (shifted by one controller period to the state
+  the controller commands with it: :attr:`Settings.effort_lead`), answered with an
   explicit start (a zero stamp: receipt + ``start_lead``), re-stamped when the answer is too
   late for it. The node plays the trajectory back from the same start, blending from its last
   command to the first point as JTC does.
@@ -79,11 +79,16 @@ class Settings(NamedTuple):
     def effort_lead(self):
         """Seconds by which the published effort leads the point it is written in.
 
-        ``[position, effort]``: JTC commands the position of ``t + period`` with the effort of
-        ``t``, so the effort of ``t + period`` goes into the point of ``t``.
+        What JTC commands with the effort it samples (control/jtc): with ``[effort]`` the
+        effort of ``t + period`` at ``t`` (with the PID on the error at ``t``), so the point of
+        ``t`` carries the torque of ``t - period``; with ``[position, effort]`` the position of
+        ``t + period`` with the effort of ``t``, so it carries the torque of ``t + period``.
+        Either way the effort applied is the torque of the state the controller commands.
         """
         interfaces = self.controller.command_interfaces
-        return self.controller_period if 'position' in interfaces and self.effort else 0.0
+        if not self.effort:
+            return 0.0
+        return self.controller_period if 'position' in interfaces else -self.controller_period
 
 
 class StateAnswer(NamedTuple):
@@ -212,11 +217,13 @@ def compute_trajectory(settings, inp, receipt_ns, before=None):
     effort = None
     if settings.effort:
         lead = settings.effort_lead
-        if lead > 0.0:  # the torque of the state JTC's position command holds at that time
-            at = np.minimum(points.t + lead, knots.t[-1])
+        if lead != 0.0:  # the torque of the state the controller commands with this effort
+            at = np.clip(points.t + lead, knots.t[0], knots.t[-1])
             qa, qda, qdda = sample_quintic(knots.t, knots.q, knots.qd, knots.qdd, at)
             with np.errstate(over='ignore', invalid='ignore'):
                 effort = joint_torques(settings.robot, qa, qda, qdda, drive=settings.drive).total
+            # the last point's effort is what JTC keeps commanding after the end: its own
+            effort[-1] = ff.torques.total[-1]
             checked_torque_rows(effort)
         else:
             effort = ff.torques.total
@@ -232,7 +239,7 @@ def compute_trajectory(settings, inp, receipt_ns, before=None):
         settings.robot,
         settings.drive,
         before,
-        None if ff.resampled else inp.tfs,
+        inp.tfs if len(points.t) == len(inp.points.t) else None,  # the input's own points
     )
 
 

@@ -21,6 +21,7 @@ __all__ = [
     'sample_quintic',
     'uniform_times',
     'knot_grid',
+    'rest_to_rest_spline',
     'resample_uniform',
 ]
 
@@ -140,23 +141,16 @@ def _cyclic_reduction(a, d, c, r):
 
 
 def fill_rates(
-    t: np.ndarray,
-    q: np.ndarray,
-    qd: np.ndarray | None = None,
-    qdd: np.ndarray | None = None,
-    at_rest: bool = False,
+    t: np.ndarray, q: np.ndarray, qd: np.ndarray | None = None, qdd: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Velocities and accelerations at the knots, missing ones from cubic splines.
+    """Velocities and accelerations at the knots, missing ones from natural cubic splines.
 
     No velocities: the first and second derivatives of the spline through the positions (given
-    accelerations are kept); with ``at_rest`` the spline clamped to zero velocity at both ends,
-    and the accelerations of the two end knots zero, so that the quintic Hermite through the
-    knots (:func:`sample_quintic`, and a joint_trajectory_controller given these rates) starts
-    and ends at rest. Velocities but no accelerations: the derivative of the natural spline
-    through the velocities; with ``at_rest`` the acceleration of an end knot at rest (all
-    velocities zero there) is zero. Given arrays are returned as they are. A single point gets
-    zeros (a stream estimates its rates with
-    :class:`~pt1300_dynamics.control.stream.StreamDifferentiator` instead).
+    accelerations are kept). Velocities but no accelerations: the derivative of the spline
+    through the velocities. Given arrays are returned as they are. A single point gets zeros
+    (a stream estimates its rates with
+    :class:`~pt1300_dynamics.control.stream.StreamDifferentiator` instead). For a trajectory
+    that must start and end at rest, see :func:`rest_to_rest_spline`.
 
     Parameters
     ----------
@@ -166,8 +160,6 @@ def fill_rates(
         Positions, rad.
     qd, qdd : ndarray (n, 4) or None
         Velocities (rad/s) and accelerations (rad/s^2), if known.
-    at_rest : bool
-        Complete missing rates so the trajectory starts and ends at rest (see above).
 
     Returns
     -------
@@ -176,19 +168,74 @@ def fill_rates(
     if len(t) < 2:
         return (np.zeros_like(q) if qd is None else qd, np.zeros_like(q) if qdd is None else qdd)
     if qd is None:
-        zero = np.zeros(np.shape(q)[1:])
-        qd, curvature = spline_derivatives(t, q, end_slopes=(zero, zero) if at_rest else None)
-        if qdd is None:
-            qdd = curvature
-            if at_rest:
-                qdd[[0, -1]] = 0.0
+        qd, curvature = spline_derivatives(t, q)
+        qdd = curvature if qdd is None else qdd
     elif qdd is None:
         qdd, _ = spline_derivatives(t, qd)
-        if at_rest:
-            for end in (0, -1):
-                if not np.any(qd[end]):
-                    qdd[end] = 0.0
     return qd, qdd
+
+
+def rest_to_rest_spline(t: npt.ArrayLike, q: npt.ArrayLike) -> JointPoints:
+    """The C2 cubic spline through positions that starts and ends at rest: knots with rates.
+
+    Velocity *and* acceleration are zero at both ends. A cubic spline through ``n`` points has
+    two free conditions only, so one knot is added inside the first segment and one inside the
+    last (their midpoints; the thirds of a lone segment), at positions solved with the spline
+    (Biagiotti and Melchiorri, Trajectory Planning for Automatic Machines and Robots, 2008,
+    sec. 4.4.4): the system stays tridiagonal and diagonally dominant. Every given point is a
+    knot; the quintic Hermite through the returned knots (:func:`sample_quintic`) is the spline.
+
+    Parameters
+    ----------
+    t : ndarray (n,), n >= 2, strictly increasing
+    q : ndarray (n, m)
+
+    Returns
+    -------
+    JointPoints
+        ``t``, ``q``, ``qd``, ``qdd`` at the ``n + 2`` knots (the given points and the two added).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(q, dtype=float)
+    n = len(t)
+    if n < 2:
+        raise ValueError(f'a rest-to-rest spline needs >= 2 points, got {n}')
+    if n == 2:
+        added = t[0] + (t[1] - t[0]) * np.array([1.0 / 3.0, 2.0 / 3.0])
+        tau = np.array([t[0], added[0], added[1], t[1]])
+    else:
+        tau = np.concatenate(([t[0], 0.5 * (t[0] + t[1])], t[1:-1], [0.5 * (t[-2] + t[-1]), t[-1]]))
+    m = len(tau)
+    yk = np.empty((m,) + y.shape[1:])
+    yk[0], yk[-1] = y[0], y[-1]
+    yk[2:-2] = y[1:-1]
+    yk[1] = y[0]  # placeholders: the added knots' positions are solved below
+    yk[-2] = y[-1]
+    h = np.diff(tau)
+    # y[1] = y[0] + h0^2 M[1] / 6 and y[-2] = y[-1] + h[-1]^2 M[-2] / 6 (zero end velocity and
+    # curvature); rows 1 .. m-2 of the curvature equations with those substituted
+    alpha, beta = h[0] ** 2 / 6.0, h[-1] ** 2 / 6.0
+    k = m - 2  # unknowns M[1] .. M[m-2]
+    a = np.concatenate(([0.0], h[1:-1]))
+    d = 2.0 * (h[:-1] + h[1:])
+    c = np.concatenate((h[1:-1], [0.0]))
+    d[0] += 6.0 * alpha * (1.0 / h[1] + 1.0 / h[0])
+    d[-1] += 6.0 * beta * (1.0 / h[-2] + 1.0 / h[-1])
+    if k > 1:
+        a[1] -= 6.0 * alpha / h[1]  # row 2's M[1] term, through y[1]
+        c[-2] -= 6.0 * beta / h[-2]  # row m-3's M[m-2] term, through y[-2]
+    slope = np.diff(yk, axis=0) / h[:, None]  # with the added knots' placeholders
+    rhs = 6.0 * (slope[1:] - slope[:-1])  # the added knots' own part is in a, c and d
+    M = np.zeros_like(yk)
+    M[1:-1] = _cyclic_reduction(a, d, c, rhs.reshape(k, -1)).reshape(rhs.shape)
+    yk[1] = y[0] + alpha * M[1]
+    yk[-2] = y[-1] + beta * M[-2]
+    slope = np.diff(yk, axis=0) / h[:, None]
+    dy = np.empty_like(yk)
+    dy[:-1] = slope - h[:, None] * (2.0 * M[:-1] + M[1:]) / 6.0
+    dy[-1] = slope[-1] + h[-1] * (M[-2] + 2.0 * M[-1]) / 6.0
+    dy[0] = dy[-1] = 0.0  # zero by construction, exact as asked (a JTC checks it)
+    return JointPoints(tau, yk, dy, M)
 
 
 def sample_quintic(

@@ -314,9 +314,10 @@ def use_fastdds_profile(environ):
 
     ``main`` calls it before ``rclpy.init``: the node runs on the profile unless something else
     configures Fast DDS (another ``RMW_IMPLEMENTATION``, or any of :data:`FASTDDS_ENV` set),
-    which is left alone, or ``PT1300_FASTDDS_PROFILE=0`` opts out. The profile frees large samples when they leave the DDS histories
-    (without it a node that answered max_points trajectories keeps ~20 MB more) and shortens
-    the participant lease (see the file). Returns the profile path, or None.
+    which is left alone, or ``PT1300_FASTDDS_PROFILE=0`` opts out. The profile frees large
+    samples when they leave the DDS histories (without it a node that answered max_points
+    trajectories keeps ~20 MB more) and shortens the participant lease (see the file). Returns
+    the profile path, or None.
     """
     if (
         environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp'

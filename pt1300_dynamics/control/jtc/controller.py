@@ -161,7 +161,7 @@ class JointTrajectoryController:
         Parameters
         ----------
         traj : trajectory view
-            A ``ros.cdr.JointTrajectoryCdr`` or :func:`~.rules.trajectory_view` of a message.
+            A ``io.cdr.JointTrajectoryCdr`` or :func:`~.rules.trajectory_view` of a message.
         now_ns : int
             The controller's clock at receipt, ns.
         rules : sequence of Rule

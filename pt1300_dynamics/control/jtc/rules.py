@@ -4,7 +4,7 @@ A trajectory is read through a *view*: any object with ``stamp_sec``, ``stamp_na
 ``joint_names`` (list of str), ``counts`` ((n, 4) ints: how many positions, velocities,
 accelerations, effort values each point has), ``tfs_sec``, ``tfs_nanosec`` ((n,) ints:
 ``time_from_start``) and ``field(k)`` (the values of field k: an (n, width) array when every
-point has the same count, else a list of (count,) arrays). ``ros.cdr.JointTrajectoryCdr`` is such
+point has the same count, else a list of (count,) arrays). ``io.cdr.JointTrajectoryCdr`` is such
 a view; :func:`trajectory_view` makes one of a ``trajectory_msgs/JointTrajectory`` message (or
 any object shaped like one). Every rule reads only these, so a message and its bytes get the
 same verdict.
@@ -87,6 +87,7 @@ class TrajectoryView:
     __slots__ = (
         'stamp_sec',
         'stamp_nanosec',
+        'frame_id',
         'joint_names',
         'counts',
         'tfs_sec',
@@ -95,9 +96,20 @@ class TrajectoryView:
         '_fields',
     )
 
-    def __init__(self, stamp_sec, stamp_nanosec, joint_names, counts, tfs_sec, tfs_nanosec, points):
+    def __init__(
+        self,
+        stamp_sec,
+        stamp_nanosec,
+        joint_names,
+        counts,
+        tfs_sec,
+        tfs_nanosec,
+        points,
+        frame_id='',
+    ):
         self.stamp_sec = stamp_sec
         self.stamp_nanosec = stamp_nanosec
+        self.frame_id = frame_id
         self.joint_names = joint_names
         self.counts = counts
         self.tfs_sec = tfs_sec
@@ -156,7 +168,14 @@ def trajectory_view(msg):
     tfs_nsec = np.fromiter((p.time_from_start.nanosec for p in points), np.int64, n)
     stamp = msg.header.stamp
     return TrajectoryView(
-        int(stamp.sec), int(stamp.nanosec), list(msg.joint_names), counts, tfs_sec, tfs_nsec, points
+        int(stamp.sec),
+        int(stamp.nanosec),
+        list(msg.joint_names),
+        counts,
+        tfs_sec,
+        tfs_nsec,
+        points,
+        str(getattr(msg.header, 'frame_id', '')),
     )
 
 
@@ -393,7 +412,7 @@ def validate_trajectory(traj, config, now_ns, rules=JTC_RULES):
     Parameters
     ----------
     traj : trajectory view
-        A ``ros.cdr.JointTrajectoryCdr`` or :func:`trajectory_view` of a message.
+        A ``io.cdr.JointTrajectoryCdr`` or :func:`trajectory_view` of a message.
     config : JtcConfig
         The consuming controller's parameters.
     now_ns : int

@@ -78,7 +78,7 @@ def message_arrays(traj):
     Parameters
     ----------
     traj : trajectory view
-        :func:`~.rules.trajectory_view` of a message, or a ``ros.cdr.JointTrajectoryCdr``:
+        :func:`~.rules.trajectory_view` of a message, or a ``io.cdr.JointTrajectoryCdr``:
         every non-empty field has one value per joint name.
 
     Raises
