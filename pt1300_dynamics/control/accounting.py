@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -55,7 +56,12 @@ class Accounting:
         Monotonic seconds (injectable for tests).
     """
 
-    def __init__(self, thresholds=None, log_period=1.0, clock=time.monotonic):
+    def __init__(
+        self,
+        thresholds: Thresholds | None = None,
+        log_period: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.thresholds = Thresholds() if thresholds is None else thresholds
         self.log_period = log_period
         self._clock = clock
@@ -70,21 +76,21 @@ class Accounting:
         self._last_log = {}
         self._suppressed = {}
 
-    def message_in(self, n=1):
+    def message_in(self, n: int = 1) -> None:
         self.received += n
         self._period_in += n
 
-    def messages_out(self, n=1):
+    def messages_out(self, n: int = 1) -> None:
         self.published += n
 
-    def computed(self, seconds, n=1):
+    def computed(self, seconds: float, n: int = 1) -> None:
         """``n`` accepted messages each took ``seconds`` from arrival to their answer."""
         self._period_times.extend([seconds] * n)
         self._all_times.extend([seconds] * n)
         if len(self._all_times) > 2000:
             del self._all_times[:1000]
 
-    def refused(self, kind, reason):
+    def refused(self, kind: str, reason: str) -> str | None:
         """Count a refusal; return the warning to log now, or None (rate-limited per kind)."""
         self.rejected += 1
         self._period_rejected += 1
@@ -99,7 +105,7 @@ class Accounting:
         more = f' ({extra} more {kind} rejections not logged)' if extra else ''
         return f'rejected message ({kind}): {reason}; nothing published{more}'
 
-    def report(self, **extra):
+    def report(self, **extra: object) -> Report:
         """The period's :class:`Report` (totals, plus ``extra`` values); starts a new period."""
         th = self.thresholds
         n_in, n_bad = self._period_in, self._period_rejected

@@ -53,7 +53,7 @@ class Feedforward(NamedTuple):
     torques: JointTorques
 
     @property
-    def resampled(self):
+    def resampled(self) -> bool:
         return self.points is not self.knots
 
 

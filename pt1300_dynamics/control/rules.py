@@ -26,9 +26,11 @@ nothing.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.interpolation import JointPoints
 from ..core.kinematics import (
@@ -39,7 +41,7 @@ from ..core.kinematics import (
     joint_velocity,
     tool0_yaw,
 )
-from ..core.model import payload_from_moments
+from ..core.model import Payload, Robot, payload_from_moments
 from .jtc import EXTRA_RULES, JTC_RULES, Rule, fill_partial_goal, validate_trajectory
 from .jtc import KINDS as JTC_KINDS
 
@@ -84,7 +86,7 @@ NS = 1_000_000_000
 class InputError(ValueError):
     """An input the node refuses as a whole; ``kind`` is one of :data:`KINDS`."""
 
-    def __init__(self, kind, message):
+    def __init__(self, kind: str, message: str) -> None:
         super().__init__(message)
         self.kind = kind
 
@@ -97,10 +99,10 @@ class Header(NamedTuple):
     frame_id: str
 
     @property
-    def ns(self):
+    def ns(self) -> int:
         return self.sec * NS + self.nanosec
 
-    def is_zero(self):
+    def is_zero(self) -> bool:
         return self.sec == 0 and self.nanosec == 0
 
 
@@ -162,7 +164,7 @@ NODE_RULES = (
 CONTROLLER_ONLY = ('not_at_rest', 'stale_stamp', 'effort_interface')
 
 
-def trajectory_rules(setpoint=False):
+def trajectory_rules(setpoint: bool = False) -> tuple[Rule, ...]:
     """The whole table for a JointTrajectory, in order (the joint limits follow it).
 
     A setpoint's table leaves out :data:`CONTROLLER_ONLY`: its answer goes to the state
@@ -186,7 +188,9 @@ def _measured_positions(settings, measured, names):
     return measured
 
 
-def joint_trajectory(traj, settings, now_ns, measured=None):
+def joint_trajectory(
+    traj: object, settings: object, now_ns: int, measured: npt.ArrayLike | None = None
+) -> Input:
     """The whole table on a trajectory view; returns :class:`Input` in the node's joint order.
 
     Parameters
@@ -231,7 +235,7 @@ def joint_trajectory(traj, settings, now_ns, measured=None):
     return Input(header, points, (tfs_sec, tfs_nanosec))
 
 
-def check_positions(robot, q):
+def check_positions(robot: Robot, q: np.ndarray) -> None:
     """Raise :class:`InputError` (``limits``) at the first point outside the joint limits.
 
     The core's :func:`~pt1300_dynamics.core.kinematics.check_joint_limits` words the reason; a
@@ -253,7 +257,7 @@ def check_positions(robot, q):
         raise InputError('limits', f'point {i}: {np.atleast_1d(reason)[i]}')
 
 
-def checked_torque_rows(total):
+def checked_torque_rows(total: Iterable[Sequence[float]]) -> None:
     """Raise :class:`InputError` (``not_finite``) at the first row of torques not finite.
 
     ``total``: rows of 4 floats or an (n, 4) array. Finite but huge rates overflow the
@@ -322,7 +326,7 @@ def _twists(points, attr):
     return out
 
 
-def tool0_yaw_of(x, y, z, w, tilt_tol=1e-6):
+def tool0_yaw_of(x: float, y: float, z: float, w: float, tilt_tol: float = 1e-6) -> float:
     """The TCP yaw of a ``tool0`` orientation (z out of the flange, down, as TF has it).
 
     Raises :class:`InputError`: ``not_finite`` for something that is not a quaternion,
@@ -347,7 +351,7 @@ def tool0_yaw_of(x, y, z, w, tilt_tol=1e-6):
     return yaw
 
 
-def cartesian_trajectory(msg, settings):
+def cartesian_trajectory(msg: object, settings: object) -> Input:
     """Every check of a ``MultiDOFJointTrajectory`` of ``tool0``; returns :class:`Input`.
 
     One transform per point (``joint_names`` has one entry, the TCP, any name). Translation and
@@ -421,7 +425,9 @@ def _joint_order(names, expected):
     return [names.index(n) for n in expected]
 
 
-def joint_vector(names, values, expected, what):
+def joint_vector(
+    names: Sequence[str], values: npt.ArrayLike, expected: Sequence[str], what: str
+) -> np.ndarray:
     """Values in ``expected`` joint order from a (names, values) pair; empty names: that order."""
     values = np.asarray(values, dtype=float)
     if len(names) == 0:
@@ -441,7 +447,9 @@ def joint_vector(names, values, expected, what):
     return out
 
 
-def request_state(state, acceleration, expected):
+def request_state(
+    state: object, acceleration: Sequence[float], expected: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``q, qd, qdd`` in ``expected`` order from a request's JointState and accelerations.
 
     Empty velocity or acceleration arrays mean zero (a static request).
@@ -469,12 +477,12 @@ def _check_mass(mass, payload_max):
     return mass
 
 
-def payload_override(override, mass, payload_max):
+def payload_override(override: bool, mass: float, payload_max: float) -> float | None:
     """The request's payload mass (kg) if it overrides the node's, else None."""
     return _check_mass(float(mass), payload_max) if override else None
 
 
-def payload_request(inertia, payload_max):
+def payload_request(inertia: object, payload_max: float) -> Payload:
     """A :class:`~pt1300_dynamics.core.model.Payload` from a ``geometry_msgs/Inertia``."""
     _check_mass(float(inertia.m), payload_max)
     c = inertia.com
@@ -493,7 +501,7 @@ def payload_request(inertia, payload_max):
         raise InputError('payload', str(exc)) from None
 
 
-def branch_of(branch, default):
+def branch_of(branch: str, default: str) -> str:
     """The request's IK branch ('' -> ``default``)."""
     branch = branch or default
     if branch not in BRANCHES:
@@ -501,7 +509,7 @@ def branch_of(branch, default):
     return branch
 
 
-def line_request(request, default_branch, payload_max):
+def line_request(request: object, default_branch: str, payload_max: float) -> tuple:
     """Start and goal poses, IK branch and payload of a PlanMove or FastestMove request."""
     s, g = request.start, request.goal
     return (
@@ -512,7 +520,7 @@ def line_request(request, default_branch, payload_max):
     )
 
 
-def check_plan_size(duration, dt, max_plan_samples):
+def check_plan_size(duration: float, dt: float, max_plan_samples: int) -> None:
     """Refuse a plan of more than ``max_plan_samples`` before the core allocates it."""
     if math.isfinite(duration) and math.isfinite(dt) and duration > 0.0 and dt > 0.0:
         n = duration / dt + 1.0

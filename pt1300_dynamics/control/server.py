@@ -28,20 +28,24 @@ to a :class:`FeedforwardServer` and publishes what it gives back through an :cla
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable, Sequence
 from typing import NamedTuple, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from ..core.drive import JointTorques, joint_torque_rows, joint_torques
 from ..core.interpolation import JointPoints, sample_quintic
 from ..core.kinematics import as_rows
+from ..core.model import Robot
 from ..io import cdr
 from . import rules
+from .accounting import Accounting
 from .feedforward import feedforward_trajectory
 from .jtc import JtcConfig, jtc_sample
-from .rules import InputError, checked_torque_rows
+from .rules import Input, InputError, checked_torque_rows
 from .stream import StreamDifferentiator
-from .worker import Failed
+from .worker import Failed, TrajectoryWorker
 
 __all__ = [
     'Settings',
@@ -71,12 +75,12 @@ class Settings(NamedTuple):
     start_lead: float  # s from receipt to the start of a trajectory with a zero stamp
 
     @property
-    def effort(self):
+    def effort(self) -> bool:
         """The controller takes effort (its command interfaces have ``effort``)."""
         return 'effort' in self.controller.command_interfaces
 
     @property
-    def effort_lead(self):
+    def effort_lead(self) -> float:
         """Seconds by which the published effort leads the point it is written in.
 
         What JTC commands with the effort it samples (control/jtc): with ``[effort]`` the
@@ -123,7 +127,7 @@ class TrajectoryAnswer(NamedTuple):
     tfs: tuple | None  # the input's time_from_start (sec, nanosec) when not resampled
 
     @property
-    def resampled(self):
+    def resampled(self) -> bool:
         return self.points is not self.knots
 
 
@@ -140,13 +144,13 @@ class Outputs(Protocol):
     def publish_states(self, answer: StateAnswer) -> None:
         """State, effort split and pose of every answer in ``answer``, in order."""
 
-    def build_trajectory(self, names, answer: TrajectoryAnswer) -> object:
+    def build_trajectory(self, names: Sequence[str], answer: TrajectoryAnswer) -> object:
         """The message (bytes or object) of a trajectory answer (any thread)."""
 
-    def publish_trajectory(self, message, stamp_ns: int) -> None:
+    def publish_trajectory(self, message: object, stamp_ns: int) -> None:
         """Publish a built trajectory with ``header.stamp`` set to ``stamp_ns`` (any thread)."""
 
-    def effort_command(self, tau) -> None:
+    def effort_command(self, tau: Sequence[float]) -> None:
         """The total torque (4 floats) on the effort-command topic, if the node has one."""
 
     def playback_started(self) -> None:
@@ -168,7 +172,7 @@ class Outputs(Protocol):
         """The node's clock, ns."""
 
 
-def hold_torques(robot, q, drive=True):
+def hold_torques(robot: Robot, q: npt.ArrayLike, drive: bool = True) -> JointTorques:
     """The torque that holds the arm at rest at ``q``: gravity with the payload, as rows.
 
     What a controller should be left with when motion ends (at rest, friction and rotor inertia
@@ -183,7 +187,9 @@ def _delivery_s(nbytes):
     return 0.002 + 5e-9 * nbytes
 
 
-def compute_trajectory(settings, inp, receipt_ns, before=None):
+def compute_trajectory(
+    settings: Settings, inp: Input, receipt_ns: int, before: tuple | None = None
+) -> TrajectoryAnswer:
     """The answer to a checked multi-point input (pure: any thread, no server state).
 
     ``inp``: an :class:`~pt1300_dynamics.control.rules.Input` (points in the node's order,
@@ -257,7 +263,13 @@ class FeedforwardServer:
         in the caller's thread. Set after construction (the worker needs :meth:`compute`).
     """
 
-    def __init__(self, settings, accounting, outputs, worker=None):
+    def __init__(
+        self,
+        settings: Settings,
+        accounting: Accounting,
+        outputs: Outputs,
+        worker: TrajectoryWorker | None = None,
+    ) -> None:
         self._settings = settings
         self.accounting = accounting
         self.outputs = outputs
@@ -273,19 +285,24 @@ class FeedforwardServer:
 
     # ------------------------------------------------------------------------- settings
     @property
-    def settings(self):
+    def settings(self) -> Settings:
         return self._settings
 
     @property
-    def robot(self):
+    def robot(self) -> Robot:
         """The robot with the payload in force (what the next message is answered with)."""
         return self._settings.robot
 
-    def configure(self, **changes):
+    def configure(self, **changes: object) -> None:
         """Change settings (fields of :class:`Settings`) from the next message on."""
         self._settings = self._settings._replace(**changes)
 
-    def set_payload(self, mass=None, com=None, inertia=None):
+    def set_payload(
+        self,
+        mass: float | None = None,
+        com: npt.ArrayLike | None = None,
+        inertia: npt.ArrayLike | None = None,
+    ) -> list | None:
         """The payload from the next message on; a holding controller gets the new hold torque.
 
         A running playback keeps its own payload. While nothing plays and something was
@@ -299,19 +316,19 @@ class FeedforwardServer:
         return self.hold(self.last_command[1], send_trajectory=True)
 
     # ------------------------------------------------------------------------- input
-    def arrive(self, count=1):
+    def arrive(self, count: int = 1) -> tuple[int, Settings]:
         """``count`` messages arrived (counted): the last one's number and the settings."""
         self._seq += count
         self.accounting.message_in(count)
         return self._seq, self._settings
 
-    def reject(self, kind, reason):
+    def reject(self, kind: str, reason: str) -> None:
         """Count a refusal of an arrived message; log it (rate-limited per kind)."""
         line = self.accounting.refused(kind, reason)
         if line is not None:
             self.outputs.refused(line)
 
-    def setpoints(self, inputs, arrival):
+    def setpoints(self, inputs: Sequence[Input], arrival: tuple[int, Settings]) -> int:
         """Answer checked one-point inputs in one pass, in arrival order; how many answered.
 
         ``inputs``: :class:`~pt1300_dynamics.control.rules.Input` s of one point each, checked
@@ -372,7 +389,7 @@ class FeedforwardServer:
         self.outputs.publish_states(StateAnswer(stamps, inputs[-1].header.frame_id, q, qd, torques))
         return len(inputs)
 
-    def raw(self, messages):
+    def raw(self, messages: Sequence[bytes]) -> None:
         """One pass of serialized ``JointTrajectory`` messages (bytes), in arrival order.
 
         A setpoint is parsed and checked here; the setpoints of the pass are answered in one
@@ -405,7 +422,7 @@ class FeedforwardServer:
         if run:
             self.setpoints(run, arrival)
 
-    def check_bytes(self, data, settings, now_ns):
+    def check_bytes(self, data: bytes, settings: Settings, now_ns: int) -> Input:
         """The table on a multi-point message's bytes (where it is computed: the worker)."""
         try:
             traj = cdr.parse_joint_trajectory(data, settings.max_points)
@@ -418,7 +435,14 @@ class FeedforwardServer:
             raise InputError('malformed', str(exc)) from None
         return rules.joint_trajectory(traj, settings, now_ns, self.measured)
 
-    def trajectory(self, check, source, count, arrival, receipt_ns):
+    def trajectory(
+        self,
+        check: Callable,
+        source: object,
+        count: int,
+        arrival: tuple[int, Settings],
+        receipt_ns: int,
+    ) -> None:
         """A multi-point message: checked and computed on the worker (or now, without one).
 
         ``check(source, settings, receipt_ns) -> Input`` is the table for its kind of message
@@ -445,7 +469,7 @@ class FeedforwardServer:
         self.started(seq, result)
         self.accounting.computed(time.perf_counter() - start)
 
-    def compute(self, job):
+    def compute(self, job: tuple) -> tuple[TrajectoryAnswer, bool, float]:
         """Check, compute and publish one trajectory answer (any thread: the worker's)."""
         check, source, settings, receipt_ns, before = job
         start = time.perf_counter()
@@ -461,7 +485,7 @@ class FeedforwardServer:
         self.outputs.publish_trajectory(message, answer.stamp_ns)
         return answer, late, time.perf_counter() - start
 
-    def collect(self, results):
+    def collect(self, results: Iterable) -> None:
         """The worker's results (executor thread): counted, the latest one's playback started."""
         for result in results:
             if isinstance(result, Failed):
@@ -476,7 +500,7 @@ class FeedforwardServer:
                 self.started(result.seq, result.value)
                 self.accounting.computed(result.value[2])
 
-    def started(self, seq, computed):
+    def started(self, seq: int, computed: tuple) -> None:
         """A published answer: counted, played back unless a newer message took effect."""
         answer, late, _ = computed
         self.accounting.messages_out(1)
@@ -493,13 +517,13 @@ class FeedforwardServer:
         self.playback = Playback(answer, answer.stamp_ns)
         self.outputs.playback_started()
 
-    def stop_playback(self):
+    def stop_playback(self) -> Playback | None:
         """End the playback (a setpoint took over); returns it (or None)."""
         replaced, self.playback = self.playback, None
         return replaced
 
     # ------------------------------------------------------------------------- playback
-    def playback_tick(self, now_ns=None):
+    def playback_tick(self, now_ns: int | None = None) -> list | None:
         """Publish the playback sample due now; at the end, the hold torque of its position.
 
         Before the first point the sample blends from the last command at receipt to the first
@@ -564,7 +588,7 @@ class FeedforwardServer:
             stamp, frame_id, pts, pts, jt, effort, settings.robot, settings.drive, None, None
         )
 
-    def hold(self, q=None, send_trajectory=False):
+    def hold(self, q: npt.ArrayLike | None = None, send_trajectory: bool = False) -> list | None:
         """Publish the hold torque at ``q`` (default: the last commanded position); its total.
 
         With ``send_trajectory`` the controller also gets it as a one-point trajectory. Nothing

@@ -74,9 +74,9 @@ class TrajectoryWorker:
         compute: Callable[[Any], Any],
         wake: Callable[[], None],
         max_waiting: int,
-        refusals=(ValueError,),
-        name='trajectory-worker',
-    ):
+        refusals: tuple = (ValueError,),
+        name: str = 'trajectory-worker',
+    ) -> None:
         self._compute = compute
         self._wake = wake
         self.max_waiting = int(max_waiting)
@@ -92,7 +92,7 @@ class TrajectoryWorker:
         self._thread.start()
 
     # ------------------------------------------------------------------------------- caller side
-    def submit(self, seq, cost, payload):
+    def submit(self, seq: int, cost: int, payload: Any) -> list:
         """Queue a job; return the ``seq`` of the waiting jobs it superseded (oldest first).
 
         ``cost`` is clipped to ``[1, max_waiting]``: a job over the bound (``compute`` will
@@ -113,7 +113,7 @@ class TrajectoryWorker:
             self._cond.notify()
         return dropped
 
-    def call_soon(self, fn):
+    def call_soon(self, fn: Callable[[], Any]) -> None:
         """Run ``fn()`` on the worker thread before its next job (now, if it is idle).
 
         For housekeeping that should not hold up the caller (e.g. trimming the heap after the
@@ -124,7 +124,7 @@ class TrajectoryWorker:
                 self._calls.append(fn)
                 self._cond.notify()
 
-    def results(self):
+    def results(self) -> list:
         """The results that arrived since the last call, in completion (= arrival) order."""
         out = []
         while True:
@@ -134,23 +134,23 @@ class TrajectoryWorker:
                 return out
 
     @property
-    def waiting(self):
+    def waiting(self) -> int:
         """Number of jobs waiting (not counting the running one)."""
         return len(self._waiting)
 
     @property
-    def busy(self):
+    def busy(self) -> bool:
         """True while a job or call runs or waits, or a result has not been collected."""
         return bool(self._running is not None or self._waiting or self._calls or self._results)
 
-    def wait_idle(self, timeout=None):
+    def wait_idle(self, timeout: float | None = None) -> bool:
         """Block until no job or call runs or waits; False on timeout (results may be pending)."""
         with self._cond:
             return self._cond.wait_for(
                 lambda: self._running is None and not self._waiting and not self._calls, timeout
             )
 
-    def close(self, timeout=5.0):
+    def close(self, timeout: float = 5.0) -> None:
         """Stop taking jobs, drop the waiting ones, let the running one finish, join."""
         with self._cond:
             self._closed = True

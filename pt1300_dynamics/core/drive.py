@@ -9,6 +9,7 @@ each joint must deliver, split by cause (what the node publishes as feedforward)
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -52,7 +53,14 @@ class JointTorques(NamedTuple):
     friction: np.ndarray
 
 
-def joint_torques(robot, q, qd, qdd, payload_mass=None, drive=True):
+def joint_torques(
+    robot: Robot,
+    q: npt.ArrayLike,
+    qd: npt.ArrayLike,
+    qdd: npt.ArrayLike,
+    payload_mass: float | None = None,
+    drive: bool = True,
+) -> JointTorques:
     """The torque each joint must deliver: Kane's rigid body plus the drive train.
 
     Parameters
@@ -84,7 +92,14 @@ def joint_torques(robot, q, qd, qdd, payload_mass=None, drive=True):
     )
 
 
-def joint_torque_rows(robot, q, qd, qdd, payload_mass=None, drive=True):
+def joint_torque_rows(
+    robot: Robot,
+    q: Sequence[Sequence[float]],
+    qd: Sequence[Sequence[float]],
+    qdd: Sequence[Sequence[float]],
+    payload_mass: float | None = None,
+    drive: bool = True,
+) -> JointTorques:
     """:func:`joint_torques` of m states given and returned as rows of Python floats.
 
     The rigid part is :func:`~pt1300_dynamics.core.dynamics.inverse_dynamics_rows` (a few

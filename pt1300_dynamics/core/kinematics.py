@@ -107,7 +107,7 @@ def forward_kinematics(robot: Robot, q: npt.ArrayLike) -> np.ndarray:
     )
 
 
-def tool0_quaternion(yaw):
+def tool0_quaternion(yaw: npt.ArrayLike) -> np.ndarray:
     """Orientation of ``tool0`` in ``base_link`` for a TCP yaw, as TF has it from the URDF.
 
     ``tool0`` is ``Rz(yaw) @ Ry(pi)`` (``z`` out of the flange, pointing down; ROS-I), so its
@@ -128,7 +128,7 @@ def tool0_quaternion(yaw):
     return np.stack([-np.sin(half), np.cos(half), zero, zero], axis=-1)
 
 
-def tool0_yaw(quaternion):
+def tool0_yaw(quaternion: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """TCP yaw (rad) and tilt (rad) of a ``tool0`` orientation ``[x, y, z, w]`` (any norm > 0).
 
     The inverse of :func:`tool0_quaternion` (``q`` and ``-q`` alike): ``yaw = atan2(-2 x y,
