@@ -79,7 +79,7 @@ def session(ros_workspace, tmp_path_factory, q_home):
     assert client.publish_until(pub, hello, lambda: answered(client, TRAJ, hello.header.stamp)), (
         f'no feedforward trajectory; node log:\n{node.log()}'
     )
-    client.spin_for(0.5)  # its playback (stamped in the past) is over at once
+    client.spin_for(0.8)  # its playback is over
     for box in client.inbox.values():
         box.clear()
     yield {'node': node, 'client': client, 'pub': pub, 'cpub': cpub}
@@ -91,16 +91,20 @@ def session(ros_workspace, tmp_path_factory, q_home):
 _stamp_counter = [0]
 
 
-def unique_stamp():
-    """A stamp no other message of the session carries.
+def unique_stamp(ahead=0.3):
+    """A stamp no other message of the session carries, ``ahead`` s from now.
 
-    Far in the past, so a trajectory sent with it is not delayed, and 1000 s apart, so the
-    playback stamps (start + time_from_start) of one never equal another's stamp.
+    A trajectory's stamp is its start (a JTC refuses one that ends in the past): near, so that
+    its playback starts during the test, and 1 us apart from every other one, so that answers
+    are told apart by their stamp.
     """
+    import time
+
     from builtin_interfaces.msg import Time
 
     _stamp_counter[0] += 1
-    return Time(sec=1_000_000 + 1000 * _stamp_counter[0], nanosec=123)
+    ns = time.time_ns() + int(ahead * 1e9) + 1000 * _stamp_counter[0]
+    return Time(sec=ns // 10**9, nanosec=ns % 10**9)
 
 
 def joint_msg(names, rows, times=None, stamp=None, velocities=None, accelerations=None):
