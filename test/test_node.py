@@ -11,6 +11,7 @@ import pytest
 from ros_fixtures import Client, NodeProcess, requires_ros
 
 import pt1300_dynamics as pt
+from pt1300_dynamics.core.drive import drive_torques, joint_torques
 from pt1300_dynamics.design import analysis
 
 pytestmark = requires_ros
@@ -156,17 +157,19 @@ def test_streaming_effort_pose_equal_core(session, robot, q_home):
     state = wait_answer(session, STATE, msg.header.stamp)
     pose = wait_answer(session, POSE, msg.header.stamp)
     comp = wait_answer(session, EFFORT, msg.header.stamp)
-    want = pt.inverse_dynamics(robot, q, qd, qdd)
+    want = joint_torques(robot, q, qd, qdd)  # the drive train's torque, by default
     assert list(state.name) == NAMES
     np.testing.assert_allclose(state.position, q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(state.velocity, qd, rtol=0, atol=1e-12)
     np.testing.assert_allclose(state.effort, want.total, rtol=0, atol=1e-9)
-    for part in ('total', 'inertial', 'coriolis', 'gravity'):
+    np.testing.assert_allclose(state.effort, drive_torques(robot, q, qd, qdd).total, atol=1e-9)
+    for part in want._fields:
         np.testing.assert_allclose(getattr(comp, part), getattr(want, part), rtol=0, atol=1e-9)
     x = pt.forward_kinematics(robot, q)
     p = pose.pose
     np.testing.assert_allclose([p.position.x, p.position.y, p.position.z], x[:3], atol=1e-12)
-    assert math.isclose(2 * math.atan2(p.orientation.z, p.orientation.w), x[3], abs_tol=1e-12)
+    o = p.orientation  # tool0, as TF has it from the URDF (test_urdf.py proves that frame)
+    np.testing.assert_allclose([o.x, o.y, o.z, o.w], pt.tool0_quaternion(x[3]), atol=1e-12)
     assert pose.header.frame_id == 'test_base'
 
 
@@ -184,36 +187,43 @@ def test_streaming_positions_only_differentiates_the_stream(session, robot, q_ho
     np.testing.assert_allclose(last.velocity, rate, atol=1e-6)
     np.testing.assert_allclose(
         last.effort,
-        pt.inverse_dynamics(robot, last.position, last.velocity, np.zeros(4)).total,
+        joint_torques(robot, last.position, last.velocity, np.zeros(4)).total,
         atol=1e-6,
     )
 
 
 # ------------------------------------------------------------------------------ trajectory
 def test_trajectory_feedforward_and_playback(session, robot, q_home):
+    """A planner's positions: answered JTC-ready, played back from its start, held at its end."""
+    from pt1300_dynamics.control.jtc import JtcConfig, trajectory_view, validate_trajectory
+
     client = session['client']
     t = np.linspace(0.0, 0.6, 31)
     s = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])
     q = q_home + s[:, None] * np.array([0.3, 0.2, 0.15, 0.4])
-    now = client.node.get_clock().now() + __import__('rclpy').duration.Duration(seconds=0.3)
-    msg = joint_msg(NAMES, q, times=t, stamp=now.to_msg())
+    msg = joint_msg(NAMES, q, times=t)
     session['pub'].publish(msg)
     ff = wait_answer(session, TRAJ, msg.header.stamp)
-    assert len(ff.points) == len(t)
-    assert all(len(p.effort) == 4 for p in ff.points)
+    start = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    # what a default JTC with command_interfaces [effort] accepts
+    jtc = JtcConfig(NAMES, ('effort',), ('position', 'velocity'))
+    assert validate_trajectory(trajectory_view(ff), jtc, start) is None
+    tf = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in ff.points])
     fq = np.array([p.positions for p in ff.points])
     fqd = np.array([p.velocities for p in ff.points])
     fqdd = np.array([p.accelerations for p in ff.points])
-    np.testing.assert_allclose(fq, q, atol=1e-12)
-    assert np.max(np.abs(fqd[len(t) // 2])) > 0.1  # from the spline, not zero
-    np.testing.assert_allclose(
-        np.array([p.effort for p in ff.points]),
-        pt.inverse_dynamics(robot, fq, fqd, fqdd).total,
-        atol=1e-9,
-    )
+    effort = np.array([p.effort for p in ff.points])
+    kept = np.isin(np.round(tf * 1e9), np.round(t * 1e9))
+    assert kept.sum() == len(t) and len(tf) == len(t) + 2  # every point, and two added knots
+    np.testing.assert_allclose(fq[kept], q, atol=1e-12)
+    for v in (fqd, fqdd):
+        np.testing.assert_array_equal(v[[0, -1]], 0.0)  # starts and ends at rest
+    assert np.max(np.abs(fqd[len(tf) // 2])) > 0.1  # from the spline, not zero
+    want = _jtc_effort(robot, ff)
+    np.testing.assert_allclose(effort, want, atol=1e-6 * np.abs(want).max())
+    np.testing.assert_allclose(effort[-1], pt.gravity_torque(robot, fq[-1]), atol=1e-9)
     # Playback: JointState along the trajectory at publish_rate, stamped start + t.
-    start = now.nanoseconds
-    end = start + int(t[-1] * 1e9)
+    end = start + int(round(t[-1] * 1e9))
 
     def played():
         return [
@@ -229,7 +239,11 @@ def test_trajectory_feedforward_and_playback(session, robot, q_home):
     samples = played()
     assert samples, session['node'].log()
     stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in samples])
-    assert stamps[-1] == end  # the last point is published once at the end
+    assert stamps[-1] == end  # the end is published once: the hold of the final position
+    last = samples[-1]
+    np.testing.assert_allclose(last.position, q[-1], atol=1e-12)
+    np.testing.assert_array_equal(last.velocity, 0.0)
+    np.testing.assert_allclose(last.effort, pt.gravity_torque(robot, q[-1]), atol=1e-9)
     # The rate is in the stamps: consecutive samples one period apart. How many ticks run
     # depends on the CPU the node gets (a shared 2-core VM skips some): only a loose count.
     assert len(samples) >= 0.25 * 500 * t[-1]
@@ -240,8 +254,28 @@ def test_trajectory_feedforward_and_playback(session, robot, q_home):
     with_components = [m for m in samples[1:-1] if answered(client, EFFORT, m.header.stamp)]
     assert len(with_components) >= 0.5 * len(samples[1:-1])
     mid = with_components[len(with_components) // 2]
-    want = pt.inverse_dynamics(robot, mid.position, mid.velocity, _qdd_of(robot, mid, client))
+    want = joint_torques(robot, mid.position, mid.velocity, _qdd_of(robot, mid, client))
     np.testing.assert_allclose(mid.effort, want.total, atol=1e-9)
+
+
+def _jtc_effort(robot, ff, period=0.001):
+    """The effort a trajectory should carry for JTC with [effort]: its own interpolation's torque.
+
+    JTC commands at t the effort it samples at t + period (with the PID on the error at t), so
+    each point carries the torque of the state JTC interpolates one period earlier; the last
+    point its own, which JTC keeps commanding after the end.
+    """
+    from pt1300_dynamics.control.jtc import jtc_sample
+
+    tf = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in ff.points])
+    q, qd, qdd = (
+        np.array([getattr(p, f) for p in ff.points])
+        for f in ('positions', 'velocities', 'accelerations')
+    )
+    cmd = jtc_sample(tf, q, qd, qdd, None, np.maximum(tf - period, tf[0]))
+    want = joint_torques(robot, cmd.q, cmd.qd, cmd.qdd).total
+    want[-1] = joint_torques(robot, q[-1], qd[-1], qdd[-1]).total
+    return want
 
 
 def _qdd_of(robot, state, client):
@@ -255,7 +289,7 @@ def test_new_trajectory_replaces_running_one(session, q_home):
     rclpy = __import__('rclpy')
     t = np.linspace(0.0, 2.0, 11)
     q = q_home + np.linspace(0, 1, 11)[:, None] * np.array([0.2, 0.0, 0.0, 0.0])
-    first = joint_msg(NAMES, q, times=t, stamp=client.node.get_clock().now().to_msg())
+    first = joint_msg(NAMES, q, times=t)
     session['pub'].publish(first)
     wait_answer(session, TRAJ, first.header.stamp)
     client.spin_for(0.2)
@@ -298,6 +332,8 @@ def test_cartesian_paper_move_equals_plan_move(session, robot):
         p = MultiDOFJointTrajectoryPoint()
         tf = Transform()
         tf.translation.x, tf.translation.y, tf.translation.z = tr.pose[i, :3]
+        r = pt.tool0_quaternion(tr.pose[i, 3])  # tool0 as TF has it
+        tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = r
         p.transforms = [tf]
         v, a = Twist(), Twist()
         v.linear.x, v.linear.y, v.linear.z, v.angular.z = xd[i]
@@ -309,10 +345,17 @@ def test_cartesian_paper_move_equals_plan_move(session, robot):
     session['cpub'].publish(msg)
     ff = wait_answer(session, TRAJ, msg.header.stamp)
     np.testing.assert_allclose(np.array([p.positions for p in ff.points]), tr.q, atol=1e-9)
+    np.testing.assert_allclose(np.array([p.velocities for p in ff.points]), tr.qd, atol=1e-9)
+    np.testing.assert_allclose(np.array([p.accelerations for p in ff.points]), tr.qdd, atol=1e-8)
+    effort = np.array([p.effort for p in ff.points])
+    want = _jtc_effort(robot, ff)
+    np.testing.assert_allclose(effort, want, atol=1e-6 * np.abs(want).max())
+    # the rigid part of it is plan_move's (the paper's computation): the drive train is the rest
+    drive = joint_torques(robot, tr.q, tr.qd, tr.qdd)
     np.testing.assert_allclose(
-        np.array([p.effort for p in ff.points]),
+        drive.total - drive.rotor_inertia - drive.friction,
         move.effort.total,
-        atol=1e-9 * max(1.0, np.max(np.abs(move.effort.total))),
+        atol=1e-9 * np.abs(move.effort.total).max(),
     )
 
 
@@ -328,6 +371,8 @@ def test_services_answer(session, robot, q_home):
     )
     assert fk.success, fk.message
     np.testing.assert_allclose([fk.pose.position.x, fk.pose.position.z], [1.8, 0.8], atol=1e-12)
+    o = fk.pose.orientation  # tool0 as TF has it
+    np.testing.assert_allclose([o.x, o.y, o.z, o.w], pt.tool0_quaternion(fk.yaw), atol=1e-12)
 
     ik_cli = node.create_client(ComputeIK, '/dynamics_node/compute_ik')
     req = ComputeIK.Request(yaw=0.0)
@@ -335,6 +380,14 @@ def test_services_answer(session, robot, q_home):
     ik = client.call(ik_cli, req)
     assert ik.success and list(ik.name) == NAMES
     np.testing.assert_allclose(ik.position, q_home, atol=1e-12)
+    req.orientation.x, req.orientation.y = pt.tool0_quaternion(0.3)[:2]  # tool0 from TF
+    ik = client.call(ik_cli, req)
+    assert ik.success and math.isclose(ik.position[0] + ik.position[3], 0.3, abs_tol=1e-12)
+    req.orientation.x, req.orientation.z, req.orientation.w = 0.0, 0.6, 0.8  # a z-up frame
+    req.orientation.y = 0.0
+    tilted = client.call(ik_cli, req)
+    assert not tilted.success and 'z-up' in tilted.message
+    req.orientation.z, req.orientation.w = 0.0, 1.0  # the default: yaw
     req.position.x = 10.0
     far = client.call(ik_cli, req)
     assert not far.success and 'out of reach' in far.message
@@ -345,8 +398,8 @@ def test_services_answer(session, robot, q_home):
     req.state.name, req.state.position, req.state.velocity = NAMES, list(q_home), list(qd)
     res = client.call(id_cli, req)
     assert res.success, res.message
-    want = pt.inverse_dynamics(robot, q_home, qd, qdd, payload_mass=120.0)
-    for part in ('total', 'inertial', 'coriolis', 'gravity'):
+    want = joint_torques(robot, q_home, qd, qdd, payload_mass=120.0)
+    for part in want._fields:
         np.testing.assert_allclose(getattr(res.effort, part), getattr(want, part), atol=1e-9)
     req.state.position = [0.0, 0.0, float('nan'), 0.0]
     bad = client.call(id_cli, req)
@@ -401,7 +454,7 @@ def test_parameters_from_yaml_and_bad_payload_refused(session, robot, q_home):
         state = wait_answer(session, STATE, msg.header.stamp)
         np.testing.assert_allclose(
             state.effort,
-            pt.inverse_dynamics(robot, q_home, np.zeros(4), np.zeros(4), payload_mass=150.0).total,
+            joint_torques(robot, q_home, np.zeros(4), np.zeros(4), payload_mass=150.0).total,
             atol=1e-9,
         )
     finally:
@@ -429,6 +482,10 @@ def _bad_inputs(q_home):
         'too_many_points': joint_msg(
             NAMES, [q] * (MAX_POINTS + 1), times=np.arange(MAX_POINTS + 1) * 1e-3
         ),
+        'stale_stamp': joint_msg(NAMES, two, times=[0, 0.1], stamp=unique_stamp(ahead=-60.0)),
+        'not_at_rest': joint_msg(
+            NAMES, two, times=[0, 0.1], velocities=[[0, 0, 0, 0], [0, 0.2, 0, 0]]
+        ),
     }
 
 
@@ -443,12 +500,14 @@ BAD_KINDS = [
     'non_monotonic_time',
     'out_of_limits',
     'too_many_points',
+    'stale_stamp',
+    'not_at_rest',
     'unreachable_cartesian',
     'tilted_cartesian',
 ]
 
 
-def _cartesian(x, rotation=(0.0, 0.0, 0.0, 1.0)):
+def _cartesian(x, rotation=(0.0, 1.0, 0.0, 0.0)):  # tool0 at yaw 0, z down
     from geometry_msgs.msg import Transform
     from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
@@ -470,7 +529,7 @@ def test_bad_input_rejected_then_good_answered(session, q_home, kind):
     if kind == 'unreachable_cartesian':
         bad, pub = _cartesian([6.0, 0.0, 0.8]), session['cpub']
     elif kind == 'tilted_cartesian':
-        bad, pub = _cartesian([1.8, 0.0, 0.8], (0.3, 0.0, 0.0, 0.95)), session['cpub']
+        bad, pub = _cartesian([1.8, 0.0, 0.8], (0.0, 0.95, 0.3, 0.0)), session['cpub']
     else:
         bad, pub = _bad_inputs(q_home)[kind], session['pub']
     pub.publish(bad)
@@ -509,26 +568,24 @@ def test_diagnostics_count_rejections(session):
     )
 
 
-def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
-    """Started as ros2 run starts it, the node leaves Fast DDS alone unless asked.
+def test_fastdds_profile_is_the_default_and_can_be_declined(session, ros_workspace, tmp_path):
+    """Started as ros2 run starts it, the node runs on config/fastdds_node.xml unless told not.
 
-    With the environment the launch file's ``fastdds_profile:=true`` gives it, it runs on
-    config/fastdds_node.xml; a profile Fast DDS could not parse would be logged as an XML parser
-    error (the log is read once the process has ended: its stderr is not flushed before).
+    ``PT1300_FASTDDS_PROFILE=0`` (the launch file's ``fastdds_profile:=false``) declines it; a
+    profile Fast DDS could not parse would be logged as an XML parser error (the log is read
+    once the process has ended: its stderr is not flushed before).
     """
     from pt1300_dynamics.srv import ComputeFK
 
-    from pt1300_dynamics.ros.node import use_fastdds_profile
-
     client = session['client']
     logs = []
-    for opt_in in (False, True):
+    for declined in (True, False):
         env = dict(ros_workspace['env'])
-        if opt_in:
-            assert use_fastdds_profile(env)
-        ns = f'/profile_check_{"on" if opt_in else "off"}'  # not the first node's endpoints
+        if declined:
+            env['PT1300_FASTDDS_PROFILE'] = '0'
+        ns = f'/profile_check_{"off" if declined else "on"}'  # not the first node's endpoints
         node = NodeProcess(
-            env, log_path=tmp_path / f'node_{opt_in}.log', ros_args=['-r', f'__ns:={ns}']
+            env, log_path=tmp_path / f'node_{declined}.log', ros_args=['-r', f'__ns:={ns}']
         )
         fk = client.node.create_client(ComputeFK, f'{ns}/dynamics_node/compute_fk')
         served = False
@@ -552,7 +609,7 @@ def test_fastdds_profile_is_opt_in(session, ros_workspace, tmp_path):
 def test_fastdds_profile_only_where_nothing_else_configures_fast_dds():
     import xml.etree.ElementTree as ET
 
-    from pt1300_dynamics.ros.node import FASTDDS_ENV, use_fastdds_profile
+    from pt1300_dynamics.ros.process import FASTDDS_ENV, use_fastdds_profile
 
     env = {}
     path = use_fastdds_profile(env)
@@ -578,4 +635,6 @@ def test_fastdds_profile_only_where_nothing_else_configures_fast_dds():
         env = {name: 'x'}
         assert use_fastdds_profile(env) is None and env == {name: 'x'}
     env = {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}
+    assert use_fastdds_profile(env) is None and len(env) == 1
+    env = {'PT1300_FASTDDS_PROFILE': '0'}  # declined
     assert use_fastdds_profile(env) is None and len(env) == 1

@@ -134,8 +134,9 @@ def compute_fk(ctx, request, response):
 def compute_ik(ctx, request, response):
     p, o = request.position, request.orientation
     yaw = request.yaw
-    if any((o.x, o.y, o.z, o.w)):  # tool0's orientation as TF has it (z down)
-        yaw = rules.tool0_yaw_of(o.x, o.y, o.z, o.w)
+    # the message's default (0, 0, 0, 1) is no tool0 orientation (z up): it means "use yaw"
+    if (o.x, o.y, o.z) != (0.0, 0.0, 0.0) or o.w not in (0.0, 1.0):
+        yaw = rules.tool0_yaw_of(o.x, o.y, o.z, o.w)  # tool0's orientation as TF has it
     ik = pt.inverse_kinematics(
         ctx.robot(),
         [p.x, p.y, p.z, yaw],
