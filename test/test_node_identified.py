@@ -15,6 +15,7 @@ import pytest
 from ros_fixtures import InProcessNode, requires_ros
 
 import pt1300_dynamics as pt
+from pt1300_dynamics.core.drive import joint_torques
 from pt1300_dynamics.ident import identification as idf
 from pt1300_dynamics.ident import regressor as reg
 
@@ -70,20 +71,17 @@ def _setpoint_bytes(q, qd, qdd, sec):
 
 def test_node_serves_the_identified_dynamics(identified, node):
     path, robot, nominal = identified
-    assert node.node.engine.robot.source == str(path)
+    assert node.node.server.robot.source == str(path)
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 1.1, 0.3]).q
     qd, qdd = np.array([0.3, -0.4, 0.5, 1.0]), np.array([1.0, 2.0, -1.5, 3.0])
-    # two setpoints: the second one is read by the layout learned from the first (one pass)
     node.node.on_joint_trajectory(_setpoint_bytes(q, qd, qdd, 7))
     node.node.on_joint_trajectory(_setpoint_bytes(q + 0.01, qd, qdd, 8))
-    want = [
-        pt.inverse_dynamics(robot, q + dq, qd, qdd, payload_mass=PAYLOAD).total
-        for dq in (0.0, 0.01)
-    ]
+    # the torque each joint must deliver: the identified bodies and the identified drive train
+    want = [joint_torques(robot, q + dq, qd, qdd, payload_mass=PAYLOAD).total for dq in (0.0, 0.01)]
     got = [np.array(m.effort) for m in node.outbox['state'][-2:]]
     for g, w in zip(got, want):
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-9)
-    packaged = pt.inverse_dynamics(nominal, q, qd, qdd, payload_mass=PAYLOAD).total
+    packaged = joint_torques(nominal, q, qd, qdd, payload_mass=PAYLOAD).total
     assert np.max(np.abs(got[0] - packaged)) > 0.01 * np.max(np.abs(packaged)), (
         'the node answers as the packaged robot: the identified config was not used'
     )
@@ -101,14 +99,15 @@ def test_inverse_dynamics_service_and_payload_change_on_the_identified_robot(ide
     req.acceleration = [0.5, -1.0, 1.0, 0.0]
     res = node.node.service_callbacks['inverse_dynamics'](req, InverseDynamics.Response())
     assert res.success, res.message
-    want = pt.inverse_dynamics(robot, q, req.state.velocity, req.acceleration, payload_mass=PAYLOAD)
+    want = joint_torques(robot, q, req.state.velocity, req.acceleration, payload_mass=PAYLOAD)
     np.testing.assert_allclose(res.effort.total, want.total, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(res.effort.friction, want.friction, rtol=1e-12, atol=1e-9)
     # the payload stays a separate point mass at the TCP on the identified bodies
     from rclpy.parameter import Parameter
 
     assert node.node.set_parameters([Parameter('payload_mass', value=800.0)])[0].successful
     res = node.node.service_callbacks['inverse_dynamics'](req, InverseDynamics.Response())
-    want = pt.inverse_dynamics(robot, q, req.state.velocity, req.acceleration, payload_mass=800.0)
+    want = joint_torques(robot, q, req.state.velocity, req.acceleration, payload_mass=800.0)
     np.testing.assert_allclose(res.effort.total, want.total, rtol=1e-12, atol=1e-9)
 
 
@@ -117,18 +116,18 @@ def test_a_bug_while_answering_is_logged_and_counted_and_the_node_keeps_serving(
     _, robot, _ = identified
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 1.0, 0.0]).q
     z = np.zeros(4)
-    dispatcher = node.node.dispatcher
-    real = dispatcher.raw
+    server = node.node.server
+    real = server.raw
     before = dict(node.node.accounting.rejected_by_kind)
 
     def broken(messages):
         raise RuntimeError('injected')
 
-    dispatcher.raw = broken
+    server.raw = broken
     try:
         node.node.on_joint_trajectory(_setpoint_bytes(q, z, z, 20))
     finally:
-        dispatcher.raw = real
+        server.raw = real
     kinds = node.node.accounting.rejected_by_kind
     assert kinds.get('internal', 0) == before.get('internal', 0) + 1
     assert 'RuntimeError: injected' in node.node.accounting.last_rejection
@@ -137,7 +136,7 @@ def test_a_bug_while_answering_is_logged_and_counted_and_the_node_keeps_serving(
     assert len(node.outbox['state']) == count + 1
     np.testing.assert_allclose(
         node.outbox['state'][-1].effort,
-        pt.inverse_dynamics(robot, q, z, z, payload_mass=node.node.engine.robot.payload_mass).total,
+        joint_torques(robot, q, z, z, payload_mass=node.node.server.robot.payload_mass).total,
         rtol=1e-12,
         atol=1e-9,
     )

@@ -145,14 +145,16 @@ def test_namespace_as_ros2_launch_namespace_cell_a(user):
 
 
 def test_planner_trajectory_is_answered_jtc_ready(user):
-    """Positions only, 0.1 s apart (as MoveIt sends): the feedforward trajectory comes back
-    resampled (default 4 ms, the input's points kept) with the Kane effort at every point, and
-    JTC's linear effort between those points stays within 0.1 % of the peak."""
+    """Positions only, 0.1 s apart (as MoveIt sends), stamp 0: the feedforward trajectory comes
+    back with an explicit start, from rest to rest, resampled (default 4 ms, the input's points
+    kept), a default JTC accepts it, and the effort JTC then applies is within 0.1 % of the
+    peak of the torque each joint must deliver (drive train included)."""
     from builtin_interfaces.msg import Duration
     from rcl_interfaces.srv import GetParameters
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from pt1300_dynamics.control.feedforward import feedforward_trajectory, jtc_effort_error
+    from pt1300_dynamics.control.jtc import JtcConfig, trajectory_view, validate_trajectory
 
     client = user['client']
     mass = (
@@ -170,7 +172,7 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
     t = np.append(np.arange(0.0, 0.95, 0.1), 1.0)
     q = pt.linear_move_at(robot, [1.8, 0, 0.8], [1.8, 0, 1.5], 1.0, t).q
     msg = JointTrajectory(joint_names=list(robot.joint_names))
-    msg.header.stamp.sec = 77
+    msg.header.frame_id = 'planner_77'  # stamp 0: start as soon as the controller can
     for ti, qi in zip(t, q):
         ns = int(round(ti * 1e9))
         msg.points.append(
@@ -178,27 +180,38 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
                 positions=list(qi), time_from_start=Duration(sec=ns // 10**9, nanosec=ns % 10**9)
             )
         )
-    assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 77 for m in box)), user[
-        'node'
-    ].log()
-    out = next(m for m in box if m.header.stamp.sec == 77)
+    sent = client.node.get_clock().now().nanoseconds
+    assert client.publish_until(
+        pub, msg, lambda: any(m.header.frame_id == 'planner_77' for m in box)
+    ), user['node'].log()
+    out = next(m for m in box if m.header.frame_id == 'planner_77')
+    start = out.header.stamp.sec * 10**9 + out.header.stamp.nanosec
+    assert sent < start  # an explicit start, ahead of the receipt
+    jtc = JtcConfig(list(robot.joint_names), ('effort',), ('position', 'velocity'))
+    assert validate_trajectory(trajectory_view(out), jtc, start) is None
     tt = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in out.points])
     qq, qd, qdd, tau = (
         np.array([getattr(p, f) for p in out.points])
         for f in ('positions', 'velocities', 'accelerations', 'effort')
     )
-    want = feedforward_trajectory(robot, t, q)  # the node's defaults: 4 ms
-    assert len(out.points) == len(want.points.t) == 251
+    # the node's defaults: 4 ms, from rest to rest, the drive train
+    want = feedforward_trajectory(robot, t, q, at_rest=True, drive=True)
+    assert len(out.points) == len(want.points.t) and np.all(
+        np.isin(np.round(t * 1e9), np.round(tt * 1e9))
+    )
     np.testing.assert_allclose(tt, want.points.t, atol=1e-9)
     np.testing.assert_allclose(qq, want.points.q, atol=1e-12)
-    np.testing.assert_allclose(tau, want.effort.total, rtol=1e-9, atol=1e-6)
-    err = jtc_effort_error(robot, tt, qq, qd, qdd, tau)
+    for v in (qd, qdd):
+        np.testing.assert_array_equal(v[[0, -1]], 0.0)
+    # [effort]: JTC applies at t the effort of t + 1 ms with its PID on the error at t
+    err = jtc_effort_error(robot, tt, qq, qd, qdd, tau, lead=0.001, drive=True)
     assert np.all(err.relative <= 1e-3), err.relative
 
 
 def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace, tmp_path):
     """effort_command_topic: Float64MultiArray in the controller's joint order at each
-    playback sample, the same torques as the playback's joint states."""
+    playback sample, the same torques as the playback's joint states, and at the end the
+    torque that holds the arm at the final position (gravity and payload, nothing inertial)."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -226,14 +239,21 @@ def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace,
             p.time_from_start.nanosec = 150_000_000 * k
             msg.points.append(p)
         pub.publish(msg)
-        assert client.spin_until(lambda: len(commands) >= 20 and len(states) >= 20, 20.0), (
-            node.log()
-        )
-        client.spin_for(0.5)
-        n = min(len(commands), len(states))
-        got = np.array([c.data for c in commands[:n]])
-        want = np.array([s.effort for s in states[:n]])[:, ::-1]  # joint_4 .. joint_1
-        np.testing.assert_allclose(got, want, rtol=1e-12)
+        end_q = np.array(msg.points[-1].positions)
+
+        def held():
+            return any(
+                np.allclose(s.position, end_q, atol=1e-12) and not any(s.velocity) for s in states
+            )
+
+        assert client.spin_until(lambda: len(commands) >= 20 and held(), 20.0), node.log()
+        client.spin_for(0.3)
+        # each command is the effort of a playback state, in the controller's joint order
+        efforts = np.array([s.effort for s in states])[:, ::-1]  # joint_4 .. joint_1
+        for c in commands:
+            assert np.min(np.max(np.abs(efforts - np.array(c.data)), axis=1)) <= 1e-9
+        hold = pt.gravity_torque(robot, end_q)[::-1]  # the packaged payload
+        np.testing.assert_allclose(commands[-1].data, hold, rtol=0, atol=1e-9)
     finally:
         client.close()
         log = node.stop()
@@ -246,13 +266,13 @@ JTC_TOPIC = '/cell_j/arm_controller/joint_trajectory'
 def test_feedforward_trajectory_remapped_onto_a_jtc_topic(ros_workspace, tmp_path):
     """``-r dynamics_node:feedforward/trajectory:=/cell_j/arm_controller/joint_trajectory`` (a
     rule for this node only, in a namespace): the answer arrives on the controller's topic,
-    written by the node's own trajectory participant (runtime.WriterParticipant), which
+    written by the node's own trajectory participant (process.trajectory_writer), which
     resolves the name as the node does; the unremapped topic has no publisher. With
     ``trajectory_participant:=false`` the node itself publishes it."""
-    from pt1300_dynamics.ros.runtime import WriterParticipant
+    from pt1300_dynamics.ros.process import WRITER_SUFFIX
 
     for own, writer in (
-        (True, 'dynamics_node' + WriterParticipant.SUFFIX),
+        (True, 'dynamics_node' + WRITER_SUFFIX),
         (False, 'dynamics_node'),
     ):
         node = NodeProcess(

@@ -23,6 +23,7 @@ from setpoint_fixtures import (
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.control.accounting import Accounting
+from pt1300_dynamics.control.feedforward import jtc_effort_error
 from pt1300_dynamics.control.jtc import validate_trajectory
 from pt1300_dynamics.control.server import FeedforwardServer, hold_torques
 from pt1300_dynamics.control.worker import TrajectoryWorker
@@ -242,6 +243,11 @@ def test_a_positions_only_answer_is_accepted_by_a_default_jtc(interfaces, dt):
     for k in (1, 2):
         values = traj.field(k)
         np.testing.assert_array_equal(values[[0, -1]], 0.0)
+    if has_effort:  # the effort JTC applies with each state is that state's torque (to 0.1 %)
+        t = traj.tfs_sec + traj.tfs_nanosec * 1e-9
+        fields = [traj.field(k) for k in range(4)]
+        err = jtc_effort_error(ROBOT, t, *fields, lead=-s.settings.effort_lead, drive=True)
+        assert np.all(err.relative <= 1e-3), err.relative
 
 
 @pytest.mark.parametrize('interfaces', [('effort',), ('position', 'effort')])

@@ -10,6 +10,7 @@ import pytest
 from ros_fixtures import Client, NodeProcess, requires_ros
 
 import pt1300_dynamics as pt
+from pt1300_dynamics.core.drive import joint_torques
 from pt1300_dynamics.design import engineering
 
 pytestmark = requires_ros
@@ -172,7 +173,7 @@ def test_set_payload_service_applies_the_whole_payload(session, robot):
             180.0, [0.3, 0.0, -0.2], [[12.0, 1.5, 0.0], [1.5, 15.0, 0.0], [0.0, 0.0, 20.0]]
         )
         np.testing.assert_allclose(
-            res.effort.total, pt.inverse_dynamics(full, q, qd, qdd).total, rtol=1e-12
+            res.effort.total, joint_torques(full, q, qd, qdd).total, rtol=1e-12
         )
         mass = client.call(getter, GetParameters.Request(names=['payload_mass']))
         assert mass.values[0].double_value == 180.0  # the parameter follows the service

@@ -16,12 +16,12 @@ import numpy as np
 import numpy.typing as npt
 
 from ..core.drive import JointTorques, joint_torques
-from ..core.dynamics import inverse_dynamics
 from ..core.interpolation import (
     JointPoints,
     fill_rates,
-    resample_uniform,
+    knot_grid,
     rest_to_rest_spline,
+    sample_quintic,
     uniform_times,
 )
 from ..core.model import Robot
@@ -44,13 +44,16 @@ class Feedforward(NamedTuple):
     """The trajectory to publish and the torque each joint must deliver at every point.
 
     ``knots``: the input points with every rate (missing ones completed); ``points``: the
-    published points, ``knots`` itself when not resampled; ``torques``: a
-    :class:`~pt1300_dynamics.core.drive.JointTorques` at ``points``.
+    published points, ``knots`` itself when nothing was added; ``torques``: a
+    :class:`~pt1300_dynamics.core.drive.JointTorques` at ``points``; ``effort``: the effort to
+    publish at ``points``, (n, 4): the total torque of the state ``effort_lead`` later (the
+    last point's own).
     """
 
     knots: JointPoints
     points: JointPoints
     torques: JointTorques
+    effort: np.ndarray
 
     @property
     def resampled(self) -> bool:
@@ -67,6 +70,9 @@ def feedforward_trajectory(
     max_points: int = 100_000,
     drive: bool = False,
     at_rest: bool = False,
+    effort_lead: float = 0.0,
+    effort_tolerance: float | None = None,
+    min_step: float = 0.001,
 ) -> Feedforward:
     """Fill missing rates, resample every ``period`` s (0: keep the points), add the torques.
 
@@ -92,6 +98,20 @@ def feedforward_trajectory(
         Positions only: the spline that starts and ends at rest
         (:func:`~pt1300_dynamics.core.interpolation.rest_to_rest_spline`; it adds a knot inside
         the first and the last segment).
+    effort_lead : float
+        s by which the published effort is the torque of a later state (negative: earlier), so
+        that a controller that applies a point's effort with another instant's state applies
+        the right one (control/server.Settings.effort_lead). The grid then also holds the knots
+        shifted by it (where the effort's torque changes slope), and a trajectory that ends at
+        rest with a negative lead gets one more point at rest ``-effort_lead`` after its end,
+        which carries the hold torque.
+    effort_tolerance : float, optional
+        Refine the grid (halving steps, down to ``min_step``) wherever the effort between two
+        points is farther than this fraction of its joint's peak from the straight line a
+        controller interpolates (checked at the middle): friction's smooth sign turns within a
+        few ms where a joint starts or stops. None: the grid of ``period`` only.
+    min_step : float
+        Smallest step the refinement makes, s (a controller period: finer is not sampled).
 
     Returns
     -------
@@ -100,16 +120,82 @@ def feedforward_trajectory(
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     if at_rest and qd is None and qdd is None and len(t) >= 2:
-        knots = points = rest_to_rest_spline(t, q)
+        knots = rest_to_rest_spline(t, q)
     else:
-        knots = points = JointPoints(t, q, *fill_rates(t, q, qd, qdd))
+        knots = JointPoints(t, q, *fill_rates(t, q, qd, qdd))
     t, q, qd, qdd = knots
+    times = t
+    if effort_lead and len(t) >= 2:  # the effort's kinks: the knots, shifted
+        shifted = t - effort_lead
+        shifted = shifted[(shifted > t[0]) & (shifted < t[-1])]
+        times = np.union1d(t, shifted)
+        times = times[np.r_[True, np.diff(times) > 1e-9 * max(1.0, abs(effort_lead))]]
+        times[-1] = t[-1]
+    points = knots
     # resampled where a segment is longer than the period (knot_grid's rule); else as they are
-    if period != 0 and not np.all(np.diff(t) <= period * (1.0 + 1e-9)):
-        points = resample_uniform(t, q, qd, qdd, period, max_points)
-    return Feedforward(
-        knots, points, joint_torques(robot, points.q, points.qd, points.qdd, drive=drive)
-    )
+    if period != 0 and not np.all(np.diff(times) <= period * (1.0 + 1e-9)):
+        grid = knot_grid(times, period, max_points)
+        points = JointPoints(grid, *sample_quintic(t, q, qd, qdd, grid))
+    elif len(times) != len(t):
+        points = JointPoints(times, *sample_quintic(t, q, qd, qdd, times))
+    if effort_lead < 0.0 and len(t) >= 2 and not (np.any(qd[-1]) or np.any(qdd[-1])):
+        if len(points.t) + 1 > max_points:
+            raise ValueError(f'{len(points.t) + 1} points is more than max_points = {max_points}')
+        zero = np.zeros((1, q.shape[1]))
+        points = JointPoints(
+            np.append(points.t, t[-1] - effort_lead),
+            np.vstack([points.q, q[-1:]]),
+            np.vstack([points.qd, zero]),
+            np.vstack([points.qdd, zero]),
+        )
+
+    def effort_at(times):
+        at = np.clip(times + effort_lead, t[0], t[-1])
+        return joint_torques(robot, *sample_quintic(t, q, qd, qdd, at), drive=drive).total
+
+    if not effort_lead and effort_tolerance is None:  # the points' own torques
+        torques = joint_torques(robot, points.q, points.qd, points.qdd, drive=drive)
+        return Feedforward(knots, points, torques, torques.total)
+    effort = effort_at(points.t)
+    if effort_tolerance is not None and len(points.t) >= 2:
+        points, effort = _refine(
+            knots, points, effort, effort_at, effort_tolerance, min_step, max_points
+        )
+    torques = joint_torques(robot, points.q, points.qd, points.qdd, drive=drive)
+    effort[-1] = torques.total[-1]  # what the controller keeps commanding after the end
+    return Feedforward(knots, points, torques, effort)
+
+
+def _refine(knots, points, effort, effort_at, tolerance, min_step, max_points, levels=8):
+    """Halve the steps where the effort leaves its chord by more than ``tolerance`` x peak."""
+    t, e = points.t, effort
+    tol = tolerance * np.maximum(np.max(np.abs(e), axis=0), 1e-12)
+    end = len(t) - 1  # the last point (the hold after the end) is not refined against
+    for _ in range(levels):
+        h = np.diff(t[: end + 1])
+        can = np.flatnonzero(h >= 2.0 * min_step * (1.0 - 1e-9))
+        if can.size == 0:
+            break
+        mid = t[can] + 0.5 * h[can]
+        e_mid = effort_at(mid)
+        bad = np.any(np.abs(e_mid - 0.5 * (e[can] + e[can + 1])) > tol, axis=1)
+        if not bad.any():
+            break
+        if len(t) + int(bad.sum()) > max_points:
+            raise ValueError(
+                f'{len(t) + int(bad.sum())} points is more than max_points = {max_points}'
+            )
+        order = np.argsort(np.concatenate([t, mid[bad]]), kind='stable')
+        t = np.concatenate([t, mid[bad]])[order]
+        e = np.concatenate([e, e_mid[bad]])[order]
+        end += int(bad.sum())
+    kt = knots.t
+    inside = t <= kt[-1]
+    q, qd, qdd = (np.empty((len(t), knots.q.shape[1])) for _ in range(3))
+    q[inside], qd[inside], qdd[inside] = sample_quintic(kt, *knots[1:], t[inside])
+    if not inside.all():  # the point at rest after the end
+        q[~inside], qd[~inside], qdd[~inside] = knots.q[-1], 0.0, 0.0
+    return JointPoints(t, q, qd, qdd), e
 
 
 class EffortError(NamedTuple):
@@ -128,13 +214,15 @@ def jtc_effort_error(
     qdd: npt.ArrayLike,
     effort: npt.ArrayLike,
     rate: float = 1000.0,
+    lead: float = 0.0,
+    drive: bool = False,
 ) -> EffortError:
     """Sample a published trajectory as JTC does at ``rate`` Hz and compare its effort with Kane.
 
     JTC's commanded state at every tick from ``t[0]`` to ``t[-1]`` (positions and rates by its
     splines, effort linear between the points, :func:`~pt1300_dynamics.control.jtc.
-    jtc_sample`) against ``inverse_dynamics`` of that state: the feedforward error a
-    controller sees although every published point is exact.
+    jtc_sample`) against the torque of that state: the feedforward error a controller sees
+    although every published point is exact.
 
     Parameters
     ----------
@@ -147,14 +235,28 @@ def jtc_effort_error(
         The published effort, N*m.
     rate : float
         JTC's update rate, Hz.
+    lead : float
+        s by which the effort JTC applies with a state is sampled later than that state: one
+        period with ``[effort]`` (JTC's effort of ``t + period`` with its PID on the error at
+        ``t``), minus one with ``[position, effort]`` (its effort of ``t`` with its position
+        command of ``t + period``), 0 to compare point by point. Only the ticks whose effort
+        sample lies in the trajectory are compared.
+    drive : bool
+        Compare with the torque including the drive train
+        (:func:`~pt1300_dynamics.core.drive.joint_torques`), as the node publishes it.
 
     Returns
     -------
     EffortError
     """
+    t = np.asarray(t, dtype=float)
     at = uniform_times(t[0], t[-1], 1.0 / rate, max_points=10_000_000)
+    if lead:  # the ticks whose effort comes from the trajectory (not from before its start)
+        at = at[(at + lead >= t[0]) & (at + lead <= t[-1])]
     cmd = jtc_sample(t, q, qd, qdd, effort, at)
-    tau = inverse_dynamics(robot, cmd.q, cmd.qd, cmd.qdd).total
+    if lead:
+        cmd = cmd._replace(effort=jtc_sample(t, q, qd, qdd, effort, at + lead).effort)
+    tau = joint_torques(robot, cmd.q, cmd.qd, cmd.qdd, drive=drive).total
     absolute = np.max(np.abs(cmd.effort - tau), axis=0)
     peak = np.max(np.abs(tau), axis=0)
     scale = np.where(peak > 0.0, peak, np.max(peak))

@@ -34,7 +34,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from ..core.drive import JointTorques, joint_torque_rows, joint_torques
+from ..core.drive import JointTorques, joint_torque_rows
 from ..core.interpolation import JointPoints, sample_quintic
 from ..core.kinematics import as_rows
 from ..core.model import Robot
@@ -59,6 +59,10 @@ __all__ = [
 ]
 
 NS = 1_000_000_000
+# The published effort's largest distance from the chord a controller interpolates, of each
+# joint's peak, checked at the middle of every step (control/feedforward.py): the effort JTC
+# then applies stays within 0.1 % of the torque (test_server.py, docs/FEEDFORWARD.md).
+EFFORT_TOLERANCE = 2.5e-4
 
 
 class Settings(NamedTuple):
@@ -214,25 +218,17 @@ def compute_trajectory(
                 max_points=settings.max_points,
                 drive=settings.drive,
                 at_rest=True,
+                effort_lead=settings.effort_lead,
+                effort_tolerance=EFFORT_TOLERANCE if period else None,
+                min_step=settings.controller_period,
             )
     except ValueError as exc:  # the grid would be larger than max_points
         raise InputError('too_many_points', f'resampled every {period:g} s: {exc}') from None
     checked_torque_rows(ff.torques.total)
+    checked_torque_rows(ff.effort)
     knots = ff.knots
     points = ff.points if ff.resampled else knots
-    effort = None
-    if settings.effort:
-        lead = settings.effort_lead
-        if lead != 0.0:  # the torque of the state the controller commands with this effort
-            at = np.clip(points.t + lead, knots.t[0], knots.t[-1])
-            qa, qda, qdda = sample_quintic(knots.t, knots.q, knots.qd, knots.qdd, at)
-            with np.errstate(over='ignore', invalid='ignore'):
-                effort = joint_torques(settings.robot, qa, qda, qdda, drive=settings.drive).total
-            # the last point's effort is what JTC keeps commanding after the end: its own
-            effort[-1] = ff.torques.total[-1]
-            checked_torque_rows(effort)
-        else:
-            effort = ff.torques.total
+    effort = ff.effort if settings.effort else None
     if before is not None:
         before = ((before[0] - stamp_ns) / NS, *before[1:])
     return TrajectoryAnswer(

@@ -27,6 +27,7 @@ __all__ = [
     'take_queued',
     'publish_serialized',
     'trajectory_writer',
+    'WRITER_SUFFIX',
     'use_fastdds_profile',
 ]
 
@@ -238,6 +239,9 @@ class _OwnNode:
         pass
 
 
+WRITER_SUFFIX = '_trajectory_writer'  # the trajectory participant's node: <node name><this>
+
+
 class _WriterParticipant:
     """A DDS participant of the node's own for its large answers, in the node's enclave.
 
@@ -246,8 +250,6 @@ class _WriterParticipant:
     with one node ``<name>_trajectory_writer`` in the node's namespace (no parameters, no
     rosout); topics are resolved by the node (its remappings apply) and created here.
     """
-
-    SUFFIX = '_trajectory_writer'
 
     def __init__(self, node, enclave):
         import rclpy
@@ -259,7 +261,7 @@ class _WriterParticipant:
         rclpy.init(args=args, context=self.context, domain_id=node.context.get_domain_id())
         try:
             self.node = rclpy.create_node(
-                node.get_name() + self.SUFFIX,
+                node.get_name() + WRITER_SUFFIX,
                 namespace=node.get_namespace(),
                 context=self.context,
                 use_global_arguments=False,
