@@ -88,8 +88,9 @@ def feedforward_trajectory(
         Rates (rad/s, rad/s^2); missing ones from :func:`~pt1300_dynamics.core.interpolation.
         fill_rates` (the node's splines).
     period : float
-        Largest grid step, s (:func:`~pt1300_dynamics.core.interpolation.knot_grid`); 0, or input
-        points already at most ``period`` apart, keep the input points as they are.
+        Largest grid step, s (:func:`~pt1300_dynamics.core.interpolation.knot_grid`); 0 keeps
+        the knots only (nothing of ``effort_lead`` and ``effort_tolerance`` below but the shift),
+        as do knots already at most ``period`` apart.
     max_points : int
         Largest resampled trajectory accepted.
     drive : bool
@@ -125,7 +126,7 @@ def feedforward_trajectory(
         knots = JointPoints(t, q, *fill_rates(t, q, qd, qdd))
     t, q, qd, qdd = knots
     times = t
-    if effort_lead and len(t) >= 2:  # the effort's kinks: the knots, shifted
+    if effort_lead and period and len(t) >= 2:  # the effort's kinks: the knots, shifted
         shifted = t - effort_lead
         shifted = shifted[(shifted > t[0]) & (shifted < t[-1])]
         times = np.union1d(t, shifted)
@@ -138,7 +139,8 @@ def feedforward_trajectory(
         points = JointPoints(grid, *sample_quintic(t, q, qd, qdd, grid))
     elif len(times) != len(t):
         points = JointPoints(times, *sample_quintic(t, q, qd, qdd, times))
-    if effort_lead < 0.0 and len(t) >= 2 and not (np.any(qd[-1]) or np.any(qdd[-1])):
+    at_end = not (np.any(qd[-1]) or np.any(qdd[-1]))
+    if effort_lead < 0.0 and period and len(t) >= 2 and at_end:
         if len(points.t) + 1 > max_points:
             raise ValueError(f'{len(points.t) + 1} points is more than max_points = {max_points}')
         zero = np.zeros((1, q.shape[1]))

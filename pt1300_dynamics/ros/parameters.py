@@ -192,11 +192,12 @@ TABLE = (
     Param(
         'resample_period',
         0.004,
-        'Largest step of the published feedforward trajectory, s: '
-        'each segment between input points is split into equal steps no longer than this '
-        "(the input points kept), with the Kane torque at every point, so a JTC's linear "
-        'effort interpolation stays within 0.1 % of the peak torque (docs/FEEDFORWARD.md); '
-        '0 publishes the input points only',
+        'Largest step of the published feedforward trajectory, s: each segment between input '
+        'points is split into equal steps no longer than this (the input points kept), '
+        'halved where friction turns, with the torque at every point, so that the effort a JTC '
+        'interpolates linearly stays within 0.1 % of the peak torque (docs/FEEDFORWARD.md); '
+        '0 publishes the knots only: the input points (and the two knots of the rest-to-rest '
+        'spline of positions-only input)',
         read_only=False,
         low=0.0,
         high=1.0,
