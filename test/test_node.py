@@ -76,10 +76,13 @@ def session(ros_workspace, tmp_path_factory, q_home):
     assert ready, f'node not discovered; its log:\n{node.log()}'
     # The trajectory answers come from the node's own writer participant: one answered proves
     # it has matched this client too (Client.publish_until). Then a clean inbox.
-    hello = joint_msg(NAMES, [q_home, q_home + 0.01], times=[0.0, 0.01])
-    assert client.publish_until(pub, hello, lambda: answered(client, TRAJ, hello.header.stamp)), (
-        f'no feedforward trajectory; node log:\n{node.log()}'
-    )
+    from builtin_interfaces.msg import Time
+
+    hello = joint_msg(NAMES, [q_home, q_home + 0.01], times=[0.0, 0.01], stamp=Time())
+    hello.header.frame_id = 'hello'  # stamp 0 (started when answered): sent again until answered
+    assert client.publish_until(
+        pub, hello, lambda: any(m.header.frame_id == 'hello' for m in client.inbox[TRAJ])
+    ), f'no feedforward trajectory; node log:\n{node.log()}'
     client.spin_for(0.8)  # its playback is over
     for box in client.inbox.values():
         box.clear()
@@ -380,14 +383,14 @@ def test_services_answer(session, robot, q_home):
     ik = client.call(ik_cli, req)
     assert ik.success and list(ik.name) == NAMES
     np.testing.assert_allclose(ik.position, q_home, atol=1e-12)
-    req.orientation.x, req.orientation.y = pt.tool0_quaternion(0.3)[:2]  # tool0 from TF
+    o = req.orientation  # tool0 as TF has it
+    o.x, o.y, o.z, o.w = (float(v) for v in pt.tool0_quaternion(0.3))
     ik = client.call(ik_cli, req)
     assert ik.success and math.isclose(ik.position[0] + ik.position[3], 0.3, abs_tol=1e-12)
-    req.orientation.x, req.orientation.z, req.orientation.w = 0.0, 0.6, 0.8  # a z-up frame
-    req.orientation.y = 0.0
+    o.x, o.y, o.z, o.w = 0.0, 0.0, 0.6, 0.8  # a z-up frame
     tilted = client.call(ik_cli, req)
     assert not tilted.success and 'z-up' in tilted.message
-    req.orientation.z, req.orientation.w = 0.0, 1.0  # the default: yaw
+    o.z, o.w = 0.0, 1.0  # the default: yaw
     req.position.x = 10.0
     far = client.call(ik_cli, req)
     assert not far.success and 'out of reach' in far.message

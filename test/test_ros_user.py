@@ -227,8 +227,8 @@ def test_effort_commands_for_an_effort_controller_during_playback(ros_workspace,
     )
     client = Client('pt1300_effort_client')
     try:
-        commands = client.listen(Float64MultiArray, '/cell_e/effort_controller/commands')
-        states = client.listen(JointState, '/cell_e/feedforward/joint_states')
+        commands = client.listen(Float64MultiArray, '/cell_e/effort_controller/commands', 500)
+        states = client.listen(JointState, '/cell_e/feedforward/joint_states', 500)
         pub = client.node.create_publisher(JointTrajectory, '/cell_e/joint_trajectory', 10)
         assert client.spin_until(lambda: client.matched(pub), 20.0), node.log()
         robot = pt.load_robot()
@@ -305,14 +305,14 @@ def _answered_on_jtc_topic(client, node, writer):
     pub = client.node.create_publisher(JointTrajectory, '/cell_j/joint_trajectory', 10)
     assert client.spin_until(lambda: client.matched(pub), 20.0), node.log()
     msg = JointTrajectory(joint_names=list(robot.joint_names))
-    msg.header.stamp.sec = 91
+    msg.header.frame_id = 'jtc_91'  # stamp 0: the node answers with an explicit start
     for k in range(3):
         p = JointTrajectoryPoint(positions=list(q0 + [0.05 * k, 0.01 * k, 0.0, 0.0]))
         p.time_from_start.nanosec = 100_000_000 * k
         msg.points.append(p)
-    assert client.publish_until(pub, msg, lambda: any(m.header.stamp.sec == 91 for m in box)), (
-        node.log()
-    )
+    assert client.publish_until(
+        pub, msg, lambda: any(m.header.frame_id == 'jtc_91' for m in box)
+    ), node.log()
     assert all(len(p.effort) == 4 for p in box[-1].points)
 
     def publishers():

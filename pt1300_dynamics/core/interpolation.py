@@ -265,9 +265,11 @@ def sample_quintic(
         if at >= t[-1]:
             return q[-1], qd[-1], qdd[-1]
         i = int(np.searchsorted(t, at, side='right')) - 1
-        return _quintic(
-            t[i + 1] - t[i], (at - t[i]), q[i], qd[i], qdd[i], q[i + 1], qd[i + 1], qdd[i + 1]
-        )
+        h, dt = float(t[i + 1] - t[i]), float(at - t[i])
+        ends = (q[i], qd[i], qdd[i], q[i + 1], qd[i + 1], qdd[i + 1])
+        # per joint on Python floats: the same operations, without numpy's per-call overhead
+        out = [_quintic(h, dt, *v) for v in zip(*(np.asarray(e).tolist() for e in ends))]
+        return tuple(np.array(v) for v in zip(*out))
     at = np.asarray(at, dtype=float)
     n = len(t)
     if n < 2:
