@@ -155,6 +155,7 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
 
     from pt1300_dynamics.control.feedforward import feedforward_trajectory, jtc_effort_error
     from pt1300_dynamics.control.jtc import JtcConfig, trajectory_view, validate_trajectory
+    from pt1300_dynamics.core.interpolation import sample_quintic
 
     client = user['client']
     mass = (
@@ -194,13 +195,11 @@ def test_planner_trajectory_is_answered_jtc_ready(user):
         np.array([getattr(p, f) for p in out.points])
         for f in ('positions', 'velocities', 'accelerations', 'effort')
     )
-    # the node's defaults: 4 ms, from rest to rest, the drive train
-    want = feedforward_trajectory(robot, t, q, at_rest=True, drive=True)
-    assert len(out.points) == len(want.points.t) and np.all(
-        np.isin(np.round(t * 1e9), np.round(tt * 1e9))
-    )
-    np.testing.assert_allclose(tt, want.points.t, atol=1e-9)
-    np.testing.assert_allclose(qq, want.points.q, atol=1e-12)
+    # every point kept, the steps at most 4 ms, the positions of the rest-to-rest spline
+    assert np.all(np.isin(np.round(t * 1e9), np.round(tt * 1e9))) and np.max(np.diff(tt)) < 0.004
+    knots = feedforward_trajectory(robot, t, q, at_rest=True).knots
+    inside = tt <= 1.0
+    np.testing.assert_allclose(qq[inside], sample_quintic(*knots, tt[inside])[0], atol=1e-12)
     for v in (qd, qdd):
         np.testing.assert_array_equal(v[[0, -1]], 0.0)
     # [effort]: JTC applies at t the effort of t + 1 ms with its PID on the error at t
@@ -326,3 +325,68 @@ def _answered_on_jtc_topic(client, node, writer):
     client.spin_until(lambda: all(n != '_NODE_NAME_UNKNOWN_' for _, n in publishers()), 10.0)
     assert publishers() == [('/cell_j', writer)]
     assert client.node.get_publishers_info_by_topic('/cell_j/feedforward/trajectory') == []
+
+
+def test_sigint_mid_move_leaves_the_hold_torque_of_the_last_commanded_position(
+    ros_workspace, tmp_path
+):
+    """Ctrl-C while a trajectory plays: before it exits the node publishes, on the effort stream
+    and the state topic, the torque that holds the arm at the last commanded position (gravity
+    and payload), within 0.2 s, and waits for it to be acknowledged: an effort controller keeps
+    its last command, which must hold the arm, not push it."""
+    import signal
+    import time
+
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    node = NodeProcess(
+        ros_workspace['env'],
+        log_path=tmp_path / 'node.log',
+        ros_args=['-r', '__ns:=/cell_s'],
+        params=[('effort_command_topic', '/cell_s/effort_controller/commands')],
+    )
+    client = Client('pt1300_sigint_client')
+    try:
+        commands = client.listen(Float64MultiArray, '/cell_s/effort_controller/commands', 1000)
+        states = client.listen(JointState, '/cell_s/feedforward/joint_states', 1000)
+        pub = client.node.create_publisher(JointTrajectory, '/cell_s/joint_trajectory', 10)
+        assert client.spin_until(lambda: client.matched(pub), 20.0), node.log()
+        robot = pt.load_robot()
+        t = np.linspace(0.0, 3.0, 31)
+        q = pt.linear_move_at(robot, [1.8, 0, 0.8], [1.8, 0, 1.5], 3.0, t).q
+        msg = JointTrajectory(joint_names=list(robot.joint_names))
+        for ti, qi in zip(t, q):
+            p = JointTrajectoryPoint(positions=list(qi))
+            ns = int(round(ti * 1e9))
+            p.time_from_start.sec, p.time_from_start.nanosec = ns // 10**9, ns % 10**9
+            msg.points.append(p)
+        pub.publish(msg)
+        assert client.spin_until(lambda: len(commands) >= 200, 20.0), node.log()
+        moving = np.max(np.abs(states[-1].velocity))
+        assert moving > 0.05  # mid-move
+        node.proc.send_signal(signal.SIGINT)
+        sent, n = time.monotonic(), len(commands)
+
+        def held():
+            return any(not any(s.velocity) for s in states[-5:])
+
+        assert client.spin_until(held, 2.0), node.log()
+        arrived = time.monotonic() - sent
+        node.proc.wait(10.0)
+        client.spin_for(0.1)
+        last_state = next(s for s in reversed(states) if not any(s.velocity))
+        hold = pt.gravity_torque(robot, np.array(last_state.position))
+        np.testing.assert_allclose(last_state.effort, hold, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(commands[-1].data, hold, rtol=0, atol=1e-9)
+        assert len(commands) > n
+        # the last position commanded before the signal: the playback sample before the hold
+        before = [s for s in states if any(s.velocity)][-1]
+        np.testing.assert_array_equal(last_state.position, before.position)
+        assert arrived < 0.2, arrived
+    finally:
+        client.close()
+        log = node.stop()
+    assert node.proc.returncode == 0, log
+    assert 'hold torque of the last commanded position' in log, log
