@@ -1,8 +1,8 @@
 # PT1300 palletizing robot: the model the Kane core, the node and the validation engines all read.
 #
 # ASSUMED VALUES. The paper (Zhang et al. 2013, J. Shandong Univ. Sci. Tech. 32(2):79-84) gives the
-# structure and the equations but no masses, inertias or link lengths. Every number below is a
-# reference value from the project's issue tracker (issue 2), not a measurement of a real PT1300.
+# structure and the equations but no masses, inertias or link lengths. Every number below is an
+# assumed reference value, not a measurement of a real PT1300 (pt1300 identify measures them).
 #
 # Units: SI (m, kg, kg*m^2, s, N*m) and radians. Numbers may be written as small expressions over
 # the geometry symbols and the constants `pi` and `deg` (e.g. `0.45*l1`, `-90*deg`); they are
@@ -137,9 +137,10 @@ bodies:
     com: [0.0, 0.0, 0.0]
     inertia: [0.0, 0.0, 0.0]
 
-# Drive train, per joint (issue 6). ASSUMED reference values. Used only by the drive-aware
-# functions (motor sizing, `drive=True` in max payload / fastest move / torque): the rigid-body
-# inverse dynamics above stay the paper's. Joint angle = motor angle / gear_ratio.
+# Drive train, per joint. ASSUMED reference values. The node's torques include it (its
+# parameter include_drive), as do motor sizing and `drive=True` in max payload / fastest move /
+# torque; inverse_dynamics itself stays the paper's rigid body. Joint angle = motor angle /
+# gear_ratio.
 drive:
   gear_ratio: [220.0, 250.0, 250.0, 100.0]
   rotor_inertia: [0.006, 0.006, 0.006, 0.002]   # rotor + brake + gearbox input, motor side, kg*m^2

@@ -11,7 +11,7 @@ Import from test modules (``from ros_fixtures import ...``); kept out of conftes
   ament index (``ament_index_python.get_package_prefix``), as ``ros2 run`` does, and stops it
   with SIGINT (a killed process leaves Fast DDS segments in /dev/shm).
 * :class:`Client`: an rclpy node in this process, in its own context, spun by spin_once loops
-  (spin_until_future_complete degrades in this rclpy, see ROS2_ON_PYPI.md).
+  (spin_until_future_complete slows down call after call in the PyPI rclpy 7.1.6).
 
 Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a per-session ROS_DOMAIN_ID from a range
 reserved for tests, 200-229 unless PT1300_TEST_DOMAIN_IDS=a-b says otherwise (within 0-232, the

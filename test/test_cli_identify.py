@@ -1,4 +1,4 @@
-"""pt1300 excite and pt1300 identify, end to end through files (issue 12)."""
+"""pt1300 excite and pt1300 identify, end to end through files."""
 
 import csv
 import json

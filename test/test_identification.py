@@ -1,4 +1,4 @@
-"""Identification proof (issue 12): a robot the model never saw, measured by the MuJoCo prototype.
+"""Identification proof: a robot the model never saw, measured by the MuJoCo prototype.
 
 The "true" robot is the packaged YAML with every body's mass, COM and principal moments changed
 by 10-40 % (and its principal axes turned by a few degrees), and friction and rotor inertia

@@ -1,4 +1,4 @@
-"""Load spectra, the load diagram, the joint-space move and the CLI subcommands (issue 13)."""
+"""Load spectra, the load diagram, the joint-space move and the CLI subcommands."""
 
 import csv
 import json

@@ -1,4 +1,4 @@
-"""Constraint loads of the closed chain (issue 13): statics, free bodies, Kane, rods, payload."""
+"""Constraint loads of the closed chain: statics, free bodies, Kane, rods, payload."""
 
 import numpy as np
 import pytest

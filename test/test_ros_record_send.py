@@ -1,5 +1,5 @@
 """pt1300 record and excite --send on a ROS graph, in process: a recorder and a sender against
-a test publisher and subscriber (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, this session's domain)."""
+a test publisher and subscriber (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, this run's domain)."""
 
 import threading
 

@@ -1,4 +1,4 @@
-"""The shipped RViz config (issue 10 item 4): it parses and shows what the node and RSP publish."""
+"""The shipped RViz config: it parses and shows what the node and RSP publish."""
 
 import xml.etree.ElementTree as ET
 from pathlib import Path

@@ -116,7 +116,7 @@ def test_fastest_move_service_refuses_infeasible_and_bad_requests(session):
     )
 
 
-# ------------------------------------------------------------------------------ issue 13
+# ------------------------------------------------------------------------------ loads
 def _loads_client(session):
     from pt1300_dynamics.srv import JointLoads
 

@@ -1,4 +1,4 @@
-"""The robot description (issue 10 item 3): the URDF with mimic joints is the closed-chain robot.
+"""The robot description: the URDF with mimic joints is the closed-chain robot.
 
 Proofs by other tools' reading of the file: Pinocchio's URDF parser with mimic joints (nq = 4,
 tool0, rnea) and a robot_state_publisher-style walk of the XML (every link frame).

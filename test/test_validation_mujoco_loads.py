@@ -1,4 +1,4 @@
-"""Constraint loads against the MuJoCo prototype, an independent engine (issue 13).
+"""Constraint loads against the MuJoCo prototype, an independent engine.
 
 MuJoCo's ``mj_inverse`` with soft loop constraints does not return the multipliers of a rigid
 loop, so :func:`~pt1300_dynamics.validation.mujoco_model.constraint_loads` assembles the rigid

@@ -1,4 +1,4 @@
-"""Shared set-up of the engine-comparison tests (issue 4)."""
+"""Shared set-up of the engine-comparison tests."""
 
 import pt1300_dynamics as pt
 

@@ -504,8 +504,8 @@ def evaluate_terms(terms: Terms, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray)
 
 # Up to this many points the one-state evaluator (terms.point) runs per point: for a few
 # points numpy's per-call overhead costs more than the arithmetic (a node answers one setpoint
-# at a time). Measured on this VM (2026-12-16, _evaluate_block): 1 point 18 us against 45 us
-# through numpy, 4 points 46 against 72, 8 points 98 against 72.
+# at a time). Measured (make bench): 1 point 18 us against 45 us through _evaluate_block's
+# numpy, 4 points 46 against 72, 8 points 98 against 72.
 POINTWISE = 4
 
 

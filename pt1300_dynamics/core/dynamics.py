@@ -174,7 +174,7 @@ def inverse_dynamics_rows(
     (the node's setpoints, packed into messages): no array is built for up to
     :data:`~pt1300_dynamics.core.compiled.POINTWISE` finite states, each evaluated by the compiled
     model's one-state function: ~15 us for one state, where :func:`inverse_dynamics` costs
-    ~30 us (``make bench``, this VM).
+    ~30 us (``make bench``).
     The numbers are those :func:`inverse_dynamics` gives for the same m rows, bit for bit.
 
     Parameters

@@ -1,4 +1,4 @@
-"""Constraint forces of the closed chain: foundation wrench, hinge, pin and rod loads (issue 13).
+"""Constraint forces of the closed chain: foundation wrench, hinge, pin and rod loads.
 
 Kane's method (:mod:`pt1300_dynamics.core.dynamics`) never solves for a constraint force. The loads
 a mechanical designer needs come from Newton-Euler on the hinge tree of

@@ -1,4 +1,4 @@
-"""Answers for a palletizing-cell designer, from the same Kane core (issue 6).
+"""Answers for a palletizing-cell designer, from the same Kane core.
 
 * :func:`motor_sizing` - per-axis peak/RMS torque (joint and motor side), speeds, power, energy
   per cycle, and the margin to every limit, for a move or a recorded trajectory.

@@ -1,4 +1,4 @@
-"""Load spectra along a move and the payload load diagram, for the mechanical designer (issue 13).
+"""Load spectra along a move and the payload load diagram, for the mechanical designer.
 
 * :func:`load_channels` - every pin, hinge, rod and foundation load of a sampled trajectory as
   named scalar channels (one column each, SI units).

@@ -1,4 +1,4 @@
-"""Identification of the robot's dynamics from measured joint torques (issue 12).
+"""Identification of the robot's dynamics from measured joint torques.
 
 The pipeline, as practitioners run it (Gautier & Khalil; Swevers et al. 1997 for the excitation):
 

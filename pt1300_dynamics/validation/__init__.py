@@ -1,4 +1,4 @@
-"""Independent checks of the Kane core (issue 4): MuJoCo, Pinocchio and a sympy Lagrangian.
+"""Independent checks of the Kane core: MuJoCo, Pinocchio and a sympy Lagrangian.
 
 Each engine is built from the same robot YAML as the core and is compared with
 :func:`pt1300_dynamics.inverse_dynamics` in the tests and in ``make validate``:

@@ -1,4 +1,4 @@
-"""What the paper's Fig 7 timing does and does not pin down (issue 13, item 7).
+"""What the paper's Fig 7 timing does and does not pin down.
 
 ``python -m pt1300_dynamics.validation.paper_timing`` prints the numbers docs/MODEL.md and the
 README quote: the peak times of tau2 and tau3 on the paper's move for the straight Cartesian

@@ -5,7 +5,7 @@ against :func:`pt1300_dynamics.inverse_dynamics` on seeded random states of both
 and without payload, and along the paper's move; drives the MuJoCo prototype along that move with
 the Kane feedforward; writes ``docs/VALIDATION.md`` and the Fig-7 style
 ``docs/validation_fig7.png``.
-Exit status 0 when every goal of issue 4 is met, 1 otherwise.
+Exit status 0 when every goal of the report is met, 1 otherwise.
 """
 
 from __future__ import annotations
@@ -304,7 +304,7 @@ def write_markdown(res, path):
             )
     lines += [
         '',
-        '## Goals (issue 4)',
+        '## Goals',
         '',
         f'- Kane vs MuJoCo, Pinocchio, Lagrange <= {GOAL_ENGINE:g} relative on every state: '
         + ('met' if goals['engines'] else '**not met**'),

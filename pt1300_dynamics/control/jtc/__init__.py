@@ -1,9 +1,9 @@
 """A ROS-free port of ros2_controllers' joint_trajectory_controller (JTC), numpy only.
 
-Follows ros2_controllers jazzy at ed360c97d6e9e74cb884e3e39a949d987cd15c11 (2026-08-16,
-joint_trajectory_controller 4.42.1) and its PID from control_toolbox jazzy at
-05de3c67f1acfda6547db3f5e0f9d4b7b263a382 (2026-05-06, control_toolbox 4.11.0), written from
-reading their source, not copied:
+Follows ros2_controllers jazzy at ed360c97d6e9e74cb884e3e39a949d987cd15c11
+(joint_trajectory_controller 4.42.1) and its PID from control_toolbox jazzy at
+05de3c67f1acfda6547db3f5e0f9d4b7b263a382 (control_toolbox 4.11.0), written from reading their
+source, not copied:
 
 * :mod:`.config` -- :class:`JtcConfig`: the parameters that change what JTC accepts or
   commands, with JTC's names and defaults, refused as JTC's configure refuses them;
