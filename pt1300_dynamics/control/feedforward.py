@@ -92,7 +92,8 @@ def feedforward_trajectory(
         the knots only (nothing of ``effort_lead`` and ``effort_tolerance`` below but the shift),
         as do knots already at most ``period`` apart.
     max_points : int
-        Largest resampled trajectory accepted.
+        Largest resampled trajectory accepted (the rest-to-rest spline's two knots and the point
+        at rest after the end are not counted: an input of max_points points is answered).
     drive : bool
         Torques with the drive train (:func:`~pt1300_dynamics.core.drive.joint_torques`).
     at_rest : bool
@@ -124,25 +125,28 @@ def feedforward_trajectory(
         knots = rest_to_rest_spline(t, q)
     else:
         knots = JointPoints(t, q, *fill_rates(t, q, qd, qdd))
+    n_input = len(t)
     t, q, qd, qdd = knots
     times = t
-    if effort_lead and period and len(t) >= 2:  # the effort's kinks: the knots, shifted
-        shifted = t - effort_lead
-        shifted = shifted[(shifted > t[0]) & (shifted < t[-1])]
+    if effort_lead and period and len(t) >= 2:
+        # where the effort's torque changes slope: the knots, shifted; only in the segments that
+        # are resampled (denser ones are as smooth as their points)
+        long = np.flatnonzero(np.diff(t) > period * (1.0 + 1e-9))
+        lo, hi = np.tile(t[long], 2), np.tile(t[long + 1], 2)
+        shifted = np.concatenate([t[long], t[long + 1]]) - effort_lead
+        shifted = shifted[(shifted > lo) & (shifted < hi)]
         times = np.union1d(t, shifted)
         times = times[np.r_[True, np.diff(times) > 1e-9 * max(1.0, abs(effort_lead))]]
         times[-1] = t[-1]
     points = knots
     # resampled where a segment is longer than the period (knot_grid's rule); else as they are
     if period != 0 and not np.all(np.diff(times) <= period * (1.0 + 1e-9)):
-        grid = knot_grid(times, period, max_points)
+        grid = knot_grid(times, period, max_points + (len(t) - n_input))
         points = JointPoints(grid, *sample_quintic(t, q, qd, qdd, grid))
     elif len(times) != len(t):
         points = JointPoints(times, *sample_quintic(t, q, qd, qdd, times))
     at_end = not (np.any(qd[-1]) or np.any(qdd[-1]))
     if effort_lead < 0.0 and period and len(t) >= 2 and at_end:
-        if len(points.t) + 1 > max_points:
-            raise ValueError(f'{len(points.t) + 1} points is more than max_points = {max_points}')
         zero = np.zeros((1, q.shape[1]))
         points = JointPoints(
             np.append(points.t, t[-1] - effort_lead),
@@ -161,7 +165,7 @@ def feedforward_trajectory(
     effort = effort_at(points.t)
     if effort_tolerance is not None and len(points.t) >= 2:
         points, effort = _refine(
-            knots, points, effort, effort_at, effort_tolerance, min_step, max_points
+            knots, points, effort, effort_at, effort_tolerance, min_step, max_points + 3
         )
     torques = joint_torques(robot, points.q, points.qd, points.qdd, drive=drive)
     effort[-1] = torques.total[-1]  # what the controller keeps commanding after the end
@@ -191,6 +195,8 @@ def _refine(knots, points, effort, effort_at, tolerance, min_step, max_points, l
         t = np.concatenate([t, mid[bad]])[order]
         e = np.concatenate([e, e_mid[bad]])[order]
         end += int(bad.sum())
+    if len(t) == len(points.t):  # nothing added: the points as they were
+        return points, e
     kt = knots.t
     inside = t <= kt[-1]
     q, qd, qdd = (np.empty((len(t), knots.q.shape[1])) for _ in range(3))

@@ -263,6 +263,9 @@ def checked_torque_rows(total: Iterable[Sequence[float]]) -> None:
     ``total``: rows of 4 floats or an (n, 4) array. Finite but huge rates overflow the
     dynamics: the refusal says so (callers compute under ``np.errstate``).
     """
+    if isinstance(total, np.ndarray):  # a trajectory's: one pass; the first bad row worded
+        bad = ~np.isfinite(total).all(axis=-1)
+        total = total[: int(np.argmax(bad)) + 1] if bad.any() else ()
     finite = math.isfinite
     for i, row in enumerate(total):
         if not all(map(finite, row)):
