@@ -165,12 +165,22 @@ def _goal_trajectories():
     }
 
 
-def _jtc_error(robot, trajectory, period, at_rest=True):
+def _jtc_error(robot, trajectory, period, at_rest=True, lead=0.0, drive=False):
+    """What JTC makes of the feedforward: ``lead`` is the node's effort lead (Settings)."""
     from pt1300_dynamics.control.feedforward import feedforward_trajectory, jtc_effort_error
 
-    ff = feedforward_trajectory(robot, *trajectory, period=period, at_rest=at_rest)
+    ff = feedforward_trajectory(
+        robot,
+        *trajectory,
+        period=period,
+        at_rest=at_rest,
+        drive=drive,
+        effort_lead=lead,
+        effort_tolerance=2.5e-4 if (period and drive) else None,
+        min_step=0.000125,
+    )
     p = ff.points
-    return jtc_effort_error(robot, p.t, p.q, p.qd, p.qdd, ff.torques.total)
+    return jtc_effort_error(robot, p.t, p.q, p.qd, p.qdd, ff.effort, lead=-lead, drive=drive)
 
 
 @pytest.mark.parametrize('at_rest', [True, False])  # the node's completion, and the natural one
@@ -182,6 +192,18 @@ def test_default_period_keeps_jtc_effort_within_a_thousandth_of_the_peak(at_rest
         err = _jtc_error(robot, trajectory, RESAMPLE_PERIOD, at_rest)
         assert np.all(err.relative <= 1e-3), (name, err.relative)
         assert np.max(err.peak) > 1000.0  # a loaded move, not a trivial one
+
+
+@pytest.mark.parametrize('lead', [-0.001, 0.001])  # [effort] and [position, effort] at 1 kHz
+def test_the_nodes_effort_with_the_drive_train_stays_within_a_thousandth(lead):
+    """The drive train's friction turns by twice the Coulomb level where a joint reverses (the
+    swing's main arm): the refined grid keeps what JTC applies within 0.1 % there too."""
+    from pt1300_dynamics.control.feedforward import RESAMPLE_PERIOD
+
+    robot, trajectories = _goal_trajectories()
+    for name, trajectory in trajectories.items():
+        err = _jtc_error(robot, trajectory, RESAMPLE_PERIOD, True, lead=lead, drive=True)
+        assert np.all(err.relative <= 1e-3), (name, err.relative)
 
 
 def test_planner_points_as_sent_leave_jtc_effort_off_by_more_than_a_percent():

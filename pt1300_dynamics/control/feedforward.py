@@ -113,7 +113,10 @@ def feedforward_trajectory(
         controller interpolates (checked at the middle): friction's smooth sign turns within a
         few ms where a joint starts or stops. None: the grid of ``period`` only.
     min_step : float
-        Smallest step the refinement makes, s (a controller period: finer is not sampled).
+        Smallest step the refinement makes, s. A controller samples the effort at its own
+        update instants, which the grid does not know: a fraction of its period (the node
+        takes an eighth) makes what it samples there the torque, where a Coulomb reversal turns
+        it by twice the friction within a few ms.
 
     Returns
     -------

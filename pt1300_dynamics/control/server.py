@@ -220,7 +220,7 @@ def compute_trajectory(
                 at_rest=True,
                 effort_lead=settings.effort_lead,
                 effort_tolerance=EFFORT_TOLERANCE if period else None,
-                min_step=settings.controller_period,
+                min_step=settings.controller_period / 8,
             )
     except ValueError as exc:  # the grid would be larger than max_points
         raise InputError('too_many_points', f'resampled every {period:g} s: {exc}') from None
