@@ -437,7 +437,7 @@ def test_a_partial_goal_takes_the_missing_joints_from_the_measured_state():
     s.raw([partial])
     assert s.accounting.rejected_by_kind == {'no_measured_state': 1}
     measured = Q_HOME + [0.2, 0.0, 0.0, -0.3]
-    s.measured = measured
+    s.measure(s.outputs.now, measured)
     s.raw([partial])
     q = s.outputs.states[-1][2]
     np.testing.assert_array_equal(q, [measured[0], Q_HOME[1], Q_HOME[2], measured[3]])
@@ -464,3 +464,133 @@ def test_a_refused_message_changes_nothing():
     playing = s.playback
     s.raw([setpoint_bytes(Q_HOME + [0, 0, 9.0, 0])])
     assert s.playback is playing and s.accounting.rejected == 1
+
+
+def test_playback_blends_from_the_measured_state_at_receipt_as_jtc_does():
+    from pt1300_dynamics.control.jtc import jtc_sample
+
+    s = server(start_lead=0.05)
+    measured, qd_m = Q_HOME + [0.01, -0.02, 0.01, 0.05], np.array([0.0, 0.01, 0.0, 0.0])
+    s.measure(s.outputs.now, measured, qd_m)
+    receipt = s.outputs.now
+    s.raw([planner_bytes(0.1)])
+    play = s.playback
+    k = play.answer.knots
+    s.outputs.now = receipt + int(0.02 * NS)  # inside the blend, before the start
+    s.playback_tick()
+    got = s.outputs.states[-1][2]
+    before = ((receipt - play.start_ns) / NS, measured, qd_m, np.zeros(4), None)
+    want = jtc_sample(
+        k.t[:1], k.q[:1], k.qd[:1], k.qdd[:1], None, (s.outputs.now - play.start_ns) / NS, before
+    )
+    np.testing.assert_allclose(got, want.q[0], atol=1e-9)
+    assert np.max(np.abs(got - measured)) > 1e-4  # moving towards the first point
+
+
+def _cartesian_msg(dt=0.1, n=9):
+    from types import SimpleNamespace as Ns
+
+    t = dt * np.arange(n)
+    x = pt.forward_kinematics(ROBOT, Q_HOME) + np.outer(
+        0.5 - 0.5 * np.cos(np.pi * t / t[-1]), [0.0, 0.1, 0.2, 0.3]
+    )
+    pts = []
+    for ti, xi in zip(t, x):
+        r = pt.tool0_quaternion(xi[3])
+        tf = Ns(
+            translation=Ns(x=xi[0], y=xi[1], z=xi[2]), rotation=Ns(x=r[0], y=r[1], z=r[2], w=r[3])
+        )
+        ns = int(round(ti * 1e9))
+        pts.append(
+            Ns(
+                transforms=[tf],
+                velocities=[],
+                accelerations=[],
+                time_from_start=Ns(sec=ns // NS, nanosec=ns % NS),
+            )
+        )
+    return Ns(
+        header=Ns(stamp=Ns(sec=0, nanosec=0), frame_id='base'), joint_names=['tcp'], points=pts
+    )
+
+
+def _full_rate_bytes(names=NAMES):
+    move = pt.plan_linear_move(ROBOT, [1.8, 0.0, 0.8], [1.8, 0.0, 1.1], 0.5, dt=0.001)
+    ns = np.round(move.t * 1e9).astype(np.int64)
+    order = [list(NAMES).index(m) for m in names]
+    return cdr.build_joint_trajectory(
+        0,
+        0,
+        'base',
+        list(names),
+        ns // NS,
+        ns % NS,
+        move.q[:, order],
+        move.qd[:, order],
+        move.qdd[:, order],
+        np.empty((len(ns), 0)),
+    )
+
+
+INPUTS = [
+    'positions 0.1 s',
+    'full rate',
+    'cartesian',
+    'joints out of order',
+    'partial goal',
+    'payload hold',
+]
+
+
+@pytest.mark.parametrize('interfaces', INTERFACES)
+@pytest.mark.parametrize('kind', INPUTS)
+def test_everything_sent_to_the_controller_passes_its_rules(interfaces, kind):
+    from pt1300_dynamics.control import rules
+
+    s = server(interfaces=interfaces, resample_period=0.004, allow_partial_joints_goal=True)
+    perm = ('joint_3', 'joint_1', 'joint_4', 'joint_2')
+    if kind == 'positions 0.1 s':
+        s.raw([planner_bytes(0.1)])
+    elif kind == 'full rate':
+        s.raw([_full_rate_bytes()])
+    elif kind == 'cartesian':
+        arrival = s.arrive()
+        s.trajectory(
+            lambda m, st, now: rules.cartesian_trajectory(m, st),
+            _cartesian_msg(),
+            9,
+            arrival,
+            s.outputs.now,
+        )
+    elif kind == 'joints out of order':
+        s.raw([planner_bytes(0.13, names=perm)])
+    elif kind == 'partial goal':
+        s.measure(s.outputs.now, Q_HOME)
+        full = cdr.parse_joint_trajectory(planner_bytes(0.07))
+        cols = [1, 2]
+        ns = full.tfs_sec * NS + full.tfs_nanosec
+        e = np.empty((len(ns), 0))
+        s.raw(
+            [
+                cdr.build_joint_trajectory(
+                    0,
+                    0,
+                    'base',
+                    ['joint_2', 'joint_3'],
+                    ns // NS,
+                    ns % NS,
+                    full.field(0)[:, cols],
+                    e,
+                    e,
+                    e,
+                )
+            ]
+        )
+    else:
+        s.raw([setpoint_bytes(Q_HOME, np.zeros(4), np.zeros(4))])
+        s.set_payload(mass=120.0)
+    assert s.accounting.rejected == 0, s.outputs.lines
+    stamp, traj = published(s)
+    assert traj.joint_names == list(NAMES)  # the answer names every joint, in the node's order
+    assert validate_trajectory(traj, controller(interfaces), stamp) is None
+    assert (traj.widths[3] == 4) == ('effort' in interfaces)

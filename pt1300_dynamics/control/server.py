@@ -17,8 +17,9 @@ to a :class:`FeedforwardServer` and publishes what it gives back through an :cla
   when the controller has an effort interface (shifted by one controller period to the state
   the controller commands with it: :attr:`Settings.effort_lead`), answered with an
   explicit start (a zero stamp: receipt + ``start_lead``), re-stamped when the answer is too
-  late for it. The node plays the trajectory back from the same start, blending from its last
-  command to the first point as JTC does.
+  late for it. The node plays the trajectory back from the same start, blending to the first
+  point from the measured state at receipt, as JTC does (or from its last command, without a
+  recent measurement).
 - **Holds**: a playback with no successor ends on the hold torque of its final position
   (gravity + payload, nothing inertial), also when it ends in motion; a payload change while
   nothing plays sends the controller a one-point hold with the new hold torque; at shutdown the
@@ -63,6 +64,8 @@ NS = 1_000_000_000
 # joint's peak, checked at the middle of every step (control/feedforward.py): the effort JTC
 # then applies stays within 0.1 % of the torque (test_server.py, docs/FEEDFORWARD.md).
 EFFORT_TOLERANCE = 2.5e-4
+# A measured state older than this at a trajectory's receipt is not the controller's state.
+_MEASURED_FRESH_NS = 200_000_000
 
 
 class Settings(NamedTuple):
@@ -275,7 +278,7 @@ class FeedforwardServer:
         self.stream = StreamDifferentiator()
         self.playback = None
         self.last_command = None  # (t_ns, q, qd, qdd) of the last state commanded (floats)
-        self.measured = None  # the latest measured positions (node order), for partial goals
+        self.measured_state = None  # (t_ns, q, qd) of the latest measured state (node order)
         self.pass_max = 0  # most messages answered in one pass since the last reset
         self.restamped = 0  # trajectory answers re-stamped because they were late
 
@@ -431,6 +434,24 @@ class FeedforwardServer:
             raise InputError('malformed', str(exc)) from None
         return rules.joint_trajectory(traj, settings, now_ns, self.measured)
 
+    @property
+    def measured(self) -> np.ndarray | None:
+        """The latest measured positions (node order), or None: what partial goals take."""
+        return None if self.measured_state is None else self.measured_state[1]
+
+    def measure(self, t_ns: int, q: npt.ArrayLike, qd: npt.ArrayLike | None = None) -> None:
+        """The cell's measured state (``/joint_states``), in the node's joint order."""
+        q = np.asarray(q, dtype=float)
+        qd = np.zeros_like(q) if qd is None else np.asarray(qd, dtype=float)
+        self.measured_state = (int(t_ns), q, qd)
+
+    def _before(self, receipt_ns):
+        """The state a trajectory blends from: JTC's, the measured one, else the last command."""
+        m = self.measured_state
+        if m is not None and receipt_ns - m[0] <= _MEASURED_FRESH_NS:
+            return (m[0], m[1].tolist(), m[2].tolist(), [0.0] * len(m[1]))
+        return self.last_command
+
     def trajectory(
         self,
         check: Callable,
@@ -448,7 +469,7 @@ class FeedforwardServer:
         """
         start = time.perf_counter()
         seq, settings = arrival
-        job = (check, source, settings, receipt_ns, self.last_command)
+        job = (check, source, settings, receipt_ns, self._before(receipt_ns))
         if self.worker is not None:
             for _ in self.worker.submit(seq, count, job):
                 self.reject(

@@ -257,15 +257,16 @@ class DynamicsNode(Node):
         server.setpoints([inp], arrived)
 
     def on_measured_state(self, msg):
-        """The cell's measured state (``measured_joint_states_topic``), for partial goals."""
+        """The cell's measured state (``measured_joint_states_topic``): partial goals, blends."""
         names = list(self.server.settings.names)
         try:
             idx = [list(msg.name).index(n) for n in names]
             q = np.asarray(msg.position, dtype=float)[idx]
+            qd = np.asarray(msg.velocity, dtype=float)[idx] if len(msg.velocity) else None
         except (ValueError, IndexError):
             return  # a state of other joints (or without positions): not this robot's
-        if np.all(np.isfinite(q)):
-            self.server.measured = q
+        if np.all(np.isfinite(q)) and (qd is None or np.all(np.isfinite(qd))):
+            self.server.measure(self.outputs.now_ns(), q, qd)
 
     def _guarded(self, answer, *args):
         """A bug in answering a message is logged and counted; the node keeps serving."""
