@@ -202,6 +202,14 @@ def test_a_pass_answers_as_one_message_per_pass():
     assert one.accounting.received == many.accounting.received == 30
 
 
+def test_each_setpoint_of_a_pass_keeps_its_own_frame_id():
+    s = server()
+    frames = ['base', 'tool0', 'tool0', 'base', 'world']
+    s.raw([setpoint_bytes(Q_HOME, frame_id=f, sec=1 + k) for k, f in enumerate(frames)])
+    assert [x[1] for x in s.outputs.states] == frames
+    assert [x[0] for x in s.outputs.states] == [(1 + k) * NS for k in range(5)]
+
+
 def test_a_non_finite_torque_refuses_only_its_setpoint():
     s = server()
     good = setpoint_bytes(Q_HOME, np.zeros(4), np.zeros(4))

@@ -385,7 +385,17 @@ class FeedforwardServer:
             self.stream.restore(saved)
             return None
         self.last_command = (stamps[-1] or now or 0, q[-1], qd[-1], qdd[-1])
-        self.outputs.publish_states(StateAnswer(stamps, inputs[-1].header.frame_id, q, qd, torques))
+        frames = [inp.header.frame_id for inp in inputs]
+        lo = 0
+        while lo < len(frames):  # one answer per run of the same frame_id: each keeps its own
+            hi = lo + 1
+            while hi < len(frames) and frames[hi] == frames[lo]:
+                hi += 1
+            part = torques if hi - lo == len(frames) else JointTorques(*(p[lo:hi] for p in torques))
+            self.outputs.publish_states(
+                StateAnswer(stamps[lo:hi], frames[lo], q[lo:hi], qd[lo:hi], part)
+            )
+            lo = hi
         return len(inputs)
 
     def raw(self, messages: Sequence[bytes]) -> None:
