@@ -11,14 +11,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from setpoint_fixtures import (
+    MAX_POINTS,
     NAMES,
     Q_HOME,
     ROBOT,
     assert_torques_close,
     controller,
+    elbow_violation,
     near_home,
     setpoint_bytes,
     settings,
+    trajectory_bytes,
 )
 
 import pt1300_dynamics as pt
@@ -28,7 +31,7 @@ from pt1300_dynamics.control.jtc import validate_trajectory
 from pt1300_dynamics.control.server import FeedforwardServer, hold_torques
 from pt1300_dynamics.control.worker import TrajectoryWorker
 from pt1300_dynamics.core.drive import drive_torques, joint_torques
-from pt1300_dynamics.core.interpolation import sample_quintic
+from pt1300_dynamics.core.interpolation import rest_to_rest_spline, sample_quintic
 from pt1300_dynamics.io import cdr
 
 NS = 1_000_000_000
@@ -602,3 +605,316 @@ def test_everything_sent_to_the_controller_passes_its_rules(interfaces, kind):
     assert traj.joint_names == list(NAMES)  # the answer names every joint, in the node's order
     assert validate_trajectory(traj, controller(interfaces), stamp) is None
     assert (traj.widths[3] == 4) == ('effort' in interfaces)
+
+
+# ------------------------------------------------------------------------------ passes
+def _stream_message(rng, k, t, kind):
+    """A good setpoint of one of several layouts, stamped ``t`` (s); its values, node order."""
+    q = near_home(rng, 1, 0.02)[0]
+    qd = rng.normal(0.0, 0.5, 4) if kind in ('rated', 'velocities') else None
+    qdd = rng.normal(0.0, 2.0, 4) if kind == 'rated' else None
+    names = ('joint_4', 'joint_2', 'joint_1', 'joint_3') if kind == 'velocities' else NAMES
+    frame = 'tool0' if kind == 'frame' else 'base'
+    ns = int(round(t * 1e9))
+    data = setpoint_bytes(q, qd, qdd, names=names, frame_id=frame, sec=ns // NS, nanosec=ns % NS)
+    return data, (ns, frame, q, qd, qdd)
+
+
+def _bad_messages():
+    """Setpoints each refused for one reason, and the kind."""
+    q = Q_HOME
+    beyond = q.copy()
+    beyond[0] = ROBOT.limits.position_upper[0] + 0.1
+    empty = np.empty((1, 0))
+    return [
+        (setpoint_bytes(q, sec=-1), 'time'),
+        (setpoint_bytes([q[0], np.nan, q[2], q[3]]), 'not_finite'),
+        (setpoint_bytes(q, [np.inf, 0, 0, 0], np.zeros(4)), 'not_finite'),
+        (setpoint_bytes(beyond), 'limits'),
+        (setpoint_bytes(elbow_violation()), 'limits'),
+        (setpoint_bytes(q, np.full(4, 1e200), np.zeros(4)), 'not_finite'),  # torque overflows
+        (setpoint_bytes(q, names=('joint_1', 'joint_2', 'joint_3', 'elbow')), 'joint_names'),
+        (setpoint_bytes(q, names=('joint_1', 'joint_1', 'joint_3', 'joint_4')), 'joint_names'),
+        (
+            cdr.build_joint_trajectory(
+                1, 0, 'base', list(NAMES), [0], [0], q[None, :3], empty, empty, empty
+            ),
+            'array_length',
+        ),
+        (
+            cdr.build_joint_trajectory(
+                1, 0, 'base', list(NAMES), [0], [0], q[None], np.zeros((1, 3)), empty, empty
+            ),
+            'array_length',
+        ),
+        (
+            cdr.build_joint_trajectory(
+                1, 0, 'base', list(NAMES), [], [], np.empty((0, 4)), *(np.empty((0, 0)),) * 3
+            ),
+            'empty',
+        ),
+        (trajectory_bytes(n=MAX_POINTS + 1), 'too_many_points'),
+        (setpoint_bytes(q)[:30], 'malformed'),
+        (setpoint_bytes(q)[:-1], 'malformed'),
+        (b'\x00\x00' + setpoint_bytes(q)[2:], 'malformed'),  # not marked little-endian CDR
+        (b'\x01\x01' + setpoint_bytes(q)[2:], 'malformed'),
+    ]
+
+
+def _assert_served_alike(a, b):
+    """Two servers published, refused and counted the same, and hold the same state."""
+    oa, ob = a.outputs, b.outputs
+    assert [x[:2] for x in oa.states] == [x[:2] for x in ob.states]
+    for x, y in zip(oa.states, ob.states):
+        np.testing.assert_array_equal(x[2], y[2])
+        np.testing.assert_array_equal(x[3], y[3])
+        assert_torques_close(x[4], y[4])
+    # the same refusals, worded alike; a torque found not finite is refused when its run of
+    # setpoints is computed, after the refusals of the pass's later messages
+    assert sorted(oa.lines) == sorted(ob.lines) and oa.failures == ob.failures == []
+    assert len(oa.trajectories) == len(ob.trajectories)
+    fields = ('received', 'published', 'rejected', 'rejected_by_kind')
+    assert [getattr(a.accounting, f) for f in fields] == [getattr(b.accounting, f) for f in fields]
+    (ta, qa), (tb, qb) = a.stream.state(), b.stream.state()
+    assert ta == tb and all(np.array_equal(x, y) for x, y in zip(qa, qb))
+    assert (a.playback is None) == (b.playback is None)
+    assert (a.last_command is None) == (b.last_command is None)
+    if a.last_command is not None:
+        assert a.last_command[0] == b.last_command[0]
+        np.testing.assert_array_equal(a.last_command[1], b.last_command[1])
+
+
+def _check_answers(s, sent):
+    """Every setpoint of ``sent`` answered once, in order, with the torque the joint must deliver.
+
+    Rates not sent come from the stream: then the torque of the answer's own rates (what the
+    published velocity says, and the acceleration through the inertial part's M(q)^-1).
+    """
+    got = s.outputs.states
+    assert [x[:2] for x in got] == [x[:2] for x in sent]
+    for (_, _, q, qd, qdd), (_, _, gq, gqd, torques) in zip(sent, got):
+        np.testing.assert_array_equal(gq, q)
+        if qd is not None:
+            np.testing.assert_array_equal(gqd, qd)
+        if qd is not None and qdd is not None:
+            want = joint_torques(ROBOT, q, qd, qdd)
+            for part in want._fields:
+                np.testing.assert_allclose(getattr(torques, part), getattr(want, part), atol=1e-9)
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_passes_of_any_size_answer_and_refuse_as_one_message_per_pass(seed):
+    rng = np.random.default_rng(seed)
+    kinds = ('plain', 'rated', 'velocities', 'frame')
+    bad = _bad_messages()
+    t, sent, passes, refused = 10_000.0, [], [], []
+    for size in (1, 2, 7, 40, 3, 120):
+        messages = []
+        for _ in range(size):
+            if rng.random() < 0.15:
+                data, kind = bad[int(rng.integers(0, len(bad)))]
+                messages.append(data)
+                refused.append(kind)
+                continue
+            t += 1e-3
+            data, row = _stream_message(rng, len(sent), t, kinds[int(rng.integers(0, 4))])
+            messages.append(data)
+            sent.append(row)
+        passes.append(messages)
+    by_pass, one = server(max_points=MAX_POINTS), server(max_points=MAX_POINTS)
+    for messages in passes:
+        by_pass.raw(messages)
+        for m in messages:
+            one.raw([m])
+    _check_answers(by_pass, sent)
+    _assert_served_alike(by_pass, one)
+    assert max(by_pass.outputs.publishes) > 1  # answered in one computation, else not tested
+    assert by_pass.accounting.rejected_by_kind == {k: refused.count(k) for k in set(refused)}
+    assert sorted(line.split(')')[0] for line in by_pass.outputs.lines) == sorted(
+        f'rejected message ({k}' for k in refused
+    )
+    assert by_pass.pass_max == 120 and by_pass.accounting.received == len(sent) + len(refused)
+
+
+@pytest.mark.parametrize('where', ['first', 'middle', 'last'])
+@pytest.mark.parametrize('rates', ['given', 'estimated'])
+def test_a_non_finite_torque_refuses_only_its_setpoint_and_leaves_no_trace(where, rates):
+    """Accelerations estimated: the refused setpoint's position is not in the stream either."""
+    rng = np.random.default_rng(5)
+    t, sent, messages = 500.0, [], []
+    for _ in range(9):
+        t += 1e-3
+        q, qd = near_home(rng, 1, 0.02)[0], rng.normal(0.0, 0.5, 4)
+        qdd = rng.normal(0.0, 2.0, 4) if rates == 'given' else None
+        ns = int(round(t * 1e9))
+        messages.append(setpoint_bytes(q, qd, qdd, sec=ns // NS, nanosec=ns % NS))
+        sent.append((ns, 'base', q, qd, qdd))
+    ns = int(round((t + 1e-3) * 1e9))
+    qdd = np.zeros(4) if rates == 'given' else None
+    huge = setpoint_bytes(Q_HOME, np.full(4, 1e200), qdd, sec=ns // NS, nanosec=ns % NS)
+    at = {'first': 0, 'middle': 4, 'last': 9}[where]
+    messages.insert(at, huge)
+    by_pass, one = server(), server()
+    with np.errstate(over='raise', invalid='raise'):  # silenced where the torque is refused
+        by_pass.raw(messages)
+        for m in messages:
+            one.raw([m])
+    _check_answers(by_pass, sent)
+    _assert_served_alike(by_pass, one)
+    assert by_pass.accounting.rejected_by_kind == {'not_finite': 1}
+    assert 'torque is not finite' in by_pass.accounting.last_rejection
+
+
+def test_zero_stamps_in_a_pass_are_answered_at_the_clock_and_kept_zero():
+    s = server()
+    q = [Q_HOME + [0.0, 0.0, 0.0, 1e-3 * k] for k in range(3)]
+    s.raw([setpoint_bytes(x, sec=0, nanosec=0, tfs=(0, 1000 * k)) for k, x in enumerate(q)])
+    assert [x[0] for x in s.outputs.states] == [0, 0, 0]
+    times, _ = s.stream.state()
+    assert times == [T0 * 1e-9 + 1e-6 * k for k in range(3)]  # now + time_from_start
+
+
+def test_pass_max_is_the_largest_pass_since_the_last_reset():
+    s = server()
+    assert s.pass_max == 0
+    for size, want in ((3, 3), (1, 3), (17, 17), (5, 17)):
+        s.raw([setpoint_bytes(Q_HOME, sec=1 + k) for k in range(size)])
+        assert s.pass_max == want
+    s.pass_max = 0  # what the node's diagnostics do each period
+    s.raw([setpoint_bytes(Q_HOME), b'garbage'])
+    assert s.pass_max == 2 and s.accounting.rejected_by_kind == {'malformed': 1}
+
+
+def test_positions_only_setpoints_take_their_rates_from_the_stream():
+    s = server()
+    rate = np.array([0.2, -0.1, 0.05, 0.4])
+    for k in range(4):  # a straight line in joint space at 1 kHz
+        ns = 10 * NS + k * 1_000_000
+        s.raw([setpoint_bytes(Q_HOME + rate * 1e-3 * k, sec=ns // NS, nanosec=ns % NS)])
+    _, _, q, qd, torques = s.outputs.states[-1]
+    np.testing.assert_allclose(qd, rate, rtol=1e-6)
+    # the acceleration of a straight line is 0: the torque of (q, rate, 0)
+    want = joint_torques(ROBOT, q, rate, np.zeros(4)).total
+    np.testing.assert_allclose(torques.total, want, rtol=0, atol=1e-6 * np.abs(want).max())
+
+
+def test_a_setpoint_exactly_at_a_limit_is_inside():
+    lim = ROBOT.limits
+    at_upper, at_lower = Q_HOME.copy(), Q_HOME.copy()
+    at_upper[[0, 3]] = lim.position_upper[[0, 3]]
+    at_lower[[0, 3]] = lim.position_lower[[0, 3]]
+    s = server()
+    s.raw([setpoint_bytes(at_upper), setpoint_bytes(at_lower)])
+    assert s.accounting.rejected == 0 and len(s.outputs.states) == 2
+
+
+def test_a_payload_set_whole_applies_from_the_next_message():
+    s = server()
+    com, inertia = [0.1, 0.0, -0.2], np.diag([5.0, 6.0, 7.0])
+    s.set_payload(120.0, com, inertia)
+    qd, qdd = np.array([0.1, -0.3, 0.4, 0.2]), np.array([1.0, 2.0, -3.0, 0.5])
+    s.raw([setpoint_bytes(Q_HOME, qd, qdd)])
+    want = joint_torques(ROBOT.with_payload(120.0, com, inertia), Q_HOME, qd, qdd).total
+    np.testing.assert_allclose(s.outputs.states[-1][4].total, want, rtol=0, atol=1e-9)
+    other = joint_torques(ROBOT.with_payload(120.0), Q_HOME, qd, qdd).total
+    assert np.max(np.abs(want - other)) > 1.0  # the COM and inertia are in
+
+
+# ------------------------------------------------------------------------------ trajectory answers
+def test_a_positions_only_answer_has_the_input_points_and_two_added_knots():
+    s = server(resample_period=0.0)
+    data = planner_bytes(0.1)
+    s.raw([data])
+    _, traj = published(s)
+    sent = cdr.parse_joint_trajectory(data)
+    t = traj.tfs_sec + 1e-9 * traj.tfs_nanosec
+    t_in = sent.tfs_sec + 1e-9 * sent.tfs_nanosec
+    assert len(traj) == len(sent) + 2
+    at = np.searchsorted(t, t_in)
+    np.testing.assert_allclose(t[at], t_in, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(traj.field(0)[at], sent.field(0))
+    # the whole answer is the rest-to-rest spline of the core, its torque at every point
+    want = rest_to_rest_spline(t_in, sent.field(0))
+    np.testing.assert_allclose(t, want.t, rtol=0, atol=1e-9)
+    for k, part in ((0, want.q), (1, want.qd), (2, want.qdd)):
+        np.testing.assert_allclose(traj.field(k), part, rtol=0, atol=1e-9)
+    ans = s.playback.answer
+    np.testing.assert_allclose(
+        ans.torques.total, joint_torques(ROBOT, want.q, want.qd, want.qdd).total, atol=1e-9
+    )
+
+
+def test_an_answer_with_rates_keeps_the_input_points():
+    s = server(resample_period=0.0, interfaces=('position',))
+    data = planner_bytes(0.1, rates=True)
+    s.raw([data])
+    _, traj = published(s)
+    sent = cdr.parse_joint_trajectory(data)
+    assert len(traj) == len(sent) and traj.widths[3] == 0
+    for k in range(3):
+        np.testing.assert_array_equal(traj.field(k), sent.field(k))
+    np.testing.assert_array_equal(traj.tfs_nanosec, sent.tfs_nanosec)  # bit for bit
+
+
+def test_a_resampled_answer_keeps_the_input_points_with_the_torque_at_every_point():
+    s = server(resample_period=0.004, interfaces=('position', 'velocity'))
+    data = planner_bytes(0.1, rates=True)
+    s.raw([data])
+    _, traj = published(s)
+    sent = cdr.parse_joint_trajectory(data)
+    t = traj.tfs_sec + 1e-9 * traj.tfs_nanosec
+    np.testing.assert_allclose(np.diff(t), 0.004, rtol=0, atol=1e-9)
+    at = np.round(np.arange(len(sent)) * 0.1 / 0.004).astype(int)
+    np.testing.assert_allclose(traj.field(0)[at], sent.field(0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(traj.field(1)[at], sent.field(1), rtol=0, atol=1e-12)
+    ans = s.playback.answer
+    p = ans.points
+    np.testing.assert_allclose(
+        ans.torques.total, joint_torques(ROBOT, p.q, p.qd, p.qdd).total, atol=1e-9
+    )
+
+
+def test_trajectory_refusals_name_their_kind():
+    s = server(resample_period=1e-4, max_points=1000)  # 0.8 s at 0.1 ms: 8001 points
+    s.raw([planner_bytes(0.1)])
+    assert s.accounting.rejected_by_kind == {'too_many_points': 1}
+    assert 'max_points' in s.outputs.lines[-1] and s.outputs.trajectories == []
+    traj = cdr.parse_joint_trajectory(planner_bytes(0.1, rates=True))
+    huge = np.full((9, 4), 1e200)
+    huge[-1] = 0.0  # at rest at the end: refused for its torque alone
+    data = cdr.build_joint_trajectory(
+        0,
+        0,
+        'base',
+        NAMES,
+        traj.tfs_sec,
+        traj.tfs_nanosec,
+        traj.field(0),
+        huge,
+        huge,
+        np.empty((9, 0)),
+    )
+    s = server()
+    s.raw([data])
+    assert s.accounting.rejected_by_kind == {'not_finite': 1}
+    assert s.outputs.trajectories == [] and s.playback is None
+
+
+def test_playback_waits_for_its_start_samples_the_knots_and_ends_once():
+    s = server(start_lead=0.05)
+    s.raw([planner_bytes(0.1)])
+    start = s.playback.start_ns
+    assert s.playback_tick(start - 1) is None and s.outputs.states == []  # nothing to blend from
+    k = s.playback.answer.knots
+    mid = start + 120_000_000
+    s.playback_tick(mid)
+    stamp, _, q, qd, torques = s.outputs.states[-1]
+    want = sample_quintic(k.t, k.q, k.qd, k.qdd, 0.12)
+    assert stamp == mid
+    np.testing.assert_allclose(q, want[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(torques.total, joint_torques(ROBOT, *want).total, atol=1e-9)
+    s.playback_tick(start + 10 * NS)
+    assert s.outputs.states[-1][0] == start + int(round(k.t[-1] * NS))  # the end, once
+    n = len(s.outputs.states)
+    assert s.playback is None and s.playback_tick(start + 20 * NS) is None
+    assert len(s.outputs.states) == n and s.outputs.timer is False
