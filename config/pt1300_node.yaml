@@ -33,4 +33,4 @@ dynamics_node:
     effort_components_topic: feedforward/effort_components
     trajectory_topic: feedforward/trajectory
     measured_joint_states_topic: /joint_states
-    diagnostics_topic: diagnostics
+    diagnostics_topic: /diagnostics  # absolute: the diagnostic aggregator listens there
