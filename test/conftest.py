@@ -28,7 +28,6 @@ VENV_ONLY = {
     'test_bag.py': ('rosbags',),
     'test_excitation_fade.py': ('scipy',),
     'test_cdr.py': ('hypothesis',),
-    'test_cdr_setpoints.py': ('hypothesis',),
     'test_fuzz_node.py': ('hypothesis',),
 }
 
