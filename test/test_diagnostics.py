@@ -1,4 +1,4 @@
-"""The node's accounting and report levels (ros/diagnostics.py), without rclpy."""
+"""The node's accounting and report levels (control/accounting.py), without rclpy."""
 
 import pytest
 

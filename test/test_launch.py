@@ -39,6 +39,8 @@ def test_launch_file_declares_and_documents_every_argument():
     for name, (_default, text) in args.items():
         assert f'{name}:=' in doc and text, f'{name} not in the usage line'
     assert args['params_file'][0] == 'config/pt1300_node.yaml'
+    assert args['fastdds_profile'][0] == 'true'  # the node's own default (process.py)
+    assert '[fastdds_profile:=true]' in doc
     assert (LAUNCH.parents[1] / args['params_file'][0]).is_file()
     for rel in (
         'urdf/pt1300.urdf',
@@ -54,6 +56,7 @@ ARG_SETS = [
     {'namespace': 'cell_a', 'use_sim_time': 'true', 'log_level': 'debug'},
     {'description': 'true', 'model': 'paper', 'joint_states_topic': '/joint_states'},
     {'description': 'true', 'rviz': 'true', 'fastdds_profile': 'true'},
+    {'fastdds_profile': 'false'},
 ]
 
 
