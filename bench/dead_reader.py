@@ -122,7 +122,7 @@ def main():
     args = ap.parse_args()
     if args.reader:
         return run_reader(args.reader)
-    from pt1300_dynamics.ros.runtime import use_fastdds_profile
+    from pt1300_dynamics.ros.process import use_fastdds_profile
 
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ['ROS_DOMAIN_ID'] = str(pick_domain_id())  # never the caller's: a live cell's

@@ -195,16 +195,19 @@ class Bench(SpinOnceClient):
         t = np.arange(n_points) * 1e-3
         s = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])
         rows = (q + s[:, None] * np.array([0.2, 0.1, 0.05, 0.3])).tolist()
+        ahead = time.time_ns() + 1_000_000_000 * 1000  # a start the bench never reaches
         for k in range(reps):
             msg = JointTrajectory()
-            stamp = 1_000_000_000 * (1000 + 100 * k)  # in the past: no playback delay
-            msg.header.stamp.sec = stamp // 1_000_000_000
+            stamp = ahead + 1000 * k  # unique: the answer keeps it
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             msg.joint_names = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
             pts = []
             for i, row in enumerate(rows):
                 p = JointTrajectoryPoint(positions=row)
-                if with_rates:
-                    p.velocities, p.accelerations = [0.1] * 4, [0.5] * 4
+                if with_rates:  # at rest at the end, as a JTC requires
+                    last = i == len(rows) - 1
+                    p.velocities = [0.0 if last else 0.1] * 4
+                    p.accelerations = [0.5] * 4
                 p.time_from_start.sec, p.time_from_start.nanosec = 0, i * 1_000_000
                 pts.append(p)
             msg.points = pts
@@ -281,6 +284,9 @@ def main():
         return run_echo(args.echo)
 
     env = dict(os.environ)
+    from pt1300_dynamics.ros.process import use_fastdds_profile
+
+    use_fastdds_profile(env)  # the node's default Fast DDS profile, for the echo too
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['ROS_DOMAIN_ID'] = str(pick_domain_id())  # never the caller's: a live cell's
     os.environ.update(

@@ -134,12 +134,13 @@ def run_sender(plan):
     executor.add_node(node)
     q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
     items = []
+    base = int(time.time()) + 1000  # stamps ahead: a stamp that ends in the past is refused
     for part in plan.split(','):
         at, n, sec = part.split(':')
         # Serialized now: publishing bytes costs this process only the copy into DDS, so
         # that its CPU (~0.1 s to serialize 50 000 points) does not land in the measured window
         # of a 2-core machine; the node receives the same bytes either way.
-        items.append((float(at), serialize_message(_trajectory_msg(q, int(n), int(sec)))))
+        items.append((float(at), serialize_message(_trajectory_msg(q, int(n), base + int(sec)))))
     end = time.monotonic() + 20.0
     while (
         pub.get_subscription_count() == 0 or node.count_publishers('feedforward/trajectory') == 0
@@ -157,7 +158,7 @@ def run_sender(plan):
     while len(answers) < len(sent) and time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
     for sec, ns in sent.items():
-        print(f'answer {sec} {ns} {answers.get(sec, -1)}', flush=True)
+        print(f'answer {sec - base} {ns} {answers.get(sec, -1)}', flush=True)
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
@@ -835,7 +836,7 @@ def report(r, args, elapsed):
         f'{elapsed:.0f} s. Machine: {r["machine"]}. Loopback only '
         '(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), node as `make run` starts it '
         f'(`{args.params_file}`, EventsExecutor, gc_freeze; Fast DDS profile '
-        f'`config/fastdds_node.xml`: {"yes" if args.fastdds_profile else "no, the default"}), '
+        f'`config/fastdds_node.xml`: {"yes, the default" if args.fastdds_profile else "no"}), '
         'client in a second process, trajectories from a third.',
         '',
         f"**QoS**: reliable everywhere; the node's input `joint_trajectory` keep-last "
@@ -1003,9 +1004,10 @@ def main():
     )
     ap.add_argument(
         '--fastdds-profile',
-        action='store_true',
-        help="run the node on config/fastdds_node.xml, as the launch file's "
-        'fastdds_profile:=true does (default: as ros2 run starts it, without)',
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help='run the node and the other processes on config/fastdds_node.xml, the '
+        "node's default (--no-fastdds-profile: Fast DDS's defaults, PT1300_FASTDDS_PROFILE=0)",
     )
     ap.add_argument('--out', default=str(REPO / 'docs' / 'RELIABILITY.md'))
     ap.add_argument(
@@ -1032,13 +1034,15 @@ def main():
     args.depth = int(node_params.get('input_depth', INPUT_DEPTH))
     env = dict(os.environ, RELIABILITY_DEPTH=str(args.depth))
     if args.fastdds_profile:
-        from pt1300_dynamics.ros.node import use_fastdds_profile
+        from pt1300_dynamics.ros.process import use_fastdds_profile
 
         if use_fastdds_profile(env) is None:
             raise SystemExit(
                 '--fastdds-profile: Fast DDS is configured otherwise here '
                 '(RMW_IMPLEMENTATION or a FASTRTPS/FASTDDS profile variable)'
             )
+    else:
+        env['PT1300_FASTDDS_PROFILE'] = '0'
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['ROS_DOMAIN_ID'] = str(pick_domain_id())  # never the caller's: a live cell's
     os.environ.update(
