@@ -417,6 +417,17 @@ def test_a_payload_change_while_holding_sends_the_new_hold_torque():
     assert np.max(np.abs(np.subtract(want, before))) > 100.0  # 300 kg less on the arm
 
 
+def test_the_hold_sent_on_a_payload_change_is_accepted_whenever_it_arrives():
+    s = server()
+    s.raw([setpoint_bytes(Q_HOME, np.zeros(4), np.zeros(4))])
+    s.set_payload(mass=0.0)
+    stamp, traj = published(s)
+    for delivery in (0.0, 0.002, 0.05, 1.0):  # s from publication to the controller's receipt
+        now = s.outputs.now + int(delivery * NS)
+        assert validate_trajectory(traj, controller(), now) is None, delivery
+    assert stamp == 0  # started by the controller on receipt
+
+
 def test_a_payload_change_during_playback_sends_nothing_and_the_playback_keeps_its_own():
     s = server()
     s.raw([planner_bytes(0.1)])

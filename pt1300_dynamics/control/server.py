@@ -603,16 +603,20 @@ class FeedforwardServer:
         return torques.total[0]
 
     def _hold_answer(self, q, now_ns, frame_id, torques, settings):
-        """A one-point trajectory at rest at ``q`` carrying the hold torque, starting now."""
+        """A one-point trajectory at rest at ``q`` carrying the hold torque, starting on receipt.
+
+        A zero stamp: the controller starts it at its first update after receipt. A stamp of
+        its own would end where it starts, and a JTC refuses a trajectory that ends before it
+        arrives.
+        """
         t = np.zeros(1)
         qa, zero = np.array([q], dtype=float), np.zeros((1, 4))
         pts = JointPoints(t, qa, zero, zero)
         total = np.array(torques.total)
         jt = JointTorques(*(np.array(part) for part in torques))
-        stamp = now_ns + int(round(settings.controller_period * NS))
         effort = total if settings.effort else None
         return TrajectoryAnswer(
-            stamp, frame_id, pts, pts, jt, effort, settings.robot, settings.drive, None, None
+            0, frame_id, pts, pts, jt, effort, settings.robot, settings.drive, None, None
         )
 
     def hold(self, q: npt.ArrayLike | None = None, send_trajectory: bool = False) -> list | None:
