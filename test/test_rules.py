@@ -203,3 +203,36 @@ def test_node_yaml_top_key_is_the_node_name():
     params = data['dynamics_node']['ros__parameters']
     assert params['publish_rate'] == 500.0
     assert tuple(params['joint_names']) == pt.load_robot().joint_names
+
+
+def _tcp_point(x, t, v=None):
+    tf = Ns(translation=Ns(x=x, y=0.0, z=0.8), rotation=Ns(x=0.0, y=1.0, z=0.0, w=0.0))
+    vel = [] if v is None else [Ns(linear=Ns(x=v, y=0.0, z=0.0), angular=Ns(z=0.0))]
+    return Ns(transforms=[tf], velocities=vel, accelerations=[], time_from_start=_dur(t))
+
+
+def _tcp_msg(stamp, end_velocity=None):
+    """tool0 along x in 0.1 s; with twists when ``end_velocity`` is given (the last point's)."""
+    v = (None, None) if end_velocity is None else (0.0, end_velocity)
+    points = [_tcp_point(1.8, 0.0, v[0]), _tcp_point(1.81, 0.1, v[1])]
+    header = Ns(stamp=Ns(sec=stamp[0], nanosec=stamp[1]), frame_id='base')
+    return Ns(header=header, joint_names=['tcp'], points=points)
+
+
+def test_a_cartesian_trajectory_is_held_to_what_the_controller_refuses():
+    s = settings(max_points=10)
+    stale = (NOW // 10**9 - 10, 0)
+    for msg, kind in (
+        (_tcp_msg(stale), 'stale_stamp'),
+        (_tcp_msg((0, 0), end_velocity=0.1), 'not_at_rest'),
+    ):
+        with pytest.raises(InputError) as err:
+            rules.cartesian_trajectory(msg, s, NOW)
+        assert err.value.kind == kind, err.value
+    for msg in (_tcp_msg((0, 0)), _tcp_msg((0, 0), end_velocity=0.0), _tcp_msg((NOW // 10**9, 0))):
+        rules.cartesian_trajectory(msg, s, NOW)
+    moving = settings(max_points=10, allow_nonzero_velocity_at_trajectory_end=True)
+    rules.cartesian_trajectory(_tcp_msg((0, 0), end_velocity=0.1), moving, NOW)
+    one = _tcp_msg(stale, end_velocity=0.1)
+    one.points = one.points[1:]  # a setpoint: answered on the state topics, not the controller's
+    rules.cartesian_trajectory(one, s, NOW)

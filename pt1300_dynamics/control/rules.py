@@ -42,7 +42,14 @@ from ..core.kinematics import (
     tool0_yaw,
 )
 from ..core.model import Payload, Robot, payload_from_moments
-from .jtc import EXTRA_RULES, JTC_RULES, Rule, fill_partial_goal, validate_trajectory
+from .jtc import (
+    EXTRA_RULES,
+    JTC_RULES,
+    Rule,
+    TrajectoryView,
+    fill_partial_goal,
+    validate_trajectory,
+)
 from .jtc import KINDS as JTC_KINDS
 
 __all__ = [
@@ -354,12 +361,48 @@ def tool0_yaw_of(x: float, y: float, z: float, w: float, tilt_tol: float = 1e-6)
     return yaw
 
 
-def cartesian_trajectory(msg: object, settings: object) -> Input:
+def _controller_refusal(msg, settings, now_ns, q, qd):
+    """What the consuming controller refuses of the trajectory a Cartesian one becomes.
+
+    The rules of the table that only the controller holds a trajectory to (a stamp that ends in
+    the past, a last point with velocity), on the joint points the IK gave.
+    """
+    n = len(q)
+    pts = [_JointPoint(q[i].tolist(), [] if qd is None else qd[i].tolist()) for i in range(n)]
+    counts = np.zeros((n, 4), dtype=np.int64)
+    counts[:, 0] = 4
+    counts[:, 1] = 0 if qd is None else 4
+    view = TrajectoryView(
+        int(msg.header.stamp.sec),
+        int(msg.header.stamp.nanosec),
+        list(settings.names),
+        counts,
+        np.fromiter((p.time_from_start.sec for p in msg.points), np.int64, n),
+        np.fromiter((p.time_from_start.nanosec for p in msg.points), np.int64, n),
+        pts,
+    )
+    table = [r for r in JTC_RULES if r.kind in ('not_at_rest', 'stale_stamp')]
+    refusal = validate_trajectory(view, settings.controller, now_ns, rules=table)
+    if refusal is not None:
+        raise InputError(refusal.kind, str(refusal))
+
+
+class _JointPoint(NamedTuple):
+    positions: list
+    velocities: list
+    accelerations: tuple = ()
+    effort: tuple = ()
+
+
+def cartesian_trajectory(msg: object, settings: object, now_ns: int | None = None) -> Input:
     """Every check of a ``MultiDOFJointTrajectory`` of ``tool0``; returns :class:`Input`.
 
     One transform per point (``joint_names`` has one entry, the TCP, any name). Translation and
     yaw go through closed-form IK; twists (linear xyz, angular z) and accelerations, when every
-    point has them, through ``qd = J^-1 xd`` and ``qdd = J^-1 (xdd - Jdot qd)``.
+    point has them, through ``qd = J^-1 xd`` and ``qdd = J^-1 (xdd - Jdot qd)``. With
+    ``now_ns`` (the node's clock at receipt), a trajectory of two points or more is also held
+    to what the consuming controller refuses (:data:`CONTROLLER_ONLY`: a stamp that ends in
+    the past, a last point with velocity), as a joint trajectory is.
     """
     if msg.header.stamp.sec < 0:
         raise InputError('time', f'header.stamp is negative: {msg.header.stamp.sec} s')
@@ -404,6 +447,8 @@ def cartesian_trajectory(msg: object, settings: object) -> Input:
         if np.any(singular):
             i = int(np.flatnonzero(singular)[0])
             raise InputError('unreachable', f'point {i}: at a kinematic singularity')
+    if n >= 2 and now_ns is not None:
+        _controller_refusal(msg, settings, now_ns, q, qd)
     check_positions(robot, q)
     h = msg.header
     return Input(

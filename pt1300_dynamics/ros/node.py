@@ -341,7 +341,7 @@ class DynamicsNode(Node):
 
 
 def _check_cartesian(msg, settings, now_ns):
-    return rules.cartesian_trajectory(msg, settings)
+    return rules.cartesian_trajectory(msg, settings, now_ns)
 
 
 def main(args=None):
