@@ -4,7 +4,9 @@ Starts the node as its own process, publishes the straight line [1.8, 0, 0.8] ->
 in 1.0 s (modified trapezoid, 300 kg) as a MultiDOFJointTrajectory of the TCP with twists and
 accelerations, and records what comes back: the feedforward trajectory and the 500 Hz playback
 of EffortComponents. Saves ``out/demo_ros_torques.png`` (Fig-7 style, from the playback) and
-``out/demo_ros_feedforward.csv`` (the feedforward trajectory).
+``out/demo_ros_feedforward.csv`` (the feedforward trajectory). Runs from the source tree, in a
+domain id of the range reserved for tests and benchmarks (bench/domain_ids.py), never the
+caller's ``ROS_DOMAIN_ID``: on a cell PC that is the live cell's.
 """
 
 from __future__ import annotations
@@ -21,7 +23,10 @@ from pathlib import Path
 import numpy as np
 
 import pt1300_dynamics as pt
+from pt1300_dynamics.core.kinematics import tool0_quaternion
 from pt1300_dynamics.design import analysis
+
+REPO = Path(__file__).resolve().parents[2]
 
 START, GOAL, DURATION, PAYLOAD, DT = [1.8, 0.0, 0.8], [1.8, 0.0, 1.5], 1.0, 300.0, 0.002
 
@@ -42,6 +47,8 @@ def _cartesian_move(stamp):
         p = MultiDOFJointTrajectoryPoint()
         tf, v, a = Transform(), Twist(), Twist()
         tf.translation.x, tf.translation.y, tf.translation.z = x[i, :3]
+        r = tf.rotation  # tool0 as TF has it: z down
+        r.x, r.y, r.z, r.w = (float(v) for v in tool0_quaternion(x[i, 3]))
         v.linear.x, v.linear.y, v.linear.z, v.angular.z = xd[i]
         a.linear.x, a.linear.y, a.linear.z, a.angular.z = xdd[i]
         p.transforms, p.velocities, p.accelerations = [tf], [v], [a]
@@ -51,13 +58,25 @@ def _cartesian_move(stamp):
     return msg
 
 
+def _domain_id():
+    """A domain id of the reserved range (bench/domain_ids.py), free on this host."""
+    bench = REPO / 'bench'
+    if not (bench / 'domain_ids.py').is_file():
+        raise SystemExit('demo-ros runs from the source tree (bench/domain_ids.py not found)')
+    if str(bench) not in sys.path:
+        sys.path.insert(0, str(bench))
+    from domain_ids import pick_domain_id
+
+    return pick_domain_id()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description='the paper move over ROS')
     ap.add_argument('--params-file', default='config/pt1300_node.yaml')
     ap.add_argument('--out', default='out')
     args = ap.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    os.environ['ROS_DOMAIN_ID'] = str(_domain_id())
     import rclpy
     import rclpy.duration
     from sensor_msgs.msg import JointState
@@ -143,7 +162,7 @@ def main(argv=None):
     eff = pt.Effort(
         *(
             np.array([getattr(m, part) for _, m in rows])
-            for part in ('total', 'inertial', 'velocity', 'gravity')
+            for part in pt.Effort._fields  # total: with the drive train, as the node publishes
         )
     )
     robot = pt.load_robot()
