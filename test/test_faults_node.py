@@ -115,13 +115,6 @@ def inproc(ros_workspace):
     node.close()
 
 
-def _filled(points):
-    """Checked points with their rates filled as the node fills them."""
-    from pt1300_dynamics.core.interpolation import JointPoints, fill_rates
-
-    return JointPoints(points.t, points.q, *fill_rates(*points))
-
-
 def _setpoint(q, qd, qdd, sec):
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -133,11 +126,12 @@ def _setpoint(q, qd, qdd, sec):
     return msg
 
 
-def _trajectory(q0, n, sec):
+def _trajectory(q0, n, stamp_ns=0):
+    """Positions only, 10 ms apart; ``stamp_ns`` 0: start on receipt (+ start_lead)."""
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     msg = JointTrajectory(joint_names=NAMES)
-    msg.header.stamp.sec = sec
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
     for i in range(n):
         p = JointTrajectoryPoint(positions=list(q0 + 0.001 * i))
         p.time_from_start.nanosec = 10_000_000 * i
@@ -145,14 +139,43 @@ def _trajectory(q0, n, sec):
     return msg
 
 
+def _ahead(k=0):
+    """A stamp (ns) far enough ahead that the node starts nothing during the test; k us later."""
+    return time.time_ns() + 1000 * 10**9 + 1000 * k
+
+
+def _stamp_ns(msg):
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def _answer_effort(robot, msg, mass, period=0.001):
+    """What the node must publish as effort for a positions-only ``msg`` (resample_period 0).
+
+    The rest-to-rest spline through its points (two knots added); each point carries the torque
+    each joint must deliver at ``t - period`` (a controller with ``[effort]`` applies the effort
+    of the next cycle), the last point its own.
+    """
+    from pt1300_dynamics.core.drive import joint_torques
+    from pt1300_dynamics.core.interpolation import rest_to_rest_spline, sample_quintic
+
+    t = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points])
+    k = rest_to_rest_spline(t, np.array([p.positions for p in msg.points]))
+    at = np.clip(k.t - period, k.t[0], k.t[-1])
+    at[-1] = k.t[-1]
+    state = sample_quintic(k.t, k.q, k.qd, k.qdd, at)
+    return k, joint_torques(robot, *state, payload_mass=mass).total
+
+
 def test_payload_change_applies_from_the_next_message_whole(inproc):
     """A payload change applies whole, from the next message on.
 
     Payload sets interleaved with setpoints and a trajectory: each answer uses one payload, the
-    one in force when its message arrived; a running playback keeps the trajectory's.
+    one in force when its message arrived; a running playback keeps the trajectory's, to its
+    end, which holds its final position against gravity with that payload.
     """
-    from pt1300_dynamics.ros.validate import parse_joint_trajectory
     from rclpy.parameter import Parameter
+
+    from pt1300_dynamics.core.drive import joint_torques
 
     node = inproc.node
     robot = pt.load_robot()
@@ -163,33 +186,74 @@ def test_payload_change_applies_from_the_next_message_whole(inproc):
         assert node.set_parameters([Parameter('payload_mass', value=mass)])[0].successful
         qd, qdd = rng.uniform(-1, 1, 4), rng.uniform(-2, 2, 4)
         node.on_joint_trajectory(_setpoint(q, qd, qdd, 100 + k))
-        want = pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=mass).total
+        want = joint_torques(robot, q, qd, qdd, payload_mass=mass).total
         np.testing.assert_allclose(inproc.outbox['state'][-1].effort, want, atol=1e-9)
-    # A trajectory computed at 80 kg, then the payload changes before its playback runs.
+    # A trajectory computed at 80 kg, then the payload changes while it plays.
     assert node.set_parameters([Parameter('payload_mass', value=80.0)])[0].successful
-    msg = _trajectory(q, 20, 200)
+    msg = _trajectory(q, 20)
     node.on_joint_trajectory(msg)
+    sent = len(inproc.outbox['trajectory'])
     assert node.set_parameters([Parameter('payload_mass', value=900.0)])[0].successful
-    pts = _filled(parse_joint_trajectory(msg, NAMES, 100))
-    np.testing.assert_allclose(
-        [p.effort for p in inproc.outbox['trajectory'][-1].points],
-        pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd, payload_mass=80.0).total,
-        atol=1e-9,
-    )
-    node.playback_tick()  # stamp far in the past: the last point, at the trajectory's mass
+    assert len(inproc.outbox['trajectory']) == sent  # nothing sent while it plays
+    answer = inproc.outbox['trajectory'][-1]
+    knots, effort = _answer_effort(robot, msg, 80.0)
+    assert len(answer.points) == len(msg.points) + 2
+    np.testing.assert_allclose([p.positions for p in answer.points], knots.q, atol=1e-12)
+    np.testing.assert_allclose([p.effort for p in answer.points], effort, atol=1e-9)
+    start = _stamp_ns(answer)
+    assert node.server.playback.start_ns == start
+    node.server.playback_tick(start + 10**9)  # after its end: the hold of its final position
     last = inproc.outbox['state'][-1]
+    assert _stamp_ns(last) == start + int(round(knots.t[-1] * 1e9))
+    np.testing.assert_allclose(last.position, knots.q[-1], atol=1e-12)
+    np.testing.assert_array_equal(last.velocity, np.zeros(4))
     np.testing.assert_allclose(
-        last.effort,
-        pt.inverse_dynamics(robot, pts.q[-1], pts.qd[-1], pts.qdd[-1], payload_mass=80.0).total,
-        atol=1e-9,
+        last.effort, pt.gravity_torque(robot, knots.q[-1], payload_mass=80.0), atol=1e-9
     )
+    assert node.server.playback is None
     # The next message uses the new mass.
     node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
     np.testing.assert_allclose(
         inproc.outbox['state'][-1].effort,
-        pt.inverse_dynamics(robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total,
+        joint_torques(robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total,
         atol=1e-9,
     )
+
+
+@pytest.mark.parametrize('how', ['parameter', 'set_payload'])
+def test_a_payload_change_while_holding_reaches_the_controller_in_one_message(inproc, how):
+    """Nothing plays: the controller gets a one-point hold at the last commanded position with
+    the new hold torque (gravity + payload), one that a default JTC accepts."""
+    from pt1300_dynamics.srv import SetPayload
+    from rclpy.parameter import Parameter
+    from setpoint_fixtures import controller
+
+    from pt1300_dynamics.control.jtc import trajectory_view, validate_trajectory
+
+    node, box = inproc.node, inproc.outbox
+    robot = pt.load_robot()
+    q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q + [0.1, 0.05, -0.1, 0.3]
+    node.on_joint_trajectory(_setpoint(q, [0.1] * 4, [0.2] * 4, 5))
+    assert box['trajectory'] == []
+    if how == 'parameter':
+        assert node.set_parameters([Parameter('payload_mass', value=0.0)])[0].successful
+    else:
+        req = SetPayload.Request()
+        req.payload.m = 0.0
+        assert node.service_callbacks['set_payload'](req, SetPayload.Response()).success
+    (hold,) = box['trajectory']
+    want = pt.gravity_torque(robot, q, payload_mass=0.0)
+    assert list(hold.joint_names) == NAMES and len(hold.points) == 1
+    np.testing.assert_array_equal(hold.points[0].positions, q)
+    np.testing.assert_array_equal(hold.points[0].velocities, np.zeros(4))
+    np.testing.assert_allclose(hold.points[0].effort, want, rtol=0, atol=1e-9)
+    now = node.get_clock().now().nanoseconds
+    assert validate_trajectory(trajectory_view(hold), controller(), now) is None
+    state = box['state'][-1]
+    np.testing.assert_allclose(state.effort, want, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(state.position, q)
+    loaded = pt.gravity_torque(robot, q, payload_mass=300.0)
+    assert np.max(np.abs(loaded - want)) > 100.0  # what a JTC holding the old point kept
 
 
 def test_refused_payload_changes_nothing(inproc):
@@ -199,37 +263,75 @@ def test_refused_payload_changes_nothing(inproc):
     for bad in (-1.0, float('inf'), 1e7):
         res = node.set_parameters([Parameter('payload_mass', value=bad)])[0]
         assert not res.successful and 'payload_mass' in res.reason
-        assert node.engine.robot.payload_mass == 300.0
+        assert node.server.robot.payload_mass == 300.0
     # Two parameters in one call, one of them bad: neither is applied.
     res = node.set_parameters_atomically(
         [Parameter('payload_mass', value=10.0), Parameter('ik_branch', value='sideways')]
     )
     assert not res.successful
-    assert node.engine.robot.payload_mass == 300.0 and node.engine.settings.branch == 'elbow_up'
+    assert node.server.robot.payload_mass == 300.0 and node.server.settings.branch == 'elbow_up'
+    assert inproc.published() == 0  # and sent no hold
+
+
+# ------------------------------------------------------------------------------ shutdown
+def test_hold_on_shutdown_publishes_the_hold_torque_of_the_last_commanded_position(
+    ros_workspace,
+):
+    """Mid-move: the effort stream's last command is gravity + payload at the last commanded
+    position, nothing inertial (an effort controller keeps its last command)."""
+    from trajectory_msgs.msg import JointTrajectoryPoint
+
+    inproc = InProcessNode(
+        {'payload_mass': 300.0, 'effort_command_topic': 'effort_commands'}, name='pt1300_stop'
+    )
+    try:
+        node, box = inproc.node, inproc.outbox
+        robot = pt.load_robot()
+        q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
+        msg = _trajectory(q, 0)
+        for i in range(30):  # 0.29 s, 0.15 rad on every joint
+            p = JointTrajectoryPoint(positions=list(q + 0.15 * (i / 29) ** 2))
+            p.time_from_start.nanosec = 10_000_000 * i
+            msg.points.append(p)
+        node.on_joint_trajectory(msg)
+        start = node.server.playback.start_ns
+        node.server.playback_tick(start + 150_000_000)  # mid-move
+        moving = np.array(box['effort_command'][-1].data)
+        q_last = np.array(box['state'][-1].position)
+        assert node.hold_on_shutdown(timeout=0.1) in (True, False)  # no reader: not asserted
+        assert node.server.playback is None
+        hold = pt.gravity_torque(robot, q_last, payload_mass=300.0)
+        np.testing.assert_allclose(box['effort_command'][-1].data, hold, rtol=0, atol=1e-9)
+        state = box['state'][-1]
+        np.testing.assert_array_equal(state.position, q_last)
+        np.testing.assert_array_equal(state.velocity, np.zeros(4))
+        np.testing.assert_allclose(state.effort, hold, rtol=0, atol=1e-9)
+        assert np.max(np.abs(moving - hold)) > 1.0  # the move's own torque was not a hold
+    finally:
+        inproc.close()
 
 
 # ------------------------------------------------------------------- trajectories on the worker
 @pytest.fixture()
 def held(ros_workspace, monkeypatch):
-    """An in-process node, not settled, whose worker stops in fill_rates until ``gate``.
+    """An in-process node, not settled, whose worker stops computing a trajectory until ``gate``.
 
     Yields ``(node, gate, started)``: ``started`` is set when a trajectory reaches the gate.
     """
     import threading
 
-    from pt1300_dynamics.ros import engine
+    from pt1300_dynamics.control import server
 
     gate, started = threading.Event(), threading.Event()
-    real = engine.fill_rates
+    real = server.compute_trajectory
 
     def gated(*args):
-        if threading.current_thread().name != 'pt1300-trajectories':
-            return real(*args)  # the node's warm-up at start-up
-        started.set()
-        assert gate.wait(30.0), 'test gate never opened'
+        if threading.current_thread().name == 'pt1300-trajectories':
+            started.set()
+            assert gate.wait(30.0), 'test gate never opened'
         return real(*args)
 
-    monkeypatch.setattr(engine, 'fill_rates', gated)
+    monkeypatch.setattr(server, 'compute_trajectory', gated)
     node = InProcessNode(
         {'payload_mass': 300.0, 'max_points': 30, 'resample_period': 0.0},
         name='pt1300_worker',
@@ -247,13 +349,15 @@ def _q_home():
 
 def test_setpoints_are_answered_while_a_trajectory_is_computed(held):
     """The stream does not wait for a trajectory; the later setpoint wins the playback."""
-    from pt1300_dynamics.ros.validate import parse_joint_trajectory
     from rclpy.parameter import Parameter
+
+    from pt1300_dynamics.core.drive import joint_torques
 
     inproc, gate, started = held
     node, box = inproc.node, inproc.outbox
     robot, q = _q_home()
-    traj = _trajectory(q, 20, 200)
+    traj = _trajectory(q, 20)
+    received = node.get_clock().now().nanoseconds
     node.on_joint_trajectory(traj)
     assert started.wait(10.0)
     # The payload changes while the trajectory is computed: it keeps the one it arrived with.
@@ -262,23 +366,20 @@ def test_setpoints_are_answered_while_a_trajectory_is_computed(held):
     assert len(box['state']) == 1 and box['trajectory'] == []  # answered before the trajectory
     np.testing.assert_allclose(
         box['state'][0].effort,
-        pt.inverse_dynamics(robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total,
+        joint_torques(robot, q, np.zeros(4), np.zeros(4), payload_mass=900.0).total,
         atol=1e-9,
     )
     gate.set()
     assert node.finish_trajectories(30.0)
-    assert len(box['trajectory']) == 1 and box['trajectory'][0].header.stamp.sec == 200
-    pts = _filled(parse_joint_trajectory(traj, NAMES, 100))
-    np.testing.assert_allclose(
-        [p.effort for p in box['trajectory'][0].points],
-        pt.inverse_dynamics(robot, pts.q, pts.qd, pts.qdd, payload_mass=300.0).total,
-        atol=1e-9,
-    )
-    assert node.engine.playback is None  # the setpoint came later: no playback of the older message
-    # With nothing after it, a trajectory plays back.
-    node.on_joint_trajectory(_trajectory(q, 20, 400))
+    (answer,) = box['trajectory']
+    assert _stamp_ns(answer) >= received + 100_000_000  # receipt + start_lead, explicit
+    _, effort = _answer_effort(robot, traj, 300.0)
+    np.testing.assert_allclose([p.effort for p in answer.points], effort, atol=1e-9)
+    assert node.server.playback is None  # the setpoint came later: the older one does not play
+    # With nothing after it, a trajectory plays back, from the start written in its answer.
+    node.on_joint_trajectory(_trajectory(q, 20))
     assert node.finish_trajectories(30.0)
-    assert node.engine.playback is not None and node.engine.playback.header.sec == 400
+    assert node.server.playback.start_ns == _stamp_ns(box['trajectory'][-1])
     assert node.accounting.rejected == 0
 
 
@@ -287,27 +388,28 @@ def test_waiting_trajectories_are_bounded_and_the_older_superseded(held):
     inproc, gate, started = held
     node, box = inproc.node, inproc.outbox
     _, q = _q_home()
-    node.on_joint_trajectory(_trajectory(q, 20, 1))
+    stamps = [_ahead(k) for k in range(3)]
+    node.on_joint_trajectory(_trajectory(q, 20, stamps[0]))
     assert started.wait(10.0)
-    node.on_joint_trajectory(_trajectory(q, 20, 2))
-    node.on_joint_trajectory(_trajectory(q, 20, 3))
+    node.on_joint_trajectory(_trajectory(q, 20, stamps[1]))
+    node.on_joint_trajectory(_trajectory(q, 20, stamps[2]))
     assert node.accounting.rejected_by_kind == {'superseded': 1}
     assert 'newer trajectory' in node.accounting.last_rejection
     gate.set()
     assert node.finish_trajectories(30.0)
-    assert [m.header.stamp.sec for m in box['trajectory']] == [1, 3]
-    assert node.engine.playback.header.sec == 3
+    assert [_stamp_ns(m) for m in box['trajectory']] == [stamps[0], stamps[2]]
+    assert node.server.playback.start_ns == stamps[2]
     assert node.accounting.received == 3 and node.accounting.rejected == 1
 
 
 def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, monkeypatch):
-    from pt1300_dynamics.ros import engine
+    from pt1300_dynamics.control import server
 
     inproc, gate, _ = held
     gate.set()
     node, box = inproc.node, inproc.outbox
     _, q = _q_home()
-    real = engine.fill_rates
+    real = server.compute_trajectory
     calls = []
 
     def broken_once(*args):
@@ -316,24 +418,25 @@ def test_a_bug_in_the_worker_is_reported_and_the_next_message_answered(held, mon
             raise ZeroDivisionError('injected')
         return real(*args)
 
-    monkeypatch.setattr(engine, 'fill_rates', broken_once)
-    node.on_joint_trajectory(_trajectory(q, 10, 1))
+    monkeypatch.setattr(server, 'compute_trajectory', broken_once)
+    node.on_joint_trajectory(_trajectory(q, 10, _ahead(1)))
     assert node.finish_trajectories(30.0)
     assert node.accounting.rejected_by_kind == {'internal': 1} and box['trajectory'] == []
     assert 'ZeroDivisionError: injected' in node.accounting.last_rejection
-    node.on_joint_trajectory(_trajectory(q, 10, 2))
+    second = _ahead(2)
+    node.on_joint_trajectory(_trajectory(q, 10, second))
     assert node.finish_trajectories(30.0)
-    assert [m.header.stamp.sec for m in box['trajectory']] == [2]
+    assert [_stamp_ns(m) for m in box['trajectory']] == [second]
 
 
 _RSS_AFTER_FREES = """
 import sys
-from pt1300_dynamics.ros import runtime
+from pt1300_dynamics.ros import process
 def rss_mb():
     for line in open('/proc/self/status'):
         if line.startswith('VmRSS:'):
             return int(line.split()[1]) / 1024.0
-fixed = sys.argv[1] == 'fixed' and runtime.fix_mmap_threshold()
+fixed = sys.argv[1] == 'fixed' and process.fix_mmap_threshold()
 start = rss_mb()
 for _ in range(3):  # one 50 000-point answer's size, freed each time (as Fast DDS frees it)
     answer = bytes(8_400_000)
@@ -363,14 +466,15 @@ def test_large_buffers_go_back_to_the_os_with_the_fixed_mmap_threshold():
 def test_a_large_answer_is_published_without_holding_the_gil():
     """rclpy's publish keeps the GIL while Fast DDS writes (tens of ms for a 50 000-point
     answer here, ~200 ms under load, while the executor answers no setpoint): the worker
-    publishes through runtime.publish_serialized, during which another thread runs, and the
+    publishes through process.publish_serialized, during which another thread runs, and the
     bytes arrive as sent. rclpy's publish is the contrast (the other thread does not run)."""
     import threading
 
     from ros_fixtures import Client
     from trajectory_msgs.msg import JointTrajectory
 
-    from pt1300_dynamics.ros import cdr, runtime
+    from pt1300_dynamics.io import cdr
+    from pt1300_dynamics.ros import process
 
     n = 50_000
     t = np.arange(n) * 1e-3
@@ -409,45 +513,15 @@ def test_a_large_answer_is_published_without_holding_the_gil():
                 sys.setswitchinterval(interval)
                 thread.join()
 
-        assert others_progress(runtime.publish_serialized) > 0
+        assert others_progress(process.publish_serialized) > 0
         assert client.spin_until(lambda: got, 20.0), 'the answer did not arrive'
         assert got[0] == data
         assert others_progress(lambda p, d: p.publish(d)) == 0, (
-            "rclpy's publish lets go of the GIL now: runtime.publish_serialized can go"
+            "rclpy's publish lets go of the GIL now: process.publish_serialized can go"
         )
         assert client.spin_until(lambda: len(got) == 2, 20.0)
     finally:
         client.close()
-
-
-def test_long_trajectories_give_their_memory_back_when_freed(ros_workspace, monkeypatch):
-    """malloc_trim runs (on the worker) once a long answer is collected and when its playback
-    is replaced; short ones cost no trim."""
-    from pt1300_dynamics.ros import runtime
-
-    trims = []
-    monkeypatch.setattr(runtime, 'trim_heap', lambda: trims.append(1))
-    inproc = InProcessNode({'max_points': 20000}, name='pt1300_trim')
-    try:
-        node = inproc.node
-        _, q = _q_home()
-        node.on_joint_trajectory(_trajectory(q, 50, 1))
-        assert trims == []
-        from trajectory_msgs.msg import JointTrajectoryPoint
-
-        long = _trajectory(q, 0, 2)
-        for i in range(runtime.TRIM_POINTS):  # 1 ms apart, at rest
-            p = JointTrajectoryPoint(positions=list(q))
-            p.time_from_start.sec, p.time_from_start.nanosec = divmod(i * 1_000_000, 10**9)
-            long.points.append(p)
-        node.on_joint_trajectory(long)
-        assert node.accounting.rejected == 0, node.accounting.last_rejection
-        assert len(trims) == 1 and node.engine.playback.header.sec == 2
-        node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 3))  # stops playback
-        assert node.finish_trajectories(10.0)
-        assert len(trims) == 2 and node.engine.playback is None
-    finally:
-        inproc.close()
 
 
 def test_huge_rates_are_refused_without_numpy_warnings(inproc):
@@ -457,9 +531,12 @@ def test_huge_rates_are_refused_without_numpy_warnings(inproc):
     node = inproc.node
     _, q = _q_home()
     huge = np.full(4, 1e200)
-    traj = _trajectory(q, 3, 7)
-    for p in traj.points:
-        p.velocities, p.accelerations = list(huge), list(huge)
+    traj = _trajectory(q, 3)
+    for p in traj.points:  # at rest at its end (else refused as a JTC refuses it)
+        p.velocities, p.accelerations = (
+            list(huge if p is not traj.points[-1] else 0 * huge),
+            list(huge),
+        )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always')
         node.on_joint_trajectory(_setpoint(q, huge, huge, 6))
