@@ -1,4 +1,5 @@
-"""Shared set-up of the server tests: the robot, JointTrajectory bytes, settings.
+"""Shared set-up of the server, rule and node tests: the robot, JointTrajectory bytes, the
+server's settings and the consuming controller (a default JTC).
 
 No rclpy: the bytes come from :func:`pt1300_dynamics.io.cdr.build_joint_trajectory`, which
 test_cdr.py proves equal to ``serialize_message`` at every byte but the padding.
