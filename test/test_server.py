@@ -874,8 +874,10 @@ def test_a_resampled_answer_keeps_the_input_points_with_the_torque_at_every_poin
     _, traj = published(s)
     sent = cdr.parse_joint_trajectory(data)
     t = traj.tfs_sec + 1e-9 * traj.tfs_nanosec
-    np.testing.assert_allclose(np.diff(t), 0.004, rtol=0, atol=1e-9)
-    at = np.round(np.arange(len(sent)) * 0.1 / 0.004).astype(int)
+    t_in = sent.tfs_sec + 1e-9 * sent.tfs_nanosec
+    assert np.all(np.diff(t) <= 0.004 + 1e-9) and len(t) > len(t_in)  # finer where it matters
+    at = np.searchsorted(t, t_in - 1e-9)
+    np.testing.assert_allclose(t[at], t_in, rtol=0, atol=1e-9)  # every input point kept
     np.testing.assert_allclose(traj.field(0)[at], sent.field(0), rtol=0, atol=1e-12)
     np.testing.assert_allclose(traj.field(1)[at], sent.field(1), rtol=0, atol=1e-12)
     ans = s.playback.answer
