@@ -76,7 +76,9 @@ def test_start_up_loads_the_config_through_the_core_safe_loader(
             raise AssertionError(f'yaml.load with {Loader.__name__}')
         return real_load(stream, Loader)
 
-    monkeypatch.setattr(pt, 'load_robot', spy)
+    from pt1300_dynamics.ros import node as node_module
+
+    monkeypatch.setattr(node_module, 'load_robot', spy)  # what the node calls
     for name in ('unsafe_load', 'full_load', 'load_all', 'unsafe_load_all', 'full_load_all'):
         monkeypatch.setattr(yaml, name, unsafe)
     monkeypatch.setattr(yaml, 'load', load)
@@ -88,7 +90,7 @@ def test_start_up_loads_the_config_through_the_core_safe_loader(
     try:
         assert calls == [(str(config), 'paper')]
         assert safe, 'the config was not read with yaml.safe_load'
-        robot = node.node.engine.robot
+        robot = node.node.server.robot
         assert robot.source == str(config) and robot.model == 'paper'
         config_opens = [p for p in opened if str(p).endswith('.yaml')]
         assert config_opens == [str(config)] or config_opens == [config], opened
@@ -121,13 +123,13 @@ def test_robot_config_is_read_only_at_run_time_and_opens_nothing(secure, tmp_pat
 
     other = tmp_path / 'other.yaml'
     other.write_text((REPO / 'config' / 'pt1300.yaml').read_text())
-    source = secure.node.engine.robot.source
+    source = secure.node.server.robot.source
     for value in [str(other)] + HOSTILE:
         with _WatchOpens() as opened:
             res = secure.node.set_parameters([Parameter('robot_config', value=value)])[0]
         assert not res.successful and 'read-only' in res.reason, res.reason
         assert opened == [], opened
-        assert secure.node.engine.robot.source == source
+        assert secure.node.server.robot.source == source
         assert secure.node.get_parameter('robot_config').value == ''
 
 
@@ -152,7 +154,8 @@ def _messages(q):
         cart = MultiDOFJointTrajectory(joint_names=[text])
         cart.header.frame_id = text
         tf = Transform()
-        tf.translation.x, tf.translation.z, tf.rotation.w = 1.8, 0.8, 1.0
+        tf.translation.x, tf.translation.z = 1.8, 0.8
+        tf.rotation.y, tf.rotation.w = 1.0, 0.0  # tool0 at yaw 0, as TF has it (z down)
         cart.points = [MultiDOFJointTrajectoryPoint(transforms=[tf])]
         out.append((good, bad, cart))
     return out
