@@ -6,6 +6,8 @@ Longer faults (kill and restart, a subscriber that disappears, streaming under l
 bench/reliability.py (``make reliability``).
 """
 
+import math
+import signal
 import subprocess
 import sys
 import time
@@ -14,7 +16,9 @@ import numpy as np
 import pytest
 from ros_fixtures import (  # noqa: F401
     REPO,
+    Client,
     InProcessNode,
+    NodeProcess,
     node_executable,
     requires_ros,
 )
@@ -273,6 +277,59 @@ def test_refused_payload_changes_nothing(inproc):
     assert inproc.published() == 0  # and sent no hold
 
 
+# ------------------------------------------------------------------------------ partial goals
+def test_a_partial_goal_takes_the_missing_joints_from_the_measured_state(ros_workspace):
+    """allow_partial_joints_goal: refused while no state arrived on measured_joint_states_topic;
+    then the missing joints come from it (a state of other joints, or NaN, is ignored), and the
+    answer names every joint, as a default JTC with partial goals accepts it."""
+    from sensor_msgs.msg import JointState
+    from setpoint_fixtures import controller
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pt1300_dynamics.control.jtc import trajectory_view, validate_trajectory
+
+    inproc = InProcessNode(
+        {'payload_mass': 300.0, 'resample_period': 0.0, 'allow_partial_joints_goal': True},
+        name='pt1300_partial',
+    )
+    try:
+        node, box = inproc.node, inproc.outbox
+        topics = [s.topic_name for s in node.subscriptions]
+        assert '/joint_states' in topics
+        _, q = _q_home()
+        partial = JointTrajectory(joint_names=['joint_3', 'joint_2'])
+        partial.points = [JointTrajectoryPoint(positions=[q[2], q[1]])]
+        node.on_joint_trajectory(partial)
+        assert node.accounting.rejected_by_kind == {'no_measured_state': 1}
+        node.on_measured_state(JointState(name=['gripper'], position=[0.0]))
+        node.on_measured_state(JointState(name=NAMES, position=[math.nan] * 4))
+        node.on_joint_trajectory(partial)
+        assert node.accounting.rejected_by_kind == {'no_measured_state': 2}
+        measured = q + [0.2, 0.0, 0.0, -0.3]
+        names = ['joint_4', 'gripper', 'joint_1', 'joint_3', 'joint_2']
+        position = [measured[3], 0.5, measured[0], measured[2], 9.0]  # joint_2 always given
+        node.on_measured_state(JointState(name=names, position=position))
+        node.on_joint_trajectory(partial)
+        np.testing.assert_array_equal(
+            box['state'][-1].position, [measured[0], q[1], q[2], measured[3]]
+        )
+        move = JointTrajectory(joint_names=['joint_2'])
+        for i in range(5):
+            p = JointTrajectoryPoint(positions=[q[1] + 0.01 * i])
+            p.time_from_start.nanosec = 50_000_000 * i
+            move.points.append(p)
+        node.on_joint_trajectory(move)
+        answer = box['trajectory'][-1]
+        assert list(answer.joint_names) == NAMES
+        held = np.array([p.positions for p in answer.points])[:, [0, 2, 3]]
+        np.testing.assert_allclose(held, np.tile(measured[[0, 2, 3]], (7, 1)), atol=1e-12)
+        now = node.get_clock().now().nanoseconds
+        assert validate_trajectory(trajectory_view(answer), controller(), now) is None
+        assert node.accounting.rejected == 2
+    finally:
+        inproc.close()
+
+
 # ------------------------------------------------------------------------------ shutdown
 def test_hold_on_shutdown_publishes_the_hold_torque_of_the_last_commanded_position(
     ros_workspace,
@@ -309,6 +366,61 @@ def test_hold_on_shutdown_publishes_the_hold_torque_of_the_last_commanded_positi
         assert np.max(np.abs(moving - hold)) > 1.0  # the move's own torque was not a hold
     finally:
         inproc.close()
+
+
+def test_sigint_mid_move_leaves_the_hold_torque_of_the_last_commanded_position(
+    ros_workspace, tmp_path
+):
+    """The node as ros2 run starts it, an effort stream, SIGINT while a move plays: the last
+    effort command a subscriber receives is gravity + payload at the last commanded position,
+    and the node exits cleanly. (No timing is asserted.)"""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    params = tmp_path / 'params.yaml'
+    params.write_text(
+        '/**:\n  ros__parameters:\n    payload_mass: 300.0\n'  # any namespace
+        '    resample_period: 0.0\n    effort_command_topic: /effort_commands\n'
+    )
+    node = NodeProcess(
+        ros_workspace['env'],
+        params_file=params,
+        log_path=tmp_path / 'node.log',
+        ros_args=['-r', '__ns:=/stop'],
+    )
+    client = Client('pt1300_stop_client')
+    try:
+        commands = client.listen(Float64MultiArray, '/effort_commands', qos=1000)
+        states = client.listen(JointState, '/stop/feedforward/joint_states', qos=1000)
+        pub = client.node.create_publisher(JointTrajectory, '/stop/joint_trajectory', 10)
+        assert client.spin_until(lambda: client.matched(pub), 30.0), node.log()
+        robot, q = _q_home()
+        move = _trajectory(q, 0)
+        for i in range(301):  # 3 s, 0.3 rad on every joint
+            p = JointTrajectoryPoint(
+                positions=list(q + 0.3 * (0.5 - 0.5 * math.cos(math.pi * i / 300)))
+            )
+            p.time_from_start.sec, p.time_from_start.nanosec = divmod(10_000_000 * i, 10**9)
+            move.points.append(p)
+        pub.publish(move)
+        assert client.spin_until(lambda: len(commands) >= 50, 20.0), node.log()  # mid-move
+        moving = np.array(commands[-1].data)
+        node.proc.send_signal(signal.SIGINT)
+        node.proc.wait(20.0)
+        client.spin_for(0.5)
+        log = node.stop()
+        assert node.proc.returncode == 0, log
+        assert 'published the hold torque of the last commanded position' in log, log
+        last = states[-1]
+        np.testing.assert_array_equal(last.velocity, np.zeros(4))
+        hold = pt.gravity_torque(robot, np.array(last.position), payload_mass=300.0)
+        np.testing.assert_allclose(commands[-1].data, hold, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(last.effort, hold, rtol=0, atol=1e-9)
+        assert np.max(np.abs(moving - hold)) > 1.0  # the move's own torque was not a hold
+    finally:
+        client.close()
+        node.stop()
 
 
 # ------------------------------------------------------------------- trajectories on the worker
