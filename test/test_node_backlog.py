@@ -1,13 +1,14 @@
 """dynamics_node across processes: a burst of setpoints is answered in passes, each once.
 
 The node runs as ``ros2 run`` starts it (in a namespace of its own); a client in pytest sends
-one setpoint (its layout is learned), then a long trajectory that holds the node's executor
-(``trajectory_worker: false``), then a burst of one-point setpoints as fast as it can, so they
-wait in the node's input queue and are taken together. Checked: every answer is one of the
-setpoints sent and comes once (on the state and on the effort topic); the last ``input_depth``
-sent (what a keep-last queue of that depth keeps, at least) are all answered, with the stamp,
-positions and velocities sent and the core's torques at the node's payload; the diagnostics
-report a pass of more than one message. No timing is asserted (a shared 2-core machine).
+one setpoint, then a long trajectory that holds the node's executor (``trajectory_worker:
+false``), then a burst of one-point setpoints as fast as it can, so they wait in the node's
+input queue and are taken together. Checked: every answer is one of the setpoints sent and
+comes once (on the state and on the effort topic); the last ``input_depth`` sent (what a
+keep-last queue of that depth keeps, at least) are all answered, with the stamp, positions and
+velocities sent and the torque each joint must deliver (rigid body and drive train) at the
+node's payload; the diagnostics report a pass of more than one message. No timing is asserted
+(a shared 2-core machine).
 """
 
 from __future__ import annotations
@@ -15,10 +16,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ros_fixtures import Client, NodeProcess, requires_ros
-from setpoint_fixtures import NAMES, PAYLOAD, ROBOT, assert_effort_close, near_home
+from setpoint_fixtures import NAMES, PAYLOAD, ROBOT, assert_torques_close, near_home
 
-import pt1300_dynamics as pt
-from pt1300_dynamics.ros import cdr, parameters
+from pt1300_dynamics.core.drive import JointTorques, joint_torques
+from pt1300_dynamics.io import cdr
+from pt1300_dynamics.ros import parameters
 
 pytestmark = requires_ros
 
@@ -28,7 +30,7 @@ BURST = INPUT_DEPTH + 100  # more than the queue keeps
 HOLD_POINTS = 20_000  # the trajectory that holds the executor (~0.1 s of work)
 PERMUTED = ['joint_2', 'joint_4', 'joint_1', 'joint_3']
 PARAMS = f"""\
-dynamics_node:
+/**:
   ros__parameters:
     model: full
     payload_mass: {PAYLOAD}
@@ -119,7 +121,7 @@ def test_a_burst_is_answered_in_passes_each_setpoint_once(session):
     states, efforts = client.inbox[f'{NS}/{STATE}'], client.inbox[f'{NS}/{EFFORT}']
     diag = client.inbox[DIAG]
     rng = np.random.default_rng(2024)
-    # one setpoint first: answered one by one, its layout learned
+    # one setpoint first: the node is answering
     q0 = near_home(rng, 1)[0]
     pub.publish(_setpoint(q0, np.zeros(4), np.zeros(4), sec=7))
     assert client.spin_until(lambda: any(_stamp(m) == (7, 0) for m in states), 20.0), session[
@@ -163,9 +165,9 @@ def test_a_burst_is_answered_in_passes_each_setpoint_once(session):
         np.testing.assert_array_equal(state.velocity, qd[i])
         effort = by_stamp[_stamp(state)]
         assert list(effort.name) == list(NAMES)
-        want = pt.inverse_dynamics(ROBOT, q[i], qd[i], qdd[i])
-        assert_effort_close(
-            pt.Effort(*(np.asarray(getattr(effort, f), dtype=float) for f in pt.Effort._fields)),
+        want = joint_torques(ROBOT, q[i], qd[i], qdd[i])  # with the drive train
+        assert_torques_close(
+            JointTorques(*(np.asarray(getattr(effort, f), dtype=float) for f in want._fields)),
             want,
             f'setpoint {i}',
         )
