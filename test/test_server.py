@@ -509,6 +509,28 @@ def test_playback_blends_from_the_measured_state_at_receipt_as_jtc_does():
     assert np.max(np.abs(got - measured)) > 1e-4  # moving towards the first point
 
 
+def test_a_blend_from_the_last_command_starts_at_receipt_as_jtc_does():
+    """Commanded long before (a stamp of its own), the last command is where JTC is at receipt:
+    the blend to the first point runs from receipt to the start, not from the command's stamp."""
+    from pt1300_dynamics.control.jtc import jtc_sample
+
+    s = server(start_lead=0.1)
+    q0 = Q_HOME + [0.0, 0.02, -0.02, 0.05]
+    s.raw([setpoint_bytes(q0, np.zeros(4), np.zeros(4), sec=1)])  # 1970: long before now
+    receipt = s.outputs.now
+    s.raw([planner_bytes(0.1)])
+    play = s.playback
+    k = play.answer.knots
+    s.outputs.now = receipt + 1_000_000  # 1 ms into a 100 ms blend
+    s.playback_tick()
+    got = s.outputs.states[-1][2]
+    before = ((receipt - play.start_ns) / NS, q0, np.zeros(4), np.zeros(4), None)
+    elapsed = (s.outputs.now - play.start_ns) / NS
+    want = jtc_sample(k.t[:1], k.q[:1], k.qd[:1], k.qdd[:1], None, elapsed, before)
+    np.testing.assert_allclose(got, want.q[0], atol=1e-9)
+    assert np.max(np.abs(got - q0)) < 0.01 * np.max(np.abs(k.q[0] - q0))  # barely moved yet
+
+
 def _cartesian_msg(dt=0.1, n=9):
     from types import SimpleNamespace as Ns
 

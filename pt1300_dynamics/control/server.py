@@ -460,7 +460,10 @@ class FeedforwardServer:
         m = self.measured_state
         if m is not None and receipt_ns - m[0] <= _MEASURED_FRESH_NS:
             return (m[0], m[1].tolist(), m[2].tolist(), [0.0] * len(m[1]))
-        return self.last_command
+        if self.last_command is None:
+            return None
+        # JTC blends from its last command as it is at receipt, not from when it was commanded
+        return (receipt_ns, *self.last_command[1:])
 
     def trajectory(
         self,
