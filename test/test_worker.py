@@ -132,18 +132,3 @@ def test_a_failing_wake_does_not_stop_the_worker():
         assert [r.value for r in worker.results()] == ['A', 'B'] and len(calls) == 2
     finally:
         worker.close()
-
-
-def test_call_soon_runs_on_the_worker_thread_between_jobs(h):
-    threads = []
-    h.hold()
-    h.worker.submit(1, 1, 'a')
-    h.worker.call_soon(lambda: threads.append(threading.get_ident()))
-    h.worker.call_soon(lambda: 1 / 0)  # ignored
-    h.release()
-    assert h.ran == ['held', 'a']
-    assert len(threads) == 1 and threads[0] != threading.get_ident()
-    h.worker.call_soon(lambda: threads.append(0))  # idle: runs at once
-    assert h.worker.wait_idle(10.0)  # waits for calls too
-    assert threads[-1] == 0
-    assert len(h.worker.results()) == 2 and not h.worker.busy

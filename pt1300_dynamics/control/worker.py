@@ -85,7 +85,6 @@ class TrajectoryWorker:
         self._waiting_cost = 0
         self._running = None
         self._results = deque()
-        self._calls = deque()
         self._cond = threading.Condition()
         self._closed = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -113,17 +112,6 @@ class TrajectoryWorker:
             self._cond.notify()
         return dropped
 
-    def call_soon(self, fn: Callable[[], Any]) -> None:
-        """Run ``fn()`` on the worker thread before its next job (now, if it is idle).
-
-        For housekeeping that should not hold up the caller (e.g. trimming the heap after the
-        caller freed a large playback). Exceptions of ``fn`` are ignored.
-        """
-        with self._cond:
-            if not self._closed:
-                self._calls.append(fn)
-                self._cond.notify()
-
     def results(self) -> list:
         """The results that arrived since the last call, in completion (= arrival) order."""
         out = []
@@ -140,14 +128,14 @@ class TrajectoryWorker:
 
     @property
     def busy(self) -> bool:
-        """True while a job or call runs or waits, or a result has not been collected."""
-        return bool(self._running is not None or self._waiting or self._calls or self._results)
+        """True while a job runs or waits, or a result has not been collected."""
+        return bool(self._running is not None or self._waiting or self._results)
 
     def wait_idle(self, timeout: float | None = None) -> bool:
-        """Block until no job or call runs or waits; False on timeout (results may be pending)."""
+        """Block until no job runs or waits; False on timeout (results may be pending)."""
         with self._cond:
             return self._cond.wait_for(
-                lambda: self._running is None and not self._waiting and not self._calls, timeout
+                lambda: self._running is None and not self._waiting, timeout
             )
 
     def close(self, timeout: float = 5.0) -> None:
@@ -163,26 +151,12 @@ class TrajectoryWorker:
     def _run(self):
         while True:
             with self._cond:
-                self._cond.wait_for(lambda: self._waiting or self._calls or self._closed)
+                self._cond.wait_for(lambda: self._waiting or self._closed)
                 if self._closed:
                     return
-                call = self._calls.popleft() if self._calls else None
-                if call is None:
-                    job = self._waiting.popleft()
-                    self._running = job.seq
-                    self._waiting_cost -= job.cost
-                else:
-                    self._running = 'call'
-            if call is not None:
-                try:
-                    call()
-                except Exception:  # housekeeping: never stops the worker
-                    pass
-                del call
-                with self._cond:
-                    self._running = None
-                    self._cond.notify_all()
-                continue
+                job = self._waiting.popleft()
+                self._running = job.seq
+                self._waiting_cost -= job.cost
             try:
                 result = Done(job.seq, self._compute(job.payload), None)
             except self._refusals as exc:

@@ -50,7 +50,7 @@ _HEAD = 4  # payload offsets below are relative to the end of the encapsulation 
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 # Up to this many points, reading them one by one with struct is cheaper than the numpy set-up
-# of the uniform layout (a setpoint: ~20 us instead of ~150 us; see test_cdr.py's benchmark).
+# of the uniform layout (a setpoint: ~20 us instead of ~150 us).
 _WALK_BELOW = 16
 
 
