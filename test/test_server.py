@@ -428,13 +428,38 @@ def test_the_hold_sent_on_a_payload_change_is_accepted_whenever_it_arrives():
     assert stamp == 0  # started by the controller on receipt
 
 
-def test_a_payload_change_during_playback_sends_nothing_and_the_playback_keeps_its_own():
+def test_a_payload_change_during_playback_reaches_the_controller_at_its_end():
+    s = server()
+    s.raw([planner_bytes(0.1)])
+    n = len(s.outputs.trajectories)
+    assert s.set_payload(mass=0.0) is None
+    assert len(s.outputs.trajectories) == n  # the controller plays what it has
+    assert s.playback.answer.robot.payload_mass == ROBOT.payload_mass
+    while s.playback is not None:
+        s.outputs.now += int(0.002 * NS)
+        s.playback_tick()
+    stamp, traj = published(s)
+    assert len(s.outputs.trajectories) == n + 1 and len(traj) == 1
+    assert validate_trajectory(traj, controller(), s.outputs.now) is None
+    q_end = s.last_command[1]
+    want = hold_torques(ROBOT.with_payload(mass=0.0), [q_end]).total[0]
+    np.testing.assert_allclose(traj.field(0)[0], q_end, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(traj.field(3)[0], want, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(s.outputs.commands[-1], want, rtol=0, atol=1e-9)
+
+
+def test_a_playback_without_a_payload_change_ends_without_a_hold_trajectory():
     s = server()
     s.raw([planner_bytes(0.1)])
     n = len(s.outputs.trajectories)
     s.set_payload(mass=0.0)
-    assert len(s.outputs.trajectories) == n
-    assert s.playback.answer.robot.payload_mass == ROBOT.payload_mass
+    s.raw([planner_bytes(0.1)])  # answered with the new payload: nothing left to send
+    while s.playback is not None:
+        s.outputs.now += int(0.002 * NS)
+        s.playback_tick()
+    assert len(s.outputs.trajectories) == n + 1
+    want = hold_torques(ROBOT.with_payload(mass=0.0), [s.last_command[1]]).total[0]
+    np.testing.assert_allclose(s.outputs.commands[-1], want, rtol=0, atol=1e-9)
 
 
 def test_hold_at_shutdown_is_the_gravity_torque_of_the_last_command():

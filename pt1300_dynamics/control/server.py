@@ -21,9 +21,10 @@ to a :class:`FeedforwardServer` and publishes what it gives back through an :cla
   point from the measured state at receipt, as JTC does (or from its last command, without a
   recent measurement).
 - **Holds**: a playback with no successor ends on the hold torque of its final position
-  (gravity + payload, nothing inertial), also when it ends in motion; a payload change while
-  nothing plays sends the controller a one-point hold with the new hold torque; at shutdown the
-  node publishes the hold torque of the last commanded position.
+  (gravity + payload, nothing inertial), also when it ends in motion; a payload change sends
+  the controller a one-point hold with the new hold torque, at once while nothing plays, at the
+  playback's end while one plays; at shutdown the node publishes the hold torque of the last
+  commanded position.
 """
 
 from __future__ import annotations
@@ -277,6 +278,7 @@ class FeedforwardServer:
         self._effective = 0  # arrival number of the latest one that took effect
         self.stream = StreamDifferentiator()
         self.playback = None
+        self._payload_changed = False
         self.last_command = None  # (t_ns, q, qd, qdd) of the last state commanded (floats)
         self.measured_state = None  # (t_ns, q, qd) of the latest measured state (node order)
         self.pass_max = 0  # most messages answered in one pass since the last reset
@@ -304,13 +306,17 @@ class FeedforwardServer:
     ) -> list | None:
         """The payload from the next message on; a holding controller gets the new hold torque.
 
-        A running playback keeps its own payload. While nothing plays and something was
-        commanded, the controller is sent a one-point hold at the last commanded position
-        with the new hold torque (and the effort stream that torque), so a JTC holding the
-        last point of a trajectory takes the new load. Returns that hold's torques or None.
+        A running playback keeps its own payload (the controller already holds its torques)
+        and ends on the new payload's hold, sent to the controller as a one-point hold. While
+        nothing plays and something was commanded, that hold is sent at once, at the last
+        commanded position, so a JTC holding the last point of a trajectory takes the new
+        load. Returns that hold's torques, or None when it is sent later or not at all.
         """
         self.configure(robot=self._settings.robot.with_payload(mass, com, inertia))
-        if self.playback is not None or self.last_command is None:
+        if self.playback is not None:
+            self._payload_changed = True
+            return None
+        if self.last_command is None:
             return None
         return self.hold(self.last_command[1], send_trajectory=True)
 
@@ -459,7 +465,8 @@ class FeedforwardServer:
         """The state a trajectory blends from: JTC's, the measured one, else the last command."""
         m = self.measured_state
         if m is not None and receipt_ns - m[0] <= _MEASURED_FRESH_NS:
-            return (m[0], m[1].tolist(), m[2].tolist(), [0.0] * len(m[1]))
+            # JTC blends from the state it reads at its first update after receipt
+            return (receipt_ns, m[1].tolist(), m[2].tolist(), [0.0] * len(m[1]))
         if self.last_command is None:
             return None
         # JTC blends from its last command as it is at receipt, not from when it was commanded
@@ -545,11 +552,13 @@ class FeedforwardServer:
         self._effective = seq
         self.stream.reset()
         self.playback = Playback(answer, answer.stamp_ns)
+        self._payload_changed = False  # the answer carries the payload in force
         self.outputs.playback_started()
 
     def stop_playback(self) -> Playback | None:
         """End the playback (a setpoint took over); returns it (or None)."""
         replaced, self.playback = self.playback, None
+        self._payload_changed = False  # the setpoint's answer carries the payload in force
         return replaced
 
     # ------------------------------------------------------------------------- playback
@@ -578,6 +587,12 @@ class FeedforwardServer:
             self.playback = None
             self.outputs.playback_stopped()
             stamp = play.start_ns + int(round(float(k.t[-1]) * NS))
+            if self._payload_changed:  # the payload changed while it played: the new hold
+                self._payload_changed = False
+                s = self._settings
+                return self._hold_at(
+                    k.q[-1].tolist(), stamp, ans.frame_id, s.robot, s.drive, send_trajectory=True
+                )
             return self._hold_at(k.q[-1].tolist(), stamp, ans.frame_id, ans.robot, ans.drive)
         else:
             q, qd, qdd = sample_quintic(k.t, k.q, k.qd, k.qdd, elapsed)

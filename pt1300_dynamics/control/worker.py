@@ -134,9 +134,7 @@ class TrajectoryWorker:
     def wait_idle(self, timeout: float | None = None) -> bool:
         """Block until no job runs or waits; False on timeout (results may be pending)."""
         with self._cond:
-            return self._cond.wait_for(
-                lambda: self._running is None and not self._waiting, timeout
-            )
+            return self._cond.wait_for(lambda: self._running is None and not self._waiting, timeout)
 
     def close(self, timeout: float = 5.0) -> None:
         """Stop taking jobs, drop the waiting ones, let the running one finish, join."""
