@@ -174,8 +174,9 @@ def test_payload_change_applies_from_the_next_message_whole(inproc):
     """A payload change applies whole, from the next message on.
 
     Payload sets interleaved with setpoints and a trajectory: each answer uses one payload, the
-    one in force when its message arrived; a running playback keeps the trajectory's, to its
-    end, which holds its final position against gravity with that payload.
+    one in force when its message arrived; a running playback keeps the trajectory's, and its
+    end holds the final position against gravity with the new payload, sent to the controller
+    as a one-point hold.
     """
     from rclpy.parameter import Parameter
 
@@ -211,9 +212,12 @@ def test_payload_change_applies_from_the_next_message_whole(inproc):
     assert _stamp_ns(last) == start + int(round(knots.t[-1] * 1e9))
     np.testing.assert_allclose(last.position, knots.q[-1], atol=1e-12)
     np.testing.assert_array_equal(last.velocity, np.zeros(4))
-    np.testing.assert_allclose(
-        last.effort, pt.gravity_torque(robot, knots.q[-1], payload_mass=80.0), atol=1e-9
-    )
+    hold = joint_torques(robot, knots.q[-1], np.zeros(4), np.zeros(4), payload_mass=900.0).total
+    np.testing.assert_allclose(last.effort, hold, atol=1e-9)
+    assert len(inproc.outbox['trajectory']) == sent + 1
+    (point,) = inproc.outbox['trajectory'][-1].points
+    np.testing.assert_allclose(point.positions, knots.q[-1], atol=1e-12)
+    np.testing.assert_allclose(point.effort, hold, atol=1e-9)
     assert node.server.playback is None
     # The next message uses the new mass.
     node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
