@@ -120,7 +120,14 @@ def test_send_publishes_the_faded_excitation_as_a_trajectory_jtc_accepts(client)
     coefficients = (q0, 0.05 * rng.normal(size=(4, 2)), 0.05 * rng.normal(size=(4, 2)))
     t = np.arange(0.0, period, 0.02)
     excitation = ex.Excitation(
-        t, *ex.fourier_series(coefficients, period, t), period, coefficients, 0.0, {}
+        t,
+        *ex.fourier_series(coefficients, period, t),
+        period,
+        coefficients,
+        condition=0.0,
+        margins={},
+        improved=False,
+        message='a hand-made series',
     )
     faded = ex.faded_excitation(robot, excitation, periods=1, fade=2.0)
     msg = joint_trajectory_message(NAMES, faded.t, faded.q, faded.qd, faded.qdd)
