@@ -20,11 +20,16 @@ behind the JTC port with command_interfaces [effort]; docs/SIM_CELL.md), seeded:
    - ``nominal``, ``identified``, ``truth``: the planned trajectory to dynamics_node started
      with that robot YAML, whose feedforward trajectory is remapped onto the controller.
 
+   Every trajectory carries an explicit start (``header.stamp``; the node answers with the
+   same), so that every variant runs the same timeline; at a pick or place the cell slows down
+   while the bench tells the cell and the node (``ANNOUNCE_RTF``).
+
 Tracking error: measured (``/joint_states``) against planned joint positions, and the distance
-of the measured TCP from the planned one, over each move from its start (the controller's
-stamp) to 0.5 s after its end (the cycle: from the first leg's start to 0.5 s after the last
-leg's end, the dwells at pick and place included). Writes ``<out>/closed_loop.json``, the table
-``<out>/closed_loop.md`` and the plot (``--plot``, default ``<out>/closed_loop.png``).
+of the measured TCP from the planned one: over the paper's move from its start to 0.5 s after
+its end, over the cycle from the pick to 0.5 s after the last leg (0.3 s dwells at pick and
+place, the legs 0.2 s apart). Writes ``<out>/closed_loop.json`` (with the late arrivals and
+the announce delays of each run), the table ``<out>/closed_loop.md``, the joint states of each
+run (``<variant>_states.npz``) and the plot (``--plot``, default ``<out>/closed_loop.png``).
 """
 
 from __future__ import annotations
@@ -52,7 +57,8 @@ sys.path.insert(0, str(ROOT / 'bench'))
 PAPER_MOVE = ((1.8, 0.0, 0.8, 0.0), (1.8, 0.0, 1.5, 0.0), 1.0)  # start, goal, s
 PAYLOAD = 300.0  # kg
 CYCLE_STRETCH = 1.3  # each leg at 1.3 x its fastest nominal duration (effort headroom)
-LEAD = 0.1  # s: a trajectory sent straight to the controller starts this long after sim now
+LEAD = 0.15  # s: a trajectory starts at least this long after it is sent (sim now)
+GAP = 0.2  # s at rest between two legs of the cycle
 SETTLE = 0.5  # s counted after a move's end
 DWELL = 0.3  # s at pick and place
 # The cell runs at this real-time factor while the bench announces a pick or place to the cell
@@ -161,27 +167,24 @@ class Session:
             timeout,
         )
 
-    def send(self, robot, move, feedforward=True):
-        """Send ``move`` (planned with ``robot``); its start (sim time, s) is set on it."""
-        from pt1300_dynamics.ros.cell_client import stamp_of, trajectory
+    def send(self, robot, move, at=None):
+        """Send ``move`` (planned with ``robot``) to start at sim time ``at`` (s).
+
+        An explicit ``header.stamp`` either way: straight to the controller (``none``) or to the
+        node, which answers with the same start; every variant runs the same timeline. ``at``
+        defaults to now + :data:`LEAD` and is never earlier than that. Returns the start; it is
+        set on ``move``.
+        """
+        from pt1300_dynamics.ros.cell_client import trajectory
 
         t, q, qd, qdd = planned_points(robot, move)
         c = self.client
+        key = 'controller' if self.variant == 'none' else 'node'
         for _attempt in range(3):
-            if self.variant == 'none' or not feedforward:
-                stamp = int(round((c.sim_now() + LEAD) * 1e9))
-                c.send('controller', trajectory(self.names, t, q, qd, qdd, stamp_ns=stamp))
-            else:
-                seen = len(c.sent_to_controller)
-                c.send('node', trajectory(self.names, t, q, qd, qdd))
-                if not c.wait_for(
-                    lambda seen=seen: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]),
-                    30.0,
-                ):
-                    continue
-                answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
-                stamp = stamp_of(answer)
-            if self.started(stamp, timeout=10.0):
+            start = max(c.sim_now() + LEAD, LEAD if at is None else at)
+            stamp = int(round(start * 1e9))
+            c.send(key, trajectory(self.names, t, q, qd, qdd, stamp_ns=stamp))
+            if self.started(stamp, timeout=30.0):
                 move.t0 = stamp / 1e9
                 self.moves.append(move)
                 return move.t0
@@ -229,33 +232,41 @@ def paper_move(session, robot, q_start):
     """Settle at the start with the variant's hold, then the paper's move; its window."""
     hold = Move(q_start, q_start, 0.5, kind='joints')
     session.send(robot, hold)
-    session.wait_end(hold, after=0.5)
+    session.wait_end(hold)
     start, goal, duration = PAPER_MOVE
     move = Move(start, goal, duration)
-    session.send(robot, move)
+    session.send(robot, move, at=hold.t0 + hold.duration + 0.5)
     session.wait_end(move, after=SETTLE)
     return move.t0, move.t0 + duration + SETTLE
 
 
 def cycle(session, robot, q_from):
-    """Place what is held, go to the pick, then the six legs with pick and place; its window."""
+    """Place what is held, go to the pick, then the six legs with pick and place; its window.
+
+    The legs follow each other GAP s apart, DWELL s at the pick and the place (the payload
+    changes at the dwell's start); the window runs from the pick to SETTLE s after the last
+    leg, the same length in every variant.
+    """
     legs = cycle_legs(robot)
     session.set_payload(0.0)
     q_pick = pt.inverse_kinematics(robot, legs[0][0]).q
     approach = Move(q_from, q_pick, 1.5, kind='joints')
     session.send(robot, approach)
     session.wait_end(approach, after=0.5)
+    end = approach.t0 + approach.duration + 0.5
     first = None
     for k, (a, b, mass, duration) in enumerate(legs):
+        gap = GAP
         if k in (0, 3):  # pick before the loaded legs, place before the empty ones
             session.set_payload(mass)
-            session.client.wait_sim(session.client.sim_time() + DWELL)
+            first = session.client.sim_now() if first is None else first
+            end, gap = session.client.sim_now(), DWELL
         move = Move(a, b, duration)
-        session.send(robot, move)
-        first = move.t0 if first is None else first
+        session.send(robot, move, at=end + gap)
         session.wait_end(move)
+        end = move.t0 + move.duration
     session.wait_end(move, after=SETTLE)
-    return first, move.t0 + move.duration + SETTLE
+    return first, end + SETTLE
 
 
 # --------------------------------------------------------------------------------- the run
