@@ -95,7 +95,7 @@ def cycle_legs(robot, stretch=CYCLE_STRETCH):
     return [(np.r_[a, 0.0], np.r_[b, 0.0], m, stretch * d) for a, b, m, d in ct.segments]
 
 
-class Session:
+class CellRun:
     """One cell (and, unless ``variant == 'none'``, one dynamics_node) and a client on them."""
 
     def __init__(
@@ -223,24 +223,24 @@ class Session:
         return [p.stop() for p in self.procs]
 
 
-def measure(robot, session, moves, t0, t1):
-    s = session.client.states(t0, t1)
-    return tracking_error(robot, s.t, s.q, reference(robot, session.moves, s.t))
+def measure(robot, run, moves, t0, t1):
+    s = run.client.states(t0, t1)
+    return tracking_error(robot, s.t, s.q, reference(robot, run.moves, s.t))
 
 
-def paper_move(session, robot, q_start):
+def paper_move(run, robot, q_start):
     """Settle at the start with the variant's hold, then the paper's move; its window."""
     hold = Move(q_start, q_start, 0.5, kind='joints')
-    session.send(robot, hold)
-    session.wait_end(hold)
+    run.send(robot, hold)
+    run.wait_end(hold)
     start, goal, duration = PAPER_MOVE
     move = Move(start, goal, duration)
-    session.send(robot, move, at=hold.t0 + hold.duration + 0.5)
-    session.wait_end(move, after=SETTLE)
+    run.send(robot, move, at=hold.t0 + hold.duration + 0.5)
+    run.wait_end(move, after=SETTLE)
     return move.t0, move.t0 + duration + SETTLE
 
 
-def cycle(session, robot, q_from):
+def cycle(run, robot, q_from):
     """Place what is held, go to the pick, then the six legs with pick and place; its window.
 
     The legs follow each other GAP s apart, DWELL s at the pick and the place (the payload
@@ -248,24 +248,24 @@ def cycle(session, robot, q_from):
     leg, the same length in every variant.
     """
     legs = cycle_legs(robot)
-    session.set_payload(0.0)
+    run.set_payload(0.0)
     q_pick = pt.inverse_kinematics(robot, legs[0][0]).q
     approach = Move(q_from, q_pick, 1.5, kind='joints')
-    session.send(robot, approach)
-    session.wait_end(approach, after=0.5)
+    run.send(robot, approach)
+    run.wait_end(approach, after=0.5)
     end = approach.t0 + approach.duration + 0.5
     first = None
     for k, (a, b, mass, duration) in enumerate(legs):
         gap = GAP
         if k in (0, 3):  # pick before the loaded legs, place before the empty ones
-            session.set_payload(mass)
-            first = session.client.sim_now() if first is None else first
-            end, gap = session.client.sim_now(), DWELL
+            run.set_payload(mass)
+            first = run.client.sim_now() if first is None else first
+            end, gap = run.client.sim_now(), DWELL
         move = Move(a, b, duration)
-        session.send(robot, move, at=end + gap)
-        session.wait_end(move)
+        run.send(robot, move, at=end + gap)
+        run.wait_end(move)
         end = move.t0 + move.duration
-    session.wait_end(move, after=SETTLE)
+    run.wait_end(move, after=SETTLE)
     return first, end + SETTLE
 
 
@@ -280,12 +280,12 @@ def identify(out, truth_path, noise, seed, rtf, env, periods):
     nominal = pt.load_robot()
     exc = excitation.design_excitation(nominal, payload_mass=0.0, seed=seed)
     played = excitation.faded_excitation(nominal, exc, periods=periods, payload_mass=0.0)
-    session = Session(out, 'ident', truth_path, None, 'none', 0.0, noise, seed, rtf, env)
+    run = CellRun(out, 'ident', truth_path, None, 'none', 0.0, noise, seed, rtf, env)
     try:
-        q0 = session.client.states().q[-1]
+        q0 = run.client.states().q[-1]
         to_start = Move(q0, played.start, 3.0, kind='joints')
-        session.send(nominal, to_start)
-        session.wait_end(to_start, after=0.5)
+        run.send(nominal, to_start)
+        run.wait_end(to_start, after=0.5)
         bag = out / 'excitation_bag'
         ready, stop = threading.Event(), threading.Event()
         result = {}
@@ -296,16 +296,16 @@ def identify(out, truth_path, noise, seed, rtf, env, periods):
         )
         recorder.start()
         ready.wait(30.0)
-        begin = session.client.sim_time()
+        begin = run.client.sim_time()
         msg = joint_trajectory_message(
             nominal.joint_names, played.t, played.q, played.qd, played.qdd
         )
         send_trajectory('/arm_controller/joint_trajectory', msg)  # what excite --send does
-        session.client.wait_sim(begin + float(played.t[-1]) + 1.0, timeout=3600.0)
+        run.client.wait_sim(begin + float(played.t[-1]) + 1.0, timeout=3600.0)
         stop.set()
         recorder.join(60.0)
     finally:
-        session.close()
+        run.close()
     identified = out / 'identified.yaml'
     code = pt1300(['identify', '--bag', str(bag), '--payload', '0', '--out', str(identified)])
     if code != 0:
@@ -313,7 +313,7 @@ def identify(out, truth_path, noise, seed, rtf, env, periods):
     return identified, result['rec'].count, float(played.t[-1])
 
 
-def run(args):
+def measure_all(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
@@ -340,7 +340,7 @@ def run(args):
     results, extras = {}, {}
     for variant in variants:
         t0 = time.monotonic()
-        session = Session(
+        run = CellRun(
             out,
             variant,
             truth_path,
@@ -353,15 +353,15 @@ def run(args):
             env,
         )
         try:
-            w_move = paper_move(session, nominal, q_start)
-            e_move = measure(nominal, session, None, *w_move)
+            w_move = paper_move(run, nominal, q_start)
+            e_move = measure(nominal, run, None, *w_move)
             entry = {'paper_move': e_move}
             if not args.skip_cycle:
-                q_now = session.client.states().q[-1]
-                w_cycle = cycle(session, nominal, q_now)
-                entry['cycle'] = measure(nominal, session, None, *w_cycle)
-            sim = session.client.sim_time()
-            s = session.client.states()
+                q_now = run.client.states().q[-1]
+                w_cycle = cycle(run, nominal, q_now)
+                entry['cycle'] = measure(nominal, run, None, *w_cycle)
+            sim = run.client.sim_time()
+            s = run.client.states()
             np.savez_compressed(
                 out / f'{variant}_states.npz',
                 t=s.t,
@@ -369,16 +369,16 @@ def run(args):
                 qd=s.qd,
                 effort=s.effort,
                 moves=np.array(
-                    [(m.t0, m.duration, m.kind == 'line', *m.start, *m.goal) for m in session.moves]
+                    [(m.t0, m.duration, m.kind == 'line', *m.start, *m.goal) for m in run.moves]
                 ),
             )
         finally:
-            logs = session.close()
+            logs = run.close()
         wall = time.monotonic() - t0
         results[variant] = entry
         extras[variant] = {
             'late_trajectories': logs[0].count('late so far'),
-            'announce_delays_ms': [round(1e3 * d, 2) for d in session.announce_delays],
+            'announce_delays_ms': [round(1e3 * d, 2) for d in run.announce_delays],
             'sim_time': sim,
             'wall': wall,
         }
@@ -497,7 +497,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     os.environ['ROS_DOMAIN_ID'] = str(pick_domain_id())
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    run(args)
+    measure_all(args)
     return 0
 
 

@@ -8,7 +8,7 @@ cell's ``/clock``, the node's ``feedforward/trajectory`` remapped onto the contr
 robot is the packaged YAML 10-40 % off; the node runs on the truth YAML (so that what is left
 of the tracking error is the controller's, not the model's).
 
-One session, in order (each test reads what the ones before it left): a move of every joint with
+One run, in order (each test reads what the ones before it left): a move of every joint with
 effort fields sent straight to the controller (efforts against the truth drive model, sampling
 against jtc_sample), refusals, the paper's move without and with feedforward (the error factors
 of the goal, the start offset of node and controller), a payload change while holding, a push.
@@ -85,7 +85,7 @@ def cell(ros_workspace, tmp_path_factory):
     client = CellClient('pt1300_cell_test', domain_id=DOMAIN_ID)
     from sensor_msgs.msg import JointState
 
-    session = {
+    run = {
         'client': client,
         'procs': procs,
         'truth': pt.load_robot(truth_path),
@@ -96,9 +96,9 @@ def cell(ros_workspace, tmp_path_factory):
         'playback': client.listen(JointState, '/feedforward/joint_states', depth=1000),
         'log': lambda: '\n'.join(p.log()[-4000:] for p in procs),
     }
-    assert client.wait_matched('controller', 'node', timeout=60.0), session['log']()
-    assert client.wait_for(lambda: client.sim_time() > 0.05, 60.0), session['log']()
-    yield session
+    assert client.wait_matched('controller', 'node', timeout=60.0), run['log']()
+    assert client.wait_for(lambda: client.sim_time() > 0.05, 60.0), run['log']()
+    yield run
     client.close()
     logs = [p.stop() for p in procs]
     for p, log in zip(procs, logs):
@@ -106,47 +106,45 @@ def cell(ros_workspace, tmp_path_factory):
         assert 'Traceback' not in log, log
 
 
-def gain(session, joint, name):
-    return session['gains'][f'gains.{joint}.{name}']
+def gain(run, joint, name):
+    return run['gains'][f'gains.{joint}.{name}']
 
 
-def send_direct(session, t, q, qd, qdd, effort=None):
+def send_direct(run, t, q, qd, qdd, effort=None):
     """Straight to the controller, stamped now + LEAD; the stamp (ns) once the cell samples it."""
     from pt1300_dynamics.ros.cell_client import trajectory
 
-    c = session['client']
+    c = run['client']
     stamp = int(round((c.sim_now() + LEAD) * NS))
     c.send('controller', trajectory(NAMES, t, q, qd, qdd, stamp_ns=stamp, effort=effort))
-    assert started(session, stamp), session['log']()
+    assert started(run, stamp), run['log']()
     return stamp
 
 
-def started(session, stamp, timeout=30.0):
-    box = session['controller_state']
-    return session['client'].wait_for(
-        lambda: any(start_ns(m) == stamp for m in box[-200:]), timeout
-    )
+def started(run, stamp, timeout=30.0):
+    box = run['controller_state']
+    return run['client'].wait_for(lambda: any(start_ns(m) == stamp for m in box[-200:]), timeout)
 
 
 def start_ns(msg):
     return msg.trajectory_start.sec * NS + msg.trajectory_start.nanosec
 
 
-def send_to_node(session, t, q, qd, qdd):
+def send_to_node(run, t, q, qd, qdd):
     """To dynamics_node (zero stamp); the stamp of its answer once the controller samples it."""
     from pt1300_dynamics.ros.cell_client import stamp_of, trajectory
 
-    c = session['client']
+    c = run['client']
     for _ in range(3):  # the node's trajectory writer may match the cell after the first answer
         seen = len(c.sent_to_controller)
         c.send('node', trajectory(NAMES, t, q, qd, qdd))
         assert c.wait_for(
             lambda seen=seen: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]), 30.0
-        ), session['log']()
+        ), run['log']()
         answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
-        if started(session, stamp_of(answer), timeout=5.0):
+        if started(run, stamp_of(answer), timeout=5.0):
             return stamp_of(answer), answer
-    raise AssertionError('the controller never started the answer:\n' + session['log']())
+    raise AssertionError('the controller never started the answer:\n' + run['log']())
 
 
 def points(robot, move, dt=0.01):
