@@ -26,8 +26,8 @@ behind the JTC port with command_interfaces [effort]; docs/SIM_CELL.md), seeded:
 
 Tracking error: measured (``/joint_states``) against planned joint positions, and the distance
 of the measured TCP from the planned one: over the paper's move from its start to 0.5 s after
-its end, over the cycle from the pick to 0.5 s after the last leg (0.3 s dwells at pick and
-place, the legs 0.2 s apart). Writes ``<out>/closed_loop.json`` (with the late arrivals and
+its end, over the cycle from the pick to 0.5 s after the last leg (the legs 0.6 s apart, at pick and
+place too). Writes ``<out>/closed_loop.json`` (with the late arrivals and
 the announce delays of each run), the table ``<out>/closed_loop.md``, the joint states of each
 run (``<variant>_states.npz``) and the plot (``--plot``, default ``<out>/closed_loop.png``).
 """
@@ -57,10 +57,13 @@ sys.path.insert(0, str(ROOT / 'bench'))
 PAPER_MOVE = ((1.8, 0.0, 0.8, 0.0), (1.8, 0.0, 1.5, 0.0), 1.0)  # start, goal, s
 PAYLOAD = 300.0  # kg
 CYCLE_STRETCH = 1.3  # each leg at 1.3 x its fastest nominal duration (effort headroom)
-LEAD = 0.15  # s: a trajectory starts at least this long after it is sent (sim now)
-GAP = 0.2  # s at rest between two legs of the cycle
+# s: a trajectory starts at least this long after it is sent (sim now). The node's answer took
+# up to 0.43 s of sim time to reach the cell at 0.15 real time here (2 busy cores); one that
+# arrives after its start is started part-way by JTC (the cell counts it: late_trajectories).
+LEAD = 0.6
+GAP = 0.6  # s at rest between two legs of the cycle
 SETTLE = 0.5  # s counted after a move's end
-DWELL = 0.3  # s at pick and place
+DWELL = 0.6  # s at pick and place (the next leg's LEAD)
 # The cell runs at this real-time factor while the bench announces a pick or place to the cell
 # and the node (two parameter calls): a gripper's signal reaches both in the same cycle, the
 # bench's calls take tens of ms of wall time, which at full pace would be tens of ms of sim time
@@ -243,7 +246,7 @@ def paper_move(run, robot, q_start):
 def cycle(run, robot, q_from):
     """Place what is held, go to the pick, then the six legs with pick and place; its window.
 
-    The legs follow each other GAP s apart, DWELL s at the pick and the place (the payload
+    The legs follow each other GAP s apart, DWELL s after the pick and the place (the payload
     changes at the dwell's start); the window runs from the pick to SETTLE s after the last
     leg, the same length in every variant.
     """
@@ -394,6 +397,13 @@ def measure_all(args):
     report['truth_vs_nominal'] = truth_difference(nominal, truth)
     (out / 'closed_loop.json').write_text(json.dumps(report, indent=2))
     table = markdown_table(report['results'])
+    late = {v: e['late_trajectories'] for v, e in extras.items() if e['late_trajectories']}
+    if late:
+        table += (
+            f'\nWARNING: trajectories arrived after their start in {late}: JTC started them '
+            'part-way, so those rows are not the loop alone (the machine was busier than LEAD '
+            'allows for).\n'
+        )
     (out / 'closed_loop.md').write_text(table)
     print(table)
     plot(args.plot or out / 'closed_loop.png', results)
