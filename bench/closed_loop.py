@@ -26,7 +26,7 @@ behind the JTC port with command_interfaces [effort]; docs/SIM_CELL.md), seeded:
 
 Tracking error: measured (``/joint_states``) against planned joint positions, and the distance
 of the measured TCP from the planned one: over the paper's move from its start to 0.5 s after
-its end, over the cycle from the pick to 0.5 s after the last leg (the legs 0.6 s apart, at pick and
+its end, over the cycle from the pick to 0.5 s after the last leg (the legs 0.3 s apart, at pick and
 place too). Writes ``<out>/closed_loop.json`` (with the late arrivals and
 the announce delays of each run), the table ``<out>/closed_loop.md``, the joint states of each
 run (``<variant>_states.npz``) and the plot (``--plot``, default ``<out>/closed_loop.png``).
@@ -57,17 +57,15 @@ sys.path.insert(0, str(ROOT / 'bench'))
 PAPER_MOVE = ((1.8, 0.0, 0.8, 0.0), (1.8, 0.0, 1.5, 0.0), 1.0)  # start, goal, s
 PAYLOAD = 300.0  # kg
 CYCLE_STRETCH = 1.3  # each leg at 1.3 x its fastest nominal duration (effort headroom)
-# s: a trajectory starts at least this long after it is sent (sim now). The node's answer took
-# up to 0.43 s of sim time to reach the cell at 0.15 real time here (2 busy cores); one that
-# arrives after its start is started part-way by JTC (the cell counts it: late_trajectories).
-LEAD = 0.6
-GAP = 0.6  # s at rest between two legs of the cycle
+LEAD = 0.1  # s: a trajectory starts at least this long after it is sent (sim now)
+GAP = 0.3  # s at rest between two legs of the cycle
 SETTLE = 0.5  # s counted after a move's end
-DWELL = 0.6  # s at pick and place (the next leg's LEAD)
-# The cell runs at this real-time factor while the bench announces a pick or place to the cell
-# and the node (two parameter calls): a gripper's signal reaches both in the same cycle, the
-# bench's calls take tens of ms of wall time, which at full pace would be tens of ms of sim time
-# with the controller holding the old payload's torque.
+DWELL = 0.3  # s at pick and place
+# The cell runs at this real-time factor while the bench sends a trajectory (until the controller
+# has it) or announces a pick or place to the cell and the node (two parameter calls): a
+# gripper's signal reaches both in the same cycle, and the bench's and the node's latency (up to
+# 0.43 s of sim time at 0.15 of real time on 2 busy cores) would otherwise move the timeline or
+# leave the controller on the old payload's torque.
 ANNOUNCE_RTF = 0.01
 DT = 0.01  # s between the planned points sent
 VARIANTS = ('none', 'nominal', 'identified', 'truth')
@@ -124,7 +122,7 @@ class CellRun:
             'torque_noise': [float(x) for x in noise],
             'noise_seed': int(seed),
             'real_time_factor': float(rtf),
-            'state_publish_rate': 100.0,
+            'state_publish_rate': 250.0,  # the bench waits on it at 1 % pace
         }
         cell_params.update(extra_cell or {})
         self.procs = [Executable('sim_cell', cell_params, out / f'{tag}_cell.log', env=env)]
@@ -174,27 +172,34 @@ class CellRun:
         """Send ``move`` (planned with ``robot``) to start at sim time ``at`` (s).
 
         An explicit ``header.stamp`` either way: straight to the controller (``none``) or to the
-        node, which answers with the same start; every variant runs the same timeline. ``at``
-        defaults to now + :data:`LEAD` and is never earlier than that. Returns the start; it is
-        set on ``move``.
+        node, which answers with the same start. The cell slows to :data:`ANNOUNCE_RTF` until
+        its controller has the trajectory, so that neither the bench's nor the node's latency
+        moves the timeline: every variant runs the same. ``at`` defaults to now +
+        :data:`LEAD`, and is never earlier than that. Returns the start (set on ``move``).
         """
         from pt1300_dynamics.ros.cell_client import trajectory
 
         t, q, qd, qdd = planned_points(robot, move)
         c = self.client
         key = 'controller' if self.variant == 'none' else 'node'
-        for _attempt in range(3):
-            start = max(c.sim_now() + LEAD, LEAD if at is None else at)
-            stamp = int(round(start * 1e9))
-            c.send(key, trajectory(self.names, t, q, qd, qdd, stamp_ns=stamp))
-            if self.started(stamp, timeout=30.0):
-                move.t0 = stamp / 1e9
-                self.moves.append(move)
-                return move.t0
+        c.set_parameters(CELL, real_time_factor=ANNOUNCE_RTF)
+        try:
+            for _attempt in range(3):
+                start = max(c.sim_now() + LEAD, 0.0 if at is None else at)
+                stamp = int(round(start * 1e9))
+                c.send(key, trajectory(self.names, t, q, qd, qdd, stamp_ns=stamp))
+                if self.started(stamp, timeout=60.0):
+                    move.t0 = stamp / 1e9
+                    self.moves.append(move)
+                    return move.t0
+        finally:
+            c.set_parameters(CELL, real_time_factor=self.rtf)
         raise RuntimeError('the controller never started the trajectory:\n' + self.logs())
 
     def wait_end(self, move, after=0.0):
-        if not self.client.wait_sim(move.t0 + move.duration + after, timeout=600.0):
+        """Until the cell's clock passes ``after`` s beyond the end of ``move``."""
+        t = move.t0 + move.duration + after
+        if not self.client.wait_for(lambda: self.client.sim_now() >= t, timeout=600.0):
             raise RuntimeError('sim time stalled:\n' + self.logs())
 
     def set_payload(self, mass):
@@ -227,6 +232,7 @@ class CellRun:
 
 
 def measure(robot, run, moves, t0, t1):
+    run.client.wait_sim(t1)  # every state up to t1 recorded
     s = run.client.states(t0, t1)
     return tracking_error(robot, s.t, s.q, reference(robot, run.moves, s.t))
 
@@ -262,8 +268,8 @@ def cycle(run, robot, q_from):
         gap = GAP
         if k in (0, 3):  # pick before the loaded legs, place before the empty ones
             run.set_payload(mass)
-            first = run.client.sim_now() if first is None else first
-            end, gap = run.client.sim_now(), DWELL
+            first = end if first is None else first
+            gap = DWELL
         move = Move(a, b, duration)
         run.send(robot, move, at=end + gap)
         run.wait_end(move)
