@@ -1,21 +1,27 @@
 """How the node's process runs: executor, signals, garbage collector, C heap, Fast DDS, writes.
 
 None of it changes an answer, and the server (control/server.py) knows none of it. Each
-workaround states in one line what it buys, measured as a ratio in one run; the measurements
-and how to repeat them are in docs/NODE.md ("Process").
+workaround states in one line what it buys, measured as a ratio in one run; ``make
+bench-workarounds`` (bench/workarounds.py) measures each with and without it, turned off by
+name in ``PT1300_WORKAROUNDS_OFF`` (:data:`WORKAROUNDS`), and writes docs/WORKAROUNDS.md.
 """
 
 from __future__ import annotations
 
 import ctypes
 import gc
+import os
 import signal
+import sys
 import threading
 import time
 
 from pt1300_dynamics.core import model
 
 __all__ = [
+    'WORKAROUNDS',
+    'WORKAROUNDS_OFF',
+    'active',
     'EXECUTORS',
     'SWITCH_INTERVAL',
     'FASTDDS_ENV',
@@ -31,10 +37,45 @@ __all__ = [
     'use_fastdds_profile',
 ]
 
+# The workarounds by name, each of which PT1300_WORKAROUNDS_OFF=name,... turns off for a
+# measurement of what it buys (bench/workarounds.py); not a setting for users.
+WORKAROUNDS = (
+    'gil_free_write',  # publish_serialized
+    'own_participant',  # trajectory_writer
+    'gc_freeze',  # settle_heap
+    'mmap_threshold',  # fix_mmap_threshold
+    'take_queued',  # take_queued
+    'state_bytes',  # ros/outputs.StateMessages
+    'switch_interval',  # SWITCH_INTERVAL
+    'fastdds_profile',  # use_fastdds_profile
+)
+
+
+def _workarounds_off(value):
+    names = frozenset(n.strip() for n in value.split(',') if n.strip())
+    unknown = sorted(names - set(WORKAROUNDS))
+    if unknown:
+        raise ValueError(
+            f'PT1300_WORKAROUNDS_OFF: unknown {", ".join(unknown)} '
+            f'(known: {", ".join(WORKAROUNDS)})'
+        )
+    if names:
+        print(f'PT1300_WORKAROUNDS_OFF: without {", ".join(sorted(names))}', file=sys.stderr)
+    return names
+
+
+WORKAROUNDS_OFF = _workarounds_off(os.environ.get('PT1300_WORKAROUNDS_OFF', ''))
+
+
+def active(name):
+    """Whether workaround ``name`` (of :data:`WORKAROUNDS`) is on: not in PT1300_WORKAROUNDS_OFF."""
+    return name not in WORKAROUNDS_OFF
+
+
 EXECUTORS = ('events', 'single_threaded')
 # Python switches threads every 5 ms by default: a setpoint would wait that long for the GIL
 # while the worker computes a trajectory in Python. main() sets this.
-SWITCH_INTERVAL = 5e-4
+SWITCH_INTERVAL = 5e-4 if active('switch_interval') else sys.getswitchinterval()
 # Blocks at least this large are mapped on their own and returned to the OS when freed, by
 # whichever thread frees them: a max_points trajectory's buffers (3.6 MB in, 8.4 MB out).
 MMAP_THRESHOLD = 1 << 20
@@ -82,6 +123,8 @@ def settle_heap():
     core), 7-10 ms, long enough to back up a 1 kHz stream; after ``gc.freeze`` it walks the few
     hundred created since. The collector stays on: later reference cycles are still freed.
     """
+    if not active('gc_freeze'):
+        return
     gc.collect()
     gc.freeze()
 
@@ -94,6 +137,8 @@ def fix_mmap_threshold(nbytes=MMAP_THRESHOLD):
     mark. Call before the allocations it should govern (``main`` does, before ``rclpy.init``).
     No-op without glibc.
     """
+    if not active('mmap_threshold'):
+        return False
     try:
         return bool(ctypes.CDLL(None).mallopt(-3, int(nbytes)))  # -3: M_MMAP_THRESHOLD
     except (OSError, AttributeError):
@@ -156,6 +201,8 @@ def take_queued(subscription, limit):
     finds the queue empty. The node answers a backlog in one pass with them.
     """
     out = []
+    if not active('take_queued'):
+        return out
     with subscription.handle:
         while len(out) < limit:
             got = subscription.handle.take_message(subscription.msg_type, subscription.raw)
@@ -226,7 +273,7 @@ def _load_rcl():
     return rcl, SerializedMessage
 
 
-_RCL = _load_rcl()
+_RCL = _load_rcl() if active('gil_free_write') else ()
 
 
 class _OwnNode:
@@ -304,10 +351,8 @@ def trajectory_writer(node, own_participant, args=None):
 
     The own participant runs in the node's enclave (from ``args``, the process's ROS arguments).
     """
-    if not own_participant:
+    if not own_participant or not active('own_participant'):
         return _OwnNode(node)
-    import sys
-
     return _WriterParticipant(node, enclave_of(sys.argv if args is None else args))
 
 
@@ -322,7 +367,8 @@ def use_fastdds_profile(environ):
     the profile path, or None.
     """
     if (
-        environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp'
+        not active('fastdds_profile')
+        or environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp'
         or any(name in environ for name in FASTDDS_ENV)
         or environ.get('PT1300_FASTDDS_PROFILE', '1').strip().lower() in ('0', 'false', 'no', 'off')
     ):
