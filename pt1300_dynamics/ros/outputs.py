@@ -18,7 +18,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import JointTrajectory
 
 from pt1300_dynamics.core.kinematics import forward_kinematics
@@ -201,7 +201,8 @@ class NodeOutputs:
         self._node = node
         self.pose_frame_id = p['frame_id']
         self.messages_out = messages_out
-        self._messages = StateMessages(names)
+        self._messages = StateMessages(names) if process.active('state_bytes') else None
+        self._names = names
         self._command = Float64MultiArray()
         self._command_index = [names.index(n) for n in p['effort_command_joints']]
         # The state answers as deep as the input: after a long block the node answers the
@@ -232,22 +233,51 @@ class NodeOutputs:
         pub = self.publishers
         sec = [s // NS for s in answer.stamps]
         nanosec = [s % NS for s in answer.stamps]
-        states, splits, poses = self._messages.answers(
-            sec,
-            nanosec,
-            answer.frame_id,
-            self.pose_frame_id,
-            answer.q,
-            answer.qd,
-            answer.torques,
-            forward_kinematics(self._robot(), answer.q).tolist(),
-        )
+        x = forward_kinematics(self._robot(), answer.q).tolist()
+        if self._messages is None:
+            states, splits, poses = self._objects(sec, nanosec, answer, x)
+        else:
+            states, splits, poses = self._messages.answers(
+                sec,
+                nanosec,
+                answer.frame_id,
+                self.pose_frame_id,
+                answer.q,
+                answer.qd,
+                answer.torques,
+                x,
+            )
         # The torque a controller waits for first; the pose (FK, geometry only) after it.
         for state, split, pose in zip(states, splits, poses):
             pub['state'].publish(state)
             pub['effort'].publish(split)
             pub['pose'].publish(pose)
         self.messages_out(3 * len(states))
+
+    def _objects(self, sec, nanosec, answer, x):
+        """The state answers as rclpy message objects (state_bytes off, to measure it)."""
+        states, splits, poses = [], [], []
+        for i, (a, b, c, yaw) in enumerate(x):
+            head = Header(frame_id=answer.frame_id)
+            head.stamp.sec, head.stamp.nanosec = sec[i], nanosec[i]
+            states.append(
+                JointState(
+                    header=head,
+                    name=self._names,
+                    position=answer.q[i],
+                    velocity=answer.qd[i],
+                    effort=answer.torques.total[i],
+                )
+            )
+            parts = {f: part[i] for f, part in zip(_EFFORT_FIELDS, answer.torques)}
+            splits.append(EffortComponents(header=head, name=self._names, **parts))
+            pose = PoseStamped(header=Header(stamp=head.stamp, frame_id=self.pose_frame_id))
+            p, o = pose.pose.position, pose.pose.orientation
+            p.x, p.y, p.z = a, b, c
+            o.x, o.y = -math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+            o.z = o.w = 0.0
+            poses.append(pose)
+        return states, splits, poses
 
     def build_trajectory(self, names, answer):
         """The feedforward ``JointTrajectory`` bytes of a trajectory answer (any thread)."""
