@@ -1,14 +1,16 @@
-"""Helpers shared by the ROS benchmarks: client spinning, stopping node processes, CPU steal.
+"""Helpers shared by the ROS benchmarks: client spinning, stopping node processes, the machine.
 
-The benchmark clients drive their executor with ``spin_once`` loops (``spin`` and
-``spin_until_future_complete`` misbehave in this rclpy, see shared/ROS2_ON_PYPI.md).
+The benchmark clients drive their executor with ``spin_once`` loops (the PyPI rclpy's
+``spin`` and ``spin_until_future_complete`` hang or slow down with the EventsExecutor).
 """
 
 import os
+import platform
 import signal
 import struct
 import subprocess
 import time
+from pathlib import Path
 
 _STAMP = struct.Struct('<iI')  # header.stamp, after the 4-byte CDR encapsulation header
 
@@ -33,11 +35,165 @@ def steal_pct(before, after):
     return 100.0 * (after[0] - before[0]) / total if total > 0 else None
 
 
+def rss_mb(pid='self'):
+    """Resident set size of process ``pid``, MB (/proc/<pid>/status); nan if unknown."""
+    try:
+        with open(f'/proc/{pid}/status') as status:
+            for line in status:
+                if line.startswith('VmRSS:'):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float('nan')
+
+
+def machine():
+    """One line: host, CPUs and their model, kernel, Python, rclpy, the rmw."""
+    cpu = 'unknown CPU'
+    try:
+        with open('/proc/cpuinfo') as info:
+            for line in info:
+                if line.startswith('model name'):
+                    cpu = line.split(':', 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        rclpy_v = version('ros-jazzy-rclpy')
+    except PackageNotFoundError:
+        rclpy_v = '?'
+    return (
+        f'{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} '
+        f'{platform.release()}, Python {platform.python_version()}, rclpy wheel {rclpy_v}, '
+        f'{os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")}'
+    )
+
+
+def _stat():
+    """(cpu line's ticks: user nice system idle iowait irq softirq steal, procs_running)."""
+    ticks, running = [0] * 8, 0
+    try:
+        with open('/proc/stat') as stat:
+            for line in stat:
+                if line.startswith('cpu '):
+                    ticks = [int(v) for v in line.split()[1:9]]
+                elif line.startswith('procs_running'):
+                    running = int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return ticks, running
+
+
+class MachineLoad:
+    """The machine's load once a second while something is measured: steal, busy CPUs, others.
+
+    Call it between sends (``now``: time.monotonic()); it samples /proc/stat (CPU ticks and the
+    threads runnable at that instant) and the CPU time of ``pids`` (the processes of the
+    measurement) at most once per ``period``. :meth:`seconds` gives, per interval: the
+    hypervisor's share of the CPU time (steal, %), the CPUs busy (of ``os.cpu_count()``) and
+    how many of them other processes kept busy.
+    """
+
+    def __init__(self, pids=(), period=1.0):
+        self.pids = list(pids)
+        self.period = period
+        self.samples = []  # (time.time_ns(), ticks, procs_running, [cpu s of each pid])
+        self._next = 0.0
+        self.loadavg = [_loadavg()]
+
+    def __call__(self, now=None):
+        now = time.monotonic() if now is None else now
+        if now >= self._next:
+            self.sample()
+            self._next = now + self.period
+
+    def sample(self):
+        ticks, running = _stat()
+        cpu = []
+        for pid in self.pids:
+            try:
+                cpu.append(cpu_seconds(pid))
+            except (OSError, IndexError, ValueError):
+                cpu.append(float('nan'))
+        self.samples.append((time.time_ns(), ticks, running, cpu))
+
+    def close(self):
+        """A last sample and the load average at the end."""
+        self.sample()
+        self.loadavg.append(_loadavg())
+        return self
+
+    def seconds(self):
+        """Per interval: (start ns, end ns, steal %, busy CPUs, CPUs busy with other processes,
+        runnable threads)."""
+        out = []
+        for (t0, a, _, c0), (t1, b, r1, c1) in zip(self.samples, self.samples[1:]):
+            d = [y - x for x, y in zip(a, b)]
+            total = sum(d)
+            if total <= 0 or t1 <= t0:
+                continue
+            ncpu = os.cpu_count() or 1
+            busy = ncpu * (total - d[3] - d[4] - d[7]) / total
+            ours = sum(y - x for x, y in zip(c0, c1)) / ((t1 - t0) * 1e-9)
+            out.append((t0, t1, 100.0 * d[7] / total, busy, max(0.0, busy - ours), r1))
+        return out
+
+    def summary(self, t0_ns=None, t1_ns=None):
+        """Mean steal %, max steal % of a second, mean busy CPUs, mean CPUs of other processes,
+        mean runnable threads over the intervals inside [t0_ns, t1_ns]; None if there are none."""
+        rows = [
+            r
+            for r in self.seconds()
+            if (t0_ns is None or r[0] >= t0_ns) and (t1_ns is None or r[1] <= t1_ns)
+        ]
+        if not rows:
+            return None
+        col = list(zip(*rows))
+        mean = [sum(c) / len(c) for c in col]
+        return dict(
+            steal=mean[2],
+            steal_max=max(col[2]),
+            busy=mean[3],
+            others=mean[4],
+            runnable=mean[5],
+            seconds=len(rows),
+        )
+
+
+def _loadavg():
+    try:
+        with open('/proc/loadavg') as f:
+            return float(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return float('nan')
+
+
 def cpu_seconds(pid='self'):
     """User + system CPU seconds of process ``pid`` so far (/proc/<pid>/stat)."""
     with open(f'/proc/{pid}/stat') as stat:
         fields = stat.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def node_command(params_file, *ros_args):
+    """dynamics_node as ``ros2 run pt1300_dynamics dynamics_node`` starts it: the installed
+    executable (through the ament index), ``--params-file`` and ``ros_args``."""
+    from ament_index_python.packages import get_package_prefix
+
+    exe = Path(get_package_prefix('pt1300_dynamics'), 'lib', 'pt1300_dynamics', 'dynamics_node')
+    return [str(exe), '--ros-args', '--params-file', str(params_file), *ros_args]
+
+
+def source_first(env):
+    """``env`` with this checkout first on PYTHONPATH: the processes started with it run its
+    code (the installed copy then gives only the generated msg/srv)."""
+    path = [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p and p != str(REPO)]
+    return dict(env, PYTHONPATH=os.pathsep.join([str(REPO), *path]))
 
 
 def stop_process(proc):
@@ -80,8 +236,8 @@ class ArrivalRecorder:
     """Answers kept in their DDS reader and timed by their arrival there, taken in batches.
 
     A Python subscriber dispatched per message adds its own wake-up to every latency it
-    measures (measured on this 2-core VM: ~0.2 ms median and ~2 ms p99 for a bare echo) and
-    competes with the node for the CPU. This one lives on a node that is in no executor: the
+    measures (~0.2 ms median and ~2 ms p99 of a bare echo on a 2-core VM) and competes with the
+    node for the CPU. This one lives on a node that is in no executor: the
     answers wait in the reader (keep-last ``depth``), and :meth:`take` reads what arrived with
     Fast DDS's reception timestamp, set by its receive thread when the sample reached this
     process: what a controller reading its subscription in its own loop gets.
