@@ -1,58 +1,62 @@
-"""dynamics_node latency against a bare rclpy echo node, one run, per executor.
+"""dynamics_node's setpoint latency against the echo, and with the drive train against without.
 
     make bench-node        (or: . build/ws/install/setup.sh; python bench/node_latency.py)
 
-Process layout, the same for both: this process publishes one-point JointTrajectory setpoints on
-``joint_trajectory`` at --rate and listens on ``feedforward/joint_states``; the node under test
-(dynamics_node, or the echo node that copies the header and positions into a JointState) runs in
-its own process. Same message types, QoS (reliable; keep-last 10, the ``joint_trajectory``
-subscription ``INPUT_DEPTH`` of the executor), domain and client; the client sends the setpoints
-as pre-serialized bytes (spin_client.RawSetpoints) and leaves the answers in its reader, taking
-them raw every 50 ms (spin_client.ArrivalRecorder), so that it loads the machine less than what
-it measures. The node reads ``joint_trajectory`` as raw CDR (ros/cdr.py) and answers whatever
-waits in one pass; the echo, the bare rclpy anchor, as messages. The round trip is (arrival
-time - header.stamp), the stamp being the send time and the arrival Fast DDS's reception
-timestamp in the client's reader (not the client's Python dispatch); ``added`` is the
-node's median/p99 minus the echo's, measured in this run (ratios, not absolute goals, are what
-carries between machines).
+This process publishes one-point JointTrajectory setpoints on ``joint_trajectory`` at --rate
+and times their answers on ``feedforward/joint_states``; the process under test runs on its
+own: dynamics_node with ``include_drive:=true`` (the default), the echo (bench/echo_node.py:
+the same three answers per setpoint from a bare rclpy node that computes nothing), and
+dynamics_node with ``include_drive:=false``, in turn, --rounds times (each round in the
+opposite order of the last), so that a drift of the machine's load falls on all three alike.
+Same message types, QoS (reliable; keep-last 10, the ``joint_trajectory`` subscription and the
+state answers ``INPUT_DEPTH`` of the executor), domain and client. The client sends
+pre-serialized setpoints (spin_client.RawSetpoints) and leaves the answers in its reader,
+taking them every 50 ms (spin_client.ArrivalRecorder): the round trip is (arrival - stamp),
+the stamp the send time and the arrival Fast DDS's reception timestamp in this process.
 
-Then the time from receiving a 2000-point trajectory to publishing its feedforward: the node's
-own diagnostics (callback entry -> publish returned), and the round trip against the echo of
-the same message.
+Goals, each decided on the median over the rounds of a difference measured within a round:
+dynamics_node's median at most +0.3 ms over the echo's, and the node with the drive train at
+most +0.05 ms over the node without it.
 
-Garbage collection: the node freezes its start-up heap (``gc_freeze``, default true); the echo
-and this client do the same, so the anchor differs from the node by the node's work only. The
-extra ``node (events, no gc_freeze)`` row measures the node with the collector as Python leaves
-it; the node's diagnostics give its GC pause maxima per generation.
+Before each stream, 2000-point trajectories: their round trip to ``feedforward/trajectory``
+(the echo answers with a message of the node's size, zeros), and the node's own compute time
+(callback entry -> published) from its diagnostics.
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
 import os
 import statistics
 import subprocess
 import sys
 import time
 
+import echo_node
 import numpy as np
 from domain_ids import pick_domain_id
 from spin_client import (
     ArrivalRecorder,
+    MachineLoad,
     RawSetpoints,
     SpinOnceClient,
-    cpu_ticks,
+    machine,
+    node_command,
+    source_first,
     stamp_key,
-    steal_pct,
     stop_process,
 )
 
 QOS_DEPTH = 10
 # joint_trajectory depth of the node and the echo, per executor (the node's input_depth): the
-# events executor drains a 200-deep backlog at ~3.5 kHz net; single_threaded answers barely
-# 1 kHz here, so a backlog would never drain and a shallow queue is the right choice for it.
+# events executor drains a 200-deep backlog; single_threaded answers barely 1 kHz on a 2-core
+# VM, so a backlog would never drain and a shallow queue is the right choice for it.
 INPUT_DEPTH = {'events': 200, 'single_threaded': 10}
+GOAL_ECHO_MS = 0.3  # node median - echo median
+GOAL_DRIVE_MS = 0.05  # node (include_drive) median - node (no drive) median
+NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
 
 
 def _qos(depth=QOS_DEPTH):
@@ -63,61 +67,11 @@ def _qos(depth=QOS_DEPTH):
     )
 
 
-def _make_executor(name, context):
-    if name == 'events':
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
-    from rclpy.executors import SingleThreadedExecutor
-
-    return SingleThreadedExecutor(context=context)
-
-
-# ------------------------------------------------------------------------------ echo node
-def run_echo(executor_name):
-    """The anchor: JointTrajectory in -> JointState (header + positions) / JointTrajectory out."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from sensor_msgs.msg import JointState
-    from trajectory_msgs.msg import JointTrajectory
-
-    rclpy.init()
-    node = rclpy.create_node('echo_node')
-    pub_state = node.create_publisher(JointState, 'feedforward/joint_states', _qos())
-    pub_traj = node.create_publisher(JointTrajectory, 'feedforward/trajectory', _qos())
-
-    def on_msg(msg):
-        if len(msg.points) == 1:
-            out = JointState()
-            out.header = msg.header
-            out.name = msg.joint_names
-            out.position = msg.points[0].positions
-            pub_state.publish(out)
-        else:
-            pub_traj.publish(msg)
-
-    node.create_subscription(
-        JointTrajectory, 'joint_trajectory', on_msg, _qos(INPUT_DEPTH[executor_name])
-    )
-    executor = _make_executor(executor_name, node.context)
-    executor.add_node(node)
-    gc.collect()
-    gc.freeze()  # the same heap policy as dynamics_node
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
-
-# ------------------------------------------------------------------------------ client
 class Bench(SpinOnceClient):
-    def __init__(self, client_executor):
+    def __init__(self):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.experimental import EventsExecutor
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory
 
@@ -125,7 +79,7 @@ class Bench(SpinOnceClient):
         self.node = rclpy.create_node('bench_client')
         self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
         self.received = {}
-        self.traj_received = {}
+        self.traj_received = {}  # stamp ns -> (arrival ns, point count, field widths)
         self.diag = []
         # Timed by their arrival in this process's reader, taken in batches (raw, as the
         # setpoints it sends): this process measures, it should not be the load.
@@ -136,17 +90,13 @@ class Bench(SpinOnceClient):
             _qos(ArrivalRecorder.DEPTH),
             'bench_answers',
         )
-        self._setpoints = RawSetpoints(['joint_1', 'joint_2', 'joint_3', 'joint_4'])
+        self._setpoints = RawSetpoints(NAMES)
         self.node.create_subscription(
             JointTrajectory, 'feedforward/trajectory', self._on_traj, _qos()
         )
         self.node.create_subscription(DiagnosticArray, 'diagnostics', self.diag.append, _qos())
-        self.executor = _make_executor(client_executor, self.node.context)
+        self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
-
-    @staticmethod
-    def _key(stamp):
-        return stamp.sec * 1_000_000_000 + stamp.nanosec
 
     def answer_subscriptions(self):
         return [self.recorder.subscription, *list(self.node.subscriptions)[:1]]
@@ -155,10 +105,13 @@ class Bench(SpinOnceClient):
         self.received.setdefault(stamp_key(data), received_ns)
 
     def _on_traj(self, msg):
-        self.traj_received.setdefault(self._key(msg.header.stamp), time.time_ns())
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        p = msg.points[0] if msg.points else None
+        widths = [len(getattr(p, f)) if p else 0 for f in echo_node.FIELDS]
+        self.traj_received.setdefault(stamp, (time.time_ns(), len(msg.points), widths))
 
-    def stream(self, q, rate, seconds, warmup=1.0):
-        """Publish setpoints at ``rate`` for warmup + seconds; return latencies (s) and drops."""
+    def stream(self, q, rate, seconds, load, warmup=1.0):
+        """Setpoints at ``rate`` for warmup + seconds: latencies (s), drops, client late."""
         self.recorder.take(self._on_state)
         self.received.clear()
         period = 1.0 / rate
@@ -172,6 +125,8 @@ class Bench(SpinOnceClient):
             if now >= end:
                 break
             self.recorder.take_due(now, self._on_state)
+            if now - t0 >= warmup:
+                load(now)
             if now >= next_send:
                 stamp = time.time_ns()
                 self.pub.publish(self._setpoints.message(stamp, q, (0.1,) * 4, (0.5,) * 4))
@@ -182,55 +137,56 @@ class Bench(SpinOnceClient):
                     late += 1
                     next_send = now + period
             self.executor.spin_once(timeout_sec=max(0.0, next_send - time.monotonic()))
+        load.close()
         self.spin_for(0.5)
         self.recorder.take(self._on_state)
         lat = np.array([(self.received[s] - s) * 1e-9 for s in sent if s in self.received])
         return lat, len(sent) - len(lat), late
 
     def trajectories(self, q, n_points, reps, with_rates=True):
-        """Send ``reps`` trajectories of ``n_points``; return round trips (s)."""
-        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+        """Send ``reps`` trajectories of ``n_points``: round trips (s), the answer's shape.
 
-        out = []
-        t = np.arange(n_points) * 1e-3
-        s = 0.5 - 0.5 * np.cos(np.pi * t / t[-1])
-        rows = (q + s[:, None] * np.array([0.2, 0.1, 0.05, 0.3])).tolist()
-        for k in range(reps):
-            msg = JointTrajectory()
-            stamp = 1_000_000_000 * (1000 + 100 * k)  # in the past: no playback delay
-            msg.header.stamp.sec = stamp // 1_000_000_000
-            msg.joint_names = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-            pts = []
-            for i, row in enumerate(rows):
-                p = JointTrajectoryPoint(positions=row)
-                if with_rates:
-                    p.velocities, p.accelerations = [0.1] * 4, [0.5] * 4
-                p.time_from_start.sec, p.time_from_start.nanosec = 0, i * 1_000_000
-                pts.append(p)
-            msg.points = pts
-            self.traj_received.pop(stamp, None)
+        Each is stamped to end 0.5 s after it is sent (a stamp that ends in the past is
+        refused), so that its playback is short; the answer carries the stamp.
+        """
+        from pt1300_dynamics.io import cdr
+
+        out, shape = [], None
+        data = trajectory_bytes(q, n_points, with_rates)
+        duration_ns = (n_points - 1) * 1_000_000
+        for _ in range(reps):
             sent = time.time_ns()
-            self.pub.publish(msg)
+            stamp = sent - duration_ns + 500_000_000
+            self.traj_received.pop(stamp, None)
+            self.pub.publish(cdr.with_stamp(data, *divmod(stamp, 1_000_000_000)))
             end = time.monotonic() + 5.0
             while stamp not in self.traj_received and time.monotonic() < end:
                 self.executor.spin_once(timeout_sec=0.005)
             if stamp in self.traj_received:
-                out.append((self.traj_received[stamp] - sent) * 1e-9)
+                got, points, widths = self.traj_received[stamp]
+                out.append((got - sent) * 1e-9)
+                shape = (points, widths)
             self.spin_for(0.1)
-        return np.array(out)
+        return np.array(out), shape
+
+    def compute_times(self):
+        """(median of the periods' median, max) compute ms of the node's diagnostics since the
+        last call (the periods with trajectories computed)."""
+        self.spin_for(1.3)
+        values = [{kv.key: kv.value for kv in d.status[0].values} for d in self.diag]
+        self.diag.clear()
+        med = [float(v['compute_ms_median']) for v in values if v.get('compute_ms_median')]
+        top = [float(v['compute_ms_max']) for v in values if v.get('compute_ms_max')]
+        return dict(
+            compute_ms_median=f'{statistics.median(med):.2f}' if med else '?',
+            compute_ms_max=f'{max(top):.2f}' if top else '?',
+        )
 
     def diagnostics(self):
         """The node's latest diagnostics values (key -> str); empty if none arrived."""
         self.diag.clear()
         self.spin_for(1.3)
         return {kv.key: kv.value for kv in self.diag[-1].status[0].values} if self.diag else {}
-
-    def compute_ms(self):
-        """Latest (median, max) compute time from the node's diagnostics, ms."""
-        values = self.diagnostics()
-        if not values:
-            return float('nan'), float('nan')
-        return float(values['compute_ms_median']), float(values['compute_ms_max'])
 
     def close(self):
         import rclpy
@@ -240,27 +196,181 @@ class Bench(SpinOnceClient):
         rclpy.try_shutdown()
 
 
-def _start(kind, executor, params_file, env, gc_freeze=True):
+def trajectory_bytes(q, n_points, with_rates=True, dt=1e-3):
+    """A serialized rest-to-rest JointTrajectory from ``q`` (stamp zero), points ``dt`` apart."""
+    from rclpy.serialization import serialize_message
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    t = np.arange(n_points) * dt
+    w = np.pi / max(t[-1], dt)
+    d = np.array([0.2, 0.1, 0.05, 0.3])
+    s, sd, sdd = 0.5 - 0.5 * np.cos(w * t), 0.5 * w * np.sin(w * t), 0.5 * w * w * np.cos(w * t)
+    sd[-1] = 0.0  # at rest at the end, as a controller requires
+    rows = (np.asarray(q) + s[:, None] * d).tolist()
+    msg = JointTrajectory(joint_names=NAMES)
+    pts = []
+    for i, row in enumerate(rows):
+        p = JointTrajectoryPoint(positions=row)
+        if with_rates:
+            p.velocities, p.accelerations = (sd[i] * d).tolist(), (sdd[i] * d).tolist()
+        p.time_from_start.sec, p.time_from_start.nanosec = divmod(i * round(dt * 1e9), 10**9)
+        pts.append(p)
+    msg.points = pts
+    return serialize_message(msg)
+
+
+def _start(kind, executor, params_file, envs, answers):
     if kind == 'echo':
-        cmd = [sys.executable, os.path.abspath(__file__), '--echo', executor]
-    else:
-        cmd = [
-            sys.executable,
-            '-m',
-            'pt1300_dynamics.ros.node',
-            '--ros-args',
-            '--params-file',
-            params_file,
-            '-p',
-            f'executor:={executor}',
-            '-p',
-            f'gc_freeze:={str(gc_freeze).lower()}',
-            '-p',
-            f'input_depth:={INPUT_DEPTH[executor]}',
-            '--log-level',
-            'warn',
-        ]
-    return subprocess.Popen(cmd, env=env)
+        return subprocess.Popen(
+            echo_node.command(executor, INPUT_DEPTH[executor], answers), env=envs['echo']
+        )
+    cmd = node_command(
+        params_file,
+        '-p',
+        f'executor:={executor}',
+        '-p',
+        f'input_depth:={INPUT_DEPTH[executor]}',
+        '-p',
+        f'include_drive:={"false" if kind == "node, no drive" else "true"}',
+        '--log-level',
+        'warn',
+    )
+    return subprocess.Popen(cmd, env=envs['node'])
+
+
+def _ms(x, p):
+    return 1e3 * float(np.percentile(x, p)) if len(x) else float('nan')
+
+
+def measure(args, env):
+    """Every run of every round: a list of dicts (see the keys below)."""
+    import pt1300_dynamics as pt
+
+    q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
+    bench = Bench()
+    gc.collect()
+    gc.freeze()
+    order = ['node', 'echo', 'node, no drive']
+    runs = []
+    answers = {}  # the node's answer sizes, for the echo
+    try:
+        for executor in args.executors.split(','):
+            for rnd in range(args.rounds):
+                # the first round starts with the node: the echo answers with its sizes
+                for kind in order if rnd % 2 == 0 else order[::-1]:
+                    runs.append(_run(bench, kind, executor, rnd, q, args, env, answers))
+    finally:
+        bench.close()
+    return runs
+
+
+def _run(bench, kind, executor, rnd, q, args, env, answers):
+    label = f'{kind} ({executor})'
+    print(f'round {rnd + 1}: {label} ...', flush=True)
+    proc = _start(kind, executor, args.params_file, env, answers)
+    try:
+        if not bench.wait_matched():
+            raise RuntimeError(f'{label} not discovered')
+        bench.spin_for(0.5)
+        bench.diag.clear()
+        rt_full, shape = bench.trajectories(q, args.points, 5)
+        rt_pos, shape_pos = bench.trajectories(q, args.points, 3, with_rates=False)
+        if kind == 'node' and shape is not None:
+            answers[args.points] = shape
+        inside = bench.compute_times() if kind != 'echo' else {}
+        load = MachineLoad([proc.pid, os.getpid()])
+        lat, drops, late = bench.stream(q, args.rate, args.seconds, load)
+        diag = bench.diagnostics() if kind != 'echo' else {}
+    finally:
+        stop_process(proc)
+    return dict(
+        kind=kind,
+        executor=executor,
+        round=rnd,
+        n=len(lat),
+        median=_ms(lat, 50),
+        p99=_ms(lat, 99),
+        max=_ms(lat, 100),
+        drops=drops,
+        late=late,
+        load=load.summary(),
+        loadavg=load.loadavg,
+        traj_full_ms=1e3 * statistics.median(rt_full) if len(rt_full) else None,
+        traj_pos_ms=1e3 * statistics.median(rt_pos) if len(rt_pos) else None,
+        answer=shape,
+        compute_ms=inside.get('compute_ms_median'),
+        compute_max_ms=inside.get('compute_ms_max'),
+        gc=diag.get('gc_collections'),
+        gc_pause_ms=diag.get('gc_pause_ms_max'),
+    )
+
+
+def differences(runs, a, b, executor='events'):
+    """Per round, median of ``a`` minus median of ``b`` (ms), for the rounds that have both."""
+    out = []
+    for rnd in sorted({r['round'] for r in runs}):
+        pick = {r['kind']: r for r in runs if r['round'] == rnd and r['executor'] == executor}
+        if a in pick and b in pick:
+            out.append(pick[a]['median'] - pick[b]['median'])
+    return out
+
+
+def verdicts(runs, executor='events'):
+    """[(goal text, the round differences ms, their median, met?)] of the two goals."""
+    out = []
+    for a, b, goal in (
+        ('node', 'echo', GOAL_ECHO_MS),
+        ('node', 'node, no drive', GOAL_DRIVE_MS),
+    ):
+        d = differences(runs, a, b, executor)
+        med = statistics.median(d) if d else float('nan')
+        out.append((f'{a} - {b} median <= +{goal:.2f} ms', d, med, bool(d) and med <= goal))
+    return out
+
+
+def report(runs, args, elapsed):
+    lines = [
+        f'one-point round trip at {args.rate:g} Hz for {args.seconds:g} s per run, '
+        f'{args.rounds} rounds (client: EventsExecutor; reliable; {elapsed:.0f} s in all)',
+        f'machine: {machine()}',
+        '',
+        f'{"run":28s} {"n":>6s} {"median ms":>9s} {"p99 ms":>7s} {"max ms":>7s} {"drops":>5s} '
+        f'{"steal %":>7s} {"busy":>5s} {"others":>6s} {"traj ms":>8s} {"answer":>12s}',
+    ]
+    for r in runs:
+        ld = r['load'] or {}
+        ans = f'{r["answer"][0]}x{r["answer"][1]}'.replace(' ', '') if r['answer'] else '-'
+        lines.append(
+            f'{r["round"] + 1}: {r["kind"] + " (" + r["executor"] + ")":25s} {r["n"]:6d} '
+            f'{r["median"]:9.3f} {r["p99"]:7.3f} {r["max"]:7.2f} {r["drops"]:5d} '
+            f'{ld.get("steal", float("nan")):7.1f} {ld.get("busy", float("nan")):5.2f} '
+            f'{ld.get("others", float("nan")):6.2f} '
+            + (f'{r["traj_full_ms"]:8.1f}' if r['traj_full_ms'] is not None else '       -')
+            + f' {ans:>12s}'
+            + (f'  client late {r["late"]}x' if r['late'] else '')
+        )
+    lines += [
+        '',
+        '(busy: CPUs busy on average, of which "others" with processes other than this client '
+        "and the one measured; steal: the hypervisor's share; traj: 2000-point round trip with "
+        'rates, median of 5; answer: its points x field widths)',
+        '',
+    ]
+    for executor in args.executors.split(','):
+        for goal, d, med, ok in verdicts(runs, executor):
+            lines.append(
+                f'{executor}: {goal}: {med:+.3f} ms (rounds: '
+                + ', '.join(f'{x:+.3f}' for x in d)
+                + f') -- {"met" if ok else "NOT MET"}'
+            )
+    for r in runs:
+        if r['kind'] != 'echo' and r['round'] == 0:
+            lines.append(
+                f'{r["kind"]} ({r["executor"]}): compute per trajectory (callback -> published) '
+                f'median {r["compute_ms"]} ms, max {r["compute_max_ms"]} ms; GC collections '
+                f'after the stream {r["gc"]}, max pause {r["gc_pause_ms"]} ms (gen 0/1/2)'
+            )
+    return '\n'.join(lines)
 
 
 def main():
@@ -268,122 +378,35 @@ def main():
     ap.add_argument('--params-file', default='config/pt1300_node.yaml')
     ap.add_argument('--seconds', type=float, default=10.0)
     ap.add_argument('--rate', type=float, default=1000.0)
-    ap.add_argument('--executors', default='events,single_threaded')
+    ap.add_argument('--rounds', type=int, default=3)
+    ap.add_argument('--executors', default='events', help='comma-separated: events,single_threaded')
     ap.add_argument('--points', type=int, default=2000)
-    ap.add_argument(
-        '--no-gc-row',
-        action='store_true',
-        help='skip the node (events, no gc_freeze) comparison row',
-    )
-    ap.add_argument('--echo', metavar='EXECUTOR', help=argparse.SUPPRESS)
+    ap.add_argument('--json', metavar='PATH', help='also write the runs as JSON')
     args = ap.parse_args()
-    if args.echo:
-        return run_echo(args.echo)
 
-    env = dict(os.environ)
+    started = time.monotonic()
+    env = source_first(dict(os.environ))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['ROS_DOMAIN_ID'] = str(pick_domain_id())  # never the caller's: a live cell's
     os.environ.update(
         ROS_AUTOMATIC_DISCOVERY_RANGE=env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
         ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'],
     )
-    import pt1300_dynamics as pt
+    # The echo on the node's Fast DDS settings: the node applies its profile itself.
+    from pt1300_dynamics.ros import process
 
-    q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
-    bench = Bench('events')
-    gc.collect()
-    gc.freeze()
-    runs = [
-        (kind, executor, True)
-        for executor in args.executors.split(',')
-        for kind in ('echo', 'node')
-    ]
-    if not args.no_gc_row:
-        runs.append(('node', 'events', False))
-    rows = {}
-    traj = {}
-    diag = {}
-    try:
-        for kind, executor, freeze in runs:
-            label = f'{kind} ({executor}{"" if freeze else ", no gc_freeze"})'
-            proc = _start(kind, executor, args.params_file, env, gc_freeze=freeze)
-            try:
-                if not bench.wait_matched():
-                    raise RuntimeError(f'{label} not discovered')
-                bench.spin_for(0.5)
-                rt_full = bench.trajectories(q, args.points, 5)
-                rt_pos = bench.trajectories(q, args.points, 3, with_rates=False)
-                inside = bench.compute_ms() if kind == 'node' else (float('nan'),) * 2
-                traj[label] = (kind, rt_full, rt_pos, inside)
-                ticks0 = cpu_ticks()
-                lat, drops, late = bench.stream(q, args.rate, args.seconds)
-                rows[label] = (
-                    kind,
-                    executor,
-                    freeze,
-                    lat,
-                    drops,
-                    late,
-                    steal_pct(ticks0, cpu_ticks()),
-                )
-                if kind == 'node':
-                    diag[label] = bench.diagnostics()
-            finally:
-                stop_process(proc)
-    finally:
-        bench.close()
-
-    def ms(x, p):
-        return 1e3 * float(np.percentile(x, p)) if len(x) else float('nan')
-
-    print(
-        f'\none-point round trip at {args.rate:g} Hz for {args.seconds:g} s '
-        f'(client: EventsExecutor; reliable, keep-last {QOS_DEPTH}; stalls: > 5 ms; steal: '
-        "the hypervisor's share of the CPU time during the stream)"
-    )
-    print(
-        f'{"process":34s} {"n":>6s} {"median ms":>10s} {"p99 ms":>8s} {"max ms":>8s} '
-        f'{"drops":>6s} {"stalls":>6s} {"steal":>6s}'
-    )
-    for label, (*_, lat, drops, late, steal) in rows.items():
-        print(
-            f'{label:34s} {len(lat):6d} {ms(lat, 50):10.3f} '
-            f'{ms(lat, 99):8.3f} {ms(lat, 100):8.3f} {drops:6d} {int(np.sum(lat > 5e-3)):6d} '
-            + ('     ?' if steal is None else f'{steal:5.0f}%')
-            + (f'  client late {late}x' if late else '')
-        )
-    print('\nadded latency of dynamics_node over the echo with the same executor')
-    for label, (kind, executor, _, lat, drops, _, _) in rows.items():
-        echo = rows.get(f'echo ({executor})')
-        if kind != 'node' or echo is None:
-            continue
-        e = echo[3]
-        print(
-            f'  {label:34s} median {ms(lat, 50) - ms(e, 50):+.3f} ms '
-            f'(x{ms(lat, 50) / ms(e, 50):.2f} the echo), p99 {ms(lat, 99) - ms(e, 99):+.3f} ms, '
-            f'drops {drops} (goal <= +0.300 ms median, 0 drops)'
-        )
-    print('\nnode diagnostics after the stream: compute per message, GC pauses (gen 0/1/2)')
-    for label, values in diag.items():
-        print(
-            f'  {label:34s} compute median {values.get("compute_ms_median", "?")} ms, '
-            f'max {values.get("compute_ms_max", "?")} ms; gc collections '
-            f'{values.get("gc_collections", "?")}, max pause '
-            f'{values.get("gc_pause_ms_max", "?")} ms'
-        )
-    print(f'\n{args.points}-point trajectory -> feedforward/trajectory (median of reps)')
-    for label, (kind, full, pos, inside) in traj.items():
-        line = (
-            f'  {label:34s} round trip: with rates '
-            f'{1e3 * statistics.median(full):7.2f} ms, positions only '
-            f'{1e3 * statistics.median(pos):7.2f} ms'
-        )
-        if kind == 'node':
-            line += (
-                f'; in the node (callback -> published): median {inside[0]:.2f} ms, '
-                f'max {inside[1]:.2f} ms (goal <= 20 ms)'
+    echo_env = dict(env)
+    process.use_fastdds_profile(echo_env)
+    runs = measure(args, {'node': env, 'echo': echo_env})
+    text = report(runs, args, time.monotonic() - started)
+    print('\n' + text)
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(
+                dict(runs=runs, verdicts=[list(v) for v in verdicts(runs)], text=text),
+                f,
+                default=str,
             )
-        print(line)
     return 0
 
 
