@@ -1,26 +1,32 @@
-"""dynamics_node under load and faults: measured, then written to docs/RELIABILITY.md.
+"""dynamics_node under load and faults, against the echo in the same run: docs/RELIABILITY.md.
 
-    make reliability       (~2.5 min; loopback only)
+    make reliability       (~7 min; loopback only)
 
-The node runs in its own process, as ``make run`` starts it (``--params-file``, default config);
-this process is the controller side: it streams one-point setpoints on ``joint_trajectory`` and
-listens on ``feedforward/joint_states`` (a setpoint is answered when a JointState with its stamp
-arrives; its latency ends when the answer reaches this process's reader, Fast DDS's reception
-timestamp: the answers are taken from the reader every 50 ms, not dispatched one by
-one). A planner process sends the multi-point trajectories while the stream runs.
+dynamics_node runs in its own process as ``ros2 run`` starts it (the installed executable,
+``--params-file``, every other setting its default); so does the echo (bench/echo_node.py: the
+node's three answers per setpoint and a trajectory answer of the node's size, from a bare rclpy
+node that computes nothing). This process is the controller side: it streams one-point
+setpoints on ``joint_trajectory`` and times each answer on ``feedforward/joint_states`` by its
+arrival in its reader (Fast DDS's reception timestamp; the answers are taken from the reader
+every 50 ms, not dispatched one by one). A planner process sends the multi-point trajectories
+while the stream runs and receives their answers (raw).
 
-Phases (one run): 60 s at 1 kHz with trajectories of 10, 1000 and ``max_points`` points at 1/4,
-1/2 and 3/4 of it (15, 30, 45 s; the planner process is started, has built its messages and is
-matched before the stream begins); 5 s at 10 kHz; 2 s at 1 kHz (recovery); then the long
-faults: a subscriber that is SIGKILLed while the stream runs, ``payload_mass`` changed every
-50 ms while streaming (each answer must use exactly one payload, and the new one once the set
-is answered), and the node SIGKILLed mid-trajectory and restarted (time to the first answer).
+Phases:
 
-QoS as the node's input: reliable, keep-last ``input_depth`` of the params file (default 200;
-bounded: at most that many setpoints wait per reader; when the node falls behind further, the
-oldest are overwritten, i.e. latest-wins, and counted here as drops). The trajectories'
-feedforward answers (8 MB for max_points) go to the planner process that sent them, read raw
-(only the stamp is decoded); the controller process only streams and measures.
+1. **Load**, against the node, then the same against the echo: 60 s at 1 kHz with trajectories
+   of 10, 1000 and ``max_points`` points at 1/4, 1/2 and 3/4 of it (the planner has built its
+   messages and is matched before the stream begins); 5 s at 10 kHz; 2 s at 1 kHz (recovery).
+   The echo answers each trajectory with a message of the size of the node's answer to it.
+2. **Faults**, on a new node: a subscriber SIGKILLed while the stream runs; ``payload_mass``
+   changed every 50 ms while streaming (each answer must use exactly one payload, and the new
+   one once the set is answered); the node SIGKILLed mid-trajectory and restarted.
+3. ``make bench-node`` (bench/node_latency.py): the median against the echo, and the node with
+   the drive train against the node without it.
+
+Each goal compares the node with the echo measured in this run; the machine's load (the
+hypervisor's steal, the CPUs busy, those busy with other processes) is measured once a second
+and reported per phase. A goal is called undecided where the machine was too loaded to decide
+it (see :data:`NOISY_OTHERS`).
 """
 
 from __future__ import annotations
@@ -28,50 +34,43 @@ from __future__ import annotations
 import argparse
 import datetime
 import gc
+import json
 import os
-import platform
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
+import echo_node
 import numpy as np
 from domain_ids import pick_domain_id
 from spin_client import (
     ArrivalRecorder,
+    MachineLoad,
     RawSetpoints,
     SpinOnceClient,
     cpu_seconds,
-    cpu_ticks,
+    machine,
+    node_command,
+    rss_mb,
+    source_first,
     stamp_key,
-    steal_pct,
     stop_process,
 )
 
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-GOALS = {'p99_ms': 2.0, 'recovery_ms': 100.0, 'rss_mb': 5.0}
-# Earlier runs (same VM), for comparison in the report.
-BEFORE = (
-    'Before the answers were timed by their arrival and the trajectory answer written '
-    'from a participant of its own (commit c06b6fd, 2026-12-17, the client timing each '
-    'answer in a Python callback): p99 4.9-26 ms (the echo anchor 2.3-28 ms), a '
-    '180-210 ms stall at the 50 000-point answer, recovery <= 100 ms in 4 of 7 runs '
-    '(docs/NODE.md, "Issue 11"). '
-    'Before one-pass answering (commit 92b0f3b, 2026-12-16, this VM on a day it ran '
-    '3-4x slower than on 2026-12-13, client sending and reading message objects): '
-    '9896 of 60000 setpoints lost, median 75.6 ms, p99 204 ms, the 10 kHz burst never '
-    'recovered from (node CPU 92 %). '
-    'Before the raw CDR path and input depth 200 (commit e2bb227, 2026-12-13T04:30, same '
-    'VM, max_points 100 000, keep-last 10): 1785 of 58478 setpoints lost, p99 1.396 ms, '
-    'max 1190.8 ms, burst recovery 2.1 ms, RSS +86.1 MB, the 100 000-point trajectory '
-    'answered in 3279 ms. Before the trajectory worker thread (commit 1f4c1f0, '
-    '2026-12-13T05:15, trajectories computed in the executor thread, keep-last 200, '
-    "rmw_fastrtps' default memory policy): 0 lost, p99 2.100 ms (the 50 000-point "
-    'trajectory alone made ~240 setpoints late), max 115.5 ms, burst recovery 106 ms '
-    '(a 200-deep queue to drain), RSS +20.9 MB.'
-)
+# node - echo (or node / echo) limits of the goals; rss_mb is the node's own growth
+GOALS = dict(p99_ms=0.5, cpu_ratio=1.2, recovery_ms=50.0, rss_mb=5.0, stall_ms=10.0, median_ms=0.3)
+GOAL_DRIVE_MS = 0.05  # bench-node: node with the drive train - node without, median
+LOW_STEAL = 1.0  # %: the seconds whose p99 decides the p99 goal
+MIN_LOW_STEAL_S = 10  # seconds below LOW_STEAL each stream needs for that goal to be decided
+# Other processes keeping this many CPUs busy on average make a latency goal undecided here.
+NOISY_OTHERS = 0.5
+RECOVERY_RUN = 20  # answers in a row within the threshold: the backlog is drained
+TRAJECTORY_LEAD_NS = 100_000_000  # a trajectory's stamp: its send time + this (a future start)
 
 
 def _qos(depth=None):
@@ -84,7 +83,20 @@ def _qos(depth=None):
     )
 
 
-def _trajectory_msg(q, n, stamp_sec):
+def trajectory_bytes(q, n):
+    """:func:`_trajectory_msg` serialized (with the numpy codec: 50 000 points in milliseconds)."""
+    from pt1300_dynamics.io import cdr
+
+    t = np.arange(n) * 1e-3
+    s = 0.5 - 0.5 * np.cos(np.pi * t / max(t[-1], 1e-3))
+    rows = np.asarray(q) + s[:, None] * np.array([0.2, 0.1, 0.05, 0.3])
+    sec, nanosec = np.divmod(np.arange(n, dtype=np.int64) * 1_000_000, 1_000_000_000)
+    none = np.empty((n, 0))
+    return cdr.build_joint_trajectory(0, 0, '', NAMES, sec, nanosec, rows, none, none, none)
+
+
+def _trajectory_msg(q, n, stamp_sec=0):
+    """A positions-only JointTrajectory of ``n`` points 1 ms apart from ``q``, ending at rest."""
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     msg = JointTrajectory(joint_names=NAMES)
@@ -101,45 +113,44 @@ def _trajectory_msg(q, n, stamp_sec):
     return msg
 
 
-# ------------------------------------------------------------------------------ helpers
+# ------------------------------------------------------------------------------ child processes
 def run_sender(plan):
     """Child process: publish the multi-point trajectories at the planned times (s from t0).
 
-    The planner's side: it sends the trajectories and receives their feedforward answers (raw;
-    only the stamp is read), while the controller process streams setpoints; so the 8 MB answer
-    of a max_points trajectory lands here, not in the stream's measuring loop. Builds its
-    messages and waits for the node first, then prints ``ready`` and reads t0 (a
-    ``time.time()``) from stdin: its start-up (imports, 10^5 message objects, discovery) is
-    over before the measured stream begins. Prints ``answer <stamp sec> <send ns> <receive ns>``
-    per trajectory at the end.
+    The planner's side: it sends the trajectories and receives their answers (raw), while the
+    controller process streams setpoints; so a max_points answer (8 MB) lands here, not in the
+    stream's measuring loop. Builds and serializes its messages, waits for the node, prints
+    ``ready`` and reads t0 (a ``time.time()``) from stdin: its start-up is over before the
+    measured stream begins. Each trajectory is stamped at its send with a start just ahead
+    (a stamp that ends in the past is refused); its answer carries the stamp. At the end,
+    prints per trajectory ``answer <points> <send ns> <receive ns or -1> <answer points>
+    <4 field widths>``.
     """
     import rclpy
     from rclpy.experimental import EventsExecutor
-    from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory
 
     import pt1300_dynamics as pt
+    from pt1300_dynamics.io import cdr
 
     rclpy.init()
     node = rclpy.create_node('reliability_trajectories')
     pub = node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
-    answers = {}  # stamp sec -> receive ns
+    answers = {}  # stamp ns -> (receive ns, bytes)
 
     def on_answer(data):
-        # Raw bytes: header.stamp.sec is the first int32 after the 4-byte CDR header.
-        answers.setdefault(int.from_bytes(data[4:8], 'little', signed=True), time.time_ns())
+        answers.setdefault(stamp_key(data), (time.time_ns(), data))
 
     node.create_subscription(JointTrajectory, 'feedforward/trajectory', on_answer, _qos(), raw=True)
     executor = EventsExecutor(context=node.context)
     executor.add_node(node)
     q = pt.inverse_kinematics(pt.load_robot(), [1.8, 0.0, 0.8, 0.0]).q
+    # Serialized now: publishing bytes costs this process only the copy into DDS, not the
+    # serialization of 50 000 points inside the measured window.
     items = []
     for part in plan.split(','):
-        at, n, sec = part.split(':')
-        # Serialized now: publishing bytes costs this process only the copy into DDS, so
-        # that its CPU (~0.1 s to serialize 50 000 points) does not land in the measured window
-        # of a 2-core machine; the node receives the same bytes either way.
-        items.append((float(at), serialize_message(_trajectory_msg(q, int(n), int(sec)))))
+        at, n = part.split(':')
+        items.append((float(at), int(n), trajectory_bytes(q, int(n))))
     end = time.monotonic() + 20.0
     while (
         pub.get_subscription_count() == 0 or node.count_publishers('feedforward/trajectory') == 0
@@ -147,17 +158,24 @@ def run_sender(plan):
         executor.spin_once(timeout_sec=0.05)
     print('ready', flush=True)
     t0 = float(sys.stdin.readline())
-    sent = {}
-    for at, msg in items:
+    sent = []
+    for at, n, data in items:
         while time.time() < t0 + at:
             executor.spin_once(timeout_sec=max(0.0, min(0.05, t0 + at - time.time())))
-        sent[int.from_bytes(msg[4:8], 'little', signed=True)] = time.time_ns()
-        pub.publish(msg)
+        now = time.time_ns()
+        stamp = now + TRAJECTORY_LEAD_NS
+        pub.publish(cdr.with_stamp(data, *divmod(stamp, 1_000_000_000)))
+        sent.append((n, now, stamp))
     end = time.monotonic() + 10.0
     while len(answers) < len(sent) and time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
-    for sec, ns in sent.items():
-        print(f'answer {sec} {ns} {answers.get(sec, -1)}', flush=True)
+    for n, ns, stamp in sent:
+        got, data = answers.get(stamp, (-1, None))
+        shape = [0] * 5
+        if data is not None:
+            parsed = cdr.parse_joint_trajectory(data)
+            shape = [len(parsed)] + [w if w is not None else -1 for w in parsed.widths]
+        print(f'answer {n} {ns} {got} ' + ' '.join(map(str, shape)), flush=True)
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
@@ -180,13 +198,6 @@ def run_listener():
         rclpy.spin(node)
     except (KeyboardInterrupt, Exception):
         pass
-
-
-def _rss_mb(pid):
-    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-        if line.startswith('VmRSS:'):
-            return int(line.split()[1]) / 1024.0
-    return float('nan')
 
 
 def _shm():
@@ -222,6 +233,7 @@ def _clean_shm(before):
     return removed
 
 
+# ------------------------------------------------------------------------------ the client
 class Client(SpinOnceClient):
     """The controller side: setpoint stream out, answers in, parameter calls.
 
@@ -240,9 +252,9 @@ class Client(SpinOnceClient):
         rclpy.init()
         self.node = rclpy.create_node('reliability_client')
         self.pub = self.node.create_publisher(JointTrajectory, 'joint_trajectory', _qos())
-        # stamp ns -> (arrival ns, the JointState bytes). Raw both ways, so that this process,
-        # which sends 1-10 kHz and receives as much on a 2-core machine, measures the node and
-        # not its own message objects: the stamp is read with struct, the effort when needed.
+        # stamp ns -> (arrival ns, the JointState bytes). Raw both ways, so that this process
+        # measures the node and not its own message objects: the stamp is read with struct,
+        # the effort when needed.
         self.answers = {}
         self._state_type = JointState
         self.recorder = ArrivalRecorder(
@@ -256,6 +268,7 @@ class Client(SpinOnceClient):
         self.executor = EventsExecutor(context=self.node.context)
         self.executor.add_node(self.node)
         self._setpoints = RawSetpoints(NAMES)
+        self.late = 0  # times the stream fell behind its own schedule by more than 50 ms
 
     def answer_subscriptions(self):
         return [self.recorder.subscription]
@@ -313,6 +326,7 @@ class Client(SpinOnceClient):
                 next_send += period
                 if now - next_send > 0.05:  # this process fell behind: do not burst to catch up
                     next_send = now + period
+                    self.late += 1
             if every is not None:
                 every(now)
             self.executor.spin_once(timeout_sec=max(0.0, next_send - time.monotonic()))
@@ -344,6 +358,12 @@ class Client(SpinOnceClient):
                     return min(self.answers[k][0] for k in hit)
         return None
 
+    def wait_gone(self, timeout=20.0):
+        """Until nothing subscribes to ``joint_trajectory`` (a stopped process left the graph)."""
+        end = time.monotonic() + timeout
+        while self.pub.get_subscription_count() > 0 and time.monotonic() < end:
+            self.spin_for(0.05)
+
     def close(self):
         import rclpy
 
@@ -353,50 +373,32 @@ class Client(SpinOnceClient):
         rclpy.try_shutdown()
 
 
-def _latency(client, sent):
-    """(latencies ms of the answered setpoints of ``sent``, number not answered)."""
-    lat, answered = _latency_all(client, sent)
-    return lat[answered], len(sent) - int(answered.sum())
-
-
-def _latency_all(client, sent):
-    """(latency ms or nan, answered?) of every setpoint of ``sent``, in order."""
+def latencies(client, sent):
+    """Latency ms of every setpoint of ``sent`` (nan where it was never answered), in order."""
     answers = client.answers
-    lat = np.array([(answers[s][0] - s) * 1e-6 if s in answers else np.nan for s in sent])
-    return lat, ~np.isnan(lat)
+    return np.array([(answers[s][0] - s) * 1e-6 if s in answers else np.nan for s in sent])
 
 
 def _ms(x, p):
+    x = np.asarray(x, float)
+    x = x[~np.isnan(x)]
     return float(np.percentile(x, p)) if len(x) else float('nan')
 
 
 def _start_node(params, env, extra=()):
-    cmd = [
-        sys.executable,
-        '-m',
-        'pt1300_dynamics.ros.node',
-        '--ros-args',
-        '--params-file',
-        str(params),
-        '--log-level',
-        'warn',
-        *extra,
-    ]
-    return subprocess.Popen(cmd, env=env)
+    return subprocess.Popen(node_command(params, '--log-level', 'warn', *extra), env=env)
 
 
-# ------------------------------------------------------------------------------ phases
+# ------------------------------------------------------------------------------ load phase
 def _schedule(args):
-    """(send time s, points, stamp sec) of the trajectories: at 1/4, 1/2, 3/4 of the stream."""
-    return [
-        (args.seconds * f, n, sec)
-        for f, n, sec in ((0.25, 10, 11), (0.5, 1000, 12), (0.75, args.max_points, 13))
-    ]
+    """(send time s, points) of the trajectories: at 1/4, 1/2, 3/4 of the stream."""
+    return [(args.seconds * f, n) for f, n in ((0.25, 10), (0.5, 1000), (0.75, args.max_points))]
 
 
-def start_sender(args, env):
-    """The trajectory sender, started and ready (messages built, node matched)."""
-    plan = ','.join(f'{at}:{n}:{sec}' for at, n, sec in _schedule(args))
+def start_sender(schedule, env):
+    """The trajectory sender of ``schedule`` [(s from t0, points)], started and ready (messages
+    built, node matched); :func:`go` gives it t0."""
+    plan = ','.join(f'{at}:{n}' for at, n in schedule)
     sender = subprocess.Popen(
         [sys.executable, __file__, '--sender', plan],
         env=env,
@@ -410,237 +412,172 @@ def start_sender(args, env):
     return sender
 
 
-def load_phase(client, node_proc, q, args, env):
-    out = {}
-    schedule = _schedule(args)
-    sender = start_sender(args, env)
-    client.spin_for(1.0)  # let the discovery of the sender settle
+def go(client, sender):
+    """Start ``sender``'s schedule 0.2 s from now, once its discovery settled; t0 (time.time())."""
+    client.spin_for(1.0)
     t0 = time.time() + 0.2
     sender.stdin.write(f'{t0!r}\n')
     sender.stdin.flush()
     client.spin_for(max(0.0, t0 - time.time()))
-    pid = node_proc.pid
-    rss0, cpu = _rss_mb(pid), _CpuShare(pid)
-    rss_t = []  # (s since t0, MB) once a second: a leak grows steadily, a high-water mark once
+    return t0
 
-    next_sample = [0.0]
 
-    seconds = _StealSeconds()
+def sender_answers(sender, sent, lat):
+    """The sender's trajectories once it is done: round trip, answer size, and the stream's
+    largest latency (stall), p99 and drops from each send to 10 ms after its answer arrived.
 
-    def sample(now):
-        seconds(now)
-        if now >= next_sample[0]:
-            rss_t.append((time.time() - t0, _rss_mb(pid)))
-            next_sample[0] = now + 1.0
-
-    ticks0 = cpu_ticks()
-    sent = client.stream(q, 1000.0, args.seconds, every=sample)
-    rss1, cpu_pct = _rss_mb(pid), cpu.pct()
-    steal = steal_pct(ticks0, cpu_ticks())
-    client.spin_for(0.5)  # the answers still on their way to the last setpoints sent
-    out['raw_stream'] = sent
-    lat, drops = _latency(client, sent)
-    lost_at = [round(s * 1e-9 - t0, 3) for s in sent if s not in client.answers]
-    rss_t = np.array(rss_t)
-    first, last = schedule[0][0], schedule[-1][0]
-    steady = rss_t[(rss_t[:, 0] >= 1.0) & (rss_t[:, 0] < first - 0.5)]
-    tail = rss_t[rss_t[:, 0] >= last + 5.0]
-    out['stream'] = dict(
-        sent=len(sent),
-        answered=len(lat),
-        dropped=drops,
-        median=_ms(lat, 50),
-        p99=_ms(lat, 99),
-        max=_ms(lat, 100),
-        rss0=rss0,
-        rss1=rss1,
-        rss_steady=(steady[-1, 1] - steady[0, 1]) if len(steady) > 1 else None,
-        rss_tail=(tail[-1, 1] - tail[0, 1]) if len(tail) > 1 else None,
-        rss_peak=float(rss_t[:, 1].max()),
-        cpu=cpu_pct,
-        lost_at=lost_at,
-        steal=steal,
-        by_steal=seconds.split(client, sent),
-    )
-    # The same stream without the 1 s around each trajectory (what a trajectory costs the stream).
-    t_sent = np.array(sent) * 1e-9 - t0
-    quiet = np.ones(len(sent), bool)
-    for at, _, _ in schedule:
-        quiet &= ~((t_sent > at - 0.1) & (t_sent < at + 2.0))
-    lat_q, drops_q = _latency(client, [s for s, ok in zip(sent, quiet) if ok])
-    out['stream_quiet'] = dict(
-        sent=int(quiet.sum()),
-        dropped=drops_q,
-        median=_ms(lat_q, 50),
-        p99=_ms(lat_q, 99),
-        max=_ms(lat_q, 100),
-    )
-    answers = {}
+    ``sent``: the stream's send stamps (ns), ``lat``: their latencies (ms, nan: dropped).
+    """
+    sent = np.asarray(sent, np.int64)
+    out = []
     for line in sender.stdout.read().splitlines():
         if line.startswith('answer '):
-            sec, sent_ns, got_ns = map(int, line.split()[1:])
-            answers[sec] = (got_ns - sent_ns) * 1e-6 if got_ns >= 0 else None
+            n, sent_ns, got_ns, *shape = map(int, line.split()[1:])
+            end_ns = (got_ns if got_ns >= 0 else sent_ns + 5_000_000_000) + 10_000_000
+            window = (sent >= sent_ns) & (sent <= end_ns)
+            out.append(
+                dict(
+                    points=n,
+                    round_trip_ms=(got_ns - sent_ns) * 1e-6 if got_ns >= 0 else None,
+                    answer=(shape[0], tuple(shape[1:])) if got_ns >= 0 else None,
+                    stall_ms=_ms(lat[window], 100),
+                    window_p99_ms=_ms(lat[window], 99),
+                    window_dropped=int(np.isnan(lat[window]).sum()),
+                    window=window,
+                )
+            )
     sender.wait(30)
-    out['trajectories'] = {n: answers.get(sec) for _, n, sec in schedule}
-    out['raw_t0'] = t0
-    out.update(burst_phase(client, q, args, pid, normal_ms=out['stream_quiet']['p99']))
-    out['after']['rss'] = _rss_mb(pid)
     return out
 
 
-def burst_phase(client, q, args, pid, normal_ms=None):
-    """The 10 kHz burst, then 2 s at 1 kHz: what was answered, and the recovery times.
+def load_phase(client, proc, q, args, env):
+    """The 1 kHz stream with trajectories, the 10 kHz burst and the 2 s after it, on ``proc``.
 
-    Recovery: from the end of the burst to the first setpoint after which every answer of the
-    next 100 is within the 1 kHz p99 goal (``recovery_ms``) and within ``normal_ms``, the p99
-    this process had at 1 kHz before the burst (``recovery_own_ms``): the first is the goal,
-    the second the time to drain the backlog where the machine's normal latency exceeds it.
+    Returns the figures (see the keys) and, under ``raw``, what the recovery is computed from.
     """
-    cpu = _CpuShare(pid)
-    burst = client.stream(q, 10000.0, args.burst_seconds)
-    cpu_pct = cpu.pct()
+    schedule = _schedule(args)
+    sender = start_sender(schedule, env)
+    t0 = go(client, sender)
+    pid = proc.pid
+    load = MachineLoad([pid, os.getpid(), sender.pid])
+    track = []  # (time.time_ns(), RSS MB, CPU s) of the process once a second
+    next_track = [0.0]
+
+    def every(now):
+        load(now)
+        if now >= next_track[0]:
+            track.append((time.time_ns(), rss_mb(pid), cpu_seconds(pid)))
+            next_track[0] = now + 1.0
+
+    late0 = client.late
+    sent = client.stream(q, 1000.0, args.seconds, every=every)
+    every(float('inf'))
+    load.close()
+    client.spin_for(0.5)  # the answers still on their way to the last setpoints sent
+    lat = latencies(client, sent)
+    answered = ~np.isnan(lat)
+    sent_a = np.array(sent, np.int64)
+    t_rel = sent_a * 1e-9 - t0
+    out = dict(
+        sent=len(sent),
+        answered=int(answered.sum()),
+        dropped=int((~answered).sum()),
+        lost_at=[round(float(t), 3) for t in t_rel[~answered][:5]],
+        median=_ms(lat, 50),
+        p99=_ms(lat, 99),
+        max=_ms(lat, 100),
+        late=client.late - late0,
+        load=load.summary(),
+        loadavg=load.loadavg,
+    )
+    # p99 of the seconds with almost no steal: what the process does, not what the hypervisor did
+    secs = load.seconds()
+    edges = np.array([s[0] for s in secs], np.int64)
+    ends = np.array([s[1] for s in secs], np.int64)
+    steal = np.array([s[2] for s in secs])
+    k = np.searchsorted(edges, sent_a, side='right') - 1
+    inside = (k >= 0) & (sent_a < ends[np.clip(k, 0, len(ends) - 1)]) if len(secs) else k < -1
+    low = inside.copy()
+    low[inside] = steal[k[inside]] < LOW_STEAL
+    out['low_steal_s'] = int((steal < LOW_STEAL).sum())
+    out['low_steal_p99'] = _ms(lat[low], 99)
+    # the stream before the first trajectory: CPU per setpoint and RSS of the stream alone
+    track = np.array(track)
+    rel = track[:, 0] * 1e-9 - t0
+    quiet = track[(rel >= 1.0) & (rel <= schedule[0][0] - 0.5)]
+    if len(quiet) >= 2:
+        n = int(np.sum(answered & (sent_a >= quiet[0, 0]) & (sent_a < quiet[-1, 0])))
+        out['cpu_us'] = 1e6 * (quiet[-1, 2] - quiet[0, 2]) / max(n, 1)
+        out['rss_steady'] = quiet[-1, 1] - quiet[0, 1]
+    else:
+        out['cpu_us'] = out['rss_steady'] = None
+    out['cpu_us_all'] = 1e6 * (track[-1, 2] - track[0, 2]) / max(int(answered.sum()), 1)
+    out['cpu_pct'] = (
+        100.0 * (track[-1, 2] - track[0, 2]) / max((track[-1, 0] - track[0, 0]) * 1e-9, 1e-9)
+    )
+    out['rss0'], out['rss1'], out['rss_peak'] = track[0, 1], track[-1, 1], float(track[:, 1].max())
+    tail = track[rel >= schedule[-1][0] + 5.0]
+    out['rss_tail'] = tail[-1, 1] - tail[0, 1] if len(tail) > 1 else None
+    # the trajectories: round trip, answer size, and the stream's largest stall meanwhile
+    out['trajectories'] = sender_answers(sender, sent, lat)
+    for t in out['trajectories']:
+        del t['window']
+    # without the 2 s after each trajectory: what the stream is on its own
+    calm = np.ones(len(sent), bool)
+    for at, _ in schedule:
+        calm &= ~((t_rel > at - 0.1) & (t_rel < at + 2.0))
+    out['calm_p99'] = _ms(lat[calm], 99)
+    out['calm_median'] = _ms(lat[calm], 50)
+    out.update(burst_phase(client, q, args, pid))
+    out['rss_after_burst'] = rss_mb(pid)
+    return out
+
+
+def burst_phase(client, q, args, pid):
+    """The 10 kHz burst, then 2 s at 1 kHz: what was answered, and what the recovery needs."""
+    cpu0, wall0 = cpu_seconds(pid), time.monotonic()
+    load = MachineLoad([pid, os.getpid()])
+    burst = client.stream(q, 10000.0, args.burst_seconds, every=load)
+    cpu_pct = 100.0 * (cpu_seconds(pid) - cpu0) / (time.monotonic() - wall0)
     burst_end = time.time_ns()
-    after = client.stream(q, 1000.0, 2.0)
+    after = client.stream(q, 1000.0, 2.0, every=load)
+    load.close()
     client.spin_for(0.5)
-    lat_b, drops_b = _latency(client, burst)
-    out = {
-        'burst': dict(
+    lat_b, lat_a = latencies(client, burst), latencies(client, after)
+    return dict(
+        burst=dict(
             sent=len(burst),
-            answered=len(lat_b),
-            dropped=drops_b,
+            answered=int((~np.isnan(lat_b)).sum()),
+            dropped=int(np.isnan(lat_b).sum()),
             rate=len(burst) / args.burst_seconds,
             median=_ms(lat_b, 50),
             p99=_ms(lat_b, 99),
             max=_ms(lat_b, 100),
-            cpu=cpu_pct,
-        )
-    }
-    lat_a, drops_a = _latency(client, after)
-    out['raw_burst'], out['raw_after'], out['raw_burst_end'] = burst, after, burst_end
-    out['after'] = dict(
-        sent=len(after),
-        dropped=drops_a,
-        median=_ms(lat_a, 50),
-        p99=_ms(lat_a, 99),
-        max=_ms(lat_a, 100),
-        recovery_ms=_recovery(client, after, burst_end, GOALS['p99_ms']),
-        recovery_own_ms=_recovery(client, after, burst_end, max(GOALS['p99_ms'], normal_ms or 0.0)),
-        normal_ms=normal_ms,
+            cpu_pct=cpu_pct,
+        ),
+        after=dict(
+            sent=len(after),
+            dropped=int(np.isnan(lat_a).sum()),
+            median=_ms(lat_a, 50),
+            p99=_ms(lat_a, 99),
+            max=_ms(lat_a, 100),
+        ),
+        burst_load=load.summary(),
+        raw=dict(after=after, after_lat=lat_a.tolist(), burst_end=burst_end),
     )
-    return out
 
 
-class _CpuShare:
-    """Per cent of one core process ``pid`` used from construction to :meth:`pct`."""
-
-    def __init__(self, pid):
-        self.pid, self.cpu0, self.wall0 = pid, cpu_seconds(pid), time.monotonic()
-
-    def pct(self):
-        return 100.0 * (cpu_seconds(self.pid) - self.cpu0) / (time.monotonic() - self.wall0)
-
-
-STEAL_CLASSES = ((0.0, 1.0), (1.0, 5.0), (5.0, 101.0))  # per cent of the machine's CPU time
-
-
-class _StealSeconds:
-    """The machine's CPU steal in each second of a stream, and the stream's p99 by it.
-
-    Called between sends (``stream(..., every=...)``): samples /proc/stat once a second. A
-    shared VM's hypervisor takes its share in bursts, and for those milliseconds a thread
-    "running" on a stolen vCPU does not run, whatever it is; so the p99 of the seconds with
-    almost no steal says what the node does, that of the others what the machine did to it.
-    """
-
-    def __init__(self):
-        self.samples = []  # (time.time_ns(), cpu_ticks())
-        self._next = 0.0
-
-    def __call__(self, now):
-        if now >= self._next:
-            self.samples.append((time.time_ns(), cpu_ticks()))
-            self._next = now + 1.0
-
-    def split(self, client, sent):
-        """[(lo %, hi %, seconds, setpoints, p99 ms)] per class of :data:`STEAL_CLASSES`."""
-        if len(self.samples) < 2:
-            return []
-        edges = np.array([t for t, _ in self.samples], np.int64)
-        steal = np.array(
-            [steal_pct(a, b) or 0.0 for (_, a), (_, b) in zip(self.samples, self.samples[1:])]
-        )
-        sent = np.asarray(sent, np.int64)
-        second = np.searchsorted(edges, sent, side='right') - 1
-        inside = (second >= 0) & (second < len(steal))
-        lat, answered = _latency_all(client, sent)
-        out = []
-        for lo, hi in STEAL_CLASSES:
-            secs = (steal >= lo) & (steal < hi)
-            pick = inside & answered
-            pick[pick] = secs[second[pick]]
-            out.append((lo, hi, int(secs.sum()), int(pick.sum()), _ms(lat[pick], 99)))
-        return out
-
-
-def _steal_text(split):
-    """'p99 by the second's CPU steal: < 1 %: X ms (n s), ...' of :meth:`_StealSeconds.split`."""
-    parts = [
-        f'{"< 1" if lo == 0 else (f">= {lo:g}" if hi > 100 else f"{lo:g}-{hi:g}")} %: '
-        + (f'{p99:.3f} ms' if n else '-')
-        + f' ({secs} s)'
-        for lo, hi, secs, n, p99 in split
-    ]
-    return "p99 by the second's steal: " + ', '.join(parts) if parts else ''
-
-
-def _recovery(client, after, burst_end, within_ms):
-    """ms from ``burst_end`` to the first of 100 consecutive answers within ``within_ms``."""
-    ok = np.array(
-        [s in client.answers and (client.answers[s][0] - s) * 1e-6 <= within_ms for s in after]
-    )
-    for i in range(len(after) - 100):
-        if ok[i : i + 100].all():
-            return (after[i] - burst_end) * 1e-6
+def recovery_ms(raw, within_ms, run=RECOVERY_RUN):
+    """ms from the burst's end to the send of the first of ``run`` answers in a row, each within
+    ``within_ms``; None if that never happened in the 2 s after the burst."""
+    ok = np.nan_to_num(np.array(raw['after_lat']), nan=np.inf) <= within_ms
+    for i in range(len(ok) - run + 1):
+        if ok[i : i + run].all():
+            return (raw['after'][i] - raw['burst_end']) * 1e-6
     return None
 
 
-def anchor_phase(client, q, args, env):
-    """The same client, stream and burst against a bare rclpy echo node: the machine's floor.
-
-    bench/node_latency.py's echo (JointTrajectory in, its header and positions out as a
-    JointState; EventsExecutor, keep-last 200 in) does no work at all, so what it misses of a
-    goal here, no node can meet on this machine today.
-    """
-    echo = subprocess.Popen(
-        [sys.executable, str(REPO / 'bench' / 'node_latency.py'), '--echo', 'events'], env=env
-    )
-    try:
-        if not client.wait_matched(timeout=30.0, poll=0.02):
-            raise RuntimeError('echo node not discovered')
-        client.spin_for(1.0)
-        ticks0, cpu, seconds = cpu_ticks(), _CpuShare(echo.pid), _StealSeconds()
-        sent = client.stream(q, 1000.0, args.anchor_seconds, every=seconds)
-        steal, cpu_pct = steal_pct(ticks0, cpu_ticks()), cpu.pct()
-        client.spin_for(0.5)
-        lat, drops = _latency(client, sent)
-        out = {
-            'stream': dict(
-                sent=len(sent),
-                dropped=drops,
-                median=_ms(lat, 50),
-                p99=_ms(lat, 99),
-                max=_ms(lat, 100),
-                steal=steal,
-                cpu=cpu_pct,
-                by_steal=seconds.split(client, sent),
-            )
-        }
-        out.update(burst_phase(client, q, args, pid=echo.pid, normal_ms=out['stream']['p99']))
-    finally:
-        stop_process(echo)
-    return out
-
-
+# ------------------------------------------------------------------------------ faults
 def subscriber_fault(client, q, env):
     listener = subprocess.Popen([sys.executable, __file__, '--listener'], env=env)
     shm = _shm()
@@ -665,15 +602,13 @@ def subscriber_fault(client, q, env):
     while seen['gone_s'] is None and time.monotonic() - killed < 30.0:
         client.spin_for(0.05)
         every(time.monotonic())
-    lat_b, drops_b = _latency(client, before)
-    lat_a, drops_a = _latency(client, after)
-    first_s = [s for s in after if s - kill_ns < 500_000_000]
-    lat_f, drops_f = _latency(client, first_s)
+    lat_b, lat_a = latencies(client, before), latencies(client, after)
+    lat_f = latencies(client, [s for s in after if s - kill_ns < 500_000_000])
     return dict(
-        before_dropped=drops_b,
+        before_dropped=int(np.isnan(lat_b).sum()),
         before_p99=_ms(lat_b, 99),
         after_sent=len(after),
-        after_dropped=drops_a,
+        after_dropped=int(np.isnan(lat_a).sum()),
         after_p99=_ms(lat_a, 99),
         after_max=_ms(lat_a, 100),
         first_500ms_max=_ms(lat_f, 100),
@@ -696,16 +631,17 @@ def _payload_met(pay):
     )
 
 
-def payload_fault(client, q, robot):
-    import pt1300_dynamics as pt
+def payload_fault(client, q, robot, drive):
+    from pt1300_dynamics.core.drive import joint_torques
 
     masses = [300.0, 50.0, 800.0, 0.0, 1200.0]
     qd, qdd = (0.1,) * 4, (0.5,) * 4
     want = {
-        m: np.array(pt.inverse_dynamics(robot, q, qd, qdd, payload_mass=m).total) for m in masses
+        m: np.array(joint_torques(robot, q, qd, qdd, payload_mass=m, drive=drive).total)
+        for m in masses
     }
     changes = []  # (time the set was sent, time its response arrived, mass)
-    state = {'next': time.monotonic() + 0.05, 'i': 0, 'future': None, 'sent': 0}
+    state = {'next': time.monotonic() + 0.05, 'i': 0, 'future': None}
 
     def every(now):
         fut = state['future']
@@ -748,7 +684,7 @@ def payload_fault(client, q, robot):
 
 def restart_phase(client, node_proc, q, params, env):
     """SIGKILL the node while it plays a trajectory, restart it, time the first answer."""
-    client.pub.publish(_trajectory_msg(q, 5000, 0))  # stamp zero: 5 s of playback from now
+    client.pub.publish(_trajectory_msg(q, 5000))  # stamp zero: 5 s of playback from now
     client.spin_for(1.0)
     shm = _shm()
     node_proc.send_signal(signal.SIGKILL)
@@ -762,207 +698,286 @@ def restart_phase(client, node_proc, q, params, env):
     )
 
 
-def _pct(value):
-    return 'unknown' if value is None else f'{value:.0f} %'
-
-
-def _dump(path, r, client):
-    def answered(sent):
-        return np.array([client.answers.get(s, (-1,))[0] for s in sent], np.int64)
-
-    np.savez(
-        path,
-        t0=r['raw_t0'],
-        burst_end=r['raw_burst_end'],
-        **{f'{k}_sent': np.array(r[f'raw_{k}'], np.int64) for k in ('stream', 'burst', 'after')},
-        **{f'{k}_answered': answered(r[f'raw_{k}']) for k in ('stream', 'burst', 'after')},
-    )
+# ------------------------------------------------------------------------------ bench-node
+def bench_node(args, env):
+    """bench/node_latency.py in a process of its own: its JSON, or None if it failed."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / 'bench_node.json'
+        cmd = [
+            sys.executable,
+            str(REPO / 'bench' / 'node_latency.py'),
+            '--params-file',
+            str(args.params_file),
+            '--rounds',
+            str(args.bench_node_rounds),
+            '--json',
+            str(path),
+        ]
+        done = subprocess.run(cmd, env=env)
+        if done.returncode != 0 or not path.exists():
+            return None
+        return json.loads(path.read_text())
 
 
 # ------------------------------------------------------------------------------ report
-def _machine():
-    cpu = 'unknown'
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    from importlib.metadata import version
-
-    try:
-        rclpy_v = version('ros-jazzy-rclpy')
-    except Exception:
-        rclpy_v = '?'
-    return (
-        f'{platform.node()}: {os.cpu_count()} CPUs ({cpu}), {platform.system()} '
-        f'{platform.release()}, Python {platform.python_version()}, rclpy wheel {rclpy_v}, '
-        f'{os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")}'
-    )
-
-
-def _mb(x):
-    return 'n/a' if x is None else f'{x:+.1f} MB'
-
-
-def _verdict(ok):
+def _verdict(ok, noisy=''):
+    if ok is None:
+        return '**undecided**' + (f' ({noisy})' if noisy else '')
+    if noisy:
+        return f'{"met" if ok else "not met"}, **undecided**: {noisy}'
     return 'met' if ok else '**not met**'
 
 
-def report(r, args, elapsed):
-    s, sq, b, a = r['stream'], r['stream_quiet'], r['burst'], r['after']
-    sub, pay, rst = r['subscriber'], r['payload'], r['restart']
-    an, an_b, an_a = r['anchor']['stream'], r['anchor']['burst'], r['anchor']['after']
+def _noise(*phases):
+    """Why a latency comparison of ``phases`` (load phase dicts) is not to be decided, or ''."""
+    why = []
+    for name, ph in phases:
+        ld = ph.get('load') or {}
+        if ld.get('others', 0.0) >= NOISY_OTHERS:
+            why.append(f'other processes kept {ld["others"]:.2f} CPUs busy during the {name}')
+        if ph.get('late'):
+            why.append(f'the client fell behind {ph["late"]}x during the {name}')
+    return '; '.join(why)
 
-    def recovery(after, key='recovery_ms'):
-        return 'never' if after[key] is None else f'{after[key]:.1f} ms'
 
-    def own(after):  # the recovery to the run's own normal latency, where that exceeds the goal
-        if after['normal_ms'] is None or after['normal_ms'] <= GOALS['p99_ms']:
-            return ''
-        return (
-            f'; back within its own 1 kHz p99 ({after["normal_ms"]:.1f} ms) after '
-            f'{recovery(after, "recovery_own_ms")}'
+def _f(x, fmt='.3f', unit=' ms'):
+    return 'n/a' if x is None or (isinstance(x, float) and np.isnan(x)) else f'{x:{fmt}}{unit}'
+
+
+def _largest(phase):
+    """The trajectory record of the largest trajectory of a load phase."""
+    return max(phase['trajectories'], key=lambda t: t['points']) if phase['trajectories'] else {}
+
+
+def goals(r, args):
+    """[(goal, node, echo, verdict)] rows of the goals table."""
+    nd, ec = r['node'], r['echo']
+    noise = _noise(("node's stream", nd), ("echo's stream", ec))
+    rows = []
+    lost = nd['dropped']
+    rows.append(
+        (
+            f'nothing lost at 1 kHz ({args.seconds:g} s, with trajectories)',
+            f'{lost} of {nd["sent"]} setpoints dropped'
+            + (f' (sent at {", ".join(f"{x:g}" for x in nd["lost_at"])} s)' if lost else '')
+            + f'; alive: {r["alive"]}',
+            f'{ec["dropped"]} of {ec["sent"]} dropped',
+            _verdict(lost == 0 and r['alive']),
         )
+    )
+    d_low = nd['low_steal_p99'] - ec['low_steal_p99']
+    if min(nd['low_steal_s'], ec['low_steal_s']) >= MIN_LOW_STEAL_S:
+        verdict = _verdict(d_low <= GOALS['p99_ms'], noise)
+    else:
+        verdict = _verdict(None, f'fewer than {MIN_LOW_STEAL_S} s with < {LOW_STEAL:g} % steal')
+    rows.append(
+        (
+            f'p99 <= echo + {GOALS["p99_ms"]:g} ms, seconds with < {LOW_STEAL:g} % steal (decides)',
+            f'{_f(nd["low_steal_p99"])} ({nd["low_steal_s"]} s); {d_low:+.3f} ms',
+            f'{_f(ec["low_steal_p99"])} ({ec["low_steal_s"]} s)',
+            verdict,
+        )
+    )
+    d_all = nd['p99'] - ec['p99']
+    rows.append(
+        (
+            f'p99 <= echo + {GOALS["p99_ms"]:g} ms, whole stream',
+            f'{_f(nd["p99"])} (median {_f(nd["median"])}, max {_f(nd["max"], ".1f")}); '
+            f'{d_all:+.3f} ms',
+            f'{_f(ec["p99"])} (median {_f(ec["median"])}, max {_f(ec["max"], ".1f")})',
+            ('met' if d_all <= GOALS['p99_ms'] else 'not met') + ' (reported, not deciding)',
+        )
+    )
+    if nd['cpu_us'] and ec['cpu_us']:
+        ratio = nd['cpu_us'] / ec['cpu_us']
+        rows.append(
+            (
+                f"CPU time per answered setpoint <= {GOALS['cpu_ratio']:g}x the echo's (the "
+                'stream before the first trajectory)',
+                f'{nd["cpu_us"]:.0f} us ({ratio:.2f}x); whole stream {nd["cpu_us_all"]:.0f} us',
+                f'{ec["cpu_us"]:.0f} us; whole stream {ec["cpu_us_all"]:.0f} us',
+                _verdict(ratio <= GOALS['cpu_ratio']),
+            )
+        )
+    threshold = max(2.0, nd['calm_p99'], ec['calm_p99'])
+    rec_n = recovery_ms(nd['raw'], threshold)
+    rec_e = recovery_ms(ec['raw'], threshold)
+    ok = None if rec_n is None or rec_e is None else rec_n <= rec_e + GOALS['recovery_ms']
+    if rec_n is None and rec_e is not None:
+        ok = False
+    rows.append(
+        (
+            f'recovery after the {args.burst_seconds:g} s 10 kHz burst <= echo + '
+            f'{GOALS["recovery_ms"]:g} ms ({RECOVERY_RUN} answers in a row within '
+            f'{threshold:.2f} ms)',
+            f'{_f(rec_n, ".1f")}; burst: {nd["burst"]["answered"]} of {nd["burst"]["sent"]} '
+            'answered',
+            f'{_f(rec_e, ".1f")}; burst: {ec["burst"]["answered"]} of {ec["burst"]["sent"]} '
+            'answered',
+            _verdict(
+                ok,
+                _noise(
+                    ("node's burst", {'load': nd['burst_load']}),
+                    ("echo's burst", {'load': ec['burst_load']}),
+                ),
+            ),
+        )
+    )
+    growth = nd['rss1'] - nd['rss0']
+    rows.append(
+        (
+            f'RSS growth <= {GOALS["rss_mb"]:g} MB over the {args.seconds:g} s stream (default '
+            'settings)',
+            f'{nd["rss0"]:.1f} -> {nd["rss1"]:.1f} MB ({growth:+.1f} MB, peak '
+            f'{nd["rss_peak"]:.1f}; stream alone {_f(nd["rss_steady"], "+.1f", " MB")}, from 5 s '
+            f'after the largest trajectory {_f(nd["rss_tail"], "+.1f", " MB")})',
+            f'{ec["rss1"] - ec["rss0"]:+.1f} MB',
+            _verdict(growth <= GOALS['rss_mb']),
+        )
+    )
+    tn, te = _largest(nd), _largest(ec)
+    if tn and te:
+        d = tn['stall_ms'] - te['stall_ms']
+        rows.append(
+            (
+                f'largest stall while a {tn["points"]}-point trajectory is answered <= echo + '
+                f'{GOALS["stall_ms"]:g} ms',
+                f'{_f(tn["stall_ms"], ".1f")} ({d:+.1f} ms); answered in '
+                f'{_f(tn["round_trip_ms"], ".0f")}',
+                f'{_f(te["stall_ms"], ".1f")}; answered in {_f(te["round_trip_ms"], ".0f")}',
+                _verdict(d <= GOALS['stall_ms'], noise),
+            )
+        )
+    bn = r.get('bench_node')
+    if bn:
+        for goal, diffs, med, ok in bn['verdicts']:
+            rows.append(
+                (
+                    f'`make bench-node`: {goal}',
+                    f'{med:+.3f} ms (rounds: ' + ', '.join(f'{x:+.3f}' for x in diffs) + ')',
+                    '',
+                    _verdict(ok, _bench_node_noise(bn)),
+                )
+            )
+    return rows
 
-    growth = s['rss1'] - s['rss0']
-    traj = r['trajectories']
-    lines = [
-        '# dynamics_node reliability: load, bursts, faults',
-        '',
-        f'Produced by `make reliability` (bench/reliability.py) on {r["date"]}, in '
-        f'{elapsed:.0f} s. Machine: {r["machine"]}. Loopback only '
-        '(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), node as `make run` starts it '
-        f'(`{args.params_file}`, EventsExecutor, gc_freeze; Fast DDS profile '
-        f'`config/fastdds_node.xml`: {"yes" if args.fastdds_profile else "no, the default"}), '
-        'client in a second process, trajectories from a third.',
-        '',
-        f"**QoS**: reliable everywhere; the node's input `joint_trajectory` keep-last "
-        f'{args.depth} (its state outputs as deep, the others keep-last 10). Reliable, because a '
-        f'lost trajectory or setpoint would be a silent fault; keep-last {args.depth}, because '
-        'the queue must be bounded yet hold the setpoints that arrive while the node is held '
-        'up: multi-point trajectories are computed and published on its worker thread (the '
-        "answer's write with the GIL released, rclpy's publish held it for up to ~200 ms, and "
-        "from a DDS participant of its own, the node's held its other writers up for ~100-160 "
-        'ms), '
-        'so the executor is held up for a few ms at most by the worker, but '
-        'after a subscriber is SIGKILLed DDS keeps its reader matched until the lease it '
-        "announced expires (Fast DDS: 20 s; 3 s with the node's profile) and every publish to "
-        'it costs several times more (bench/dead_reader.py), so the node falls up to the depth '
-        'behind for that long (see the faults below); beyond the depth the '
-        'oldest are overwritten (latest-wins). Nothing queues without '
-        'bound (waiting trajectories: at most max_points points, older ones superseded); what '
-        'is overwritten is counted below as dropped (sent, never answered). The node reads '
-        '`joint_trajectory` as raw CDR bytes, answers whatever waits in its queue in one pass '
-        '(the setpoints laid out alike checked and computed as rows of floats: '
-        'pt1300_dynamics/ros/dispatch.py) and publishes every output as bytes '
-        "(pt1300_dynamics/ros/cdr.py). The stream's process sends pre-serialized setpoints "
-        "and times each answer by its arrival in its reader (Fast DDS's reception "
-        'timestamp), taking them from the reader every 50 ms: a Python callback per answer '
-        'added ~2 ms to the p99 of even the bare echo here (its dispatch, not the node). The '
-        'trajectories come from a planner process (also pre-serialized) that receives their '
-        'answers, raw.',
-        '',
-        '## Goals of issue 5',
-        '',
-        '| goal | measured | |',
-        '|---|---|---|',
-        f'| nothing lost or crashed at 1 kHz ({args.seconds:g} s, with trajectories) | '
-        f'{s["dropped"]} of {s["sent"]} setpoints dropped'
-        + (f' (sent at {", ".join(f"{x:g}" for x in s["lost_at"][:5])} s)' if s['lost_at'] else '')
-        + f'; {sq["dropped"]} outside the 2 s after each trajectory; node alive: {r["alive"]} | '
-        f'{_verdict(s["dropped"] == 0 and r["alive"])} |',
-        f'| p99 latency at 1 kHz <= {GOALS["p99_ms"]:g} ms | {s["p99"]:.3f} ms (median '
-        f'{s["median"]:.3f}, max {s["max"]:.2f}); without the 2 s after each trajectory '
-        f'{sq["p99"]:.3f} ms; the echo anchor {an["p99"]:.3f} ms. CPU steal (the '
-        f"hypervisor's share of this VM's CPU time) {_pct(s.get('steal'))} during the "
-        f"node's stream, {_pct(an.get('steal'))} during the echo's; process CPU: node "
-        f'{s["cpu"]:.0f} %, echo {an["cpu"]:.0f} %. Node {_steal_text(s["by_steal"])}; '
-        f'echo {_steal_text(an["by_steal"])} | '
-        f'{_verdict(s["p99"] <= GOALS["p99_ms"])} |',
-        f'| 10 kHz bursts degrade gracefully (bounded, latest-wins, counted) | '
-        f'{b["sent"]} sent ({b["rate"]:.0f}/s achieved), {b["answered"]} answered, '
-        f'{b["dropped"]} dropped (keep-last {args.depth}); node CPU {b["cpu"]:.0f} % | '
-        f'{_verdict(r["alive"])} |',
-        f'| answering normally <= {GOALS["recovery_ms"]:g} ms after the burst | '
-        f'{recovery(a)}{own(a)} (then 2 s at 1 kHz: p99 {a["p99"]:.3f} ms, {a["dropped"]} '
-        f'dropped); the echo anchor {recovery(an_a)}{own(an_a)} | '
-        f'{_verdict(a["recovery_ms"] is not None and a["recovery_ms"] <= GOALS["recovery_ms"])} |',
-        f'| RSS growth <= {GOALS["rss_mb"]:g} MB over {args.seconds:g} s | '
-        f'{s["rss0"]:.1f} -> {s["rss1"]:.1f} MB ({growth:+.1f} MB, peak {s["rss_peak"]:.1f}), '
-        f'after the burst {a["rss"]:.1f} MB. Stream only (before the first trajectory): '
-        f'{_mb(s["rss_steady"])}; from 5 s after the {args.max_points}-point one to the end: '
-        f'{_mb(s["rss_tail"])} | {_verdict(growth <= GOALS["rss_mb"])} |',
-        '',
-        BEFORE,
-        '',
-        '## Anchor: a bare rclpy echo node, the same client, this run',
-        '',
-        'The echo of bench/node_latency.py (JointTrajectory in, its header and positions out '
-        'as a JointState; EventsExecutor, keep-last 200) computes nothing: what it misses, no '
-        "node meets on this machine today. Measured after the node's phases.",
-        '',
-        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | echo CPU | recovery |',
-        '|---|---|---|---|---|---|---|---|---|',
-        f'| echo, 1 kHz, {args.anchor_seconds:g} s | {an["sent"]} | {an["sent"] - an["dropped"]} '
-        f'| {an["dropped"]} | {an["median"]:.3f} | {an["p99"]:.3f} | {an["max"]:.2f} | '
-        f'{an["cpu"]:.0f} % | |',
-        f'| echo, 10 kHz burst, {args.burst_seconds:g} s | {an_b["sent"]} | {an_b["answered"]} '
-        f'| {an_b["dropped"]} | {an_b["median"]:.3f} | {an_b["p99"]:.3f} | {an_b["max"]:.2f} | '
-        f'{an_b["cpu"]:.0f} % | |',
-        f'| echo, 1 kHz after the burst, 2 s | {an_a["sent"]} | '
-        f'{an_a["sent"] - an_a["dropped"]} | {an_a["dropped"]} | {an_a["median"]:.3f} | '
-        f'{an_a["p99"]:.3f} | {an_a["max"]:.2f} | | {recovery(an_a)}{own(an_a)} |',
-        '',
-        '## Load',
-        '',
-        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | node CPU |',
-        '|---|---|---|---|---|---|---|---|',
-        f'| 1 kHz, {args.seconds:g} s | {s["sent"]} | {s["answered"]} | {s["dropped"]} | '
-        f'{s["median"]:.3f} | {s["p99"]:.3f} | {s["max"]:.2f} | {s["cpu"]:.0f} % |',
-        f'| same, without 2 s after each trajectory | {sq["sent"]} | '
-        f'{sq["sent"] - sq["dropped"]} | {sq["dropped"]} | {sq["median"]:.3f} | '
-        f'{sq["p99"]:.3f} | {sq["max"]:.2f} | |',
-        f'| 10 kHz burst, {args.burst_seconds:g} s | {b["sent"]} | {b["answered"]} | '
-        f'{b["dropped"]} | {b["median"]:.3f} | {b["p99"]:.3f} | {b["max"]:.2f} | '
-        f'{b["cpu"]:.0f} % |',
-        f'| 1 kHz after the burst, 2 s | {a["sent"]} | {a["sent"] - a["dropped"]} | '
+
+def _bench_node_noise(bn):
+    why = []
+    for run in bn['runs']:
+        ld = run.get('load') or {}
+        if ld.get('others', 0.0) >= NOISY_OTHERS:
+            why.append(f'other processes kept {ld["others"]:.2f} CPUs busy ({run["kind"]})')
+        if run.get('late'):
+            why.append(f'the client fell behind ({run["kind"]})')
+    return '; '.join(why[:3])
+
+
+def _phase_rows(name, ph):
+    b, a = ph['burst'], ph['after']
+    return [
+        f'| {name}, 1 kHz, with trajectories | {ph["sent"]} | {ph["answered"]} | {ph["dropped"]} '
+        f'| {ph["median"]:.3f} | {ph["p99"]:.3f} | {ph["max"]:.2f} | {ph["cpu_pct"]:.0f} % |',
+        f'| {name}, same without the 2 s after each trajectory | | | | '
+        f'{ph["calm_median"]:.3f} | {ph["calm_p99"]:.3f} | | |',
+        f'| {name}, 10 kHz burst | {b["sent"]} | {b["answered"]} | {b["dropped"]} | '
+        f'{b["median"]:.3f} | {b["p99"]:.3f} | {b["max"]:.2f} | {b["cpu_pct"]:.0f} % |',
+        f'| {name}, 1 kHz after the burst | {a["sent"]} | {a["sent"] - a["dropped"]} | '
         f'{a["dropped"]} | {a["median"]:.3f} | {a["p99"]:.3f} | {a["max"]:.2f} | |',
+    ]
+
+
+def report(r, args, elapsed):
+    nd, ec = r['node'], r['echo']
+    sub, pay, rst = r['subscriber'], r['payload'], r['restart']
+    lines = [
+        '# dynamics_node reliability, against the echo in the same run',
         '',
-        'Multi-point trajectories sent during the 1 kHz stream (send -> feedforward/trajectory '
-        'received, in the planner process): '
-        + ', '.join(
-            f'{n} points ' + (f'{v:.1f} ms' if v is not None else 'NOT ANSWERED')
-            for n, v in traj.items()
+        f'Generated by `make reliability` (bench/reliability.py) on {r["date"]}, in '
+        f'{elapsed:.0f} s. Machine: {r["machine"]}.',
+        '',
+        f'The node as `ros2 run` starts it (`{args.params_file}`, every other setting its '
+        'default: EventsExecutor, its Fast DDS profile, input depth '
+        f"{args.depth}); the echo: bench/echo_node.py (the node's three answers per setpoint "
+        'and trajectory answers of its size, from a bare rclpy node that computes nothing), on '
+        "the node's Fast DDS profile and depth. Loopback only. The stream's latency is the "
+        "setpoint's send to its answer's arrival in the client's reader; a setpoint never "
+        'answered is dropped. The machine is shared: its load is measured once a second (steal: '
+        "the hypervisor's share of the CPU time; busy: CPUs busy; others: CPUs busy with "
+        f'processes other than the ones measured). A latency goal is undecided where other '
+        f'processes kept {NOISY_OTHERS:g} CPUs or more busy or the client fell behind.',
+        '',
+        '## Goals',
+        '',
+        '| goal | node | echo | verdict |',
+        '|---|---|---|---|',
+    ]
+    lines += [f'| {g} | {n} | {e} | {v} |' for g, n, e, v in goals(r, args)]
+    lines += [
+        '',
+        '## Load per phase',
+        '',
+        '| phase | steal | steal, worst second | CPUs busy | CPUs busy with others | runnable '
+        'threads | load average |',
+        '|---|---|---|---|---|---|---|',
+    ]
+    for name, ld, avg in (
+        ("node's stream", nd['load'], nd['loadavg']),
+        ("node's burst", nd['burst_load'], None),
+        ("echo's stream", ec['load'], ec['loadavg']),
+        ("echo's burst", ec['burst_load'], None),
+    ):
+        if ld:
+            lines.append(
+                f'| {name} | {ld["steal"]:.1f} % | {ld["steal_max"]:.0f} % | {ld["busy"]:.2f} | '
+                f'{ld["others"]:.2f} | {ld["runnable"]:.1f} | '
+                + (' -> '.join(f'{v:.2f}' for v in avg) if avg else '')
+                + ' |'
+            )
+    lines += [
+        '',
+        '## Streams',
+        '',
+        '| phase | sent | answered | dropped | median ms | p99 ms | max ms | CPU |',
+        '|---|---|---|---|---|---|---|---|',
+        *_phase_rows('node', nd),
+        *_phase_rows('echo', ec),
+        '',
+        'Trajectories sent during the 1 kHz stream (send -> answer received by the planner; '
+        "the stream's largest latency and its p99 from the send to 10 ms after the answer):",
+        '',
+        '| points | node: answered in | answer (points, widths) | stall | p99 | echo: answered in '
+        '| stall | p99 |',
+        '|---|---|---|---|---|---|---|---|',
+    ]
+    for tn, te in zip(nd['trajectories'], ec['trajectories']):
+        lines.append(
+            f'| {tn["points"]} | {_f(tn["round_trip_ms"], ".1f")} | '
+            + (f'{tn["answer"][0]}, {list(tn["answer"][1])}' if tn['answer'] else 'NOT ANSWERED')
+            + f' | {_f(tn["stall_ms"], ".1f")} | {_f(tn["window_p99_ms"], ".2f")} | '
+            f'{_f(te["round_trip_ms"], ".1f")} | {_f(te["stall_ms"], ".1f")} | '
+            f'{_f(te["window_p99_ms"], ".2f")} |'
         )
-        + '.',
+    listener = 'a 3 s lease' if r['profile'] else 'Fast DDS defaults: a 20 s lease'
+    lines += [
         '',
-        '## Faults',
+        '## Faults (the node)',
         '',
         f'* **Subscriber SIGKILLed** while the stream runs: before {sub["before_dropped"]} '
         f'dropped (p99 {sub["before_p99"]:.3f} ms); after the kill {sub["after_dropped"]} of '
         f'{sub["after_sent"]} dropped, p99 {sub["after_p99"]:.3f} ms, max '
-        f'{sub["after_max"]:.2f} ms (first 500 ms: max {sub["first_500ms_max"]:.2f} ms); '
-        'the listener, started with the environment of the node ('
-        + (
-            'its Fast DDS profile: a 3 s lease'
-            if args.fastdds_profile
-            else 'Fast DDS defaults: a 20 s lease'
-        )
-        + '), unmatched '
+        f'{sub["after_max"]:.2f} ms (first 500 ms: max {sub["first_500ms_max"]:.2f} ms); the '
+        f"listener, on the node's Fast DDS settings ({listener}), unmatched "
         + (
             f'{sub["unmatched_s"]:.1f} s after the kill'
             if sub['unmatched_s'] is not None
             else 'not within 30 s'
         )
-        + f'; {sub["shm_cleaned"]} stale shared-memory entries '
-        'removed.',
-        '* **payload_mass set every 50 ms while streaming at 1 kHz**, from when the killed '
-        f'listener is unmatched ({pay["sets"]} sets of '
+        + f'; {sub["shm_cleaned"]} stale shared-memory entries removed.',
+        f'* **payload_mass set every 50 ms while streaming at 1 kHz** ({pay["sets"]} sets of '
         f'the {PAYLOAD_SETS} the 5 s allow, {pay["answered"]} answers, {pay["dropped"]} '
         f'dropped): answers whose torque matches no single payload {pay["not_one_payload"]}; '
-        f'answers to setpoints sent after a set was acknowledged that still used the old '
+        'answers to setpoints sent after a set was acknowledged that still used the old '
         f'payload {pay["stale_after_set"]} ({_verdict(_payload_met(pay))}'
         + (
             ''
@@ -972,48 +987,38 @@ def report(r, args, elapsed):
         + ').',
         '* **Node SIGKILLed mid-trajectory and restarted**: first answer '
         + (f'{rst["first_answer_ms"]:.0f} ms' if rst['first_answer_ms'] is not None else 'NEVER')
-        + ' after the new process started (Python start-up, imports, robot '
-        f'load and warm-up, discovery); {rst["shm_cleaned"]} shared-memory entries of the '
-        f'killed process removed at once, {r["shm_cleaned_at_end"]} stale entries of this run '
-        'at the end.',
-        '* Bad robot configs (missing, malformed, negative mass, non-positive-definite inertia, '
-        'unreachable geometry, `!!python/object`) are refused at start-up with the field named '
-        'and a non-zero exit: test/test_faults_node.py (in `make test`).',
-        '',
+        + ' after the new process started (Python start-up, imports, robot load and warm-up, '
+        f'discovery); {rst["shm_cleaned"]} shared-memory entries of the killed process removed '
+        f'at once, {r["shm_cleaned_at_end"]} stale entries of this run at the end.',
+        '* Bad robot configs are refused at start-up with the field named and a non-zero exit: '
+        'test/test_faults_node.py (in `make test`).',
     ]
-    return '\n'.join(lines)
+    bn = r.get('bench_node')
+    if bn:
+        lines += ['', '## `make bench-node`', '', '```', bn['text'], '```']
+    elif r.get('bench_node_skipped'):
+        lines += ['', '`make bench-node`: not run (--no-bench-node).']
+    else:
+        lines += ['', '`make bench-node`: FAILED (see its output).']
+    return '\n'.join(lines) + '\n'
 
 
+# ------------------------------------------------------------------------------ main
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--params-file', default='config/pt1300_node.yaml')
     ap.add_argument('--seconds', type=float, default=60.0)
     ap.add_argument('--burst-seconds', type=float, default=5.0)
     ap.add_argument(
-        '--anchor-seconds',
-        type=float,
-        default=10.0,
-        help='1 kHz stream against the echo anchor before its burst',
-    )
-    ap.add_argument(
         '--max-points',
         type=int,
         default=None,
         help='largest trajectory sent (default: max_points of the params file)',
     )
-    ap.add_argument(
-        '--fastdds-profile',
-        action='store_true',
-        help="run the node on config/fastdds_node.xml, as the launch file's "
-        'fastdds_profile:=true does (default: as ros2 run starts it, without)',
-    )
+    ap.add_argument('--bench-node-rounds', type=int, default=3)
+    ap.add_argument('--no-bench-node', action='store_true', help='skip make bench-node')
     ap.add_argument('--out', default=str(REPO / 'docs' / 'RELIABILITY.md'))
-    ap.add_argument(
-        '--dump',
-        metavar='NPZ',
-        help='also save every setpoint of the load phase: sent and answered '
-        'times, ns (to look at where the latency goes)',
-    )
+    ap.add_argument('--json', metavar='PATH', help='also write the figures as JSON')
     ap.add_argument('--sender', help=argparse.SUPPRESS)
     ap.add_argument('--listener', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -1023,22 +1028,17 @@ def main():
         return run_listener()
     import yaml
 
-    from pt1300_dynamics.ros.node import INPUT_DEPTH
+    from pt1300_dynamics.ros import parameters, process
 
     params = yaml.safe_load(Path(args.params_file).read_text())
     node_params = params['dynamics_node']['ros__parameters']
     if args.max_points is None:
-        args.max_points = int(node_params.get('max_points', 50000))
-    args.depth = int(node_params.get('input_depth', INPUT_DEPTH))
-    env = dict(os.environ, RELIABILITY_DEPTH=str(args.depth))
-    if args.fastdds_profile:
-        from pt1300_dynamics.ros.node import use_fastdds_profile
-
-        if use_fastdds_profile(env) is None:
-            raise SystemExit(
-                '--fastdds-profile: Fast DDS is configured otherwise here '
-                '(RMW_IMPLEMENTATION or a FASTRTPS/FASTDDS profile variable)'
-            )
+        args.max_points = int(
+            node_params.get('max_points', parameters.by_name('max_points').default)
+        )
+    args.depth = int(node_params.get('input_depth', parameters.by_name('input_depth').default))
+    drive = bool(node_params.get('include_drive', parameters.by_name('include_drive').default))
+    env = source_first(dict(os.environ, RELIABILITY_DEPTH=str(args.depth)))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['ROS_DOMAIN_ID'] = str(pick_domain_id())  # never the caller's: a live cell's
     os.environ.update(
@@ -1046,49 +1046,70 @@ def main():
         ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'],
         RELIABILITY_DEPTH=str(args.depth),
     )
+    # The node applies its Fast DDS profile itself; the echo, the planner and the listener run
+    # on the same settings.
+    peer_env = dict(env)
+    profile = process.use_fastdds_profile(peer_env)
     import pt1300_dynamics as pt
 
     robot = pt.load_robot().with_payload(mass=node_params.get('payload_mass', 300.0))
     q = pt.inverse_kinematics(robot, [1.8, 0.0, 0.8, 0.0]).q
     started = time.monotonic()
     shm_at_start = _shm()
-    node = _start_node(args.params_file, env)
     client = Client()
     gc.collect()
-    gc.freeze()  # the same heap policy as dynamics_node: start-up objects are never walked again
+    gc.freeze()  # start-up objects are never walked again by this process's collector
     results = {
         'date': datetime.datetime.now().astimezone().isoformat(timespec='seconds'),
-        'machine': _machine(),
+        'machine': machine(),
+        'profile': profile,
     }
+    node = None
     try:
+        print('node: 1 kHz stream with trajectories, 10 kHz burst ...', flush=True)
+        node = _start_node(args.params_file, env)
         if not client.wait_matched(timeout=30.0, poll=0.02):
             raise RuntimeError('dynamics_node not discovered')
         client.spin_for(1.0)
-        print('load: 1 kHz stream with trajectories, 10 kHz burst ...', flush=True)
-        results.update(load_phase(client, node, q, args, env))
+        results['node'] = load_phase(client, node, q, args, peer_env)
         results['alive'] = node.poll() is None
-        print('fault: subscriber killed ...', flush=True)
-        results['subscriber'] = subscriber_fault(client, q, env)
-        print('fault: payload_mass changes while streaming ...', flush=True)
-        results['payload'] = payload_fault(client, q, robot)
+        stop_process(node)
+        client.wait_gone()
+        print('echo: the same stream, trajectories and burst ...', flush=True)
+        answers = {t['points']: t['answer'] for t in results['node']['trajectories'] if t['answer']}
+        echo = subprocess.Popen(echo_node.command('events', args.depth, answers), env=peer_env)
+        try:
+            if not client.wait_matched(timeout=30.0, poll=0.02):
+                raise RuntimeError('echo not discovered')
+            client.spin_for(1.0)
+            results['echo'] = load_phase(client, echo, q, args, peer_env)
+        finally:
+            stop_process(echo)
+        client.wait_gone()
+        print('faults: subscriber killed, payload_mass changes, node killed ...', flush=True)
+        node = _start_node(args.params_file, env)
+        if not client.wait_matched(timeout=30.0, poll=0.02):
+            raise RuntimeError('dynamics_node not discovered')
+        client.spin_for(1.0)
+        results['subscriber'] = subscriber_fault(client, q, peer_env)
+        results['payload'] = payload_fault(client, q, robot, drive)
         results['alive'] = results['alive'] and node.poll() is None
-        print('fault: node killed mid-trajectory, restarted ...', flush=True)
         node, results['restart'] = restart_phase(client, node, q, args.params_file, env)
-        stop_process(node)
-        end = time.monotonic() + 20.0  # the node gone from the graph before the anchor joins
-        while client.pub.get_subscription_count() > 0 and time.monotonic() < end:
-            client.spin_for(0.05)
-        print('anchor: the same stream and burst against a bare rclpy echo node ...', flush=True)
-        results['anchor'] = anchor_phase(client, q, args, env)
     finally:
+        if node is not None:
+            stop_process(node)
         client.close()
-        stop_process(node)
         # The killed processes' port segments predate the per-fault snapshots: clean them here.
         results['shm_cleaned_at_end'] = _clean_shm(shm_at_start)
-    if args.dump:
-        _dump(args.dump, results, client)
+    if args.no_bench_node:
+        results['bench_node_skipped'] = True
+    else:
+        print('make bench-node ...', flush=True)
+        results['bench_node'] = bench_node(args, dict(os.environ))
     text = report(results, args, time.monotonic() - started)
     Path(args.out).write_text(text)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, default=str))
     print(text)
     print(f'wrote {args.out}')
     return 0

@@ -1,8 +1,10 @@
-"""The benchmarks' answer timing (bench/spin_client.ArrivalRecorder), checked on real rclpy.
+"""The benchmarks' own parts, checked: answer timing on real rclpy, the echo, the load, the
+recovery, and the switches that turn the node's process workarounds off.
 
 make reliability and make bench-node time each answer by its arrival in the client's reader
 (Fast DDS's reception timestamp) rather than by a Python callback per message: the latency
 goals depend on that timestamp being the arrival, on this machine's clock, of each message.
+The echo must answer with the node's sizes, and a workaround switched off must be off.
 """
 
 import sys
@@ -12,6 +14,7 @@ from pathlib import Path
 from ros_fixtures import DOMAIN_ID, requires_ros
 
 pytestmark = requires_ros
+REPO = Path(__file__).resolve().parents[1]
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
 
@@ -58,3 +61,114 @@ def test_arrival_recorder_times_each_answer_by_its_arrival():
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_the_echo_reads_a_trajectorys_point_count_as_the_codec_does():
+    import numpy as np
+    from echo_node import point_count
+
+    from pt1300_dynamics.io import cdr
+
+    for n in (1, 2, 5, 1000):
+        for frame_id in ('', 'a', 'abc', 'base_link'):
+            for names in (['j1'], ['joint_1', 'j2', 'joint_three']):
+                k = len(names)
+                data = cdr.build_joint_trajectory(
+                    1, 2, frame_id, names, np.zeros(n, int), np.zeros(n, int),
+                    np.zeros((n, k)), np.zeros((n, 0)), np.zeros((n, k)), np.zeros((n, 0)),
+                )  # fmt: skip
+                assert point_count(data) == n == len(cdr.parse_joint_trajectory(data))
+
+
+def test_the_echos_trajectory_answer_has_the_size_it_is_given():
+    from echo_node import answer_template
+
+    from pt1300_dynamics.io import cdr
+
+    parsed = cdr.parse_joint_trajectory(answer_template(7, (4, 4, 0, 4), ['a', 'b', 'c', 'd']))
+    assert len(parsed) == 7 and tuple(parsed.widths) == (4, 4, 0, 4)
+    assert not parsed.field('positions').any() and not parsed.field('effort').any()
+
+
+def test_machine_load_is_the_share_of_the_ticks_between_samples():
+    import os
+
+    from spin_client import MachineLoad
+
+    load = MachineLoad()
+    # user nice system idle iowait irq softirq steal; one second apart
+    load.samples = [
+        (0, [0, 0, 0, 0, 0, 0, 0, 0], 1, []),
+        (1_000_000_000, [50, 0, 10, 30, 0, 0, 0, 10], 3, []),
+    ]
+    (row,) = load.seconds()
+    assert row[2] == 10.0  # steal %
+    assert abs(row[3] - os.cpu_count() * 0.6) < 1e-12  # busy: not idle, iowait or steal
+    assert row[5] == 3
+    summary = load.summary()
+    assert summary['steal'] == summary['steal_max'] == 10.0 and summary['seconds'] == 1
+
+
+def test_recovery_starts_at_the_first_of_the_answers_in_a_row_within_the_threshold():
+    import math
+
+    from reliability import recovery_ms
+
+    after = [1_000_000 * (i + 1) for i in range(40)]  # sent 1, 2, ... ms after the burst
+    lat = [50.0 - i for i in range(10)] + [1.0] * 5 + [math.nan] + [1.0] * 24
+    raw = dict(after=after, after_lat=lat, burst_end=0)
+    assert recovery_ms(raw, 2.0, run=20) == 17.0  # the dropped one at 16 ms breaks a run
+    assert recovery_ms(raw, 100.0, run=10) == 1.0  # the backlog's answers within this one
+    assert recovery_ms(raw, 0.5, run=20) is None
+
+
+def _active(names):
+    import os
+    import subprocess
+
+    env = dict(os.environ, PT1300_WORKAROUNDS_OFF=names)
+    code = (
+        'from pt1300_dynamics.ros import process; '
+        'print(",".join(n for n in process.WORKAROUNDS if not process.active(n)))'
+    )
+    return subprocess.run(
+        [sys.executable, '-c', code], env=env, capture_output=True, text=True, cwd=REPO
+    )
+
+
+def test_workarounds_are_turned_off_by_name_and_an_unknown_name_is_refused():
+    out = _active(' gc_freeze, take_queued')
+    assert out.returncode == 0 and out.stdout.split() == ['gc_freeze,take_queued']
+    assert _active('').stdout.split() == []
+    bad = _active('gc_freeze,no_such_thing')
+    assert bad.returncode != 0 and 'no_such_thing' in bad.stderr
+
+
+def test_the_state_answers_as_message_objects_equal_the_packed_bytes(ros_workspace):
+    from geometry_msgs.msg import PoseStamped
+    from pt1300_dynamics.msg import EffortComponents
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    import pt1300_dynamics as pt
+    from pt1300_dynamics.control.server import StateAnswer
+    from pt1300_dynamics.core.drive import joint_torque_rows
+    from pt1300_dynamics.core.kinematics import forward_kinematics
+    from pt1300_dynamics.ros.outputs import NodeOutputs, StateMessages
+
+    robot = pt.load_robot()
+    names = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
+    q = [[0.1, 0.2, -0.3, 0.4], [0.2, 0.1, -0.2, 0.5]]
+    qd, qdd = [[0.1] * 4, [-0.2] * 4], [[0.5] * 4, [-0.5] * 4]
+    torques = joint_torque_rows(robot, q, qd, qdd, drive=True)
+    answer = StateAnswer([5_000_000_001, 7_123_456_789], 'in', q, qd, torques)
+    x = forward_kinematics(robot, q).tolist()
+    sec, nanosec = [5, 7], [1, 123_456_789]
+    packed = StateMessages(names).answers(sec, nanosec, 'in', 'base_link', q, qd, torques, x)
+    outputs = object.__new__(NodeOutputs)  # only the two attributes the object path reads
+    outputs._names, outputs.pose_frame_id = names, 'base_link'
+    objects = outputs._objects(sec, nanosec, answer, x)
+    for kind, as_bytes, as_objects in zip(
+        (JointState, EffortComponents, PoseStamped), packed, objects
+    ):
+        assert [deserialize_message(b, kind) for b in as_bytes] == as_objects
