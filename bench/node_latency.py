@@ -56,6 +56,8 @@ QOS_DEPTH = 10
 INPUT_DEPTH = {'events': 200, 'single_threaded': 10}
 GOAL_ECHO_MS = 0.3  # node median - echo median
 GOAL_DRIVE_MS = 0.05  # node (include_drive) median - node (no drive) median
+# Other processes keeping this many CPUs busy on average in a run make the goals undecided.
+NOISY_OTHERS = 0.5
 NAMES = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
 
 
@@ -328,6 +330,22 @@ def verdicts(runs, executor='events'):
     return out
 
 
+def noise(runs, executor='events'):
+    """Why the goals of ``executor``'s runs are not to be decided here, or ''."""
+    why = []
+    for r in runs:
+        if r['executor'] != executor:
+            continue
+        others = (r['load'] or {}).get('others', 0.0)
+        if others >= NOISY_OTHERS:
+            why.append(f'other processes kept {others:.2f} CPUs busy ({r["kind"]})')
+        if r['late']:
+            why.append(f'the client fell behind {r["late"]}x ({r["kind"]})')
+        if r['kind'] == 'echo' and r['drops']:
+            why.append(f'the echo dropped {r["drops"]} setpoints')
+    return '; '.join(why)
+
+
 def report(runs, args, elapsed):
     lines = [
         f'one-point round trip at {args.rate:g} Hz for {args.seconds:g} s per run, '
@@ -357,12 +375,16 @@ def report(runs, args, elapsed):
         '',
     ]
     for executor in args.executors.split(','):
+        why = noise(runs, executor)
         for goal, d, med, ok in verdicts(runs, executor):
             lines.append(
                 f'{executor}: {goal}: {med:+.3f} ms (rounds: '
                 + ', '.join(f'{x:+.3f}' for x in d)
                 + f') -- {"met" if ok else "NOT MET"}'
+                + (' -- UNDECIDED, the machine was too loaded' if why else '')
             )
+        if why:
+            lines.append(f'  ({why})')
     for r in runs:
         if r['kind'] != 'echo' and r['round'] == 0:
             lines.append(
@@ -403,7 +425,12 @@ def main():
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(
-                dict(runs=runs, verdicts=[list(v) for v in verdicts(runs)], text=text),
+                dict(
+                    runs=runs,
+                    verdicts=[list(v) for v in verdicts(runs)],
+                    noise=noise(runs),
+                    text=text,
+                ),
                 f,
                 default=str,
             )

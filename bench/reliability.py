@@ -728,8 +728,12 @@ def _verdict(ok, noisy=''):
     return 'met' if ok else '**not met**'
 
 
-def _noise(*phases):
-    """Why a latency comparison of ``phases`` (load phase dicts) is not to be decided, or ''."""
+def _noise(*phases, echo=None):
+    """Why a comparison of ``phases`` [(name, load phase dict)] is not to be decided, or ''.
+
+    The machine decided it where other processes kept :data:`NOISY_OTHERS` CPUs busy, the
+    client fell behind, or ``echo`` (the echo's phase), computing nothing, dropped setpoints.
+    """
     why = []
     for name, ph in phases:
         ld = ph.get('load') or {}
@@ -737,6 +741,8 @@ def _noise(*phases):
             why.append(f'other processes kept {ld["others"]:.2f} CPUs busy during the {name}')
         if ph.get('late'):
             why.append(f'the client fell behind {ph["late"]}x during the {name}')
+    if echo is not None and echo.get('dropped'):
+        why.append(f'the echo dropped {echo["dropped"]} of {echo["sent"]} setpoints')
     return '; '.join(why)
 
 
@@ -752,7 +758,7 @@ def _largest(phase):
 def goals(r, args):
     """[(goal, node, echo, verdict)] rows of the goals table."""
     nd, ec = r['node'], r['echo']
-    noise = _noise(("node's stream", nd), ("echo's stream", ec))
+    noise = _noise(("node's stream", nd), ("echo's stream", ec), echo=ec)
     rows = []
     lost = nd['dropped']
     rows.append(
@@ -762,7 +768,7 @@ def goals(r, args):
             + (f' (sent at {", ".join(f"{x:g}" for x in nd["lost_at"])} s)' if lost else '')
             + f'; alive: {r["alive"]}',
             f'{ec["dropped"]} of {ec["sent"]} dropped',
-            _verdict(lost == 0 and r['alive']),
+            _verdict(lost == 0 and r['alive'], noise),
         )
     )
     d_low = nd['low_steal_p99'] - ec['low_steal_p99']
@@ -796,7 +802,7 @@ def goals(r, args):
                 'stream before the first trajectory)',
                 f'{nd["cpu_us"]:.0f} us ({ratio:.2f}x); whole stream {nd["cpu_us_all"]:.0f} us',
                 f'{ec["cpu_us"]:.0f} us; whole stream {ec["cpu_us_all"]:.0f} us',
-                _verdict(ratio <= GOALS['cpu_ratio']),
+                _verdict(ratio <= GOALS['cpu_ratio'], noise),
             )
         )
     threshold = max(2.0, nd['calm_p99'], ec['calm_p99'])
@@ -819,6 +825,7 @@ def goals(r, args):
                 _noise(
                     ("node's burst", {'load': nd['burst_load']}),
                     ("echo's burst", {'load': ec['burst_load']}),
+                    echo=ec,
                 ),
             ),
         )
@@ -832,7 +839,7 @@ def goals(r, args):
             f'{nd["rss_peak"]:.1f}; stream alone {_f(nd["rss_steady"], "+.1f", " MB")}, from 5 s '
             f'after the largest trajectory {_f(nd["rss_tail"], "+.1f", " MB")})',
             f'{ec["rss1"] - ec["rss0"]:+.1f} MB',
-            _verdict(growth <= GOALS['rss_mb']),
+            _verdict(growth <= GOALS['rss_mb'], noise),
         )
     )
     tn, te = _largest(nd), _largest(ec)
@@ -856,21 +863,10 @@ def goals(r, args):
                     f'`make bench-node`: {goal}',
                     f'{med:+.3f} ms (rounds: ' + ', '.join(f'{x:+.3f}' for x in diffs) + ')',
                     '',
-                    _verdict(ok, _bench_node_noise(bn)),
+                    _verdict(ok, bn['noise']),
                 )
             )
     return rows
-
-
-def _bench_node_noise(bn):
-    why = []
-    for run in bn['runs']:
-        ld = run.get('load') or {}
-        if ld.get('others', 0.0) >= NOISY_OTHERS:
-            why.append(f'other processes kept {ld["others"]:.2f} CPUs busy ({run["kind"]})')
-        if run.get('late'):
-            why.append(f'the client fell behind ({run["kind"]})')
-    return '; '.join(why[:3])
 
 
 def _phase_rows(name, ph):
@@ -904,8 +900,9 @@ def report(r, args, elapsed):
         "setpoint's send to its answer's arrival in the client's reader; a setpoint never "
         'answered is dropped. The machine is shared: its load is measured once a second (steal: '
         "the hypervisor's share of the CPU time; busy: CPUs busy; others: CPUs busy with "
-        f'processes other than the ones measured). A latency goal is undecided where other '
-        f'processes kept {NOISY_OTHERS:g} CPUs or more busy or the client fell behind.',
+        f'processes other than the ones measured). A goal is undecided where the machine decided '
+        f'it: other processes kept {NOISY_OTHERS:g} CPUs or more busy, the client fell behind, or '
+        'the echo, computing nothing, dropped setpoints.',
         '',
         '## Goals',
         '',

@@ -4,7 +4,7 @@
 # `colcon build` there. Not in the repository root itself: the venv lives inside it, and CMake
 # refuses to export the generated Python target with the venv's numpy include dir "prefixed in
 # the source directory". Adds its stamps to SETUP; defines run, demo-ros, bench-node,
-# reliability. See docs/NODE.md and docs/RELIABILITY.md.
+# reliability, bench-workarounds. See docs/NODE.md, docs/RELIABILITY.md, docs/WORKAROUNDS.md.
 ROS_VENV := $(abspath $(VENV))
 ROS_WS := build/ws
 # Everything the colcon build installs: a change re-runs it (incremental, ~10 s).
@@ -31,7 +31,7 @@ $(STAMPS)/ros: $(STAMPS)/ros-deps $(ROS_SOURCES) cmake/drop_missing_include_dirs
 
 SETUP += $(STAMPS)/ros-deps
 
-.PHONY: run demo-ros bench-node bench-dead-reader reliability
+.PHONY: run demo-ros bench-node bench-dead-reader reliability bench-workarounds
 # As `ros2 run pt1300_dynamics dynamics_node` runs it: the installed executable.
 run: $(STAMPS)/core $(STAMPS)/ros ## build the ROS package and start the node
 	$(ROS_ENV) && exec $(ROS_WS)/install/pt1300_dynamics/lib/pt1300_dynamics/dynamics_node \
@@ -40,14 +40,19 @@ run: $(STAMPS)/core $(STAMPS)/ros ## build the ROS package and start the node
 demo-ros: $(STAMPS)/core $(STAMPS)/ros ## the paper's move through the node over ROS, under out/
 	$(ROS_ENV) && $(PY) -m pt1300_dynamics.ros.demo --params-file $(NODE_PARAMS) --out out
 
-bench-node: $(STAMPS)/core $(STAMPS)/ros ## node latency benchmark against a bare echo
-	$(ROS_ENV) && $(PY) bench/node_latency.py --params-file $(NODE_PARAMS)
+# The node against the echo (bench/echo_node.py) and with the drive train against without (~3 min).
+bench-node: $(STAMPS)/core $(STAMPS)/ros ## node latency against the echo, drive train on/off
+	$(ROS_ENV) && $(PY) bench/node_latency.py --params-file $(NODE_PARAMS) $(BENCH_NODE_ARGS)
 
 # What a SIGKILLed subscriber costs a bare publisher until its DDS lease ends (~1 min).
 bench-dead-reader: $(STAMPS)/core $(STAMPS)/ros ## what a killed subscriber costs a publisher
 	$(ROS_ENV) && $(PY) bench/dead_reader.py
 
-# Load, bursts and faults (~2.5 min, not part of make test); writes docs/RELIABILITY.md.
-# RELIABILITY_ARGS=--fastdds-profile runs the node on config/fastdds_node.xml.
-reliability: $(STAMPS)/core $(STAMPS)/ros ## load, bursts and faults (~2.5 min): docs/RELIABILITY.md
+# Load, bursts and faults against the echo in the same run, then bench-node (~7 min, not part
+# of make test); writes docs/RELIABILITY.md.
+reliability: $(STAMPS)/core $(STAMPS)/ros ## load, bursts, faults against the echo: docs/RELIABILITY.md
 	$(ROS_ENV) && $(PY) bench/reliability.py --params-file $(NODE_PARAMS) $(RELIABILITY_ARGS)
+
+# Each process workaround on against off, 5 runs each (~30 min); WORKAROUNDS_ARGS='--only x,y'.
+bench-workarounds: $(STAMPS)/core $(STAMPS)/ros ## what each process workaround buys: docs/WORKAROUNDS.md
+	$(ROS_ENV) && $(PY) bench/workarounds.py --params-file $(NODE_PARAMS) $(WORKAROUNDS_ARGS)
