@@ -1,6 +1,6 @@
 """Core speed: our Kane inverse dynamics against Pinocchio's rnea, timed in the same run.
 
-Prints per-point times and the ratios the issue sets goals for:
+Prints per-point times and the ratios of its goals:
   * batch (1000 states, full body set, with the eq (7) components) >= 3x faster per point than
     Pinocchio's ``rnea`` looped from Python over the same states on a comparable 4-DOF serial arm;
   * one state <= 25 us (absolute, so also printed as a ratio to one Pinocchio call); and one

@@ -9,9 +9,9 @@ process subscribes, and is SIGKILLed. Per second this prints the median cost of 
 measured just before the kill in the same run (the anchor: these machines are shared).
 
 Two readers, one after the other: one on Fast DDS's default participant lease (20 s) and one
-started with the node's profile (``config/fastdds_node.xml``: 3 s). What it shows with Fast DDS
-2.14 (rmw_fastrtps_cpp, Jazzy; docs/NODE.md, "A killed subscriber"): from a few seconds after
-the kill until the dead reader's lease ends, each publish to it costs 8-10x (perf: the
+started with the node's profile (``config/fastdds_node.xml``: 3 s, and why). What it shows with
+Fast DDS 2.14 (rmw_fastrtps_cpp, Jazzy): from a few seconds after the kill until the dead
+reader's lease ends, each publish to it costs 8-10x (perf: the
 shared-memory transport reopens the dead process's port, unlink/open/mmap, on every send),
 whatever the history depth; with a UDP-only participant the cost stays flat. Environment as
 the other benchmarks: the ROS underlay, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` by default

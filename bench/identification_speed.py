@@ -1,4 +1,4 @@
-"""Identification speed (issue 12): the regressor against the inverse dynamics, and identify.
+"""Identification speed: the regressor against the inverse dynamics, and identify.
 
 Prints, measured in the same run (medians of interleaved repeats; machines here are shared):
   * the regressor's batch cost per point over ``inverse_dynamics``'s on the same states, the goal
