@@ -332,18 +332,18 @@ def verdicts(runs, executor='events'):
 
 def noise(runs, executor='events'):
     """Why the goals of ``executor``'s runs are not to be decided here, or ''."""
+    mine = [r for r in runs if r['executor'] == executor]
     why = []
-    for r in runs:
-        if r['executor'] != executor:
-            continue
-        others = (r['load'] or {}).get('others', 0.0)
-        if others >= NOISY_OTHERS:
-            why.append(f'other processes kept {others:.2f} CPUs busy ({r["kind"]})')
-        if r['late']:
-            why.append(f'the client fell behind {r["late"]}x ({r["kind"]})')
-        if r['kind'] == 'echo' and r['drops']:
-            why.append(f'the echo dropped {r["drops"]} setpoints')
-    return '; '.join(why)
+    others = max([(r['load'] or {}).get('others', 0.0) for r in mine] or [0.0])
+    if others >= NOISY_OTHERS:
+        why.append(f'other processes kept up to {others:.2f} CPUs busy')
+    late = sum(r['late'] for r in mine)
+    if late:
+        why.append(f'the client fell behind {late}x')
+    drops = sum(r['drops'] for r in mine if r['kind'] == 'echo')
+    if drops:
+        why.append(f'the echo dropped {drops} setpoints')
+    return ', '.join(why)
 
 
 def report(runs, args, elapsed):

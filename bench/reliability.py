@@ -735,15 +735,17 @@ def _noise(*phases, echo=None):
     client fell behind, or ``echo`` (the echo's phase), computing nothing, dropped setpoints.
     """
     why = []
-    for name, ph in phases:
-        ld = ph.get('load') or {}
-        if ld.get('others', 0.0) >= NOISY_OTHERS:
-            why.append(f'other processes kept {ld["others"]:.2f} CPUs busy during the {name}')
-        if ph.get('late'):
-            why.append(f'the client fell behind {ph["late"]}x during the {name}')
+    others = max(((ph.get('load') or {}).get('others', 0.0), name) for name, ph in phases)
+    if others[0] >= NOISY_OTHERS:
+        why.append(f'other processes kept {others[0]:.2f} CPUs busy (the {others[1]})')
+    late = sum(ph.get('late', 0) for _, ph in phases)
+    if late:
+        why.append(f'the client fell behind {late}x')
     if echo is not None and echo.get('dropped'):
-        why.append(f'the echo dropped {echo["dropped"]} of {echo["sent"]} setpoints')
-    return '; '.join(why)
+        why.append(
+            f'the echo dropped {100.0 * echo["dropped"] / echo["sent"]:.0f} % of its setpoints'
+        )
+    return ', '.join(why)
 
 
 def _f(x, fmt='.3f', unit=' ms'):
