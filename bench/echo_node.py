@@ -91,6 +91,7 @@ def run(executor_name='events', depth=200, answers=None, frame_id='base_link', n
     from trajectory_msgs.msg import JointTrajectory
 
     from pt1300_dynamics.io import cdr
+    from pt1300_dynamics.ros import process
 
     names = list(names or ['joint_1', 'joint_2', 'joint_3', 'joint_4'])
     rclpy.init()
@@ -138,18 +139,8 @@ def run(executor_name='events', depth=200, answers=None, frame_id='base_link', n
         pub_pose.publish(PoseStamped(header=Header(stamp=msg.header.stamp, frame_id=frame_id)))
 
     node.create_subscription(JointTrajectory, 'joint_trajectory', on_message, deep, raw=True)
-    if executor_name == 'events':
-        from rclpy.experimental import EventsExecutor
-
-        executor = EventsExecutor(context=node.context)
-    else:
-        from rclpy.executors import SingleThreadedExecutor
-
-        executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
     try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        process.spin(node, executor_name)  # the node's own loop
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -148,17 +148,22 @@ def _env_for(name, on, env):
 
 
 # ------------------------------------------------------------------------------ scenarios
-def scenario_trajectory(client, proc, q, args, peer_env):
-    schedule = [(1.5, args.max_points), (4.5, args.max_points), (7.5, args.max_points)]
+def _stream_with_trajectories(client, proc, q, schedule, seconds, peer_env):
+    """A 1 kHz stream for ``seconds`` while a sender sends ``schedule``: latencies, answers."""
     sender = reliability.start_sender(schedule, peer_env)
     reliability.go(client, sender)
     load = MachineLoad([proc.pid, os.getpid(), sender.pid])
-    sent = client.stream(q, 1000.0, 10.0, every=load)
+    sent = client.stream(q, 1000.0, seconds, every=load)
     load.close()
     client.spin_for(0.5)
     lat = reliability.latencies(client, sent)
-    traj = reliability.sender_answers(sender, sent, lat)
-    window = np.zeros(len(sent), bool)
+    return lat, reliability.sender_answers(sender, sent, lat), load
+
+
+def scenario_trajectory(client, proc, q, args, peer_env):
+    schedule = [(1.5, args.max_points), (4.5, args.max_points), (7.5, args.max_points)]
+    lat, traj, load = _stream_with_trajectories(client, proc, q, schedule, 10.0, peer_env)
+    window = np.zeros(len(lat), bool)
     for t in traj:
         window |= t['window']
     times = [t['round_trip_ms'] for t in traj if t['round_trip_ms'] is not None]
@@ -173,14 +178,7 @@ def scenario_trajectory(client, proc, q, args, peer_env):
 
 def scenario_gc(client, proc, q, args, peer_env):
     schedule = [(1.0 + 0.5 * i, 1000) for i in range(36)]
-    sender = reliability.start_sender(schedule, peer_env)
-    reliability.go(client, sender)
-    load = MachineLoad([proc.pid, os.getpid(), sender.pid])
-    sent = client.stream(q, 1000.0, 20.0, every=load)
-    load.close()
-    client.spin_for(0.5)
-    lat = reliability.latencies(client, sent)
-    reliability.sender_answers(sender, sent, lat)
+    lat, _, load = _stream_with_trajectories(client, proc, q, schedule, 20.0, peer_env)
     return dict(
         max=reliability._ms(lat, 100),
         p99=reliability._ms(lat, 99),

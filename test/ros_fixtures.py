@@ -7,7 +7,7 @@ Import from test modules (``from ros_fixtures import ...``); kept out of conftes
   package on its own), then ``install/setup.sh`` sourced on top of the underlay in the
   environment (``AMENT_PREFIX_PATH``: a sourced ROS installation, or this repo's venv, which
   ``make test`` puts there as /opt/ros/jazzy would be).
-* :class:`NodeProcess`: starts ``<prefix>/lib/pt1300_dynamics/dynamics_node`` resolved through the
+* :func:`NodeProcess`: starts ``<prefix>/lib/pt1300_dynamics/dynamics_node`` resolved through the
   ament index (``ament_index_python.get_package_prefix``), as ``ros2 run`` does, and stops it
   with SIGINT (a killed process leaves Fast DDS segments in /dev/shm).
 * :class:`Client`: an rclpy node in this process, in its own context, spun by spin_once loops
@@ -25,7 +25,6 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -168,46 +167,21 @@ def ros_workspace(tmp_path_factory):
 
 def node_executable(env):
     """``<prefix>/lib/pt1300_dynamics/dynamics_node`` through the ament index, as ros2 run."""
-    code = (
-        'from ament_index_python.packages import get_package_prefix; '
-        'print(get_package_prefix("pt1300_dynamics"))'
-    )
-    prefix = subprocess.run(
-        [str(PYTHON), '-c', code], env=env, check=True, capture_output=True, text=True
-    ).stdout.strip()
-    exe = Path(prefix) / 'lib' / 'pt1300_dynamics' / 'dynamics_node'
-    if not os.access(exe, os.X_OK):
-        raise FileNotFoundError(f'no executable {exe}')
-    return exe
+    from pt1300_dynamics.ros.cell_client import executable_path
+
+    return executable_path('dynamics_node', env)
 
 
-class NodeProcess:
-    """``dynamics_node`` in its own process; ``stop()`` ends it with SIGINT and returns the log."""
+def NodeProcess(env, params_file=None, params=(), log_path=None, ros_args=()):  # noqa: N802
+    """``dynamics_node`` in its own process (a ``RosProcess``: ``stop()`` returns the log)."""
+    from pt1300_dynamics.ros.cell_client import RosProcess
 
-    def __init__(self, env, params_file=None, params=(), log_path=None, ros_args=()):
-        args = [str(node_executable(env)), '--ros-args', *ros_args]
-        if params_file is not None:
-            args += ['--params-file', str(params_file)]
-        for key, value in params:
-            args += ['-p', f'{key}:={value}']
-        self.log_path = Path(log_path)
-        self._log = open(self.log_path, 'w')  # noqa: SIM115 (closed in stop)
-        self.proc = subprocess.Popen(args, env=env, stdout=self._log, stderr=subprocess.STDOUT)
-
-    def log(self):
-        self._log.flush()
-        return self.log_path.read_text()
-
-    def stop(self, timeout=10.0):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.terminate()
-                self.proc.wait(5)
-        self._log.close()
-        return self.log_path.read_text()
+    args = [str(node_executable(env)), '--ros-args', *ros_args]
+    if params_file is not None:
+        args += ['--params-file', str(params_file)]
+    for key, value in params:
+        args += ['-p', f'{key}:={value}']
+    return RosProcess(args, log_path, env)
 
 
 class Client:

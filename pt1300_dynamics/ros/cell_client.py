@@ -265,34 +265,20 @@ def executable_path(name: str, env: dict | None = None) -> Path:
     return exe
 
 
-class Executable:
-    """``ros2 run pt1300_dynamics <name> --ros-args --params-file F [-r from:=to ...]``.
+class RosProcess:
+    """An executable in its own process, its output in ``log_path``.
 
-    ``parameters``: the node's parameters, written to a parameter file for its name; ``remaps``:
-    ``(from, to)`` pairs. :meth:`stop` ends it with SIGINT (its own shutdown runs) and returns
-    its log.
+    :meth:`stop` ends it with SIGINT (its own shutdown runs) and returns its log.
     """
 
     def __init__(
-        self,
-        name: str,
-        parameters: dict,
-        log_path: str | os.PathLike,
-        remaps: Sequence[tuple[str, str]] = (),
-        env: dict | None = None,
-        node_name: str | None = None,
+        self, args: Sequence[str], log_path: str | os.PathLike, env: dict | None = None
     ) -> None:
-        import yaml
-
         self.log_path = Path(log_path)
-        fd, self.params_path = tempfile.mkstemp(prefix=f'{name}_', suffix='.yaml')
-        with os.fdopen(fd, 'w') as fh:
-            yaml.safe_dump({node_name or name: {'ros__parameters': dict(parameters)}}, fh)
-        args = [str(executable_path(name, env)), '--ros-args', '--params-file', self.params_path]
-        for a, b in remaps:
-            args += ['-r', f'{a}:={b}']
         self._log = open(self.log_path, 'w')  # noqa: SIM115 (closed in stop)
-        self.proc = subprocess.Popen(args, env=env, stdout=self._log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            list(args), env=env, stdout=self._log, stderr=subprocess.STDOUT
+        )
 
     def log(self) -> str:
         self._log.flush()
@@ -307,5 +293,36 @@ class Executable:
                 self.proc.terminate()
                 self.proc.wait(5)
         self._log.close()
-        os.unlink(self.params_path)
         return self.log_path.read_text()
+
+
+class Executable(RosProcess):
+    """``ros2 run pt1300_dynamics <name> --ros-args --params-file F [-r from:=to ...]``.
+
+    ``parameters``: the node's parameters, written to a parameter file for its name; ``remaps``:
+    ``(from, to)`` pairs.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        parameters: dict,
+        log_path: str | os.PathLike,
+        remaps: Sequence[tuple[str, str]] = (),
+        env: dict | None = None,
+        node_name: str | None = None,
+    ) -> None:
+        import yaml
+
+        fd, self.params_path = tempfile.mkstemp(prefix=f'{name}_', suffix='.yaml')
+        with os.fdopen(fd, 'w') as fh:
+            yaml.safe_dump({node_name or name: {'ros__parameters': dict(parameters)}}, fh)
+        args = [str(executable_path(name, env)), '--ros-args', '--params-file', self.params_path]
+        for a, b in remaps:
+            args += ['-r', f'{a}:={b}']
+        super().__init__(args, log_path, env)
+
+    def stop(self, timeout: float = 15.0) -> str:
+        log = super().stop(timeout)
+        os.unlink(self.params_path)
+        return log
