@@ -373,6 +373,7 @@ def test_a_payload_change_while_holding_reaches_the_controller_in_one_message_an
     taken = start_ns(last)
     assert taken > prior and cell['procs'][0].log().count('[ERROR]') == errors, cell['log']()
     np.testing.assert_allclose(last.reference.effort, want, rtol=1e-12)
+    assert c.wait_sim(taken / NS + 0.5), cell['log']()  # the recording trails the cell
     after = c.states(taken / NS + 0.3, taken / NS + 0.5).q
     kp = np.array([gain(cell, j, 'p') for j in NAMES])
     sag = (pt.gravity_torque(truth, q_goal) - want) / kp  # what PID alone would let it move
