@@ -254,6 +254,8 @@ class Trajectory:
                 self.start_ns = int(times[0])
             self.sampled_already = True
         ext = self._extended()
+        if len(times) <= _FEW:  # the controller's update: per sample, the same arithmetic
+            return _sample_few(ext, times, self.method, len(self))
         return _sample(ext, times, self.method, len(self))
 
     def _extended(self):
@@ -429,6 +431,74 @@ def _coefficients(times, values, seg_vel, seg_acc):
         axis=1,
     )
     return coef, effort
+
+
+_FEW = 4  # samples up to which :func:`_sample_few` is used (numpy's per-call cost dominates)
+
+
+def _sample_few(ext, times, method, n):
+    """:func:`_sample` one sample at a time: the same values bit for bit, without the overhead.
+
+    Each sample's segment is found by bisection and its polynomials evaluated joint by joint in
+    :func:`_interpolate`'s order of operations (powers by repeated multiplication, terms summed
+    from i = 0) on Python floats, which round as numpy's float64 do.
+    """
+    js = np.searchsorted(ext.point_times, times, side='right').tolist()
+    times = times.tolist()
+    if not ext.before and 0 in js:
+        first = min(x for x, j in zip(times, js) if j == 0)
+        raise ValueError(
+            f'a sample at {first} ns is before the first point ({int(ext.times[1])} ns) '
+            'and the trajectory has no point before it'
+        )
+    dof = ext.values[0].shape[1]
+    zero = [0.0] * dof
+    t0 = int(ext.times[0])
+    rows = ([], [], [], [])
+    valid, start, end = [], [], []
+    for ti, j in zip(times, js):
+        after = j >= n
+        ok = ti >= t0 if ext.before else True
+        valid.append(ok)
+        start.append(n - 1 if after else max(j - 1, 0))
+        end.append(n if after else j)
+        if not ok:
+            got = (zero, zero, zero, zero)
+        elif after or method == 'none':
+            row = n if after else (0 if j == 0 else j + 1)
+            got = [v[row].tolist() for v in ext.values]
+        else:
+            t = (ti - int(ext.times[j])) / 1e9
+            t2 = t * t
+            t3 = t2 * t
+            t4 = t3 * t
+            t5 = t4 * t
+            c0, c1, c2, c3, c4, c5 = ext.coef[j].tolist()
+            e0, e1 = ext.effort[j].tolist()
+            v1, v2, v3, v4 = t * 2.0, t2 * 3.0, t3 * 4.0, t4 * 5.0
+            a1, a2, a3 = t * 6.0, t2 * 12.0, t3 * 20.0
+            got = (
+                [
+                    ((((a + t * b) + t2 * c) + t3 * d) + t4 * e) + t5 * f
+                    for a, b, c, d, e, f in zip(c0, c1, c2, c3, c4, c5)
+                ],
+                [
+                    (((b + v1 * c) + v2 * d) + v3 * e) + v4 * f
+                    for b, c, d, e, f in zip(c1, c2, c3, c4, c5)
+                ],
+                [((2.0 * c + a1 * d) + a2 * e) + a3 * f for c, d, e, f in zip(c2, c3, c4, c5)],
+                [a + t * b for a, b in zip(e0, e1)],
+            )
+        for r, x in zip(rows, got):
+            r.append(x)
+    m = len(times)
+    out = [np.array(r, dtype=float).reshape(m, dof) for r in rows]
+    return Sampled(
+        *out,
+        np.array(valid, dtype=bool),
+        np.array(start, dtype=np.int64),
+        np.array(end, dtype=np.int64),
+    )
 
 
 _VEL_FACTORS = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
