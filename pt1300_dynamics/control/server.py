@@ -302,9 +302,10 @@ class FeedforwardServer:
         """The payload from the next message on; a holding controller gets the new hold torque.
 
         A running playback keeps its own payload. While nothing plays and something was
-        commanded, the controller is sent a one-point hold at the last commanded position
-        with the new hold torque (and the effort stream that torque), so a JTC holding the
-        last point of a trajectory takes the new load. Returns that hold's torques or None.
+        commanded, the controller is sent a one-point hold (zero stamp: taken at its next
+        update) at the last commanded position with the new hold torque (and the effort stream
+        that torque), so a JTC holding the last point of a trajectory takes the new load.
+        Returns that hold's torques or None.
         """
         self.configure(robot=self._settings.robot.with_payload(mass, com, inertia))
         if self.playback is not None or self.last_command is None:
@@ -565,23 +566,27 @@ class FeedforwardServer:
         self.outputs.effort_command(torques.total[0])
         if send_trajectory:
             settings = self._settings
-            hold = self._hold_answer(q, stamp_ns, frame_id, torques, settings)
+            hold = self._hold_answer(q, frame_id, torques, settings)
             self.outputs.publish_trajectory(
                 self.outputs.build_trajectory(settings.names, hold), hold.stamp_ns
             )
         return torques.total[0]
 
-    def _hold_answer(self, q, now_ns, frame_id, torques, settings):
-        """A one-point trajectory at rest at ``q`` carrying the hold torque, starting now."""
+    def _hold_answer(self, q, frame_id, torques, settings):
+        """A one-point trajectory at rest at ``q`` carrying the hold torque, with a zero stamp.
+
+        Zero: the controller takes it at its first update after receipt. A one-point
+        trajectory stamped ahead ends at its stamp, and JTC refuses it as ending in the past
+        once delivery takes longer than that (measured on the simulated cell: 2-4 ms).
+        """
         t = np.zeros(1)
         qa, zero = np.array([q], dtype=float), np.zeros((1, 4))
         pts = JointPoints(t, qa, zero, zero)
         total = np.array(torques.total)
         jt = JointTorques(*(np.array(part) for part in torques))
-        stamp = now_ns + int(round(settings.controller_period * NS))
         effort = total if settings.effort else None
         return TrajectoryAnswer(
-            stamp, frame_id, pts, pts, jt, effort, settings.robot, settings.drive, None, None
+            0, frame_id, pts, pts, jt, effort, settings.robot, settings.drive, None, None
         )
 
     def hold(self, q: npt.ArrayLike | None = None, send_trajectory: bool = False) -> list | None:
