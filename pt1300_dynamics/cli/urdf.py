@@ -10,7 +10,9 @@ from .common import robot_of
 def cmd_urdf(args):
     from ..core.urdf import robot_urdf
 
-    text = robot_urdf(robot_of(args))
+    text = robot_urdf(
+        robot_of(args), ros2_control=args.ros2_control, hardware_plugin=args.hardware_plugin
+    )
     if args.out:
         with open(args.out, 'w', encoding='utf-8') as fh:
             fh.write(text)
@@ -34,4 +36,17 @@ def register(sub, common):
         help="body set (default: the config file's)",
     )
     ur.add_argument('--out', default=None, help='write to this file (default: stdout)')
+    ur.add_argument(
+        '--ros2-control',
+        action='store_true',
+        help='append the <ros2_control> block: per joint command interface effort, state '
+        'interfaces position, velocity, effort (what config/controllers.yaml needs)',
+    )
+    ur.add_argument(
+        '--hardware-plugin',
+        default='mock_components/GenericSystem',
+        metavar='PLUGIN',
+        help='with --ros2-control: the hardware plugin (default %(default)s; on a cell the '
+        "robot's)",
+    )
     ur.set_defaults(func=cmd_urdf)

@@ -39,19 +39,33 @@ effort.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from .kinematics import inverse_kinematics
 from .linkage import build_single_motor_linkage
 from .model import Robot
 
-__all__ = ['robot_urdf', 'urdf_tree', 'FLANGE_ROTATION', 'TOOL0_ROTATION']
+__all__ = [
+    'robot_urdf',
+    'urdf_tree',
+    'ros2_control_element',
+    'FLANGE_ROTATION',
+    'TOOL0_ROTATION',
+    'MOCK_HARDWARE',
+    'START_POSE',
+]
 
 #: Rotation of the ``flange`` link in the tool frame (``Rz(q1 + q4)``): ``Ry(pi/2)``, x down.
 FLANGE_ROTATION = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 #: Rotation of ``tool0`` in the tool frame: ``Ry(pi)``, z down (out of the flange).
 TOOL0_ROTATION = np.diag([-1.0, 1.0, -1.0])
+#: ros2_control's mock hardware: commands copied to states, no dynamics (a placeholder).
+MOCK_HARDWARE = 'mock_components/GenericSystem'
+#: The paper's start pose ``[x, y, z, yaw]`` (m, rad): the mock hardware's initial positions.
+START_POSE = (1.8, 0.0, 0.8, 0.0)
 _AXIS = {'waist': (0.0, 0.0, 1.0), 'yaw': (0.0, 0.0, 1.0), 'pitch': (0.0, -1.0, 0.0)}
 
 
@@ -180,13 +194,64 @@ def _origin(parent, xyz, R):
     ET.SubElement(parent, 'origin', xyz=_nums(xyz), rpy=_nums(_rpy(R)))
 
 
-def robot_urdf(robot: Robot) -> str:
+def ros2_control_element(
+    robot: Robot,
+    hardware_plugin: str = MOCK_HARDWARE,
+    initial_positions: Sequence[float] | None = None,
+) -> ET.Element:
+    """The URDF's ``<ros2_control>`` block: the joints as JTC with ``[effort]`` needs them.
+
+    Per joint a command interface ``effort`` bounded by the joint's effort limit, state
+    interfaces ``position`` (with its initial value), ``velocity`` and ``effort`` (the measured
+    joint torque, which joint_state_broadcaster publishes for identification and monitoring).
+
+    Parameters
+    ----------
+    robot : Robot
+    hardware_plugin : str
+        The hardware interface plugin (default the mock hardware; on a cell, the robot's).
+    initial_positions : sequence of 4 floats, optional
+        rad; default the IK of :data:`START_POSE`.
+    """
+    if initial_positions is None:
+        ik = inverse_kinematics(robot, START_POSE)
+        if not ik.success:
+            raise ValueError(f'the start pose {START_POSE} is out of reach: {ik.reason}')
+        initial_positions = ik.q
+    q0 = [float(x) for x in initial_positions]
+    if len(q0) != len(robot.joint_names):
+        raise ValueError(f'expected {len(robot.joint_names)} initial positions, got {len(q0)}')
+    lim = robot.limits
+    block = ET.Element('ros2_control', name=robot.name, type='system')
+    hardware = ET.SubElement(block, 'hardware')
+    ET.SubElement(hardware, 'plugin').text = hardware_plugin
+    for j, name in enumerate(robot.joint_names):
+        joint = ET.SubElement(block, 'joint', name=name)
+        command = ET.SubElement(joint, 'command_interface', name='effort')
+        ET.SubElement(command, 'param', name='min').text = _num(-lim.effort[j])
+        ET.SubElement(command, 'param', name='max').text = _num(lim.effort[j])
+        position = ET.SubElement(joint, 'state_interface', name='position')
+        ET.SubElement(position, 'param', name='initial_value').text = _num(q0[j])
+        ET.SubElement(joint, 'state_interface', name='velocity')
+        ET.SubElement(joint, 'state_interface', name='effort')
+    return block
+
+
+def robot_urdf(
+    robot: Robot,
+    ros2_control: bool = False,
+    hardware_plugin: str = MOCK_HARDWARE,
+) -> str:
     """URDF text of ``robot``'s body set (the payload is not in it).
 
     Parameters
     ----------
     robot : Robot
         Its ``model`` picks the body set.
+    ros2_control : bool
+        Append the ``<ros2_control>`` block (:func:`ros2_control_element`).
+    hardware_plugin : str
+        Its hardware plugin.
 
     Returns
     -------
@@ -243,11 +308,15 @@ def robot_urdf(robot: Robot) -> str:
         )
         if e['mimic'] is not None:
             ET.SubElement(el, 'mimic', joint=e['mimic'], multiplier=_num(m), offset='0.0')
+    if ros2_control:
+        root.append(ros2_control_element(robot, hardware_plugin))
     ET.indent(root, '  ')
     # No "--" in the comment: XML forbids it there (so no command-line options).
     head = (
         f'<?xml version="1.0"?>\n<!-- {robot.name} robot description, body set '
         f'"{robot.model}", generated from {Path(robot.source).name} by `pt1300 urdf`: do not '
-        'edit. Payload not included (a run-time parameter). -->\n'
+        'edit. Payload not included (a run-time parameter).'
+        + (f' ros2_control hardware: {hardware_plugin}.' if ros2_control else '')
+        + ' -->\n'
     )
     return head + ET.tostring(root, encoding='unicode') + '\n'
