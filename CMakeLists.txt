@@ -4,7 +4,7 @@
 #
 #   - the interfaces of msg_defs/ (pt1300_dynamics/msg/..., pt1300_dynamics/srv/...)
 #   - the Python package pt1300_dynamics (library, CLI, node) with ament_cmake_python
-#   - the executables dynamics_node and pt1300 in lib/pt1300_dynamics (what `ros2 run` runs)
+#   - the executables dynamics_node, sim_cell and pt1300 in lib/pt1300_dynamics (what `ros2 run` runs)
 #   - config/, launch/, urdf/, rviz/ in share/pt1300_dynamics
 #
 # setup.py stays for a ROS-free `pip install .` of the library and the CLI.
@@ -50,7 +50,7 @@ install(CODE "
 ")
 install(DIRECTORY ${PROJECT_NAME}/ DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}"
   PATTERN "__pycache__" EXCLUDE PATTERN "*.pyc" EXCLUDE)
-install(PROGRAMS scripts/dynamics_node scripts/pt1300 DESTINATION lib/${PROJECT_NAME})
+install(PROGRAMS scripts/dynamics_node scripts/sim_cell scripts/pt1300 DESTINATION lib/${PROJECT_NAME})
 install(DIRECTORY config launch DESTINATION share/${PROJECT_NAME})
 foreach(_dir urdf rviz)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_dir}")

@@ -36,13 +36,13 @@ def user(ros_workspace, tmp_path_factory):
         assert proc.proc.returncode == 0, log
 
 
-def test_ros2_pkg_executables_lists_the_node_and_the_cli(ros_workspace):
+def test_ros2_pkg_executables_lists_the_node_the_cli_and_the_cell(ros_workspace):
     from ament_index_python.packages import get_package_prefix
 
     os.environ['AMENT_PREFIX_PATH'] = ros_workspace['env']['AMENT_PREFIX_PATH']
     lib = os.path.join(get_package_prefix('pt1300_dynamics'), 'lib', 'pt1300_dynamics')
     exes = sorted(f for f in os.listdir(lib) if os.access(os.path.join(lib, f), os.X_OK))
-    assert exes == ['dynamics_node', 'pt1300']
+    assert exes == ['dynamics_node', 'pt1300', 'sim_cell']
 
 
 def test_ros2_run_with_no_arguments_serves_fk_and_ik(user):
