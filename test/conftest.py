@@ -18,6 +18,8 @@ VENV_ONLY = {
     'test_validation_mujoco.py': ('mujoco',),
     'test_validation_mujoco_loads.py': ('mujoco',),
     'test_sim_plant.py': ('mujoco',),
+    'test_sim_cell.py': ('mujoco',),
+    'test_sim_cell_ros.py': ('mujoco',),
     'test_validation_pinocchio.py': ('pinocchio',),
     'test_validation_lagrange.py': ('sympy',),
     'test_urdf.py': ('pinocchio',),
