@@ -161,25 +161,30 @@ def test_cell_commands_jtc_law_with_effort_sampled_one_period_ahead(plant_cls):
     assert refusal is None and not late
     p = np.array([gains[n].p for n in robot.joint_names])
     d = np.array([gains[n].d for n in robot.joint_names])
-    for _ in range(700):
+    rows = []
+    for _ in range(600):
         now = cell.time_ns
         before = cell.state
         cell.step()
         snap = cell.snapshot()
         assert snap.time_ns == now
-        if now < stamp:
-            continue
-        assert snap.trajectory_start_ns == stamp
-        rel = (now - stamp) / NS
-        at = jtc_sample(t, q, qd, None, effort, [rel, rel + 1e-3])
-        np.testing.assert_allclose(snap.reference.positions, at.q[0], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(snap.reference.velocities, at.qd[0], rtol=0, atol=1e-10)
-        e = at.q[0] - before.position
-        ed = at.qd[0] - before.velocity
-        want = at.effort[1] + p * e + d * ed
-        np.testing.assert_allclose(snap.output, want, rtol=1e-12, atol=1e-6)
-        lim = robot.limits.effort
-        np.testing.assert_allclose(snap.applied, np.clip(want, -lim, lim), rtol=1e-12, atol=1e-6)
+        if now >= stamp:
+            assert snap.trajectory_start_ns == stamp
+            rows.append((now, before, snap))
+    rel = np.array([(now - stamp) / NS for now, _, _ in rows])
+    at = jtc_sample(t, q, qd, None, effort, rel)
+    ahead = jtc_sample(t, q, qd, None, effort, rel + 1e-3)
+    ref = np.array([s.reference.positions for _, _, s in rows])
+    np.testing.assert_allclose(ref, at.q, rtol=0, atol=1e-12)
+    ref_v = np.array([s.reference.velocities for _, _, s in rows])
+    np.testing.assert_allclose(ref_v, at.qd, rtol=0, atol=1e-10)
+    e = at.q - np.array([b.position for _, b, _ in rows])
+    ed = at.qd - np.array([b.velocity for _, b, _ in rows])
+    want = ahead.effort + p * e + d * ed
+    np.testing.assert_allclose([s.output for _, _, s in rows], want, rtol=1e-12, atol=1e-6)
+    lim = robot.limits.effort
+    applied = [s.applied for _, _, s in rows]
+    np.testing.assert_allclose(applied, np.clip(want, -lim, lim), rtol=1e-12, atol=1e-6)
     # after the last point JTC keeps commanding it, effort included
     assert not snap.holding
     np.testing.assert_allclose(snap.reference.effort, effort[-1], rtol=1e-12)
@@ -216,7 +221,7 @@ def test_cell_holds_as_jtc_does_after_activation_effort_zero_so_the_arm_sags_by_
     plant = plant_cls(robot)
     cell = SimCell(plant, config(gains))
     q0 = cell.state.position
-    for _ in range(1500):
+    for _ in range(800):  # 25 time constants 1 / omega of the rule's gains
         s = cell.step()
     kp = np.array([gains[n].p for n in robot.joint_names])
     # at rest the PID alone, p (q0 - q), holds the gravity torque, to within stiction's F_c

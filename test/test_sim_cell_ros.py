@@ -359,7 +359,8 @@ def test_node_playback_and_the_controller_start_within_one_controller_period(cel
     j = np.argmax(np.abs(qd_node), axis=1)
     rows = np.arange(len(j))
     moving = np.abs(qd_node[rows, j]) > 0.2
-    offsets = ((q_node - ctrl.q)[rows, j] / qd_node[rows, j])[moving]
+    rows, j = rows[moving], j[moving]
+    offsets = (q_node - ctrl.q)[rows, j] / qd_node[rows, j]
     print(
         f'{len(offsets)} playback samples in motion: node - controller start '
         f'{1e3 * np.median(offsets):.4f} ms (max {1e3 * np.abs(offsets).max():.4f} ms); first '
