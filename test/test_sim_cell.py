@@ -4,7 +4,9 @@ Expectations come from the core (mass matrix, rotor inertia, gravity torque) and
 port's own public sampling (:func:`pt1300_dynamics.control.jtc.jtc_sample`), never from the cell.
 """
 
+import importlib.util
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,6 +32,19 @@ from pt1300_dynamics.sim.cell import (
 
 NOMINAL = pt.load_robot()
 CONTROLLERS = pt.default_config_path().parent / 'controllers.yaml'
+REPO = Path(__file__).resolve().parents[1]
+LAUNCH = REPO / 'launch' / 'sim_cell.launch.py'
+
+
+def launch_module():
+    spec = importlib.util.spec_from_file_location('sim_cell_launch', LAUNCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # launch and launch_ros are imported only when launching
+    return module
+
+
+def share(*parts):
+    return str(REPO.joinpath(*parts))
 
 
 def config(gains=None, **kwargs):
@@ -105,6 +120,44 @@ def test_controllers_yaml_carries_the_rule_gains_and_jtc_with_effort():
         {k: tuple(v) if isinstance(v, list) else v for k, v in params.items()}
         | {'update_rate': rate}
     )
+
+
+def test_launch_file_declares_its_arguments_and_remaps_the_node_onto_the_controller():
+    module = launch_module()
+    doc = module.__doc__
+    for name, (_default, text) in module.ARGUMENTS.items():
+        assert f'{name}:=' in doc and text, name
+    args = {name: default for name, (default, _) in module.ARGUMENTS.items()}
+    conf = module.configuration(args, share=share)
+    cell = conf['sim_cell']['parameters'][0]
+    node_file, node = conf['dynamics_node']['parameters']
+    assert cell['controller_name'] == 'arm_controller' and cell['update_rate'] == 1000
+    assert cell['command_interfaces'] == ['effort']
+    assert cell['use_sim_time'] and node['use_sim_time']
+    assert conf['dynamics_node']['remappings'] == [
+        ('feedforward/trajectory', 'arm_controller/joint_trajectory')
+    ]
+    assert node['controller_period'] == pytest.approx(1e-3)
+    assert node['controller_command_interfaces'] == ['effort']
+    assert Path(node_file) == REPO / 'config' / 'pt1300_node.yaml'
+    assert 'dynamics_node' in yaml.safe_load(Path(node_file).read_text())
+
+
+def test_launch_description_starts_the_cell_and_the_node_remapped_onto_the_controller():
+    pytest.importorskip('launch', reason='launch is not on PyPI: runs on a ROS host')
+    pytest.importorskip('launch_ros', reason='launch_ros is not on PyPI: runs on a ROS host')
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+
+    from launch import LaunchContext
+
+    description = launch_module().generate_launch_description()
+    context = LaunchContext()
+    for arg in description.entities:
+        if isinstance(arg, DeclareLaunchArgument):
+            context.launch_configurations[arg.name] = arg.default_value[0].perform(context)
+    (opaque,) = [e for e in description.entities if isinstance(e, OpaqueFunction)]
+    nodes = opaque.execute(context)
+    assert [n.node_executable for n in nodes] == ['sim_cell', 'dynamics_node']
 
 
 def test_the_controllers_few_samples_equal_jtcs_bulk_sampling_bit_for_bit():

@@ -52,27 +52,6 @@ def launch_module():
     return module
 
 
-def test_launch_file_declares_its_arguments_and_remaps_the_node_onto_the_controller(tmp_path):
-    module = launch_module()
-    doc = module.__doc__
-    for name, (_default, text) in module.ARGUMENTS.items():
-        assert f'{name}:=' in doc and text, name
-    args = {name: default for name, (default, _) in module.ARGUMENTS.items()}
-    conf = module.configuration(args, share=lambda *p: str(REPO.joinpath(*p)))
-    cell = conf['sim_cell']['parameters'][0]
-    node_file, node = conf['dynamics_node']['parameters']
-    assert cell['controller_name'] == 'arm_controller' and cell['update_rate'] == 1000
-    assert cell['command_interfaces'] == ['effort']
-    assert cell['use_sim_time'] and node['use_sim_time']
-    assert conf['dynamics_node']['remappings'] == [
-        ('feedforward/trajectory', 'arm_controller/joint_trajectory')
-    ]
-    assert node['controller_period'] == pytest.approx(1e-3)
-    assert node['controller_command_interfaces'] == ['effort']
-    assert Path(node_file) == REPO / 'config' / 'pt1300_node.yaml'
-    assert 'dynamics_node' in yaml.safe_load(Path(node_file).read_text())
-
-
 @pytest.fixture(scope='module')
 def cell(ros_workspace, tmp_path_factory):
     """sim_cell + dynamics_node as the launch file starts them, and a client."""
