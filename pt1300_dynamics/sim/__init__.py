@@ -6,7 +6,11 @@
   that can change at run time, external pushes, and joint states as an encoder and the
   actuators report them;
 - :mod:`.truth`: truth robots that differ from the YAML a controller is given
-  (:func:`~.truth.perturbed_config`).
+  (:func:`~.truth.perturbed_config`);
+- :mod:`.cell`: :class:`~.cell.SimCell`, the plant behind the JTC port
+  (:mod:`pt1300_dynamics.control.jtc`) in lockstep, and the default gains' rule
+  (:func:`~.cell.rule_gains`); ``ros/sim_cell.py`` serves it over ROS;
+- :mod:`.tracking`: the tracking error of a recorded run against its planned moves.
 
 It is a test and demo stand-in for a robot behind ros2_control, not a model of any real cell.
 MuJoCo is needed by :mod:`.plant` only, imported there, so importing this package costs nothing.
