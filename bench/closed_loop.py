@@ -55,6 +55,11 @@ CYCLE_STRETCH = 1.3  # each leg at 1.3 x its fastest nominal duration (effort he
 LEAD = 0.1  # s: a trajectory sent straight to the controller starts this long after sim now
 SETTLE = 0.5  # s counted after a move's end
 DWELL = 0.3  # s at pick and place
+# The cell runs at this real-time factor while the bench announces a pick or place to the cell
+# and the node (two parameter calls): a gripper's signal reaches both in the same cycle, the
+# bench's calls take tens of ms of wall time, which at full pace would be tens of ms of sim time
+# with the controller holding the old payload's torque.
+ANNOUNCE_RTF = 0.01
 DT = 0.01  # s between the planned points sent
 VARIANTS = ('none', 'nominal', 'identified', 'truth')
 NOISE = (30.0, 60.0, 60.0, 6.0)  # N*m: the measured effort's noise, ~0.5-1 % of the peaks
@@ -63,6 +68,11 @@ NODE = '/dynamics_node'
 
 
 # ------------------------------------------------------------------------------------ moves
+def start_ns(msg):
+    """A ControllerState's trajectory start, ns."""
+    return msg.trajectory_start.sec * 10**9 + msg.trajectory_start.nanosec
+
+
 def planned_points(robot, move, dt=DT):
     """The points sent for ``move``: every ``dt`` and its end, positions and rates (planner's)."""
     n = max(1, int(np.ceil(move.duration / dt - 1e-9)))
@@ -137,6 +147,8 @@ class Session:
         if not self.client.wait_for(lambda: self.client.sim_time() > 0.0, 60.0):
             raise RuntimeError(f'{tag}: no joint states:\n{self.procs[0].log()}')
         self.moves = []
+        self.announce_delays = []
+        self.rtf = float(rtf)
 
     @property
     def names(self):
@@ -145,10 +157,7 @@ class Session:
     def started(self, stamp_ns, timeout=30.0):
         """Until the cell's controller samples a trajectory stamped ``stamp_ns``."""
         return self.client.wait_for(
-            lambda: any(
-                m.trajectory_start.sec * 10**9 + m.trajectory_start.nanosec == stamp_ns
-                for m in self.controller_state[-50:]
-            ),
+            lambda: any(start_ns(m) == stamp_ns for m in self.controller_state[-50:]),
             timeout,
         )
 
@@ -160,7 +169,7 @@ class Session:
         c = self.client
         for _attempt in range(3):
             if self.variant == 'none' or not feedforward:
-                stamp = int(round((c.sim_time() + LEAD) * 1e9))
+                stamp = int(round((c.sim_now() + LEAD) * 1e9))
                 c.send('controller', trajectory(self.names, t, q, qd, qdd, stamp_ns=stamp))
             else:
                 seen = len(c.sent_to_controller)
@@ -183,10 +192,25 @@ class Session:
             raise RuntimeError('sim time stalled:\n' + self.logs())
 
     def set_payload(self, mass):
-        """Pick or place: the cell's payload, then the node's (which sends the new hold)."""
-        self.client.set_parameters(CELL, payload_mass=float(mass))
+        """Pick or place: the cell's payload, then the node's (which sends the new hold).
+
+        The cell slows to :data:`ANNOUNCE_RTF` meanwhile; the sim time from the cell's change to
+        the controller taking the node's hold is kept in :attr:`announce_delays`.
+        """
+        c = self.client
+        c.set_parameters(CELL, real_time_factor=ANNOUNCE_RTF)
+        prior = start_ns(self.controller_state[-1]) if self.controller_state else 0
+        c.set_parameters(CELL, payload_mass=float(mass))
+        changed = c.sim_now()
         if self.variant != 'none':
-            self.client.set_parameters(NODE, payload_mass=float(mass))
+            c.set_parameters(NODE, payload_mass=float(mass))
+            taken = c.wait_for(
+                lambda: any(start_ns(m) > prior for m in self.controller_state[-5:]), 60.0
+            )
+            if taken:
+                start = max(start_ns(m) for m in self.controller_state[-5:])
+                self.announce_delays.append(start / 1e9 - changed)
+        c.set_parameters(CELL, real_time_factor=self.rtf)
 
     def logs(self):
         return '\n'.join(p.log()[-3000:] for p in self.procs)
@@ -302,7 +326,7 @@ def run(args):
         }
     variants = [v for v in VARIANTS if v in configs and v in args.variants]
     q_start = pt.inverse_kinematics(nominal, START_POSE).q
-    results = {}
+    results, extras = {}, {}
     for variant in variants:
         t0 = time.monotonic()
         session = Session(
@@ -326,19 +350,36 @@ def run(args):
                 w_cycle = cycle(session, nominal, q_now)
                 entry['cycle'] = measure(nominal, session, None, *w_cycle)
             sim = session.client.sim_time()
+            s = session.client.states()
+            np.savez_compressed(
+                out / f'{variant}_states.npz',
+                t=s.t,
+                q=s.q,
+                qd=s.qd,
+                effort=s.effort,
+                moves=np.array(
+                    [(m.t0, m.duration, m.kind == 'line', *m.start, *m.goal) for m in session.moves]
+                ),
+            )
         finally:
             logs = session.close()
         wall = time.monotonic() - t0
         results[variant] = entry
+        extras[variant] = {
+            'late_trajectories': logs[0].count('late so far'),
+            'announce_delays_ms': [round(1e3 * d, 2) for d in session.announce_delays],
+            'sim_time': sim,
+            'wall': wall,
+        }
         print(
             f'{variant}: {sim:.1f} s of sim time in {wall:.1f} s; paper move TCP max '
             f'{1e3 * e_move.tcp_max:.3f} mm',
             flush=True,
         )
-        del logs
     report['results'] = {
         v: {k: summary(e) for k, e in entry.items()} for v, entry in results.items()
     }
+    report['runs'] = extras
     report['truth_vs_nominal'] = truth_difference(nominal, truth)
     (out / 'closed_loop.json').write_text(json.dumps(report, indent=2))
     table = markdown_table(report['results'])

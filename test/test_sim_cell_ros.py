@@ -115,7 +115,7 @@ def send_direct(session, t, q, qd, qdd, effort=None):
     from pt1300_dynamics.ros.cell_client import trajectory
 
     c = session['client']
-    stamp = int(round((c.sim_time() + LEAD) * NS))
+    stamp = int(round((c.sim_now() + LEAD) * NS))
     c.send('controller', trajectory(NAMES, t, q, qd, qdd, stamp_ns=stamp, effort=effort))
     assert started(session, stamp), session['log']()
     return stamp
@@ -244,7 +244,7 @@ def test_trajectories_a_jtc_refuses_are_refused_by_the_cell_and_logged_as_jtc_lo
 
     c = cell['client']
     q0 = c.states().q[-1]
-    now = c.sim_time()
+    now = c.sim_now()
     before = cell['controller_state'][-1]
     two = ([0.0, 0.2], np.stack([q0, q0]))
     bad = {
@@ -360,7 +360,7 @@ def test_a_payload_change_while_holding_reaches_the_controller_in_one_message_an
     errors = cell['procs'][0].log().count('[ERROR]')
     seen = len(c.sent_to_controller)
     c.set_parameters('/sim_cell', payload_mass=0.0)  # place: the bag leaves the gripper
-    t_change = c.sim_time()
+    t_change = c.sim_now()
     c.set_parameters('/dynamics_node', payload_mass=0.0)
     assert c.wait_for(lambda: len(c.sent_to_controller) > seen, 10.0), cell['log']()
     assert c.wait_sim(c.sim_time() + 0.5), cell['log']()
@@ -391,7 +391,7 @@ def test_apply_wrench_pushes_tool0_from_the_next_period(cell, paper_runs):
     from pt1300_dynamics.srv import ApplyWrench
 
     c, truth = cell['client'], cell['truth']
-    now = c.sim_time()
+    now = c.sim_now()
     req = ApplyWrench.Request(wrench=Wrench(), duration=0.05)
     req.wrench.force.z = -2000.0
     res = c.call(ApplyWrench, '/sim_cell/apply_wrench', req)

@@ -26,6 +26,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -114,6 +115,11 @@ class CellClient:
         self._states = []
         self.inbox = {}
         self.node.create_subscription(JointState, joint_states, self._on_state, _qos(1000))
+        self._clock_ns = -NS
+        latest = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT
+        )
+        self.node.create_subscription(Clock, '/clock', self._on_clock, latest)
         self.controller_topic = f'/{controller}/joint_trajectory'
         self.sent_to_controller = self.listen(JointTrajectory, self.controller_topic)
         self.publishers = {
@@ -137,6 +143,9 @@ class CellClient:
                     break
                 raise
 
+    def _on_clock(self, msg):
+        self._clock_ns = int(msg.clock.sec) * NS + int(msg.clock.nanosec)
+
     def _on_state(self, msg):
         self._states.append(
             (stamp_of(msg), tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
@@ -150,9 +159,18 @@ class CellClient:
         return box
 
     def sim_time(self) -> float:
-        """The stamp of the latest joint state, s (-1 before the first)."""
+        """The stamp of the latest joint state recorded, s (-1 before the first).
+
+        What :meth:`wait_sim` waits on: once it reached ``t``, every state up to ``t`` is in
+        :meth:`states`. It trails the cell when the recording falls behind; :meth:`sim_now`
+        does not.
+        """
         states = self._states
         return states[-1][0] / NS if states else -1.0
+
+    def sim_now(self) -> float:
+        """The latest ``/clock``, s (-1 before the first): what to stamp a trajectory from."""
+        return max(self._clock_ns / NS, self.sim_time())
 
     def states(self, t0: float = -np.inf, t1: float = np.inf) -> States:
         """The joint states recorded with stamps in ``[t0, t1]`` s."""
