@@ -446,7 +446,8 @@ class PayloadEstimator:
     its equation bounds the mass instead of fitting it. With at least ``min_equations`` exact
     equations the estimate is the fit (``moving``); otherwise the bound: per joint the window's
     rest equations summed (the torque noise averages out over the window, the friction bound
-    adds up), and the joints' intervals intersected.
+    adds up), and the joints' intervals intersected, leaving out a joint the payload hardly
+    loads (an interval over 100 times the tightest one's: the waist at rest).
 
     Parameters
     ----------
@@ -584,8 +585,15 @@ class PayloadEstimator:
                 k = self.confidence * se
                 return mass, se, mass - k, mass + k, True, len(exact)
         lower, upper = -math.inf, math.inf
+        # A joint the payload hardly loads (the waist at rest) bounds the mass only to within
+        # +-h/|a|, kilotonnes: it says nothing, but a static friction just above its bound
+        # would put that vast interval anywhere. Joints whose interval is over 100 times the
+        # tightest one's are left out.
+        widths = [h_sum[j] / abs(a_sum[j]) if h_sum[j] > 0.0 and a_sum[j] != 0.0 else math.inf
+                  for j in range(4)]  # fmt: skip
+        tightest = min(widths)
         for j in range(4):
-            if h_sum[j] > 0.0 and a_sum[j] != 0.0:  # (a joint the payload does not load: none)
+            if widths[j] <= 100.0 * tightest < math.inf:
                 c, h, a = c_sum[j], h_sum[j], a_sum[j]
                 lo, hi = sorted(((-c - h) / a, (-c + h) / a))
                 lower, upper = max(lower, lo), min(upper, hi)
