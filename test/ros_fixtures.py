@@ -303,7 +303,8 @@ class InProcessNode:
     cannot be serialised fails the test; the worker's bytes through rcl, as
     ``process.publish_serialized`` writes them) and a deserialised copy (of the bytes, where
     the node publishes bytes) lands in ``outbox[key]``
-    (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``); the node refills its
+    (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``, ``monitor/collision``,
+    ``monitor/payload``, ``monitor/external_effort``); the node refills its
     streaming messages in place, so references would not do.
 
     The node computes multi-point messages on its worker thread; with ``settle`` (default) each
@@ -327,9 +328,11 @@ class InProcessNode:
         except BaseException:
             rclpy.try_shutdown(context=self.context)
             raise
-        self.outbox = {key: [] for key in self.node.outputs.publishers}
+        publishers = dict(self.node.outputs.publishers)
+        publishers.update({f'monitor/{k}': p for k, p in self.node.monitor.publishers.items()})
+        self.outbox = {key: [] for key in publishers}
         records = {}  # publisher -> record(msg)
-        for key, pub in self.node.outputs.publishers.items():
+        for key, pub in publishers.items():
             box, publish, msg_type = self.outbox[key], pub.publish, pub.msg_type
 
             def record(msg, box=box, msg_type=msg_type):

@@ -55,7 +55,7 @@ def test_every_parameter_has_a_description_and_typed_default():
     names = [p.name for p in parameters.TABLE]
     assert len(names) == len(set(names))
     for p in parameters.TABLE:
-        assert p.description and p.type in (bool, int, float, str, list)
+        assert p.description and p.type in (bool, int, float, str, list, tuple)
         if p.default is not None:
             assert parameters.check(p.name, p.default) == '', p.name
     assert parameters.by_name('diagnostics_topic').default == '/diagnostics'

@@ -589,12 +589,22 @@ class FeedforwardServer:
             0, frame_id, pts, pts, jt, effort, settings.robot, settings.drive, None, None
         )
 
-    def hold(self, q: npt.ArrayLike | None = None, send_trajectory: bool = False) -> list | None:
+    def hold(
+        self,
+        q: npt.ArrayLike | None = None,
+        send_trajectory: bool = False,
+        supersede: bool = False,
+    ) -> list | None:
         """Publish the hold torque at ``q`` (default: the last commanded position); its total.
 
-        With ``send_trajectory`` the controller also gets it as a one-point trajectory. Nothing
+        With ``send_trajectory`` the controller also gets it as a one-point trajectory. With
+        ``supersede`` the hold takes effect as a message would: the playback stops and a
+        trajectory that arrived before it does not start when its computation ends. Nothing
         is published (None returned) when nothing was commanded and ``q`` is None.
         """
+        if supersede:
+            self.stop_playback()
+            self._effective = self._seq
         if q is None:
             if self.last_command is None:
                 return None

@@ -17,6 +17,7 @@ Topics (names are parameters; relative, so ``__ns`` remapping works)::
     out  feedforward/trajectory        trajectory_msgs/JointTrajectory for the controller
     out  (effort_command_topic)        std_msgs/Float64MultiArray during playback, optional
     out  /diagnostics                  diagnostic_msgs/DiagnosticArray
+    out  monitor/external_effort, monitor/collision, monitor/payload (ros/monitor.py)
 
 A one-point message is a setpoint, answered at once on the state topics with the input's
 stamp. A multi-point message is answered with the feedforward trajectory (on a worker thread),
@@ -51,6 +52,7 @@ from pt1300_dynamics.core.interpolation import JointPoints
 from pt1300_dynamics.core.model import load_robot
 from pt1300_dynamics.io import cdr
 from pt1300_dynamics.ros import convert, parameters, process, services
+from pt1300_dynamics.ros.monitor import NodeMonitor
 from pt1300_dynamics.ros.outputs import NodeOutputs, qos
 
 __all__ = ['DynamicsNode', 'main', 'INPUT_DEPTH']
@@ -118,6 +120,7 @@ class DynamicsNode(Node):
             self, p, lambda: self.server.robot, self.playback_tick, self.accounting.messages_out
         )
         self.server = FeedforwardServer(settings, self.accounting, self.outputs)
+        self.monitor = NodeMonitor(self, p, self.server, self.outputs.publishers['diagnostics'])
         # raw=True: the bytes, parsed with numpy (io/cdr.py), not one Python object per point
         self._joint_sub = self.create_subscription(
             JointTrajectory,
@@ -158,6 +161,7 @@ class DynamicsNode(Node):
         log.info(convert.startup_summary(robot, p))
         for line in convert.startup_notes(robot, p):
             log.info(line)
+        log.info(self.monitor.startup_line())
         self.publish_diagnostics()  # the first report at once: its first-use costs in start-up
 
     def _start_worker(self, executor):
@@ -214,6 +218,7 @@ class DynamicsNode(Node):
                 self.server.configure(**{parameters.ENGINE_SETTINGS[param.name]: param.value})
             if param.name == 'max_points' and self._worker is not None:
                 self._worker.max_waiting = param.value
+        self.monitor.on_parameters(params)
 
     def _apply_payload(self, payload):
         """``~/set_payload``: the whole payload from the next message on; payload_mass follows."""
@@ -257,7 +262,8 @@ class DynamicsNode(Node):
         server.setpoints([inp], arrived)
 
     def on_measured_state(self, msg):
-        """The cell's measured state (``measured_joint_states_topic``), for partial goals."""
+        """The cell's measured state (``measured_joint_states_topic``): partial goals, monitor."""
+        self.monitor.on_state(msg)
         names = list(self.server.settings.names)
         try:
             idx = [list(msg.name).index(n) for n in names]

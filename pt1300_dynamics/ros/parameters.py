@@ -9,14 +9,18 @@ validator, :func:`check`, used at start-up and by the node's on-set callback. RO
 
 from __future__ import annotations
 
+import array
 import math
 from typing import NamedTuple
+
+from pt1300_dynamics.control.monitor import EFFORT_TIMINGS, REACTIONS, default_bands
 
 __all__ = [
     'Param',
     'TABLE',
     'TOPICS',
     'ENGINE_SETTINGS',
+    'MONITOR_SETTINGS',
     'by_name',
     'check',
     'refusal',
@@ -30,6 +34,7 @@ class Param(NamedTuple):
 
     ``default`` None means "from the robot YAML" (given at declaration); its type then is
     ``kind``. ``low``/``high`` bound numbers (inclusive); ``choices`` lists the allowed strings.
+    A ``tuple`` type is a ``double[]`` of 4 values, one per joint, each within ``low``/``high``.
     """
 
     name: str
@@ -57,6 +62,24 @@ TOPICS = {
     'measured_joint_states_topic': '/joint_states',
     # absolute, as diagnostic_updater publishes: the aggregator listens there
     'diagnostics_topic': '/diagnostics',
+    'monitor_external_effort_topic': 'monitor/external_effort',
+    'monitor_collision_topic': 'monitor/collision',
+    'monitor_payload_topic': 'monitor/payload',
+}
+
+# Run-time settable parameters that are a field of the monitor's MonitorSettings
+# (control/monitor.py).
+MONITOR_SETTINGS = {
+    'monitor_rate': 'rate',
+    'monitor_gain': 'gain',
+    'monitor_band_constant': 'band_constant',
+    'monitor_band_factor': 'band_factor',
+    'monitor_release': 'release',
+    'monitor_effort_timing': 'effort_timing',
+    'monitor_payload_window': 'payload_window',
+    'monitor_payload_tolerance': 'payload_tolerance',
+    'monitor_drop_check': 'drop_check',
+    'collision_reaction': 'reaction',
 }
 
 # Run-time settable parameters that are a field of the server's Settings (control/server.py).
@@ -263,6 +286,103 @@ TABLE = (
         kind=list,
     ),
     Param(
+        'monitor',
+        True,
+        'Monitor the measured state of measured_joint_states_topic (advisory, not a safety '
+        'function): external torque, collision and payload check on monitor/* and '
+        '/diagnostics; needs position, velocity and effort in each message',
+        read_only=False,
+    ),
+    Param(
+        'monitor_rate',
+        50.0,
+        'Rate of monitor/external_effort, monitor/collision and monitor/payload, Hz of the '
+        "measurements' time; also at once when the collision flag or the payload's consistency "
+        'changes',
+        read_only=False,
+        low=0.1,
+        high=10000.0,
+    ),
+    Param(
+        'monitor_gain',
+        100.0,
+        'Momentum observer gain K, 1/s: the residual follows the external torque with time '
+        'constant 1/K (restarts the observer when changed)',
+        read_only=False,
+        low=0.1,
+        high=10000.0,
+    ),
+    Param(
+        'monitor_band_constant',
+        None,
+        'Collision band per joint, constant part, N*m (friction uncertainty, torque noise); '
+        'default twice the drive Coulomb friction of the robot YAML; '
+        'pt1300 monitor-calibrate learns it from a collision-free recording',
+        read_only=False,
+        low=0.0,
+        high=1e6,
+        kind=tuple,
+    ),
+    Param(
+        'monitor_band_factor',
+        (0.15, 0.15, 0.15, 0.15),
+        'Collision band per joint, part proportional to the torque the motion needs (the '
+        "model's relative error), dimensionless",
+        read_only=False,
+        low=0.0,
+        high=10.0,
+    ),
+    Param(
+        'monitor_release',
+        0.8,
+        'A joint flagged stays flagged until its residual is below release times its band',
+        read_only=False,
+        low=0.01,
+        high=1.0,
+    ),
+    Param(
+        'monitor_effort_timing',
+        'ending',
+        'What the effort of a measurement is: the torque held over the period ending at its '
+        'stamp (ending: drives that report the last cycle, the simulated cell), held from it '
+        '(starting), or a sample of a continuous signal (sampled)',
+        read_only=False,
+        choices=tuple(EFFORT_TIMINGS),
+    ),
+    Param(
+        'monitor_payload_window',
+        0.4,
+        'Sliding window of the payload fit, s',
+        read_only=False,
+        low=0.02,
+        high=60.0,
+    ),
+    Param(
+        'monitor_payload_tolerance',
+        20.0,
+        'Payload mismatch (diagnostics WARN, consistent false) when payload_mass is further '
+        'than this from what the measurements allow, kg',
+        read_only=False,
+        low=0.0,
+        high=1e5,
+    ),
+    Param(
+        'monitor_drop_check',
+        True,
+        'A residual that a lost payload explains (within every band) is a payload mismatch, '
+        'not a collision; the price: an upward push at tool0 up to the payload weight is '
+        'taken for a lighter payload (docs/MONITORING.md)',
+        read_only=False,
+    ),
+    Param(
+        'collision_reaction',
+        'none',
+        'On a collision: none (report only), or hold (the controller gets a one-point hold at '
+        'the measured position, playback stops)',
+        read_only=False,
+        choices=REACTIONS,
+    ),
+    Param(
         'gc_freeze',
         True,
         'Freeze the start-up heap for the garbage collector (gc.freeze) '
@@ -299,6 +419,17 @@ def check(name, value, high=None):
     elif p.type is int and isinstance(value, int) and not isinstance(value, bool):
         if (p.low is not None and value < p.low) or (high is not None and value > high):
             return f'{name} must be an integer in [{p.low}, {high}], got {value!r}'
+    elif p.type is tuple:
+        values = list(value) if isinstance(value, (list, tuple, array.array)) else [value]
+        if len(values) != 4 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            for v in values
+        ):
+            return f'{name} must be 4 finite numbers (one per joint), got {values!r}'
+        if (p.low is not None and min(values) < p.low) or (
+            p.high is not None and max(values) > p.high
+        ):
+            return f'{name} must be 4 numbers in [{p.low:g}, {p.high:g}], got {values!r}'
     elif p.type is list and isinstance(value, (list, tuple)):
         if name == 'joint_names' and (
             len(value) != 4
@@ -359,6 +490,7 @@ def descriptor(p, high=None):
         float: ParameterType.PARAMETER_DOUBLE,
         str: ParameterType.PARAMETER_STRING,
         list: ParameterType.PARAMETER_STRING_ARRAY,
+        tuple: ParameterType.PARAMETER_DOUBLE_ARRAY,
     }
     d = ParameterDescriptor(
         name=p.name, type=types[p.type], description=p.description, read_only=p.read_only
@@ -370,6 +502,8 @@ def descriptor(p, high=None):
         d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(high), step=1)]
     if p.choices:
         d.additional_constraints = 'one of: ' + ', '.join(p.choices)
+    elif p.type is tuple:
+        d.additional_constraints = f'4 values (one per joint), each in [{p.low:g}, {high:g}]'
     return d
 
 
@@ -397,6 +531,8 @@ def declare(node, load_robot):
     )
     out['joint_names'] = one(_BY_NAME['joint_names'], list(robot.joint_names))
     out['effort_command_joints'] = one(_BY_NAME['effort_command_joints'], list(out['joint_names']))
+    constant, _ = default_bands(robot)
+    out['monitor_band_constant'] = one(_BY_NAME['monitor_band_constant'], list(constant))
     unknown = [n for n in out['effort_command_joints'] if n not in out['joint_names']]
     if unknown:
         raise ValueError(
