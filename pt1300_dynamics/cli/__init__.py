@@ -27,6 +27,7 @@ GROUPS = (
     'loads',  # loads, load-diagram
     'ident',  # excite, identify
     'bag',  # record, replay
+    'monitor',  # monitor-calibrate
     'validate',
 )
 

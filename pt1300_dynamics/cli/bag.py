@@ -1,5 +1,8 @@
 """``pt1300 record`` and ``pt1300 replay``: a live topic into a rosbag2; a model against a bag.
 
+``replay`` shows both what the model predicts against the recorded efforts and what the node's
+monitoring makes of the recording: the observer's external torque over time with its bands.
+
 ``record`` runs :func:`pt1300_dynamics.ros.record.record` (rclpy, imported inside the
 subcommand: the rest of ``pt1300`` runs without ROS); ``replay`` is ROS-free
 (:mod:`pt1300_dynamics.ident.replay`, the bag read by rosbags).
@@ -12,8 +15,12 @@ import signal
 import sys
 import threading
 
+import numpy as np
+import yaml
+
 from .common import robot_of
 from .ident import add_measurement_args, measurement_of
+from .monitor import add_monitor_args
 
 
 def cmd_record(args):
@@ -57,14 +64,40 @@ def cmd_record(args):
     return 0
 
 
+def _monitored(args, robot, meas):
+    """The node's monitoring over the recording (velocities as recorded, else filtered)."""
+    from ..ident.replay import monitor_replay
+    from .monitor import monitor_settings_of
+
+    params = None
+    if args.params:
+        with open(args.params, encoding='utf-8') as fh:
+            params = yaml.safe_load(fh)
+    settings = monitor_settings_of(args, robot, params)
+    payload = args.payload
+    t, q, qd, tau = meas.t, meas.q, meas.qd, meas.tau
+    if args.bag is not None:
+        from ..ident import bag
+
+        states = bag.read_joint_states(args.bag, args.topic, robot.joint_names)
+        if states.qd is not None:
+            t, q, qd, tau = states
+        if args.payload_topic:
+            payload = bag.read_payload_schedule(args.bag, args.payload_topic)
+    return monitor_replay(robot, t, q, qd, tau, settings, payload)
+
+
 def cmd_replay(args):
     from ..ident.replay import plot_replay, replay
 
     robot = robot_of(args)
     meas = measurement_of(args, robot)
     res = replay(robot, meas, payload_mass=args.payload)
+    mon = _monitored(args, robot, meas)
+    peak_r = np.max(np.abs(mon.residual), axis=0)
+    ratio = np.max(np.abs(mon.residual) / np.maximum(mon.threshold, 1e-300), axis=0)
     if args.plot:
-        plot_replay(args.plot, res, robot.joint_names)
+        plot_replay(args.plot, res, robot.joint_names, monitor=mon)
     if args.json:
         print(
             json.dumps(
@@ -75,6 +108,10 @@ def cmd_replay(args):
                     'peak': res.peak.tolist(),
                     'rms_percent_of_peak': res.rms_percent.tolist(),
                     'filter': meas.filtered,
+                    'external_torque_peak': peak_r.tolist(),
+                    'external_torque_over_band_max': ratio.tolist(),
+                    'collisions': mon.collisions,
+                    'payload_mismatch_samples': int(np.count_nonzero(~mon.consistent)),
                 }
             )
         )
@@ -83,9 +120,19 @@ def cmd_replay(args):
         f'{len(meas.t)} samples over {meas.t[-1] - meas.t[0]:.3g} s; model {robot.source}'
         + (f', payload {args.payload:g} kg' if args.payload else '')
     )
-    print(f'{"joint":<10}{"residual RMS [N m]":>20}{"peak |tau| [N m]":>20}{"RMS / peak [%]":>18}')
+    print(
+        f'{"joint":<10}{"residual RMS [N m]":>20}{"peak |tau| [N m]":>20}{"RMS / peak [%]":>18}'
+        f'{"peak |tau_ext| [N m]":>22}{"max |tau_ext|/band":>20}'
+    )
     for j, name in enumerate(robot.joint_names):
-        print(f'{name:<10}{res.rms[j]:20.4g}{res.peak[j]:20.4g}{res.rms_percent[j]:18.3f}')
+        print(
+            f'{name:<10}{res.rms[j]:20.4g}{res.peak[j]:20.4g}{res.rms_percent[j]:18.3f}'
+            f'{peak_r[j]:22.4g}{ratio[j]:20.3f}'
+        )
+    print(
+        f'monitoring (observer K = {mon.settings.gain:g}/s): {mon.collisions} collision(s), '
+        f'{np.count_nonzero(~mon.consistent)} samples with a payload mismatch'
+    )
     return 0
 
 
@@ -122,5 +169,21 @@ def register(sub, common):
     )
     add_measurement_args(rp)
     rp.add_argument('--payload', type=float, default=0.0, help='mass held during the recording, kg')
-    rp.add_argument('--plot', default=None, help='PNG: measured vs predicted torques, residual')
+    rp.add_argument(
+        '--payload-topic',
+        default=None,
+        help="with --bag: the node's monitor/payload recorded, the payload over time",
+    )
+    rp.add_argument(
+        '--params',
+        default=None,
+        metavar='YAML',
+        help='node parameters with the monitoring bands (pt1300 monitor-calibrate --out)',
+    )
+    add_monitor_args(rp)
+    rp.add_argument(
+        '--plot',
+        default=None,
+        help='PNG: measured vs predicted torques and residual; the external torque and its band',
+    )
     rp.set_defaults(func=cmd_replay)

@@ -34,7 +34,8 @@ a payload (``assumed_mass = 0``) nothing can be lost and every excursion is a co
 check off (``drop_check``) where upward pushes at the tool matter more than drops.
 
 Rates: :meth:`Monitor.update` says when to publish, every ``1 / rate`` s of measurement time
-and at once when the collision flag or the payload's consistency changes; ``onset`` marks the
+and at once when the collision flag or the payload's consistency changes or a payload mass was
+announced; ``onset`` marks the
 measurement a collision starts at (a reaction, e.g. a hold, acts there once).
 """
 
@@ -128,8 +129,10 @@ class MonitorState(NamedTuple):
 class MonitorUpdate(NamedTuple):
     """What one measurement asks of the publisher.
 
-    ``publish``: publish the state and the payload estimate now (the rate is due, or something
-    changed); ``collision_changed``, ``payload_changed``: the flag or the consistency changed
+    ``publish``: publish the state and the payload estimate now (the rate is due, something
+    changed, or a payload mass was announced since the last measurement: a recording of the
+    estimates then says from which measurement on each mass was in force);
+    ``collision_changed``, ``payload_changed``: the flag or the consistency changed
     with this measurement; ``onset``: a collision starts here.
     """
 
@@ -215,6 +218,7 @@ class Monitor:
         self._collision = False
         self._consistent = True
         self._loss = 0.0
+        self._announced = False
         self.state = None
 
     def configure(self, **changes: object) -> None:
@@ -246,6 +250,7 @@ class Monitor:
         self.observer.set_payload_mass(mass)
         self.payload.set_assumed_mass(mass)
         self.robot = self.robot.with_payload(mass=float(mass))
+        self._announced = True  # published with the next measurement: a record of the change
 
     def set_robot(self, robot: Robot) -> None:
         """Another model or payload shape: a payload mass change only is kept cheap."""
@@ -325,7 +330,8 @@ class Monitor:
         self._collision, self._consistent = collision, consistent
         t = float(t)
         due = t >= self._next - 1e-9  # stamps are ns: a rounding of the sum is not late
-        publish = collision_changed or payload_changed or due
+        publish = collision_changed or payload_changed or due or self._announced
+        self._announced = False
         if due:
             period = 1.0 / self.settings.rate
             self._next += period

@@ -12,7 +12,10 @@ record is read here:
 * :func:`read_measurement_bag` - the :class:`~pt1300_dynamics.ident.identification.Measurement`
   :func:`~pt1300_dynamics.ident.identification.read_measurement_csv` returns for the same
   samples (rates from the positions by the same filter);
-* :class:`BagWriter` - raw CDR messages into a bag, one topic at a time (the recorder's).
+* :class:`BagWriter` - raw CDR messages into a bag, one topic at a time (the recorder's);
+* :func:`read_payload_schedule` - the payload mass announced to the node over time, from its
+  ``monitor/payload`` (``pt1300_dynamics/msg/PayloadEstimate``, registered from
+  :data:`PAYLOAD_ESTIMATE_MSG`), what ``pt1300 monitor-calibrate`` replays a recording with.
 """
 
 from __future__ import annotations
@@ -42,9 +45,22 @@ __all__ = [
     'read_joint_states',
     'write_joint_states',
     'read_measurement_bag',
+    'PAYLOAD_ESTIMATE',
+    'PAYLOAD_ESTIMATE_MSG',
+    'PayloadSchedule',
+    'read_payload_schedule',
+    'write_payload_schedule',
 ]
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
+PAYLOAD_ESTIMATE = 'pt1300_dynamics/msg/PayloadEstimate'
+# msg_defs/msg/PayloadEstimate.msg without its comments (a test holds the two equal)
+PAYLOAD_ESTIMATE_MSG = """std_msgs/Header header
+float64 mass
+float64 std_error
+float64 assumed_mass
+bool consistent
+"""
 STORAGES = ('mcap', 'sqlite3')
 BAG_VERSION = 9  # the metadata version Jazzy's rosbag2 writes (QoS profiles as a YAML list)
 
@@ -63,9 +79,14 @@ def _rosbags():
 
 @functools.lru_cache(maxsize=1)
 def typestore() -> Any:
-    """The ``rosbags`` typestore of ROS 2 Jazzy's standard message definitions."""
+    """The ``rosbags`` typestore of ROS 2 Jazzy's standard message definitions.
+
+    With the node's ``pt1300_dynamics/msg/PayloadEstimate`` added (:data:`PAYLOAD_ESTIMATE_MSG`).
+    """
     _, typesys = _rosbags()
-    return typesys.get_typestore(typesys.Stores.ROS2_JAZZY)
+    store = typesys.get_typestore(typesys.Stores.ROS2_JAZZY)
+    store.register(typesys.get_types_from_msg(PAYLOAD_ESTIMATE_MSG, PAYLOAD_ESTIMATE))
+    return store
 
 
 def default_qos() -> Any:
@@ -164,7 +185,9 @@ class BagWriter:
         """
         store = typestore()
         if msgtype not in store.types:
-            raise ValueError(f'{msgtype} is not a ROS 2 Jazzy standard message type')
+            raise ValueError(
+                f"{msgtype} is neither a ROS 2 Jazzy standard message type nor the node's"
+            )
         qos = [default_qos()] if offered_qos is None else list(offered_qos)
         return self._writer.add_connection(
             topic, msgtype, typestore=store, offered_qos_profiles=qos
@@ -261,7 +284,7 @@ def write_joint_states(
     return Path(bag_dir)
 
 
-def _messages(bag_dir, topic):
+def _messages(bag_dir, topic, msgtype=JOINT_STATE):
     """``(index, message)`` of ``topic``'s messages in the bag's order."""
     rosbag2, _ = _rosbags()
     path = Path(bag_dir)
@@ -273,9 +296,9 @@ def _messages(bag_dir, topic):
         if not conns:
             topics = sorted({c.topic for c in reader.connections})
             raise ValueError(f'{path}: no topic {topic}; the bag has {", ".join(topics) or "none"}')
-        wrong = [c.msgtype for c in conns if c.msgtype != JOINT_STATE]
+        wrong = [c.msgtype for c in conns if c.msgtype != msgtype]
         if wrong:
-            raise ValueError(f'{path}: topic {topic} is {wrong[0]}, expected {JOINT_STATE}')
+            raise ValueError(f'{path}: topic {topic} is {wrong[0]}, expected {msgtype}')
         for k, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
             yield k, store.deserialize_cdr(raw, conn.msgtype)
 
@@ -407,3 +430,67 @@ def read_measurement_bag(
     return filtered_rates(
         states.t, states.q, states.tau, **{k: v for k, v in options.items() if v is not None}
     )
+
+
+class PayloadSchedule(NamedTuple):
+    """The payload mass in force from each time on: ``t`` (n,) s, increasing; ``mass`` (n,) kg."""
+
+    t: np.ndarray
+    mass: np.ndarray
+
+    def at(self, t: float, default: float = 0.0) -> float:
+        """The mass in force at ``t`` (``default`` before the first entry)."""
+        k = int(np.searchsorted(self.t, t, side='right')) - 1
+        return default if k < 0 else float(self.mass[k])
+
+
+def read_payload_schedule(
+    bag_dir: str | PathLike, topic: str = '/dynamics_node/monitor/payload'
+) -> PayloadSchedule:
+    """The announced payload mass over time, from the node's ``monitor/payload`` in a bag.
+
+    The node publishes it with the first measurement after each announcement (and at
+    ``monitor_rate``), stamped with that measurement: the mass of an estimate was in force for
+    the measurement it is stamped with. Only the changes are kept.
+
+    Raises
+    ------
+    ValueError
+        No such topic, another type, or no message.
+    """
+    t, mass = [], []
+    for _, msg in _messages(Path(bag_dir), topic, PAYLOAD_ESTIMATE):
+        s = msg.header.stamp
+        t.append(s.sec + s.nanosec * 1e-9)
+        mass.append(float(msg.assumed_mass))
+    if not t:
+        raise ValueError(f'{bag_dir}: {topic} has no message')
+    t, mass = np.array(t), np.array(mass)
+    order = np.argsort(t, kind='stable')
+    t, mass = t[order], mass[order]
+    keep = np.concatenate([[True], np.diff(mass) != 0.0])
+    return PayloadSchedule(t[keep], mass[keep])
+
+
+def write_payload_schedule(
+    writer: BagWriter, topic: str, t: npt.ArrayLike, mass: npt.ArrayLike
+) -> None:
+    """``PayloadEstimate`` messages stamped ``t`` with ``assumed_mass`` = ``mass`` into a bag.
+
+    The other fields are NaN / true: a schedule, as :func:`read_payload_schedule` reads it.
+    """
+    store = typestore()
+    pe = store.types[PAYLOAD_ESTIMATE]
+    header, stamp = store.types['std_msgs/msg/Header'], store.types['builtin_interfaces/msg/Time']
+    conn = writer.add_topic(topic, PAYLOAD_ESTIMATE)
+    sec, nsec = seconds_stamp(t)
+    for k, m in enumerate(np.asarray(mass, dtype=float)):
+        msg = pe(
+            header=header(stamp=stamp(sec=int(sec[k]), nanosec=int(nsec[k])), frame_id=''),
+            mass=float('nan'),
+            std_error=float('nan'),
+            assumed_mass=float(m),
+            consistent=True,
+        )
+        ns = int(sec[k]) * 1_000_000_000 + int(nsec[k])
+        writer.write(conn, ns, store.serialize_cdr(msg, PAYLOAD_ESTIMATE))
