@@ -226,6 +226,7 @@ def write_joint_states(
     tau: npt.ArrayLike | None = None,
     storage: str = 'mcap',
     received: npt.ArrayLike | None = None,
+    payload: tuple | None = None,
 ) -> Path:
     """Write joint-state samples into a new bag, one ``sensor_msgs/msg/JointState`` per sample.
 
@@ -245,6 +246,9 @@ def write_joint_states(
     storage : {'mcap', 'sqlite3'}
     received : array_like (n,), optional
         The bag's receive time of each message, s; default the stamps.
+    payload : (topic, t, mass), optional
+        Also the node's ``monitor/payload`` on ``topic``: the mass announced from each stamp
+        ``t`` on (:func:`write_payload_schedule`).
 
     Returns
     -------
@@ -281,6 +285,8 @@ def write_joint_states(
                 effort=arrays['tau'][k] if 'tau' in arrays else empty,
             )
             writer.write(conn, rec_ns[k], store.serialize_cdr(msg, JOINT_STATE))
+        if payload is not None:
+            write_payload_schedule(writer, *payload)
     return Path(bag_dir)
 
 

@@ -240,6 +240,7 @@ class LockstepCell:
         self.now_ns = 0
         self._pushes = []  # (first_ns, stop_ns, force, torque)
         self._end_ns = 0
+        self._announced = None
         self.log = {
             k: []
             for k in (
@@ -271,10 +272,14 @@ class LockstepCell:
         return self._end_ns / NS
 
     def announce(self, mass: float) -> None:
-        """The cell announces a payload mass to the node (``payload_mass``)."""
+        """The cell announces a payload mass to the node (``payload_mass``).
+
+        The server takes it at once (the controller gets the new hold torque); the monitor
+        with the measurement of now, which the next step takes: its next interval is the
+        plant's next period, the one a payload set now acts in.
+        """
         self.server.set_payload(mass=mass)
-        if self.monitor is not None:
-            self.monitor.set_payload_mass(mass)
+        self._announced = mass
 
     def set_truth_payload(self, mass: float) -> None:
         """The payload the robot really carries changes (pick, place, drop)."""
@@ -336,6 +341,9 @@ class LockstepCell:
             log['loss'].append(st.payload_loss)
             log['estimate'].append(self.monitor.estimate() if update.publish else None)
             log['consistent'].append(self.monitor.consistent())
+            if self._announced is not None:
+                self.monitor.set_payload_mass(self._announced)
+        self._announced = None
         if self.on_state is not None:
             self.on_state(self, s, update)
         if self.server.playback is not None and self.now_ns >= self._end_ns:
