@@ -166,36 +166,30 @@ def direction(rng):
 
 @pytest.fixture(scope='module')
 def judged(model, truth, cycle, calibrated):
-    """A 150 kg cycle (another seed): the first 0.6 s of motion undisturbed, then pushes."""
+    """A 150 kg cycle (another seed): the first 0.6 s of motion undisturbed, then pushes.
+
+    Loaded leg: 2 kN (tangential and a little up) at 0.8 s, 500 N at 1.15 and 1.5 s; empty leg:
+    500 N every 0.3 s; the 500 N directions random.
+    """
     params, _ = calibrated
     loaded, empty, _, _ = cycle
+    rng = np.random.default_rng(JUDGE_SEED)
     pushes = []
+    plan = {
+        'loaded': ((0.8, 2000.0), (1.15, 500.0), (1.5, 500.0)),
+        'empty': tuple((dt, 500.0) for dt in (0.1, 0.4, 0.7, 1.0, 1.3)),
+    }
 
-    def push_later(cell, events, leg, offsets, forces, rng):
-        start = events[leg][0]
-        for dt, f in zip(offsets, forces):
-            force = f * (np.array([0.0, 1.0, 0.3]) / np.hypot(1.0, 0.3) if f == 2000.0 else 1.0)
-            if f != 2000.0:
+    def on_leg(cell, name, start, end):
+        for dt, f in plan[name]:
+            if f == 2000.0:
+                force = f * np.array([0.0, 1.0, 0.3]) / np.hypot(1.0, 0.3)
+            else:
                 force = f * direction(rng)
             pushes.append((cell.push(force, 0.05, start=start + dt), 0.05, force, f))
 
     cell = cell_of(model, truth, cycle, settings_of(params), JUDGE_SEED)
-    rng = np.random.default_rng(JUDGE_SEED)
-    # the pushes are scheduled when each leg is sent: run the cycle leg by leg
-    events = {'pick': cell.time}
-    cell.pick(150.0)
-    cell.run(0.3)
-    end = cell.send(loaded)
-    events['loaded'] = (end - loaded.t[-1], end)
-    push_later(cell, events, 'loaded', (0.8, 1.15, 1.5), (2000.0, 500.0, 500.0), rng)
-    cell.run_until(end + 0.3)
-    events['place'] = cell.time
-    cell.pick(0.0)
-    cell.run(0.3)
-    end = cell.send(empty)
-    events['empty'] = (end - empty.t[-1], end)
-    push_later(cell, events, 'empty', (0.1, 0.4, 0.7, 1.0, 1.3), (500.0,) * 5, rng)
-    cell.run_until(end + 0.3)
+    events = run_cycle(cell, loaded, empty, 150.0, dwell=0.2, on_leg=on_leg)
     return cell.arrays(), events, pushes
 
 

@@ -156,6 +156,7 @@ class Monitor:
     ----------
     observer : MomentumObserver
     detector : CollisionDetector
+        The bands (:meth:`update` applies its ``check`` rule inline, for speed).
     payload : PayloadEstimator
     collisions : int
         Collision onsets since construction.
@@ -202,18 +203,23 @@ class Monitor:
             segment=settings.payload_segment,
             threshold=settings.payload_tolerance,
         )
-        self._gain = list(self.observer.gain)
+        self._bands()
         self.reset()
+
+    def _bands(self):
+        d = self.detector
+        self._constant, self._factor, self._release = d.constant, d.factor, d.release
 
     def reset(self) -> None:
         """Forget every measurement (observer, payload window, flags); counters are kept."""
         self.observer.reset()
         self.payload.reset()
         self.detector.reset()
-        self._dt = None
-        self._decay = None
-        self._tau_lag = None
+        self._flagged = [False] * 4
+        self._tau_lag = [0.0] * 4
         self._signature = [0.0] * 4
+        self._segments_seen = -1
+        self._window_consistent = True
         self._next = -math.inf
         self._collision = False
         self._consistent = True
@@ -243,7 +249,9 @@ class Monitor:
         self.detector.set_bands(new.band_constant, new.band_factor)
         self.detector.release = float(new.release)
         self.payload.threshold = float(new.payload_tolerance)
+        self._segments_seen = -1  # the consistency again, with the new tolerance
         self.settings = new
+        self._bands()
 
     def set_payload_mass(self, mass: float) -> None:
         """The cell announced a pick or place: carry and assume ``mass`` kg from now on."""
@@ -251,6 +259,7 @@ class Monitor:
         self.payload.set_assumed_mass(mass)
         self.robot = self.robot.with_payload(mass=float(mass))
         self._announced = True  # published with the next measurement: a record of the change
+        self._segments_seen = -1  # the consistency again, with the new mass
 
     def set_robot(self, robot: Robot) -> None:
         """Another model or payload shape: a payload mass change only is kept cheap."""
@@ -285,40 +294,50 @@ class Monitor:
         """
         observer = self.observer
         before = observer.samples
-        r = observer.update(t, q, qd, tau_measured)
-        tau = tau_measured if isinstance(tau_measured, list) else list(tau_measured)
-        inc = observer.increment
+        r = observer.update_rows(t, q, qd, tau_measured)
         if observer.samples == before:  # a repeated stamp
             return MonitorUpdate(self.state, False, False, False, False)
+        tau = tau_measured
+        inc = observer.increment
+        lag, sig = self._tau_lag, self._signature
         if inc is None:  # a first sample, or a restart after a gap: the lags start over
-            self._tau_lag = [float(x) for x in tau]
-            self._signature = [0.0] * 4
+            lag[:] = [float(x) for x in tau]
+            sig[:] = [0.0] * 4
         else:
-            dt = inc.dt
-            if dt != self._dt:
-                self._dt = dt
-                self._decay = [math.exp(-k * dt) for k in self._gain]
-            decay, lag, sig, i1 = self._decay, self._tau_lag, self._signature, inc.impulse_per_kg
+            decay, i1, dt = observer.decay, inc.impulse_per_kg, inc.dt
             for j in range(4):
                 d = decay[j]
                 lag[j] = d * lag[j] + (1.0 - d) * tau[j]
                 sig[j] = d * sig[j] + (1.0 - d) * i1[j] / dt
             self.payload.add(inc)
-        r = r.tolist()
-        lag = self._tau_lag
-        cmd = [lag[j] + r[j] for j in range(4)]
-        check = self.detector.check(r, cmd)
-        collision, joints, loss = check.collision, check.joints, 0.0
+        # the bands, with the hysteresis of CollisionDetector.check
+        c, f, flagged, release = self._constant, self._factor, self._flagged, self._release
+        cmd, band, joints = [], [], []
+        for j in range(4):
+            x = lag[j] + r[j]
+            b = c[j] + f[j] * abs(x)
+            cmd.append(x)
+            band.append(b)
+            hit = abs(r[j]) > (release * b if flagged[j] else b)
+            flagged[j] = hit
+            if hit:
+                joints.append(j)
+        collision, loss = bool(joints), 0.0
         if collision and self.settings.drop_check:
-            loss = self._explained_loss(r, check.threshold)
+            loss = self._explained_loss(r, band)
             if loss > 0.0:
-                collision, joints = False, ()
+                collision = False
         state = MonitorState(
-            float(t), tuple(r), check.threshold, tuple(cmd), collision, joints, loss
-        )
+            float(t), tuple(r), tuple(band), tuple(cmd), collision,
+            tuple(joints) if collision else (), loss,
+        )  # fmt: skip
         self.state = state
-        self._loss = loss
-        consistent = self.consistent()
+        est = self.payload
+        if est.segments_closed != self._segments_seen or loss != self._loss:
+            self._segments_seen = est.segments_closed
+            self._loss = loss
+            self._window_consistent = est.estimate().consistent
+        consistent = loss == 0.0 and self._window_consistent
         collision_changed = collision != self._collision
         payload_changed = consistent != self._consistent
         onset = collision and not self._collision
@@ -328,7 +347,7 @@ class Monitor:
         if payload_changed and not consistent:
             self.payload_events += 1
         self._collision, self._consistent = collision, consistent
-        t = float(t)
+        t = state.stamp
         due = t >= self._next - 1e-9  # stamps are ns: a rounding of the sum is not late
         publish = collision_changed or payload_changed or due or self._announced
         self._announced = False

@@ -241,6 +241,20 @@ class MomentumObserver:
     ) -> np.ndarray:
         """Take one measurement; return the residual (estimated external torque, N*m), (4,).
 
+        :meth:`update_rows` without numpy: the same, the residual as a list of 4 floats.
+        """
+        return np.array(self.update_rows(t, q, qd, tau_measured))
+
+    @property
+    def decay(self) -> list | None:
+        """``exp(-K dt)`` per joint of the last interval (None before one): the lag's factor."""
+        return self._decay if self.increment is not None else None
+
+    def update_rows(
+        self, t: float, q: Sequence[float], qd: Sequence[float], tau_measured: Sequence[float]
+    ) -> list:
+        """Take one measurement; return the residual (estimated external torque, N*m), 4 floats.
+
         Parameters
         ----------
         t : float
@@ -253,9 +267,9 @@ class MomentumObserver:
 
         Returns
         -------
-        numpy.ndarray
-            ``r`` (N*m), shape (4,); zero on a first sample. :attr:`increment` holds the
-            interval's :class:`MomentumIncrement` (None on a first sample).
+        list
+            ``r`` (N*m), 4 floats (a new list); zero on a first sample. :attr:`increment`
+            holds the interval's :class:`MomentumIncrement` (None on a first sample).
 
         Raises
         ------
@@ -269,7 +283,7 @@ class MomentumObserver:
         prev = self._prev
         if prev is not None and t == prev[0]:
             self.increment = None
-            return np.array(self._r)
+            return list(self._r)
         v = self._evaluate(q, qd)  # [M qd, dT/dq, g] without payload, then per kg
         rotor, visc, coul, band, tanh = self._rotor, self._viscous, self._coulomb, self._band, _TANH
         restart = prev is None or not 0.0 < t - prev[0] <= self.max_gap
@@ -314,10 +328,10 @@ class MomentumObserver:
         if restart:
             self._r = [0.0] * 4
             self.increment = None
-            return np.zeros(4)
+            return [0.0] * 4
         self._r = out
         self.increment = MomentumIncrement(t, dt, i0, i1, fi, qd_, qd)
-        return np.array(out)
+        return list(out)
 
 
 # --------------------------------------------------------------------------------------------
@@ -508,9 +522,10 @@ class PayloadEstimator:
 
     def reset(self) -> None:
         """Forget every segment."""
-        self._segments = deque()  # (t_end, i0, i1, friction at rest, rest time, rest flags)
+        self._segments = deque()  # per closed segment, the sums of _summed
         self._open()
         self._fit = None
+        self.segments_closed = 0  # since the reset: the estimate changes only when this does
 
     def set_assumed_mass(self, mass: float) -> None:
         """A pick or place was announced: compare with ``mass`` and start a new window.
@@ -545,11 +560,12 @@ class PayloadEstimator:
                 rest[j] = True
         self._acc_time += dt
         if self._acc_time >= self.segment:
-            self._segments.append((increment.t, a0, a1, af, at, rest))
+            self._segments.append(self._summed(increment.t, a0, a1, af, at, rest))
             self._open()
             while self._segments and self._segments[0][0] <= increment.t - self.window:
                 self._segments.popleft()
             self._fit = None
+            self.segments_closed += 1
 
     def estimate(self) -> PayloadEstimate:
         """The :class:`PayloadEstimate` of the segments in the window (cached per segment)."""
@@ -559,31 +575,50 @@ class PayloadEstimator:
         consistent = lower - self.threshold <= self.assumed_mass <= upper + self.threshold
         return PayloadEstimate(mass, se, lower, upper, moving, self.assumed_mass, consistent, n)
 
-    def _solve(self):
+    def _summed(self, t_end, i0, i1, af, at, rest):
+        """One closed segment as the sums the fit takes (its equations are never needed again).
+
+        Exact equations: their count and ``sum w a a``, ``sum w a b``, ``sum w b b`` (``b = i0``,
+        ``a = i1``); rest equations, per joint: ``c = i0 - friction``, ``h = F_s T``, ``a``.
+        """
         w, fs = self.weights, self.static_friction
-        exact = []
+        n = 0
+        saa = sab = sbb = 0.0
+        c, h, a, n_rest = [0.0] * 4, [0.0] * 4, [0.0] * 4, 0
+        for j in range(4):
+            if not rest[j] or fs[j] == 0.0:
+                n += 1
+                saa += w[j] * i1[j] * i1[j]
+                sab += w[j] * i1[j] * i0[j]
+                sbb += w[j] * i0[j] * i0[j]
+            else:
+                # -m i1 in [c - fs T, c + fs T], c = i0 with the friction at rest unknown
+                c[j], h[j], a[j] = i0[j] - af[j], fs[j] * at[j], i1[j]
+                n_rest += 1
+        return t_end, n, saa, sab, sbb, c, h, a, n_rest
+
+    def _solve(self):
         # per joint, the window's rest equations summed: one bound each (the noise averages
         # out over the window, the friction bound adds up)
         c_sum, h_sum, a_sum, n_rest = [0.0] * 4, [0.0] * 4, [0.0] * 4, 0
-        for _, i0, i1, af, at, rest in self._segments:
+        n = 0
+        saa = sab = sbb = 0.0
+        for _, n_s, saa_s, sab_s, sbb_s, c, h, a, rest_s in self._segments:
+            n += n_s
+            saa += saa_s
+            sab += sab_s
+            sbb += sbb_s
+            n_rest += rest_s
             for j in range(4):
-                if not rest[j] or fs[j] == 0.0:
-                    exact.append((w[j], i0[j], i1[j]))
-                else:
-                    # -m i1 in [c - fs T, c + fs T], c = i0 with the friction at rest unknown
-                    c_sum[j] += i0[j] - af[j]
-                    h_sum[j] += fs[j] * at[j]
-                    a_sum[j] += i1[j]
-                    n_rest += 1
-        if len(exact) >= self.min_equations:
-            saa = sum(wj * a * a for wj, _, a in exact)
-            if saa > 0.0:
-                sab = sum(wj * a * b for wj, b, a in exact)
-                mass = -sab / saa
-                ss = sum(wj * (b + mass * a) ** 2 for wj, b, a in exact)
-                se = math.sqrt(ss / max(len(exact) - 1, 1) / saa)
-                k = self.confidence * se
-                return mass, se, mass - k, mass + k, True, len(exact)
+                c_sum[j] += c[j]
+                h_sum[j] += h[j]
+                a_sum[j] += a[j]
+        if n >= self.min_equations and saa > 0.0:
+            mass = -sab / saa
+            ss = max(sbb - sab * sab / saa, 0.0)  # sum w (b + mass a)^2 at the optimum
+            se = math.sqrt(ss / max(n - 1, 1) / saa)
+            k = self.confidence * se
+            return mass, se, mass - k, mass + k, True, n
         lower, upper = -math.inf, math.inf
         # A joint the payload hardly loads (the waist at rest) bounds the mass only to within
         # +-h/|a|, kilotonnes: it says nothing, but a static friction just above its bound

@@ -214,7 +214,13 @@ class NodeMonitor:
         pub['payload'].publish(pe)
 
     def publish_diagnostics(self, periodic=True):
-        """The status ``<node>: monitor`` on /diagnostics (periodic, and at once on a change)."""
+        """The status ``<node>: monitor`` on /diagnostics (periodic, and at once on a change).
+
+        Its own ``DiagnosticArray`` beside the node's feedforward status, from the first message
+        of this robot's joints on: a node without a measured state has nothing to report.
+        """
+        if self.measured == 0 and self.skipped == 0:
+            return
         if self.enabled:
             level, message, values = self.monitor.report()
             if self._collided and level < 2:

@@ -380,12 +380,14 @@ def run_cycle(
     mass: float,
     dwell: float = 0.3,
     at_pick: Callable | None = None,
+    on_leg: Callable | None = None,
 ) -> dict:
     """One cycle from rest at the pick pose: pick ``mass``, loaded leg, place, empty leg.
 
-    ``at_pick(cell)`` runs in place of the announced pick when given (e.g. an unannounced one).
-    Returns the sim times of the events (s): ``pick``, ``loaded`` (start, end), ``place``,
-    ``empty`` (start, end), ``end``.
+    ``at_pick(cell)`` runs in place of the announced pick when given (e.g. an unannounced one);
+    ``on_leg(cell, name, start, end)`` right after each leg is sent (``'loaded'``, ``'empty'``,
+    its sim times), e.g. to schedule pushes. Returns the sim times of the events (s):
+    ``pick``, ``loaded`` (start, end), ``place``, ``empty`` (start, end), ``end``.
     """
     events = {'pick': cell.time}
     if at_pick is None:
@@ -393,14 +395,15 @@ def run_cycle(
     else:
         at_pick(cell)
     cell.run(dwell)
-    end = cell.send(loaded)
-    events['loaded'] = (end - loaded.t[-1], end)
-    cell.run_until(end + dwell)
-    events['place'] = cell.time
-    cell.pick(0.0)
-    cell.run(dwell)
-    end = cell.send(empty)
-    events['empty'] = (end - empty.t[-1], end)
-    cell.run_until(end + dwell)
+    for name, leg in (('loaded', loaded), ('empty', empty)):
+        end = cell.send(leg)
+        events[name] = (end - float(leg.t[-1]), end)
+        if on_leg is not None:
+            on_leg(cell, name, *events[name])
+        cell.run_until(end + dwell)
+        if name == 'loaded':
+            events['place'] = cell.time
+            cell.pick(0.0)
+            cell.run(dwell)
     events['end'] = cell.time
     return events
