@@ -1,23 +1,23 @@
-"""The simulated cell without ROS: plant, a JTC, the node's server and its monitor in lockstep.
+"""The simulated cell without ROS: the cell, the node's server and its monitor in lockstep.
 
 One process, one clock (the plant's sim time): every control period the measured joint state
 goes to the :class:`~pt1300_dynamics.control.monitor.Monitor` (as ``/joint_states`` reaches the
-node) and to the :class:`~pt1300_dynamics.control.jtc.JointTrajectoryController` (``[effort]``
-command interface, PID on position and velocity plus the point's effort), whose command the
-:class:`~pt1300_dynamics.sim.plant.Plant` applies for the period. Trajectories go through the
+node), then the :class:`~pt1300_dynamics.sim.cell.SimCell` updates its JTC
+(``[effort]``: PID on position and velocity plus the point's effort, clamped to the limits) and
+steps the :class:`~pt1300_dynamics.sim.plant.Plant` one period. Trajectories go through the
 node's own :class:`~pt1300_dynamics.control.server.FeedforwardServer` (its resampling, effort
 lead, explicit starts and payload holds), serialized as the node publishes them and parsed as
 the controller receives them. What ROS adds (transport, executors, sim time over ``/clock``)
-is left out; the monitoring proof runs here first, fast and seeded, and then through ROS.
+is left out: the monitoring proof runs here first, fast and seeded, and then through ROS on
+``sim_cell``, which is the same cell.
 
-The PID gains follow a rule fixed before anything is measured: a bandwidth (default 5 Hz) on
-the model's diagonal inertia with the rotors at the start pose, critically damped
-(``p = w^2 m_jj``, ``d = 2 w m_jj``, no integral).
+The PID gains are the cell's rule (:func:`~pt1300_dynamics.sim.cell.rule_gains`, 5 Hz on the
+nominal diagonal inertia with the rotors, critically damped), fixed before anything is
+measured, as ``config/controllers.yaml`` has them.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -25,15 +25,15 @@ import numpy as np
 import numpy.typing as npt
 
 from ..control.accounting import Accounting
-from ..control.jtc import Gains, JointTrajectoryController, JtcConfig
+from ..control.jtc import JtcConfig
 from ..control.monitor import Monitor, MonitorSettings
 from ..control.server import FeedforwardServer, Settings
-from ..core.dynamics import mass_matrix
 from ..core.kinematics import jacobian
-from ..core.model import Robot
+from ..core.model import Robot, load_robot
 from ..core.motion import linear_move_at
 from ..design.engineering import STANDARD_CYCLE, cycle_time
 from ..io import cdr
+from .cell import SimCell, rule_gains
 from .plant import PERIOD, Plant
 
 __all__ = [
@@ -48,24 +48,14 @@ __all__ = [
 NS = 1_000_000_000
 
 
-def jtc_config(
-    model: Robot, q: npt.ArrayLike, bandwidth: float = 5.0, period: float = PERIOD
-) -> JtcConfig:
-    """A JTC with ``[effort]`` and the gains of the rule (module docstring) at ``q``."""
-    d = model.drive
-    m = np.diag(mass_matrix(model, q))
-    if d is not None:
-        m = m + d.gear_ratio**2 * d.rotor_inertia
-    w = 2.0 * math.pi * bandwidth
-    gains = {
-        n: Gains(p=float(w * w * m[j]), d=float(2.0 * w * m[j]))
-        for j, n in enumerate(model.joint_names)
-    }
+def jtc_config(robot: Robot | None = None, period: float = PERIOD) -> JtcConfig:
+    """A JTC with ``[effort]`` and the cell's gain rule on ``robot`` (default: the nominal)."""
+    robot = load_robot() if robot is None else robot
     return JtcConfig(
-        tuple(model.joint_names),
+        tuple(robot.joint_names),
         ('effort',),
         ('position', 'velocity'),
-        gains=gains,
+        gains=rule_gains(robot),
         update_rate=max(1, round(1.0 / period)),
     )
 
@@ -134,7 +124,7 @@ class _Outputs:
 
     def publish_trajectory(self, message, stamp_ns):
         data = cdr.with_stamp(message, stamp_ns // NS, stamp_ns % NS)
-        refusal = self._cell.controller.receive(cdr.parse_joint_trajectory(data), self.now_ns())
+        refusal, _ = self._cell.sim.receive(cdr.parse_joint_trajectory(data))
         if refusal is not None:
             raise RuntimeError(f'the controller refused the node: {refusal}')
         self._cell.trajectories.append(stamp_ns)
@@ -179,8 +169,8 @@ class LockstepCell:
     torque_noise : float or (4,)
         Standard deviation of the measured effort's noise, N*m.
     noise_seed : int, optional
-    bandwidth : float
-        Hz of the PID rule.
+    config : JtcConfig, optional
+        The controller; default :func:`jtc_config` (the gain rule on the nominal robot).
     on_state : callable, optional
         ``on_state(cell, joint_state, update)`` after each measurement (``update`` the
         monitor's :class:`~pt1300_dynamics.control.monitor.MonitorUpdate`, or None).
@@ -205,7 +195,7 @@ class LockstepCell:
         monitor: MonitorSettings | None = None,
         torque_noise: float | Sequence[float] = 0.0,
         noise_seed: int | None = None,
-        bandwidth: float = 5.0,
+        config: JtcConfig | None = None,
         on_state: Callable | None = None,
     ) -> None:
         self.plant = Plant(
@@ -217,9 +207,8 @@ class LockstepCell:
         )
         self.period_ns = int(round(self.plant.period * NS))
         q0 = self.plant.state().position
-        config = jtc_config(model, q0, bandwidth, self.plant.period)
-        self.controller = JointTrajectoryController(config)
-        self.controller.on_activate(0, q0, np.zeros(4))
+        config = jtc_config(period=self.plant.period) if config is None else config
+        self.sim = SimCell(self.plant, config)
         robot = model.with_payload(mass=payload_mass)
         settings = Settings(
             robot,
@@ -251,6 +240,11 @@ class LockstepCell:
         self.server.hold(q0, send_trajectory=True)  # the node's hold torque, as at start-up
 
     # ------------------------------------------------------------------------------ the cell
+    @property
+    def controller(self) -> object:
+        """The cell's JTC (:class:`~pt1300_dynamics.control.jtc.JointTrajectoryController`)."""
+        return self.sim.controller
+
     @property
     def time(self) -> float:
         """Sim time, s."""
@@ -320,7 +314,7 @@ class LockstepCell:
 
     def step(self) -> None:
         """One control period: measure, monitor, control, simulate."""
-        s = self.plant.state()
+        s = self.sim.state
         q, qd, effort = s.position.tolist(), s.velocity.tolist(), s.effort.tolist()
         update = None
         log = self.log
@@ -348,9 +342,8 @@ class LockstepCell:
             self.on_state(self, s, update)
         if self.server.playback is not None and self.now_ns >= self._end_ns:
             self.server.playback_tick(self.now_ns)  # ends it: payload holds work again
-        command = self.controller.update(self.now_ns, self.period_ns, s.position, s.velocity)
-        self.plant.step(np.nan_to_num(command.effort))
-        self.now_ns += self.period_ns
+        self.sim.step()
+        self.now_ns = self.sim.time_ns
 
     def run(self, seconds: float) -> None:
         """Step for ``seconds`` of sim time."""
