@@ -47,7 +47,7 @@ from pt1300_dynamics.sim.truth import truth_robot
 
 ROOT = Path(__file__).resolve().parents[1]
 NOMINAL = pt.load_robot()
-PAYLOAD_TOPIC = '/dynamics_node/monitor/payload'
+PAYLOAD_TOPIC = '/monitor/payload'
 MAGNITUDES = (200.0, 500.0, 1000.0, 2000.0)
 WINDOW = 0.05  # s: a push counts as detected within this
 SPACING = 0.3  # s between pushes in one run: the residual decays in ~50 ms

@@ -180,3 +180,14 @@ def test_nonfinite_measurements_are_refused_and_change_nothing():
     with pytest.raises(ValueError, match='non-finite'):
         monitor.update(1.0, Q.tolist(), [math.nan, 0, 0, 0], held(300.0))
     assert monitor.state == state
+
+
+def test_a_drop_announced_after_the_fact_leaves_no_residual_and_no_collision():
+    monitor = at_rest(300.0)
+    feed(monitor, [held(0.0)] * 30, t0=0.3)  # dropped: the residual rises, a loss explains it
+    assert monitor.state.payload_loss > 0.0 and not monitor.consistent()
+    monitor.set_payload_mass(0.0)  # the cell reports it
+    ups = feed(monitor, [held(0.0)] * 100, t0=0.33)
+    assert not any(u.state.collision for u in ups) and monitor.collisions == 0
+    assert np.max(np.abs(ups[0].state.residual)) < 1.0  # the part the loss explained, gone
+    assert monitor.consistent()

@@ -17,49 +17,18 @@ import yaml
 import pt1300_dynamics as pt
 from pt1300_dynamics.cli import main as pt1300
 from pt1300_dynamics.control.monitor import MonitorSettings, default_bands, fit_bands
-from pt1300_dynamics.core.drive import drive_torques
 from pt1300_dynamics.ident import bag
-from pt1300_dynamics.ident import excitation as ex
-from pt1300_dynamics.ident import identification as idf
 from pt1300_dynamics.sim.lockstep import LockstepCell, run_cycle, standard_cycle
 from pt1300_dynamics.sim.truth import truth_robot
 
 pytest.importorskip('cvxpy')
-mujoco_model = pytest.importorskip('pt1300_dynamics.validation.mujoco_model')
+pytest.importorskip('mujoco')
+from monitoring_fixtures import cycle_noise, identified_model  # noqa: E402
 
 NOMINAL = pt.load_robot()
 TRUTH_SEED = 11
-NOISE = 0.015  # of each joint's peak torque over the cycle
 CALIBRATION_SEED, JUDGE_SEED, DROP_SEED = 1001, 2001, 2002
-PAYLOAD_TOPIC = '/dynamics_node/monitor/payload'
-
-
-def excitation_samples(robot, truth, seed, fs=200.0, period=10.0, harmonics=5):
-    """One period of a seeded Fourier excitation inside the limits, its noisy truth torques.
-
-    Random coefficients scaled into every limit with 5 % margin (no optimization: the
-    condition number is worse than a designed excitation's, the fit good enough here; the
-    bench identifies from a designed one played on the cell).
-    """
-    rng = np.random.default_rng(seed)
-    q0 = pt.inverse_kinematics(robot, [1.8, 0.0, 1.2, 0.0]).q
-    a, b = (rng.normal(size=(4, harmonics)) / np.arange(1, harmonics + 1) for _ in range(2))
-    t = np.arange(int(period * fs)) / fs
-    scale = 2.0
-    while True:
-        q, qd, qdd = ex.fourier_series((q0, scale * a, scale * b), period, t)
-        if ex.excitation_margins(robot, q, qd, qdd).min() >= 0.05:
-            break
-        scale *= 0.9
-    d = truth.drive
-    tau = (
-        mujoco_model.inverse_dynamics(truth, q, qd, qdd, payload_mass=0.0)
-        + d.gear_ratio**2 * d.rotor_inertia * qdd
-        + d.viscous * qd
-        + d.coulomb * np.tanh(qd / d.friction_band)
-    )
-    tau += NOISE * np.max(np.abs(tau), axis=0) * rng.normal(size=tau.shape)
-    return idf.Measurement(t, q, qd, qdd, tau, '')
+PAYLOAD_TOPIC = '/monitor/payload'
 
 
 @pytest.fixture(scope='module')
@@ -70,10 +39,8 @@ def truth():
 @pytest.fixture(scope='module')
 def model(truth, tmp_path_factory):
     """The identified model, as the node loads it (a YAML)."""
-    result = idf.identify(NOMINAL, excitation_samples(NOMINAL, truth, seed=5))
     path = tmp_path_factory.mktemp('monitoring') / 'identified.yaml'
-    robot = idf.write_identified_yaml(path, result.config)
-    return robot, path
+    return identified_model(NOMINAL, truth, path), path
 
 
 @pytest.fixture(scope='module')
@@ -81,11 +48,7 @@ def cycle(model, truth):
     """The standard cycle timed for 300 kg on the model; the torque noise of the rule."""
     robot, _ = model
     loaded, empty, q0 = standard_cycle(robot, 300.0)
-    peak = np.maximum(
-        np.max(np.abs(drive_torques(truth, loaded.q, loaded.qd, loaded.qdd, 300.0).total), 0),
-        np.max(np.abs(drive_torques(truth, empty.q, empty.qd, empty.qdd, 0.0).total), 0),
-    )
-    return loaded, empty, q0, NOISE * peak
+    return loaded, empty, q0, cycle_noise(truth, loaded, empty)
 
 
 def cell_of(model, truth, cycle, settings, seed):
@@ -138,12 +101,17 @@ def calibrated(model, truth, cycle, tmp_path_factory):
     )
     assert status == 0
     params = yaml.safe_load(out.read_text())['dynamics_node']['ros__parameters']
-    return params, a
+    changes = t_pay[1:][np.diff(m_pay) != 0.0]
+    return params, a, changes
 
 
 def test_calibration_from_the_bag_equals_the_bands_of_the_cells_own_residuals(calibrated):
-    params, a = calibrated
-    fit = fit_bands(a['residual'], a['commanded'], margin=1.5)
+    params, a, changes = calibrated
+    keep = np.ones(len(a['t']), dtype=bool)
+    for t in changes:  # left out around each announced change (monitor-calibrate's default)
+        keep &= np.abs(a['t'] - t) > 0.25
+    assert len(changes) == 2 and 0 < np.count_nonzero(~keep) < 1100
+    fit = fit_bands(a['residual'][keep], a['commanded'][keep], margin=1.5)
     np.testing.assert_allclose(params['monitor_band_constant'], fit.constant, atol=2e-3)
     np.testing.assert_allclose(params['monitor_band_factor'], fit.factor, atol=1e-4)
     assert params['monitor_effort_timing'] == 'ending' and params['monitor_gain'] == 100.0
@@ -171,7 +139,7 @@ def judged(model, truth, cycle, calibrated):
     Loaded leg: 2 kN (tangential and a little up) at 0.8 s, 500 N at 1.15 and 1.5 s; empty leg:
     500 N every 0.3 s; the 500 N directions random.
     """
-    params, _ = calibrated
+    params = calibrated[0]
     loaded, empty, _, _ = cycle
     rng = np.random.default_rng(JUDGE_SEED)
     pushes = []
@@ -253,7 +221,7 @@ def test_no_false_alarm_outside_the_pushes_and_the_payload_within_5kg_after_05s(
 @pytest.fixture(scope='module')
 def dropped(model, truth, cycle, calibrated):
     """300 kg picked; a constant 1 kN push during the swing; then the bag drops, unannounced."""
-    params, _ = calibrated
+    params = calibrated[0]
     loaded, _, _, _ = cycle
     cell = cell_of(model, truth, cycle, settings_of(params), DROP_SEED)
     cell.pick(300.0)

@@ -19,7 +19,7 @@ from .common import robot_of
 
 __all__ = ['register', 'cmd_monitor_calibrate', 'monitor_settings_of']
 
-DEFAULT_PAYLOAD_TOPIC = '/dynamics_node/monitor/payload'
+DEFAULT_PAYLOAD_TOPIC = '/monitor/payload'
 
 
 def monitor_settings_of(args, robot, params=None):
@@ -71,9 +71,14 @@ def cmd_monitor_calibrate(args):
     states, payload = recording_of(args, robot)
     settings = monitor_settings_of(args, robot)
     run = monitor_replay(robot, states.t, states.q, states.qd, states.tau, settings, payload)
+    # The announcement and the pick (or place) it announces are not one instant: the samples
+    # around each change carry a mass that is not the robot's, so they are left out of the fit.
+    keep = np.ones(len(run.t), dtype=bool)
+    for t_change in getattr(payload, 't', np.empty(0))[1:]:
+        keep &= np.abs(run.t - t_change) > args.exclude_around_payload
     fit = fit_bands(
-        run.residual,
-        run.commanded,
+        run.residual[keep],
+        run.commanded[keep],
         margin=args.margin,
         min_constant=args.min_constant,
         max_factor=args.max_factor,
@@ -106,6 +111,7 @@ def cmd_monitor_calibrate(args):
                     'constant': fit.constant.tolist(),
                     'factor': fit.factor.tolist(),
                     'peak_residual': fit.peak.tolist(),
+                    'excluded': int(np.count_nonzero(~keep)),
                     'parameters': params,
                 }
             )
@@ -113,8 +119,10 @@ def cmd_monitor_calibrate(args):
         return 0
     print(
         f'{len(states.t)} samples over {span:.3g} s, model {robot.source}; margin {args.margin:g}'
-    )
-    mean_band = fit.constant + fit.factor * np.mean(np.abs(run.commanded), axis=0)
+        + (f'; {np.count_nonzero(~keep)} samples within {args.exclude_around_payload:g} s of a '
+           'payload change left out' if not keep.all() else '')
+    )  # fmt: skip
+    mean_band = fit.constant + fit.factor * np.mean(np.abs(run.commanded[keep]), axis=0)
     print(
         f'{"joint":<10}{"peak |r| [N m]":>16}{"constant [N m]":>16}{"factor":>9}'
         f'{"mean band [N m]":>17}'
@@ -194,6 +202,14 @@ def register(sub, common):
     )
     cal.add_argument(
         '--max-factor', type=float, default=0.5, help='largest proportional part (default 0.5)'
+    )
+    cal.add_argument(
+        '--exclude-around-payload',
+        type=float,
+        default=0.25,
+        metavar='S',
+        help='leave out the samples within S s of each announced payload change (the pick or '
+        'place and its announcement are not one instant; default 0.25)',
     )
     add_monitor_args(cal)
     cal.add_argument('--node', default='dynamics_node', help='node name in the parameter file')

@@ -254,7 +254,20 @@ class Monitor:
         self._bands()
 
     def set_payload_mass(self, mass: float) -> None:
-        """The cell announced a pick or place: carry and assume ``mass`` kg from now on."""
+        """The cell announced a pick or place: carry and assume ``mass`` kg from now on.
+
+        The new mass applies from the last measurement on: an announcement made before the
+        robot takes (or after it leaves) the load shows as a lighter payload than announced
+        until it does, a payload mismatch. An announced loss the residual already shows (a
+        drop the cell reports after the fact: :attr:`MonitorState.payload_loss` > 0) is taken
+        out of the residual, up to the kg announced: that part of it has a known cause now.
+        """
+        mass = float(mass)
+        state = self.state
+        drop = self.observer.payload_mass - mass
+        if state is not None and state.payload_loss > 0.0 and drop > 0.0:
+            part = min(state.payload_loss, drop)
+            self.observer.correct([part * x for x in self._signature])
         self.observer.set_payload_mass(mass)
         self.payload.set_assumed_mass(mass)
         self.robot = self.robot.with_payload(mass=float(mass))

@@ -231,6 +231,17 @@ class MomentumObserver:
             raise ValueError(f'payload_mass must be finite and >= 0 kg, got {mass!r}')
         self.payload_mass = mass
 
+    def correct(self, amount: Sequence[float]) -> None:
+        """Take ``amount`` (N*m, 4 values) out of the residual: a part of it with a known cause.
+
+        The residual is the state of a linear first-order lag, the sum of what each interval
+        put in: a contribution whose cause is known (a payload change the cell announces after
+        the fact, whose effect the residual already shows) is taken out and the rest goes on
+        as before.
+        """
+        amount = _four(amount, 'amount')
+        self._r = [r - a for r, a in zip(self._r, amount)]
+
     @property
     def residual(self) -> np.ndarray:
         """The last residual, the estimated external joint torque (N*m), shape (4,)."""

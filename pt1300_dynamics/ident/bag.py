@@ -451,7 +451,7 @@ class PayloadSchedule(NamedTuple):
 
 
 def read_payload_schedule(
-    bag_dir: str | PathLike, topic: str = '/dynamics_node/monitor/payload'
+    bag_dir: str | PathLike, topic: str = '/monitor/payload'
 ) -> PayloadSchedule:
     """The announced payload mass over time, from the node's ``monitor/payload`` in a bag.
 
