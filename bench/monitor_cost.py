@@ -36,27 +36,33 @@ REPO = Path(__file__).resolve().parents[1]
 ROBOT = pt.load_robot()
 
 
-def stream():
+def stream(seconds=None):
     """``(t, q, qd, tau)`` rows at 1 kHz along the standard cycle, the torque with 2 % noise.
 
-    The model's own torques at the cycle's states (so the residual stays inside the bands, as
-    on a good run: the drop check runs only when a band is left).
+    The model's own torques at the cycle's states with the node's default payload (300 kg) on
+    every leg, so the residual stays inside the bands as on a good run (the drop check runs
+    only when a band is left); the cycle repeated, stamps going on, for ``seconds``.
     """
     from pt1300_dynamics.design.engineering import cycle_time
 
     rows, t0 = [], 0.0
     rng = np.random.default_rng(0)
-    for a, b, m, duration in cycle_time(ROBOT, 300.0, drive=True).segments:
+    legs = []
+    for a, b, _, duration in cycle_time(ROBOT, 300.0, drive=True).segments:
         t = np.arange(0.0, duration, 1e-3)
         leg = pt.linear_move_at(ROBOT, np.append(a, 0.0), np.append(b, 0.0), duration, t)
-        tau = drive_torques(ROBOT, leg.q, leg.qd, leg.qdd, m).total
-        tau += 0.02 * np.max(np.abs(tau), axis=0) * rng.normal(size=tau.shape)
-        rows += [
-            (t0 + x, q.tolist(), qd.tolist(), f.tolist())
-            for x, q, qd, f in zip(t, leg.q, leg.qd, tau)
-        ]
-        t0 += duration
-    return rows
+        tau = drive_torques(ROBOT, leg.q, leg.qd, leg.qdd, 300.0).total
+        legs.append((t, leg, tau, duration))
+    while True:
+        for t, leg, tau, duration in legs:
+            noisy = tau + 0.02 * np.max(np.abs(tau), axis=0) * rng.normal(size=tau.shape)
+            rows += [
+                (t0 + x, q.tolist(), qd.tolist(), f.tolist())
+                for x, q, qd, f in zip(t, leg.q, leg.qd, noisy)
+            ]
+            t0 += duration
+        if seconds is None or t0 >= seconds:
+            return rows if seconds is None else rows[: int(seconds * 1000)]
 
 
 def ros_free(rows):
@@ -118,7 +124,7 @@ def publisher(seconds, domain):
     import rclpy
     from rclpy.serialization import serialize_message
 
-    rows = stream()
+    rows = stream(seconds + 1.0)
     msgs = [serialize_message(m) for m in joint_states(rows, ROBOT.joint_names)]
     rclpy.init(domain_id=domain)
     node = rclpy.create_node('pt1300_joint_states_source')
@@ -128,8 +134,8 @@ def publisher(seconds, domain):
     time.sleep(2.0)  # discovery
     start = time.monotonic()
     k = 0
-    while time.monotonic() - start < seconds:
-        pub.publish(msgs[k % len(msgs)])
+    while time.monotonic() - start < seconds and k < len(msgs):
+        pub.publish(msgs[k])
         k += 1
         due = start + k * 1e-3
         delay = due - time.monotonic()

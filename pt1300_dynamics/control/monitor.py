@@ -23,7 +23,10 @@ per-kg gravity torque). The payload's shape (COM, inertia) is configured, not id
 ``s`` is exact up to the kinematics. When ``r`` leaves a band, the loss that explains it best
 is fitted, ``delta = s.W r / s.W s`` (``W = 1 / band^2``), clipped to what can have been lost,
 ``[0, assumed mass]``; if ``r - delta s`` is inside every band, the event is a payload mismatch
-(reported at once, and then by the window fit), not a collision.
+(reported at once, held for a payload window, and then by the window fit, which by then has only
+data after the event), not a collision. The hold matters in motion: where the tool accelerates
+down at about ``g`` the per-kg torque passes through zero and a lost payload leaves no residual
+for a moment.
 
 The price: a push whose joint torques look like a lighter payload is reported as a payload
 mismatch. At rest that is any upward force at ``tool0`` up to the payload's weight (the per-kg
@@ -224,6 +227,8 @@ class Monitor:
         self._collision = False
         self._consistent = True
         self._loss = 0.0
+        self._suspected = 0.0  # kg the residual said were lost, within the last window
+        self._suspect_until = -math.inf
         self._announced = False
         self.state = None
 
@@ -272,6 +277,7 @@ class Monitor:
         self.payload.set_assumed_mass(mass)
         self.robot = self.robot.with_payload(mass=float(mass))
         self._announced = True  # published with the next measurement: a record of the change
+        self._suspected, self._suspect_until = 0.0, -math.inf
         self._segments_seen = -1  # the consistency again, with the new mass
 
     def set_robot(self, robot: Robot) -> None:
@@ -346,11 +352,16 @@ class Monitor:
         )  # fmt: skip
         self.state = state
         est = self.payload
+        if loss > 0.0:  # a mismatch for a window at least: the fit then has only data after it
+            self._suspect_until = state.stamp + self.settings.payload_window
+            self._suspected = max(loss, self._suspected)
+        elif state.stamp >= self._suspect_until:
+            self._suspected = 0.0
         if est.segments_closed != self._segments_seen or loss != self._loss:
             self._segments_seen = est.segments_closed
             self._loss = loss
             self._window_consistent = est.estimate().consistent
-        consistent = loss == 0.0 and self._window_consistent
+        consistent = self._suspected == 0.0 and self._window_consistent
         collision_changed = collision != self._collision
         payload_changed = consistent != self._consistent
         onset = collision and not self._collision
@@ -407,7 +418,7 @@ class Monitor:
 
         The window's fit or bound does, and the residual is not explained by a lost payload.
         """
-        return self._loss == 0.0 and self.payload.estimate().consistent
+        return self._suspected == 0.0 and self.payload.estimate().consistent
 
     def report(self) -> tuple[int, str, dict]:
         """``(level, message, values)`` for diagnostics.
@@ -424,9 +435,9 @@ class Monitor:
             problems.append(f'collision: {joints} over the band')
         if not self.consistent():
             level = max(level, 1)
-            if self._loss > 0.0:
+            if self._suspected > 0.0:
                 problems.append(
-                    f'payload mismatch: the residual says {self._loss:.0f} kg of the '
+                    f'payload mismatch: the residual says {self._suspected:.0f} kg of the '
                     f'{est.assumed_mass:g} kg announced are missing'
                 )
             else:

@@ -22,6 +22,7 @@ one-point hold at the measured position (``FeedforwardServer.hold``).
 
 from __future__ import annotations
 
+import math
 import time
 import traceback
 
@@ -36,6 +37,7 @@ from pt1300_dynamics.ros.outputs import qos
 __all__ = ['NodeMonitor', 'settings_of', 'ADVISORY']
 
 NS = 1_000_000_000
+LOG_PERIOD = 1.0  # s between two log lines of the same kind
 ADVISORY = (
     'advisory monitoring, not a safety function: protective stops (ISO 10218, ISO 13849) stay '
     "with the robot controller and the cell's safety system"
@@ -96,6 +98,7 @@ class NodeMonitor:
         self.cost_s = 0.0
         self._collided = False  # a collision since the last periodic report
         self.holds = 0
+        self._logged = {}  # kind -> (monotonic time of the last line, lines not logged since)
         node.create_timer(p['diagnostics_period'], self.publish_diagnostics)
 
     def startup_line(self):
@@ -168,22 +171,34 @@ class NodeMonitor:
                 self._server.hold(q, send_trajectory=True, supersede=True)
                 self.holds += 1
             joints = ', '.join(self._names[j] for j in update.state.joints)
-            self._node.get_logger().error(
+            self._log('collision', 'error', (
                 f'collision at {t:.4f} s: {joints} over the band (residual '
                 f'{[round(x) for x in update.state.residual]} N m); '
                 + ('holding the measured position' if self.monitor.settings.reaction == 'hold'
                    else 'no reaction (collision_reaction none)')
-            )  # fmt: skip
+            ))  # fmt: skip
         if update.payload_changed and not self.monitor.consistent():
             est = self.monitor.estimate()
-            self._node.get_logger().warning(
+            self._log('payload', 'warning', (
                 f'payload mismatch at {t:.4f} s: {est.assumed_mass:g} kg announced, the '
                 f'measurements say {est.mass:.1f} kg [{est.lower:.1f}, {est.upper:.1f}]'
                 + (f', the residual a loss of {update.state.payload_loss:.0f} kg'
                    if update.state.payload_loss else '')
-            )  # fmt: skip
+            ))  # fmt: skip
         if update.collision_changed or update.payload_changed:
             self.publish_diagnostics(periodic=False)
+
+    def _log(self, kind, level, line):
+        """A log line, at most one per kind and second (the others counted in the next one)."""
+        now = time.monotonic()
+        last, suppressed = self._logged.get(kind, (-math.inf, 0))
+        if now - last < LOG_PERIOD:
+            self._logged[kind] = (last, suppressed + 1)
+            return
+        if suppressed:
+            line += f' ({suppressed} more not logged)'
+        self._logged[kind] = (now, 0)
+        getattr(self._node.get_logger(), level)(line)
 
     # ------------------------------------------------------------------------------ output
     def publish(self, stamp, q, qd):

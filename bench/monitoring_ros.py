@@ -1,0 +1,310 @@
+"""The monitoring proof through ROS: sim_cell and dynamics_node, calibrated and judged over DDS.
+
+The same cell as bench/monitoring.py (MuJoCo truth robot 10-40 % off behind the JTC port), now
+as ``sim_cell`` with ``dynamics_node`` on its ``/clock``, both started as the launch file starts
+them; the node runs on an identified YAML (``--model``: bench/monitoring.py's, identified from a
+recording on the cell; default: identified here from simulated samples). Measured efforts carry
+``--noise`` of each joint's peak torque (default 2 %).
+
+1. A collision-free recording through ROS: two standard cycles (300 and 150 kg) with the picks
+   announced before the bag is taken and the places after it is released (``payload_mass`` of
+   the node and of the cell, set over their parameter services), ``/joint_states`` and the
+   node's ``monitor/payload`` recorded into a rosbag2; ``pt1300 monitor-calibrate`` on it; the
+   bands set on the running node (run-time parameters).
+2. Judged on further cycles (the cell's noise stream goes on: other samples than the
+   recording's): 500 N and 2 kN pushes in random directions through ``~/apply_wrench`` during
+   the legs, ``monitor/collision`` against each push's start (sim time), false alarms outside
+   the pushes, the payload estimate 0.5 s into each loaded leg; an unannounced drop at the end.
+
+Run (ROS underlay and the built workspace sourced): ``make bench-monitor-ros``, or
+``.venv/bin/python bench/monitoring_ros.py [--model identified.yaml] [--cycles 3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+from domain_ids import pick_domain_id
+
+import pt1300_dynamics as pt
+from pt1300_dynamics.cli import main as pt1300
+from pt1300_dynamics.ident import bag
+from pt1300_dynamics.sim.lockstep import standard_cycle
+from pt1300_dynamics.sim.truth import perturbed_config
+
+ROOT = Path(__file__).resolve().parents[1]
+NOMINAL = pt.load_robot()
+NAMES = list(NOMINAL.joint_names)
+NS = 1_000_000_000
+PAYLOAD_TOPIC = '/monitor/payload'
+
+
+def stamp(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def launch_configuration(truth_path, model_path):
+    spec = importlib.util.spec_from_file_location('launch', ROOT / 'launch' / 'sim_cell.launch.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    args = {name: default for name, (default, _) in module.ARGUMENTS.items()}
+    args.update(truth_config=str(truth_path), robot_config=str(model_path))
+    return module.configuration(args, share=lambda *p: str(ROOT.joinpath(*p)))
+
+
+class Session:
+    """sim_cell + dynamics_node + a client, as the launch file starts them."""
+
+    def __init__(self, truth_path, model_path, q0, noise, seed, out):
+        from pt1300_dynamics.msg import CollisionState, PayloadEstimate
+
+        from pt1300_dynamics.ros.cell_client import CellClient, Executable
+
+        conf = launch_configuration(truth_path, model_path)
+        cell = dict(conf['sim_cell']['parameters'][0])
+        cell.update(
+            torque_noise=list(map(float, noise)),
+            noise_seed=int(seed),
+            initial_positions=list(map(float, q0)),
+            payload_mass=0.0,
+        )
+        node_file, node_over = conf['dynamics_node']['parameters']
+        node = yaml.safe_load(Path(node_file).read_text())['dynamics_node']['ros__parameters']
+        node.update(node_over)
+        node.update(payload_mass=0.0)
+        env = dict(os.environ)
+        self.procs = [
+            Executable('sim_cell', cell, out / 'cell.log', env=env),
+            Executable(
+                'dynamics_node',
+                node,
+                out / 'node.log',
+                remaps=conf['dynamics_node']['remappings'],
+                env=env,
+            ),
+        ]
+        self.client = c = CellClient('pt1300_monitoring_bench')
+        self.collision = c.listen(CollisionState, '/monitor/collision', depth=5000)
+        self.payload = c.listen(PayloadEstimate, '/monitor/payload', depth=5000)
+        if not c.wait_matched('controller', 'node', timeout=120.0):
+            raise RuntimeError('the cell or the node did not come up:\n' + self.log())
+        c.wait_for(lambda: c.sim_time() > 0.2, 120.0)
+
+    def log(self):
+        return '\n'.join(p.log()[-3000:] for p in self.procs)
+
+    def close(self):
+        self.client.close()
+        return [p.stop() for p in self.procs]
+
+    # ------------------------------------------------------------------------------ acting
+    def wait(self, t):
+        if not self.client.wait_sim(t, timeout=600.0):
+            raise RuntimeError(f'sim time {t} never reached:\n' + self.log())
+
+    def send(self, leg):
+        """The leg to the node; its start and end, s of sim time."""
+        from pt1300_dynamics.ros.cell_client import stamp_of, trajectory
+
+        c = self.client
+        for _ in range(3):
+            seen = len(c.sent_to_controller)
+            c.send('node', trajectory(NAMES, leg.t, leg.q, leg.qd, leg.qdd))
+            if c.wait_for(
+                lambda seen=seen: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]), 20
+            ):
+                answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
+                start = stamp_of(answer) / NS
+                return start, start + float(leg.t[-1])
+        raise RuntimeError('the node never answered:\n' + self.log())
+
+    def pick(self, mass):
+        self.client.set_parameters('/dynamics_node', payload_mass=float(mass))
+        self.client.set_parameters('/sim_cell', payload_mass=float(mass))
+
+    def place(self):
+        self.client.set_parameters('/sim_cell', payload_mass=0.0)
+        self.client.set_parameters('/dynamics_node', payload_mass=0.0)
+
+    def push(self, force, duration=0.05):
+        from geometry_msgs.msg import Wrench
+        from pt1300_dynamics.srv import ApplyWrench
+
+        req = ApplyWrench.Request(duration=float(duration))
+        req.wrench = Wrench()
+        req.wrench.force.x, req.wrench.force.y, req.wrench.force.z = map(float, force)
+        res = self.client.call(ApplyWrench, '/sim_cell/apply_wrench', req)
+        if not res.success:
+            raise RuntimeError(res.message)
+        return res.start.sec + res.start.nanosec * 1e-9
+
+    def cycle(self, loaded, empty, mass, dwell=0.3, pushes=None):
+        """One cycle; ``pushes(leg, start, end)`` yields ``(t, force)`` to push at."""
+        done, events = [], {}
+        self.pick(mass)
+        self.wait(self.client.sim_time() + dwell)
+        for name, leg in (('loaded', loaded), ('empty', empty)):
+            start, end = self.send(leg)
+            events[name] = (start, end)
+            for t, force in pushes(name, start, end) if pushes else ():
+                self.wait(t)
+                done.append((self.push(force), force))
+            self.wait(end + dwell)
+            if name == 'loaded':
+                events['place'] = self.client.sim_time()
+                self.place()
+                self.wait(self.client.sim_time() + dwell)
+        return events, done
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--model', default=None, help='identified robot YAML for the node')
+    ap.add_argument('--noise', type=float, default=0.02)
+    ap.add_argument('--cycles', type=int, default=3, help='judged cycles (default 3)')
+    ap.add_argument('--out', default=str(ROOT / 'out' / 'monitoring_ros'))
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    os.environ['ROS_DOMAIN_ID'] = str(pick_domain_id())
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    t_wall = time.perf_counter()
+    truth_path = out / 'truth.yaml'
+    truth_path.write_text(yaml.safe_dump(perturbed_config(NOMINAL, seed=11)))
+    truth = pt.load_robot(truth_path)
+    if args.model:
+        model_path = Path(args.model)
+    else:
+        sys.path.insert(0, str(ROOT / 'test'))
+        from monitoring_fixtures import identified_model
+
+        model_path = out / 'identified.yaml'
+        identified_model(NOMINAL, truth, model_path)
+    model = pt.load_robot(model_path)
+    loaded, empty, q0 = standard_cycle(model, 300.0)
+    sys.path.insert(0, str(ROOT / 'test'))
+    from monitoring_fixtures import cycle_noise
+
+    noise = cycle_noise(truth, loaded, empty, args.noise)
+    s = Session(truth_path, model_path, q0, noise, seed=4001, out=out)
+    rng = np.random.default_rng(4001)
+    try:
+        # 1. the recording, the calibration, the bands set at run time
+        c = s.client
+        c.forget_states()
+        t0 = c.sim_time()
+        for mass in (300.0, 150.0):
+            s.cycle(loaded, empty, mass)
+        st = c.states(t0)
+        pay = [(stamp(m), m.assumed_mass) for m in list(s.payload) if stamp(m) >= t0]
+        bag_dir = out / 'good_run_bag'
+        if bag_dir.exists():
+            import shutil
+
+            shutil.rmtree(bag_dir)
+        bag.write_joint_states(
+            bag_dir,
+            '/joint_states',
+            st.t,
+            NAMES,
+            st.q,
+            st.qd,
+            st.effort,
+            payload=(PAYLOAD_TOPIC, [p[0] for p in pay], [p[1] for p in pay]),
+        )
+        params = out / 'params.yaml'
+        assert (
+            pt1300(
+                ['monitor-calibrate', '--config', str(model_path), '--bag', str(bag_dir)]
+                + ['--margin', '1.5', '--out', str(params)]
+            )
+            == 0
+        )
+        values = yaml.safe_load(params.read_text())['dynamics_node']['ros__parameters']
+        c.set_parameters(
+            '/dynamics_node',
+            monitor_band_constant=[float(x) for x in values['monitor_band_constant']],
+            monitor_band_factor=[float(x) for x in values['monitor_band_factor']],
+        )
+        t_judge = c.sim_time()
+        print(f'calibrated through ROS on {len(st.t)} samples: {values}')
+
+        # 2. judged cycles with pushes, then a drop
+        def pushes(name, start, end):
+            t = start + 0.1
+            while t + 0.15 <= end:
+                magnitude = 2000.0 if rng.uniform() < 0.2 else 500.0
+                d = rng.normal(size=3)
+                yield t, magnitude * d / np.linalg.norm(d)
+                t += 0.4
+
+        done, cycles = [], []
+        for _ in range(args.cycles):
+            mass = float(rng.uniform(0.0, 300.0))
+            events, d = s.cycle(loaded, empty, mass, pushes=pushes)
+            done += d
+            cycles.append((mass, events))
+        s.pick(300.0)
+        s.wait(c.sim_time() + 0.3)
+        start, end = s.send(loaded)
+        s.wait(start + 1.0)
+        drop0 = c.sim_time()
+        c.set_parameters('/sim_cell', payload_mass=0.0)
+        drop1 = c.sim_time()
+        s.wait(end + 0.3)
+        c.set_parameters('/dynamics_node', payload_mass=0.0)
+        s.wait(c.sim_time() + 0.2)
+    finally:
+        logs = s.close()
+    # ------------------------------------------------------------------------------ results
+    col = [(stamp(m), m) for m in list(s.collision) if stamp(m) >= t_judge]
+    rows = []
+    for start, force in done:
+        hits = [m for t, m in col if start <= t <= start + 0.05 and m.collision]
+        latency = stamp(hits[0]) - start if hits else None
+        rows.append((float(np.linalg.norm(force)), latency, hits[0].joints if hits else ()))
+    print('\n| force | trials | detected <= 50 ms | latency median / max [ms] |')
+    print('|---|---|---|---|')
+    for m in (500.0, 2000.0):
+        sel = [r for r in rows if abs(r[0] - m) < 1.0]
+        lat = [r[1] for r in sel if r[1] is not None]
+        if sel:
+            lat_s = f'{1e3 * np.median(lat):.0f} / {1e3 * np.max(lat):.0f}' if lat else '-'
+            print(
+                f'| {m:.0f} N | {len(sel)} | {len(lat)} ({100 * len(lat) / len(sel):.0f} %) | '
+                f'{lat_s} |'
+            )
+    pushed = [(t0_, t0_ + 0.25) for t0_, _ in done]
+    false = [
+        t for t, m in col if m.collision and t < drop0 and not any(a <= t <= b for a, b in pushed)
+    ]
+    onsets = [t for k, t in enumerate(false) if k == 0 or t - false[k - 1] > 0.05]
+    print(f'\nfalse alarms (collision outside the pushes) over {args.cycles} cycles: {len(onsets)}')
+    pay = [(stamp(m), m) for m in list(s.payload)]
+    for mass, events in cycles:
+        a = events['loaded'][0] + 0.5
+        est = next((m for t, m in pay if t >= a), None)
+        if est is not None:
+            print(f'payload {mass:.1f} kg: {est.mass:.2f} kg 0.5 s into the loaded leg')
+    flagged = [t for t, m in pay if t >= drop0 and not m.consistent]
+    drop_collisions = [t for t, m in col if drop0 <= t <= end and m.collision]
+    print(
+        f'unannounced drop: mismatch {1e3 * (flagged[0] - drop1):.0f} ms after the set returned; '
+        f'collisions after it: {len(drop_collisions)}'
+        if flagged
+        else 'unannounced drop: never flagged'
+    )
+    node_log = logs[1]
+    print(f'\nnode log mentions the caveat: {"not a safety function" in node_log}')
+    print(f'{(time.perf_counter() - t_wall) / 60:.1f} min')
+
+
+if __name__ == '__main__':
+    main()
