@@ -7,8 +7,8 @@ adds 1.5 % of each joint's peak torque as noise to the measured effort. One sess
 an announced 300 kg pick and the loaded leg through the node (the payload estimate 0.5 s into the
 motion), an unannounced drop (a payload mismatch, not a collision), the drop announced, then a
 2 kN push at tool0 through ``~/apply_wrench`` (``monitor/collision`` within 10 ms of sim time,
-the joints named, and the controller given a hold at the measured position). Everything is
-judged on the stamps, which are the measurements' sim time.
+the joints named, and the controller given a hold at the measured position, where the arm
+comes to rest). Everything is judged on the stamps, which are the measurements' sim time.
 """
 
 import importlib.util
@@ -141,7 +141,7 @@ def run(s):
     res = c.call(ApplyWrench, '/sim_cell/apply_wrench', req)
     assert res.success, res.message
     s['push'] = res.start.sec + res.start.nanosec * 1e-9
-    assert c.wait_sim(s['push'] + 0.5), s['log']()
+    assert c.wait_sim(s['push'] + 1.5), s['log']()
 
 
 def test_the_payload_picked_is_estimated_within_5kg_half_a_second_into_the_motion(session):
@@ -186,7 +186,10 @@ def test_a_2kN_push_is_a_collision_within_10ms_naming_the_joints_and_the_arm_is_
     # the reaction: a one-point hold at the measured position reached the controller
     holds = [m for m in c.sent_to_controller[s['holds_before'] :] if len(m.points) == 1]
     assert holds, s['log']()
-    measured = c.states(stamp(hits[0]) - 0.002, stamp(hits[0]) + 0.002).q
-    np.testing.assert_allclose(holds[0].points[0].positions, measured[0], atol=2e-3)
-    still = c.states(s['push'] + 0.4, s['push'] + 0.5).qd
-    assert np.max(np.abs(still)) < 0.05, 'the arm did not stop'
+    near = c.states(stamp(hits[0]) - 0.002, stamp(hits[0]) + 0.002)
+    at = near.q[int(np.argmin(np.abs(near.t - stamp(hits[0]))))]  # the state it was flagged at
+    np.testing.assert_allclose(holds[0].points[0].positions, at, atol=1e-9)
+    # braking from the swing at the effort limits takes ~0.5 s, the 5 Hz PD settles after it
+    late = c.states(s['push'] + 1.3, s['push'] + 1.5)
+    assert np.max(np.abs(late.qd)) < 0.02, 'the arm did not come to rest'
+    assert np.max(np.abs(late.q - holds[0].points[0].positions)) < 0.01, 'not where it was held'

@@ -79,7 +79,10 @@ class MonitorSettings(NamedTuple):
     :data:`EFFORT_TIMINGS`. ``payload_window``, ``payload_segment`` (s) and
     ``payload_tolerance`` (kg): the payload fit and its consistency check. ``drop_check``: tell
     a payload loss from a collision (module docstring). ``rate``: Hz of measurement time between
-    two periodic publications. ``reaction``: one of :data:`REACTIONS`.
+    two periodic publications. ``reaction``: one of :data:`REACTIONS`. ``breakaway``: the
+    static friction the payload bound at rest allows, in multiples of the drive's Coulomb
+    friction (a drive's breakaway torque exceeds its sliding friction, and the Coulomb level
+    of a model is an estimate).
     """
 
     band_constant: tuple
@@ -93,6 +96,7 @@ class MonitorSettings(NamedTuple):
     drop_check: bool = True
     rate: float = 50.0
     reaction: str = 'none'
+    breakaway: float = 1.5
 
 
 def default_bands(robot: Robot) -> tuple[tuple, tuple]:
@@ -205,6 +209,9 @@ class Monitor:
             window=settings.payload_window,
             segment=settings.payload_segment,
             threshold=settings.payload_tolerance,
+            static_friction=None
+            if robot.drive is None
+            else settings.breakaway * np.asarray(robot.drive.coulomb, dtype=float),
         )
         self._bands()
         self.reset()
@@ -240,7 +247,7 @@ class Monitor:
         rebuild the observer and the estimator (the residual restarts from 0).
         """
         new = self.settings._replace(**changes)
-        rebuild = ('gain', 'effort_timing', 'payload_window', 'payload_segment')
+        rebuild = ('gain', 'effort_timing', 'payload_window', 'payload_segment', 'breakaway')
         if any(getattr(new, k) != getattr(self.settings, k) for k in rebuild):
             self._build(self.robot, new)
             return

@@ -198,7 +198,11 @@ class NodeMonitor:
         if suppressed:
             line += f' ({suppressed} more not logged)'
         self._logged[kind] = (now, 0)
-        getattr(self._node.get_logger(), level)(line)
+        logger = self._node.get_logger()
+        if level == 'error':  # one call site per severity: rclpy keeps a call site's severity
+            logger.error(line)
+        else:
+            logger.warning(line)
 
     # ------------------------------------------------------------------------------ output
     def publish(self, stamp, q, qd):
