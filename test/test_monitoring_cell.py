@@ -102,11 +102,11 @@ def calibrated(model, truth, cycle, tmp_path_factory):
     assert status == 0
     params = yaml.safe_load(out.read_text())['dynamics_node']['ros__parameters']
     changes = t_pay[1:][np.diff(m_pay) != 0.0]
-    return params, a, changes
+    return params, a, changes, tmp, path
 
 
 def test_calibration_from_the_bag_equals_the_bands_of_the_cells_own_residuals(calibrated):
-    params, a, changes = calibrated
+    params, a, changes, _, _ = calibrated
     keep = np.ones(len(a['t']), dtype=bool)
     for t in changes:  # left out around each announced change (monitor-calibrate's default)
         keep &= np.abs(a['t'] - t) > 0.25
@@ -262,3 +262,18 @@ def test_an_unannounced_drop_is_a_payload_mismatch_not_a_collision(dropped):
     )
     assert flagged[0] - drop <= 0.05
     assert not a['consistent'][t > drop + 0.1].any()  # and it stays so until announced
+
+
+def test_replay_shows_the_good_run_inside_the_bands_it_taught(calibrated, capsys):
+    _, _, _, tmp, path = calibrated
+    args = ['replay', '--config', str(path), '--bag', str(tmp / 'good_run')]
+    args += ['--payload-topic', PAYLOAD_TOPIC, '--params', str(tmp / 'params.yaml'), '--json']
+    capsys.readouterr()
+    assert pt1300(args + ['--plot', str(tmp / 'replay.png')]) == 0
+    import json
+
+    report = json.loads(capsys.readouterr().out)
+    assert report['collisions'] == 0
+    # the samples around the pick and the place were left out of the fit, not of the replay
+    assert max(report['external_torque_over_band_max']) < 1.0
+    assert (tmp / 'replay.png').stat().st_size > 10_000
