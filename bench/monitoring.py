@@ -113,7 +113,7 @@ def write_recording(cell, path, start):
 def identify_on_cell(truth, noise, seeds, out, quick):
     t0 = time.perf_counter()
     exc = ex.design_excitation(NOMINAL, period=10.0, harmonics=5, dt=0.005, maxiter=15)
-    played = ex.faded_excitation(NOMINAL, exc, periods=1 if quick else 2, fade=5.0)
+    played = ex.faded_excitation(NOMINAL, exc, periods=1 if quick else 2)  # fades of a period
     leg = Leg(played.t, played.q, played.qd, played.qdd)
     cell = cell_of(truth, NOMINAL, played.start, noise, seeds())
     start = cell.time

@@ -836,7 +836,13 @@ def report(r, args, elapsed):
         '(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), node as `make run` starts it '
         f'(`{args.params_file}`, EventsExecutor, gc_freeze; Fast DDS profile '
         f'`config/fastdds_node.xml`: {"yes" if args.fastdds_profile else "no, the default"}), '
-        'client in a second process, trajectories from a third.',
+        'client in a second process, trajectories from a third.'
+        + (
+            f' /joint_states at 1 kHz from a fourth for the first {args.joint_states:g} s, '
+            'monitored by the node (docs/MONITORING.md).'
+            if args.joint_states
+            else ''
+        ),
         '',
         f"**QoS**: reliable everywhere; the node's input `joint_trajectory` keep-last "
         f'{args.depth} (its state outputs as deep, the others keep-last 10). Reliable, because a '
@@ -1014,6 +1020,14 @@ def main():
         help='also save every setpoint of the load phase: sent and answered '
         'times, ns (to look at where the latency goes)',
     )
+    ap.add_argument(
+        '--joint-states',
+        type=float,
+        default=0.0,
+        metavar='S',
+        help='also publish /joint_states at 1 kHz for the first S s (bench/monitor_cost.py), '
+        'which the node monitors: the table with the monitoring running',
+    )
     ap.add_argument('--sender', help=argparse.SUPPRESS)
     ap.add_argument('--listener', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -1053,6 +1067,14 @@ def main():
     started = time.monotonic()
     shm_at_start = _shm()
     node = _start_node(args.params_file, env)
+    joint_states = None
+    if args.joint_states:
+        joint_states = subprocess.Popen(
+            [sys.executable, str(REPO / 'bench' / 'monitor_cost.py'), '--publisher']
+            + [str(args.joint_states), env['ROS_DOMAIN_ID']],
+            env=env,
+            stdout=subprocess.DEVNULL,
+        )
     client = Client()
     gc.collect()
     gc.freeze()  # the same heap policy as dynamics_node: start-up objects are never walked again
@@ -1083,6 +1105,8 @@ def main():
     finally:
         client.close()
         stop_process(node)
+        if joint_states is not None:
+            stop_process(joint_states)
         # The killed processes' port segments predate the per-fault snapshots: clean them here.
         results['shm_cleaned_at_end'] = _clean_shm(shm_at_start)
     if args.dump:
