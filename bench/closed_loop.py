@@ -20,11 +20,16 @@ behind the JTC port with command_interfaces [effort]; docs/SIM_CELL.md), seeded:
    - ``nominal``, ``identified``, ``truth``: the planned trajectory to dynamics_node started
      with that robot YAML, whose feedforward trajectory is remapped onto the controller.
 
+   Every trajectory carries an explicit start (``header.stamp``; the node answers with the
+   same), so that every variant runs the same timeline; at a pick or place the cell slows down
+   while the bench tells the cell and the node (``ANNOUNCE_RTF``).
+
 Tracking error: measured (``/joint_states``) against planned joint positions, and the distance
-of the measured TCP from the planned one, over each move from its start (the controller's
-stamp) to 0.5 s after its end (the cycle: from the first leg's start to 0.5 s after the last
-leg's end, the dwells at pick and place included). Writes ``<out>/closed_loop.json``, the table
-``<out>/closed_loop.md`` and the plot (``--plot``, default ``<out>/closed_loop.png``).
+of the measured TCP from the planned one: over the paper's move from its start to 0.5 s after
+its end, over the cycle from the pick to 0.5 s after the last leg (the legs 0.3 s apart, at pick and
+place too). Writes ``<out>/closed_loop.json`` (with the late arrivals and
+the announce delays of each run), the table ``<out>/closed_loop.md``, the joint states of each
+run (``<variant>_states.npz``) and the plot (``--plot``, default ``<out>/closed_loop.png``).
 """
 
 from __future__ import annotations
@@ -52,13 +57,15 @@ sys.path.insert(0, str(ROOT / 'bench'))
 PAPER_MOVE = ((1.8, 0.0, 0.8, 0.0), (1.8, 0.0, 1.5, 0.0), 1.0)  # start, goal, s
 PAYLOAD = 300.0  # kg
 CYCLE_STRETCH = 1.3  # each leg at 1.3 x its fastest nominal duration (effort headroom)
-LEAD = 0.1  # s: a trajectory sent straight to the controller starts this long after sim now
+LEAD = 0.1  # s: a trajectory starts at least this long after it is sent (sim now)
+GAP = 0.3  # s at rest between two legs of the cycle
 SETTLE = 0.5  # s counted after a move's end
 DWELL = 0.3  # s at pick and place
-# The cell runs at this real-time factor while the bench announces a pick or place to the cell
-# and the node (two parameter calls): a gripper's signal reaches both in the same cycle, the
-# bench's calls take tens of ms of wall time, which at full pace would be tens of ms of sim time
-# with the controller holding the old payload's torque.
+# The cell runs at this real-time factor while the bench sends a trajectory (until the controller
+# has it) or announces a pick or place to the cell and the node (two parameter calls): a
+# gripper's signal reaches both in the same cycle, and the bench's and the node's latency (up to
+# 0.43 s of sim time at 0.15 of real time on 2 busy cores) would otherwise move the timeline or
+# leave the controller on the old payload's torque.
 ANNOUNCE_RTF = 0.01
 DT = 0.01  # s between the planned points sent
 VARIANTS = ('none', 'nominal', 'identified', 'truth')
@@ -89,7 +96,7 @@ def cycle_legs(robot, stretch=CYCLE_STRETCH):
     return [(np.r_[a, 0.0], np.r_[b, 0.0], m, stretch * d) for a, b, m, d in ct.segments]
 
 
-class Session:
+class CellRun:
     """One cell (and, unless ``variant == 'none'``, one dynamics_node) and a client on them."""
 
     def __init__(
@@ -115,7 +122,7 @@ class Session:
             'torque_noise': [float(x) for x in noise],
             'noise_seed': int(seed),
             'real_time_factor': float(rtf),
-            'state_publish_rate': 100.0,
+            'state_publish_rate': 250.0,  # the bench waits on it at 1 % pace
         }
         cell_params.update(extra_cell or {})
         self.procs = [Executable('sim_cell', cell_params, out / f'{tag}_cell.log', env=env)]
@@ -161,34 +168,38 @@ class Session:
             timeout,
         )
 
-    def send(self, robot, move, feedforward=True):
-        """Send ``move`` (planned with ``robot``); its start (sim time, s) is set on it."""
-        from pt1300_dynamics.ros.cell_client import stamp_of, trajectory
+    def send(self, robot, move, at=None):
+        """Send ``move`` (planned with ``robot``) to start at sim time ``at`` (s).
+
+        An explicit ``header.stamp`` either way: straight to the controller (``none``) or to the
+        node, which answers with the same start. The cell slows to :data:`ANNOUNCE_RTF` until
+        its controller has the trajectory, so that neither the bench's nor the node's latency
+        moves the timeline: every variant runs the same. ``at`` defaults to now +
+        :data:`LEAD`, and is never earlier than that. Returns the start (set on ``move``).
+        """
+        from pt1300_dynamics.ros.cell_client import trajectory
 
         t, q, qd, qdd = planned_points(robot, move)
         c = self.client
-        for _attempt in range(3):
-            if self.variant == 'none' or not feedforward:
-                stamp = int(round((c.sim_now() + LEAD) * 1e9))
-                c.send('controller', trajectory(self.names, t, q, qd, qdd, stamp_ns=stamp))
-            else:
-                seen = len(c.sent_to_controller)
-                c.send('node', trajectory(self.names, t, q, qd, qdd))
-                if not c.wait_for(
-                    lambda seen=seen: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]),
-                    30.0,
-                ):
-                    continue
-                answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
-                stamp = stamp_of(answer)
-            if self.started(stamp, timeout=10.0):
-                move.t0 = stamp / 1e9
-                self.moves.append(move)
-                return move.t0
+        key = 'controller' if self.variant == 'none' else 'node'
+        c.set_parameters(CELL, real_time_factor=ANNOUNCE_RTF)
+        try:
+            for _attempt in range(3):
+                start = max(c.sim_now() + LEAD, 0.0 if at is None else at)
+                stamp = int(round(start * 1e9))
+                c.send(key, trajectory(self.names, t, q, qd, qdd, stamp_ns=stamp))
+                if self.started(stamp, timeout=60.0):
+                    move.t0 = stamp / 1e9
+                    self.moves.append(move)
+                    return move.t0
+        finally:
+            c.set_parameters(CELL, real_time_factor=self.rtf)
         raise RuntimeError('the controller never started the trajectory:\n' + self.logs())
 
     def wait_end(self, move, after=0.0):
-        if not self.client.wait_sim(move.t0 + move.duration + after, timeout=600.0):
+        """Until the cell's clock passes ``after`` s beyond the end of ``move``."""
+        t = move.t0 + move.duration + after
+        if not self.client.wait_for(lambda: self.client.sim_now() >= t, timeout=600.0):
             raise RuntimeError('sim time stalled:\n' + self.logs())
 
     def set_payload(self, mass):
@@ -220,42 +231,51 @@ class Session:
         return [p.stop() for p in self.procs]
 
 
-def measure(robot, session, moves, t0, t1):
-    s = session.client.states(t0, t1)
-    return tracking_error(robot, s.t, s.q, reference(robot, session.moves, s.t))
+def measure(robot, run, moves, t0, t1):
+    run.client.wait_sim(t1)  # every state up to t1 recorded
+    s = run.client.states(t0, t1)
+    return tracking_error(robot, s.t, s.q, reference(robot, run.moves, s.t))
 
 
-def paper_move(session, robot, q_start):
+def paper_move(run, robot, q_start):
     """Settle at the start with the variant's hold, then the paper's move; its window."""
     hold = Move(q_start, q_start, 0.5, kind='joints')
-    session.send(robot, hold)
-    session.wait_end(hold, after=0.5)
+    run.send(robot, hold)
+    run.wait_end(hold)
     start, goal, duration = PAPER_MOVE
     move = Move(start, goal, duration)
-    session.send(robot, move)
-    session.wait_end(move, after=SETTLE)
+    run.send(robot, move, at=hold.t0 + hold.duration + 0.5)
+    run.wait_end(move, after=SETTLE)
     return move.t0, move.t0 + duration + SETTLE
 
 
-def cycle(session, robot, q_from):
-    """Place what is held, go to the pick, then the six legs with pick and place; its window."""
+def cycle(run, robot, q_from):
+    """Place what is held, go to the pick, then the six legs with pick and place; its window.
+
+    The legs follow each other GAP s apart, DWELL s after the pick and the place (the payload
+    changes at the dwell's start); the window runs from the pick to SETTLE s after the last
+    leg, the same length in every variant.
+    """
     legs = cycle_legs(robot)
-    session.set_payload(0.0)
+    run.set_payload(0.0)
     q_pick = pt.inverse_kinematics(robot, legs[0][0]).q
     approach = Move(q_from, q_pick, 1.5, kind='joints')
-    session.send(robot, approach)
-    session.wait_end(approach, after=0.5)
+    run.send(robot, approach)
+    run.wait_end(approach, after=0.5)
+    end = approach.t0 + approach.duration + 0.5
     first = None
     for k, (a, b, mass, duration) in enumerate(legs):
+        gap = GAP
         if k in (0, 3):  # pick before the loaded legs, place before the empty ones
-            session.set_payload(mass)
-            session.client.wait_sim(session.client.sim_time() + DWELL)
+            run.set_payload(mass)
+            first = end if first is None else first
+            gap = DWELL
         move = Move(a, b, duration)
-        session.send(robot, move)
-        first = move.t0 if first is None else first
-        session.wait_end(move)
-    session.wait_end(move, after=SETTLE)
-    return first, move.t0 + move.duration + SETTLE
+        run.send(robot, move, at=end + gap)
+        run.wait_end(move)
+        end = move.t0 + move.duration
+    run.wait_end(move, after=SETTLE)
+    return first, end + SETTLE
 
 
 # --------------------------------------------------------------------------------- the run
@@ -269,12 +289,12 @@ def identify(out, truth_path, noise, seed, rtf, env, periods):
     nominal = pt.load_robot()
     exc = excitation.design_excitation(nominal, payload_mass=0.0, seed=seed)
     played = excitation.faded_excitation(nominal, exc, periods=periods, payload_mass=0.0)
-    session = Session(out, 'ident', truth_path, None, 'none', 0.0, noise, seed, rtf, env)
+    run = CellRun(out, 'ident', truth_path, None, 'none', 0.0, noise, seed, rtf, env)
     try:
-        q0 = session.client.states().q[-1]
+        q0 = run.client.states().q[-1]
         to_start = Move(q0, played.start, 3.0, kind='joints')
-        session.send(nominal, to_start)
-        session.wait_end(to_start, after=0.5)
+        run.send(nominal, to_start)
+        run.wait_end(to_start, after=0.5)
         bag = out / 'excitation_bag'
         ready, stop = threading.Event(), threading.Event()
         result = {}
@@ -285,16 +305,16 @@ def identify(out, truth_path, noise, seed, rtf, env, periods):
         )
         recorder.start()
         ready.wait(30.0)
-        begin = session.client.sim_time()
+        begin = run.client.sim_time()
         msg = joint_trajectory_message(
             nominal.joint_names, played.t, played.q, played.qd, played.qdd
         )
         send_trajectory('/arm_controller/joint_trajectory', msg)  # what excite --send does
-        session.client.wait_sim(begin + float(played.t[-1]) + 1.0, timeout=3600.0)
+        run.client.wait_sim(begin + float(played.t[-1]) + 1.0, timeout=3600.0)
         stop.set()
         recorder.join(60.0)
     finally:
-        session.close()
+        run.close()
     identified = out / 'identified.yaml'
     code = pt1300(['identify', '--bag', str(bag), '--payload', '0', '--out', str(identified)])
     if code != 0:
@@ -302,7 +322,7 @@ def identify(out, truth_path, noise, seed, rtf, env, periods):
     return identified, result['rec'].count, float(played.t[-1])
 
 
-def run(args):
+def measure_all(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
@@ -329,7 +349,7 @@ def run(args):
     results, extras = {}, {}
     for variant in variants:
         t0 = time.monotonic()
-        session = Session(
+        run = CellRun(
             out,
             variant,
             truth_path,
@@ -342,15 +362,15 @@ def run(args):
             env,
         )
         try:
-            w_move = paper_move(session, nominal, q_start)
-            e_move = measure(nominal, session, None, *w_move)
+            w_move = paper_move(run, nominal, q_start)
+            e_move = measure(nominal, run, None, *w_move)
             entry = {'paper_move': e_move}
             if not args.skip_cycle:
-                q_now = session.client.states().q[-1]
-                w_cycle = cycle(session, nominal, q_now)
-                entry['cycle'] = measure(nominal, session, None, *w_cycle)
-            sim = session.client.sim_time()
-            s = session.client.states()
+                q_now = run.client.states().q[-1]
+                w_cycle = cycle(run, nominal, q_now)
+                entry['cycle'] = measure(nominal, run, None, *w_cycle)
+            sim = run.client.sim_time()
+            s = run.client.states()
             np.savez_compressed(
                 out / f'{variant}_states.npz',
                 t=s.t,
@@ -358,16 +378,16 @@ def run(args):
                 qd=s.qd,
                 effort=s.effort,
                 moves=np.array(
-                    [(m.t0, m.duration, m.kind == 'line', *m.start, *m.goal) for m in session.moves]
+                    [(m.t0, m.duration, m.kind == 'line', *m.start, *m.goal) for m in run.moves]
                 ),
             )
         finally:
-            logs = session.close()
+            logs = run.close()
         wall = time.monotonic() - t0
         results[variant] = entry
         extras[variant] = {
             'late_trajectories': logs[0].count('late so far'),
-            'announce_delays_ms': [round(1e3 * d, 2) for d in session.announce_delays],
+            'announce_delays_ms': [round(1e3 * d, 2) for d in run.announce_delays],
             'sim_time': sim,
             'wall': wall,
         }
@@ -383,6 +403,13 @@ def run(args):
     report['truth_vs_nominal'] = truth_difference(nominal, truth)
     (out / 'closed_loop.json').write_text(json.dumps(report, indent=2))
     table = markdown_table(report['results'])
+    late = {v: e['late_trajectories'] for v, e in extras.items() if e['late_trajectories']}
+    if late:
+        table += (
+            f'\nWARNING: trajectories arrived after their start in {late}: JTC started them '
+            'part-way, so those rows are not the loop alone (the machine was busier than LEAD '
+            'allows for).\n'
+        )
     (out / 'closed_loop.md').write_text(table)
     print(table)
     plot(args.plot or out / 'closed_loop.png', results)
@@ -486,7 +513,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     os.environ['ROS_DOMAIN_ID'] = str(pick_domain_id())
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    run(args)
+    measure_all(args)
     return 0
 
 
