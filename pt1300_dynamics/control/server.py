@@ -614,13 +614,13 @@ class FeedforwardServer:
         self.outputs.effort_command(torques.total[0])
         if send_trajectory:
             settings = self._settings
-            hold = self._hold_answer(q, stamp_ns, frame_id, torques, settings)
+            hold = self._hold_answer(q, frame_id, torques, settings)
             self.outputs.publish_trajectory(
                 self.outputs.build_trajectory(settings.names, hold), hold.stamp_ns
             )
         return torques.total[0]
 
-    def _hold_answer(self, q, now_ns, frame_id, torques, settings):
+    def _hold_answer(self, q, frame_id, torques, settings):
         """A one-point trajectory at rest at ``q`` carrying the hold torque, starting on receipt.
 
         A zero stamp: the controller starts it at its first update after receipt. A stamp of
@@ -637,12 +637,22 @@ class FeedforwardServer:
             0, frame_id, pts, pts, jt, effort, settings.robot, settings.drive, None, None
         )
 
-    def hold(self, q: npt.ArrayLike | None = None, send_trajectory: bool = False) -> list | None:
+    def hold(
+        self,
+        q: npt.ArrayLike | None = None,
+        send_trajectory: bool = False,
+        supersede: bool = False,
+    ) -> list | None:
         """Publish the hold torque at ``q`` (default: the last commanded position); its total.
 
-        With ``send_trajectory`` the controller also gets it as a one-point trajectory. Nothing
+        With ``send_trajectory`` the controller also gets it as a one-point trajectory. With
+        ``supersede`` the hold takes effect as a message would: the playback stops and a
+        trajectory that arrived before it does not start when its computation ends. Nothing
         is published (None returned) when nothing was commanded and ``q`` is None.
         """
+        if supersede:
+            self.stop_playback()
+            self._effective = self._seq
         if q is None:
             if self.last_command is None:
                 return None
