@@ -978,3 +978,14 @@ def test_playback_waits_for_its_start_samples_the_knots_and_ends_once():
     n = len(s.outputs.states)
     assert s.playback is None and s.playback_tick(start + 20 * NS) is None
     assert len(s.outputs.states) == n and s.outputs.timer is False
+
+
+def test_an_input_of_max_points_points_1_ms_apart_is_answered_with_its_refined_effort():
+    # positions only, as a planner sends them: the effort's refinement adds points beyond the
+    # input's count, which max_points bounds, not the answer's
+    n = 50_000
+    s = server(max_points=n, resample_period=0.004)  # the node's defaults
+    s.raw([planner_bytes(0.001, n=n)])
+    assert s.accounting.rejected_by_kind == {}, s.outputs.lines[-3:]
+    _, traj = published(s)
+    assert len(traj) > n + 3  # the refinement added points: the case the bound must allow

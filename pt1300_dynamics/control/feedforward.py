@@ -93,7 +93,8 @@ def feedforward_trajectory(
         as do knots already at most ``period`` apart.
     max_points : int
         Largest resampled trajectory accepted (the rest-to-rest spline's two knots and the point
-        at rest after the end are not counted: an input of max_points points is answered).
+        at rest after the end are not counted: an input of max_points points is answered); the
+        effort's refinement (``effort_tolerance``) may add up to as many again.
     drive : bool
         Torques with the drive train (:func:`~pt1300_dynamics.core.drive.joint_torques`).
     at_rest : bool
@@ -168,7 +169,7 @@ def feedforward_trajectory(
     effort = effort_at(points.t)
     if effort_tolerance is not None and len(points.t) >= 2:
         points, effort = _refine(
-            knots, points, effort, effort_at, effort_tolerance, min_step, max_points + 3
+            knots, points, effort, effort_at, effort_tolerance, min_step, 2 * max_points + 3
         )
     torques = joint_torques(robot, points.q, points.qd, points.qdd, drive=drive)
     effort[-1] = torques.total[-1]  # what the controller keeps commanding after the end
