@@ -17,15 +17,9 @@ its reader, as bench/reliability.py does; a planner process sends the trajectori
   the stream's largest latency from a trajectory's send to 10 ms after its answer arrived (the
   largest of the three: ``stall``), and the p99 of the setpoints sent in those windows
   (``compute_p99``: while a trajectory computes and is written).
-- ``gc``: 1 kHz for 20 s with a 1000-point trajectory every 0.5 s (allocations that survive a
-  collection): the stream's max and p99.
 - ``rss``: 200 Hz, four ``max_points`` trajectories 2.5 s apart from 1 s: the node's RSS 2 s
   after the last answer arrived, minus its RSS before the first (``rss``, MB; growths below
   :data:`RSS_FLOOR_MB` count as that, the resolution of the measurement).
-- ``burst``: 1 kHz for 2 s, 10 kHz for 3 s, 1 kHz for 2 s: the time from the burst's end to the
-  first of 20 answers in a row within the run's own 1 kHz p99 (at least 2 ms) (``recovery``;
-  never within the 2 s counts as 2000 ms, less than :data:`RECOVERY_FLOOR_MS` as that).
-- ``cpu``: 1 kHz for 8 s: the node's CPU time per setpoint from 1 s on (``cpu``, us).
 
 The machine's load (steal, CPUs busy, of them with other processes) is measured once a second
 in every run and reported per workaround; a verdict from runs where other processes kept
@@ -50,7 +44,6 @@ import reliability
 from domain_ids import pick_domain_id
 from spin_client import (
     MachineLoad,
-    cpu_seconds,
     machine,
     node_command,
     rss_mb,
@@ -62,11 +55,10 @@ REPO = Path(__file__).resolve().parents[1]
 KEEP_RATIO = 1.3
 RUNS = 5  # per side
 RSS_FLOOR_MB = 0.5
-RECOVERY_FLOOR_MS = 1.0  # a setpoint period at 1 kHz: the resolution of the recovery
 NOISY_OTHERS = reliability.NOISY_OTHERS
 
-# name (PT1300_WORKAROUNDS_OFF, or an environment variable=value for the extra one), what it
-# is, scenario, figure, the figure's words. Every figure is better when smaller.
+# name (PT1300_WORKAROUNDS_OFF), what it is, scenario, figure, the figure's words; every figure
+# is better when smaller.
 WORKAROUNDS = (
     (
         'gil_free_write',
@@ -83,13 +75,6 @@ WORKAROUNDS = (
         "the stream's largest stall while a max_points answer is written, ms",
     ),
     (
-        'gc_freeze',
-        'gc.freeze of the start-up heap (process.settle_heap)',
-        'gc',
-        'max',
-        "the stream's max (GC pauses), ms; its p99 beside it",
-    ),
-    (
         'mmap_threshold',
         'the fixed glibc mmap threshold (process.fix_mmap_threshold)',
         'rss',
@@ -97,39 +82,11 @@ WORKAROUNDS = (
         'RSS growth after four max_points trajectories, MB',
     ),
     (
-        'take_queued',
-        'the queued backlog answered in one pass (process.take_queued)',
-        'burst',
-        'recovery',
-        'recovery after a 10 kHz burst, ms',
-    ),
-    (
-        'state_bytes',
-        'the state answers packed as bytes (ros/outputs.StateMessages), not message objects',
-        'cpu',
-        'cpu',
-        'node CPU time per setpoint, us',
-    ),
-    (
-        'switch_interval',
-        "Python's switch interval at 0.5 ms (process.SWITCH_INTERVAL)",
-        'trajectory',
-        'compute_p99',
-        "the stream's p99 while a max_points trajectory computes, ms",
-    ),
-    (
         'fastdds_profile',
         'the Fast DDS profile config/fastdds_node.xml (process.use_fastdds_profile)',
         'rss',
         'rss',
         'RSS growth after four max_points trajectories, MB',
-    ),
-    (
-        'OPENBLAS_NUM_THREADS=2',
-        'BLAS on one thread (scripts/dynamics_node; off: two threads)',
-        'trajectory',
-        'answer',
-        'a max_points answer: send to received, median of three, ms',
     ),
 )
 
@@ -139,11 +96,7 @@ def _env_for(name, on, env):
     env = dict(env)
     env.pop('PT1300_WORKAROUNDS_OFF', None)
     if not on:
-        if '=' in name:
-            key, value = name.split('=', 1)
-            env[key] = value
-        else:
-            env['PT1300_WORKAROUNDS_OFF'] = name
+        env['PT1300_WORKAROUNDS_OFF'] = name
     return env
 
 
@@ -171,17 +124,6 @@ def scenario_trajectory(client, proc, q, args, peer_env):
         stall=max(t['stall_ms'] for t in traj),
         compute_p99=reliability._ms(lat[window], 99),
         answer=statistics.median(times) if times else float('nan'),
-        dropped=int(np.isnan(lat).sum()),
-        load=load.summary(),
-    )
-
-
-def scenario_gc(client, proc, q, args, peer_env):
-    schedule = [(1.0 + 0.5 * i, 1000) for i in range(36)]
-    lat, _, load = _stream_with_trajectories(client, proc, q, schedule, 20.0, peer_env)
-    return dict(
-        max=reliability._ms(lat, 100),
-        p99=reliability._ms(lat, 99),
         dropped=int(np.isnan(lat).sum()),
         load=load.summary(),
     )
@@ -218,60 +160,7 @@ def scenario_rss(client, proc, q, args, peer_env):
     )
 
 
-def scenario_burst(client, proc, q, args, peer_env):
-    load = MachineLoad([proc.pid, os.getpid()])
-    before = client.stream(q, 1000.0, 2.0, every=load)
-    burst = client.stream(q, 10000.0, 3.0, every=load)
-    burst_end = time.time_ns()
-    after = client.stream(q, 1000.0, 2.0, every=load)
-    load.close()
-    client.spin_for(0.5)
-    lat_before = reliability.latencies(client, before)
-    lat_after = reliability.latencies(client, after)
-    within = max(2.0, reliability._ms(lat_before, 99))
-    rec = reliability.recovery_ms(
-        dict(after=after, after_lat=lat_after.tolist(), burst_end=burst_end), within
-    )
-    lat_burst = reliability.latencies(client, burst)
-    return dict(
-        recovery=2000.0 if rec is None else max(rec, RECOVERY_FLOOR_MS),
-        within_ms=within,
-        burst_dropped=int(np.isnan(lat_burst).sum()),
-        dropped=int(np.isnan(lat_before).sum() + np.isnan(lat_after).sum()),
-        load=load.summary(),
-    )
-
-
-def scenario_cpu(client, proc, q, args, peer_env):
-    load = MachineLoad([proc.pid, os.getpid()])
-    marks = {}
-
-    def every(now):
-        load(now)
-        if 'cpu0' not in marks and now - start >= 1.0:
-            marks['cpu0'], marks['t0'] = cpu_seconds(proc.pid), time.time_ns()
-
-    start = time.monotonic()
-    sent = client.stream(q, 1000.0, 8.0, every=every)
-    cpu1 = cpu_seconds(proc.pid)
-    load.close()
-    client.spin_for(0.5)
-    lat = reliability.latencies(client, sent)
-    n = int(np.sum(~np.isnan(lat[np.asarray(sent) >= marks['t0']])))  # answered
-    return dict(
-        cpu=1e6 * (cpu1 - marks['cpu0']) / max(n, 1),
-        dropped=int(np.isnan(lat).sum()),
-        load=load.summary(),
-    )
-
-
-SCENARIOS = dict(
-    trajectory=scenario_trajectory,
-    gc=scenario_gc,
-    rss=scenario_rss,
-    burst=scenario_burst,
-    cpu=scenario_cpu,
-)
+SCENARIOS = dict(trajectory=scenario_trajectory, rss=scenario_rss)
 
 
 def one_run(client, name, on, scenario, q, args, envs):
@@ -366,17 +255,10 @@ def verdict_rows(results):
 
 
 def _extra(r):
-    if r['figure'] == 'max':
-        on, off = _median(r['runs'][True], 'p99'), _median(r['runs'][False], 'p99')
-        return f'p99 on {on:.3f}, off {off:.3f} ms'
     if r['figure'] == 'rss':
         raw = [f'{x["rss_raw"]:+.1f}' for x in r['runs'][True]]
         raw_off = [f'{x["rss_raw"]:+.1f}' for x in r['runs'][False]]
         return f'measured on {", ".join(raw)}; off {", ".join(raw_off)} MB'
-    if r['figure'] == 'recovery':
-        drops = [x['burst_dropped'] for x in r['runs'][True]]
-        drops_off = [x['burst_dropped'] for x in r['runs'][False]]
-        return f'burst drops on {drops}, off {drops_off}'
     return ''
 
 

@@ -16,7 +16,6 @@ dynamics_node:
     executor: events            # events | single_threaded (see bench/node_latency.py)
     diagnostics_period: 1.0     # s
     input_depth: 200            # keep-last of joint_trajectory; 10 with single_threaded (docs/NODE.md)
-    gc_freeze: true             # freeze the start-up heap (short GC pauses); see docs/NODE.md
     trajectory_worker: true     # multi-point messages on a worker thread (docs/NODE.md)
     trajectory_participant: true  # feedforward/trajectory from a DDS participant of its own (docs/NODE.md)
     include_drive: true         # torques with the drive train: rotor inertia and friction

@@ -137,38 +137,8 @@ def _active(names):
 
 
 def test_workarounds_are_turned_off_by_name_and_an_unknown_name_is_refused():
-    out = _active(' gc_freeze, take_queued')
-    assert out.returncode == 0 and out.stdout.split() == ['gc_freeze,take_queued']
+    out = _active(' gil_free_write, mmap_threshold')
+    assert out.returncode == 0 and out.stdout.split() == ['gil_free_write,mmap_threshold']
     assert _active('').stdout.split() == []
-    bad = _active('gc_freeze,no_such_thing')
+    bad = _active('gil_free_write,no_such_thing')
     assert bad.returncode != 0 and 'no_such_thing' in bad.stderr
-
-
-def test_the_state_answers_as_message_objects_equal_the_packed_bytes(ros_workspace):
-    from geometry_msgs.msg import PoseStamped
-    from pt1300_dynamics.msg import EffortComponents
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
-
-    import pt1300_dynamics as pt
-    from pt1300_dynamics.control.server import StateAnswer
-    from pt1300_dynamics.core.drive import joint_torque_rows
-    from pt1300_dynamics.core.kinematics import forward_kinematics
-    from pt1300_dynamics.ros.outputs import NodeOutputs, StateMessages
-
-    robot = pt.load_robot()
-    names = ['joint_1', 'joint_2', 'joint_3', 'joint_4']
-    q = [[0.1, 0.2, -0.3, 0.4], [0.2, 0.1, -0.2, 0.5]]
-    qd, qdd = [[0.1] * 4, [-0.2] * 4], [[0.5] * 4, [-0.5] * 4]
-    torques = joint_torque_rows(robot, q, qd, qdd, drive=True)
-    answer = StateAnswer([5_000_000_001, 7_123_456_789], 'in', q, qd, torques)
-    x = forward_kinematics(robot, q).tolist()
-    sec, nanosec = [5, 7], [1, 123_456_789]
-    packed = StateMessages(names).answers(sec, nanosec, 'in', 'base_link', q, qd, torques, x)
-    outputs = object.__new__(NodeOutputs)  # only the two attributes the object path reads
-    outputs._names, outputs.pose_frame_id = names, 'base_link'
-    objects = outputs._objects(sec, nanosec, answer, x)
-    for kind, as_bytes, as_objects in zip(
-        (JointState, EffortComponents, PoseStamped), packed, objects
-    ):
-        assert [deserialize_message(b, kind) for b in as_bytes] == as_objects

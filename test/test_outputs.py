@@ -1,11 +1,11 @@
-"""The node's state answers as bytes (ros/outputs.py) against rclpy's deserializer (the oracle).
+"""Messages as bytes (io/cdr.MessageWriter) against rclpy's deserializer, and the node's answers.
 
-``MessageWriter``: its bytes deserialize (``deserialize_message``) to exactly the values given,
-for JointState, PoseStamped and EffortComponents, one row or fifty, odd-length text, NaN
-payloads and extreme stamps. ``StateMessages.answers``: the three messages of a server answer
-(``sensor_msgs/JointState``, ``EffortComponents`` with all six parts, ``PoseStamped`` of
-``tool0``) deserialize to the answer's values, the pose's orientation as TF has it from the URDF
-(``Rz(yaw) Ry(pi)``).
+``MessageWriter`` (the simulated cell's ``/joint_states``): its bytes deserialize
+(``deserialize_message``) to exactly the values given, for JointState, PoseStamped and
+EffortComponents, one row or fifty, odd-length text, NaN payloads and extreme stamps.
+``NodeOutputs.state_messages``: the three messages of a server answer (``sensor_msgs/JointState``,
+``EffortComponents`` with all six parts, ``PoseStamped`` of ``tool0``) carry the answer's values,
+the pose's orientation as TF has it from the URDF (``Rz(yaw) Ry(pi)``).
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ import math
 import numpy as np
 import pytest
 from ros_fixtures import requires_ros
+
+from pt1300_dynamics.io import cdr
 
 pytestmark = requires_ros
 
@@ -98,7 +100,7 @@ def test_writer_joint_state_and_effort_components_deserialize_to_the_values(
             (effort_components, ('name', *EFFORT_PARTS), (n,) * 6),
         )
         for msg_type, (strings, *fields), widths in kinds:
-            writer = outputs.MessageWriter(
+            writer = cdr.MessageWriter(
                 frame_id, [('strings', names)] + [('doubles', f, w) for f, w in zip(fields, widths)]
             )
             values = {f: _rows(rng, m, w) for f, w in zip(fields, widths) if w}
@@ -124,7 +126,7 @@ def test_writer_pose_stamped_deserializes_to_the_values(m, outputs):
     for frame_id in FRAME_IDS:
         sec, nanosec = _stamps(rng, m)
         pose = _rows(rng, m, 7)
-        writer = outputs.MessageWriter(frame_id, [('fixed', 'pose', 7)])
+        writer = cdr.MessageWriter(frame_id, [('fixed', 'pose', 7)])
         out = _write(writer, sec, nanosec, pose=pose)
         assert len(out) == m
         for i, data in enumerate(out):
@@ -136,7 +138,7 @@ def test_writer_pose_stamped_deserializes_to_the_values(m, outputs):
 
 def test_writer_refuses_an_unknown_part(outputs):
     with pytest.raises(ValueError, match='unknown message part'):
-        outputs.MessageWriter('f', [('ints', 'x', 3)])
+        cdr.MessageWriter('f', [('ints', 'x', 3)])
 
 
 def _rotation(quat):
@@ -152,14 +154,11 @@ def _rotation(quat):
 
 
 @pytest.mark.parametrize('m', [1, 7])
-def test_state_answers_deserialize_to_the_state_all_six_torque_parts_and_tool0(
+def test_state_answers_carry_the_state_all_six_torque_parts_and_tool0(
     m, outputs, effort_components
 ):
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
-
     import pt1300_dynamics as pt
+    from pt1300_dynamics.control.server import StateAnswer
     from pt1300_dynamics.core.drive import joint_torque_rows
 
     robot = pt.load_robot().with_payload(mass=300.0)
@@ -170,21 +169,14 @@ def test_state_answers_deserialize_to_the_state_all_six_torque_parts_and_tool0(
     torques = joint_torque_rows(robot, q.tolist(), qd.tolist(), qdd.tolist())
     x = pt.forward_kinematics(robot, q)
     sec, nanosec = _stamps(rng, m)
-    states, splits, poses = outputs.StateMessages(names).answers(
-        sec.tolist(),
-        nanosec.tolist(),
-        'ctrl',
-        'cell',
-        q.tolist(),
-        qd.tolist(),
-        torques,
-        x.tolist(),
-    )
+    out = object.__new__(outputs.NodeOutputs)  # only what the message builder reads
+    out._names, out.pose_frame_id = names, 'cell'
+    stamps = (sec * 1_000_000_000 + nanosec).tolist()
+    answer = StateAnswer(stamps, 'ctrl', q.tolist(), qd.tolist(), torques)
+    states, splits, poses = out.state_messages(sec.tolist(), nanosec.tolist(), answer, x.tolist())
     assert len(states) == len(splits) == len(poses) == m
     for i in range(m):
-        state = deserialize_message(states[i], JointState)
-        split = deserialize_message(splits[i], effort_components)
-        pose = deserialize_message(poses[i], PoseStamped)
+        state, split, pose = states[i], splits[i], poses[i]
         for msg, frame in ((state, 'ctrl'), (split, 'ctrl'), (pose, 'cell')):
             _check_header(msg, int(sec[i]), int(nanosec[i]), frame)
         assert list(state.name) == names == list(split.name)

@@ -42,6 +42,7 @@ __all__ = [
     'string_bytes',
     'FIELDS',
     'ENCAPSULATION',
+    'MessageWriter',
 ]
 
 ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR_LE, options 0
@@ -449,3 +450,86 @@ def _view(buf, dtype, offset, count, stride, width):
         offset=_HEAD + offset,
         strides=(stride, dtype.itemsize),
     )
+
+
+_HEAD = len(ENCAPSULATION)  # payload offsets count from the end of the encapsulation header
+_U32 = struct.Struct('<I')
+
+
+class MessageWriter:
+    """Serialized bytes of a message whose layout is fixed once its strings are: many at once.
+
+    The message is a ``std_msgs/Header`` followed by ``parts``, each ``('strings', names)``
+    (a ``string[]``), ``('doubles', name, n)`` (a ``float64[]`` of ``n`` values) or
+    ``('fixed', name, n)`` (``n`` float64 fields in a row, e.g. a Pose). The template (frame_id,
+    strings, counts) is built once with one ``struct`` format for the whole message;
+    :meth:`pack_rows` packs each message with one call and returns one ``bytes`` per message,
+    what ``publisher.publish`` sends as is.
+    """
+
+    def __init__(self, frame_id, parts):
+        buf = bytearray(ENCAPSULATION) + bytes(8) + string_bytes(frame_id)
+
+        def align(n):
+            buf.extend(bytes(-(len(buf) - _HEAD) % n))
+
+        offsets = {}
+        for part in parts:
+            if part[0] == 'strings':
+                align(4)
+                buf += _U32.pack(len(part[1]))
+                for text in part[1]:
+                    align(4)
+                    buf += string_bytes(text)
+            elif part[0] == 'doubles':
+                _, name, n = part
+                align(4)
+                buf += _U32.pack(n)
+                if n:
+                    align(8)
+                offsets[name] = (len(buf), n)
+                buf += bytes(8 * n)
+            elif part[0] == 'fixed':
+                _, name, n = part
+                align(8)
+                offsets[name] = (len(buf), n)
+                buf += bytes(8 * n)
+            else:
+                raise ValueError(f'unknown message part {part[0]!r}')
+        self.frame_id = frame_id
+        self.size = len(buf)
+        # One struct for the whole message: the template's bytes between the stamp and the
+        # values as 's' items, so a message is one pack(chunk, sec, nanosec, chunk, values...).
+        cuts = sorted((o, n, name) for name, (o, n) in offsets.items() if n)
+        fmt, self._chunks, self._names = ['<4siI'], [bytes(buf[:_HEAD])], []
+        pos = _HEAD + 8
+        for offset, n, name in cuts:
+            fmt.append(f'{offset - pos}s{n}d')
+            self._chunks.append(bytes(buf[pos:offset]))
+            self._names.append(name)
+            pos = offset + 8 * n
+        fmt.append(f'{len(buf) - pos}s')
+        self._tail = bytes(buf[pos:])
+        self._pack = struct.Struct(''.join(fmt)).pack
+
+    @property
+    def names(self):
+        """The value parts in the order :meth:`pack_rows` takes their columns."""
+        return tuple(self._names)
+
+    def pack_rows(self, sec, nanosec, columns):
+        """One message per row, as a list of bytes.
+
+        ``sec``, ``nanosec``: the m stamps, lists of ints; ``columns``: per part of
+        :attr:`names`, its m rows (lists of n floats).
+        """
+        head, chunks, tail, pack = self._chunks[0], self._chunks[1:], self._tail, self._pack
+        out = []
+        for i in range(len(sec)):
+            args = [head, sec[i], nanosec[i]]
+            for chunk, column in zip(chunks, columns):
+                args.append(chunk)
+                args += column[i]
+            args.append(tail)
+            out.append(pack(*args))
+        return out

@@ -1,16 +1,14 @@
 """The node's publishers and what the server publishes through (control/server.Outputs).
 
 :class:`NodeOutputs` creates every output topic of the node (names from the parameters) and the
-playback timer, and turns the server's answers into messages: the state answers as bytes
-packed by :class:`StateMessages` (a setpoint stream answers every setpoint with three
-messages), the feedforward trajectory as bytes of :func:`~pt1300_dynamics.io.cdr.
-build_joint_trajectory` (a ``max_points`` answer is 8 MB), the rest as message objects.
+playback timer, and turns the server's answers into messages: the feedforward trajectory as
+bytes of :func:`~pt1300_dynamics.io.cdr.build_joint_trajectory` (a ``max_points`` answer is
+8 MB; rclpy takes seconds to build one of 100 000 points), the rest as message objects.
 """
 
 from __future__ import annotations
 
 import math
-import struct
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -22,14 +20,12 @@ from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import JointTrajectory
 
 from pt1300_dynamics.core.kinematics import forward_kinematics
-from pt1300_dynamics.io.cdr import ENCAPSULATION, build_joint_trajectory, string_bytes, with_stamp
+from pt1300_dynamics.io.cdr import build_joint_trajectory, with_stamp
 from pt1300_dynamics.msg import EffortComponents
 from pt1300_dynamics.ros import convert, process
 
-__all__ = ['NodeOutputs', 'StateMessages', 'MessageWriter', 'qos']
+__all__ = ['NodeOutputs', 'qos']
 
-HEAD = len(ENCAPSULATION)  # payload offsets count from the end of the encapsulation header
-U32 = struct.Struct('<I')
 NS = 1_000_000_000
 
 
@@ -40,134 +36,7 @@ def qos(depth=10):
     )
 
 
-class MessageWriter:
-    """Serialized bytes of a message whose layout is fixed once its strings are: many at once.
-
-    The message is a ``std_msgs/Header`` followed by ``parts``, each ``('strings', names)``
-    (a ``string[]``), ``('doubles', name, n)`` (a ``float64[]`` of ``n`` values) or
-    ``('fixed', name, n)`` (``n`` float64 fields in a row, e.g. a Pose). The template (frame_id,
-    strings, counts) is built once with one ``struct`` format for the whole message;
-    :meth:`pack_rows` packs each message with one call and returns one ``bytes`` per message,
-    what ``publisher.publish`` sends as is.
-    """
-
-    def __init__(self, frame_id, parts):
-        buf = bytearray(ENCAPSULATION) + bytes(8) + string_bytes(frame_id)
-
-        def align(n):
-            buf.extend(bytes(-(len(buf) - HEAD) % n))
-
-        offsets = {}
-        for part in parts:
-            if part[0] == 'strings':
-                align(4)
-                buf += U32.pack(len(part[1]))
-                for text in part[1]:
-                    align(4)
-                    buf += string_bytes(text)
-            elif part[0] == 'doubles':
-                _, name, n = part
-                align(4)
-                buf += U32.pack(n)
-                if n:
-                    align(8)
-                offsets[name] = (len(buf), n)
-                buf += bytes(8 * n)
-            elif part[0] == 'fixed':
-                _, name, n = part
-                align(8)
-                offsets[name] = (len(buf), n)
-                buf += bytes(8 * n)
-            else:
-                raise ValueError(f'unknown message part {part[0]!r}')
-        self.frame_id = frame_id
-        self.size = len(buf)
-        # One struct for the whole message: the template's bytes between the stamp and the
-        # values as 's' items, so a message is one pack(chunk, sec, nanosec, chunk, values...).
-        cuts = sorted((o, n, name) for name, (o, n) in offsets.items() if n)
-        fmt, self._chunks, self._names = ['<4siI'], [bytes(buf[:HEAD])], []
-        pos = HEAD + 8
-        for offset, n, name in cuts:
-            fmt.append(f'{offset - pos}s{n}d')
-            self._chunks.append(bytes(buf[pos:offset]))
-            self._names.append(name)
-            pos = offset + 8 * n
-        fmt.append(f'{len(buf) - pos}s')
-        self._tail = bytes(buf[pos:])
-        self._pack = struct.Struct(''.join(fmt)).pack
-
-    @property
-    def names(self):
-        """The value parts in the order :meth:`pack_rows` takes their columns."""
-        return tuple(self._names)
-
-    def pack_rows(self, sec, nanosec, columns):
-        """One message per row, as a list of bytes.
-
-        ``sec``, ``nanosec``: the m stamps, lists of ints; ``columns``: per part of
-        :attr:`names`, its m rows (lists of n floats).
-        """
-        head, chunks, tail, pack = self._chunks[0], self._chunks[1:], self._tail, self._pack
-        out = []
-        for i in range(len(sec)):
-            args = [head, sec[i], nanosec[i]]
-            for chunk, column in zip(chunks, columns):
-                args.append(chunk)
-                args += column[i]
-            args.append(tail)
-            out.append(pack(*args))
-        return out
-
-
-_STATE_FIELDS = ('position', 'velocity', 'effort')
 _EFFORT_FIELDS = ('total', 'inertial', 'coriolis', 'gravity', 'rotor_inertia', 'friction')
-
-
-class StateMessages:
-    """The state answers as serialized bytes, many at once (:class:`MessageWriter`).
-
-    The layouts depend on the frame_id and the joint names only, so one writer per frame_id
-    and kind (the last few) packs each message with one ``struct`` call.
-    """
-
-    KEEP = 8  # writers kept per kind (frame_ids seen lately)
-
-    def __init__(self, names):
-        self._names = list(names)
-        self._writers = {}
-
-    def _writer(self, kind, frame_id):
-        key = (kind, frame_id)
-        w = self._writers.get(key)
-        if w is None:
-            if len(self._writers) >= 3 * self.KEEP:
-                self._writers.clear()
-            n = len(self._names)
-            parts = {
-                'state': [('strings', self._names)] + [('doubles', f, n) for f in _STATE_FIELDS],
-                'effort': [('strings', self._names)] + [('doubles', f, n) for f in _EFFORT_FIELDS],
-                'pose': [('fixed', 'pose', 7)],
-            }[kind]
-            w = self._writers[key] = MessageWriter(frame_id, parts)
-        return w
-
-    def answers(self, sec, nanosec, frame_id, pose_frame_id, q, qd, torques, x):
-        """The state, effort split and pose messages of m answers: three lists of bytes.
-
-        ``sensor_msgs/JointState`` (position, velocity, effort = the total torque),
-        ``EffortComponents`` (a :class:`~pt1300_dynamics.core.drive.JointTorques`) and
-        ``geometry_msgs/PoseStamped`` of ``tool0`` in ``pose_frame_id`` (``x``: ``[x, y, z,
-        yaw]``; the orientation ``Rz(yaw) Ry(pi)``, as TF has it). ``sec``, ``nanosec``: m ints
-        each; the rest m rows of 4 floats.
-        """
-        tool0 = [
-            [a, b, c, -math.sin(0.5 * yaw), math.cos(0.5 * yaw), 0.0, 0.0] for a, b, c, yaw in x
-        ]
-        return (
-            self._writer('state', frame_id).pack_rows(sec, nanosec, [q, qd, torques.total]),
-            self._writer('effort', frame_id).pack_rows(sec, nanosec, list(torques)),
-            self._writer('pose', pose_frame_id).pack_rows(sec, nanosec, [tool0]),
-        )
 
 
 class NodeOutputs:
@@ -201,7 +70,6 @@ class NodeOutputs:
         self._node = node
         self.pose_frame_id = p['frame_id']
         self.messages_out = messages_out
-        self._messages = StateMessages(names) if process.active('state_bytes') else None
         self._names = names
         self._command = Float64MultiArray()
         self._command_index = [names.index(n) for n in p['effort_command_joints']]
@@ -229,24 +97,12 @@ class NodeOutputs:
 
     # ------------------------------------------------------------------ control/server.Outputs
     def publish_states(self, answer):
-        """State, effort split and pose of the server's answers, as bytes."""
+        """State, effort split and pose of the server's answers."""
         pub = self.publishers
         sec = [s // NS for s in answer.stamps]
         nanosec = [s % NS for s in answer.stamps]
         x = forward_kinematics(self._robot(), answer.q).tolist()
-        if self._messages is None:
-            states, splits, poses = self._objects(sec, nanosec, answer, x)
-        else:
-            states, splits, poses = self._messages.answers(
-                sec,
-                nanosec,
-                answer.frame_id,
-                self.pose_frame_id,
-                answer.q,
-                answer.qd,
-                answer.torques,
-                x,
-            )
+        states, splits, poses = self.state_messages(sec, nanosec, answer, x)
         # The torque a controller waits for first; the pose (FK, geometry only) after it.
         for state, split, pose in zip(states, splits, poses):
             pub['state'].publish(state)
@@ -254,8 +110,14 @@ class NodeOutputs:
             pub['pose'].publish(pose)
         self.messages_out(3 * len(states))
 
-    def _objects(self, sec, nanosec, answer, x):
-        """The state answers as rclpy message objects (state_bytes off, to measure it)."""
+    def state_messages(self, sec, nanosec, answer, x):
+        """The state, effort split and pose messages of the answers: three lists.
+
+        ``sensor_msgs/JointState`` (position, velocity, effort = the total torque),
+        ``EffortComponents`` (the torque's parts) and ``geometry_msgs/PoseStamped`` of
+        ``tool0`` (``x``: ``[x, y, z, yaw]`` rows; the orientation ``Rz(yaw) Ry(pi)``, as TF
+        has it).
+        """
         states, splits, poses = [], [], []
         for i, (a, b, c, yaw) in enumerate(x):
             head = Header(frame_id=answer.frame_id)

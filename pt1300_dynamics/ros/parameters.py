@@ -382,13 +382,6 @@ TABLE = (
         read_only=False,
         choices=REACTIONS,
     ),
-    Param(
-        'gc_freeze',
-        True,
-        'Freeze the start-up heap for the garbage collector (gc.freeze) '
-        'before spinning: keeps full collections short; false only to measure the '
-        'difference',
-    ),
 ) + tuple(
     Param(name, default, f'Topic name ({default} by default)') for name, default in TOPICS.items()
 )

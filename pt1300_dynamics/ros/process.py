@@ -23,14 +23,11 @@ __all__ = [
     'WORKAROUNDS_OFF',
     'active',
     'EXECUTORS',
-    'SWITCH_INTERVAL',
     'FASTDDS_ENV',
     'GcPauses',
     'Stop',
-    'settle_heap',
     'fix_mmap_threshold',
     'spin',
-    'take_queued',
     'publish_serialized',
     'trajectory_writer',
     'WRITER_SUFFIX',
@@ -38,16 +35,13 @@ __all__ = [
 ]
 
 # The workarounds by name, each of which PT1300_WORKAROUNDS_OFF=name,... turns off for a
-# measurement of what it buys (bench/workarounds.py); not a setting for users.
+# measurement of what it buys (bench/workarounds.py, docs/WORKAROUNDS.md: off / on, the median
+# of 5 alternating runs); not a setting for users.
 WORKAROUNDS = (
-    'gil_free_write',  # publish_serialized
-    'own_participant',  # trajectory_writer
-    'gc_freeze',  # settle_heap
-    'mmap_threshold',  # fix_mmap_threshold
-    'take_queued',  # take_queued
-    'state_bytes',  # ros/outputs.StateMessages
-    'switch_interval',  # SWITCH_INTERVAL
-    'fastdds_profile',  # use_fastdds_profile
+    'gil_free_write',  # publish_serialized: 2.3x less stall while a max_points answer is written
+    'own_participant',  # trajectory_writer: 1.5x less stall while a max_points answer is written
+    'mmap_threshold',  # fix_mmap_threshold: 2.9x less RSS growth after max_points answers
+    'fastdds_profile',  # use_fastdds_profile: 2.5x less RSS growth after max_points answers
 )
 
 
@@ -73,9 +67,6 @@ def active(name):
 
 
 EXECUTORS = ('events', 'single_threaded')
-# Python switches threads every 5 ms by default: a setpoint would wait that long for the GIL
-# while the worker computes a trajectory in Python. main() sets this.
-SWITCH_INTERVAL = 5e-4 if active('switch_interval') else sys.getswitchinterval()
 # Blocks at least this large are mapped on their own and returned to the OS when freed, by
 # whichever thread frees them: a max_points trajectory's buffers (3.6 MB in, 8.4 MB out).
 MMAP_THRESHOLD = 1 << 20
@@ -90,7 +81,7 @@ FASTDDS_ENV = (
 class GcPauses:
     """Pauses of Python's cyclic garbage collector, per generation (``gc.callbacks``).
 
-    The diagnostics report them, so that :func:`settle_heap` can be seen to keep them short.
+    The diagnostics report them: a long pause holds up every callback.
     """
 
     def __init__(self):
@@ -114,19 +105,6 @@ class GcPauses:
     def close(self):
         if self._on_gc in gc.callbacks:
             gc.callbacks.remove(self._on_gc)
-
-
-def settle_heap():
-    """Collect once and freeze what start-up left, so later full collections skip it.
-
-    A full collection walks every tracked object: ~40 000 after start-up (rclpy, numpy, the
-    core), 7-10 ms, long enough to back up a 1 kHz stream; after ``gc.freeze`` it walks the few
-    hundred created since. The collector stays on: later reference cycles are still freed.
-    """
-    if not active('gc_freeze'):
-        return
-    gc.collect()
-    gc.freeze()
 
 
 def fix_mmap_threshold(nbytes=MMAP_THRESHOLD):
@@ -192,24 +170,6 @@ def spin(node, executor_name, stop=None, poll=0.05):
     finally:
         executor.remove_node(node)
         executor.shutdown()
-
-
-def take_queued(subscription, limit):
-    """The messages waiting in ``subscription``'s queue (at most ``limit``), taken now.
-
-    As rclpy's own ``wait_for_message`` takes them (raw subscriptions: bytes); the executor then
-    finds the queue empty. The node answers a backlog in one pass with them.
-    """
-    out = []
-    if not active('take_queued'):
-        return out
-    with subscription.handle:
-        while len(out) < limit:
-            got = subscription.handle.take_message(subscription.msg_type, subscription.raw)
-            if got is None:
-                break
-            out.append(got[0])
-    return out
 
 
 def publish_serialized(publisher, data):

@@ -50,9 +50,8 @@ from trajectory_msgs.msg import JointTrajectory
 from pt1300_dynamics.control.jtc import ConfigError, Gains, JtcConfig, trajectory_view
 from pt1300_dynamics.core.kinematics import inverse_kinematics
 from pt1300_dynamics.core.model import load_robot
-from pt1300_dynamics.io.cdr import ENCAPSULATION
+from pt1300_dynamics.io.cdr import ENCAPSULATION, MessageWriter
 from pt1300_dynamics.ros import process
-from pt1300_dynamics.ros.outputs import MessageWriter
 from pt1300_dynamics.sim.cell import BANDWIDTH, DAMPING, NS, SimCell, rule_gains
 from pt1300_dynamics.sim.plant import START_POSE, TIMESTEP, Plant
 
@@ -613,7 +612,7 @@ def main(args=None):
     node = None
     try:
         node = SimCellNode()
-        sys.setswitchinterval(process.SWITCH_INTERVAL)  # callbacks get the GIL within 0.5 ms
+        sys.setswitchinterval(5e-4)  # its callbacks get the GIL within 0.5 ms of the physics loop
         node.start_executor()
         node.run(stop)
         node.get_logger().info(
