@@ -57,8 +57,8 @@ RUNS = 5  # per side
 RSS_FLOOR_MB = 0.5
 NOISY_OTHERS = reliability.NOISY_OTHERS
 
-# name (PT1300_WORKAROUNDS_OFF), what it is, scenario, figure, the figure's words; every figure
-# is better when smaller.
+# name (PT1300_WORKAROUNDS_OFF, or an environment variable=value for the one the executable
+# sets), what it is, scenario, figure, the figure's words; every figure is better when smaller.
 WORKAROUNDS = (
     (
         'gil_free_write',
@@ -82,6 +82,20 @@ WORKAROUNDS = (
         'RSS growth after four max_points trajectories, MB',
     ),
     (
+        'take_queued',
+        'the queued backlog answered in one pass (process.take_queued)',
+        'trajectory',
+        'dropped',
+        'setpoints dropped (of 10 000) while three max_points answers compute and are written',
+    ),
+    (
+        'OPENBLAS_NUM_THREADS=2',
+        'BLAS on one thread (scripts/dynamics_node; off: two threads)',
+        'trajectory',
+        'stall',
+        "the stream's largest stall while a max_points answer is computed and written, ms",
+    ),
+    (
         'fastdds_profile',
         'the Fast DDS profile config/fastdds_node.xml (process.use_fastdds_profile)',
         'rss',
@@ -96,7 +110,11 @@ def _env_for(name, on, env):
     env = dict(env)
     env.pop('PT1300_WORKAROUNDS_OFF', None)
     if not on:
-        env['PT1300_WORKAROUNDS_OFF'] = name
+        if '=' in name:  # an environment variable the executable sets, given another value
+            key, value = name.split('=', 1)
+            env[key] = value
+        else:
+            env['PT1300_WORKAROUNDS_OFF'] = name
     return env
 
 
@@ -226,11 +244,14 @@ def verdict_rows(results):
     for name, r in results.items():
         on, off = r['runs'][True], r['runs'][False]
         m_on, m_off = _median(on, r['figure']), _median(off, r['figure'])
-        ratio = m_off / m_on if m_on > 0 else float('nan')
+        if m_on > 0:
+            ratio = m_off / m_on
+        else:  # nothing to improve on, or nothing at all with it and something without
+            ratio = float('inf') if m_off > 0 else float('nan')
         noisy = any(
             (x.get('load') or {}).get('others', 0.0) >= NOISY_OTHERS
             or x.get('late')
-            or x.get('dropped')
+            or (x.get('dropped') and r['figure'] != 'dropped')  # drops: that figure's own
             for x in on + off
         )
         verdict = 'keep' if ratio >= KEEP_RATIO else 'remove'

@@ -1,13 +1,13 @@
-"""dynamics_node across processes: a burst of setpoints that waits in its queue, each answered once.
+"""dynamics_node across processes: a burst of setpoints is answered in passes, each once.
 
 The node runs as ``ros2 run`` starts it (in a namespace of its own); a client in pytest sends
 one setpoint, then a long trajectory that holds the node's executor (``trajectory_worker:
 false``), then a burst of one-point setpoints as fast as it can, so they wait in the node's
-input queue. Checked: every answer is one of the setpoints sent and comes once, in order (on
-the state and on the effort topic); the last ``input_depth`` sent (what a
+input queue and are taken together. Checked: every answer is one of the setpoints sent and
+comes once (on the state and on the effort topic); the last ``input_depth`` sent (what a
 keep-last queue of that depth keeps, at least) are all answered, with the stamp, positions and
 velocities sent and the torque each joint must deliver (rigid body and drive train) at the
-node's payload; the diagnostics report nothing refused. No timing is asserted
+node's payload; the diagnostics report a pass of more than one message. No timing is asserted
 (a shared 2-core machine).
 """
 
@@ -172,5 +172,8 @@ def test_a_burst_is_answered_in_passes_each_setpoint_once(session):
             f'setpoint {i}',
         )
         np.testing.assert_array_equal(state.effort, effort.total)
+    kept = len({_stamp(m) for m in states} & set(index))
     values = _values(diag)
+    pass_max = max((int(v['messages_per_pass_max']) for v in values), default=0)
+    assert pass_max > 1, f'no pass of more than one message ({kept} answered): {values[-3:]}'
     assert values and int(values[-1]['rejected']) == 0, values[-1]

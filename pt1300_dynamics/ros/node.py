@@ -122,13 +122,14 @@ class DynamicsNode(Node):
         self.server = FeedforwardServer(settings, self.accounting, self.outputs)
         self.monitor = NodeMonitor(self, p, self.server, self.outputs.publishers['diagnostics'])
         # raw=True: the bytes, parsed with numpy (io/cdr.py), not one Python object per point
-        self.create_subscription(
+        self._joint_sub = self.create_subscription(
             JointTrajectory,
             p['joint_trajectory_topic'],
             self.on_joint_trajectory,
             qos(p['input_depth']),
             raw=True,
         )
+        self._input_depth = p['input_depth']
         self.create_subscription(
             MultiDOFJointTrajectory,
             p['cartesian_trajectory_topic'],
@@ -231,11 +232,16 @@ class DynamicsNode(Node):
 
     # ---------------------------------------------------------------------------- inputs
     def on_joint_trajectory(self, msg):
-        """``joint_trajectory``: raw CDR bytes (the subscription), or a message object."""
+        """``joint_trajectory``: raw CDR bytes (the subscription), or a message object.
+
+        This message and whatever else waits in the subscription's queue are answered in one
+        pass (:meth:`~pt1300_dynamics.control.server.FeedforwardServer.raw`).
+        """
         self._guarded(self._joint_pass, msg)
 
     def _joint_pass(self, msg):
-        self.server.raw([msg if isinstance(msg, bytes) else serialize_message(msg)])
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        self.server.raw([data] + process.take_queued(self._joint_sub, self._input_depth))
 
     def on_cartesian_trajectory(self, msg):
         self._guarded(self._cartesian, msg)
@@ -321,9 +327,11 @@ class DynamicsNode(Node):
             include_drive=str(server.settings.drive).lower(),
             trajectories_waiting=self._worker.waiting if self._worker else 0,
             trajectories_restamped=server.restamped,
+            messages_per_pass_max=server.pass_max,
             gc_collections='/'.join(map(str, self._gc.count)),
             gc_pause_ms_max='/'.join(f'{1e3 * t:.3f}' for t in self._gc.max_s),
         )
+        server.pass_max = 0
         self.outputs.diagnostics(
             report,
             f'{self.get_fully_qualified_name()}: feedforward',

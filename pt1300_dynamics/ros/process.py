@@ -28,6 +28,7 @@ __all__ = [
     'Stop',
     'fix_mmap_threshold',
     'spin',
+    'take_queued',
     'publish_serialized',
     'trajectory_writer',
     'WRITER_SUFFIX',
@@ -41,6 +42,7 @@ WORKAROUNDS = (
     'gil_free_write',  # publish_serialized: 2.3x less stall while a max_points answer is written
     'own_participant',  # trajectory_writer: 1.5x less stall while a max_points answer is written
     'mmap_threshold',  # fix_mmap_threshold: 2.9x less RSS growth after max_points answers
+    'take_queued',  # take_queued: 16x fewer setpoints dropped while max_points answers compute
     'fastdds_profile',  # use_fastdds_profile: 2.5x less RSS growth after max_points answers
 )
 
@@ -170,6 +172,24 @@ def spin(node, executor_name, stop=None, poll=0.05):
     finally:
         executor.remove_node(node)
         executor.shutdown()
+
+
+def take_queued(subscription, limit):
+    """The messages waiting in ``subscription``'s queue (at most ``limit``), taken now.
+
+    As rclpy's own ``wait_for_message`` takes them (raw subscriptions: bytes); the executor then
+    finds the queue empty. The node answers a backlog in one pass with them.
+    """
+    out = []
+    if not active('take_queued'):
+        return out
+    with subscription.handle:
+        while len(out) < limit:
+            got = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if got is None:
+                break
+            out.append(got[0])
+    return out
 
 
 def publish_serialized(publisher, data):
