@@ -39,10 +39,10 @@ __all__ = [
 # measurement of what it buys (bench/workarounds.py, docs/WORKAROUNDS.md: off / on, the median
 # of 5 alternating runs); not a setting for users.
 WORKAROUNDS = (
-    'gil_free_write',  # publish_serialized: 2.3x less stall while a max_points answer is written
-    'own_participant',  # trajectory_writer: 1.5x less stall while a max_points answer is written
-    'mmap_threshold',  # fix_mmap_threshold: 2.9x less RSS growth after max_points answers
-    'take_queued',  # take_queued: 16x fewer setpoints dropped while max_points answers compute
+    'gil_free_write',  # publish_serialized: 2.1x less stall while a max_points answer is written
+    'own_participant',  # trajectory_writer: 1.0-1.5x less stall in three runs: undecided here
+    'mmap_threshold',  # fix_mmap_threshold: 2.6x less RSS growth after max_points answers
+    'take_queued',  # take_queued: no setpoint dropped while max_points answers compute, not 3000
     'fastdds_profile',  # use_fastdds_profile: 2.5x less RSS growth after max_points answers
 )
 
