@@ -4,7 +4,7 @@
 #
 #   - the interfaces of msg_defs/ (pt1300_dynamics/msg/..., pt1300_dynamics/srv/...)
 #   - the Python package pt1300_dynamics (library, CLI, node) with ament_cmake_python
-#   - the executables dynamics_node and pt1300 in lib/pt1300_dynamics (what `ros2 run` runs)
+#   - the executables dynamics_node, sim_cell and pt1300 in lib/pt1300_dynamics (what `ros2 run` runs)
 #   - config/, launch/, urdf/, rviz/ in share/pt1300_dynamics
 #
 # setup.py stays for a ROS-free `pip install .` of the library and the CLI.
@@ -34,10 +34,23 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 )
 
 # rosidl_generator_py installs the generated pt1300_dynamics/{msg,srv} (and an empty __init__.py)
-# as the Python package of this name; the library's own modules join it there, after it.
+# as the Python package of this name; the library's own modules join it there, after it. A
+# module deleted from the source is removed from an earlier install first, so that nothing
+# imports it from there (the generated msg/ and srv/ stay).
+install(CODE "
+  set(_dst \"\${CMAKE_INSTALL_PREFIX}/${PYTHON_INSTALL_DIR}/${PROJECT_NAME}\")
+  file(GLOB_RECURSE _installed RELATIVE \"\${_dst}\" \"\${_dst}/*.py\")
+  foreach(_f IN LISTS _installed)
+    if(NOT _f MATCHES \"^(msg|srv)/\" AND
+       NOT EXISTS \"${CMAKE_CURRENT_SOURCE_DIR}/${PROJECT_NAME}/\${_f}\")
+      message(STATUS \"Removing (not in the source): \${_dst}/\${_f}\")
+      file(REMOVE \"\${_dst}/\${_f}\")
+    endif()
+  endforeach()
+")
 install(DIRECTORY ${PROJECT_NAME}/ DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}"
   PATTERN "__pycache__" EXCLUDE PATTERN "*.pyc" EXCLUDE)
-install(PROGRAMS scripts/dynamics_node scripts/pt1300 DESTINATION lib/${PROJECT_NAME})
+install(PROGRAMS scripts/dynamics_node scripts/sim_cell scripts/pt1300 DESTINATION lib/${PROJECT_NAME})
 install(DIRECTORY config launch DESTINATION share/${PROJECT_NAME})
 foreach(_dir urdf rviz)
   if(EXISTS "${CMAKE_CURRENT_SOURCE_DIR}/${_dir}")

@@ -18,6 +18,8 @@ VENV_ONLY = {
     'test_validation_mujoco.py': ('mujoco',),
     'test_validation_mujoco_loads.py': ('mujoco',),
     'test_sim_plant.py': ('mujoco',),
+    'test_sim_cell.py': ('mujoco',),
+    'test_sim_cell_ros.py': ('mujoco',),
     'test_validation_pinocchio.py': ('pinocchio',),
     'test_validation_lagrange.py': ('sympy',),
     'test_urdf.py': ('pinocchio',),
@@ -28,7 +30,6 @@ VENV_ONLY = {
     'test_bag.py': ('rosbags',),
     'test_excitation_fade.py': ('scipy',),
     'test_cdr.py': ('hypothesis',),
-    'test_cdr_setpoints.py': ('hypothesis',),
     'test_fuzz_node.py': ('hypothesis',),
 }
 

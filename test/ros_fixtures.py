@@ -7,11 +7,11 @@ Import from test modules (``from ros_fixtures import ...``); kept out of conftes
   package on its own), then ``install/setup.sh`` sourced on top of the underlay in the
   environment (``AMENT_PREFIX_PATH``: a sourced ROS installation, or this repo's venv, which
   ``make test`` puts there as /opt/ros/jazzy would be).
-* :class:`NodeProcess`: starts ``<prefix>/lib/pt1300_dynamics/dynamics_node`` resolved through the
+* :func:`NodeProcess`: starts ``<prefix>/lib/pt1300_dynamics/dynamics_node`` resolved through the
   ament index (``ament_index_python.get_package_prefix``), as ``ros2 run`` does, and stops it
   with SIGINT (a killed process leaves Fast DDS segments in /dev/shm).
 * :class:`Client`: an rclpy node in this process, in its own context, spun by spin_once loops
-  (spin_until_future_complete degrades in this rclpy, see ROS2_ON_PYPI.md).
+  (spin_until_future_complete slows down call after call in the PyPI rclpy 7.1.6).
 
 Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a per-session ROS_DOMAIN_ID from a range
 reserved for tests, 200-229 unless PT1300_TEST_DOMAIN_IDS=a-b says otherwise (within 0-232, the
@@ -25,7 +25,6 @@ from __future__ import annotations
 import ctypes
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -88,19 +87,17 @@ def _import_built_interfaces(env, prefix):
     """Make the freshly built ``pt1300_dynamics.msg``/``.srv`` importable in this process.
 
     This process imported ``pt1300_dynamics`` from the source tree before the build; the
-    generated interface modules live in the installed copy, so its directory joins the package
-    path. The loader read LD_LIBRARY_PATH at start-up, so the generated extension's libraries
+    generated interface modules live in the installed copy, whose site-packages joins
+    ``sys.path`` (pt1300_dynamics/interface_finder.py takes msg/ and srv/ from there, nothing
+    else). The loader read LD_LIBRARY_PATH at start-up, so the generated extension's libraries
     are preloaded by path (RTLD_GLOBAL); rosidl_typesupport_c finds the typesupport libraries
     by searching LD_LIBRARY_PATH at run time, which os.environ does update.
     """
-    import pt1300_dynamics
-
     for key in ('AMENT_PREFIX_PATH', 'LD_LIBRARY_PATH'):
         os.environ[key] = env.get(key, '')
-    site = sorted(Path(prefix, 'lib').glob('python3*/site-packages'))
-    installed = str(site[0] / 'pt1300_dynamics')
-    if installed not in pt1300_dynamics.__path__:
-        pt1300_dynamics.__path__.append(installed)
+    site = str(sorted(Path(prefix, 'lib').glob('python3*/site-packages'))[0])
+    if site not in sys.path:
+        sys.path.append(site)
     libs = sorted(Path(prefix, 'lib').glob('libpt1300_dynamics__*.so'))
     pending = list(libs)
     for _ in range(len(libs)):  # load in dependency order by retrying
@@ -170,46 +167,21 @@ def ros_workspace(tmp_path_factory):
 
 def node_executable(env):
     """``<prefix>/lib/pt1300_dynamics/dynamics_node`` through the ament index, as ros2 run."""
-    code = (
-        'from ament_index_python.packages import get_package_prefix; '
-        'print(get_package_prefix("pt1300_dynamics"))'
-    )
-    prefix = subprocess.run(
-        [str(PYTHON), '-c', code], env=env, check=True, capture_output=True, text=True
-    ).stdout.strip()
-    exe = Path(prefix) / 'lib' / 'pt1300_dynamics' / 'dynamics_node'
-    if not os.access(exe, os.X_OK):
-        raise FileNotFoundError(f'no executable {exe}')
-    return exe
+    from pt1300_dynamics.ros.cell_client import executable_path
+
+    return executable_path('dynamics_node', env)
 
 
-class NodeProcess:
-    """``dynamics_node`` in its own process; ``stop()`` ends it with SIGINT and returns the log."""
+def NodeProcess(env, params_file=None, params=(), log_path=None, ros_args=()):  # noqa: N802
+    """``dynamics_node`` in its own process (a ``RosProcess``: ``stop()`` returns the log)."""
+    from pt1300_dynamics.ros.cell_client import RosProcess
 
-    def __init__(self, env, params_file=None, params=(), log_path=None, ros_args=()):
-        args = [str(node_executable(env)), '--ros-args', *ros_args]
-        if params_file is not None:
-            args += ['--params-file', str(params_file)]
-        for key, value in params:
-            args += ['-p', f'{key}:={value}']
-        self.log_path = Path(log_path)
-        self._log = open(self.log_path, 'w')  # noqa: SIM115 (closed in stop)
-        self.proc = subprocess.Popen(args, env=env, stdout=self._log, stderr=subprocess.STDOUT)
-
-    def log(self):
-        self._log.flush()
-        return self.log_path.read_text()
-
-    def stop(self, timeout=10.0):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.terminate()
-                self.proc.wait(5)
-        self._log.close()
-        return self.log_path.read_text()
+    args = [str(node_executable(env)), '--ros-args', *ros_args]
+    if params_file is not None:
+        args += ['--params-file', str(params_file)]
+    for key, value in params:
+        args += ['-p', f'{key}:={value}']
+    return RosProcess(args, log_path, env)
 
 
 class Client:
@@ -260,7 +232,7 @@ class Client:
         """Publish ``msg`` on ``pub``, again every ``period`` s, until ``predicate()``.
 
         For answers that come from another DDS participant than the one :meth:`matched` saw
-        match ``pub`` (the node's trajectory writer, runtime.WriterParticipant): this reader
+        match ``pub`` (the node's trajectory writer, process.trajectory_writer): this reader
         can see that writer before the writer has matched this reader, and a reliable volatile
         writer drops what it wrote before that. The node answers each message it receives.
         """
@@ -303,9 +275,10 @@ class InProcessNode:
     For tests that drive the callbacks and service handlers directly (fuzzing, faults): no
     executor, no discovery. Every publish goes through the real publisher (so a message that
     cannot be serialised fails the test; the worker's bytes through rcl, as
-    ``runtime.publish_serialized`` writes them) and a deserialised copy (of the bytes, where
+    ``process.publish_serialized`` writes them) and a deserialised copy (of the bytes, where
     the node publishes bytes) lands in ``outbox[key]``
-    (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``); the node refills its
+    (``state``, ``pose``, ``effort``, ``trajectory``, ``diagnostics``, ``monitor/collision``,
+    ``monitor/payload``, ``monitor/external_effort``); the node refills its
     streaming messages in place, so references would not do.
 
     The node computes multi-point messages on its worker thread; with ``settle`` (default) each
@@ -329,9 +302,11 @@ class InProcessNode:
         except BaseException:
             rclpy.try_shutdown(context=self.context)
             raise
-        self.outbox = {key: [] for key in self.node.outputs.publishers}
+        publishers = dict(self.node.outputs.publishers)
+        publishers.update({f'monitor/{k}': p for k, p in self.node.monitor.publishers.items()})
+        self.outbox = {key: [] for key in publishers}
         records = {}  # publisher -> record(msg)
-        for key, pub in self.node.outputs.publishers.items():
+        for key, pub in publishers.items():
             box, publish, msg_type = self.outbox[key], pub.publish, pub.msg_type
 
             def record(msg, box=box, msg_type=msg_type):
@@ -380,16 +355,16 @@ _RECORDS = {}  # publisher of a live InProcessNode -> its record(msg)
 
 
 def _record_publish_serialized():
-    """Wrap runtime.publish_serialized once: what rcl writes for a recorded publisher is recorded.
+    """Wrap process.publish_serialized once: what rcl writes for a recorded publisher is recorded.
 
     (When it falls back to ``publisher.publish``, the capture there records it.)
     """
-    from pt1300_dynamics.ros import runtime
+    from pt1300_dynamics.ros import process
 
-    if getattr(runtime.publish_serialized, 'records', None) is _RECORDS:
+    if getattr(process.publish_serialized, 'records', None) is _RECORDS:
         return
 
-    def publish_serialized(publisher, data, publish=runtime.publish_serialized):
+    def publish_serialized(publisher, data, publish=process.publish_serialized):
         written = publish(publisher, data)
         record = _RECORDS.get(publisher)
         if written and record is not None:
@@ -397,7 +372,7 @@ def _record_publish_serialized():
         return written
 
     publish_serialized.records = _RECORDS
-    runtime.publish_serialized = publish_serialized
+    process.publish_serialized = publish_serialized
 
 
 def shm_entries():

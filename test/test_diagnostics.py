@@ -1,8 +1,8 @@
-"""The node's accounting and report levels (ros/diagnostics.py), without rclpy."""
+"""The node's accounting and report levels (control/accounting.py), without rclpy."""
 
 import pytest
 
-from pt1300_dynamics.ros.diagnostics import ERROR, OK, WARN, Accounting, Thresholds
+from pt1300_dynamics.control.accounting import ERROR, OK, WARN, Accounting, Thresholds
 
 
 class Clock:

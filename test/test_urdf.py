@@ -1,4 +1,4 @@
-"""The robot description (issue 10 item 3): the URDF with mimic joints is the closed-chain robot.
+"""The robot description: the URDF with mimic joints is the closed-chain robot.
 
 Proofs by other tools' reading of the file: Pinocchio's URDF parser with mimic joints (nq = 4,
 tool0, rnea) and a robot_state_publisher-style walk of the XML (every link frame).
@@ -75,6 +75,13 @@ def test_tool0_is_forward_kinematics(robots, model):
         rot.append(data.oMf[frame].rotation.copy())
     assert np.max(np.abs(np.array(pos) - fk[:, :3])) <= 1e-12
     assert np.max(np.abs(np.array(rot) - linkage._rot_z(fk[:, 3]) @ TOOL0_ROTATION)) <= 1e-12
+    # the node's pose is this frame, as TF has it: tool0_quaternion of the FK yaw
+    quat = np.array([pin.Quaternion(R).coeffs() for R in rot])  # (x, y, z, w)
+    want = pt.tool0_quaternion(fk[:, 3])
+    assert np.max(np.abs(np.abs(np.sum(quat * want, axis=1)) - 1.0)) <= 1e-12
+    yaw, tilt = pt.tool0_yaw(quat)
+    assert np.max(np.abs(np.angle(np.exp(1j * (yaw - fk[:, 3]))))) <= 1e-12
+    assert np.max(tilt) <= 1e-6
 
 
 @pytest.mark.parametrize('model', MODELS)

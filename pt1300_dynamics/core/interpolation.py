@@ -21,6 +21,7 @@ __all__ = [
     'sample_quintic',
     'uniform_times',
     'knot_grid',
+    'rest_to_rest_spline',
     'resample_uniform',
 ]
 
@@ -38,18 +39,25 @@ class JointPoints(NamedTuple):
     qdd: np.ndarray | None  # (n, 4) rad/s^2
 
 
-def spline_derivatives(t: npt.ArrayLike, y: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """First and second derivatives at the knots of the natural cubic spline through ``y(t)``.
+def spline_derivatives(
+    t: npt.ArrayLike, y: npt.ArrayLike, end_slopes: tuple | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """First and second derivatives at the knots of the cubic spline through ``y(t)``.
+
+    The natural spline (zero curvature at both ends), or with ``end_slopes`` the clamped one
+    (the given first derivatives at both ends, e.g. zeros for a trajectory from rest to rest).
 
     Parameters
     ----------
     t : ndarray (n,), strictly increasing
     y : ndarray (n, m)
+    end_slopes : (array_like (m,), array_like (m,)), optional
+        ``dy`` at the first and at the last knot.
 
     Returns
     -------
     dy, ddy : ndarray (n, m)
-        Two points: the straight line (constant slope, zero curvature).
+        Two points, natural: the straight line (constant slope, zero curvature).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -59,11 +67,25 @@ def spline_derivatives(t: npt.ArrayLike, y: npt.ArrayLike) -> tuple[np.ndarray, 
     h = np.diff(t)
     slope = np.diff(y, axis=0) / h[:, None]
     M = np.zeros_like(y)  # second derivatives; natural ends M[0] = M[-1] = 0
-    if n > 2:
+    if end_slopes is not None:
+        v0, v1 = (np.broadcast_to(np.asarray(v, dtype=float), y.shape[1:]) for v in end_slopes)
+        rhs = np.concatenate(
+            [[6.0 * (slope[0] - v0)], 6.0 * (slope[1:] - slope[:-1]), [6.0 * (v1 - slope[-1])]]
+        )
+        # rows 0 and n-1 are the end conditions 2 h0 M0 + h0 M1 = 6 (s0 - v0) and likewise
+        M = _cyclic_reduction(
+            np.concatenate(([0.0], h)),
+            2.0 * np.concatenate(([h[0]], h[:-1] + h[1:], [h[-1]])),
+            np.concatenate((h, [0.0])),
+            rhs.reshape(n, -1),
+        ).reshape(y.shape)
+    elif n > 2:
         M[1:-1] = _solve_spline_system(h, 6.0 * (slope[1:] - slope[:-1]))
     dy = np.empty_like(y)
     dy[:-1] = slope - h[:, None] * (2.0 * M[:-1] + M[1:]) / 6.0
     dy[-1] = slope[-1] + h[-1] * (M[-2] + 2.0 * M[-1]) / 6.0
+    if end_slopes is not None:  # equal up to rounding; exact, as asked (e.g. 0 to be at rest)
+        dy[0], dy[-1] = v0, v1
     return dy, M
 
 
@@ -124,9 +146,11 @@ def fill_rates(
     """Velocities and accelerations at the knots, missing ones from natural cubic splines.
 
     No velocities: the first and second derivatives of the spline through the positions (given
-    accelerations are kept). Velocities but no accelerations: the derivative of the spline through
-    the velocities. Given arrays are returned as they are. A single point gets zeros (a stream
-    estimates its rates with :class:`~pt1300_dynamics.control.stream.StreamDifferentiator` instead).
+    accelerations are kept). Velocities but no accelerations: the derivative of the spline
+    through the velocities. Given arrays are returned as they are. A single point gets zeros
+    (a stream estimates its rates with
+    :class:`~pt1300_dynamics.control.stream.StreamDifferentiator` instead). For a trajectory
+    that must start and end at rest, see :func:`rest_to_rest_spline`.
 
     Parameters
     ----------
@@ -149,6 +173,69 @@ def fill_rates(
     elif qdd is None:
         qdd, _ = spline_derivatives(t, qd)
     return qd, qdd
+
+
+def rest_to_rest_spline(t: npt.ArrayLike, q: npt.ArrayLike) -> JointPoints:
+    """The C2 cubic spline through positions that starts and ends at rest: knots with rates.
+
+    Velocity *and* acceleration are zero at both ends. A cubic spline through ``n`` points has
+    two free conditions only, so one knot is added inside the first segment and one inside the
+    last (their midpoints; the thirds of a lone segment), at positions solved with the spline
+    (Biagiotti and Melchiorri, Trajectory Planning for Automatic Machines and Robots, 2008,
+    sec. 4.4.4): the system stays tridiagonal and diagonally dominant. Every given point is a
+    knot; the quintic Hermite through the returned knots (:func:`sample_quintic`) is the spline.
+
+    Parameters
+    ----------
+    t : ndarray (n,), n >= 2, strictly increasing
+    q : ndarray (n, m)
+
+    Returns
+    -------
+    JointPoints
+        ``t``, ``q``, ``qd``, ``qdd`` at the ``n + 2`` knots (the given points and the two added).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(q, dtype=float)
+    n = len(t)
+    if n < 2:
+        raise ValueError(f'a rest-to-rest spline needs >= 2 points, got {n}')
+    if n == 2:
+        added = t[0] + (t[1] - t[0]) * np.array([1.0 / 3.0, 2.0 / 3.0])
+        tau = np.array([t[0], added[0], added[1], t[1]])
+    else:
+        tau = np.concatenate(([t[0], 0.5 * (t[0] + t[1])], t[1:-1], [0.5 * (t[-2] + t[-1]), t[-1]]))
+    m = len(tau)
+    yk = np.empty((m,) + y.shape[1:])
+    yk[0], yk[-1] = y[0], y[-1]
+    yk[2:-2] = y[1:-1]
+    yk[1] = y[0]  # placeholders: the added knots' positions are solved below
+    yk[-2] = y[-1]
+    h = np.diff(tau)
+    # y[1] = y[0] + h0^2 M[1] / 6 and y[-2] = y[-1] + h[-1]^2 M[-2] / 6 (zero end velocity and
+    # curvature); rows 1 .. m-2 of the curvature equations with those substituted
+    alpha, beta = h[0] ** 2 / 6.0, h[-1] ** 2 / 6.0
+    k = m - 2  # unknowns M[1] .. M[m-2]
+    a = np.concatenate(([0.0], h[1:-1]))
+    d = 2.0 * (h[:-1] + h[1:])
+    c = np.concatenate((h[1:-1], [0.0]))
+    d[0] += 6.0 * alpha * (1.0 / h[1] + 1.0 / h[0])
+    d[-1] += 6.0 * beta * (1.0 / h[-2] + 1.0 / h[-1])
+    if k > 1:
+        a[1] -= 6.0 * alpha / h[1]  # row 2's M[1] term, through y[1]
+        c[-2] -= 6.0 * beta / h[-2]  # row m-3's M[m-2] term, through y[-2]
+    slope = np.diff(yk, axis=0) / h[:, None]  # with the added knots' placeholders
+    rhs = 6.0 * (slope[1:] - slope[:-1])  # the added knots' own part is in a, c and d
+    M = np.zeros_like(yk)
+    M[1:-1] = _cyclic_reduction(a, d, c, rhs.reshape(k, -1)).reshape(rhs.shape)
+    yk[1] = y[0] + alpha * M[1]
+    yk[-2] = y[-1] + beta * M[-2]
+    slope = np.diff(yk, axis=0) / h[:, None]
+    dy = np.empty_like(yk)
+    dy[:-1] = slope - h[:, None] * (2.0 * M[:-1] + M[1:]) / 6.0
+    dy[-1] = slope[-1] + h[-1] * (M[-2] + 2.0 * M[-1]) / 6.0
+    dy[0] = dy[-1] = 0.0  # zero by construction, exact as asked (a JTC checks it)
+    return JointPoints(tau, yk, dy, M)
 
 
 def sample_quintic(
@@ -178,9 +265,11 @@ def sample_quintic(
         if at >= t[-1]:
             return q[-1], qd[-1], qdd[-1]
         i = int(np.searchsorted(t, at, side='right')) - 1
-        return _quintic(
-            t[i + 1] - t[i], (at - t[i]), q[i], qd[i], qdd[i], q[i + 1], qd[i + 1], qdd[i + 1]
-        )
+        h, dt = float(t[i + 1] - t[i]), float(at - t[i])
+        ends = (q[i], qd[i], qdd[i], q[i + 1], qd[i + 1], qdd[i + 1])
+        # per joint on Python floats: the same operations, without numpy's per-call overhead
+        out = [_quintic(h, dt, *v) for v in zip(*(np.asarray(e).tolist() for e in ends))]
+        return tuple(np.array(v) for v in zip(*out))
     at = np.asarray(at, dtype=float)
     n = len(t)
     if n < 2:

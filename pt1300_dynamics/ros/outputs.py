@@ -1,22 +1,32 @@
-"""The node's publishers, and what the dispatcher publishes through (ros/dispatch.Outputs).
+"""The node's publishers and what the server publishes through (control/server.Outputs).
 
-:class:`NodeOutputs` creates every output topic of the node (names from the parameters) and
-the playback timer, and turns the dispatcher's answers into messages: the streaming ones as
-bytes built from templates (:class:`~pt1300_dynamics.ros.convert.StateMessages`), the rest as
-message objects (:mod:`~pt1300_dynamics.ros.convert`).
+:class:`NodeOutputs` creates every output topic of the node (names from the parameters) and the
+playback timer, and turns the server's answers into messages: the feedforward trajectory as
+bytes of :func:`~pt1300_dynamics.io.cdr.build_joint_trajectory` (a ``max_points`` answer is
+8 MB; rclpy takes seconds to build one of 100 000 points), the rest as message objects.
 """
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.duration import Duration
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header
 from trajectory_msgs.msg import JointTrajectory
 
-import pt1300_dynamics as pt
-from pt1300_dynamics.ros import convert, runtime
+from pt1300_dynamics.core.kinematics import forward_kinematics
+from pt1300_dynamics.io.cdr import build_joint_trajectory, with_stamp
+from pt1300_dynamics.msg import EffortComponents
+from pt1300_dynamics.ros import convert, process
 
 __all__ = ['NodeOutputs', 'qos']
+
+NS = 1_000_000_000
 
 
 def qos(depth=10):
@@ -26,8 +36,11 @@ def qos(depth=10):
     )
 
 
+_EFFORT_FIELDS = ('total', 'inertial', 'coriolis', 'gravity', 'rotor_inertia', 'friction')
+
+
 class NodeOutputs:
-    """Publishers of ``node`` and the :class:`~pt1300_dynamics.ros.dispatch.Outputs` over them.
+    """Publishers of ``node`` and the :class:`~pt1300_dynamics.control.server.Outputs` over them.
 
     Parameters
     ----------
@@ -57,21 +70,20 @@ class NodeOutputs:
         self._node = node
         self.pose_frame_id = p['frame_id']
         self.messages_out = messages_out
-        self._messages = convert.StateMessages(
-            names, [names.index(n) for n in p['effort_command_joints']]
-        )
+        self._names = names
+        self._command = Float64MultiArray()
+        self._command_index = [names.index(n) for n in p['effort_command_joints']]
         # The state answers as deep as the input: after a long block the node answers the
         # queued setpoints in a burst, and a reliable keep-last writer overwrites what a reader
         # has not acknowledged yet.
         deep = qos(p['input_depth'])
         make = node.create_publisher
-        # The large answers from a participant of their own (runtime.WriterParticipant).
-        self._writer = runtime.WriterParticipant(node) if p['trajectory_participant'] else None
+        self._writer = process.trajectory_writer(node, p['trajectory_participant'])
         self.publishers = {
-            'state': make(convert.JointState, p['joint_states_topic'], deep),
-            'pose': make(convert.PoseStamped, p['pose_topic'], deep),
-            'effort': make(convert.EffortComponents, p['effort_components_topic'], deep),
-            'trajectory': (self._writer.create_publisher if self._writer else make)(
+            'state': make(JointState, p['joint_states_topic'], deep),
+            'pose': make(PoseStamped, p['pose_topic'], deep),
+            'effort': make(EffortComponents, p['effort_components_topic'], deep),
+            'trajectory': self._writer.create_publisher(
                 JointTrajectory, p['trajectory_topic'], qos()
             ),
             'diagnostics': make(DiagnosticArray, p['diagnostics_topic'], qos()),
@@ -83,20 +95,14 @@ class NodeOutputs:
         self._playback_timer = node.create_timer(1.0 / p['publish_rate'], on_playback_tick)
         self._playback_timer.cancel()
 
-    # ------------------------------------------------------------------ ros/dispatch.Outputs
-    def publish_states(self, sec, nanosec, frame_id, q, qd, effort):
-        """State, effort split and pose of m answers (m stamps, m rows of 4), as bytes."""
+    # ------------------------------------------------------------------ control/server.Outputs
+    def publish_states(self, answer):
+        """State, effort split and pose of the server's answers."""
         pub = self.publishers
-        states, splits, poses = self._messages.answers(
-            sec,
-            nanosec,
-            frame_id,
-            self.pose_frame_id,
-            q,
-            qd,
-            effort,
-            pt.forward_kinematics(self._robot(), q),
-        )
+        sec = [s // NS for s in answer.stamps]
+        nanosec = [s % NS for s in answer.stamps]
+        x = forward_kinematics(self._robot(), answer.q).tolist()
+        states, splits, poses = self.state_messages(sec, nanosec, answer, x)
         # The torque a controller waits for first; the pose (FK, geometry only) after it.
         for state, split, pose in zip(states, splits, poses):
             pub['state'].publish(state)
@@ -104,17 +110,76 @@ class NodeOutputs:
             pub['pose'].publish(pose)
         self.messages_out(3 * len(states))
 
-    def publish_trajectory(self, names, inp, answer):
-        # from the worker thread: bytes are written without the GIL (runtime.publish_serialized)
-        runtime.publish_serialized(
-            self.publishers['trajectory'], convert.feedforward_trajectory(names, inp, answer)
+    def state_messages(self, sec, nanosec, answer, x):
+        """The state, effort split and pose messages of the answers: three lists.
+
+        ``sensor_msgs/JointState`` (position, velocity, effort = the total torque),
+        ``EffortComponents`` (the torque's parts) and ``geometry_msgs/PoseStamped`` of
+        ``tool0`` (``x``: ``[x, y, z, yaw]`` rows; the orientation ``Rz(yaw) Ry(pi)``, as TF
+        has it).
+        """
+        states, splits, poses = [], [], []
+        for i, (a, b, c, yaw) in enumerate(x):
+            head = Header(frame_id=answer.frame_id)
+            head.stamp.sec, head.stamp.nanosec = sec[i], nanosec[i]
+            states.append(
+                JointState(
+                    header=head,
+                    name=self._names,
+                    position=answer.q[i],
+                    velocity=answer.qd[i],
+                    effort=answer.torques.total[i],
+                )
+            )
+            parts = {f: part[i] for f, part in zip(_EFFORT_FIELDS, answer.torques)}
+            splits.append(EffortComponents(header=head, name=self._names, **parts))
+            pose = PoseStamped(header=Header(stamp=head.stamp, frame_id=self.pose_frame_id))
+            p, o = pose.pose.position, pose.pose.orientation
+            p.x, p.y, p.z = a, b, c
+            o.x, o.y = -math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+            o.z = o.w = 0.0
+            poses.append(pose)
+        return states, splits, poses
+
+    def build_trajectory(self, names, answer):
+        """The feedforward ``JointTrajectory`` bytes of a trajectory answer (any thread)."""
+        p = answer.points
+        if answer.tfs is not None:  # the input's points: their time_from_start bit for bit
+            sec, nsec = answer.tfs
+        else:
+            sec, nsec = convert.split_seconds(p.t)
+        stamp = answer.stamp_ns
+        effort = np.empty((len(p.t), 0)) if answer.effort is None else answer.effort
+        return build_joint_trajectory(
+            stamp // NS, stamp % NS, answer.frame_id, names, sec, nsec, p.q, p.qd, p.qdd, effort
         )
+
+    def publish_trajectory(self, message, stamp_ns):
+        # from the worker thread: bytes are written without the GIL (process.publish_serialized)
+        process.publish_serialized(
+            self.publishers['trajectory'], with_stamp(message, stamp_ns // NS, stamp_ns % NS)
+        )
+
+    def effort_command(self, tau):
+        """The total torque (4 floats) on the effort-command topic, if there is one."""
+        command = self.publishers.get('effort_command')
+        if command is not None:
+            msg = self._command
+            msg.data = convert.f64([tau[i] for i in self._command_index])
+            command.publish(msg)
+            self.messages_out(1)
 
     def playback_started(self):
         self._playback_timer.reset()
 
+    def playback_stopped(self):
+        self._playback_timer.cancel()
+
     def refused(self, line):
         self._node.get_logger().warning(line)
+
+    def log(self, line):
+        self._node.get_logger().info(line)
 
     def failed(self, text):
         self._node.get_logger().error(text)
@@ -123,23 +188,20 @@ class NodeOutputs:
         return self._node.get_clock().now().nanoseconds
 
     # ------------------------------------------------------------------ the node's own
-    def effort_command(self, tau):
-        """The total torque (4,) on the effort-command topic, if there is one."""
-        command = self.publishers.get('effort_command')
-        if command is not None:
-            command.publish(self._messages.effort_command(tau))
-            self.messages_out(1)
-
-    def playback_stopped(self):
-        self._playback_timer.cancel()
-
     def diagnostics(self, report, name, hardware_id):
         self.publishers['diagnostics'].publish(
             convert.diagnostics(report, name, hardware_id, self._node.get_clock().now().to_msg())
         )
 
+    def wait_for_acks(self, timeout):
+        """Until every reader acknowledged the state and effort-command answers; True if so."""
+        ok = True
+        for key in ('state', 'effort', 'effort_command'):
+            pub = self.publishers.get(key)
+            if pub is not None:
+                ok = pub.wait_for_all_acked(Duration(seconds=timeout)) and ok
+        return ok
+
     def close(self):
         """Destroy the trajectory's own participant (after the worker stopped publishing)."""
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        self._writer.close()
