@@ -93,13 +93,20 @@ def test_the_controller_parameters_default_as_a_jtc_does():
     assert defaults['measured_joint_states_topic'] == '/joint_states'  # joint_state_broadcaster
 
 
-def test_settable_parameters_are_the_server_settings_and_the_payload():
-    """What may change at run time: payload, frame, and the server settings that follow it."""
+def test_settable_parameters_are_the_server_and_monitor_settings_and_the_payload():
+    """What may change at run time: payload, frame, monitoring on/off, and the server's and
+    the monitor's settings that follow them."""
+    from pt1300_dynamics.control.monitor import MonitorSettings
     from pt1300_dynamics.control.server import Settings
 
     settable = {p.name for p in parameters.TABLE if not p.read_only}
-    assert settable == set(parameters.ENGINE_SETTINGS) | {'payload_mass', 'frame_id'}
+    assert settable == set(parameters.ENGINE_SETTINGS) | set(parameters.MONITOR_SETTINGS) | {
+        'payload_mass',
+        'frame_id',
+        'monitor',
+    }
     assert set(parameters.ENGINE_SETTINGS.values()) <= set(Settings._fields)
+    assert set(parameters.MONITOR_SETTINGS.values()) <= set(MonitorSettings._fields)
     for name in (
         'controller_command_interfaces',
         'controller_period',

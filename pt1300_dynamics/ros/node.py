@@ -136,8 +136,13 @@ class DynamicsNode(Node):
             self.on_cartesian_trajectory,
             qos(),
         )
+        # As deep as the input: a measurement overwritten in the queue is a gap the observer
+        # integrates over (at 1 kHz, keep-last 10 loses them whenever the node is 10 ms late).
         self.create_subscription(
-            JointState, p['measured_joint_states_topic'], self.on_measured_state, qos()
+            JointState,
+            p['measured_joint_states_topic'],
+            self.on_measured_state,
+            qos(p['input_depth']),
         )
         # name -> callback(request, response), what each ~/<name> service runs
         self.service_callbacks = services.register(
