@@ -68,7 +68,9 @@ def cell(ros_workspace, tmp_path_factory):
     conf = module.configuration(args, share=lambda *p: str(REPO.joinpath(*p)))
     env = ros_workspace['env']
     cell_params = dict(conf['sim_cell']['parameters'][0])
-    cell_params.update(torque_noise=NOISE, noise_seed=SEED)
+    # At half pace: the node's answers reach the cell before their start on a loaded machine
+    # too (a late one is re-stamped, and the run's timeline is no longer the planned one).
+    cell_params.update(torque_noise=NOISE, noise_seed=SEED, real_time_factor=0.5)
     node_file, node_over = conf['dynamics_node']['parameters']
     node_params = yaml.safe_load(Path(node_file).read_text())['dynamics_node']['ros__parameters']
     node_params.update(node_over)
