@@ -182,8 +182,7 @@ class CellRun:
         t, q, qd, qdd = planned_points(robot, move)
         c = self.client
         key = 'controller' if self.variant == 'none' else 'node'
-        c.set_parameters(CELL, real_time_factor=ANNOUNCE_RTF)
-        try:
+        with c.slowed(ANNOUNCE_RTF, self.rtf, cell=CELL):
             for _attempt in range(3):
                 start = max(c.sim_now() + LEAD, 0.0 if at is None else at)
                 stamp = int(round(start * 1e9))
@@ -192,8 +191,6 @@ class CellRun:
                     move.t0 = stamp / 1e9
                     self.moves.append(move)
                     return move.t0
-        finally:
-            c.set_parameters(CELL, real_time_factor=self.rtf)
         raise RuntimeError('the controller never started the trajectory:\n' + self.logs())
 
     def wait_end(self, move, after=0.0):
@@ -209,19 +206,18 @@ class CellRun:
         the controller taking the node's hold is kept in :attr:`announce_delays`.
         """
         c = self.client
-        c.set_parameters(CELL, real_time_factor=ANNOUNCE_RTF)
-        prior = start_ns(self.controller_state[-1]) if self.controller_state else 0
-        c.set_parameters(CELL, payload_mass=float(mass))
-        changed = c.sim_now()
-        if self.variant != 'none':
-            c.set_parameters(NODE, payload_mass=float(mass))
-            taken = c.wait_for(
-                lambda: any(start_ns(m) > prior for m in self.controller_state[-5:]), 60.0
-            )
-            if taken:
-                start = max(start_ns(m) for m in self.controller_state[-5:])
-                self.announce_delays.append(start / 1e9 - changed)
-        c.set_parameters(CELL, real_time_factor=self.rtf)
+        with c.slowed(ANNOUNCE_RTF, self.rtf, cell=CELL):
+            prior = start_ns(self.controller_state[-1]) if self.controller_state else 0
+            c.set_parameters(CELL, payload_mass=float(mass))
+            changed = c.sim_now()
+            if self.variant != 'none':
+                c.set_parameters(NODE, payload_mass=float(mass))
+                taken = c.wait_for(
+                    lambda: any(start_ns(m) > prior for m in self.controller_state[-5:]), 60.0
+                )
+                if taken:
+                    start = max(start_ns(m) for m in self.controller_state[-5:])
+                    self.announce_delays.append(start / 1e9 - changed)
 
     def logs(self):
         return '\n'.join(p.log()[-3000:] for p in self.procs)

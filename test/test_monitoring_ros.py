@@ -34,6 +34,11 @@ LAUNCH = REPO / 'launch' / 'sim_cell.launch.py'
 NS = 1_000_000_000
 NOMINAL = pt.load_robot()
 NAMES = list(NOMINAL.joint_names)
+RTF = 1.0  # the cell's pace (the launch file's default)
+# The cell's pace while the test sends the leg or drops the bag: the wall time those take
+# (answers, parameter calls, their delivery) costs this little sim time, so the drop's instant
+# is known to the sim time of a period or two however loaded the machine is.
+TELL_RTF = 0.01
 
 
 def launch_module():
@@ -120,16 +125,18 @@ def run(s):
     c.set_parameters('/sim_cell', payload_mass=300.0)
     c.wait_sim(c.sim_time() + 0.3)
     seen = len(c.sent_to_controller)
-    for _ in range(3):  # the node's trajectory writer may match the cell after its first answer
-        c.send('node', trajectory(NAMES, leg.t, leg.q, leg.qd, leg.qdd))
-        if c.wait_for(lambda: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]), 10):
-            break
+    with c.slowed(TELL_RTF, RTF):
+        for _ in range(3):  # the node's trajectory writer may match the cell after its first
+            c.send('node', trajectory(NAMES, leg.t, leg.q, leg.qd, leg.qdd))
+            if c.wait_for(lambda: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]), 10):
+                break
     answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
     s['start'] = start = stamp_of(answer) / NS
     assert c.wait_sim(start + 0.75), s['log']()
-    s['drop'] = (c.sim_time(),)
-    c.set_parameters('/sim_cell', payload_mass=0.0)  # the bag drops, unannounced
-    s['drop'] += (c.sim_time(),)
+    with c.slowed(TELL_RTF, RTF):
+        s['drop'] = (c.sim_now(),)
+        c.set_parameters('/sim_cell', payload_mass=0.0)  # the bag drops, unannounced
+        s['drop'] += (c.sim_now(),)
     assert c.wait_sim(s['drop'][1] + 0.15), s['log']()
     c.set_parameters('/dynamics_node', payload_mass=0.0)  # now it is
     assert c.wait_sim(start + 1.1), s['log']()
@@ -165,8 +172,7 @@ def test_an_unannounced_drop_is_a_payload_mismatch_not_a_collision(session):
     assert window and not any(m.collision for m in window)
     flagged = [stamp(m) for m in s['payload'] if stamp(m) >= t0 and not m.consistent]
     assert flagged, 'the drop was never flagged'
-    # t1 is the client's view of the cell's time when the set returned: it lags the cell by
-    # what the joint states take to arrive (the exact latency is the lockstep proof's, 1-4 ms)
+    # [t0, t1]: the cell's clock around the set, at TELL_RTF (a few ms of sim time apart)
     print(f'\nunannounced drop: payload mismatch {1e3 * (flagged[0] - t1):.0f} ms after the set')
     assert flagged[0] - t1 <= 0.25
 

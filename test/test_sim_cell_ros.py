@@ -41,6 +41,11 @@ SEED = 11
 NOISE = [30.0, 60.0, 60.0, 6.0]  # N*m, the effort noise's standard deviation
 PAPER = ((1.8, 0.0, 0.8, 0.0), (1.8, 0.0, 1.5, 0.0), 1.0)
 LEAD = 0.1  # s: a trajectory sent straight to the controller starts this long after now
+RTF = 0.5  # the cell's pace
+# The cell's pace while the test sends a trajectory or announces a payload change: what takes
+# wall time (the test's and the node's answers, their delivery) costs this little sim time, so
+# a loaded machine does not move a start past its stamp or a hold after the pick.
+TELL_RTF = 0.05
 NOMINAL = pt.load_robot()
 NAMES = list(NOMINAL.joint_names)
 
@@ -68,9 +73,7 @@ def cell(ros_workspace, tmp_path_factory):
     conf = module.configuration(args, share=lambda *p: str(REPO.joinpath(*p)))
     env = ros_workspace['env']
     cell_params = dict(conf['sim_cell']['parameters'][0])
-    # At half pace: the node's answers reach the cell before their start on a loaded machine
-    # too (a late one is re-stamped, and the run's timeline is no longer the planned one).
-    cell_params.update(torque_noise=NOISE, noise_seed=SEED, real_time_factor=0.5)
+    cell_params.update(torque_noise=NOISE, noise_seed=SEED, real_time_factor=RTF)
     node_file, node_over = conf['dynamics_node']['parameters']
     node_params = yaml.safe_load(Path(node_file).read_text())['dynamics_node']['ros__parameters']
     node_params.update(node_over)
@@ -117,9 +120,10 @@ def send_direct(run, t, q, qd, qdd, effort=None):
     from pt1300_dynamics.ros.cell_client import trajectory
 
     c = run['client']
-    stamp = int(round((c.sim_now() + LEAD) * NS))
-    c.send('controller', trajectory(NAMES, t, q, qd, qdd, stamp_ns=stamp, effort=effort))
-    assert started(run, stamp), run['log']()
+    with c.slowed(TELL_RTF, RTF):
+        stamp = int(round((c.sim_now() + LEAD) * NS))
+        c.send('controller', trajectory(NAMES, t, q, qd, qdd, stamp_ns=stamp, effort=effort))
+        assert started(run, stamp), run['log']()
     return stamp
 
 
@@ -137,15 +141,17 @@ def send_to_node(run, t, q, qd, qdd):
     from pt1300_dynamics.ros.cell_client import stamp_of, trajectory
 
     c = run['client']
-    for _ in range(3):  # the node's trajectory writer may match the cell after the first answer
-        seen = len(c.sent_to_controller)
-        c.send('node', trajectory(NAMES, t, q, qd, qdd))
-        assert c.wait_for(
-            lambda seen=seen: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]), 30.0
-        ), run['log']()
-        answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
-        if started(run, stamp_of(answer), timeout=5.0):
-            return stamp_of(answer), answer
+    with c.slowed(TELL_RTF, RTF):
+        for _ in range(3):  # the node's trajectory writer may match the cell after its first
+            seen = len(c.sent_to_controller)
+            c.send('node', trajectory(NAMES, t, q, qd, qdd))
+            assert c.wait_for(
+                lambda seen=seen: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]),
+                30.0,
+            ), run['log']()
+            answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
+            if started(run, stamp_of(answer), timeout=15.0):
+                return stamp_of(answer), answer
     raise AssertionError('the controller never started the answer:\n' + run['log']())
 
 
@@ -272,6 +278,7 @@ def test_trajectories_a_jtc_refuses_are_refused_by_the_cell_and_logged_as_jtc_lo
 def paper_runs(cell, joint_run):
     """The paper's move (300 kg) with PID alone, then with the node's (truth) feedforward."""
     c, robot = cell['client'], NOMINAL
+    log_from = len(cell['procs'][0].log())
     q_start = pt.inverse_kinematics(robot, PAPER[0]).q
     runs = {}
     moves = []
@@ -293,6 +300,8 @@ def paper_runs(cell, joint_run):
     moves += [back, move]
     assert c.wait_sim(move.t0 + move.duration + 0.3), cell['log']()
     runs['truth'] = (move.t0, move.t0 + move.duration + 0.3)
+    late = [line for line in cell['procs'][0].log()[log_from:].splitlines() if 'after its' in line]
+    assert not late, late  # every trajectory reached the controller before its start
     errors = {}
     for name, (t0, t1) in runs.items():
         s = c.states(t0, t1)
@@ -359,10 +368,14 @@ def test_a_payload_change_while_holding_reaches_the_controller_in_one_message_an
     prior = start_ns(cell['controller_state'][-1])
     errors = cell['procs'][0].log().count('[ERROR]')
     seen = len(c.sent_to_controller)
-    c.set_parameters('/sim_cell', payload_mass=0.0)  # place: the bag leaves the gripper
-    t_change = c.sim_now()
-    c.set_parameters('/dynamics_node', payload_mass=0.0)
-    assert c.wait_for(lambda: len(c.sent_to_controller) > seen, 10.0), cell['log']()
+    # place: the bag leaves the gripper and the cell says so at the same instant (the test's
+    # and the node's wall-time latencies at TELL_RTF)
+    with c.slowed(TELL_RTF, RTF):
+        c.set_parameters('/sim_cell', payload_mass=0.0)
+        t_change = c.sim_now()
+        c.set_parameters('/dynamics_node', payload_mass=0.0)
+        assert c.wait_for(lambda: len(c.sent_to_controller) > seen, 10.0), cell['log']()
+        assert c.wait_for(lambda: start_ns(cell['controller_state'][-1]) > prior, 10.0)
     assert c.wait_sim(c.sim_time() + 0.5), cell['log']()
     new = c.sent_to_controller[seen:]
     assert len(new) == 1 and len(new[0].points) == 1, [len(m.points) for m in new]

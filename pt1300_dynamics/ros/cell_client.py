@@ -16,7 +16,8 @@ import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -238,6 +239,25 @@ class CellClient:
             if not r.successful:
                 raise ValueError(f'{node}: {key} = {value!r} refused: {r.reason}')
         return list(results)
+
+    @contextmanager
+    def slowed(
+        self, factor: float, restore: float, cell: str = '/sim_cell', settle: float = 0.2
+    ) -> Iterator[None]:
+        """The cell at ``real_time_factor = factor`` inside the block, ``restore`` after it.
+
+        What a test or a bench does while it tells the cell and the node something that, in a
+        cell, happens at one instant (a pick and its announcement, a trajectory and its start):
+        their wall-time latencies then cost ``factor`` as much sim time, so a loaded machine
+        does not move the run's timeline. The block starts once the recording has caught up
+        with the slowed cell (``settle`` s of wall time), so :meth:`sim_now` is the cell's time.
+        """
+        self.set_parameters(cell, real_time_factor=float(factor))
+        time.sleep(settle)
+        try:
+            yield
+        finally:
+            self.set_parameters(cell, real_time_factor=float(restore))
 
     def close(self) -> None:
         self._stop.set()
