@@ -163,6 +163,59 @@ def test_rates_in_some_points_only_are_refused_by_the_node():
     assert got[0] == 'array_length' and 'every point' in got[1]
 
 
+def _drawn_setpoint(rng):
+    """A one-point message of any shape: names, counts, values and stamp each drawn."""
+    names = list(NAMES)
+    pick = rng.integers(8)
+    if pick == 1:
+        names = list(rng.permutation(names))
+    elif pick == 2:
+        names = names[: rng.integers(0, 4)]
+    elif pick == 3:
+        names[rng.integers(4)] = 'wrist'
+    elif pick == 4:
+        names[rng.integers(1, 4)] = names[0]
+    w = len(names)
+
+    def values(present=0.7):
+        if rng.random() > present:
+            return None
+        n = w if rng.random() < 0.85 else int(rng.choice([0, w + 1, max(w - 1, 0)]))
+        row = rng.normal(0.0, 0.3, n) + (np.array(Q)[:n] if n <= 4 else 0.0)
+        if n and rng.random() < 0.1:
+            row[rng.integers(n)] = rng.choice([math.nan, math.inf, -math.inf])
+        return [list(row)]
+
+    q = values(1.0) or [[]]
+    stamp = (int(rng.choice([0, 1, 1000, -1])), int(rng.integers(0, 10**9)))
+    return _msg(
+        names, q, [float(rng.choice([0.0, 0.01, 2.5]))], values(), values(), values(), stamp
+    )
+
+
+@pytest.mark.parametrize(
+    'jtc',
+    [{}, {'allow_partial_joints_goal': True}, {'allow_integration_in_goal_trajectories': True}],
+)
+def test_the_setpoint_shortcut_accepts_exactly_the_plain_setpoints_the_table_accepts(jtc):
+    from pt1300_dynamics.control.jtc import validate_trajectory
+
+    s = settings(max_points=3, **jtc)
+    table = rules.trajectory_rules(setpoint=True)
+    rng = np.random.default_rng(7)
+    plain = 0
+    for _ in range(1500):
+        msg = _drawn_setpoint(rng)
+        for view in (trajectory_view(msg), cdr.parse_joint_trajectory(_bytes(msg))):
+            shortcut = rules.plain_setpoint(view, s)
+            accepted = validate_trajectory(view, s.controller, NOW, rules=table) is None
+            assert accepted or not shortcut, msg  # never accepts what the table refuses
+            if accepted and list(msg.joint_names) == list(NAMES) and view.counts[0][0] == 4:
+                assert shortcut, msg  # and takes every plain one the table accepts
+            plain += shortcut
+    assert plain > 300  # of 3000 views: the draws reach the plain case often
+
+
 def test_tool0_yaw_of_takes_tf_orientation_and_says_why_a_pose_is_tilted():
     yaw = 0.8
     assert math.isclose(rules.tool0_yaw_of(-math.sin(0.4), math.cos(0.4), 0.0, 0.0), yaw)
