@@ -218,6 +218,25 @@ def test_mixed_lengths_after_uniform_start_fall_back_to_the_walk():
     assert_parsed_equal(parsed, msg)
 
 
+def test_the_strings_of_one_message_are_never_those_of_the_one_before():
+    # the parse reuses the last message's frame_id and names when their bytes repeat
+    one = np.zeros((1, 4))
+    empty = np.empty((1, 0))
+
+    def build(frame, names):
+        return cdr.build_joint_trajectory(1, 2, frame, names, [0], [0], one, empty, empty, empty)
+
+    a = build('base', ['j1', 'j2', 'j3', 'j4'])
+    b = build('tool', ['j1', 'j2', 'j3', 'j5'])  # the same lengths, other bytes
+    c = build('base', ['j1', 'j2', 'j3'])
+    for data, frame, names in [(a, 'base', 4), (a, 'base', 4), (b, 'tool', 4), (c, 'base', 3)]:
+        got = cdr.parse_joint_trajectory(data)
+        want = ['j1', 'j2', 'j3', 'j5' if frame == 'tool' else 'j4'][:names]
+        assert got.frame_id == frame and got.joint_names == want
+        got.joint_names.append('x')  # the caller's list is its own
+    assert cdr.parse_joint_trajectory(a).joint_names == ['j1', 'j2', 'j3', 'j4']
+
+
 def _valid_bytes():
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint

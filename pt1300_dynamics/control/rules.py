@@ -206,18 +206,18 @@ def plain_setpoint(traj: object, settings: object) -> bool:
     verdict, in a tenth of its time (a setpoint's largest cost), never a different one
     (test_rules.py draws setpoints of every shape and holds the two to it).
     """
-    names = traj.joint_names
+    names = tuple(traj.joint_names)
     config = settings.controller
     w = len(names)
     if (
-        list(names) != list(settings.names)
+        names != tuple(settings.names)
         or w != config.dof
         or len(set(names)) != w
         or not all(name in config.joints for name in names)
         or int(traj.stamp_sec) < 0
     ):
         return False
-    c0, c1, c2, c3 = (int(c) for c in traj.counts[0])
+    c0, c1, c2, c3 = np.asarray(traj.counts[0]).tolist()
     if c0 != w or c1 not in (0, w) or c2 not in (0, c1) or c3 not in (0, w):
         return False
     finite = math.isfinite  # on 4 floats, a fifth of numpy's isfinite(...).all()
@@ -235,8 +235,9 @@ def joint_trajectory(
         A ``JointTrajectoryCdr`` of the bytes, or ``trajectory_view(msg)`` of a message.
     settings : pt1300_dynamics.control.server.Settings
         The robot (limits), names, max_points and the consuming controller.
-    now_ns : int
-        The node's clock at receipt (a non-zero stamp must not end before it).
+    now_ns : int or None
+        The node's clock at receipt (a non-zero stamp must not end before it); a one-point
+        message does not read it (a setpoint is not held to that rule: CONTROLLER_ONLY).
     measured : array_like (4,), optional
         The latest measured joint positions in the node's order: what a partial goal's missing
         joints take (refused while there is none).
@@ -279,6 +280,14 @@ def check_positions(robot: Robot, q: np.ndarray) -> None:
     per-point reason strings.
     """
     lim = robot.limits
+    if len(q) == 1:  # a setpoint: comparisons of floats, a tenth of six array operations
+        row = q[0].tolist()
+        elbow = row[2] - row[1]
+        lo, hi = lim.position_lower.tolist(), lim.position_upper.tolist()
+        if lim.elbow_lower <= elbow <= lim.elbow_upper and all(
+            a <= x <= b for a, x, b in zip(lo, row, hi)
+        ):
+            return
     elbow = q[..., 2] - q[..., 1]
     inside = (
         ((q >= lim.position_lower) & (q <= lim.position_upper)).all(axis=-1)

@@ -412,7 +412,7 @@ class FeedforwardServer:
         message goes to the worker, where it is parsed and checked.
         """
         self.pass_max = max(self.pass_max, len(messages))
-        now = self.outputs.now_ns()
+        now = None  # the clock at receipt, read once if needed: a setpoint's rules do not
         run, arrival = [], None
         for data in messages:
             arrived = self.arrive()
@@ -422,11 +422,14 @@ class FeedforwardServer:
                 if run:
                     self.setpoints(run, arrival)
                     run = []
+                now = self.outputs.now_ns() if now is None else now
                 self.trajectory(self.check_bytes, data, exc.count, arrived, now)
                 continue
             except cdr.CdrError as exc:
                 self.reject('malformed', str(exc))
                 continue
+            if len(traj.counts) != 1 and now is None:  # no points: the whole table reads it
+                now = self.outputs.now_ns()
             try:
                 inp = rules.joint_trajectory(traj, arrived[1], now, self.measured)
             except InputError as exc:

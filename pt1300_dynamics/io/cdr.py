@@ -252,6 +252,11 @@ def _walk_points(reader, n):
     )
 
 
+# The last message's frame_id and joint names, with their bytes: a stream repeats them byte for
+# byte, and decoding its five strings is a third of a setpoint's parse. Equal bytes parse equal.
+_last_strings = (b'', '', ())
+
+
 def parse_joint_trajectory(data, max_points=None):
     """Parse serialized ``trajectory_msgs/JointTrajectory`` bytes.
 
@@ -284,10 +289,17 @@ def parse_joint_trajectory(data, max_points=None):
     r.need(8, 'header.stamp')
     sec, nsec = _STAMP.unpack_from(data, _HEAD)
     r.pos = 8
-    frame_id = r.string('header.frame_id')
-    n_names = r.u32('joint_names')
-    r.need(4 * n_names, 'joint_names')  # each name takes at least its length word
-    names = [r.string(f'joint_names[{i}]') for i in range(n_names)]
+    global _last_strings
+    known, known_frame, known_names = _last_strings
+    if known and data[_HEAD + 8 : _HEAD + 8 + len(known)] == known:
+        frame_id, names = known_frame, list(known_names)
+        r.pos = 8 + len(known)
+    else:
+        frame_id = r.string('header.frame_id')
+        n_names = r.u32('joint_names')
+        r.need(4 * n_names, 'joint_names')  # each name takes at least its length word
+        names = [r.string(f'joint_names[{i}]') for i in range(n_names)]
+        _last_strings = (data[_HEAD + 8 : _HEAD + r.pos], frame_id, tuple(names))
     n = r.u32('points')
     if max_points is not None and n > max_points:
         raise TooManyPointsError(n, (sec, nsec, frame_id))
