@@ -197,12 +197,17 @@ def _measured_positions(settings, measured, names):
 
 
 def plain_setpoint(traj: object, settings: object) -> bool:
-    """True if the one-point ``traj`` passes the whole setpoint table, decided in one look.
+    """True if the one-point ``traj`` passes the whole setpoint table: see :func:`_plain_fields`."""
+    return _plain_fields(traj, settings) is not None
+
+
+def _plain_fields(traj, settings):
+    """The four fields of a one-point ``traj`` if it passes the whole setpoint table, or None.
 
     The stream's every message: the node's joint names in its order (the controller's joints,
     none twice), a stamp rclcpp can hold, a position per joint, velocities, accelerations and
     effort each one per joint or none (accelerations only with velocities), every value finite.
-    False says only that the table must decide (and word the refusal): it is the table's
+    None says only that the table must decide (and word the refusal): it is the table's
     verdict, in a tenth of its time (a setpoint's largest cost), never a different one
     (test_rules.py draws setpoints of every shape and holds the two to it).
     """
@@ -216,12 +221,13 @@ def plain_setpoint(traj: object, settings: object) -> bool:
         or not all(name in config.joints for name in names)
         or int(traj.stamp_sec) < 0
     ):
-        return False
+        return None
     c0, c1, c2, c3 = np.asarray(traj.counts[0]).tolist()
     if c0 != w or c1 not in (0, w) or c2 not in (0, c1) or c3 not in (0, w):
-        return False
+        return None
+    fields = [traj.field(k) for k in range(4)]
     finite = math.isfinite  # on 4 floats, a fifth of numpy's isfinite(...).all()
-    return all(all(map(finite, traj.field(k).ravel().tolist())) for k in range(4))
+    return fields if all(all(map(finite, f.ravel().tolist())) for f in fields) else None
 
 
 def joint_trajectory(
@@ -247,12 +253,15 @@ def joint_trajectory(
         raise InputError(
             'too_many_points', f'trajectory has {n} points, max_points is {settings.max_points}'
         )
-    if n != 1 or not plain_setpoint(traj, settings):
+    plain = _plain_fields(traj, settings) if n == 1 else None
+    if plain is None:
         refusal = validate_trajectory(traj, settings.controller, now_ns, rules=_TABLES[n == 1])
         if refusal is not None:
             raise InputError(refusal.kind, str(refusal))
     names = list(traj.joint_names)
-    if names == list(settings.names):
+    if plain is not None:
+        q, qd, qdd = plain[:3]
+    elif names == list(settings.names):
         q, qd, qdd = (np.asarray(traj.field(k), dtype=float) for k in range(3))
     else:  # another order, or a partial goal: JTC's fill and sort into the node's order
         fill = np.full(4, np.nan)
