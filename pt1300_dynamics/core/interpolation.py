@@ -27,11 +27,7 @@ __all__ = [
 
 
 class JointPoints(NamedTuple):
-    """Trajectory samples in the node's joint order; rows are points. ``qd``/``qdd`` may be None.
-
-    Arrays, except for the node's setpoints (:class:`~pt1300_dynamics.ros.validate.Setpoints`),
-    which hold the same as Python lists (m floats, m rows of 4).
-    """
+    """Trajectory samples in the node's joint order; rows are points. ``qd``/``qdd`` may be None."""
 
     t: np.ndarray  # (n,) time_from_start, s
     q: np.ndarray  # (n, 4) rad

@@ -38,7 +38,7 @@ __all__ = [
 ]
 
 # Refusal kinds; 'joint_names', 'empty', 'array_length' and 'time' mean what they mean in the
-# node's own checks (ros.validate.KINDS).
+# node's own checks (control.rules.KINDS).
 KINDS = (
     'joint_names',
     'empty',
