@@ -1126,7 +1126,7 @@ def test_a_message_object_and_its_bytes_get_the_same_verdict_and_answer(
                 if msg.header.stamp.sec == msg.header.stamp.nanosec == 0:
                     a, b = _without_start(a), _without_start(b)  # each node's own receipt
                 assert a == b, spec
-                ka, kb = by_msg.node.server.playback.answer, by_cdr.node.server.playback.answer
+                ka, kb = by_msg.node.server.playback, by_cdr.node.server.playback
                 for x, y in zip(ka.knots, kb.knots):
                     assert np.array_equal(x, y)
 

@@ -46,6 +46,7 @@ class Outputs:
         self.states = []  # (stamp_ns, frame_id, q, qd, JointTorques of (4,)) per answer
         self.publishes = []  # answers per publish_states call
         self.trajectories = []  # (stamp_ns, bytes) as published
+        self.answers = []  # the TrajectoryAnswer of each trajectory built
         self.commands = []  # effort-command totals
         self.lines, self.logs, self.failures = [], [], []
         self.timer = False
@@ -60,6 +61,7 @@ class Outputs:
             )
 
     def build_trajectory(self, names, answer):
+        self.answers.append(answer)
         p = answer.points
         if answer.tfs is not None:
             sec, nsec = answer.tfs
@@ -279,15 +281,16 @@ def test_the_effort_is_the_torque_of_the_state_the_controller_commands_with_it(i
     period = 0.004
     s = server(interfaces=interfaces, resample_period=0.002, controller_period=period)
     s.raw([planner_bytes(0.1, rates=True)])
-    ans = s.playback.answer
+    ans = s.playback
     _, traj = published(s)
-    t = ans.points.t
+    t = traj.tfs_sec + 1e-9 * traj.tfs_nanosec
     at = np.clip(t + sign * period, t[0], t[-1])
     at[-1] = t[-1]  # the last point's own: what JTC keeps commanding after the end
     q, qd, qdd = sample_quintic(ans.knots.t, ans.knots.q, ans.knots.qd, ans.knots.qdd, at)
     want = joint_torques(ROBOT, q, qd, qdd).total
     np.testing.assert_allclose(traj.field(3), want, rtol=0, atol=1e-9)
-    assert np.max(np.abs(traj.field(3) - ans.torques.total)) > 1.0  # not the point's own
+    own = joint_torques(ROBOT, *(traj.field(k) for k in range(3))).total
+    assert np.max(np.abs(traj.field(3) - own)) > 1.0  # not the point's own
     # what JTC then commands as effort at t is the torque of the state at t (its PID error)
     jtc_t = np.linspace(0.05, 0.75, 50)
     sampled = np.interp(jtc_t + (period if sign < 0 else 0.0), t, traj.field(3)[:, 1])
@@ -434,7 +437,7 @@ def test_a_payload_change_during_playback_reaches_the_controller_at_its_end():
     n = len(s.outputs.trajectories)
     assert s.set_payload(mass=0.0) is None
     assert len(s.outputs.trajectories) == n  # the controller plays what it has
-    assert s.playback.answer.robot.payload_mass == ROBOT.payload_mass
+    assert s.playback.robot.payload_mass == ROBOT.payload_mass
     while s.playback is not None:
         s.outputs.now += int(0.002 * NS)
         s.playback_tick()
@@ -522,7 +525,7 @@ def test_playback_blends_from_the_measured_state_at_receipt_as_jtc_does():
     receipt = s.outputs.now
     s.raw([planner_bytes(0.1)])
     play = s.playback
-    k = play.answer.knots
+    k = play.knots
     s.outputs.now = receipt + int(0.02 * NS)  # inside the blend, before the start
     s.playback_tick()
     got = s.outputs.states[-1][2]
@@ -545,7 +548,7 @@ def test_a_blend_from_the_last_command_starts_at_receipt_as_jtc_does():
     receipt = s.outputs.now
     s.raw([planner_bytes(0.1)])
     play = s.playback
-    k = play.answer.knots
+    k = play.knots
     s.outputs.now = receipt + 1_000_000  # 1 ms into a 100 ms blend
     s.playback_tick()
     got = s.outputs.states[-1][2]
@@ -896,7 +899,7 @@ def test_a_positions_only_answer_has_the_input_points_and_two_added_knots():
     np.testing.assert_allclose(t, want.t, rtol=0, atol=1e-9)
     for k, part in ((0, want.q), (1, want.qd), (2, want.qdd)):
         np.testing.assert_allclose(traj.field(k), part, rtol=0, atol=1e-9)
-    ans = s.playback.answer
+    ans = s.outputs.answers[-1]
     np.testing.assert_allclose(
         ans.torques.total, joint_torques(ROBOT, want.q, want.qd, want.qdd).total, atol=1e-9
     )
@@ -927,7 +930,7 @@ def test_a_resampled_answer_keeps_the_input_points_with_the_torque_at_every_poin
     np.testing.assert_allclose(t[at], t_in, rtol=0, atol=1e-9)  # every input point kept
     np.testing.assert_allclose(traj.field(0)[at], sent.field(0), rtol=0, atol=1e-12)
     np.testing.assert_allclose(traj.field(1)[at], sent.field(1), rtol=0, atol=1e-12)
-    ans = s.playback.answer
+    ans = s.outputs.answers[-1]
     p = ans.points
     np.testing.assert_allclose(
         ans.torques.total, joint_torques(ROBOT, p.q, p.qd, p.qdd).total, atol=1e-9
@@ -965,7 +968,7 @@ def test_playback_waits_for_its_start_samples_the_knots_and_ends_once():
     s.raw([planner_bytes(0.1)])
     start = s.playback.start_ns
     assert s.playback_tick(start - 1) is None and s.outputs.states == []  # nothing to blend from
-    k = s.playback.answer.knots
+    k = s.playback.knots
     mid = start + 120_000_000
     s.playback_tick(mid)
     stamp, _, q, qd, torques = s.outputs.states[-1]

@@ -140,10 +140,26 @@ class TrajectoryAnswer(NamedTuple):
 
 
 class Playback(NamedTuple):
-    """The trajectory being played: its answer and its start (ns on the node's clock)."""
+    """The trajectory being played, as much of its answer as the playback reads, and its start.
 
-    answer: TrajectoryAnswer
+    Not the published points, torques and effort: a ``max_points`` answer's torques alone are
+    10 MB, held for the whole of its playback.
+    """
+
+    knots: JointPoints
+    before: tuple | None
+    frame_id: str
+    robot: object
+    drive: bool
     start_ns: int
+
+    @classmethod
+    def of(cls, answer: TrajectoryAnswer) -> Playback:
+        """The playback of a published answer, from the start written in it."""
+        return cls(
+            answer.knots, answer.before, answer.frame_id, answer.robot, answer.drive,
+            answer.stamp_ns,
+        )  # fmt: skip
 
 
 class Outputs(Protocol):
@@ -554,7 +570,7 @@ class FeedforwardServer:
             return
         self._effective = seq
         self.stream.reset()
-        self.playback = Playback(answer, answer.stamp_ns)
+        self.playback = Playback.of(answer)
         self._payload_changed = False  # the answer carries the payload in force
         self.outputs.playback_started()
 
@@ -576,14 +592,13 @@ class FeedforwardServer:
             self.outputs.playback_stopped()
             return None
         now_ns = self.outputs.now_ns() if now_ns is None else now_ns
-        ans = play.answer
         elapsed = (now_ns - play.start_ns) / NS
-        k = ans.knots
+        k = play.knots
         if elapsed < k.t[0]:
-            if ans.before is None or elapsed < ans.before[0]:
+            if play.before is None or elapsed < play.before[0]:
                 return None  # not started yet, and no state to blend from
             blend = jtc_sample(
-                k.t[:1], k.q[:1], k.qd[:1], k.qdd[:1], None, elapsed, (*ans.before, None)
+                k.t[:1], k.q[:1], k.qd[:1], k.qdd[:1], None, elapsed, (*play.before, None)
             )
             q, qd, qdd = blend.q[0], blend.qd[0], blend.qdd[0]
         elif elapsed >= k.t[-1]:
@@ -594,17 +609,17 @@ class FeedforwardServer:
                 self._payload_changed = False
                 s = self._settings
                 return self._hold_at(
-                    k.q[-1].tolist(), stamp, ans.frame_id, s.robot, s.drive, send_trajectory=True
+                    k.q[-1].tolist(), stamp, play.frame_id, s.robot, s.drive, send_trajectory=True
                 )
-            return self._hold_at(k.q[-1].tolist(), stamp, ans.frame_id, ans.robot, ans.drive)
+            return self._hold_at(k.q[-1].tolist(), stamp, play.frame_id, play.robot, play.drive)
         else:
             q, qd, qdd = sample_quintic(k.t, k.q, k.qd, k.qdd, elapsed)
         stamp = play.start_ns + int(round(elapsed * NS))
         q, qd, qdd = (v.tolist() for v in (q, qd, qdd))
         with np.errstate(over='ignore', invalid='ignore'):
-            torques = joint_torque_rows(ans.robot, [q], [qd], [qdd], drive=ans.drive)
+            torques = joint_torque_rows(play.robot, [q], [qd], [qdd], drive=play.drive)
         self.last_command = (stamp, q, qd, qdd)
-        self.outputs.publish_states(StateAnswer([stamp], ans.frame_id, [q], [qd], torques))
+        self.outputs.publish_states(StateAnswer([stamp], play.frame_id, [q], [qd], torques))
         self.outputs.effort_command(torques.total[0])
         return torques.total[0]
 
