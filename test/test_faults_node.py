@@ -580,10 +580,15 @@ def test_large_buffers_go_back_to_the_os_with_the_fixed_mmap_threshold():
 
 
 def test_a_large_answer_is_published_without_holding_the_gil():
-    """rclpy's publish keeps the GIL while Fast DDS writes (tens of ms for a 50 000-point
-    answer here, ~200 ms under load, while the executor answers no setpoint): the worker
-    publishes through process.publish_serialized, during which another thread runs, and the
-    bytes arrive as sent. rclpy's publish is the contrast (the other thread does not run)."""
+    """rclpy's publish keeps the GIL while Fast DDS writes (1-2 ms for a 50 000-point answer
+    to one local subscriber, tens of ms to the node's subscribers under load, while the
+    executor answers no setpoint): the worker publishes through process.publish_serialized,
+    during which another thread runs, and the bytes arrive as sent. rclpy's publish is the
+    contrast (the other thread never runs).
+
+    The other thread runs only if the OS wakes it within the write, which a machine with CPU
+    steal does not always do in 1-2 ms: the write is repeated until it has run, up to
+    20 times. rclpy's publish must keep it out on each of 3 writes."""
     import threading
 
     from ros_fixtures import Client
@@ -629,13 +634,24 @@ def test_a_large_answer_is_published_without_holding_the_gil():
                 sys.setswitchinterval(interval)
                 thread.join()
 
-        assert others_progress(process.publish_serialized) > 0
+        attempts, contrast = 20, 3
+        written = []
+
+        def serialized(p, d):
+            written.append(process.publish_serialized(p, d))
+
+        runs = []
+        while len(runs) < attempts and not any(runs):
+            runs.append(others_progress(serialized))
+        assert all(written), "rcl refused the bytes: rclpy's publish was used"
+        assert any(runs), f'no other thread ran during {attempts} writes'
         assert client.spin_until(lambda: got, 20.0), 'the answer did not arrive'
         assert got[0] == data
-        assert others_progress(lambda p, d: p.publish(d)) == 0, (
+        held = [others_progress(lambda p, d: p.publish(d)) for _ in range(contrast)]
+        assert held == [0] * contrast, (
             "rclpy's publish lets go of the GIL now: process.publish_serialized can go"
         )
-        assert client.spin_until(lambda: len(got) == 2, 20.0)
+        assert client.spin_until(lambda: len(got) >= min(len(runs) + contrast, 10), 20.0)
     finally:
         client.close()
 
