@@ -21,7 +21,7 @@ torque over the standard cycle. Every run has its own noise seed; no seed is use
 
 Prints markdown tables; ``--out DIR`` (default out/monitoring) gets the bags, the YAMLs, the
 report and the figure (``--figure`` writes it to docs/ as well). ``--quick``: fewer trials.
-Run: ``make bench-monitor`` (~20 min on a loaded 2-core machine), or
+Run: ``make bench-monitor`` (~5 min on a 2-core machine), or
 ``.venv/bin/python bench/monitoring.py``.
 """
 

@@ -1,7 +1,7 @@
 # Monitoring benchmarks (docs/MONITORING.md); none is part of make test, whose shortened proof
 # is test/test_monitoring_cell.py and test/test_monitoring_ros.py.
 .PHONY: bench-monitor bench-monitor-ros bench-monitor-cost
-bench-monitor: setup ## monitoring proof on the lockstep cell, full (~40 min): out/monitoring
+bench-monitor: setup ## monitoring proof on the lockstep cell, full (~5 min): out/monitoring
 	$(PY) bench/monitoring.py --figure
 
 bench-monitor-ros: $(STAMPS)/core $(STAMPS)/ros ## monitoring proof through ROS on sim_cell (~10 min)

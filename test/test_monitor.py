@@ -13,6 +13,7 @@ import pytest
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.control.monitor import (
+    DROP_LOOKBACK,
     Monitor,
     MonitorSettings,
     default_bands,
@@ -79,23 +80,47 @@ def test_an_unannounced_drop_at_rest_is_a_payload_mismatch_not_a_collision():
     assert level == 1 and 'payload mismatch' in message and monitor.payload_events == 1
 
 
-def test_an_upward_push_at_rest_looks_like_a_lighter_payload_the_price_of_the_drop_check():
-    """Up to the payload's weight an upward force at tool0 is a lost mass, on every joint."""
+def test_an_upward_push_at_rest_heading_for_half_the_payload_is_a_loss_the_price_of_the_check():
+    """An upward force at tool0 is a lost mass on every joint: a drop loses the bag whole, so
+    a push is taken for a loss only when it heads for half the payload's weight or more."""
     monitor = at_rest(300.0)
     ups = feed(monitor, [held(300.0, (0.0, 0.0, 2000.0))] * 100, t0=0.3)
     assert not any(u.state.collision for u in ups)
     assert ups[-1].state.payload_loss == pytest.approx(2000.0 / ROBOT.gravity, rel=1e-3)
-    # without the check, or without a payload to lose, it is a collision
+    # a third of the payload's weight: a push, flagged once the excursion is DROP_LOOKBACK old
+    monitor = at_rest(300.0)
+    ups = feed(monitor, [held(300.0, (0.0, 0.0, 1000.0))] * 100, t0=0.3)
+    assert all(u.state.payload_loss == 0.0 for u in ups) and ups[-1].state.collision
+    out = next(k for k, u in enumerate(ups) if max(np.abs(u.state.residual)
+                                                  / u.state.threshold) > 1.0)  # fmt: skip
+    onset = next(k for k, u in enumerate(ups) if u.onset)
+    assert round((onset - out) * DT, 9) == pytest.approx(DROP_LOOKBACK, abs=DT)
+    assert monitor.consistent()
+    # without the check, or without a payload to lose, it is a collision from the start
     for monitor in (
         at_rest(300.0, BANDS._replace(drop_check=False)),
         at_rest(0.0),
     ):
         ups = feed(monitor, [held(monitor.observer.payload_mass, (0, 0, 2000.0))] * 100, 0.3)
         assert ups[-1].state.collision and ups[-1].state.payload_loss == 0.0
+        out = next(k for k, u in enumerate(ups) if max(np.abs(u.state.residual)
+                                                      / u.state.threshold) > 1.0)  # fmt: skip
+        assert ups[out].onset
     # above the payload's weight the loss cannot explain it
     monitor = at_rest(300.0)
     ups = feed(monitor, [held(300.0, (0.0, 0.0, 4000.0))] * 100, t0=0.3)
     assert ups[-1].state.collision
+
+
+def test_a_partial_drop_is_a_collision_a_whole_one_a_mismatch_at_any_payload():
+    for mass in (200.0, 300.0):
+        for left, collision in ((0.7 * mass, True), (0.3 * mass, False), (0.0, False)):
+            monitor = at_rest(mass)
+            ups = feed(monitor, [held(left)] * 200, t0=0.3)
+            assert ups[-1].state.collision is collision, (mass, left)
+            assert any(u.state.collision for u in ups) is collision, (mass, left)
+            if not collision:
+                assert ups[-1].state.payload_loss == pytest.approx(mass - left, rel=1e-4)
 
 
 def test_a_push_down_or_sideways_is_a_collision_naming_the_loaded_joints():

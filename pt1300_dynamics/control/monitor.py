@@ -22,19 +22,25 @@ motion as measured, lagged as ``r`` is (``s = lag(impulse_per_kg / dt)``; at res
 per-kg gravity torque). The payload's shape (COM, inertia) is configured, not identified, so
 ``s`` is exact up to the kinematics. When ``r`` leaves a band, the loss that explains it best
 is fitted, ``delta = s.W r / s.W s`` (``W = 1 / band^2``), clipped to what can have been lost,
-``[0, assumed mass]``; if ``r - delta s`` is inside every band, the event is a payload mismatch
-(reported at once, held for a payload window, and then by the window fit, which by then has only
-data after the event), not a collision. The hold matters in motion: where the tool accelerates
-down at about ``g`` the per-kg torque passes through zero and a lost payload leaves no residual
-for a moment.
+``[0, assumed mass]``; if ``r - delta s`` is inside every band, a loss explains the excursion.
+A bag is lost at once and whole, and ``r`` then heads for the loss at the observer's rate: the
+excursion is a drop when the loss it heads for (two fits :data:`DROP_LOOKBACK` apart) is at
+least :data:`DROP_SHARE` of the payload, judged once it is that old, and a collision otherwise.
+A drop is a payload mismatch (reported at once, held for a payload window, and then by the
+window fit, which by then has only data after the event), not a collision. The hold matters in
+motion: where the tool accelerates down at about ``g`` the per-kg torque passes through zero
+and a lost payload leaves no residual for a moment.
 
-The price: a push whose joint torques look like a lighter payload is reported as a payload
-mismatch. At rest that is any upward force at ``tool0`` up to the payload's weight (the per-kg
-torque is the gravity torque ``J^T (0, 0, g, 0)``: an upward force ``F`` is exactly a loss of
-``F / g`` kg, on every joint); in motion, a force along ``-(a_tool0 - g)``, whatever its size up
-to ``m |a - g|``. A push with any other component above the band is still a collision. Without
-a payload (``assumed_mass = 0``) nothing can be lost and every excursion is a collision. Turn the
-check off (``drop_check``) where upward pushes at the tool matter more than drops.
+The price: a push whose joint torques look like a lighter payload, heading for half of it or
+more, is reported as a payload mismatch. At rest that is an upward force at ``tool0`` between
+half the payload's weight and its weight (the per-kg torque is the gravity torque
+``J^T (0, 0, g, 0)``: an upward force ``F`` is exactly a loss of ``F / g`` kg, on every joint);
+in motion, a force along ``-(a_tool0 - g)`` of ``m |a - g| / 2`` to ``m |a - g|``. A push with
+any other component above the band, or a smaller one, is a collision, flagged
+:data:`DROP_LOOKBACK` later than one no loss explains; so is the loss of less than half the
+payload. Without a payload (``assumed_mass = 0``) nothing can be lost and every excursion is a
+collision. Turn the check off (``drop_check``) where upward pushes at the tool matter more than
+drops.
 
 Rates: :meth:`Monitor.update` says when to publish, every ``1 / rate`` s of measurement time
 and at once when the collision flag or the payload's consistency changes or a payload mass was
@@ -45,6 +51,7 @@ measurement a collision starts at (a reaction, e.g. a hold, acts there once).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -68,6 +75,10 @@ __all__ = [
 # How the measured torque relates to its stamp (MomentumObserver's held_torque)
 EFFORT_TIMINGS = {'sampled': None, 'ending': 'ending', 'starting': 'starting'}
 REACTIONS = ('none', 'hold')
+# A drop is told from a push by the loss it heads for (Monitor._judge): at least this share of
+# the assumed payload, judged once the excursion is this old (s)
+DROP_SHARE = 0.5
+DROP_LOOKBACK = 0.004
 
 
 class MonitorSettings(NamedTuple):
@@ -237,6 +248,8 @@ class Monitor:
         self._suspected = 0.0  # kg the residual said were lost, within the last window
         self._suspect_until = -math.inf
         self._announced = False
+        self._history = deque(maxlen=64)  # (stamp, r, s) of the last measurements
+        self._excursion = None  # (stamp it left the bands at, verdict: None, 'loss', 'collision')
         self.state = None
 
     def configure(self, **changes: object) -> None:
@@ -329,6 +342,7 @@ class Monitor:
         if inc is None:  # a first sample, or a restart after a gap: the lags start over
             lag[:] = [float(x) for x in tau]
             sig[:] = [0.0] * 4
+            self._history.clear()
         else:
             decay, i1, dt = observer.decay, inc.impulse_per_kg, inc.dt
             for j in range(4):
@@ -336,6 +350,8 @@ class Monitor:
                 lag[j] = d * lag[j] + (1.0 - d) * tau[j]
                 sig[j] = d * sig[j] + (1.0 - d) * i1[j] / dt
             self.payload.add(inc)
+        stamp = float(t)
+        self._history.append((stamp, r, tuple(sig)))
         # the bands, with the hysteresis of CollisionDetector.check
         c, f, flagged, release = self._constant, self._factor, self._flagged, self._release
         cmd, band, joints = [], [], []
@@ -349,12 +365,12 @@ class Monitor:
             if hit:
                 joints.append(j)
         collision, loss = bool(joints), 0.0
-        if collision and self.settings.drop_check:
-            loss = self._explained_loss(r, band)
-            if loss > 0.0:
-                collision = False
+        if not collision:
+            self._excursion = None
+        elif self.settings.drop_check:
+            collision, loss = self._judge(stamp, r, band)
         state = MonitorState(
-            float(t), tuple(r), tuple(band), tuple(cmd), collision,
+            stamp, tuple(r), tuple(band), tuple(cmd), collision,
             tuple(joints) if collision else (), loss,
         )  # fmt: skip
         self.state = state
@@ -389,20 +405,65 @@ class Monitor:
                 self._next = t + period
         return MonitorUpdate(state, publish, collision_changed, payload_changed, onset)
 
+    def _judge(self, t, r, band):
+        """``(collision, loss)`` for a measurement outside the bands, with the drop check on.
+
+        An excursion no loss explains is a collision. One a loss explains is a drop if it heads
+        for at least :data:`DROP_SHARE` of the payload: a bag is lost at once and whole, and
+        ``r`` then approaches the loss at the observer's rate ``K``, so two fits ``d0``, ``d1``
+        ``h`` s apart say where it heads, ``(d1 - d0 exp(-K h)) / (1 - exp(-K h))``. That is
+        judged once the excursion is :data:`DROP_LOOKBACK` old (neither is reported until then)
+        and kept for the excursion; a push that looks like a small loss is a collision. While
+        a loss is held (:attr:`_suspected`), an excursion it explains is that loss.
+        """
+        start, verdict = self._excursion or (t, None)
+        loss = 0.0 if verdict == 'collision' else self._explained_loss(r, band)
+        if loss == 0.0:
+            verdict = 'collision'
+        elif verdict is None and self._suspected > 0.0:
+            verdict = 'loss'
+        elif verdict is None and t - start >= DROP_LOOKBACK:
+            heads = self._heading_loss(t - DROP_LOOKBACK, band)
+            verdict = 'loss' if heads >= DROP_SHARE * self.observer.payload_mass else 'collision'
+        self._excursion = (start, verdict)
+        if verdict == 'loss':
+            return False, loss
+        return verdict == 'collision', 0.0
+
+    def _heading_loss(self, before, band):
+        """The loss (kg) the residual approaches, from fits now and at ``before`` or earlier."""
+        history = self._history
+        t1, r1, s1 = history[-1]
+        old = history[0]
+        for entry in reversed(history):
+            if entry[0] <= before:
+                old = entry
+                break
+        t0, r0, s0 = old
+        if t1 <= t0:
+            return 0.0
+        e = math.exp(-self.settings.gain * (t1 - t0))
+        d0 = self._fit_loss(r0, s0, band)
+        d1 = self._fit_loss(r1, s1, band)
+        return (d1 - d0 * e) / (1.0 - e)
+
+    @staticmethod
+    def _fit_loss(r, s, band):
+        """``s.W r / s.W s`` (kg), ``W = 1 / band^2``; 0 without a signature."""
+        ss = sr = 0.0
+        for j in range(4):
+            w = 1.0 / (band[j] * band[j]) if band[j] > 0.0 else 0.0
+            ss += w * s[j] * s[j]
+            sr += w * s[j] * r[j]
+        return sr / ss if ss > 0.0 else 0.0
+
     def _explained_loss(self, r, band):
         """The payload (kg) whose loss explains ``r`` within every band; 0 if none does."""
         m = self.observer.payload_mass
         if m <= 0.0:
             return 0.0
         s = self._signature
-        ss = sr = 0.0
-        for j in range(4):
-            w = 1.0 / (band[j] * band[j]) if band[j] > 0.0 else 0.0
-            ss += w * s[j] * s[j]
-            sr += w * s[j] * r[j]
-        if ss <= 0.0:
-            return 0.0
-        delta = min(max(sr / ss, 0.0), m)
+        delta = min(max(self._fit_loss(r, s, band), 0.0), m)
         if delta == 0.0:
             return 0.0
         for j in range(4):

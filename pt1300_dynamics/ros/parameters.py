@@ -369,9 +369,10 @@ TABLE = (
     Param(
         'monitor_drop_check',
         True,
-        'A residual that a lost payload explains (within every band) is a payload mismatch, '
-        'not a collision; the price: an upward push at tool0 up to the payload weight is '
-        'taken for a lighter payload (docs/MONITORING.md)',
+        'A residual that the loss of half the payload or more explains (within every band) '
+        'is a payload mismatch, not a collision; the price: an upward push at tool0 of half '
+        'the payload weight up to all of it is taken for a lighter payload '
+        '(docs/MONITORING.md)',
         read_only=False,
     ),
     Param(
