@@ -39,8 +39,10 @@ ROBOT = pt.load_robot()
 def stream(seconds=None):
     """``(t, q, qd, tau)`` rows at 1 kHz along the standard cycle, the torque with 2 % noise.
 
-    The model's own torques at the cycle's states with the node's default payload (300 kg) on
-    every leg, so the residual stays inside the bands as on a good run (the drop check runs
+    The model's own torques with the node's default payload (300 kg) on every leg, as a drive
+    sampled at 1 kHz reports them with the node's default ``monitor_effort_timing`` (ending):
+    each the mean over the millisecond that ends at its stamp (the torque at the interval's
+    middle), so the residual stays inside the bands as on a good run (the drop check runs
     only when a band is left); the cycle repeated, stamps going on, for ``seconds``.
     """
     from pt1300_dynamics.design.engineering import cycle_time
@@ -50,8 +52,10 @@ def stream(seconds=None):
     legs = []
     for a, b, _, duration in cycle_time(ROBOT, 300.0, drive=True).segments:
         t = np.arange(0.0, duration, 1e-3)
-        leg = pt.linear_move_at(ROBOT, np.append(a, 0.0), np.append(b, 0.0), duration, t)
-        tau = drive_torques(ROBOT, leg.q, leg.qd, leg.qdd, 300.0).total
+        a, b = np.append(a, 0.0), np.append(b, 0.0)
+        leg = pt.linear_move_at(ROBOT, a, b, duration, t)
+        mid = pt.linear_move_at(ROBOT, a, b, duration, np.maximum(t - 0.5e-3, 0.0))
+        tau = drive_torques(ROBOT, mid.q, mid.qd, mid.qdd, 300.0).total
         legs.append((t, leg, tau, duration))
     while True:
         for t, leg, tau, duration in legs:

@@ -44,6 +44,11 @@ NOMINAL = pt.load_robot()
 NAMES = list(NOMINAL.joint_names)
 NS = 1_000_000_000
 PAYLOAD_TOPIC = '/monitor/payload'
+RTF = 1.0  # the cell's pace (the launch file's default)
+# The cell's pace while it and the node are told what happens at one instant in a cell (a pick
+# and its announcement, a trajectory and its start, a drop): the calls' wall time then costs
+# this share of it in sim time, and a loaded machine does not put a mismatch into the recording
+TELL_RTF = 0.01
 
 
 def stamp(msg):
@@ -114,24 +119,28 @@ class Session:
         from pt1300_dynamics.ros.cell_client import stamp_of, trajectory
 
         c = self.client
-        for _ in range(3):
-            seen = len(c.sent_to_controller)
-            c.send('node', trajectory(NAMES, leg.t, leg.q, leg.qd, leg.qdd))
-            if c.wait_for(
-                lambda seen=seen: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]), 20
-            ):
-                answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
-                start = stamp_of(answer) / NS
-                return start, start + float(leg.t[-1])
+        with c.slowed(TELL_RTF, RTF):
+            for _ in range(3):
+                seen = len(c.sent_to_controller)
+                c.send('node', trajectory(NAMES, leg.t, leg.q, leg.qd, leg.qdd))
+                if c.wait_for(
+                    lambda seen=seen: any(len(m.points) > 1 for m in c.sent_to_controller[seen:]),
+                    20,
+                ):
+                    answer = next(m for m in c.sent_to_controller[seen:] if len(m.points) > 1)
+                    start = stamp_of(answer) / NS
+                    return start, start + float(leg.t[-1])
         raise RuntimeError('the node never answered:\n' + self.log())
 
     def pick(self, mass):
-        self.client.set_parameters('/dynamics_node', payload_mass=float(mass))
-        self.client.set_parameters('/sim_cell', payload_mass=float(mass))
+        with self.client.slowed(TELL_RTF, RTF):
+            self.client.set_parameters('/dynamics_node', payload_mass=float(mass))
+            self.client.set_parameters('/sim_cell', payload_mass=float(mass))
 
     def place(self):
-        self.client.set_parameters('/sim_cell', payload_mass=0.0)
-        self.client.set_parameters('/dynamics_node', payload_mass=0.0)
+        with self.client.slowed(TELL_RTF, RTF):
+            self.client.set_parameters('/sim_cell', payload_mass=0.0)
+            self.client.set_parameters('/dynamics_node', payload_mass=0.0)
 
     def push(self, force, duration=0.05):
         from geometry_msgs.msg import Wrench
@@ -255,9 +264,10 @@ def main():
         s.wait(c.sim_time() + 0.3)
         start, end = s.send(loaded)
         s.wait(start + 1.0)
-        drop0 = c.sim_time()
-        c.set_parameters('/sim_cell', payload_mass=0.0)
-        drop1 = c.sim_time()
+        with c.slowed(TELL_RTF, RTF):
+            drop0 = c.sim_now()
+            c.set_parameters('/sim_cell', payload_mass=0.0)
+            drop1 = c.sim_now()
         s.wait(end + 0.3)
         c.set_parameters('/dynamics_node', payload_mass=0.0)
         s.wait(c.sim_time() + 0.2)
@@ -286,13 +296,19 @@ def main():
         t for t, m in col if m.collision and t < drop0 and not any(a <= t <= b for a, b in pushed)
     ]
     onsets = [t for k, t in enumerate(false) if k == 0 or t - false[k - 1] > 0.05]
-    print(f'\nfalse alarms (collision outside the pushes) over {args.cycles} cycles: {len(onsets)}')
+    print(
+        f'\nfalse alarms (collision outside the pushes) over {args.cycles} cycles: {len(onsets)}'
+        + (f' (sim s: {", ".join(f"{t:.3f}" for t in onsets)})' if onsets else '')
+    )
     pay = [(stamp(m), m) for m in list(s.payload)]
     for mass, events in cycles:
         a = events['loaded'][0] + 0.5
         est = next((m for t, m in pay if t >= a), None)
         if est is not None:
-            print(f'payload {mass:.1f} kg: {est.mass:.2f} kg 0.5 s into the loaded leg')
+            print(
+                f'payload {mass:.1f} kg: {est.mass:.2f} kg 0.5 s into the loaded leg '
+                '(pushed 0.1 s in and at 0.5 s)'
+            )
     flagged = [t for t, m in pay if t >= drop0 and not m.consistent]
     drop_collisions = [t for t, m in col if drop0 <= t <= end and m.collision]
     print(
