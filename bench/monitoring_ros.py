@@ -156,7 +156,7 @@ class Session:
 
     def cycle(self, loaded, empty, mass, dwell=0.3, pushes=None):
         """One cycle; ``pushes(leg, start, end)`` yields ``(t, force)`` to push at."""
-        done, events = [], {}
+        done, events = [], {'pick': self.client.sim_time()}
         self.pick(mass)
         self.wait(self.client.sim_time() + dwell)
         for name, leg in (('loaded', loaded), ('empty', empty)):
@@ -296,10 +296,18 @@ def main():
         t for t, m in col if m.collision and t < drop0 and not any(a <= t <= b for a, b in pushed)
     ]
     onsets = [t for k, t in enumerate(false) if k == 0 or t - false[k - 1] > 0.05]
-    print(
-        f'\nfalse alarms (collision outside the pushes) over {args.cycles} cycles: {len(onsets)}'
-        + (f' (sim s: {", ".join(f"{t:.3f}" for t in onsets)})' if onsets else '')
-    )
+    print(f'\nfalse alarms (collision outside the pushes) over {args.cycles} cycles: {len(onsets)}')
+    marks = [(t, f'push {np.linalg.norm(f):.0f} N') for t, f in done]
+    for _, events in cycles:
+        for name, at in events.items():
+            marks += (
+                [(at[0], f'{name} start'), (at[1], f'{name} end')]
+                if isinstance(at, tuple)
+                else [(at, name)]
+            )
+    for t in onsets:
+        at, what = min(marks, key=lambda m: abs(m[0] - t))
+        print(f'  at {t:.3f} s of sim time, {1e3 * (t - at):+.0f} ms from the {what}')
     pay = [(stamp(m), m) for m in list(s.payload)]
     for mass, events in cycles:
         a = events['loaded'][0] + 0.5

@@ -82,6 +82,13 @@ WORKAROUNDS = (
         'RSS growth after four max_points trajectories, MB',
     ),
     (
+        'malloc_trim',
+        "the heap's free pages given back after a large answer (process.release_free_memory)",
+        'rss',
+        'rss',
+        'RSS growth after four max_points trajectories, MB',
+    ),
+    (
         'take_queued',
         'the queued backlog answered in one pass (process.take_queued)',
         'trajectory',

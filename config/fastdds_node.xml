@@ -8,7 +8,7 @@
   historyMemoryPolicy DYNAMIC: a sample's buffer is freed when the sample leaves the history.
   rmw_fastrtps' default (PREALLOCATED_WITH_REALLOC) grows each history slot to the largest
   sample it has held and keeps it: after a few max_points trajectories (3.6 MB in, 8.4 MB out)
-  the node kept ~25 MB more (docs/RELIABILITY.md). For the small streaming samples the cost is
+  the node kept ~15 MB more (docs/WORKAROUNDS.md). For the small streaming samples the cost is
   one malloc/free each.
   publishMode SYNCHRONOUS: rmw_fastrtps' default, stated because RMW_FASTRTPS_USE_QOS_FROM_XML
   makes the XML decide it.

@@ -579,6 +579,65 @@ def test_large_buffers_go_back_to_the_os_with_the_fixed_mmap_threshold():
     assert grown['fixed'] < 1.0, grown
 
 
+_RSS_AFTER_TRIM = """
+import sys
+from pt1300_dynamics.ros import process
+def rss_mb():
+    for line in open('/proc/self/status'):
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024.0
+process.fix_mmap_threshold()
+start = rss_mb()
+blocks = [bytearray(16_384) for _ in range(4000)]  # 64 MB below the mmap threshold
+kept = blocks[::64]  # a few live blocks spread over the heap: the top is never free
+del blocks
+freed = rss_mb() - start
+released = process.release_free_memory()
+print(released, freed, rss_mb() - start, len(kept))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='glibc and /proc')
+def test_the_free_pages_of_a_fragmented_heap_go_back_to_the_os():
+    """What a max_points answer leaves: its blocks below the mmap threshold freed around a few
+    live ones. glibc keeps those pages resident; release_free_memory gives them back."""
+    out = subprocess.run(
+        [sys.executable, '-c', _RSS_AFTER_TRIM], check=True, capture_output=True, text=True
+    ).stdout.split()
+    released, freed, trimmed = out[0] == 'True', float(out[1]), float(out[2])
+    assert released
+    assert freed > 40.0, out  # the holes stay resident: what the trim is for
+    assert trimmed < 0.2 * freed, out
+
+
+def test_the_node_gives_free_memory_back_once_a_large_message_is_answered(inproc, monkeypatch):
+    from pt1300_dynamics.io import cdr
+    from pt1300_dynamics.ros import process
+
+    calls = []
+    monkeypatch.setattr(process, 'release_free_memory', lambda: calls.append(1) or True)
+    node = inproc.node
+    robot, q = _q_home()
+    for n in (2, 20):  # small messages: nothing to give back
+        node.on_joint_trajectory(_trajectory(q, n))
+        assert node.finish_trajectories(30.0)
+    node.on_joint_trajectory(_setpoint(q, np.zeros(4), np.zeros(4), 300))
+    assert calls == []
+    n = 20_000  # 200 s of a slow drift, within the limits
+    ns = np.arange(n, dtype=np.int64) * 10_000_000
+    e = np.empty((n, 0))
+    big = cdr.build_joint_trajectory(
+        0, 0, '', NAMES, ns // 10**9, ns % 10**9, q + 1e-6 * np.arange(n)[:, None], e, e, e
+    )
+    assert len(big) >= process.LARGE_MESSAGE
+    node.on_joint_trajectory(big)
+    assert node.finish_trajectories(60.0)
+    assert calls == [1]
+    node.on_joint_trajectory(_trajectory(q, 20))
+    assert node.finish_trajectories(30.0)
+    assert calls == [1]  # once per large message
+
+
 def test_a_large_answer_is_published_without_holding_the_gil():
     """rclpy's publish keeps the GIL while Fast DDS writes (1-2 ms for a 50 000-point answer
     to one local subscriber, tens of ms to the node's subscribers under load, while the

@@ -159,6 +159,7 @@ class DynamicsNode(Node):
         )
         self.create_timer(p['diagnostics_period'], self.publish_diagnostics)
         self._worker = self._wake = None
+        self._trim_pending = False  # a large message came: its freed memory to give back
         if p['trajectory_worker']:
             self._worker = self.server.worker = self._start_worker(p['executor'])
         self._warm_up()
@@ -246,7 +247,11 @@ class DynamicsNode(Node):
 
     def _joint_pass(self, msg):
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
-        self.server.raw([data] + process.take_queued(self._joint_sub, self._input_depth))
+        batch = [data] + process.take_queued(self._joint_sub, self._input_depth)
+        self._trim_pending |= max(map(len, batch)) >= process.LARGE_MESSAGE
+        self.server.raw(batch)
+        if self._worker is None:
+            self._release_free_memory()
 
     def on_cartesian_trajectory(self, msg):
         self._guarded(self._cartesian, msg)
@@ -294,6 +299,13 @@ class DynamicsNode(Node):
         if self._wake is not None:
             self._wake.cancel()  # before collecting: a result after this wakes us again
         self.server.collect(self._worker.results())
+        self._release_free_memory()
+
+    def _release_free_memory(self):
+        """Once every large message is answered, the heap's free pages go back to the OS."""
+        if self._trim_pending and (self._worker is None or not self._worker.busy):
+            self._trim_pending = False
+            process.release_free_memory()
 
     def finish_trajectories(self, timeout=30.0):
         """Wait for the worker, then collect its results here; False on timeout.

@@ -27,6 +27,8 @@ __all__ = [
     'GcPauses',
     'Stop',
     'fix_mmap_threshold',
+    'LARGE_MESSAGE',
+    'release_free_memory',
     'spin',
     'take_queued',
     'publish_serialized',
@@ -41,9 +43,10 @@ __all__ = [
 WORKAROUNDS = (
     'gil_free_write',  # publish_serialized: 2.1x less stall while a max_points answer is written
     'own_participant',  # trajectory_writer: 1.0-1.5x less stall in three runs: undecided here
-    'mmap_threshold',  # fix_mmap_threshold: 2.6x less RSS growth after max_points answers
+    'mmap_threshold',  # fix_mmap_threshold: 2.5x less RSS growth after max_points answers
+    'malloc_trim',  # release_free_memory: 6.1x less RSS growth after max_points answers
     'take_queued',  # take_queued: no setpoint dropped while max_points answers compute, not 3000
-    'fastdds_profile',  # use_fastdds_profile: 2.5x less RSS growth after max_points answers
+    'fastdds_profile',  # use_fastdds_profile: 8.5x less RSS growth after max_points answers
 )
 
 
@@ -107,6 +110,26 @@ class GcPauses:
     def close(self):
         if self._on_gc in gc.callbacks:
             gc.callbacks.remove(self._on_gc)
+
+
+# A trajectory message at least this large (bytes) leaves the heap fragmented once answered
+LARGE_MESSAGE = 1 << 20
+
+
+def release_free_memory():
+    """Give the heap's free pages back to the OS (glibc ``malloc_trim(0)``); True if any were.
+
+    A ``max_points`` answer frees thousands of blocks below the mmap threshold, spread over the
+    heap; glibc returns only the top of a heap by itself, and the holes stay resident. The
+    node calls this once the worker has answered a :data:`LARGE_MESSAGE` (under 1 ms here).
+    No-op without glibc.
+    """
+    if not active('malloc_trim'):
+        return False
+    try:
+        return bool(ctypes.CDLL(None).malloc_trim(0))
+    except (OSError, AttributeError):
+        return False
 
 
 def fix_mmap_threshold(nbytes=MMAP_THRESHOLD):
@@ -343,7 +366,7 @@ def use_fastdds_profile(environ):
     configures Fast DDS (another ``RMW_IMPLEMENTATION``, or any of :data:`FASTDDS_ENV` set),
     which is left alone, or ``PT1300_FASTDDS_PROFILE=0`` opts out. The profile frees large
     samples when they leave the DDS histories (without it a node that answered max_points
-    trajectories keeps ~20 MB more) and shortens the participant lease (see the file). Returns
+    trajectories keeps ~15 MB more) and shortens the participant lease (see the file). Returns
     the profile path, or None.
     """
     if (
