@@ -132,7 +132,8 @@ class MonitorState(NamedTuple):
     ``residual``: the estimated external joint torque; ``threshold``: the bands;
     ``commanded``: the torque the bands scale with (the motion's, by the model); ``collision``
     and ``joints`` (indices over their band, on a collision); ``payload_loss``: kg of payload
-    the residual is attributed to when it left a band and a loss explains it (0 otherwise).
+    the residual is attributed to when it left a band and was judged a drop (0 otherwise; an
+    excursion a loss explains is judged neither way until it is :data:`DROP_LOOKBACK` old).
     """
 
     stamp: float
