@@ -96,3 +96,25 @@ def test_identify_and_replay_refuse_what_they_cannot_read(recorded, tmp_path, ca
     assert 'not a rosbag2 directory' in capsys.readouterr().err
     assert main(['replay', '--bag', str(root / 'bag')]) == 2  # its topic is /arm/joint_states
     assert 'no topic /joint_states; the bag has /arm/joint_states' in capsys.readouterr().err
+
+
+def test_calibration_leaves_out_what_comes_before_the_first_payload_estimate(tmp_path, capsys):
+    """A recording that starts just before a pick: the robot takes 300 kg 5 ms in, the node's
+    first monitor/payload (the announcement) is stamped 10 ms in. Before it the payload in
+    force is not known, so those samples, and the change's window after, are not learned."""
+    q = pt.inverse_kinematics(ROBOT, [1.8, 0.0, 0.8, 0.0]).q
+    t = 1.0 + np.arange(2000) * 1e-3
+    mass = np.where(t >= 1.005, 300.0, 0.0)
+    tau = np.stack([pt.gravity_torque(ROBOT, q, payload_mass=m) for m in mass])
+    qs, rest = np.tile(q, (len(t), 1)), np.zeros((len(t), 4))
+    directory = tmp_path / 'bag'
+    bag.write_joint_states(
+        directory, '/joint_states', t, NAMES, qs, rest, tau,
+        payload=('/monitor/payload', np.array([1.010]), np.array([300.0])),
+    )  # fmt: skip
+    out = tmp_path / 'bands.yaml'
+    argv = ['monitor-calibrate', '--bag', str(directory), '--payload-topic', '/monitor/payload']
+    assert main([*argv, '--out', str(out), '--json']) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got['excluded'] == int(np.count_nonzero(t <= 1.010 + 0.25))
+    assert max(got['peak_residual']) < 1e-6  # at rest with the right mass: no residual left

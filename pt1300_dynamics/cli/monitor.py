@@ -73,8 +73,13 @@ def cmd_monitor_calibrate(args):
     run = monitor_replay(robot, states.t, states.q, states.qd, states.tau, settings, payload)
     # The announcement and the pick (or place) it announces are not one instant: the samples
     # around each change carry a mass that is not the robot's, so they are left out of the fit.
+    # Before the first estimate recorded the payload in force is not known (the replay assumes
+    # the first one), and the first may itself announce a change: both are left out too.
     keep = np.ones(len(run.t), dtype=bool)
-    for t_change in getattr(payload, 't', np.empty(0))[1:]:
+    t_pay = np.asarray(getattr(payload, 't', np.empty(0)), dtype=float)
+    if len(t_pay) and t_pay[0] > run.t[0]:
+        keep &= run.t > t_pay[0] + args.exclude_around_payload
+    for t_change in t_pay[1:]:
         keep &= np.abs(run.t - t_change) > args.exclude_around_payload
     fit = fit_bands(
         run.residual[keep],
@@ -209,7 +214,8 @@ def register(sub, common):
         default=0.25,
         metavar='S',
         help='leave out the samples within S s of each announced payload change (the pick or '
-        'place and its announcement are not one instant; default 0.25)',
+        'place and its announcement are not one instant), and those before the first payload '
+        'estimate recorded and S s after it (default 0.25)',
     )
     add_monitor_args(cal)
     cal.add_argument('--node', default='dynamics_node', help='node name in the parameter file')
