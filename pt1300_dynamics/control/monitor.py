@@ -352,7 +352,8 @@ class Monitor:
                 sig[j] = d * sig[j] + (1.0 - d) * i1[j] / dt
             self.payload.add(inc)
         stamp = float(t)
-        self._history.append((stamp, r, tuple(sig)))
+        if self.settings.drop_check:  # what _judge looks back on
+            self._history.append((stamp, r, tuple(sig)))
         # the bands, with the hysteresis of CollisionDetector.check
         c, f, flagged, release = self._constant, self._factor, self._flagged, self._release
         cmd, band, joints = [], [], []
