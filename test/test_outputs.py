@@ -4,8 +4,9 @@
 (``deserialize_message``) to exactly the values given, for JointState, PoseStamped and
 EffortComponents, one row or fifty, odd-length text, NaN payloads and extreme stamps.
 ``NodeOutputs.state_messages``: the three messages of a server answer (``sensor_msgs/JointState``,
-``EffortComponents`` with all six parts, ``PoseStamped`` of ``tool0``) carry the answer's values,
-the pose's orientation as TF has it from the URDF (``Rz(yaw) Ry(pi)``).
+``EffortComponents`` with all six parts, ``PoseStamped`` of ``tool0``), as the bytes the node
+publishes, deserialize to the answer's values, the pose's orientation as TF has it from the URDF
+(``Rz(yaw) Ry(pi)``).
 """
 
 from __future__ import annotations
@@ -169,14 +170,20 @@ def test_state_answers_carry_the_state_all_six_torque_parts_and_tool0(
     torques = joint_torque_rows(robot, q.tolist(), qd.tolist(), qdd.tolist())
     x = pt.forward_kinematics(robot, q)
     sec, nanosec = _stamps(rng, m)
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
     out = object.__new__(outputs.NodeOutputs)  # only what the message builder reads
-    out._names, out.pose_frame_id = names, 'cell'
+    out._names, out.pose_frame_id, out._writers = names, 'cell', {}
     stamps = (sec * 1_000_000_000 + nanosec).tolist()
     answer = StateAnswer(stamps, 'ctrl', q.tolist(), qd.tolist(), torques)
     states, splits, poses = out.state_messages(sec.tolist(), nanosec.tolist(), answer, x.tolist())
     assert len(states) == len(splits) == len(poses) == m
     for i in range(m):
-        state, split, pose = states[i], splits[i], poses[i]
+        state = deserialize_message(states[i], JointState)
+        split = deserialize_message(splits[i], effort_components)
+        pose = deserialize_message(poses[i], PoseStamped)
         for msg, frame in ((state, 'ctrl'), (split, 'ctrl'), (pose, 'cell')):
             _check_header(msg, int(sec[i]), int(nanosec[i]), frame)
         assert list(state.name) == names == list(split.name)

@@ -21,8 +21,9 @@ four counts: when every point has the same counts (the common case), the start o
 follows from the first two, and each field is one gather over the whole buffer. Otherwise the
 points are walked one by one. Truncated or inconsistent bytes raise :class:`CdrError`.
 
-The node's streaming outputs are written by :class:`pt1300_dynamics.ros.outputs.MessageWriter`
-with the primitives here (:func:`string_bytes`, :data:`ENCAPSULATION`).
+Messages of a fixed layout (a header, strings, float64 arrays of fixed length: the node's state
+answers, the simulated cell's ``/joint_states``) are written many at once by
+:class:`MessageWriter`, one ``struct`` call each.
 """
 
 from __future__ import annotations

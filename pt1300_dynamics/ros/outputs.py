@@ -3,7 +3,9 @@
 :class:`NodeOutputs` creates every output topic of the node (names from the parameters) and the
 playback timer, and turns the server's answers into messages: the feedforward trajectory as
 bytes of :func:`~pt1300_dynamics.io.cdr.build_joint_trajectory` (a ``max_points`` answer is
-8 MB; rclpy takes seconds to build one of 100 000 points), the rest as message objects.
+8 MB; rclpy takes seconds to build one of 100 000 points), the state answers as bytes of
+:class:`~pt1300_dynamics.io.cdr.MessageWriter` (one ``struct`` call each), the rest as message
+objects.
 """
 
 from __future__ import annotations
@@ -16,11 +18,11 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, Header
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from pt1300_dynamics.core.kinematics import forward_kinematics
-from pt1300_dynamics.io.cdr import build_joint_trajectory, with_stamp
+from pt1300_dynamics.io.cdr import MessageWriter, build_joint_trajectory, with_stamp
 from pt1300_dynamics.msg import EffortComponents
 from pt1300_dynamics.ros import convert, process
 
@@ -36,7 +38,9 @@ def qos(depth=10):
     )
 
 
+_STATE_FIELDS = ('position', 'velocity', 'effort')
 _EFFORT_FIELDS = ('total', 'inertial', 'coriolis', 'gravity', 'rotor_inertia', 'friction')
+_WRITERS_KEPT = 24  # answer layouts (kind, frame_id) kept
 
 
 class NodeOutputs:
@@ -71,6 +75,7 @@ class NodeOutputs:
         self.pose_frame_id = p['frame_id']
         self.messages_out = messages_out
         self._names = names
+        self._writers = {}  # (kind, frame_id) -> MessageWriter of the state answers
         self._command = Float64MultiArray()
         self._command_index = [names.index(n) for n in p['effort_command_joints']]
         # The state answers as deep as the input: after a long block the node answers the
@@ -111,35 +116,41 @@ class NodeOutputs:
         self.messages_out(3 * len(states))
 
     def state_messages(self, sec, nanosec, answer, x):
-        """The state, effort split and pose messages of the answers: three lists.
+        """The state, effort split and pose messages of the answers: three lists of bytes.
 
         ``sensor_msgs/JointState`` (position, velocity, effort = the total torque),
         ``EffortComponents`` (the torque's parts) and ``geometry_msgs/PoseStamped`` of
         ``tool0`` (``x``: ``[x, y, z, yaw]`` rows; the orientation ``Rz(yaw) Ry(pi)``, as TF
-        has it).
+        has it), serialized (:class:`~pt1300_dynamics.io.cdr.MessageWriter`): what
+        ``publish`` sends as is, without building and converting a message object per answer.
         """
-        states, splits, poses = [], [], []
-        for i, (a, b, c, yaw) in enumerate(x):
-            head = Header(frame_id=answer.frame_id)
-            head.stamp.sec, head.stamp.nanosec = sec[i], nanosec[i]
-            states.append(
-                JointState(
-                    header=head,
-                    name=self._names,
-                    position=answer.q[i],
-                    velocity=answer.qd[i],
-                    effort=answer.torques.total[i],
-                )
-            )
-            parts = {f: part[i] for f, part in zip(_EFFORT_FIELDS, answer.torques)}
-            splits.append(EffortComponents(header=head, name=self._names, **parts))
-            pose = PoseStamped(header=Header(stamp=head.stamp, frame_id=self.pose_frame_id))
-            p, o = pose.pose.position, pose.pose.orientation
-            p.x, p.y, p.z = a, b, c
-            o.x, o.y = -math.sin(0.5 * yaw), math.cos(0.5 * yaw)
-            o.z = o.w = 0.0
-            poses.append(pose)
-        return states, splits, poses
+        torques = answer.torques
+        tool0 = [
+            [a, b, c, -math.sin(0.5 * yaw), math.cos(0.5 * yaw), 0.0, 0.0] for a, b, c, yaw in x
+        ]
+        return (
+            self._answer_writer('state', answer.frame_id).pack_rows(
+                sec, nanosec, [answer.q, answer.qd, torques.total]
+            ),
+            self._answer_writer('effort', answer.frame_id).pack_rows(sec, nanosec, list(torques)),
+            self._answer_writer('pose', self.pose_frame_id).pack_rows(sec, nanosec, [tool0]),
+        )
+
+    def _answer_writer(self, kind, frame_id):
+        """The writer of ``kind`` answers in ``frame_id``: their layout is fixed by the two."""
+        key = (kind, frame_id)
+        writer = self._writers.get(key)
+        if writer is None:
+            if len(self._writers) >= _WRITERS_KEPT:  # a stream of ever new frame_ids
+                self._writers.clear()
+            n = len(self._names)
+            fields = {'state': _STATE_FIELDS, 'effort': _EFFORT_FIELDS}.get(kind)
+            if fields is None:
+                parts = [('fixed', 'pose', 7)]
+            else:
+                parts = [('strings', self._names)] + [('doubles', f, n) for f in fields]
+            writer = self._writers[key] = MessageWriter(frame_id, parts)
+        return writer
 
     def build_trajectory(self, names, answer):
         """The feedforward ``JointTrajectory`` bytes of a trajectory answer (any thread)."""
