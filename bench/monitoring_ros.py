@@ -11,7 +11,10 @@ recording on the cell; default: identified here from simulated samples). Measure
    the node and of the cell, set over their parameter services), ``/joint_states`` and the
    node's ``monitor/payload`` recorded into a rosbag2; ``pt1300 monitor-calibrate`` on it; the
    bands set on the running node (run-time parameters).
-2. Judged on further cycles (the cell's noise stream goes on: other samples than the
+2. False alarms: ``--clean-cycles`` standard cycles (default 30) with picks (0-300 kg,
+   announced) and places and no push: every ``monitor/collision`` onset and payload mismatch
+   is a false alarm; the payload estimate 0.5 s into each loaded leg.
+3. Judged on further cycles (the cell's noise stream goes on: other samples than the
    recording's): 500 N and 2 kN pushes in random directions through ``~/apply_wrench`` during
    the legs, ``monitor/collision`` against each push's start (sim time), false alarms outside
    the pushes, the payload estimate 0.5 s into each loaded leg; an unannounced drop at the end.
@@ -177,7 +180,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--model', default=None, help='identified robot YAML for the node')
     ap.add_argument('--noise', type=float, default=0.02)
-    ap.add_argument('--cycles', type=int, default=3, help='judged cycles (default 3)')
+    ap.add_argument('--cycles', type=int, default=3, help='cycles with pushes (default 3)')
+    ap.add_argument(
+        '--clean-cycles', type=int, default=30, help='cycles without pushes (default 30)'
+    )
     ap.add_argument('--out', default=str(ROOT / 'out' / 'monitoring_ros'))
     args = ap.parse_args()
     out = Path(args.out)
@@ -245,7 +251,16 @@ def main():
         t_judge = c.sim_time()
         print(f'calibrated through ROS on {len(st.t)} samples: {values}')
 
-        # 2. judged cycles with pushes, then a drop
+        # 2. clean cycles: any collision or mismatch is a false alarm
+        clean = []
+        masses = rng.uniform(0.0, 300.0, args.clean_cycles)
+        masses[:3] = (0.0, 300.0, 150.0)[: len(masses)]
+        t_clean = c.sim_time()
+        for mass in masses:
+            clean.append((float(mass), s.cycle(loaded, empty, float(mass))[0]))
+        t_pushed = c.sim_time()
+
+        # 3. judged cycles with pushes, then a drop
         def pushes(name, start, end):
             t = start + 0.1
             while t + 0.15 <= end:
@@ -275,6 +290,29 @@ def main():
         logs = s.close()
     # ------------------------------------------------------------------------------ results
     col = [(stamp(m), m) for m in list(s.collision) if stamp(m) >= t_judge]
+    pay = [(stamp(m), m) for m in list(s.payload)]
+    clean_col = [t for t, m in col if t_clean <= t < t_pushed and m.collision]
+    clean_col = [t for k, t in enumerate(clean_col) if k == 0 or t - clean_col[k - 1] > 0.05]
+    bad = [t_ for t_, m in pay if t_clean <= t_ < t_pushed and not m.consistent]
+    bad = [t for k, t in enumerate(bad) if k == 0 or t - bad[k - 1] > 0.05]
+    print(
+        f'\n{len(clean)} standard cycles without pushes ({t_pushed - t_clean:.0f} s of sim '
+        f'time), picks and places: {len(clean_col)} collisions, {len(bad)} payload mismatches'
+    )
+    for t in clean_col + bad:
+        print(f'  false alarm at {t:.3f} s of sim time')
+    errors = []
+    for mass, events in clean:
+        a = events['loaded'][0] + 0.5
+        est = next((m for t, m in pay if t >= a), None)
+        if est is not None:
+            errors.append(est.mass - mass)
+    if errors:
+        worst = max(errors, key=abs)
+        print(
+            f'payload estimate 0.5 s into the loaded leg, {len(errors)} picks of 0-300 kg: '
+            f'error median {np.median(np.abs(errors)):.2f} kg, worst {worst:+.2f} kg'
+        )
     rows = []
     for start, force in done:
         hits = [m for t, m in col if start <= t <= start + 0.05 and m.collision]
@@ -293,10 +331,15 @@ def main():
             )
     pushed = [(t0_, t0_ + 0.25) for t0_, _ in done]
     false = [
-        t for t, m in col if m.collision and t < drop0 and not any(a <= t <= b for a, b in pushed)
+        t
+        for t, m in col
+        if m.collision and t_pushed <= t < drop0 and not any(a <= t <= b for a, b in pushed)
     ]
     onsets = [t for k, t in enumerate(false) if k == 0 or t - false[k - 1] > 0.05]
-    print(f'\nfalse alarms (collision outside the pushes) over {args.cycles} cycles: {len(onsets)}')
+    print(
+        f'\ncollisions outside the pushes (their start to 0.25 s after it) over {args.cycles} '
+        f'cycles with pushes: {len(onsets)}'
+    )
     marks = [(t, f'push {np.linalg.norm(f):.0f} N') for t, f in done]
     for _, events in cycles:
         for name, at in events.items():
@@ -308,7 +351,6 @@ def main():
     for t in onsets:
         at, what = min(marks, key=lambda m: abs(m[0] - t))
         print(f'  at {t:.3f} s of sim time, {1e3 * (t - at):+.0f} ms from the {what}')
-    pay = [(stamp(m), m) for m in list(s.payload)]
     for mass, events in cycles:
         a = events['loaded'][0] + 0.5
         est = next((m for t, m in pay if t >= a), None)

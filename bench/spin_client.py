@@ -90,16 +90,19 @@ class MachineLoad:
     """The machine's load once a second while something is measured: steal, busy CPUs, others.
 
     Call it between sends (``now``: time.monotonic()); it samples /proc/stat (CPU ticks and the
-    threads runnable at that instant) and the CPU time of ``pids`` (the processes of the
-    measurement) at most once per ``period``. :meth:`seconds` gives, per interval: the
-    hypervisor's share of the CPU time (steal, %), the CPUs busy (of ``os.cpu_count()``) and
-    how many of them other processes kept busy.
+    threads runnable at that instant), the CPU time of ``pids`` (the processes of the
+    measurement) and that of every process, at most once per ``period``. :meth:`seconds`
+    gives, per interval: the hypervisor's share of the CPU time (steal, %), the CPUs busy (of
+    ``os.cpu_count()``) and how many of them other processes kept busy: the CPU time of every
+    process but ``pids``, each process's own (scheduler-measured) figure. Not busy minus ours:
+    /proc/stat's busy ticks are sampled at the timer tick, and a 1 kHz stream's wake-ups
+    follow the tick, so on some kernels they count up to 0.7 CPUs busy that no process used.
     """
 
     def __init__(self, pids=(), period=1.0):
         self.pids = list(pids)
         self.period = period
-        self.samples = []  # (time.time_ns(), ticks, procs_running, [cpu s of each pid])
+        self.samples = []  # (time.time_ns(), ticks, procs_running, [cpu s of each pid], all s)
         self._next = 0.0
         self.loadavg = [_loadavg()]
 
@@ -117,7 +120,7 @@ class MachineLoad:
                 cpu.append(cpu_seconds(pid))
             except (OSError, IndexError, ValueError):
                 cpu.append(float('nan'))
-        self.samples.append((time.time_ns(), ticks, running, cpu))
+        self.samples.append((time.time_ns(), ticks, running, cpu, all_cpu_seconds()))
 
     def close(self):
         """A last sample and the load average at the end."""
@@ -129,15 +132,18 @@ class MachineLoad:
         """Per interval: (start ns, end ns, steal %, busy CPUs, CPUs busy with other processes,
         runnable threads)."""
         out = []
-        for (t0, a, _, c0), (t1, b, r1, c1) in zip(self.samples, self.samples[1:]):
+        for (t0, a, _, c0, all0), (t1, b, r1, c1, all1) in zip(self.samples, self.samples[1:]):
             d = [y - x for x, y in zip(a, b)]
             total = sum(d)
             if total <= 0 or t1 <= t0:
                 continue
             ncpu = os.cpu_count() or 1
             busy = ncpu * (total - d[3] - d[4] - d[7]) / total
-            ours = sum(y - x for x, y in zip(c0, c1)) / ((t1 - t0) * 1e-9)
-            out.append((t0, t1, 100.0 * d[7] / total, busy, max(0.0, busy - ours), r1))
+            span = (t1 - t0) * 1e-9
+            ours = sum(y - x for x, y in zip(c0, c1)) / span
+            # a process that exited inside the interval takes its time with it: at least 0
+            others = max(0.0, (all1 - all0) / span - ours)
+            out.append((t0, t1, 100.0 * d[7] / total, busy, others, r1))
         return out
 
     def summary(self, t0_ns=None, t1_ns=None):
@@ -168,6 +174,21 @@ def _loadavg():
             return float(f.read().split()[0])
     except (OSError, ValueError, IndexError):
         return float('nan')
+
+
+def all_cpu_seconds():
+    """User + system CPU seconds so far of every process alive (each /proc/<pid>/stat)."""
+    ticks = 0
+    for entry in os.scandir('/proc'):
+        if entry.name.isdigit():
+            try:
+                with open(f'/proc/{entry.name}/stat', 'rb') as stat:
+                    data = stat.read()
+            except OSError:  # exited meanwhile
+                continue
+            fields = data[data.rindex(b')') + 2 :].split(b' ', 14)
+            ticks += int(fields[11]) + int(fields[12])
+    return ticks / os.sysconf('SC_CLK_TCK')
 
 
 def cpu_seconds(pid='self'):

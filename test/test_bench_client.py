@@ -97,13 +97,16 @@ def test_machine_load_is_the_share_of_the_ticks_between_samples():
 
     load = MachineLoad()
     # user nice system idle iowait irq softirq steal; one second apart
+    # ..., [cpu s of the measured processes], cpu s of every process
     load.samples = [
-        (0, [0, 0, 0, 0, 0, 0, 0, 0], 1, []),
-        (1_000_000_000, [50, 0, 10, 30, 0, 0, 0, 10], 3, []),
+        (0, [0, 0, 0, 0, 0, 0, 0, 0], 1, [2.0, 1.0], 10.0),
+        (1_000_000_000, [50, 0, 10, 30, 0, 0, 0, 10], 3, [2.5, 1.25], 11.0),
     ]
     (row,) = load.seconds()
     assert row[2] == 10.0  # steal %
     assert abs(row[3] - os.cpu_count() * 0.6) < 1e-12  # busy: not idle, iowait or steal
+    # others: every process's CPU time but the measured ones', not busy minus ours
+    assert abs(row[4] - 0.25) < 1e-12
     assert row[5] == 3
     summary = load.summary()
     assert summary['steal'] == summary['steal_max'] == 10.0 and summary['seconds'] == 1
@@ -120,6 +123,27 @@ def test_recovery_starts_at_the_first_of_the_answers_in_a_row_within_the_thresho
     assert recovery_ms(raw, 2.0, run=20) == 17.0  # the dropped one at 16 ms breaks a run
     assert recovery_ms(raw, 100.0, run=10) == 1.0  # the backlog's answers within this one
     assert recovery_ms(raw, 0.5, run=20) is None
+
+
+def test_the_other_processes_are_the_cpu_time_of_every_process_but_ours():
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from spin_client import MachineLoad
+
+    spin = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+    try:
+        load = MachineLoad([os.getpid()])
+        load.sample()
+        time.sleep(1.0)
+        load.sample()
+    finally:
+        spin.kill()
+        spin.wait()
+    (row,) = load.seconds()
+    assert 0.5 < row[4] < 1.3  # the spinning process, one CPU (less what the machine took)
 
 
 def _active(names):
