@@ -92,11 +92,12 @@ class MachineLoad:
     Call it between sends (``now``: time.monotonic()); it samples /proc/stat (CPU ticks and the
     threads runnable at that instant), the CPU time of ``pids`` (the processes of the
     measurement) and that of every process, at most once per ``period``. :meth:`seconds`
-    gives, per interval: the hypervisor's share of the CPU time (steal, %), the CPUs busy (of
-    ``os.cpu_count()``) and how many of them other processes kept busy: the CPU time of every
-    process but ``pids``, each process's own (scheduler-measured) figure. Not busy minus ours:
-    /proc/stat's busy ticks are sampled at the timer tick, and a 1 kHz stream's wake-ups
-    follow the tick, so on some kernels they count up to 0.7 CPUs busy that no process used.
+    gives, per interval: the hypervisor's share of the CPU time (steal, %, from the ticks),
+    the CPUs busy (the CPU time of every process) and how many of them other processes kept
+    busy (that of every process but ``pids``). Busy is each process's own, scheduler-measured
+    figure, not /proc/stat's busy ticks: those are sampled at the timer tick, and a 1 kHz
+    stream's wake-ups follow the tick, so on some kernels they count 0.7 CPUs more or less
+    than the processes used.
     """
 
     def __init__(self, pids=(), period=1.0):
@@ -137,12 +138,11 @@ class MachineLoad:
             total = sum(d)
             if total <= 0 or t1 <= t0:
                 continue
-            ncpu = os.cpu_count() or 1
-            busy = ncpu * (total - d[3] - d[4] - d[7]) / total
             span = (t1 - t0) * 1e-9
+            # a process that exited inside the interval takes its time with it: at least ours
             ours = sum(y - x for x, y in zip(c0, c1)) / span
-            # a process that exited inside the interval takes its time with it: at least 0
-            others = max(0.0, (all1 - all0) / span - ours)
+            busy = max(ours, (all1 - all0) / span)
+            others = busy - ours
             out.append((t0, t1, 100.0 * d[7] / total, busy, others, r1))
         return out
 

@@ -90,9 +90,7 @@ def test_the_echos_trajectory_answer_has_the_size_it_is_given():
     assert not parsed.field('positions').any() and not parsed.field('effort').any()
 
 
-def test_machine_load_is_the_share_of_the_ticks_between_samples():
-    import os
-
+def test_machine_load_is_steal_from_the_ticks_and_busy_from_the_processes():
     from spin_client import MachineLoad
 
     load = MachineLoad()
@@ -104,9 +102,8 @@ def test_machine_load_is_the_share_of_the_ticks_between_samples():
     ]
     (row,) = load.seconds()
     assert row[2] == 10.0  # steal %
-    assert abs(row[3] - os.cpu_count() * 0.6) < 1e-12  # busy: not idle, iowait or steal
-    # others: every process's CPU time but the measured ones', not busy minus ours
-    assert abs(row[4] - 0.25) < 1e-12
+    # busy: every process's CPU time (not the ticks); others: all but the measured ones'
+    assert abs(row[3] - 1.0) < 1e-12 and abs(row[4] - 0.25) < 1e-12
     assert row[5] == 3
     summary = load.summary()
     assert summary['steal'] == summary['steal_max'] == 10.0 and summary['seconds'] == 1
