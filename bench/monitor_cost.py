@@ -8,8 +8,10 @@
    monitor on against monitor off (the partial-goal bookkeeping the node does anyway);
 3. the node as its own process (as ``make run`` starts it) fed 1 kHz ``/joint_states`` from
    another process for ``--seconds``: the node's CPU time (/proc/<pid>/stat) per message with
-   ``monitor`` true and false, the difference being what monitoring adds, deserialization
-   and the executor's dispatch included.
+   ``monitor`` true and false, ``--rounds`` pairs of runs alternating, each a new process; the
+   median of the pairs' differences is what monitoring adds, deserialization and the
+   executor's dispatch included (a process's baseline moves by up to 0.1 ms from one start to
+   the next, so one pair does not decide it).
 
 Goal: <= 0.1 ms of CPU per message. Run: ``make bench-monitor-cost`` (ROS underlay and the
 built workspace), or ``.venv/bin/python bench/monitor_cost.py``.
@@ -178,7 +180,8 @@ def node_process(seconds, monitor):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--seconds', type=float, default=20.0)
+    ap.add_argument('--seconds', type=float, default=15.0)
+    ap.add_argument('--rounds', type=int, default=5, help='on/off pairs of node processes')
     ap.add_argument('--publisher', nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.publisher:
@@ -198,12 +201,19 @@ def main():
         f'{1e6 * inproc[False]:.1f} us without: monitoring adds '
         f'{1e6 * (inproc[True] - inproc[False]):.1f} us (thread CPU, best of 3)'
     )
-    on, n_on = node_process(args.seconds, True)
-    off, n_off = node_process(args.seconds, False)
+    runs = {True: [], False: []}
+    for _ in range(args.rounds):
+        for monitor in (True, False):
+            runs[monitor].append(node_process(args.seconds, monitor)[0])
+    on, off = np.median(runs[True]), np.median(runs[False])
+    adds = np.median(np.subtract(runs[True], runs[False]))
     print(
-        f'3. node process, /joint_states at 1 kHz for {args.seconds:g} s ({n_on}, {n_off} '
-        f'messages): {1e6 * on:.1f} us of node CPU per message with monitor, {1e6 * off:.1f} '
-        f'us without: monitoring adds {1e6 * (on - off):.1f} us (goal <= 100 us)'
+        f'3. node process, /joint_states at 1 kHz for {args.seconds:g} s, {args.rounds} '
+        f'alternating pairs: {1e6 * on:.1f} us of node CPU per message with monitor, '
+        f'{1e6 * off:.1f} us without (medians; runs '
+        f'{", ".join(f"{1e6 * x:.0f}" for x in runs[True])} and '
+        f'{", ".join(f"{1e6 * x:.0f}" for x in runs[False])}): monitoring adds '
+        f'{1e6 * adds:.1f} us, the median of the pairs (goal <= 100 us)'
     )
 
 

@@ -18,6 +18,9 @@ recording on the cell; default: identified here from simulated samples). Measure
    recording's): 500 N and 2 kN pushes in random directions through ``~/apply_wrench`` during
    the legs, ``monitor/collision`` against each push's start (sim time), false alarms outside
    the pushes, the payload estimate 0.5 s into each loaded leg; an unannounced drop at the end.
+4. ``--constant-pushes`` pushes of 500-1500 N for 0.5 s (default 6, alternately in the swing of
+   a loaded leg and at rest): ``monitor/external_effort`` against the truth's ``J^T F`` at the
+   measured states, both averaged over the push's last 0.25 s (bench/monitoring.py's measure).
 
 Run (ROS underlay and the built workspace sourced): ``make bench-monitor-ros``, or
 ``.venv/bin/python bench/monitoring_ros.py [--model identified.yaml] [--cycles 3]``.
@@ -72,6 +75,7 @@ class Session:
 
     def __init__(self, truth_path, model_path, q0, noise, seed, out):
         from pt1300_dynamics.msg import CollisionState, PayloadEstimate
+        from sensor_msgs.msg import JointState
 
         from pt1300_dynamics.ros.cell_client import CellClient, Executable
 
@@ -101,6 +105,7 @@ class Session:
         self.client = c = CellClient('pt1300_monitoring_bench')
         self.collision = c.listen(CollisionState, '/monitor/collision', depth=5000)
         self.payload = c.listen(PayloadEstimate, '/monitor/payload', depth=5000)
+        self.external = c.listen(JointState, '/monitor/external_effort', depth=5000)
         if not c.wait_matched('controller', 'node', timeout=120.0):
             raise RuntimeError('the cell or the node did not come up:\n' + self.log())
         c.wait_for(lambda: c.sim_time() > 0.2, 120.0)
@@ -183,6 +188,9 @@ def main():
     ap.add_argument('--cycles', type=int, default=3, help='cycles with pushes (default 3)')
     ap.add_argument(
         '--clean-cycles', type=int, default=30, help='cycles without pushes (default 30)'
+    )
+    ap.add_argument(
+        '--constant-pushes', type=int, default=6, help='0.5 s pushes against J^T F (default 6)'
     )
     ap.add_argument('--out', default=str(ROOT / 'out' / 'monitoring_ros'))
     args = ap.parse_args()
@@ -286,6 +294,26 @@ def main():
         s.wait(end + 0.3)
         c.set_parameters('/dynamics_node', payload_mass=0.0)
         s.wait(c.sim_time() + 0.2)
+
+        # 4. constant pushes: the external torque once settled
+        constant = []
+        for k in range(args.constant_pushes):
+            mass = float(rng.uniform(0.0, 300.0))
+            d = rng.normal(size=3)
+            force = float(rng.uniform(500.0, 1500.0)) * d / np.linalg.norm(d)
+            s.pick(mass)
+            s.wait(c.sim_time() + 0.3)
+            if k % 2 == 0:  # in the swing of a loaded leg
+                start, end = s.send(loaded)
+                s.wait(start + 0.45)
+                at = s.push(force, 0.5)
+                s.wait(max(end, at + 0.5) + 0.3)
+            else:
+                at = s.push(force, 0.5)
+                s.wait(at + 0.8)
+            constant.append(('motion' if k % 2 == 0 else 'rest', force, at))
+            s.place()
+            s.wait(c.sim_time() + 0.3)
     finally:
         logs = s.close()
     # ------------------------------------------------------------------------------ results
@@ -367,6 +395,19 @@ def main():
         if flagged
         else 'unannounced drop: never flagged'
     )
+    print('\n| constant push | state | J^T F [N m] | estimate [N m] | error |')
+    print('|---|---|---|---|---|')
+    ext = [(stamp(m), np.asarray(m.effort, dtype=float)) for m in list(s.external)]
+    for state, force, at in constant:
+        window = (at + 0.25, at + 0.5)
+        st = c.states(*window)
+        jtf = np.mean([pt.jacobian(truth, q).T @ np.r_[force, 0.0] for q in st.q], axis=0)
+        est = np.mean([e for t, e in ext if window[0] < t <= window[1]], axis=0)
+        err = np.linalg.norm(est - jtf) / np.linalg.norm(jtf)
+        print(
+            f'| {np.linalg.norm(force):.0f} N | {state} | {np.round(jtf).tolist()} | '
+            f'{np.round(est).tolist()} | {100 * err:.1f} % |'
+        )
     node_log = logs[1]
     print(f'\nnode log mentions the caveat: {"not a safety function" in node_log}')
     print(f'{(time.perf_counter() - t_wall) / 60:.1f} min')
