@@ -378,7 +378,17 @@ def main():
             )
     for t in onsets:
         at, what = min(marks, key=lambda m: abs(m[0] - t))
-        print(f'  at {t:.3f} s of sim time, {1e3 * (t - at):+.0f} ms from the {what}')
+        before = [(t - p, np.linalg.norm(f)) for p, f in done if p < t]
+        last = (
+            f'; the last push {1e3 * before[-1][0]:.0f} ms before it ({before[-1][1]:.0f} N)'
+            if before
+            else ''
+        )
+        joints = next((m.joints for tc, m in col if tc == t), ())
+        print(
+            f'  at {t:.3f} s of sim time ({", ".join(joints)}), {1e3 * (t - at):+.0f} ms from '
+            f'the {what}{last}'
+        )
     for mass, events in cycles:
         a = events['loaded'][0] + 0.5
         est = next((m for t, m in pay if t >= a), None)
