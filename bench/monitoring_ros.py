@@ -285,13 +285,13 @@ def main():
             cycles.append((mass, events))
         s.pick(300.0)
         s.wait(c.sim_time() + 0.3)
-        start, end = s.send(loaded)
+        start, drop_end = s.send(loaded)
         s.wait(start + 1.0)
         with c.slowed(TELL_RTF, RTF):
             drop0 = c.sim_now()
             c.set_parameters('/sim_cell', payload_mass=0.0)
             drop1 = c.sim_now()
-        s.wait(end + 0.3)
+        s.wait(drop_end + 0.3)
         c.set_parameters('/dynamics_node', payload_mass=0.0)
         s.wait(c.sim_time() + 0.2)
 
@@ -398,7 +398,7 @@ def main():
                 '(pushed 0.1 s in and at 0.5 s)'
             )
     flagged = [t for t, m in pay if t >= drop0 and not m.consistent]
-    drop_collisions = [t for t, m in col if drop0 <= t <= end and m.collision]
+    drop_collisions = [t for t, m in col if drop0 <= t <= drop_end and m.collision]
     print(
         f'unannounced drop: mismatch {1e3 * (flagged[0] - drop1):.0f} ms after the set returned; '
         f'collisions after it: {len(drop_collisions)}'
