@@ -95,9 +95,9 @@ class MachineLoad:
     gives, per interval: the hypervisor's share of the CPU time (steal, %, from the ticks),
     the CPUs busy (the CPU time of every process) and how many of them other processes kept
     busy (that of every process but ``pids``). Busy is each process's own, scheduler-measured
-    figure, not /proc/stat's busy ticks: those are sampled at the timer tick, and a 1 kHz
-    stream's wake-ups follow the tick, so on some kernels they count 0.7 CPUs more or less
-    than the processes used.
+    figure, not /proc/stat's busy ticks: those are sampled at the timer tick, which a 1 kHz
+    stream's wake-ups can alias with, and on some kernels they read up to 0.7 CPUs more or
+    less than the processes used.
     """
 
     def __init__(self, pids=(), period=1.0):
@@ -177,18 +177,15 @@ def _loadavg():
 
 
 def all_cpu_seconds():
-    """User + system CPU seconds so far of every process alive (each /proc/<pid>/stat)."""
-    ticks = 0
+    """User + system CPU seconds so far of every process alive (:func:`cpu_seconds` of each)."""
+    total = 0.0
     for entry in os.scandir('/proc'):
         if entry.name.isdigit():
             try:
-                with open(f'/proc/{entry.name}/stat', 'rb') as stat:
-                    data = stat.read()
-            except OSError:  # exited meanwhile
+                total += cpu_seconds(entry.name)
+            except (OSError, IndexError, ValueError):  # exited meanwhile
                 continue
-            fields = data[data.rindex(b')') + 2 :].split(b' ', 14)
-            ticks += int(fields[11]) + int(fields[12])
-    return ticks / os.sysconf('SC_CLK_TCK')
+    return total
 
 
 def cpu_seconds(pid='self'):
