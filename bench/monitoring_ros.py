@@ -61,6 +61,11 @@ def stamp(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+def onsets_of(times, gap=0.05):
+    """The first of each run of flagged stamps (s): a flag more than ``gap`` after the last."""
+    return [t for k, t in enumerate(times) if k == 0 or t - times[k - 1] > gap]
+
+
 def launch_configuration(truth_path, model_path):
     spec = importlib.util.spec_from_file_location('launch', ROOT / 'launch' / 'sim_cell.launch.py')
     module = importlib.util.module_from_spec(spec)
@@ -320,9 +325,9 @@ def main():
     col = [(stamp(m), m) for m in list(s.collision) if stamp(m) >= t_judge]
     pay = [(stamp(m), m) for m in list(s.payload)]
     clean_col = [t for t, m in col if t_clean <= t < t_pushed and m.collision]
-    clean_col = [t for k, t in enumerate(clean_col) if k == 0 or t - clean_col[k - 1] > 0.05]
+    clean_col = onsets_of(clean_col)
     bad = [t_ for t_, m in pay if t_clean <= t_ < t_pushed and not m.consistent]
-    bad = [t for k, t in enumerate(bad) if k == 0 or t - bad[k - 1] > 0.05]
+    bad = onsets_of(bad)
     print(
         f'\n{len(clean)} standard cycles without pushes ({t_pushed - t_clean:.0f} s of sim '
         f'time), picks and places: {len(clean_col)} collisions, {len(bad)} payload mismatches'
@@ -363,7 +368,7 @@ def main():
         for t, m in col
         if m.collision and t_pushed <= t < drop0 and not any(a <= t <= b for a, b in pushed)
     ]
-    onsets = [t for k, t in enumerate(false) if k == 0 or t - false[k - 1] > 0.05]
+    onsets = onsets_of(false)
     print(
         f'\ncollisions outside the pushes (their start to 0.25 s after it) over {args.cycles} '
         f'cycles with pushes: {len(onsets)}'
