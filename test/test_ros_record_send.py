@@ -153,6 +153,28 @@ def test_send_publishes_the_faded_excitation_as_a_trajectory_jtc_accepts(client)
     assert validate_trajectory(view, config, now_ns=10**18) is None
 
 
+def test_send_reaches_a_subscriber_discovered_after_the_first(client):
+    """The controller and a monitor of its topic: publishing at the first match would leave
+    the one discovered a moment later without the (volatile) trajectory."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pt1300_dynamics.ros.send import joint_trajectory_message, send_trajectory
+
+    t = np.linspace(0.0, 1.0, 11)
+    q = np.zeros((11, 4))
+    msg = joint_trajectory_message(NAMES, t, q, q, q)
+    topic = '/late/joint_trajectory'
+    first = client.listen(JointTrajectory, topic)
+    thread, box = in_thread(send_trajectory, topic=topic, msg=msg, wait=10.0, settle=2.0)
+    assert client.spin_until(lambda: client.node.count_publishers(topic) > 0, 10.0)
+    client.spin_for(0.2)  # the sender has matched the first by now
+    second = client.listen(JointTrajectory, topic)
+    assert client.spin_until(lambda: first and second, 15.0), box
+    thread.join(10.0)
+    assert box.get('result') == 2, box
+    assert len(first) == len(second) == 1 and len(second[0].points) == 11
+
+
 def test_pt1300_record_and_excite_send_on_the_command_line(client, tmp_path, capsys):
     import json
 

@@ -58,9 +58,19 @@ def joint_trajectory_message(
 
 
 def send_trajectory(
-    topic: str, msg: Any, wait: float = 10.0, node_name: str = 'pt1300_send'
+    topic: str,
+    msg: Any,
+    wait: float = 10.0,
+    node_name: str = 'pt1300_send',
+    settle: float = 0.5,
 ) -> int:
-    """Publish ``msg`` once on ``topic`` when a subscriber has matched; returns the match count.
+    """Publish ``msg`` once on ``topic`` to every subscriber discovered; returns their count.
+
+    Discovery reports a topic's subscribers one by one, and the topic is volatile (a
+    controller's QoS): a message published at the first match never reaches one matched a
+    moment later, say the controller when a monitor's echo was discovered first. So after the
+    first match the sender waits until no new subscriber has matched for ``settle`` seconds
+    (within ``wait``), then publishes and waits for every one to acknowledge.
 
     Parameters
     ----------
@@ -68,8 +78,10 @@ def send_trajectory(
         E.g. ``/arm_controller/joint_trajectory``.
     msg : trajectory_msgs.msg.JointTrajectory
     wait : float
-        Seconds to wait for a subscriber, and then for its acknowledgement.
+        Seconds to wait for a subscriber, and then for the acknowledgements.
     node_name : str
+    settle : float
+        Seconds without a new match before publishing.
 
     Raises
     ------
@@ -97,10 +109,16 @@ def send_trajectory(
     try:
         pub = node.create_publisher(JointTrajectory, topic, qos)
         end = time.monotonic() + wait
-        while pub.get_subscription_count() == 0:
-            if time.monotonic() > end:
+        count, since = pub.get_subscription_count(), time.monotonic()
+        while count == 0 or time.monotonic() - since < settle:
+            now = time.monotonic()
+            if now > end:
+                if count:
+                    break
                 raise TimeoutError(f'no subscriber on {topic} within {wait:g} s')
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.02)
+            if pub.get_subscription_count() != count:
+                count, since = pub.get_subscription_count(), time.monotonic()
         pub.publish(msg)
         if not pub.wait_for_all_acked(Duration(seconds=wait)):
             raise TimeoutError(f'the trajectory on {topic} was not acknowledged within {wait:g} s')
