@@ -305,7 +305,8 @@ def identify(out, truth_path, noise, seed, rtf, env, periods):
         msg = joint_trajectory_message(
             nominal.joint_names, played.t, played.q, played.qd, played.qdd
         )
-        send_trajectory('/arm_controller/joint_trajectory', msg)  # what excite --send does
+        # what excite --send -w 2 does: the controller and the client listening on its topic
+        send_trajectory('/arm_controller/joint_trajectory', msg, subscribers=2)
         run.client.wait_sim(begin + float(played.t[-1]) + 1.0, timeout=3600.0)
         stop.set()
         recorder.join(60.0)

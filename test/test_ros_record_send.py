@@ -175,6 +175,29 @@ def test_send_reaches_a_subscriber_discovered_after_the_first(client):
     assert len(first) == len(second) == 1 and len(second[0].points) == 11
 
 
+def test_send_waits_for_as_many_subscribers_as_asked(client):
+    """``subscribers=2``: the second, matched a second after the first, gets it too."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pt1300_dynamics.ros.send import joint_trajectory_message, send_trajectory
+
+    t = np.linspace(0.0, 1.0, 11)
+    q = np.zeros((11, 4))
+    msg = joint_trajectory_message(NAMES, t, q, q, q)
+    topic = '/two/joint_trajectory'
+    first = client.listen(JointTrajectory, topic)
+    thread, box = in_thread(
+        send_trajectory, topic=topic, msg=msg, wait=10.0, subscribers=2, settle=0.0
+    )
+    assert client.spin_until(lambda: client.node.count_publishers(topic) > 0, 10.0)
+    client.spin_for(1.0)
+    assert not first, 'published before the second subscriber'
+    second = client.listen(JointTrajectory, topic)
+    assert client.spin_until(lambda: first and second, 15.0), box
+    thread.join(10.0)
+    assert box.get('result') == 2, box
+
+
 def test_pt1300_record_and_excite_send_on_the_command_line(client, tmp_path, capsys):
     import json
 

@@ -63,7 +63,7 @@ def cmd_excite(args):
             return 2
         msg = joint_trajectory_message(robot.joint_names, t, q, qd, qdd)
         try:
-            send_trajectory(args.send, msg, wait=args.wait)
+            send_trajectory(args.send, msg, wait=args.wait, subscribers=args.subscribers)
         except TimeoutError as err:
             print(f'pt1300 excite: {err}', file=sys.stderr)
             return 1
@@ -215,6 +215,16 @@ def register(sub, common):
     )
     ex.add_argument(
         '--wait', type=float, default=10.0, help='s to wait for the controller (default 10)'
+    )
+    ex.add_argument(
+        '-w',
+        '--wait-matching-subscriptions',
+        dest='subscribers',
+        type=int,
+        default=1,
+        metavar='N',
+        help='with --send: publish once N subscribers matched (the controller and any listener '
+        'of its topic; default 1), as ros2 topic pub --once -w N',
     )
     ex.set_defaults(func=cmd_excite)
 

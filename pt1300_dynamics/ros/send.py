@@ -62,15 +62,17 @@ def send_trajectory(
     msg: Any,
     wait: float = 10.0,
     node_name: str = 'pt1300_send',
+    subscribers: int = 1,
     settle: float = 0.5,
 ) -> int:
-    """Publish ``msg`` once on ``topic`` to every subscriber discovered; returns their count.
+    """Publish ``msg`` once on ``topic`` to its subscribers; returns how many matched.
 
-    Discovery reports a topic's subscribers one by one, and the topic is volatile (a
-    controller's QoS): a message published at the first match never reaches one matched a
-    moment later, say the controller when a monitor's echo was discovered first. So after the
-    first match the sender waits until no new subscriber has matched for ``settle`` seconds
-    (within ``wait``), then publishes and waits for every one to acknowledge.
+    Discovery reports a topic's subscribers one by one (a process's endpoints can come seconds
+    after another's), and the topic is volatile (a controller's QoS): a message published at
+    the first match never reaches a subscriber matched later, say the controller when a
+    monitor of its topic was discovered first. So the sender waits for ``subscribers`` matches
+    (``ros2 topic pub --once -w N``), then until no new one has matched for ``settle``
+    seconds, all within ``wait``; it publishes and waits for every one to acknowledge.
 
     Parameters
     ----------
@@ -78,15 +80,18 @@ def send_trajectory(
         E.g. ``/arm_controller/joint_trajectory``.
     msg : trajectory_msgs.msg.JointTrajectory
     wait : float
-        Seconds to wait for a subscriber, and then for the acknowledgements.
+        Seconds to wait for the subscribers, and then for the acknowledgements.
     node_name : str
+    subscribers : int
+        Matches to wait for: the controller and every known listener of its topic.
     settle : float
-        Seconds without a new match before publishing.
+        Seconds without a new match before publishing (more subscribers than ``subscribers``
+        reach it if they are discovered in time).
 
     Raises
     ------
     TimeoutError
-        No subscriber within ``wait`` seconds, or none acknowledged the message.
+        Fewer than ``subscribers`` within ``wait`` seconds, or not acknowledged.
     """
     import rclpy
     from rclpy.context import Context
@@ -110,12 +115,13 @@ def send_trajectory(
         pub = node.create_publisher(JointTrajectory, topic, qos)
         end = time.monotonic() + wait
         count, since = pub.get_subscription_count(), time.monotonic()
-        while count == 0 or time.monotonic() - since < settle:
-            now = time.monotonic()
-            if now > end:
-                if count:
+        while count < subscribers or time.monotonic() - since < settle:
+            if time.monotonic() > end:
+                if count >= subscribers:
                     break
-                raise TimeoutError(f'no subscriber on {topic} within {wait:g} s')
+                raise TimeoutError(
+                    f'{count} of {subscribers} subscribers on {topic} within {wait:g} s'
+                )
             executor.spin_once(timeout_sec=0.02)
             if pub.get_subscription_count() != count:
                 count, since = pub.get_subscription_count(), time.monotonic()
