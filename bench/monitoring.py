@@ -16,7 +16,9 @@ torque over the standard cycle. Every run has its own noise seed; no seed is use
 4. Pushes at tool0 for 50 ms, random directions (uniform on the sphere), random payloads:
    200 N to 2 kN, in motion (during the legs) and at rest (held at the pick and place poses);
    detection within 50 ms and its latency, the joints named, what the drop check took.
-5. Unannounced drops, at rest and in motion; constant pushes against ``J^T F``.
+5. Unannounced drops, at rest and in motion; constant pushes of 500-1500 N for 1 s (in the
+   swing and at rest) against ``J^T F``, both averaged from 0.25 s into the push to its end; at
+   rest also the largest joint error against the static friction the monitor allows.
 6. The figure of docs/MONITORING.md: residuals and bands over a cycle with a 500 N push.
 
 Prints markdown tables; ``--out DIR`` (default out/monitoring) gets the bags, the YAMLs, the
@@ -52,6 +54,8 @@ MAGNITUDES = (200.0, 500.0, 1000.0, 2000.0)
 WINDOW = 0.05  # s: a push counts as detected within this
 SPACING = 0.3  # s between pushes in one run: the residual decays in ~50 ms
 PUSH = 0.05  # s, each push
+CONSTANT = 1.0  # s, each constant push
+SETTLED = 0.25  # s into a constant push (25 observer time constants): its estimate from then on
 
 
 class Seeds:
@@ -373,21 +377,23 @@ def constant_pushes(truth, model, settings, loaded, q0, noise, seeds, n, rng):
         if in_motion:
             end = cell.send(loaded)
             begin = end - loaded.t[-1] + 0.45  # the swing
-            push = cell.push(force, 0.5, start=begin)
-            cell.run_until(push + 0.5)
+            push = cell.push(force, CONSTANT, start=begin)
+            cell.run_until(push + CONSTANT)
         else:
-            push = cell.push(force, 0.5)
-            cell.run(0.5)
+            push = cell.push(force, CONSTANT)
+            cell.run(CONSTANT)
         a = cell.arrays()
         t = a['t']
-        settled = (t > push + 0.25) & (t <= push + 0.5)
+        settled = (t > push + SETTLED) & (t <= push + CONSTANT)
         r, ext = a['residual'][settled], a['external'][settled]
         err = np.linalg.norm(np.mean(r - ext, axis=0)) / np.linalg.norm(np.mean(ext, axis=0))
+        static = settings.breakaway * np.asarray(model.drive.coulomb)
         out.append(
             {
                 'state': 'motion' if in_motion else 'rest',
                 'force': float(np.linalg.norm(force)),
                 'error_percent': 100.0 * float(err),
+                'static_friction_share': float(np.max(np.abs(np.mean(r - ext, axis=0)) / static)),
                 'jtf': np.mean(ext, axis=0).round(1).tolist(),
                 'estimate': np.mean(r, axis=0).round(1).tolist(),
             }
@@ -527,10 +533,16 @@ def main():
         stays = 'yes' if again is None else f'no: consistent again after {again:.0f} ms'
         print(f'| {d["state"]} | {d["mass"]:.0f} | {d["collision"]} | {after} | {stays} |')
     cp = constant_pushes(truth, model, settings, loaded, q0, noise, seeds, 4 if quick else 10, rng)
-    print('\n## constant pushes, settled estimate against J^T F\n\n| state | |F| [N] | error [%] |')
-    print('|---|---|---|')
+    print(
+        '\n## constant pushes, settled estimate against J^T F\n\n'
+        '| state | |F| [N] | error [%] | largest joint error / static friction |'
+    )
+    print('|---|---|---|---|')
     for c in cp:
-        print(f'| {c["state"]} | {c["force"]:.0f} | {c["error_percent"]:.1f} |')
+        print(
+            f'| {c["state"]} | {c["force"]:.0f} | {c["error_percent"]:.1f} | '
+            f'{c["static_friction_share"]:.2f} |'
+        )
     fig_path = out / 'monitoring_push.png'
     figure(truth, model, settings, loaded, empty, q0, noise, seeds, fig_path)
     if args.figure:

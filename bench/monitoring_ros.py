@@ -2,9 +2,12 @@
 
 The same cell as bench/monitoring.py (MuJoCo truth robot 10-40 % off behind the JTC port), now
 as ``sim_cell`` with ``dynamics_node`` on its ``/clock``, both started as the launch file starts
-them; the node runs on an identified YAML (``--model``: bench/monitoring.py's, identified from a
-recording on the cell; default: identified here from simulated samples). Measured efforts carry
-``--noise`` of each joint's peak torque (default 2 %).
+them. Measured efforts carry ``--noise`` of each joint's peak torque (default 2 %).
+
+0. The model, identified through ROS as bench/closed_loop.py does it (unless ``--model``): the
+   cell alone (PID, no payload), ``pt1300 excite``'s excitation (``--periods`` of 10 s, faded
+   from and to rest) sent as ``excite --send -w 2`` sends it, ``/joint_states`` recorded as
+   ``pt1300 record`` records it, ``pt1300 identify --bag``. The node runs on that YAML.
 
 1. A collision-free recording through ROS: two standard cycles (300 and 150 kg) with the picks
    announced before the bag is taken and the places after it is released (``payload_mass`` of
@@ -18,12 +21,16 @@ recording on the cell; default: identified here from simulated samples). Measure
    recording's): 500 N and 2 kN pushes in random directions through ``~/apply_wrench`` during
    the legs, ``monitor/collision`` against each push's start (sim time), false alarms outside
    the pushes, the payload estimate 0.5 s into each loaded leg; an unannounced drop at the end.
-4. ``--constant-pushes`` pushes of 500-1500 N for 0.5 s (default 6, alternately in the swing of
-   a loaded leg and at rest): ``monitor/external_effort`` against the truth's ``J^T F`` at the
-   measured states, both averaged over the push's last 0.25 s (bench/monitoring.py's measure).
+4. ``--constant-pushes`` pushes of 500-1500 N for ``--push-seconds`` (default 12 of 1 s,
+   alternately in the swing of a loaded leg and at rest): ``monitor/external_effort`` against
+   the truth's ``J^T F`` at the measured states, both averaged from 0.25 s into the push (25
+   observer time constants) to its end. At rest, the error per joint against the static
+   friction the monitor allows (1.5 times the model's Coulomb friction): what the drives'
+   stiction can take of a push without a measured torque changing.
 
 Run (ROS underlay and the built workspace sourced): ``make bench-monitor-ros``, or
-``.venv/bin/python bench/monitoring_ros.py [--model identified.yaml] [--cycles 3]``.
+``.venv/bin/python bench/monitoring_ros.py [--model identified.yaml] [--cycles 3]``; the short
+run of the constant pushes alone: ``--cycles 0 --clean-cycles 0``.
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ from domain_ids import pick_domain_id
 
 import pt1300_dynamics as pt
 from pt1300_dynamics.cli import main as pt1300
+from pt1300_dynamics.control.monitor import MonitorSettings
 from pt1300_dynamics.ident import bag
 from pt1300_dynamics.sim.lockstep import standard_cycle
 from pt1300_dynamics.sim.truth import perturbed_config
@@ -188,14 +196,26 @@ class Session:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--model', default=None, help='identified robot YAML for the node')
+    ap.add_argument(
+        '--model', default=None, help='robot YAML for the node (default: identified through ROS)'
+    )
+    ap.add_argument(
+        '--periods', type=int, default=8, help='excitation periods of 10 s to identify from'
+    )
     ap.add_argument('--noise', type=float, default=0.02)
     ap.add_argument('--cycles', type=int, default=3, help='cycles with pushes (default 3)')
     ap.add_argument(
         '--clean-cycles', type=int, default=30, help='cycles without pushes (default 30)'
     )
     ap.add_argument(
-        '--constant-pushes', type=int, default=6, help='0.5 s pushes against J^T F (default 6)'
+        '--constant-pushes', type=int, default=12, help='pushes against J^T F (default 12)'
+    )
+    ap.add_argument('--push-seconds', type=float, default=1.0, help='of each constant push')
+    ap.add_argument(
+        '--seed',
+        type=int,
+        default=4001,
+        help="the cell's noise and the trials' draws (the identification's: this - 1)",
     )
     ap.add_argument('--out', default=str(ROOT / 'out' / 'monitoring_ros'))
     args = ap.parse_args()
@@ -207,22 +227,34 @@ def main():
     truth_path = out / 'truth.yaml'
     truth_path.write_text(yaml.safe_dump(perturbed_config(NOMINAL, seed=11)))
     truth = pt.load_robot(truth_path)
-    if args.model:
-        model_path = Path(args.model)
-    else:
-        sys.path.insert(0, str(ROOT / 'test'))
-        from monitoring_fixtures import identified_model
-
-        model_path = out / 'identified.yaml'
-        identified_model(NOMINAL, truth, model_path)
-    model = pt.load_robot(model_path)
-    loaded, empty, q0 = standard_cycle(model, 300.0)
     sys.path.insert(0, str(ROOT / 'test'))
     from monitoring_fixtures import cycle_noise
 
-    noise = cycle_noise(truth, loaded, empty, args.noise)
-    s = Session(truth_path, model_path, q0, noise, seed=4001, out=out)
-    rng = np.random.default_rng(4001)
+    # the drives' noise: a share of the truth's peak torques along the nominal cycle
+    noise = cycle_noise(truth, *standard_cycle(NOMINAL, 300.0)[:2], args.noise)
+    if args.model:
+        model_path = Path(args.model)
+    else:
+        from closed_loop import identify
+
+        ident_dir = out / 'identification'
+        if ident_dir.exists():
+            import shutil
+
+            shutil.rmtree(ident_dir)
+        ident_dir.mkdir()
+        t_id = time.perf_counter()
+        model_path, count, span = identify(
+            ident_dir, truth_path, noise, args.seed - 1, RTF, dict(os.environ), args.periods
+        )
+        print(
+            f'identified through ROS from {count} recorded states ({span:.0f} s of '
+            f'excitation) in {(time.perf_counter() - t_id) / 60:.1f} min: {model_path}'
+        )
+    model = pt.load_robot(model_path)
+    loaded, empty, q0 = standard_cycle(model, 300.0)
+    s = Session(truth_path, model_path, q0, noise, seed=args.seed, out=out)
+    rng = np.random.default_rng(args.seed)
     try:
         # 1. the recording, the calibration, the bands set at run time
         c = s.client
@@ -311,11 +343,11 @@ def main():
             if k % 2 == 0:  # in the swing of a loaded leg
                 start, end = s.send(loaded)
                 s.wait(start + 0.45)
-                at = s.push(force, 0.5)
-                s.wait(max(end, at + 0.5) + 0.3)
+                at = s.push(force, args.push_seconds)
+                s.wait(max(end, at + args.push_seconds) + 0.3)
             else:
-                at = s.push(force, 0.5)
-                s.wait(at + 0.8)
+                at = s.push(force, args.push_seconds)
+                s.wait(at + args.push_seconds + 0.3)
             constant.append(('motion' if k % 2 == 0 else 'rest', force, at))
             s.place()
             s.wait(c.sim_time() + 0.3)
@@ -410,18 +442,23 @@ def main():
         if flagged
         else 'unannounced drop: never flagged'
     )
-    print('\n| constant push | state | J^T F [N m] | estimate [N m] | error |')
-    print('|---|---|---|---|---|')
+    static = MonitorSettings._field_defaults['breakaway'] * np.asarray(model.drive.coulomb)
+    print(
+        '\n| constant push | state | J^T F [N m] | estimate [N m] | error | '
+        'largest joint error / static friction |'
+    )
+    print('|---|---|---|---|---|---|')
     ext = [(stamp(m), np.asarray(m.effort, dtype=float)) for m in list(s.external)]
     for state, force, at in constant:
-        window = (at + 0.25, at + 0.5)
+        window = (at + 0.25, at + args.push_seconds)
         st = c.states(*window)
         jtf = np.mean([pt.jacobian(truth, q).T @ np.r_[force, 0.0] for q in st.q], axis=0)
         est = np.mean([e for t, e in ext if window[0] < t <= window[1]], axis=0)
         err = np.linalg.norm(est - jtf) / np.linalg.norm(jtf)
         print(
             f'| {np.linalg.norm(force):.0f} N | {state} | {np.round(jtf).tolist()} | '
-            f'{np.round(est).tolist()} | {100 * err:.1f} % |'
+            f'{np.round(est).tolist()} | {100 * err:.1f} % | '
+            f'{np.max(np.abs(est - jtf) / static):.2f} |'
         )
     node_log = logs[1]
     print(f'\nnode log mentions the caveat: {"not a safety function" in node_log}')

@@ -4,9 +4,8 @@
 bench-monitor: setup ## monitoring proof on the lockstep cell, full (~5 min): out/monitoring
 	$(PY) bench/monitoring.py --figure
 
-bench-monitor-ros: $(STAMPS)/core $(STAMPS)/ros ## monitoring proof through ROS on sim_cell (~10 min)
-	$(ROS_ENV) && $(PY) bench/monitoring_ros.py --cycles 14 \
-		$(if $(wildcard out/monitoring/identified.yaml),--model out/monitoring/identified.yaml)
+bench-monitor-ros: $(STAMPS)/core $(STAMPS)/ros ## monitoring proof through ROS on sim_cell, identified through ROS (~12 min)
+	$(ROS_ENV) && $(PY) bench/monitoring_ros.py --cycles 14
 
 bench-monitor-cost: $(STAMPS)/core $(STAMPS)/ros ## CPU per /joint_states message of the monitoring
 	$(ROS_ENV) && $(PY) bench/monitor_cost.py
