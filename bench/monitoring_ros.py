@@ -36,7 +36,6 @@ run of the constant pushes alone: ``--cycles 0 --clean-cycles 0``.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import sys
 import time
@@ -74,15 +73,6 @@ def onsets_of(times, gap=0.05):
     return [t for k, t in enumerate(times) if k == 0 or t - times[k - 1] > gap]
 
 
-def launch_configuration(truth_path, model_path):
-    spec = importlib.util.spec_from_file_location('launch', ROOT / 'launch' / 'sim_cell.launch.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    args = {name: default for name, (default, _) in module.ARGUMENTS.items()}
-    args.update(truth_config=str(truth_path), robot_config=str(model_path))
-    return module.configuration(args, share=lambda *p: str(ROOT.joinpath(*p)))
-
-
 class Session:
     """sim_cell + dynamics_node + a client, as the launch file starts them."""
 
@@ -90,31 +80,21 @@ class Session:
         from pt1300_dynamics.msg import CollisionState, PayloadEstimate
         from sensor_msgs.msg import JointState
 
-        from pt1300_dynamics.ros.cell_client import CellClient, Executable
+        from pt1300_dynamics.ros.cell_client import CellClient, launched_cell
 
-        conf = launch_configuration(truth_path, model_path)
-        cell = dict(conf['sim_cell']['parameters'][0])
-        cell.update(
-            torque_noise=list(map(float, noise)),
-            noise_seed=int(seed),
-            initial_positions=list(map(float, q0)),
-            payload_mass=0.0,
+        self.procs = launched_cell(
+            ROOT,
+            {'truth_config': truth_path, 'robot_config': model_path},
+            out,
+            env=dict(os.environ),
+            cell={
+                'torque_noise': list(map(float, noise)),
+                'noise_seed': int(seed),
+                'initial_positions': list(map(float, q0)),
+                'payload_mass': 0.0,
+            },
+            node={'payload_mass': 0.0},
         )
-        node_file, node_over = conf['dynamics_node']['parameters']
-        node = yaml.safe_load(Path(node_file).read_text())['dynamics_node']['ros__parameters']
-        node.update(node_over)
-        node.update(payload_mass=0.0)
-        env = dict(os.environ)
-        self.procs = [
-            Executable('sim_cell', cell, out / 'cell.log', env=env),
-            Executable(
-                'dynamics_node',
-                node,
-                out / 'node.log',
-                remaps=conf['dynamics_node']['remappings'],
-                env=env,
-            ),
-        ]
         self.client = c = CellClient('pt1300_monitoring_bench')
         self.collision = c.listen(CollisionState, '/monitor/collision', depth=5000)
         self.payload = c.listen(PayloadEstimate, '/monitor/payload', depth=5000)

@@ -11,7 +11,6 @@ the joints named, and the controller given a hold at the measured position, wher
 comes to rest). Everything is judged on the stamps, which are the measurements' sim time.
 """
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +29,6 @@ from monitoring_fixtures import cycle_noise, identified_model  # noqa: E402
 pytestmark = requires_ros
 
 REPO = Path(__file__).resolve().parents[1]
-LAUNCH = REPO / 'launch' / 'sim_cell.launch.py'
 NS = 1_000_000_000
 NOMINAL = pt.load_robot()
 NAMES = list(NOMINAL.joint_names)
@@ -41,13 +39,6 @@ RTF = 1.0  # the cell's pace (the launch file's default)
 TELL_RTF = 0.01
 
 
-def launch_module():
-    spec = importlib.util.spec_from_file_location('sim_cell_launch', LAUNCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def stamp(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
@@ -56,7 +47,7 @@ def stamp(msg):
 def session(ros_workspace, tmp_path_factory):
     from pt1300_dynamics.msg import CollisionState, PayloadEstimate
 
-    from pt1300_dynamics.ros.cell_client import CellClient, Executable
+    from pt1300_dynamics.ros.cell_client import CellClient, launched_cell
 
     tmp = tmp_path_factory.mktemp('monitoring_ros')
     truth_path = tmp / 'truth.yaml'
@@ -65,32 +56,19 @@ def session(ros_workspace, tmp_path_factory):
     model_path = tmp / 'identified.yaml'
     model = identified_model(NOMINAL, truth, model_path)
     loaded, empty, q0 = standard_cycle(model, 300.0)
-    module = launch_module()
-    args = {name: default for name, (default, _) in module.ARGUMENTS.items()}
-    args.update(truth_config=str(truth_path), robot_config=str(model_path))
-    conf = module.configuration(args, share=lambda *p: str(REPO.joinpath(*p)))
-    env = ros_workspace['env']
-    cell_params = dict(conf['sim_cell']['parameters'][0])
-    cell_params.update(
-        torque_noise=cycle_noise(truth, loaded, empty).tolist(),
-        noise_seed=3001,
-        initial_positions=q0.tolist(),
-        payload_mass=0.0,
+    procs = launched_cell(
+        REPO,
+        {'truth_config': truth_path, 'robot_config': model_path},
+        tmp,
+        env=ros_workspace['env'],
+        cell={
+            'torque_noise': cycle_noise(truth, loaded, empty).tolist(),
+            'noise_seed': 3001,
+            'initial_positions': q0.tolist(),
+            'payload_mass': 0.0,
+        },
+        node={'payload_mass': 0.0, 'collision_reaction': 'hold'},
     )
-    node_file, node_over = conf['dynamics_node']['parameters']
-    node_params = yaml.safe_load(Path(node_file).read_text())['dynamics_node']['ros__parameters']
-    node_params.update(node_over)
-    node_params.update(payload_mass=0.0, collision_reaction='hold')
-    procs = [
-        Executable('sim_cell', cell_params, tmp / 'cell.log', env=env),
-        Executable(
-            'dynamics_node',
-            node_params,
-            tmp / 'node.log',
-            remaps=conf['dynamics_node']['remappings'],
-            env=env,
-        ),
-    ]
     client = CellClient('pt1300_monitoring_test', domain_id=DOMAIN_ID)
     s = {
         'client': client,

@@ -17,7 +17,6 @@ Expectations come from the core (drive torques, gravity, FK) and from the JTC po
 (:func:`pt1300_dynamics.control.jtc.jtc_sample`), never from the cell.
 """
 
-import importlib.util
 import math
 from pathlib import Path
 
@@ -35,7 +34,6 @@ from pt1300_dynamics.sim.truth import perturbed_config
 pytestmark = requires_ros
 
 REPO = Path(__file__).resolve().parents[1]
-LAUNCH = REPO / 'launch' / 'sim_cell.launch.py'
 NS = 1_000_000_000
 SEED = 11
 NOISE = [30.0, 60.0, 60.0, 6.0]  # N*m, the effort noise's standard deviation
@@ -50,43 +48,24 @@ NOMINAL = pt.load_robot()
 NAMES = list(NOMINAL.joint_names)
 
 
-def launch_module():
-    spec = importlib.util.spec_from_file_location('sim_cell_launch', LAUNCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)  # launch and launch_ros are imported only when launching
-    return module
-
-
 @pytest.fixture(scope='module')
 def cell(ros_workspace, tmp_path_factory):
     """sim_cell + dynamics_node as the launch file starts them, and a client."""
     from pt1300_dynamics.msg import ControllerState
 
-    from pt1300_dynamics.ros.cell_client import CellClient, Executable
+    from pt1300_dynamics.ros.cell_client import CellClient, launched_cell
 
     tmp = tmp_path_factory.mktemp('cell')
     truth_path = tmp / 'truth.yaml'
     truth_path.write_text(yaml.safe_dump(perturbed_config(NOMINAL, seed=SEED)))
-    module = launch_module()
-    args = {name: default for name, (default, _) in module.ARGUMENTS.items()}
-    args.update(truth_config=str(truth_path), robot_config=str(truth_path))
-    conf = module.configuration(args, share=lambda *p: str(REPO.joinpath(*p)))
-    env = ros_workspace['env']
-    cell_params = dict(conf['sim_cell']['parameters'][0])
-    cell_params.update(torque_noise=NOISE, noise_seed=SEED, real_time_factor=RTF)
-    node_file, node_over = conf['dynamics_node']['parameters']
-    node_params = yaml.safe_load(Path(node_file).read_text())['dynamics_node']['ros__parameters']
-    node_params.update(node_over)
-    procs = [
-        Executable('sim_cell', cell_params, tmp / 'cell.log', env=env),
-        Executable(
-            'dynamics_node',
-            node_params,
-            tmp / 'node.log',
-            remaps=conf['dynamics_node']['remappings'],
-            env=env,
-        ),
-    ]
+    procs = launched_cell(
+        REPO,
+        {'truth_config': truth_path, 'robot_config': truth_path},
+        tmp,
+        env=ros_workspace['env'],
+        cell={'torque_noise': NOISE, 'noise_seed': SEED, 'real_time_factor': RTF},
+    )
+    cell_params = procs[0].parameters
     client = CellClient('pt1300_cell_test', domain_id=DOMAIN_ID)
     from sensor_msgs.msg import JointState
 

@@ -33,7 +33,15 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pt1300_dynamics.ros.send import joint_trajectory_message
 
-__all__ = ['States', 'CellClient', 'Executable', 'executable_path', 'stamp_of', 'trajectory']
+__all__ = [
+    'States',
+    'CellClient',
+    'Executable',
+    'executable_path',
+    'launched_cell',
+    'stamp_of',
+    'trajectory',
+]
 
 NS = 1_000_000_000
 
@@ -334,6 +342,7 @@ class Executable(RosProcess):
     ) -> None:
         import yaml
 
+        self.parameters = dict(parameters)
         fd, self.params_path = tempfile.mkstemp(prefix=f'{name}_', suffix='.yaml')
         with os.fdopen(fd, 'w') as fh:
             yaml.safe_dump({node_name or name: {'ros__parameters': dict(parameters)}}, fh)
@@ -346,3 +355,52 @@ class Executable(RosProcess):
         log = super().stop(timeout)
         os.unlink(self.params_path)
         return log
+
+
+def launched_cell(
+    share: str | os.PathLike,
+    arguments: dict,
+    log_dir: str | os.PathLike,
+    env: dict | None = None,
+    cell: dict | None = None,
+    node: dict | None = None,
+) -> list[Executable]:
+    """``sim_cell`` and ``dynamics_node`` as ``launch/sim_cell.launch.py`` starts them, started.
+
+    ``launch`` is not on PyPI: the launch file's own ``configuration`` gives each node's
+    parameters and remappings for the launch ``arguments`` (name -> value, over the file's
+    defaults; relative paths in ``share``, the package's share directory or the source tree).
+    ``cell`` and ``node``: parameters over those (the node's ``params_file`` read first, then
+    what the launch file sets, as launch_ros applies them in order). Logs go to
+    ``log_dir``/cell.log and node.log.
+    """
+    import importlib.util
+
+    import yaml
+
+    share = Path(share)
+    spec = importlib.util.spec_from_file_location(
+        'pt1300_sim_cell_launch', share / 'launch' / 'sim_cell.launch.py'
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # launch and launch_ros are imported only when launching
+    args = {name: default for name, (default, _) in module.ARGUMENTS.items()}
+    args.update({name: str(value) for name, value in arguments.items()})
+    conf = module.configuration(args, share=lambda *p: str(share.joinpath(*p)))
+    cell_params = dict(conf['sim_cell']['parameters'][0])
+    cell_params.update(cell or {})
+    node_file, node_over = conf['dynamics_node']['parameters']
+    node_params = yaml.safe_load(Path(node_file).read_text())['dynamics_node']['ros__parameters']
+    node_params.update(node_over)
+    node_params.update(node or {})
+    log_dir = Path(log_dir)
+    return [
+        Executable('sim_cell', cell_params, log_dir / 'cell.log', env=env),
+        Executable(
+            'dynamics_node',
+            node_params,
+            log_dir / 'node.log',
+            remaps=conf['dynamics_node']['remappings'],
+            env=env,
+        ),
+    ]
