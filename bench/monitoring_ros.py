@@ -9,18 +9,19 @@ them. Measured efforts carry ``--noise`` of each joint's peak torque (default 2 
    from and to rest) sent as ``excite --send -w 2`` sends it, ``/joint_states`` recorded as
    ``pt1300 record`` records it, ``pt1300 identify --bag``. The node runs on that YAML.
 
-1. A collision-free recording through ROS: two standard cycles (300 and 150 kg) with the picks
-   announced before the bag is taken and the places after it is released (``payload_mass`` of
-   the node and of the cell, set over their parameter services), ``/joint_states`` and the
-   node's ``monitor/payload`` recorded into a rosbag2; ``pt1300 monitor-calibrate`` on it; the
-   bands set on the running node (run-time parameters).
+1. A collision-free recording through ROS, in a session of its own (noise seed ``--seed`` + 1):
+   two standard cycles (300 and 150 kg) with the picks announced before the bag is taken and
+   the places after it is released (``payload_mass`` of the node and of the cell, set over
+   their parameter services), ``/joint_states`` and the node's ``monitor/payload`` recorded into
+   a rosbag2; ``pt1300 monitor-calibrate`` on it. The judged session's node starts with its
+   bands (what ``--params-file bands.yaml`` gives it).
 2. False alarms: ``--clean-cycles`` standard cycles (default 30) with picks (0-300 kg,
    announced) and places and no push: every ``monitor/collision`` onset and payload mismatch
    is a false alarm; the payload estimate 0.5 s into each loaded leg.
-3. Judged on further cycles (the cell's noise stream goes on: other samples than the
-   recording's): 500 N and 2 kN pushes in random directions through ``~/apply_wrench`` during
-   the legs, ``monitor/collision`` against each push's start (sim time), false alarms outside
-   the pushes, the payload estimate 0.5 s into each loaded leg; an unannounced drop at the end.
+3. Judged on further cycles: 500 N and 2 kN pushes in random directions through
+   ``~/apply_wrench`` during the legs, ``monitor/collision`` against each push's start (sim
+   time), false alarms outside the pushes, the payload estimate 0.5 s into each loaded leg; an
+   unannounced drop at the end.
 4. ``--constant-pushes`` pushes of 500-1500 N for ``--push-seconds`` (default 12 of 1 s,
    alternately in the swing of a loaded leg and at rest): ``monitor/external_effort`` against
    the truth's ``J^T F`` at the measured states, both averaged from 0.25 s into the push (25
@@ -76,7 +77,7 @@ def onsets_of(times, gap=0.05):
 class Session:
     """sim_cell + dynamics_node + a client, as the launch file starts them."""
 
-    def __init__(self, truth_path, model_path, q0, noise, seed, out):
+    def __init__(self, truth_path, model_path, q0, noise, seed, out, node=None):
         from pt1300_dynamics.msg import CollisionState, PayloadEstimate
         from sensor_msgs.msg import JointState
 
@@ -93,7 +94,7 @@ class Session:
                 'initial_positions': list(map(float, q0)),
                 'payload_mass': 0.0,
             },
-            node={'payload_mass': 0.0},
+            node={'payload_mass': 0.0, **(node or {})},
         )
         self.client = c = CellClient('pt1300_monitoring_bench')
         self.collision = c.listen(CollisionState, '/monitor/collision', depth=5000)
@@ -233,10 +234,11 @@ def main():
         )
     model = pt.load_robot(model_path)
     loaded, empty, q0 = standard_cycle(model, 300.0)
-    s = Session(truth_path, model_path, q0, noise, seed=args.seed, out=out)
-    rng = np.random.default_rng(args.seed)
+    # 1. a collision-free recording through ROS, in a session of its own (its own noise seed)
+    calibration = out / 'calibration'
+    calibration.mkdir(exist_ok=True)
+    s = Session(truth_path, model_path, q0, noise, seed=args.seed + 1, out=calibration)
     try:
-        # 1. the recording, the calibration, the bands set at run time
         c = s.client
         c.forget_states()
         t0 = c.sim_time()
@@ -244,37 +246,39 @@ def main():
             s.cycle(loaded, empty, mass)
         st = c.states(t0)
         pay = [(stamp(m), m.assumed_mass) for m in list(s.payload) if stamp(m) >= t0]
-        bag_dir = out / 'good_run_bag'
-        if bag_dir.exists():
-            import shutil
+    finally:
+        s.close()
+    bag_dir = out / 'good_run_bag'
+    if bag_dir.exists():
+        import shutil
 
-            shutil.rmtree(bag_dir)
-        bag.write_joint_states(
-            bag_dir,
-            '/joint_states',
-            st.t,
-            NAMES,
-            st.q,
-            st.qd,
-            st.effort,
-            payload=(PAYLOAD_TOPIC, [p[0] for p in pay], [p[1] for p in pay]),
+        shutil.rmtree(bag_dir)
+    bag.write_joint_states(
+        bag_dir,
+        '/joint_states',
+        st.t,
+        NAMES,
+        st.q,
+        st.qd,
+        st.effort,
+        payload=(PAYLOAD_TOPIC, [p[0] for p in pay], [p[1] for p in pay]),
+    )
+    # the calibration, its bands the judged node's parameters (as --params-file bands.yaml)
+    params = out / 'params.yaml'
+    assert (
+        pt1300(
+            ['monitor-calibrate', '--config', str(model_path), '--bag', str(bag_dir)]
+            + ['--margin', '1.5', '--out', str(params)]
         )
-        params = out / 'params.yaml'
-        assert (
-            pt1300(
-                ['monitor-calibrate', '--config', str(model_path), '--bag', str(bag_dir)]
-                + ['--margin', '1.5', '--out', str(params)]
-            )
-            == 0
-        )
-        values = yaml.safe_load(params.read_text())['dynamics_node']['ros__parameters']
-        c.set_parameters(
-            '/dynamics_node',
-            monitor_band_constant=[float(x) for x in values['monitor_band_constant']],
-            monitor_band_factor=[float(x) for x in values['monitor_band_factor']],
-        )
+        == 0
+    )
+    values = yaml.safe_load(params.read_text())['dynamics_node']['ros__parameters']
+    print(f'calibrated through ROS on {len(st.t)} samples: {values}')
+    s = Session(truth_path, model_path, q0, noise, seed=args.seed, out=out, node=values)
+    rng = np.random.default_rng(args.seed)
+    try:
+        c = s.client
         t_judge = c.sim_time()
-        print(f'calibrated through ROS on {len(st.t)} samples: {values}')
 
         # 2. clean cycles: any collision or mismatch is a false alarm
         clean = []
