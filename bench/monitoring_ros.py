@@ -23,9 +23,10 @@ them. Measured efforts carry ``--noise`` of each joint's peak torque (default 2 
    time), false alarms outside the pushes, the payload estimate 0.5 s into each loaded leg; an
    unannounced drop at the end.
 4. ``--constant-pushes`` pushes of 500-1500 N for ``--push-seconds`` (default 12 of 1 s,
-   alternately in the swing of a loaded leg and at rest): ``monitor/external_effort`` against
-   the truth's ``J^T F`` at the measured states, both averaged from 0.25 s into the push (25
-   observer time constants) to its end. At rest, the error per joint against the static
+   alternately from the start of a loaded leg's swing and at rest at the pick pose, the arm
+   brought back by the empty leg in between): ``monitor/external_effort`` against the truth's
+   ``J^T F`` at the measured states, both averaged from 0.25 s into the push (25 observer time
+   constants) to its end (in motion: or to the swing's end). At rest, the error per joint against the static
    friction the monitor allows (1.5 times the model's Coulomb friction): what the drives'
    stiction can take of a push without a measured torque changing.
 
@@ -49,6 +50,7 @@ from domain_ids import pick_domain_id
 import pt1300_dynamics as pt
 from pt1300_dynamics.cli import main as pt1300
 from pt1300_dynamics.control.monitor import MonitorSettings
+from pt1300_dynamics.design.engineering import cycle_time
 from pt1300_dynamics.ident import bag
 from pt1300_dynamics.sim.lockstep import standard_cycle
 from pt1300_dynamics.sim.truth import perturbed_config
@@ -234,6 +236,8 @@ def main():
         )
     model = pt.load_robot(model_path)
     loaded, empty, q0 = standard_cycle(model, 300.0)
+    # the loaded leg's swing (lift, swing, lower), s into it: where a push is "in motion"
+    swing = np.cumsum([seg[3] for seg in cycle_time(model, 300.0, drive=True).segments[:2]])
     # 1. a collision-free recording through ROS, in a session of its own (its own noise seed)
     calibration = out / 'calibration'
     calibration.mkdir(exist_ok=True)
@@ -315,6 +319,7 @@ def main():
         s.wait(drop_end + 0.3)
         c.set_parameters('/dynamics_node', payload_mass=0.0)
         s.wait(c.sim_time() + 0.2)
+        s.wait(s.send(empty)[1] + 0.3)  # back at the pick pose
 
         # 4. constant pushes: the external torque once settled
         constant = []
@@ -324,17 +329,22 @@ def main():
             force = float(rng.uniform(500.0, 1500.0)) * d / np.linalg.norm(d)
             s.pick(mass)
             s.wait(c.sim_time() + 0.3)
-            if k % 2 == 0:  # in the swing of a loaded leg
+            if k % 2 == 0:  # in the swing of a loaded leg, judged up to its end
                 start, end = s.send(loaded)
-                s.wait(start + 0.45)
-                at = s.push(force, args.push_seconds)
+                s.wait(start + swing[0])
+                with c.slowed(TELL_RTF, RTF):  # the call's latency moves the push less
+                    at = s.push(force, args.push_seconds)
                 s.wait(max(end, at + args.push_seconds) + 0.3)
+                until = min(at + args.push_seconds, start + swing[1])
             else:
-                at = s.push(force, args.push_seconds)
+                start = at = s.push(force, args.push_seconds)
                 s.wait(at + args.push_seconds + 0.3)
-            constant.append(('motion' if k % 2 == 0 else 'rest', force, at))
+                until = at + args.push_seconds
+            constant.append(('motion' if k % 2 == 0 else 'rest', force, at, until, at - start))
             s.place()
             s.wait(c.sim_time() + 0.3)
+            if k % 2 == 0:
+                s.wait(s.send(empty)[1] + 0.3)  # back at the pick pose
     finally:
         logs = s.close()
     # ------------------------------------------------------------------------------ results
@@ -428,21 +438,25 @@ def main():
     )
     static = MonitorSettings._field_defaults['breakaway'] * np.asarray(model.drive.coulomb)
     print(
-        '\n| constant push | state | J^T F [N m] | estimate [N m] | error | '
-        'largest joint error / static friction |'
+        '\n| constant push | state | judged [s into the leg] | J^T F [N m] | estimate [N m] | '
+        'error | largest joint error / static friction | joints 1-3 slower than 0.02 rad/s |'
     )
-    print('|---|---|---|---|---|---|')
+    print('|---|---|---|---|---|---|---|---|')
     ext = [(stamp(m), np.asarray(m.effort, dtype=float)) for m in list(s.external)]
-    for state, force, at in constant:
-        window = (at + 0.25, at + args.push_seconds)
+    for state, force, at, until, into in constant:
+        window = (at + 0.25, until)
         st = c.states(*window)
+        slow = np.mean(np.abs(st.qd[:, :3]) < 0.02, axis=0)
         jtf = np.mean([pt.jacobian(truth, q).T @ np.r_[force, 0.0] for q in st.q], axis=0)
         est = np.mean([e for t, e in ext if window[0] < t <= window[1]], axis=0)
         err = np.linalg.norm(est - jtf) / np.linalg.norm(jtf)
         print(
-            f'| {np.linalg.norm(force):.0f} N | {state} | {np.round(jtf).tolist()} | '
+            f'| {np.linalg.norm(force):.0f} N | {state} | '
+            f'{"-" if state == "rest" else f"{into + 0.25:.2f}-{into + until - at:.2f}"} | '
+            f'{np.round(jtf).tolist()} | '
             f'{np.round(est).tolist()} | {100 * err:.1f} % | '
-            f'{np.max(np.abs(est - jtf) / static):.2f} |'
+            f'{np.max(np.abs(est - jtf) / static):.2f} | '
+            f'{" ".join(f"{100 * x:.0f} %" for x in slow)} |'
         )
     node_log = logs[1]
     print(f'\nnode log mentions the caveat: {"not a safety function" in node_log}')
