@@ -4,7 +4,7 @@
 bench-monitor: setup ## monitoring proof on the lockstep cell, full (~5 min): out/monitoring
 	$(PY) bench/monitoring.py --figure
 
-bench-monitor-ros: $(STAMPS)/core $(STAMPS)/ros ## monitoring proof through ROS on sim_cell, identified through ROS (~12 min)
+bench-monitor-ros: $(STAMPS)/core $(STAMPS)/ros ## monitoring proof through ROS on sim_cell, identified through ROS (~10 min)
 	$(ROS_ENV) && $(PY) bench/monitoring_ros.py --cycles 14
 
 bench-monitor-cost: $(STAMPS)/core $(STAMPS)/ros ## CPU per /joint_states message of the monitoring
