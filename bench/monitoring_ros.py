@@ -9,12 +9,12 @@ them. Measured efforts carry ``--noise`` of each joint's peak torque (default 2 
    from and to rest) sent as ``excite --send -w 2`` sends it, ``/joint_states`` recorded as
    ``pt1300 record`` records it, ``pt1300 identify --bag``. The node runs on that YAML.
 
-1. A collision-free recording through ROS, in a session of its own (noise seed ``--seed`` + 1):
-   two standard cycles (300 and 150 kg) with the picks announced before the bag is taken and
-   the places after it is released (``payload_mass`` of the node and of the cell, set over
-   their parameter services), ``/joint_states`` and the node's ``monitor/payload`` recorded into
-   a rosbag2; ``pt1300 monitor-calibrate`` on it. The judged session's node starts with its
-   bands (what ``--params-file bands.yaml`` gives it).
+1. A collision-free recording through ROS, on a cell and node of its own (noise seed
+   ``--seed`` + 1): two standard cycles (300 and 150 kg) with the picks announced before the
+   bag is taken and the places after it is released (``payload_mass`` of the node and of the
+   cell, set over their parameter services), ``/joint_states`` and the node's
+   ``monitor/payload`` recorded into a rosbag2; ``pt1300 monitor-calibrate`` on it. The judged
+   run's node starts with its bands (what ``--params-file bands.yaml`` gives it).
 2. False alarms: ``--clean-cycles`` standard cycles (default 30) with picks (0-300 kg,
    announced) and places and no push: every ``monitor/collision`` onset and payload mismatch
    is a false alarm; the payload estimate 0.5 s into each loaded leg.
@@ -26,9 +26,9 @@ them. Measured efforts carry ``--noise`` of each joint's peak torque (default 2 
    alternately from the start of a loaded leg's swing and at rest at the pick pose, the arm
    brought back by the empty leg in between): ``monitor/external_effort`` against the truth's
    ``J^T F`` at the measured states, both averaged from 0.25 s into the push (25 observer time
-   constants) to its end (in motion: or to the swing's end). At rest, the error per joint against the static
-   friction the monitor allows (1.5 times the model's Coulomb friction): what the drives'
-   stiction can take of a push without a measured torque changing.
+   constants) to its end (in motion: or to the swing's end). At rest, the error per joint
+   against the static friction the monitor allows (1.5 times the model's Coulomb friction):
+   what the drives' stiction can take of a push without a measured torque changing.
 
 Run (ROS underlay and the built workspace sourced): ``make bench-monitor-ros``, or
 ``.venv/bin/python bench/monitoring_ros.py [--model identified.yaml] [--cycles 3]``; the short
@@ -238,7 +238,7 @@ def main():
     loaded, empty, q0 = standard_cycle(model, 300.0)
     # the loaded leg's swing (lift, swing, lower), s into it: where a push is "in motion"
     swing = np.cumsum([seg[3] for seg in cycle_time(model, 300.0, drive=True).segments[:2]])
-    # 1. a collision-free recording through ROS, in a session of its own (its own noise seed)
+    # 1. a collision-free recording through ROS, on a cell and node of its own (own noise seed)
     calibration = out / 'calibration'
     calibration.mkdir(exist_ok=True)
     s = Session(truth_path, model_path, q0, noise, seed=args.seed + 1, out=calibration)
