@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -65,6 +66,7 @@ RTF = 1.0  # the cell's pace (the launch file's default)
 # and its announcement, a trajectory and its start, a drop): the calls' wall time then costs
 # this share of it in sim time, and a loaded machine does not put a mismatch into the recording
 TELL_RTF = 0.01
+SETTLED = 0.25  # s into a constant push (25 observer time constants): its estimate from then on
 
 
 def stamp(msg):
@@ -222,8 +224,6 @@ def main():
 
         ident_dir = out / 'identification'
         if ident_dir.exists():
-            import shutil
-
             shutil.rmtree(ident_dir)
         ident_dir.mkdir()
         t_id = time.perf_counter()
@@ -236,7 +236,8 @@ def main():
         )
     model = pt.load_robot(model_path)
     loaded, empty, q0 = standard_cycle(model, 300.0)
-    # the loaded leg's swing (lift, swing, lower), s into it: where a push is "in motion"
+    # the start and end of the loaded leg's swing (after the lift, before the lowering), s into
+    # the leg: where a push is "in motion"
     swing = np.cumsum([seg[3] for seg in cycle_time(model, 300.0, drive=True).segments[:2]])
     # 1. a collision-free recording through ROS, on a cell and node of its own (own noise seed)
     calibration = out / 'calibration'
@@ -254,8 +255,6 @@ def main():
         s.close()
     bag_dir = out / 'good_run_bag'
     if bag_dir.exists():
-        import shutil
-
         shutil.rmtree(bag_dir)
     bag.write_joint_states(
         bag_dir,
@@ -444,7 +443,7 @@ def main():
     print('|---|---|---|---|---|---|---|---|')
     ext = [(stamp(m), np.asarray(m.effort, dtype=float)) for m in list(s.external)]
     for state, force, at, until, into in constant:
-        window = (at + 0.25, until)
+        window = (at + SETTLED, until)
         st = c.states(*window)
         slow = np.mean(np.abs(st.qd[:, :3]) < 0.02, axis=0)
         jtf = np.mean([pt.jacobian(truth, q).T @ np.r_[force, 0.0] for q in st.q], axis=0)
@@ -452,7 +451,7 @@ def main():
         err = np.linalg.norm(est - jtf) / np.linalg.norm(jtf)
         print(
             f'| {np.linalg.norm(force):.0f} N | {state} | '
-            f'{"-" if state == "rest" else f"{into + 0.25:.2f}-{into + until - at:.2f}"} | '
+            f'{"-" if state == "rest" else f"{into + SETTLED:.2f}-{into + until - at:.2f}"} | '
             f'{np.round(jtf).tolist()} | '
             f'{np.round(est).tolist()} | {100 * err:.1f} % | '
             f'{np.max(np.abs(est - jtf) / static):.2f} | '
